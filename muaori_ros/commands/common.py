@@ -1,0 +1,59 @@
+"""Pieces every subcommand shares: library and design arguments, JSON and table output."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ..model.actuator import Actuator
+from ..model.design import load_design
+from ..model.library import load_library
+from ..paths import config_dir
+
+
+def add_design_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("design", metavar="DESIGN",
+                        help="design text such as '[2//3;4//6]' (quote it), a design YAML file, "
+                             "or the name of a shipped design (e.g. paper_2unit)")
+    parser.add_argument("--library", metavar="FILE", default=None,
+                        help="module library YAML (default: the shipped config/modules.yaml)")
+
+
+def actuator_from_args(args: argparse.Namespace) -> Actuator:
+    library = load_library(args.library)
+    design = load_design(args.design, config_dir() / "designs")
+    return Actuator(design, library)
+
+
+def to_jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def print_json(document: Any) -> None:
+    json.dump(to_jsonable(document), sys.stdout, indent=2, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+def format_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A plain aligned text table; floats as given (format them before)."""
+    cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(headers))]
+    lines = ["  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths)))
+             for row in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

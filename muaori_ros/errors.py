@@ -1,0 +1,21 @@
+"""Exceptions a user can act on; the CLI turns each into a message and exit status 2."""
+
+
+class MuaoriError(ValueError):
+    """Base class for every input or configuration error the stack reports to users."""
+
+
+class DesignError(MuaoriError):
+    """A design string (or design file) that does not follow the text form."""
+
+
+class LibraryError(MuaoriError):
+    """A module library file that is missing a key, has a bad value or an unknown key."""
+
+
+class StateError(MuaoriError):
+    """A state label or (state, pressure) pair that is not valid for a design."""
+
+
+class PathError(MuaoriError):
+    """A pressure path that cannot be planned (margins overlap, goal unreachable)."""

@@ -1,0 +1,1 @@
+"""The MuA-Ori model: designs, module library, kinematics, state diagram, hydraulics."""

@@ -1,0 +1,96 @@
+"""An actuator: a design bound to a module library, with its pose at any (state, pressure)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .design import Design
+from .kinematics import (Geometry, chain_frames, compose_chains, face_angle_rad,
+                         module_transform, module_transforms, tip_metrics)
+from .library import ModuleLibrary, ModuleType
+from .state_diagram import StateDiagram
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Tip of the actuator in the base frame, with the paper's two summary numbers."""
+
+    tip_mm: np.ndarray
+    rotation: np.ndarray
+    deployment: float      # ||d|| / h
+    theta_act_deg: float
+
+
+def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.ndarray:
+    """(..., 3) u_z mm, theta deg, phi deg on a branch, piecewise linear between keys.
+
+    Past the last key the end value holds (the module is not characterised beyond it)."""
+    pressures, values = module_type.branch_table(branch)
+    p = np.asarray(pressure_kpa, dtype=float)
+    return np.stack([np.interp(p, pressures, values[:, j]) for j in range(3)], axis=-1)
+
+
+class Actuator:
+    """A design plus the library that gives its modules' behaviour."""
+
+    def __init__(self, design: Design, library: ModuleLibrary):
+        self.design = design
+        self.library = library
+        self.module_types = tuple(library.module_type(m.delta_mm) for m in design)
+        self.diagram = StateDiagram.for_design(design, library)
+        self.geometry = Geometry(library.height_mm, library.alpha_deg, library.apothem_mm)
+
+    @cached_property
+    def module_groups(self) -> np.ndarray:
+        """Group index of each module (-1 for K modules)."""
+        index = {g.delta_mm: i for i, g in enumerate(self.diagram.groups)}
+        return np.array([index.get(m.delta_mm, -1) for m in self.design], dtype=int)
+
+    def module_branches(self, state: int) -> np.ndarray:
+        """Branch (0 or 1) of each module in actuator state `state` (bit i = group i)."""
+        groups = self.module_groups
+        return np.where(groups >= 0, (state >> np.maximum(groups, 0)) & 1, 0)
+
+    def module_keys(self, state: int, pressure_kpa: float) -> np.ndarray:
+        """(n, 3) interpolated key values of every module."""
+        branches = self.module_branches(state)
+        return np.array([interpolate_keys(t, int(b), pressure_kpa)
+                         for t, b in zip(self.module_types, branches)])
+
+    def pose(self, state: int, pressure_kpa: float) -> Pose:
+        """Scalar forward kinematics: one (state, pressure)."""
+        self.diagram.check_state(state)
+        keys = self.module_keys(state, pressure_kpa)
+        transforms = [module_transform(self.geometry, *k, m.chirality, m.face)
+                      for k, m in zip(keys, self.design)]
+        rotation, tip = chain_frames(transforms)
+        deployment, theta_act = tip_metrics(tip, self.geometry.height_mm)
+        return Pose(tip, rotation, float(deployment), float(theta_act))
+
+    def poses(self, states, pressures_kpa) -> tuple[np.ndarray, np.ndarray]:
+        """Batched forward kinematics over many (state, pressure): (R (m,3,3), tips (m,3))."""
+        states = np.atleast_1d(np.asarray(states, dtype=int))
+        pressures = np.atleast_1d(np.asarray(pressures_kpa, dtype=float))
+        states, pressures = np.broadcast_arrays(states, pressures)
+        n = len(self.design)
+        keys = np.empty(states.shape + (n, 3))
+        groups = self.module_groups
+        for k, module_type in enumerate(self.module_types):
+            branch = (states >> max(groups[k], 0)) & 1 if groups[k] >= 0 else np.zeros_like(states)
+            for b in np.unique(branch):
+                mask = branch == b
+                keys[mask, k] = interpolate_keys(module_type, int(b), pressures[mask])
+        chirality = np.array([m.chirality for m in self.design], dtype=float)
+        faces = np.array([face_angle_rad(m.face) if m.face else 0.0 for m in self.design])
+        bent = np.array([m.face is not None for m in self.design], dtype=float)
+        rotations, translations = module_transforms(
+            self.geometry, keys[..., 0], keys[..., 1], keys[..., 2], chirality, faces, bent)
+        return compose_chains(rotations, translations)
+
+    def cavity_volume_ml(self, state: int, pressure_kpa) -> np.ndarray:
+        """Total cavity volume of the stack (mL) at a gauge pressure on state's branches."""
+        branches = self.module_branches(state)
+        return sum(t.cavity.volume_ml(pressure_kpa, bool(b))
+                   for t, b in zip(self.module_types, branches))

@@ -1,0 +1,126 @@
+"""Module frames and chain composition (MODEL.md section 3), scalar and batched.
+
+A module's top frame relative to its bottom frame: translate by `h + u_z` along z, twist by
+`chi = c (alpha + phi)` about z, then rotate the whole top frame by `theta` about the hinge
+line (bottom edge of the modified panel: through `a n_f`, along `n_f x z`), which tips the top
+away from the panel. A rotation about an offset axis is well conditioned at theta = 0, so
+there is no special case there. The next module's bottom frame is this module's top frame.
+
+The scalar path (`module_transform`, `chain_frames`) is written for reading; the batched path
+(`module_transforms`, `compose_chains`) evaluates many designs x configurations with numpy in
+structure-of-arrays form. Tests hold them to the same numbers.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Geometry:
+    height_mm: float
+    alpha_deg: float
+    apothem_mm: float
+
+
+def face_angle_rad(face: int) -> float:
+    """Direction of side `face`'s outward normal: side 1 along +x, counter-clockwise 60 deg steps."""
+    return math.radians(60.0 * (face - 1))
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation about a unit axis."""
+    x, y, z = axis
+    c, s = math.cos(angle), math.sin(angle)
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def module_transform(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
+                     chirality: int, face: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t): the module's top frame in its bottom frame (mm)."""
+    rotation = _rot_z(chirality * math.radians(geometry.alpha_deg + phi_deg))
+    translation = np.array([0.0, 0.0, geometry.height_mm + u_z_mm])
+    if face is None or theta_deg == 0.0:
+        return rotation, translation
+    angle = face_angle_rad(face)
+    normal = np.array([math.cos(angle), math.sin(angle), 0.0])
+    hinge_point = geometry.apothem_mm * normal
+    hinge_axis = np.cross(normal, [0.0, 0.0, 1.0])  # n_f x z: positive theta tips away from n_f
+    bend = _rot_axis(hinge_axis, math.radians(theta_deg))
+    return bend @ rotation, hinge_point + bend @ (translation - hinge_point)
+
+
+def chain_frames(transforms) -> tuple[np.ndarray, np.ndarray]:
+    """Compose module transforms bottom to top; returns the last top frame (R, t) in the base."""
+    rotation, position = np.eye(3), np.zeros(3)
+    for local_rotation, local_translation in transforms:
+        position = position + rotation @ local_translation
+        rotation = rotation @ local_rotation
+    return rotation, position
+
+
+def module_transforms(geometry: Geometry, u_z_mm, theta_deg, phi_deg, chirality,
+                      face_angle, bent) -> tuple[np.ndarray, np.ndarray]:
+    """Batched `module_transform`: broadcastable arrays in, (R (...,3,3), t (...,3)) out.
+
+    `face_angle` is the normal direction in radians (any value where `bent` is False);
+    `bent` marks modules with a modified panel (K modules never bend).
+    """
+    u_z_mm, theta_deg, phi_deg, chirality, face_angle, bent = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (u_z_mm, theta_deg, phi_deg, chirality,
+                                               face_angle, bent)))
+    chi = chirality * np.radians(geometry.alpha_deg + phi_deg)
+    theta = np.where(bent != 0.0, np.radians(theta_deg), 0.0)
+    cz, sz = np.cos(chi), np.sin(chi)
+    nx, ny = np.cos(face_angle), np.sin(face_angle)
+    ct, st = np.cos(theta), np.sin(theta)
+    vt = 1.0 - ct  # fine at small angles: no cancellation matters at the 1e-12 level here
+    # Rodrigues about k = n x z = (ny, -nx, 0).
+    kx, ky = ny, -nx
+    bend = np.empty(theta.shape + (3, 3))
+    bend[..., 0, 0] = ct + kx * kx * vt
+    bend[..., 0, 1] = kx * ky * vt
+    bend[..., 0, 2] = ky * st
+    bend[..., 1, 0] = kx * ky * vt
+    bend[..., 1, 1] = ct + ky * ky * vt
+    bend[..., 1, 2] = -kx * st
+    bend[..., 2, 0] = -ky * st
+    bend[..., 2, 1] = kx * st
+    bend[..., 2, 2] = ct
+    twist = np.zeros(theta.shape + (3, 3))
+    twist[..., 0, 0], twist[..., 0, 1] = cz, -sz
+    twist[..., 1, 0], twist[..., 1, 1] = sz, cz
+    twist[..., 2, 2] = 1.0
+    a = geometry.apothem_mm
+    hinge = np.stack([a * nx, a * ny, np.zeros_like(nx)], axis=-1)
+    straight = np.zeros(theta.shape + (3,))
+    straight[..., 2] = geometry.height_mm + u_z_mm
+    rotation = bend @ twist
+    translation = hinge + np.einsum("...ij,...j->...i", bend, straight - hinge)
+    return rotation, translation
+
+
+def compose_chains(rotations: np.ndarray, translations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Compose (..., n, 3, 3) / (..., n, 3) module transforms along axis -3 / -2, bottom first."""
+    rotation = rotations[..., 0, :, :]
+    position = translations[..., 0, :]
+    for k in range(1, rotations.shape[-3]):
+        position = position + np.einsum("...ij,...j->...i", rotation, translations[..., k, :])
+        rotation = rotation @ rotations[..., k, :, :]
+    return rotation, position
+
+
+def tip_metrics(tip_mm, height_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(||d|| / h, theta_act in degrees: angle between d and +z) for tips of shape (..., 3)."""
+    tip_mm = np.asarray(tip_mm, dtype=float)
+    norm = np.linalg.norm(tip_mm, axis=-1)
+    lateral = np.hypot(tip_mm[..., 0], tip_mm[..., 1])
+    return norm / height_mm, np.degrees(np.arctan2(lateral, tip_mm[..., 2]))

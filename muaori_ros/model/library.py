@@ -1,0 +1,267 @@
+"""The module library: geometry, thresholds, key configurations and cavity curves per type.
+
+Loaded from `config/modules.yaml`. Every number there carries its source (`paper`,
+`estimate` or `measured`); the loader checks the whole schema, rejects unknown keys (a typo
+must not silently fall back to a default) and names the offending key on any error.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..errors import LibraryError
+from ..paths import default_library_path
+from .hydraulics import CavityCurve
+
+SOURCES = ("paper", "estimate", "measured")
+KEY_NAMES = ("A", "B", "C", "D", "E", "F")
+# Branch s0 runs F (p-) -> A (0) -> B (p+); branch s1 runs E (p-) -> D (0) -> C (p+).
+BRANCH_KEYS = {0: ("F", "A", "B"), 1: ("E", "D", "C")}
+TYPE_NAMES = {"K": None, "2": 2, "3": 3, "4": 4}
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """A snap threshold: mean and spread (one sigma) over units, in kPa."""
+
+    mean_kpa: float
+    spread_kpa: float
+    source: str
+
+
+@dataclass(frozen=True)
+class KeyConfiguration:
+    """Axial displacement from the rest height, bending angle, and twist added to alpha."""
+
+    u_z_mm: float
+    theta_deg: float
+    phi_deg: float
+
+
+@dataclass(frozen=True)
+class ModuleType:
+    """Everything the model knows about one kind of module (`K`, or Delta = 2, 3, 4 mm)."""
+
+    name: str
+    delta_mm: int | None
+    keys: dict[str, KeyConfiguration]
+    key_pressures_kpa: dict[str, float]
+    structural_min_kpa: float
+    structural_max_kpa: float
+    cavity: CavityCurve
+    p_plus: Threshold | None = None
+    p_minus: Threshold | None = None
+
+    @property
+    def bistable(self) -> bool:
+        return self.delta_mm is not None
+
+    def branch_table(self, branch: int) -> tuple[np.ndarray, np.ndarray]:
+        """(pressures kPa (m,), key values (m, 3) as u_z mm, theta deg, phi deg) along a branch."""
+        if branch == 1 and not self.bistable:
+            raise LibraryError(f"module type {self.name} has no branch s1")
+        names = BRANCH_KEYS[branch]
+        pressures = np.array([self.key_pressures_kpa[k] for k in names])
+        values = np.array([[self.keys[k].u_z_mm, self.keys[k].theta_deg, self.keys[k].phi_deg]
+                           for k in names])
+        return pressures, values
+
+
+@dataclass(frozen=True)
+class ModuleLibrary:
+    edge_mm: float
+    height_mm: float
+    alpha_deg: float
+    theta_max_deg: float
+    types: dict[int | None, ModuleType]
+    path: Path | None = None
+    sources: dict[str, str] = field(default_factory=dict, compare=False)
+
+    @property
+    def apothem_mm(self) -> float:
+        """Distance from a cap's centroid to a side: a = l sqrt(3) / 2."""
+        return self.edge_mm * math.sqrt(3.0) / 2.0
+
+    def module_type(self, delta_mm: int | None) -> ModuleType:
+        try:
+            return self.types[delta_mm]
+        except KeyError:
+            name = "K" if delta_mm is None else f"{delta_mm} mm"
+            raise LibraryError(f"library {self.path}: no module type for Delta = {name}") from None
+
+
+class _Reader:
+    """Walks the YAML tree, remembering where it is, so errors can name the key."""
+
+    def __init__(self, origin: str, sources: dict[str, str]):
+        self.origin = origin
+        self.sources = sources
+
+    def fail(self, where: str, message: str) -> LibraryError:
+        return LibraryError(f"library {self.origin}: {where}: {message}")
+
+    def mapping(self, node: Any, where: str, required: tuple[str, ...],
+                optional: tuple[str, ...] = ()) -> dict:
+        if not isinstance(node, dict):
+            raise self.fail(where, f"expected a mapping, got {type(node).__name__}")
+        allowed = required + optional
+        unknown = sorted(str(k) for k in node if k not in allowed)
+        if unknown:  # before missing keys: a typo is reported as the typo it is
+            close = difflib.get_close_matches(unknown[0], allowed, n=1)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise self.fail(where, f"unknown key '{unknown[0]}' ({hint}allowed: "
+                                   + ", ".join(allowed) + ")")
+        for key in required:
+            if key not in node:
+                raise self.fail(where, f"missing key '{key}'")
+        return node
+
+    def number(self, node: Any, where: str, key: str = "value") -> float:
+        value = node.get(key) if isinstance(node, dict) else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(f"{where}.{key}", f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise self.fail(f"{where}.{key}", f"must be finite, got {value!r}")
+        return float(value)
+
+    def tagged(self, node: Any, where: str, extra: tuple[str, ...] = ()) -> float:
+        """A `{value, source}` number; returns the value and records the source."""
+        self.mapping(node, where, ("value", "source"), extra)
+        self.source(node, where)
+        return self.number(node, where)
+
+    def source(self, node: dict, where: str) -> None:
+        if node["source"] not in SOURCES:
+            raise self.fail(f"{where}.source", f"must be one of {', '.join(SOURCES)}, "
+                                               f"got {node['source']!r}")
+        self.sources[where] = node["source"]
+
+
+def _threshold(reader: _Reader, node: Any, where: str) -> Threshold:
+    reader.mapping(node, where, ("mean", "spread", "source"))
+    reader.source(node, where)
+    mean, spread = reader.number(node, where, "mean"), reader.number(node, where, "spread")
+    if spread < 0:
+        raise reader.fail(f"{where}.spread", f"must be >= 0, got {spread}")
+    return Threshold(mean, spread, node["source"])
+
+
+def _cavity(reader: _Reader, node: Any, where: str, bistable: bool) -> CavityCurve:
+    names = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa",
+             "stiffening_minus_kpa") + (("pop_volume_ml",) if bistable else ())
+    reader.mapping(node, where, names)
+    values = {name: reader.tagged(node[name], f"{where}.{name}") for name in names}
+    for name, value in values.items():
+        if value <= 0:
+            raise reader.fail(f"{where}.{name}", f"must be > 0, got {value}")
+    return CavityCurve(rest_volume_ml=values["rest_volume_ml"],
+                       compliance_ml_per_kpa=values["compliance_ml_per_kpa"],
+                       stiffening_plus_kpa=values["stiffening_plus_kpa"],
+                       stiffening_minus_kpa=values["stiffening_minus_kpa"],
+                       pop_volume_ml=values.get("pop_volume_ml", 0.0))
+
+
+def _module_type(reader: _Reader, name: str, node: Any, theta_max: float) -> ModuleType:
+    where = f"module_types.{name}"
+    delta = TYPE_NAMES[name]
+    bistable = delta is not None
+    common = ("structural_limits_kpa", "keys", "cavity")
+    required = common + (("thresholds_kpa",) if bistable else ("characterised_range_kpa",))
+    reader.mapping(node, where, required, ("description",))
+
+    limits = reader.mapping(node["structural_limits_kpa"], f"{where}.structural_limits_kpa",
+                            ("min", "max"))
+    s_min = reader.tagged(limits["min"], f"{where}.structural_limits_kpa.min")
+    s_max = reader.tagged(limits["max"], f"{where}.structural_limits_kpa.max")
+
+    if bistable:
+        thr = reader.mapping(node["thresholds_kpa"], f"{where}.thresholds_kpa", ("plus", "minus"))
+        p_plus = _threshold(reader, thr["plus"], f"{where}.thresholds_kpa.plus")
+        p_minus = _threshold(reader, thr["minus"], f"{where}.thresholds_kpa.minus")
+        if not p_minus.mean_kpa < 0 < p_plus.mean_kpa:
+            raise reader.fail(f"{where}.thresholds_kpa", "need minus.mean < 0 < plus.mean")
+        low, high = p_minus.mean_kpa, p_plus.mean_kpa
+        key_names = KEY_NAMES
+    else:
+        p_plus = p_minus = None
+        rng = reader.mapping(node["characterised_range_kpa"], f"{where}.characterised_range_kpa",
+                             ("min", "max"))
+        low = reader.tagged(rng["min"], f"{where}.characterised_range_kpa.min")
+        high = reader.tagged(rng["max"], f"{where}.characterised_range_kpa.max")
+        if not low < 0 < high:
+            raise reader.fail(f"{where}.characterised_range_kpa", "need min < 0 < max")
+        key_names = BRANCH_KEYS[0]
+    if not s_min <= low or not high <= s_max:
+        raise reader.fail(f"{where}.structural_limits_kpa",
+                          f"[{s_min}, {s_max}] kPa must contain the keys' pressures [{low}, {high}]")
+
+    keys_node = reader.mapping(node["keys"], f"{where}.keys", key_names)
+    keys = {}
+    for key in key_names:
+        kw = f"{where}.keys.{key}"
+        entry = reader.mapping(keys_node[key], kw, ("u_z_mm", "theta_deg", "phi_deg"))
+        config = KeyConfiguration(*(reader.tagged(entry[f], f"{kw}.{f}")
+                                    for f in ("u_z_mm", "theta_deg", "phi_deg")))
+        if not 0.0 <= config.theta_deg <= theta_max:
+            raise reader.fail(f"{kw}.theta_deg",
+                              f"must lie in [0, theta_max = {theta_max}] deg, got {config.theta_deg}")
+        if not bistable and config.theta_deg != 0.0:
+            raise reader.fail(f"{kw}.theta_deg", "a K module has no modified panel: theta must be 0")
+        keys[key] = config
+    pressures = {"A": 0.0, "D": 0.0, "B": high, "C": high, "E": low, "F": low}
+    cavity = _cavity(reader, node["cavity"], f"{where}.cavity", bistable)
+    return ModuleType(name=name, delta_mm=delta, keys=keys,
+                      key_pressures_kpa={k: pressures[k] for k in key_names},
+                      structural_min_kpa=s_min, structural_max_kpa=s_max, cavity=cavity,
+                      p_plus=p_plus, p_minus=p_minus)
+
+
+def parse_library(data: Any, origin: str = "<memory>") -> ModuleLibrary:
+    """Validate a library already read from YAML; `origin` names it in errors."""
+    sources: dict[str, str] = {}
+    reader = _Reader(origin, sources)
+    root = reader.mapping(data, "top level", ("schema", "geometry", "theta_max_deg", "module_types"))
+    if root["schema"] != 1:
+        raise reader.fail("schema", f"unsupported schema {root['schema']!r} (this version reads 1)")
+    geometry = reader.mapping(root["geometry"], "geometry", ("edge_mm", "height_mm", "alpha_deg"))
+    edge = reader.tagged(geometry["edge_mm"], "geometry.edge_mm")
+    height = reader.tagged(geometry["height_mm"], "geometry.height_mm")
+    alpha = reader.tagged(geometry["alpha_deg"], "geometry.alpha_deg")
+    for key, value in (("edge_mm", edge), ("height_mm", height)):
+        if value <= 0:
+            raise reader.fail(f"geometry.{key}", f"must be > 0, got {value}")
+    theta_max = reader.tagged(root["theta_max_deg"], "theta_max_deg", ("spread",))
+    if not 0 < theta_max < 90:
+        raise reader.fail("theta_max_deg.value", f"must lie in (0, 90) deg, got {theta_max}")
+    if not isinstance(root["module_types"], dict):
+        raise reader.fail("module_types", "expected a mapping of module types")
+    # `2:` and `"2":` both name the 2 mm type.
+    types_node = reader.mapping({str(k): v for k, v in root["module_types"].items()},
+                                "module_types", (), tuple(TYPE_NAMES))
+    if "K" not in types_node:
+        raise reader.fail("module_types", "missing key 'K'")
+    types = {TYPE_NAMES[str(name)]: _module_type(reader, str(name), node, theta_max)
+             for name, node in types_node.items()}
+    return ModuleLibrary(edge_mm=edge, height_mm=height, alpha_deg=alpha, theta_max_deg=theta_max,
+                         types=types, path=Path(origin) if origin != "<memory>" else None,
+                         sources=sources)
+
+
+def load_library(path: str | Path | None = None) -> ModuleLibrary:
+    """Load and validate a module library file (default: the shipped `config/modules.yaml`)."""
+    path = Path(path) if path is not None else default_library_path()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise LibraryError(f"library {path}: cannot read ({exc.strerror})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise LibraryError(f"library {path}: not valid YAML ({exc})") from exc
+    return parse_library(data, str(path))

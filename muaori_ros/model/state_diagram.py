@@ -1,0 +1,145 @@
+"""State diagram of an actuator (MODEL.md section 4), derived from thresholds, never tabulated.
+
+Groups are the distinct panel depths in a design, in increasing Delta; the actuator state is
+an integer whose bit i is group i's panel (1 = popped out). A monotone rise from a state
+snaps out the unset groups with the lowest `p+` (several at once only if their thresholds
+are equal); a monotone fall snaps in the set groups with the highest `p-`. So each state has
+at most one rising and one falling single-threshold transition: `2^(g+1) - 2` in all.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cached_property
+
+from ..errors import StateError
+from .design import Design
+from .library import ModuleLibrary, Threshold
+
+
+@dataclass(frozen=True)
+class Group:
+    delta_mm: int
+    p_plus: Threshold
+    p_minus: Threshold
+
+
+@dataclass(frozen=True)
+class Transition:
+    source: int
+    target: int
+    threshold_kpa: float
+    direction: str              # "+" snap out on a rise, "-" snap in on a fall
+    groups: tuple[int, ...]     # group indices that snap
+
+
+@dataclass(frozen=True)
+class ConfigurationPoint:
+    """A configuration the paper uses: a stable state at p = 0, or either side of a snap."""
+
+    state: int
+    kind: str                   # "stable", "before" or "after"
+    pressure_kpa: float
+    transition: Transition | None = None
+
+
+_LABEL_RE = re.compile(r"^s\^\{([01]*)\}$")
+
+
+class StateDiagram:
+    def __init__(self, groups: tuple[Group, ...]):
+        self.groups = tuple(groups)
+        for group in self.groups:
+            if not group.p_minus.mean_kpa < 0.0 < group.p_plus.mean_kpa:
+                raise StateError(f"group Delta = {group.delta_mm} mm: need p- < 0 < p+")
+
+    @classmethod
+    def for_design(cls, design: Design, library: ModuleLibrary) -> "StateDiagram":
+        groups = []
+        for delta in design.deltas_mm:
+            module_type = library.module_type(delta)
+            groups.append(Group(delta, module_type.p_plus, module_type.p_minus))
+        return cls(tuple(groups))
+
+    @property
+    def n_states(self) -> int:
+        return 1 << len(self.groups)
+
+    @property
+    def states(self) -> range:
+        return range(self.n_states)
+
+    def check_state(self, state: int) -> None:
+        if not 0 <= state < self.n_states:
+            raise StateError(f"state {state} does not exist: this design has {self.n_states} states")
+
+    # -- labels: bits in order of increasing Delta, as the paper writes s^{01} -------------
+    def label(self, state: int) -> str:
+        self.check_state(state)
+        return "s^{" + "".join(str((state >> i) & 1) for i in range(len(self.groups))) + "}"
+
+    def parse_state(self, text: str) -> int:
+        """A state from its label `s^{01}` or its bits `01` (group order: increasing Delta)."""
+        text = text.strip()
+        match = _LABEL_RE.match(text)
+        bits = match.group(1) if match else text
+        if set(bits) - {"0", "1"} or len(bits) != len(self.groups):
+            raise StateError(f"state {text!r}: expected {len(self.groups)} bits such as "
+                             f"{self.label(self.n_states - 1)!r} (one per group, Delta "
+                             + ", ".join(str(g.delta_mm) for g in self.groups) + " mm)")
+        return sum(int(b) << i for i, b in enumerate(bits))
+
+    # -- stability and transitions ----------------------------------------------------------
+    def stable_interval(self, state: int) -> tuple[float, float]:
+        """Open pressure interval (kPa) over which `state` is kept (nominal thresholds)."""
+        self.check_state(state)
+        low = max((g.p_minus.mean_kpa for i, g in enumerate(self.groups) if state >> i & 1),
+                  default=float("-inf"))
+        high = min((g.p_plus.mean_kpa for i, g in enumerate(self.groups) if not state >> i & 1),
+                   default=float("inf"))
+        return low, high
+
+    def rise(self, state: int) -> Transition | None:
+        unset = [i for i in range(len(self.groups)) if not state >> i & 1]
+        if not unset:
+            return None
+        threshold = min(self.groups[i].p_plus.mean_kpa for i in unset)
+        snapping = tuple(i for i in unset if self.groups[i].p_plus.mean_kpa == threshold)
+        return Transition(state, state | sum(1 << i for i in snapping), threshold, "+", snapping)
+
+    def fall(self, state: int) -> Transition | None:
+        set_ = [i for i in range(len(self.groups)) if state >> i & 1]
+        if not set_:
+            return None
+        threshold = max(self.groups[i].p_minus.mean_kpa for i in set_)
+        snapping = tuple(i for i in set_ if self.groups[i].p_minus.mean_kpa == threshold)
+        return Transition(state, state & ~sum(1 << i for i in snapping), threshold, "-", snapping)
+
+    @cached_property
+    def transitions(self) -> tuple[Transition, ...]:
+        found = []
+        for state in self.states:
+            for transition in (self.rise(state), self.fall(state)):
+                if transition is not None:
+                    found.append(transition)
+        return tuple(found)
+
+    def reachable_from(self, state: int) -> set[int]:
+        seen, frontier = {state}, [state]
+        while frontier:
+            current = frontier.pop()
+            for transition in (self.rise(current), self.fall(current)):
+                if transition is not None and transition.target not in seen:
+                    seen.add(transition.target)
+                    frontier.append(transition.target)
+        return seen
+
+    def configurations(self) -> tuple[ConfigurationPoint, ...]:
+        """Stable states at p = 0, then each transition just before and just after its snap."""
+        points = [ConfigurationPoint(s, "stable", 0.0) for s in self.states]
+        for transition in self.transitions:
+            points.append(ConfigurationPoint(transition.source, "before",
+                                             transition.threshold_kpa, transition))
+            points.append(ConfigurationPoint(transition.target, "after",
+                                             transition.threshold_kpa, transition))
+        return tuple(points)
