@@ -4,7 +4,8 @@
 #   paper    - stated in the text of Forte et al., "MuA-Ori: Multimodal Actuated Origami"
 #   estimate - chosen by this project to respect every statement of the paper
 #              (see ../shared/MODEL.md section 2); replace with your own characterisation
-#   measured - written by `muaori calibrate` from a lab's own pump logs
+#   measured   - a lab's own characterisation, entered by hand
+#   calibrated - written by the estimator's self-calibration from logged sweeps
 #
 # Units are in the key names. Pressures are gauge, in kPa.
 schema: 1

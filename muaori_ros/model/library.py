@@ -19,7 +19,7 @@ from ..errors import LibraryError
 from ..paths import default_library_path
 from .hydraulics import CavityCurve
 
-SOURCES = ("paper", "estimate", "measured")
+SOURCES = ("paper", "estimate", "measured", "calibrated")
 KEY_NAMES = ("A", "B", "C", "D", "E", "F")
 # Branch s0 runs F (p-) -> A (0) -> B (p+); branch s1 runs E (p-) -> D (0) -> C (p+).
 BRANCH_KEYS = {0: ("F", "A", "B"), 1: ("E", "D", "C")}
