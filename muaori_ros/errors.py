@@ -19,3 +19,12 @@ class StateError(MuaoriError):
 
 class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
+
+
+class PlanError(MuaoriError):
+    """A target or plan the planner rejects (not finite, wrong frame, out of reach, needing
+    more volume or pressure than allowed); the message says why."""
+
+
+class SequencerError(MuaoriError):
+    """A sequencer set-up that cannot be executed safely (bad gains, limits or waypoints)."""

@@ -115,6 +115,20 @@ def _overlap_reasons(diagram: StateDiagram, k_sigma: float) -> list[str]:
     return reasons
 
 
+def holdable_interval(diagram: StateDiagram, state: int, k_sigma: float) -> tuple[float, float]:
+    """Closed interval (kPa) of pressures at which `state` can be held as a goal: at least the
+    margin clear of every group's threshold that would change it (empty if low > high).
+
+    Set groups must stay above their `p-` band, unset groups below their `p+` band; the
+    bands of thresholds further out can still reach into the stable interval when thresholds
+    are close, so every group counts, not only the two that bound the interval."""
+    diagram.check_state(state)
+    plus, minus = _margins(diagram, k_sigma)
+    low = max((t + m for i, (t, m) in enumerate(minus) if state >> i & 1), default=-math.inf)
+    high = min((t - m for i, (t, m) in enumerate(plus) if not state >> i & 1), default=math.inf)
+    return low, high
+
+
 def plan_pressure_path(diagram: StateDiagram, start_state: int, start_kpa: float,
                        goal_state: int, goal_kpa: float = 0.0, *, k_sigma: float = 2.0,
                        cost: str = "pressure",
@@ -144,14 +158,13 @@ def plan_pressure_path(diagram: StateDiagram, start_state: int, start_kpa: float
     if not lo_limit <= goal_kpa <= hi_limit:
         raise PathError(f"goal pressure {goal_kpa:g} kPa is outside the limits [{lo_limit:g}, {hi_limit:g}] kPa")
     goal_low, goal_high = diagram.stable_interval(goal_state)
+    hold_low, hold_high = holdable_interval(diagram, goal_state, k_sigma)
+    if not (goal_low < goal_kpa < goal_high
+            and hold_low - TOLERANCE_KPA <= goal_kpa <= hold_high + TOLERANCE_KPA):
+        raise PathError(f"goal pressure {goal_kpa:g} kPa cannot hold {diagram.label(goal_state)}: "
+                        f"it must lie in [{hold_low:g}, {hold_high:g}] kPa, at least "
+                        f"{k_sigma:g} sigma from the group thresholds")
     plus, minus = _margins(diagram, k_sigma)
-    for i, group in enumerate(diagram.groups):
-        threshold, margin = minus[i] if goal_state >> i & 1 else plus[i]
-        inside = abs(goal_kpa - threshold) < margin - TOLERANCE_KPA
-        if not goal_low < goal_kpa < goal_high or inside:
-            raise PathError(f"goal pressure {goal_kpa:g} kPa cannot hold {diagram.label(goal_state)}: "
-                            f"it must lie in ({goal_low:g}, {goal_high:g}) kPa and at least "
-                            f"{k_sigma:g} sigma from the group thresholds (Delta = {group.delta_mm} mm)")
 
     def edge_cost(state, p, new_state, setpoint):
         if cost == "pressure":

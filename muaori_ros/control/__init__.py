@@ -1,0 +1,1 @@
+"""Closed-loop control: estimator, planner and sequencer logic (plain Python, no ROS)."""
