@@ -19,3 +19,7 @@ class StateError(MuaoriError):
 
 class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
+
+
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""

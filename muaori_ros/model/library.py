@@ -17,7 +17,7 @@ import yaml
 
 from ..errors import LibraryError
 from ..paths import default_library_path
-from .hydraulics import CavityCurve
+from .hydraulics import CURVE_FORMS, CavityCurve
 
 SOURCES = ("paper", "estimate", "measured", "calibrated")
 KEY_NAMES = ("A", "B", "C", "D", "E", "F")
@@ -155,16 +155,41 @@ def _threshold(reader: _Reader, node: Any, where: str) -> Threshold:
 def _cavity(reader: _Reader, node: Any, where: str, bistable: bool) -> CavityCurve:
     names = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa",
              "stiffening_minus_kpa") + (("pop_volume_ml",) if bistable else ())
-    reader.mapping(node, where, names)
+    reader.mapping(node, where, names, ("form",))
     values = {name: reader.tagged(node[name], f"{where}.{name}") for name in names}
     for name, value in values.items():
         if value <= 0:
             raise reader.fail(f"{where}.{name}", f"must be > 0, got {value}")
+    form, knots = _cavity_form(reader, node.get("form"), f"{where}.form")
     return CavityCurve(rest_volume_ml=values["rest_volume_ml"],
                        compliance_ml_per_kpa=values["compliance_ml_per_kpa"],
                        stiffening_plus_kpa=values["stiffening_plus_kpa"],
                        stiffening_minus_kpa=values["stiffening_minus_kpa"],
-                       pop_volume_ml=values.get("pop_volume_ml", 0.0))
+                       pop_volume_ml=values.get("pop_volume_ml", 0.0),
+                       form=form, knots_kpa=knots)
+
+
+def _cavity_form(reader: _Reader, node: Any, where: str) -> tuple[str, tuple[float, ...]]:
+    """Optional curve form: `{value: tanh}` (default) or `{value: piecewise_linear, knots_kpa}`."""
+    if node is None:
+        return "tanh", ()
+    reader.mapping(node, where, ("value", "source"), ("knots_kpa",))
+    reader.source(node, where)
+    form = node["value"]
+    if form not in CURVE_FORMS:
+        raise reader.fail(f"{where}.value", f"must be one of {', '.join(CURVE_FORMS)}, got {form!r}")
+    if form == "tanh":
+        if "knots_kpa" in node:
+            raise reader.fail(f"{where}.knots_kpa", "only a piecewise_linear form has knots")
+        return form, ()
+    knots = node.get("knots_kpa")
+    if (not isinstance(knots, list) or len(knots) < 2
+            or any(isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k)
+                   for k in knots)
+            or any(b <= a for a, b in zip(knots, knots[1:]))):
+        raise reader.fail(f"{where}.knots_kpa",
+                          f"expected >= 2 finite, strictly increasing pressures, got {knots!r}")
+    return form, tuple(float(k) for k in knots)
 
 
 def _module_type(reader: _Reader, name: str, node: Any, theta_max: float) -> ModuleType:

@@ -1,0 +1,150 @@
+"""The shared cavity of a stack: total volume against pressure with one branch per unit.
+
+Every module's curve is `rest + popped * dV_pop + elastic(p)`, so the stack's volume is a
+constant, plus the popped units' pop volumes, plus the sum of elastic parts, which does not
+depend on the branches at all. A snap therefore only shifts volume by one pop volume. The
+elastic sum is evaluated with `CavityCurve` (the library's physics); for piecewise-linear
+curves it is itself piecewise linear on the union of the knots, which is what the exact
+engine needs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from muaori_ros.errors import SimulationError
+from muaori_ros.model.hydraulics import CavityCurve
+
+
+@dataclass(frozen=True)
+class PiecewiseLinear:
+    """An increasing piecewise-linear function, extended linearly past its end knots."""
+
+    knots: np.ndarray
+    values: np.ndarray
+    slope_below: float
+    slope_above: float
+
+    def piece_slopes(self) -> np.ndarray:
+        """Slope of piece j, where piece 0 is below the first knot, piece m past the last."""
+        inner = np.diff(self.values) / np.diff(self.knots)
+        return np.concatenate(([self.slope_below], inner, [self.slope_above]))
+
+    def piece_of(self, x, going_up: bool = True):
+        """Index of the piece holding x (on a knot: the piece in the direction of travel)."""
+        side = "right" if going_up else "left"
+        return np.searchsorted(self.knots, x, side=side)
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        inside = np.interp(x, self.knots, self.values)
+        below = self.values[0] + self.slope_below * (x - self.knots[0])
+        above = self.values[-1] + self.slope_above * (x - self.knots[-1])
+        return np.where(x < self.knots[0], below, np.where(x > self.knots[-1], above, inside))
+
+    def inverse(self, y):
+        y = np.asarray(y, dtype=float)
+        inside = np.interp(y, self.values, self.knots)
+        below = self.knots[0] + (y - self.values[0]) / self.slope_below
+        above = self.knots[-1] + (y - self.values[-1]) / self.slope_above
+        return np.where(y < self.values[0], below, np.where(y > self.values[-1], above, inside))
+
+
+class CavityStack:
+    """Volume bookkeeping of n modules sharing one cavity (mL, kPa)."""
+
+    def __init__(self, curves: Sequence[CavityCurve]):
+        if not curves:
+            raise SimulationError("a plant needs at least one module")
+        self.n_units = len(curves)
+        self.rest_volume_ml = float(sum(c.rest_volume_ml for c in curves))
+        self.pop_volumes_ml = np.array([c.pop_volume_ml for c in curves], dtype=float)
+        tanh = [c for c in curves if c.form == "tanh"]
+        linear = [c for c in curves if c.form == "piecewise_linear"]
+        self._tanh = CavityCurve.stack(tanh) if tanh else None
+        self.piecewise_linear = self._linear_sum(linear) if linear else None
+        self.is_piecewise_linear = not tanh
+        self.span_ml = tuple(float(sum(c.volume_span_ml()[i] for c in curves)) for i in (0, 1))
+
+    @staticmethod
+    def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
+        knots = np.unique(np.concatenate([np.asarray(c.knots_kpa, dtype=float) for c in curves]))
+        values = sum(np.asarray(c.elastic_volume_ml(knots)) for c in curves)
+        below = sum(float(c.compliance(knots[0] - 1.0)) for c in curves)
+        above = sum(float(c.compliance(knots[-1] + 1.0)) for c in curves)
+        return PiecewiseLinear(knots, values, below, above)
+
+    def elastic_ml(self, p_kpa):
+        """Sum over units of the elastic volume change from rest (branch independent)."""
+        p = np.asarray(p_kpa, dtype=float)
+        total = np.zeros_like(p)
+        if self._tanh is not None:
+            total = total + np.sum(self._tanh.elastic_volume_ml(p[..., None]), axis=-1)
+        if self.piecewise_linear is not None:
+            total = total + self.piecewise_linear(p)
+        return total
+
+    def compliance(self, p_kpa):
+        """d(cavity volume)/dp (mL/kPa) of the whole stack."""
+        p = np.asarray(p_kpa, dtype=float)
+        total = np.zeros_like(p)
+        if self._tanh is not None:
+            total = total + np.sum(self._tanh.compliance(p[..., None]), axis=-1)
+        if self.piecewise_linear is not None:
+            slopes = self.piecewise_linear.piece_slopes()
+            total = total + slopes[self.piecewise_linear.piece_of(p)]
+        return total
+
+    def popped_ml(self, branches) -> float:
+        return float(np.dot(self.pop_volumes_ml, branches))
+
+    def volume_ml(self, p_kpa, branches):
+        """Total cavity volume (mL) at cavity pressure p with per-unit branches (0/1)."""
+        return self.rest_volume_ml + self.popped_ml(branches) + self.elastic_ml(p_kpa)
+
+    def pressure_for(self, target_ml, node_compliance: float, guess_kpa=0.0):
+        """p with `node_compliance * p + elastic(p) = target_ml` (strictly increasing in p).
+
+        Closed form for piecewise-linear curves; safeguarded Newton (vectorised) otherwise."""
+        target = np.asarray(target_ml, dtype=float)
+        if self.is_piecewise_linear:
+            line = self.piecewise_linear
+            shifted = PiecewiseLinear(line.knots, line.values + node_compliance * line.knots,
+                                      line.slope_below + node_compliance,
+                                      line.slope_above + node_compliance)
+            return shifted.inverse(target)
+        low, high = self.span_ml
+        if node_compliance <= 0 and (np.any(target <= low) or np.any(target >= high)):
+            raise SimulationError(f"cavity volume change {float(np.max(target)):.3f} mL is outside "
+                                  f"what the stack can hold ({low:.1f}..{high:.1f} mL)")
+        return _solve_increasing(lambda p: node_compliance * p + self.elastic_ml(p),
+                                 lambda p: node_compliance + self.compliance(p),
+                                 target, np.broadcast_to(np.asarray(guess_kpa, float), target.shape))
+
+
+def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_iter=200):
+    """Root of function(p) = target for a strictly increasing function, elementwise."""
+    p = np.array(guess, dtype=float, copy=True)
+    low = np.full_like(p, -np.inf)
+    high = np.full_like(p, np.inf)
+    for _ in range(max_iter):
+        residual = function(p) - target
+        low = np.where(residual < 0, p, low)
+        high = np.where(residual > 0, p, high)
+        step = residual / derivative(p)
+        candidate = p - step
+        # Newton leaving the bracket (the tanh flattens far out): bisect, or expand outwards.
+        finite_bracket = np.isfinite(low) & np.isfinite(high)
+        outside = (candidate <= low) | (candidate >= high) | ~np.isfinite(candidate)
+        with np.errstate(invalid="ignore"):  # inf - inf where no bracket yet: not selected
+            fallback = np.where(finite_bracket, 0.5 * (low + high),
+                                np.where(np.isfinite(low), 2 * np.abs(low) + 1,
+                                         -2 * np.abs(high) - 1))
+        candidate = np.where(outside, fallback, candidate)
+        done = (np.abs(candidate - p) <= tol_kpa * (1 + np.abs(p))) | (residual == 0)
+        p = np.where(residual == 0, p, candidate)
+        if np.all(done):
+            return p
+    raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")

@@ -1,0 +1,315 @@
+"""Integrators of the plant between events: quasi-static, exact piecewise, and scipy's ODE solvers.
+
+The continuous state is the pressure at the pump-side node `p1` (it lumps syringe, tube wall,
+fittings and water compliance `C1`) and the cavity pressure `pa` (NUMERICS.md):
+
+    C1 dp1/dt = Q - (p1 - pa) / R,        Ca(pa) dpa/dt = (p1 - pa) / R - Q_leak
+
+with the pump flow `Q` and leak constant over a segment. Every engine runs one segment from
+t0 until t1 or until a pressure reaches one of the segment's levels (`Levels`), returning the
+state there, which level it hit, and a dense output for sampling in between. All engines
+work in mL, kPa and s; flows in mL/s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from muaori_ros.errors import SimulationError
+
+from .cavity import CavityStack
+
+PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
+LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Pressures that end a segment when reached in the given direction (inf: none)."""
+
+    cavity_up: float = math.inf
+    cavity_down: float = -math.inf
+    pump_up: float = math.inf
+    pump_down: float = -math.inf
+
+
+@dataclass
+class Segment:
+    t_end: float
+    p1: float
+    pa: float
+    hit: str | None                           # a LEVEL_NAMES entry, or None at t1
+    dense: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    steps: int = 0
+    rhs_evaluations: int = 0
+
+
+class StepBudgetExceeded(SimulationError):
+    """An ODE solver used more right-hand-side evaluations than the scene allows."""
+
+
+class QuasiStaticEngine:
+    """R C -> 0: pressure from volume bookkeeping on the current branches; events closed form.
+
+    The node and the cavity share one pressure apart from the resistive drop `R Q`, so the
+    elastic volume `X = C1 p1 + E(pa)` grows as `(Q - Q_leak) t` and `pa` solves
+    `C1 pa + E(pa) = X - C1 R Q`. A level is reached at `t = (G(L) - G(pa0)) / rate` with
+    `G(p) = C1 p + E(p)`: exact for any monotone cavity curve.
+    """
+
+    name = "quasi-static"
+    dynamic = False
+
+    def __init__(self, cavity: CavityStack, resistance: float, node_compliance: float):
+        self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
+
+    def g(self, p):
+        return self.c1 * p + self.cavity.elastic_ml(p)
+
+    def project(self, p1: float, pa: float, flow: float) -> tuple[float, float]:
+        """The point on the slow manifold with the same elastic volume, at this flow."""
+        x = self.c1 * p1 + float(self.cavity.elastic_ml(pa))
+        pa_new = float(self.cavity.pressure_for(x - self.c1 * self.r * flow, self.c1, pa))
+        return pa_new + self.r * flow, pa_new
+
+    def reset_after_snap(self, p1, pa, pop_change_ml, flow):
+        """Instantaneous equilibration: the whole fluid volume is kept, node included."""
+        x = self.c1 * p1 + float(self.cavity.elastic_ml(pa)) - pop_change_ml
+        pa_new = float(self.cavity.pressure_for(x - self.c1 * self.r * flow, self.c1, pa))
+        return pa_new + self.r * flow, pa_new
+
+    def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
+        p1, pa = self.project(p1, pa, flow)
+        rate = flow - leak
+        g0 = float(self.g(pa))
+        candidates = []
+        if rate != 0.0:
+            for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
+                                ("pump_up", levels.pump_up - self.r * flow),
+                                ("pump_down", levels.pump_down - self.r * flow)):
+                rising = name.endswith("_up")
+                if math.isfinite(level) and (rate > 0) == rising and (level > pa) == rising:
+                    candidates.append((t0 + (float(self.g(level)) - g0) / rate, name, level))
+        hit = min(candidates) if candidates else None
+        if hit is not None and hit[0] <= t1:
+            t_end, name, pa_end = hit
+        else:
+            t_end, name = t1, None
+            pa_end = float(self.cavity.pressure_for(g0 + rate * (t1 - t0), self.c1, pa))
+        r, c1, cavity = self.r, self.c1, self.cavity
+
+        def dense(times):
+            target = g0 + rate * (np.asarray(times, dtype=float) - t0)
+            pa_t = cavity.pressure_for(target, c1, np.full(target.shape, pa))
+            return pa_t + r * flow, pa_t
+
+        return Segment(t_end, pa_end + self.r * flow, pa_end, name, dense)
+
+
+class ExactEngine:
+    """Closed-form RC response on each linear piece of piecewise-linear cavity curves.
+
+    On a piece of slope Ca: with d = p1 - pa and 1/tau = (1/C1 + 1/Ca) / R,
+    d(t) = d_inf + (d0 - d_inf) e^(-t/tau),  d_inf = tau (Q/C1 + Q_leak/Ca),
+    pa(t) = pa0 + s t + k (1 - e^(-t/tau)),  s = (Q - Q_leak)/(C1 + Ca),
+    k = (d0 - d_inf) tau / (R Ca).
+    pa has at most one extremum per piece, so every level crossing is bracketed on a
+    monotone interval and found with brentq; knots of the curve end a piece like a level.
+    """
+
+    name = "exact"
+    dynamic = True
+
+    def __init__(self, cavity: CavityStack, resistance: float, node_compliance: float):
+        if not cavity.is_piecewise_linear:
+            raise SimulationError("the exact engine needs piecewise_linear cavity curves "
+                                  "(library: cavity.form); use an ODE method for tanh curves")
+        self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
+        self.line = cavity.piecewise_linear
+        self.slopes = self.line.piece_slopes()
+
+    def reset_after_snap(self, p1, pa, pop_change_ml, flow):
+        """The cavity's fluid cannot move through R in zero time: its volume is kept."""
+        target = float(self.cavity.elastic_ml(pa)) - pop_change_ml
+        return p1, float(self.cavity.pressure_for(target, 0.0, pa))
+
+    def _piece(self, p1, pa, flow, leak):
+        d0 = p1 - pa
+        velocity = d0 / self.r - leak          # sign of dpa/dt at t0 (times Ca > 0)
+        going_up = velocity > 0 or (velocity == 0 and flow - leak >= 0)
+        j = int(self.line.piece_of(pa, going_up))
+        knots = self.line.knots
+        low = knots[j - 1] if j > 0 else -math.inf
+        high = knots[j] if j < len(knots) else math.inf
+        return self.slopes[j], low, high
+
+    def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
+        ca, knot_low, knot_high = self._piece(p1, pa, flow, leak)
+        c1, r = self.c1, self.r
+        tau = r * c1 * ca / (c1 + ca)
+        s = (flow - leak) / (c1 + ca)
+        d0 = p1 - pa
+        d_inf = tau * (flow / c1 + leak / ca)
+        k = (d0 - d_inf) * tau / (r * ca)
+
+        def pa_at(dt):
+            return pa + s * dt - k * np.expm1(-np.asarray(dt) / tau)
+
+        def p1_at(dt):
+            return pa_at(dt) + d_inf + (d0 - d_inf) * np.exp(-np.asarray(dt) / tau)
+
+        horizon = t1 - t0
+        cuts = [0.0]
+        if k * s < 0 and -k / (tau * s) > 1.0:   # the one extremum of pa (overshoot/undershoot)
+            t_star = tau * math.log(-k / (tau * s))
+            if 0.0 < t_star < horizon:
+                cuts.append(t_star)
+        cuts.append(horizon)
+        # p1 = pa + d; d is monotone, pa has the extremum above: p1' = s + (k/tau - (d0-d_inf)/tau) e
+        coefficient = (k - (d0 - d_inf)) / tau
+        p1_cuts = [0.0]
+        if coefficient * s < 0 and -coefficient / s > 1.0:
+            t_star = tau * math.log(-coefficient / s)
+            if 0.0 < t_star < horizon:
+                p1_cuts.append(t_star)
+        p1_cuts.append(horizon)
+        candidates = []
+        for name, level, function, intervals in (
+                ("cavity_up", levels.cavity_up, pa_at, cuts),
+                ("cavity_down", levels.cavity_down, pa_at, cuts),
+                ("knot_up", knot_high, pa_at, cuts),        # end of the linear piece
+                ("knot_down", knot_low, pa_at, cuts),
+                ("pump_up", levels.pump_up, p1_at, p1_cuts),
+                ("pump_down", levels.pump_down, p1_at, p1_cuts)):
+            if not math.isfinite(level):
+                continue
+            found = _first_crossing(function, level, name.endswith("_up"), intervals)
+            if found is not None:
+                candidates.append((found, name, level))
+        # On a tie a level wins over a knot ("cavity_*" sorts before "knot_*").
+        hit = min(candidates) if candidates else None
+        if hit is not None:
+            dt, name, level = hit
+            on_cavity = not name.startswith("pump")
+            pa_end = level if on_cavity else float(pa_at(dt))
+            p1_end = float(p1_at(dt)) if on_cavity else level
+            hit_name = "knot" if name.startswith("knot") else name
+        else:
+            dt, hit_name = horizon, None
+            pa_end, p1_end = float(pa_at(dt)), float(p1_at(dt))
+
+        def dense(times):
+            dts = np.asarray(times, dtype=float) - t0
+            return p1_at(dts), pa_at(dts)
+
+        return Segment(t0 + dt, p1_end, pa_end, hit_name, dense)
+
+
+def _first_crossing(function, level, rising, cuts):
+    """Earliest dt where a piecewise-monotone function reaches `level` from the right side."""
+    for a, b in zip(cuts, cuts[1:]):
+        fa, fb = float(function(a)) - level, float(function(b)) - level
+        if (rising and fa < 0.0 <= fb) or (not rising and fa > 0.0 >= fb):
+            if fb == 0.0:
+                return b
+            return brentq(lambda t: float(function(t)) - level, a, b, xtol=1e-15, rtol=4.5e-16,
+                          maxiter=200)
+    return None
+
+
+class IvpEngine:
+    """scipy.integrate.solve_ivp on the two-pressure ODE, restarted at every event.
+
+    Pressures are integrated in units of 100 kPa so the default error control stays on; the
+    implicit methods get the analytic Jacobian (cavity compliance's slope by a difference);
+    aggregated guards (one level up, one level down per pressure) avoid arbitrary ordering
+    of simultaneous roots. A right-hand-side budget turns a solver that crawls (explicit
+    methods on stiff scenes) into an error instead of a hang.
+    """
+
+    dynamic = True
+    IMPLICIT = ("Radau", "BDF", "LSODA")
+
+    def __init__(self, cavity: CavityStack, resistance: float, node_compliance: float,
+                 method: str = "LSODA", rtol: float = 1e-8, atol_kpa: float = 1e-7,
+                 max_step_s: float = math.inf, max_rhs_evaluations: int = 2_000_000):
+        self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
+        self.name = method
+        self.method, self.rtol, self.atol = method, rtol, atol_kpa / PRESSURE_SCALE_KPA
+        self.max_step, self.budget = max_step_s, max_rhs_evaluations
+
+    reset_after_snap = ExactEngine.reset_after_snap
+
+    def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
+        r, c1, cavity, scale = self.r, self.c1, self.cavity, PRESSURE_SCALE_KPA
+        count = [0]
+        budget = self.budget
+
+        def rhs(t, y):
+            count[0] += 1
+            if count[0] > budget:
+                raise StepBudgetExceeded(
+                    f"{self.method}: more than {budget} right-hand-side evaluations in one "
+                    f"segment at t = {t:.6g} s (stiff scene: use an implicit method or "
+                    "quasi-static mode)")
+            q_tube = (y[0] - y[1]) * scale / r
+            ca = float(cavity.compliance(y[1] * scale))
+            return np.array([(flow - q_tube) / c1, (q_tube - leak) / ca]) / scale
+
+        def jacobian(t, y):
+            p1_, pa_ = y * scale
+            ca = float(cavity.compliance(pa_))
+            h = 1e-6 * (1.0 + abs(pa_))
+            dca = (float(cavity.compliance(pa_ + h)) - ca) / h
+            q_tube = (p1_ - pa_) / r
+            return np.array([[-1.0 / (r * c1), 1.0 / (r * c1)],
+                             [1.0 / (r * ca), -1.0 / (r * ca) - (q_tube - leak) * dca / ca ** 2]])
+
+        events, names, values = [], [], []
+        for name, index, level in (("cavity_up", 1, levels.cavity_up),
+                                   ("cavity_down", 1, levels.cavity_down),
+                                   ("pump_up", 0, levels.pump_up),
+                                   ("pump_down", 0, levels.pump_down)):
+            if math.isfinite(level):
+                events.append(_guard(index, level / scale, 1.0 if name.endswith("_up") else -1.0))
+                names.append(name)
+                values.append(level)
+        options = {"rtol": self.rtol, "atol": self.atol, "max_step": self.max_step}
+        if self.method in self.IMPLICIT:
+            options["jac"] = jacobian
+        solution = solve_ivp(rhs, (t0, t1), np.array([p1, pa]) / scale, method=self.method,
+                             events=events or None, dense_output=True, **options)
+        if solution.status == -1:
+            raise SimulationError(f"{self.method} failed at t = {solution.t[-1]:.6g} s: "
+                                  f"{solution.message}")
+        hit, t_end, y_end = None, t1, solution.y[:, -1] * scale
+        if events:
+            for name, level, times, states in zip(names, values, solution.t_events,
+                                                  solution.y_events):
+                if len(times) and (hit is None or times[0] < t_end):
+                    hit, t_end, y_end = name, float(times[0]), states[0] * scale
+                    y_end = y_end.copy()
+                    y_end[1 if name.startswith("cavity") else 0] = level
+        if not np.all(np.isfinite(y_end)):
+            raise SimulationError(f"{self.method} returned a non-finite pressure at t = {t_end} s")
+        sol = solution.sol
+
+        def dense(times):
+            values_ = sol(np.asarray(times, dtype=float)) * scale
+            return values_[0], values_[1]
+
+        return Segment(t_end, float(y_end[0]), float(y_end[1]), hit, dense,
+                       steps=len(solution.t) - 1, rhs_evaluations=solution.nfev)
+
+
+def _guard(index: int, level_scaled: float, direction: float):
+    def guard(t, y):
+        return y[index] - level_scaled
+    guard.terminal = True
+    guard.direction = direction
+    return guard

@@ -1,0 +1,481 @@
+"""The simulated hydraulic plant: syringe pump, tubing, one shared cavity of snapping modules.
+
+A hybrid system (NUMERICS.md, MODEL.md section 6). Continuous: the pump-side pressure `p1`
+and the cavity pressure `pa` (see `engines`). Discrete: one branch per unit, 0 (panel in)
+or 1 (out). Each bistable unit has its own thresholds, drawn once from the library's mean
+and spread with the scene's seed, so a group snaps as several events. A snap is a guard
+plus a reset: the fluid volume is kept and the cavity pressure jumps to the new branch
+(down on an outward snap, up on an inward one).
+
+Anti-Zeno by construction: a segment never starts on a satisfied guard (snaps due at an
+instant are resolved first, lowest threshold then lowest index, at most 2n + 2 of them),
+and after a reset the unit must lie strictly inside its new branch or the scene is refused.
+
+Usage (the interface the pump/sensor twins and the estimator tests rely on):
+
+    plant = Plant(actuator, PlantParameters(), seed=1)
+    plant.set_flow(10.0)              # mL/min, + infuse, - withdraw, 0 stop
+    snaps = plant.advance(30.0)       # -> list[SnapEvent] until t = 30 s
+    plant.sensor_pressure_kpa, plant.pumped_volume_ml, plant.unit_states
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from muaori_ros.errors import SimulationError
+from muaori_ros.model.actuator import Actuator
+
+from .cavity import CavityStack
+from .engines import ExactEngine, IvpEngine, Levels, QuasiStaticEngine, StepBudgetExceeded
+from .parameters import PlantParameters
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Plant", "SnapEvent", "FaultEvent", "PlantParameters", "StepBudgetExceeded"]
+
+
+@dataclass(frozen=True)
+class SnapEvent:
+    """One unit snapping: direction "+" out (on inflation), "-" in (on deflation).
+
+    `pressure_kpa` is the cavity pressure at which the unit snapped (its own threshold);
+    the sensor saw `sensor_pressure_kpa` then, and the cavity jumped to
+    `pressure_after_kpa`."""
+
+    t_s: float
+    unit: int
+    delta_mm: float
+    direction: str
+    pressure_kpa: float
+    sensor_pressure_kpa: float = math.nan
+    pressure_after_kpa: float = math.nan
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """Something the scene's faults or limits did: a stall, a unit breaking."""
+
+    t_s: float
+    kind: str           # "stall" or "break"
+    detail: str
+
+
+class Plant:
+    """Pump -> tubing -> cavity, advanced in time under a piecewise-constant flow command."""
+
+    def __init__(self, actuator: Actuator, parameters: PlantParameters | None = None,
+                 seed: int = 0):
+        self.parameters = params = parameters if parameters is not None else PlantParameters()
+        self.actuator = actuator
+        self.seed = int(seed)
+        n = len(actuator.design)
+        params.check(n)
+        self.n_units = n
+        self.delta_mm = tuple(m.delta_mm for m in actuator.design)
+        self.bistable = np.array([t.bistable for t in actuator.module_types], dtype=bool)
+        self.cavity = CavityStack([t.cavity for t in actuator.module_types])
+        self.p_plus, self.p_minus = self._thresholds()
+        self._branches = np.array(params.initial_unit_states or (0,) * n, dtype=int)
+        if np.any(self._branches[~self.bistable]):
+            raise SimulationError("initial_unit_states: a K module has no popped state")
+        self.mode, self.engine, self.mode_reason = self._choose_engine()
+        self.events_enabled = bool(np.any(self.bistable))
+
+        self._t = 0.0
+        self._p1 = self._pa = 0.0
+        self._flow = 0.0                  # mL/s actually pumped (0 while stalled)
+        self._commanded = 0.0             # mL/s last commanded
+        self._pumped = 0.0
+        self._leaked = 0.0
+        self._stalled = False
+        self._broken = np.zeros(n, dtype=bool)
+        self._initial_fluid_ml = self.fluid_volume_ml
+        self.snaps: list[SnapEvent] = []
+        self.faults: list[FaultEvent] = []
+        self.stats = {"segments": 0, "steps": 0, "rhs_evaluations": 0, "resets": 0}
+        self.stopped_at_level = False
+        self._recorder: _Recorder | None = None
+
+    # -- construction ------------------------------------------------------------------------
+    def _thresholds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-unit (p+, p-) kPa: the override, else drawn N(mean, spread) in unit order."""
+        n, params = self.n_units, self.parameters
+        plus = np.full(n, math.inf)
+        minus = np.full(n, -math.inf)
+        if params.thresholds_kpa is not None:
+            for k, (p_plus, p_minus) in enumerate(params.thresholds_kpa):
+                if self.bistable[k]:
+                    plus[k], minus[k] = p_plus, p_minus
+        else:
+            rng = np.random.default_rng(self.seed)
+            for k, module_type in enumerate(self.actuator.module_types):
+                draw = rng.standard_normal(2)   # drawn for every unit: K units keep the stream
+                if module_type.bistable:
+                    plus[k] = module_type.p_plus.mean_kpa + module_type.p_plus.spread_kpa * draw[0]
+                    minus[k] = module_type.p_minus.mean_kpa + module_type.p_minus.spread_kpa * draw[1]
+        for k in np.flatnonzero(self.bistable):
+            if not minus[k] < 0.0 < plus[k]:
+                raise SimulationError(f"unit {k}: thresholds p+ = {plus[k]:.3f}, p- = {minus[k]:.3f} "
+                                      "kPa must satisfy p- < 0 < p+ (seed "
+                                      f"{self.seed}; spread too large?)")
+            if plus[k] - minus[k] <= params.snap_margin_kpa:
+                raise SimulationError(f"unit {k}: p+ - p- must exceed the snap margin")
+        return plus, minus
+
+    def _choose_engine(self):
+        params = self.parameters
+        r, c1 = params.tube_resistance_kpa_s_per_ml, params.node_compliance_ml_per_kpa
+        tau = params.tube_time_constant_s
+        limit = params.quasi_static_ratio * params.output_period_s
+        if params.mode == "quasi-static":
+            mode, reason = "quasi-static", "forced"
+        elif params.mode == "dynamic":
+            mode, reason = "dynamic", "forced"
+        elif tau <= limit:
+            mode, reason = "quasi-static", (f"tube time constant {tau:.3g} s <= "
+                                            f"{params.quasi_static_ratio:g} x output period "
+                                            f"{params.output_period_s:g} s")
+        else:
+            mode, reason = "dynamic", (f"tube time constant {tau:.3g} s > "
+                                       f"{params.quasi_static_ratio:g} x output period "
+                                       f"{params.output_period_s:g} s")
+        if mode == "quasi-static":
+            return mode, QuasiStaticEngine(self.cavity, r, c1), reason
+        method = params.method
+        if method == "auto":
+            method = "exact" if self.cavity.is_piecewise_linear else "LSODA"
+        if method == "exact":
+            return mode, ExactEngine(self.cavity, r, c1), reason
+        return mode, IvpEngine(self.cavity, r, c1, method, params.rtol, params.atol_kpa,
+                               params.max_step_s, params.max_rhs_evaluations), reason
+
+    # -- state -------------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return self._t
+
+    @property
+    def pumped_volume_ml(self) -> float:
+        """Net volume the syringe displaced since start (+ infused)."""
+        return self._pumped
+
+    @property
+    def syringe_remaining_ml(self) -> float:
+        """Water left in the syringe to infuse."""
+        return self.parameters.initial_fill_ml - self._pumped
+
+    @property
+    def leaked_volume_ml(self) -> float:
+        return self._leaked
+
+    @property
+    def cavity_pressure_kpa(self) -> float:
+        return self._pa
+
+    @property
+    def pump_pressure_kpa(self) -> float:
+        return self._p1
+
+    @property
+    def sensor_pressure_kpa(self) -> float:
+        """True gauge pressure at the sensor position (no sensor noise)."""
+        return self._p1 if self.parameters.sensor_position == "pump" else self._pa
+
+    @property
+    def unit_states(self) -> tuple[int, ...]:
+        return tuple(int(b) for b in self._branches)
+
+    @property
+    def broken_units(self) -> tuple[int, ...]:
+        return tuple(int(k) for k in np.flatnonzero(self._broken))
+
+    @property
+    def stalled(self) -> bool:
+        return self._stalled
+
+    @property
+    def flow_ml_min(self) -> float:
+        """Flow actually pumped now (0 while stalled)."""
+        return self._flow * 60.0
+
+    @property
+    def commanded_flow_ml_min(self) -> float:
+        return self._commanded * 60.0
+
+    @property
+    def fluid_volume_ml(self) -> float:
+        """Water in node and cavity: kept by every snap, changed only by pump and leak."""
+        return (self.parameters.node_compliance_ml_per_kpa * self._p1
+                + float(self.cavity.volume_ml(self._pa, self._branches)))
+
+    @property
+    def volume_balance_error_ml(self) -> float:
+        """Fluid volume now minus what pump and leak account for (integration error)."""
+        return self.fluid_volume_ml - (self._initial_fluid_ml + self._pumped - self._leaked)
+
+    @property
+    def thresholds_kpa(self) -> tuple[tuple[float, float], ...]:
+        return tuple((float(a), float(b)) for a, b in zip(self.p_plus, self.p_minus))
+
+    def describe(self) -> dict:
+        """Which mode and engine run this scene, and why."""
+        return {"mode": self.mode, "engine": self.engine.name, "reason": self.mode_reason,
+                "tube_time_constant_s": self.parameters.tube_time_constant_s,
+                "output_period_s": self.parameters.output_period_s,
+                "events": "on" if self.events_enabled else "none (no bistable module)",
+                "sensor_position": self.parameters.sensor_position}
+
+    # -- commands ----------------------------------------------------------------------------
+    def set_flow(self, flow_ml_min: float) -> None:
+        """Command the pump: + infuse, - withdraw, 0 stop; effective from now.
+
+        A new command clears a stall latch; if the cause persists the pump stalls again."""
+        if isinstance(flow_ml_min, bool) or not isinstance(flow_ml_min, (int, float)) \
+                or not math.isfinite(flow_ml_min):
+            raise SimulationError(f"flow must be a finite number of mL/min, got {flow_ml_min!r}")
+        if abs(flow_ml_min) > self.parameters.max_flow_ml_min:
+            raise SimulationError(f"flow {flow_ml_min} mL/min exceeds the pump's "
+                                  f"{self.parameters.max_flow_ml_min} mL/min")
+        self._commanded = flow_ml_min / 60.0
+        self._stalled = False
+        self._apply_flow(self._commanded)
+        self._check_stall()
+
+    def _apply_flow(self, flow: float) -> None:
+        self._flow = flow
+        if not self.engine.dynamic:  # the resistive drop R Q follows the flow at once
+            self._p1, self._pa = self.engine.project(self._p1, self._pa, flow)
+
+    def _stall(self, reason: str) -> None:
+        self._stalled = True
+        self._apply_flow(0.0)
+        self.faults.append(FaultEvent(self._t, "stall", reason))
+        log.info("t = %.6g s: pump stalled (%s)", self._t, reason)
+
+    def _check_stall(self) -> bool:
+        """Stall now if the pump is pushing against a limit it has reached."""
+        if self._flow == 0.0:
+            return False
+        params, faults = self.parameters, self.parameters.faults
+        infusing = self._flow > 0
+        reason = None
+        if infusing and self.syringe_remaining_ml <= 0.0:
+            reason = "syringe empty"
+        elif not infusing and self.syringe_remaining_ml >= params.syringe_capacity_ml:
+            reason = "syringe full"
+        elif faults.stall_at_pumped_ml is not None and (
+                (infusing and 0 <= faults.stall_at_pumped_ml <= self._pumped)
+                or (not infusing and 0 > faults.stall_at_pumped_ml >= self._pumped)):
+            reason = f"occlusion at {faults.stall_at_pumped_ml:g} mL pumped"
+        elif infusing and self._p1 >= params.stall_pressure_kpa:
+            reason = f"over-pressure {self._p1:.2f} kPa"
+        elif not infusing and self._p1 <= -params.stall_pressure_kpa:
+            reason = f"vacuum limit {self._p1:.2f} kPa"
+        if reason:
+            self._stall(reason)
+        return reason is not None
+
+    # -- time ----------------------------------------------------------------------------------
+    def advance(self, t_end_s: float, until_sensor_kpa: float | None = None) -> list[SnapEvent]:
+        """Run to `t_end_s` under the current command; the snaps on the way, in order.
+
+        With `until_sensor_kpa`, stop early when the sensor pressure reaches that level in
+        the direction of the flow (pressure-triggered reversal); `stopped_at_level` tells."""
+        if not isinstance(t_end_s, (int, float)) or not math.isfinite(t_end_s):
+            raise SimulationError(f"advance: end time must be finite, got {t_end_s!r}")
+        if t_end_s < self._t:
+            raise SimulationError(f"advance: end time {t_end_s} s is before now ({self._t} s)")
+        if until_sensor_kpa is not None and not math.isfinite(until_sensor_kpa):
+            raise SimulationError("advance: until_sensor_kpa must be finite")
+        new_snaps: list[SnapEvent] = []
+        self.stopped_at_level = False
+        budget = 100 * (self.n_units + 2) + 1000
+        while True:
+            new_snaps.extend(self._resolve_instant())
+            self._check_stall()
+            if until_sensor_kpa is not None and self._level_reached(until_sensor_kpa):
+                self.stopped_at_level = True
+                break
+            if self._t >= t_end_s:
+                break
+            budget -= 1
+            if budget < 0:
+                raise SimulationError("advance: too many segments in one call (Zeno behaviour?)")
+            self._run_segment(t_end_s, until_sensor_kpa)
+        self.snaps.extend(new_snaps)
+        return new_snaps
+
+    def _level_reached(self, level: float) -> bool:
+        p = self.sensor_pressure_kpa
+        return (self._flow > 0 and p >= level) or (self._flow < 0 and p <= level)
+
+    def _leak_rate(self) -> float:
+        faults = self.parameters.faults
+        return (faults.leak_ml_min + faults.break_leak_ml_min * float(np.sum(self._broken))) / 60.0
+
+    def _eligible(self) -> np.ndarray:
+        return self.bistable & ~self._broken
+
+    def _levels(self, until: float | None) -> Levels:
+        eligible = self._eligible()
+        out = eligible & (self._branches == 0)
+        inward = eligible & (self._branches == 1)
+        cavity_up = float(np.min(self.p_plus[out], initial=math.inf))
+        cavity_down = float(np.max(self.p_minus[inward], initial=-math.inf))
+        faults = self.parameters.faults
+        if faults.break_unit is not None and not self._broken[faults.break_unit]:
+            cavity_up = min(cavity_up, faults.break_pressure_kpa)
+        pump_up, pump_down = math.inf, -math.inf
+        if self._flow > 0:
+            pump_up = self.parameters.stall_pressure_kpa
+        elif self._flow < 0:
+            pump_down = -self.parameters.stall_pressure_kpa
+        if until is not None and self._flow != 0:
+            on_pump = self.parameters.sensor_position == "pump"
+            if self._flow > 0 and on_pump:
+                pump_up = min(pump_up, until)
+            elif self._flow > 0:
+                cavity_up = min(cavity_up, until)
+            elif on_pump:
+                pump_down = max(pump_down, until)
+            else:
+                cavity_down = max(cavity_down, until)
+        return Levels(cavity_up, cavity_down, pump_up, pump_down)
+
+    def _volume_limit_time(self) -> float:
+        """Time from now when a volume limit (syringe end, occlusion) is reached."""
+        flow, params = self._flow, self.parameters
+        if flow == 0.0:
+            return math.inf
+        limits = [params.initial_fill_ml if flow > 0 else params.initial_fill_ml
+                  - params.syringe_capacity_ml]
+        stall_at = params.faults.stall_at_pumped_ml
+        if stall_at is not None and (stall_at - self._pumped) * flow > 0:
+            limits.append(stall_at)
+        return min((v - self._pumped) / flow for v in limits)
+
+    def _run_segment(self, t_end_s: float, until: float | None) -> None:
+        t0 = self._t
+        dt_volume = self._volume_limit_time()
+        t1 = min(t_end_s, t0 + dt_volume)
+        volume_limited = t0 + dt_volume <= t_end_s
+        segment = self.engine.segment(t0, t1, self._p1, self._pa, self._flow, self._leak_rate(),
+                                      self._levels(until))
+        self.stats["segments"] += 1
+        self.stats["steps"] += segment.steps
+        self.stats["rhs_evaluations"] += segment.rhs_evaluations
+        if self._recorder is not None:
+            self._recorder.record(self, t0, segment)
+        dt = segment.t_end - t0
+        self._pumped += self._flow * dt
+        self._leaked += self._leak_rate() * dt
+        if volume_limited and segment.hit is None:  # land exactly on the limit
+            self._pumped = self._pumped_limit_value()
+        self._t, self._p1, self._pa = segment.t_end, segment.p1, segment.pa
+        if not (math.isfinite(self._p1) and math.isfinite(self._pa)):
+            raise SimulationError(f"non-finite pressure at t = {self._t} s ({self.engine.name})")
+
+    def _pumped_limit_value(self) -> float:
+        params, flow = self.parameters, self._flow
+        candidates = [params.initial_fill_ml if flow > 0
+                      else params.initial_fill_ml - params.syringe_capacity_ml]
+        stall_at = params.faults.stall_at_pumped_ml
+        if stall_at is not None:
+            candidates.append(stall_at)
+        return min(candidates, key=lambda v: abs(v - self._pumped))
+
+    def _resolve_instant(self) -> list[SnapEvent]:
+        """Apply every reset due now: breaks, then snaps in a fixed order, at most 2n + 2."""
+        faults = self.parameters.faults
+        k = faults.break_unit
+        if k is not None and not self._broken[k] and self._pa >= faults.break_pressure_kpa:
+            self._broken[k] = True
+            self.faults.append(FaultEvent(self._t, "break", f"unit {k} broke at "
+                                                            f"{self._pa:.2f} kPa"))
+            log.info("t = %.6g s: unit %d broke", self._t, k)
+        events = []
+        for _ in range(2 * self.n_units + 2):
+            eligible = self._eligible()
+            out = np.flatnonzero(eligible & (self._branches == 0) & (self._pa >= self.p_plus))
+            inward = np.flatnonzero(eligible & (self._branches == 1) & (self._pa <= self.p_minus))
+            if len(out):
+                unit = int(min(out, key=lambda j: (self.p_plus[j], j)))
+                direction, pop = "+", self.cavity.pop_volumes_ml[unit]
+            elif len(inward):
+                unit = int(min(inward, key=lambda j: (-self.p_minus[j], j)))
+                direction, pop = "-", -self.cavity.pop_volumes_ml[unit]
+            else:
+                return events
+            before_pa, before_sensor = self._pa, self.sensor_pressure_kpa
+            self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow)
+            self._branches[unit] ^= 1
+            self.stats["resets"] += 1
+            margin = self.parameters.snap_margin_kpa
+            if (direction == "+" and not self._pa > self.p_minus[unit] + margin) or \
+                    (direction == "-" and not self._pa < self.p_plus[unit] - margin):
+                raise SimulationError(
+                    f"unit {unit} snapped {direction} at {before_pa:.3f} kPa and the pressure "
+                    f"jumped to {self._pa:.3f} kPa, past its opposite threshold: the "
+                    "instantaneous-snap model does not hold for these parameters")
+            events.append(SnapEvent(self._t, unit, self.delta_mm[unit], direction, before_pa,
+                                    before_sensor, self._pa))
+        raise SimulationError(f"more than {2 * self.n_units + 2} snaps at t = {self._t} s "
+                              "(Zeno behaviour): thresholds or pop volumes inconsistent")
+
+    # -- recording -----------------------------------------------------------------------------
+    def start_recording(self, period_s: float | None = None) -> None:
+        """Record samples on the grid k * period (default: the output period) from now on."""
+        period = self.parameters.output_period_s if period_s is None else period_s
+        if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
+            raise SimulationError(f"recording period must be > 0, got {period!r}")
+        self._recorder = _Recorder(period, self)
+
+    def recording(self) -> dict[str, np.ndarray]:
+        """The recorded trace: t_s, pumped_volume_ml, sensor/cavity pressure, unit states."""
+        if self._recorder is None:
+            raise SimulationError("nothing recorded: call start_recording() first")
+        return self._recorder.arrays()
+
+
+class _Recorder:
+    """Samples on a fixed time grid, evaluated from each segment's dense output."""
+
+    def __init__(self, period_s: float, plant: Plant):
+        self.period = period_s
+        self.next_index = math.ceil(plant.t_s / period_s - 1e-9)
+        self.chunks: list[tuple[np.ndarray, ...]] = []
+        if abs(self.next_index * period_s - plant.t_s) <= 1e-12 * max(1.0, plant.t_s):
+            self._append(np.array([plant.t_s]), np.array([plant.pump_pressure_kpa]),
+                         np.array([plant.cavity_pressure_kpa]), plant)
+            self.next_index += 1
+
+    def record(self, plant: Plant, t0: float, segment) -> None:
+        last = math.floor(segment.t_end / self.period + 1e-9)
+        if last < self.next_index:
+            return
+        times = np.arange(self.next_index, last + 1) * self.period
+        times = np.clip(times, t0, segment.t_end)
+        p1, pa = segment.dense(times)
+        self._append(times, np.asarray(p1, float), np.asarray(pa, float), plant, t0)
+        self.next_index = last + 1
+
+    def _append(self, times, p1, pa, plant: Plant, t0: float | None = None):
+        pumped = plant.pumped_volume_ml + (plant._flow * (times - t0) if t0 is not None else 0.0)
+        sensor = p1 if plant.parameters.sensor_position == "pump" else pa
+        states = np.repeat(np.array(plant.unit_states, dtype=np.int8)[None, :], len(times), axis=0)
+        self.chunks.append((times, pumped, sensor, pa, states))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        if not self.chunks:
+            return {"t_s": np.empty(0), "pumped_volume_ml": np.empty(0),
+                    "sensor_pressure_kpa": np.empty(0), "cavity_pressure_kpa": np.empty(0),
+                    "unit_states": np.empty((0, 0), dtype=np.int8)}
+        columns = list(zip(*self.chunks))
+        return {"t_s": np.concatenate(columns[0]), "pumped_volume_ml": np.concatenate(columns[1]),
+                "sensor_pressure_kpa": np.concatenate(columns[2]),
+                "cavity_pressure_kpa": np.concatenate(columns[3]),
+                "unit_states": np.concatenate(columns[4])}
