@@ -21,6 +21,10 @@ class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
 
 
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
+
+
 class PlanError(MuaoriError):
     """A target or plan the planner rejects (not finite, wrong frame, out of reach, needing
     more volume or pressure than allowed); the message says why."""

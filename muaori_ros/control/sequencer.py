@@ -1,0 +1,469 @@
+"""The sequencer: runs a plan's set-points on the pump, closed loop on pressure and state.
+
+A state machine with no clock and no threads of its own: it is fed pressure samples, the
+estimator's believed state and the pump's status, and `tick(t_s)` returns the flow to command
+(mL/min, + infuse, - withdraw, 0 stop). Per waypoint it
+
+1. drives pressure to the set-point with rate commands, full rate far away and slower
+   inside `slow_band_kpa`, stopping when the set-point is met or passed;
+2. lets the pressure settle with the pump stopped (the sensor sits behind the tubing's
+   resistance, so it reads high while infusing and low while withdrawing), and re-approaches
+   if the settled pressure is not within `tolerance_kpa`;
+3. waits for the estimator to confirm the snaps the sweep expects; when they are late it
+   pushes the set-point further in steps of `overshoot_step_kpa`, never more than
+   `max_overshoot_kpa` and never into the band of a threshold the sweep must not cross.
+
+Any of: a snap still missing after the overshoot, a state the plan does not expect,
+pressure beyond the limits or saturated, a stale sensor, a pump fault, a set-point not
+reached within its time or volume budget (a leak shows up here) or a cancel puts it in the
+safe state: pump stopped, then pressure returned towards zero (by pressure feedback, or by
+the pump's volume counter and the cavity model when the sensor is stale; not at all when
+the pump itself has failed).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+
+from ..errors import SequencerError
+from ..model.actuator import Actuator
+from ..model.pressure_path import holdable_interval
+from .planner import Plan, Waypoint
+
+log = logging.getLogger(__name__)
+
+PHASES = ("idle", "approach", "settle", "confirm", "safe_stop", "safe_return", "done", "safe")
+ACTIVE_PHASES = ("approach", "settle", "confirm")
+FAULT_KINDS = ("missing_snap", "unexpected_state", "over_pressure", "stale_sensor", "pump_fault",
+               "timeout", "volume_budget", "cancelled")
+
+
+@dataclass(frozen=True)
+class SequencerSettings:
+    """Gains, waits and budgets. Pressures kPa, flows mL/min, volumes mL, times s."""
+
+    flow_ml_min: float = 10.0
+    min_flow_ml_min: float = 0.2
+    slow_band_kpa: float = 3.0
+    tolerance_kpa: float = 0.3
+    settle_s: float = 1.0
+    snap_wait_s: float = 3.0
+    overshoot_step_kpa: float = 1.0
+    max_overshoot_kpa: float = 3.0
+    over_pressure_margin_kpa: float = 3.0   # past the plan's pressure limits
+    stale_after_s: float = 0.5
+    time_factor: float = 3.0
+    time_slack_s: float = 30.0
+    volume_factor: float = 1.5
+    volume_slack_ml: float = 2.0
+    return_tolerance_kpa: float = 1.0
+    return_timeout_s: float = 600.0
+
+    def check(self) -> None:
+        for name, value in self.__dict__.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise SequencerError(f"sequencer setting {name} must be a finite number, got {value!r}")
+            if value < 0:
+                raise SequencerError(f"sequencer setting {name} must be >= 0, got {value}")
+        for name in ("flow_ml_min", "min_flow_ml_min", "slow_band_kpa", "tolerance_kpa",
+                     "stale_after_s", "return_tolerance_kpa"):
+            if getattr(self, name) <= 0:
+                raise SequencerError(f"sequencer setting {name} must be > 0")
+        if self.min_flow_ml_min > self.flow_ml_min:
+            raise SequencerError("min_flow_ml_min must not exceed flow_ml_min")
+        if self.time_factor < 1 or self.volume_factor < 1:
+            raise SequencerError("time_factor and volume_factor must be >= 1")
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str
+    message: str
+    t_s: float
+    waypoint: int | None
+
+
+@dataclass(frozen=True)
+class LegResult:
+    """A leg of the plan finished: its last set-point met and its snaps confirmed."""
+
+    leg: int
+    t_s: float
+    state: int
+    pressure_kpa: float
+
+
+@dataclass(frozen=True)
+class Progress:
+    phase: str
+    waypoint: int
+    n_waypoints: int
+    setpoint_kpa: float | None
+    overshoot_kpa: float
+    pressure_kpa: float | None
+    snaps_expected: int
+    snaps_confirmed: int
+    legs_done: tuple[LegResult, ...]
+    fault: Fault | None
+    elapsed_s: float
+
+
+@dataclass
+class _WaypointRun:
+    """Book-keeping for the waypoint being executed."""
+
+    waypoint: Waypoint
+    allowed_states: frozenset
+    t_start: float
+    pumped_start_ml: float | None
+    time_budget_s: float
+    volume_budget_ml: float
+    overshoot_kpa: float = 0.0
+    overshoot_room_kpa: float = 0.0
+    confirmed_groups: set = field(default_factory=set)
+    phase_since: float = 0.0
+    approaches: int = 0
+
+
+class Sequencer:
+    def __init__(self, plan: Plan, actuator: Actuator, settings: SequencerSettings = SequencerSettings()):
+        settings.check()
+        self.plan = plan
+        self.actuator = actuator
+        self.settings = settings
+        low, high = plan.limits_kpa
+        self.alarm_kpa = (low - settings.over_pressure_margin_kpa, high + settings.over_pressure_margin_kpa)
+        for index, waypoint in enumerate(plan.waypoints):
+            if not math.isfinite(waypoint.pressure_kpa) or not low <= waypoint.pressure_kpa <= high:
+                raise SequencerError(f"waypoint {index + 1} set-point {waypoint.pressure_kpa!r} kPa is "
+                                     f"outside the plan's limits [{low:g}, {high:g}] kPa")
+        self.phase = "idle"
+        self.index = 0
+        self.fault: Fault | None = None
+        self.legs_done: list[LegResult] = []
+        self.snaps_confirmed = 0
+        self.events: list[str] = []
+        self.flow_ml_min = 0.0
+        self._run: _WaypointRun | None = None
+        self._t0: float | None = None
+        self._now = 0.0
+        self._pressure: float | None = None
+        self._pressure_t: float | None = None
+        self._last_good: tuple[float, float, float | None] | None = None   # (t, kPa, pumped mL)
+        self._state: int | None = None
+        self._pumped_ml: float | None = None
+        self._pump_fault: str | None = None
+        self._pending_fault: tuple[str, str] | None = None
+        self._return: tuple[str, float] | None = None   # ("pressure", 0) or ("volume", target mL)
+        self._return_since = 0.0
+
+    # -- inputs ----------------------------------------------------------------------------------
+    def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None) -> None:
+        """A pressure sample (gauge kPa). `saturated` is "high"/"low" when the sensor is out of
+        its band: that is an alarm, not a number. None or NaN is a dropped sample."""
+        if saturated is not None:
+            self._pending_fault = ("over_pressure", f"pressure sensor saturated {saturated} at t = {t_s:.2f} s")
+            return
+        if pressure_kpa is None or not math.isfinite(pressure_kpa):
+            return
+        self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
+        self._last_good = (float(t_s), float(pressure_kpa), self._pumped_ml)
+
+    def on_state(self, t_s: float, state: int | None) -> None:
+        """The estimator's believed state, or None while its belief is ambiguous."""
+        if state is not None:
+            self.actuator.diagram.check_state(state)
+        self._state = state
+
+    def on_pump(self, t_s: float, pumped_volume_ml: float | None, fault: str | None = None) -> None:
+        """Pump status: net volume displaced since its start, and a fault text (stall, lost)."""
+        if pumped_volume_ml is not None and math.isfinite(pumped_volume_ml):
+            self._pumped_ml = float(pumped_volume_ml)
+        if fault:
+            self._pump_fault = fault
+
+    def cancel(self, reason: str = "cancelled by the user") -> None:
+        if self.phase in ("done", "safe"):
+            return
+        self._pending_fault = ("cancelled", reason)
+
+    # -- outputs ---------------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.phase in ("done", "safe")
+
+    def progress(self) -> Progress:
+        run = self._run
+        setpoint = (run.waypoint.pressure_kpa + self._direction(run.waypoint) * run.overshoot_kpa
+                    if run is not None and self.phase in ACTIVE_PHASES else None)
+        return Progress(self.phase, self.index, len(self.plan.waypoints), setpoint,
+                        run.overshoot_kpa if run else 0.0, self._pressure, self.plan.snaps_expected,
+                        self.snaps_confirmed, tuple(self.legs_done), self.fault,
+                        self._now - self._t0 if self._t0 is not None else 0.0)
+
+    def drain_events(self) -> list[str]:
+        events, self.events = self.events, []
+        return events
+
+    # -- the machine -----------------------------------------------------------------------------
+    def start(self, t_s: float) -> None:
+        if self.phase != "idle":
+            raise SequencerError("the sequencer has already started")
+        self._t0 = self._now = float(t_s)
+        self._pressure_t = self._pressure_t if self._pressure_t is not None else float(t_s)
+        if self._state is not None and self._state != self.plan.start_state:
+            self._enter_safe("unexpected_state",
+                             f"the plan starts in {self._label(self.plan.start_state)} but the "
+                             f"estimator believes {self._label(self._state)}")
+            return
+        self._begin_waypoint(0)
+
+    def tick(self, t_s: float) -> float:
+        """Advance to time t_s; returns the flow to command (mL/min)."""
+        if self.phase == "idle":
+            raise SequencerError("call start() before tick()")
+        self._now = float(t_s)
+        if self.finished:
+            return self._command(0.0)
+        problem = self._problem()
+        if problem is not None:
+            if self.phase in ACTIVE_PHASES:
+                self._enter_safe(*problem)
+            elif problem[0] in ("pump_fault", "stale_sensor") and self.phase == "safe_return":
+                self._switch_return(problem)
+        if self._pressure is None and self.phase in ACTIVE_PHASES:
+            return self._command(0.0)   # no sample yet: wait (the stale check bounds the wait)
+        handler = {"approach": self._approach, "settle": self._settle, "confirm": self._confirm,
+                   "safe_stop": self._safe_stop, "safe_return": self._safe_return}[self.phase]
+        return self._command(handler())
+
+    def _command(self, flow: float) -> float:
+        self.flow_ml_min = float(flow)
+        return self.flow_ml_min
+
+    def _label(self, state: int) -> str:
+        return self.actuator.diagram.label(state)
+
+    @staticmethod
+    def _direction(waypoint: Waypoint) -> float:
+        if waypoint.snaps:
+            return 1.0 if waypoint.snaps[0].direction == "+" else -1.0
+        return 0.0
+
+    def _problem(self) -> tuple[str, str] | None:
+        """The first reason to stop now, if any (checked before every decision)."""
+        if self._pending_fault is not None:
+            return self._pending_fault
+        if self._pump_fault:
+            return "pump_fault", f"pump reports a fault: {self._pump_fault}"
+        if self._pressure_t is None or self._now - self._pressure_t > self.settings.stale_after_s:
+            age = self._now - (self._pressure_t if self._pressure_t is not None else self._now)
+            return "stale_sensor", f"no valid pressure for {age:.2f} s (limit {self.settings.stale_after_s:g} s)"
+        p = self._pressure
+        if p is not None and not self.alarm_kpa[0] <= p <= self.alarm_kpa[1]:
+            return "over_pressure", (f"pressure {p:.2f} kPa beyond the alarm window "
+                                     f"[{self.alarm_kpa[0]:g}, {self.alarm_kpa[1]:g}] kPa")
+        run = self._run
+        if run is None or self.phase not in ACTIVE_PHASES:
+            return None
+        if self._state is not None and self._state not in run.allowed_states:
+            return "unexpected_state", (f"estimator believes {self._label(self._state)} during the sweep to "
+                                        f"{run.waypoint.pressure_kpa:.2f} kPa, which expects "
+                                        f"{self._label(run.waypoint.state_before)} -> "
+                                        f"{self._label(run.waypoint.expected_state)}")
+        if self._now - run.t_start > run.time_budget_s:
+            return "timeout", (f"waypoint {self.index + 1} ({run.waypoint.pressure_kpa:.2f} kPa) not done after "
+                               f"{self._now - run.t_start:.1f} s (budget {run.time_budget_s:.1f} s)")
+        if self._pumped_ml is not None and run.pumped_start_ml is not None:
+            pumped = abs(self._pumped_ml - run.pumped_start_ml)
+            if pumped > run.volume_budget_ml:
+                return "volume_budget", (f"pumped {pumped:.2f} mL towards {run.waypoint.pressure_kpa:.2f} kPa, "
+                                         f"more than the budget of {run.volume_budget_ml:.2f} mL: "
+                                         f"a leak, or the cavity model is wrong")
+        return None
+
+    # -- waypoints -------------------------------------------------------------------------------
+    def _begin_waypoint(self, index: int) -> None:
+        waypoints = self.plan.waypoints
+        if index >= len(waypoints):
+            self.index = len(waypoints)
+            self.phase, self._run = "done", None
+            self.events.append(f"done at t = {self._now:.2f} s")
+            return
+        waypoint = waypoints[index]
+        previous_volume = waypoints[index - 1].volume_ml if index else 0.0
+        previous_p = waypoints[index - 1].pressure_kpa if index else self.plan.start_kpa
+        expected_ml = abs(waypoint.volume_ml - previous_volume)
+        settings = self.settings
+        states = [waypoint.state_before]
+        for snap in waypoint.snaps:
+            bit = 1 << snap.group
+            states.append(states[-1] | bit if snap.direction == "+" else states[-1] & ~bit)
+        room = 0.0
+        direction = self._direction(waypoint)
+        if direction:
+            low, high = holdable_interval(self.actuator.diagram, waypoint.expected_state, self.plan.k_sigma)
+            low, high = max(low, self.plan.limits_kpa[0]), min(high, self.plan.limits_kpa[1])
+            edge = high if direction > 0 else low
+            room = max(0.0, min(settings.max_overshoot_kpa, direction * (edge - waypoint.pressure_kpa)))
+        expected_s = expected_ml / settings.flow_ml_min * 60.0
+        # overshoot retries and the waits each get their own share of the budget
+        waits = (settings.settle_s + settings.snap_wait_s) * (2 + math.ceil(room / max(settings.overshoot_step_kpa, 1e-9)))
+        self._run = _WaypointRun(
+            waypoint=waypoint, allowed_states=frozenset(states), t_start=self._now,
+            pumped_start_ml=self._pumped_ml,
+            time_budget_s=expected_s * settings.time_factor + settings.time_slack_s + waits,
+            volume_budget_ml=self._volume_between(waypoint, previous_p, room) * settings.volume_factor
+            + settings.volume_slack_ml,
+            overshoot_room_kpa=room, phase_since=self._now)
+        self.index = index
+        self.phase = "approach"
+        self.events.append(f"waypoint {index + 1}/{len(waypoints)}: to {waypoint.pressure_kpa:.2f} kPa, "
+                           f"expecting {self._label(waypoint.expected_state)}")
+
+    def _volume_between(self, waypoint: Waypoint, previous_kpa: float, overshoot_kpa: float) -> float:
+        """Model volume of the sweep, out to the furthest overshoot (the leak budget's base)."""
+        volume = self.actuator.cavity_volume_ml
+        direction = self._direction(waypoint)
+        far = waypoint.pressure_kpa + direction * overshoot_kpa
+        there = float(volume(waypoint.expected_state, far))
+        back = float(volume(waypoint.expected_state, waypoint.pressure_kpa))
+        return abs(there - float(volume(waypoint.state_before, previous_kpa))) + abs(there - back)
+
+    def _setpoint(self) -> float:
+        run = self._run
+        return run.waypoint.pressure_kpa + self._direction(run.waypoint) * run.overshoot_kpa
+
+    def _rate(self, error_kpa: float) -> float:
+        settings = self.settings
+        magnitude = settings.flow_ml_min * min(1.0, abs(error_kpa) / settings.slow_band_kpa)
+        return math.copysign(max(settings.min_flow_ml_min, magnitude), error_kpa)
+
+    def _approach(self) -> float:
+        run = self._run
+        error = self._setpoint() - self._pressure
+        moving = self.flow_ml_min
+        passed = moving != 0.0 and math.copysign(1.0, moving) != math.copysign(1.0, error)
+        if abs(error) <= self.settings.tolerance_kpa or passed:
+            self.phase, run.phase_since = "settle", self._now
+            return 0.0
+        return self._rate(error)
+
+    def _settle(self) -> float:
+        run = self._run
+        if self._now - run.phase_since < self.settings.settle_s:
+            return 0.0
+        if abs(self._setpoint() - self._pressure) > self.settings.tolerance_kpa:
+            run.approaches += 1
+            self.phase, run.phase_since = "approach", self._now
+            return self._approach()
+        self.phase, run.phase_since = "confirm", self._now
+        return self._confirm()
+
+    def _confirm(self) -> float:
+        run = self._run
+        waypoint = run.waypoint
+        if self._state is not None:
+            for snap in waypoint.snaps:
+                if (self._state >> snap.group & 1) == (1 if snap.direction == "+" else 0):
+                    run.confirmed_groups.add(snap.group)
+        if self._state == waypoint.expected_state:
+            self.snaps_confirmed += len(waypoint.snaps)
+            if waypoint.ends_leg:
+                self.legs_done.append(LegResult(waypoint.leg, self._now, waypoint.expected_state, self._pressure))
+                self.events.append(f"leg {waypoint.leg + 1} reached: {self._label(waypoint.expected_state)} at "
+                                   f"{self._pressure:.2f} kPa, t = {self._now:.2f} s")
+            self._begin_waypoint(self.index + 1)
+            return 0.0 if self.phase == "done" else self._approach()
+        if abs(self._setpoint() - self._pressure) > 2 * self.settings.tolerance_kpa:
+            self.phase, run.phase_since = "approach", self._now   # hold the set-point
+            return self._approach()
+        if self._now - run.phase_since < self.settings.snap_wait_s:
+            return 0.0
+        missing = [s for s in waypoint.snaps if s.group not in run.confirmed_groups]
+        step = self.settings.overshoot_step_kpa
+        if missing and step > 0 and run.overshoot_kpa + 1e-9 < run.overshoot_room_kpa:
+            run.overshoot_kpa = min(run.overshoot_room_kpa, run.overshoot_kpa + step)
+            self.events.append(f"snap late: overshooting to {self._setpoint():.2f} kPa")
+            log.info("waypoint %d: snap late, set-point moved %.2f kPa past plan", self.index + 1, run.overshoot_kpa)
+            self.phase, run.phase_since = "approach", self._now
+            return self._approach()
+        names = ", ".join(f"Delta = {s.delta_mm} mm {'out' if s.direction == '+' else 'in'}" for s in missing) \
+            or "state " + self._label(waypoint.expected_state)
+        self._enter_safe("missing_snap", f"no snap confirmed ({names}) by {self._setpoint():.2f} kPa "
+                                         f"(planned {waypoint.pressure_kpa:.2f} kPa, overshoot "
+                                         f"{run.overshoot_kpa:.2f} of at most {run.overshoot_room_kpa:.2f} kPa)")
+        return 0.0
+
+    # -- safe state ------------------------------------------------------------------------------
+    def _enter_safe(self, kind: str, message: str) -> None:
+        if self.fault is None:
+            self.fault = Fault(kind, message, self._now, self.index)
+            log.warning("sequencer fault %s: %s", kind, message)
+            self.events.append(f"fault {kind}: {message}")
+        self._pending_fault = None
+        self.phase = "safe_stop"
+
+    def _return_mode(self, kind: str) -> tuple[str, float] | None:
+        if kind == "pump_fault" or self._pump_fault:
+            return None
+        if kind == "stale_sensor" or (kind == "over_pressure" and self._pressure is None):
+            return self._volume_return()
+        return "pressure", 0.0
+
+    def _volume_return(self) -> tuple[str, float] | None:
+        """Pumped-volume target that brings the cavity model back to 0 kPa, from the last good
+        pressure; None when there is neither a belief nor a volume counter to go by."""
+        state = self._state if self._state is not None else (
+            self._run.waypoint.state_before if self._run else self.plan.start_state)
+        if self._last_good is None or self._last_good[2] is None or self._pumped_ml is None:
+            return None
+        _, p_last, pumped_then = self._last_good
+        volume = self.actuator.cavity_volume_ml
+        return "volume", pumped_then - (float(volume(state, p_last)) - float(volume(state, 0.0)))
+
+    def _switch_return(self, problem: tuple[str, str]) -> None:
+        mode = self._return_mode(problem[0])
+        if self._return is not None and mode is not None and mode[0] == self._return[0]:
+            return
+        self.events.append(f"safe return changed by {problem[0]}: {problem[1]}")
+        self._return = mode
+        if mode is None:
+            self.phase = "safe"
+
+    def _safe_stop(self) -> float:
+        self._return = self._return_mode(self.fault.kind)
+        self._return_since = self._now
+        if self._return is None:
+            self.phase = "safe"
+            self.events.append("safe: pump stopped (pressure cannot be returned)")
+        else:
+            self.phase = "safe_return"
+            self.events.append(f"safe: pump stopped, returning towards 0 kPa by {self._return[0]}")
+        return 0.0
+
+    def _safe_return(self) -> float:
+        if self._return is None:
+            self.phase = "safe"
+            return 0.0
+        if self._now - self._return_since > self.settings.return_timeout_s:
+            self.phase = "safe"
+            self.events.append("safe: return towards 0 kPa timed out, pump stopped")
+            return 0.0
+        mode, target = self._return
+        if mode == "pressure":
+            error = target - self._pressure
+            if abs(error) <= self.settings.return_tolerance_kpa:
+                self.phase = "safe"
+                self.events.append(f"safe: pressure back at {self._pressure:.2f} kPa")
+                return 0.0
+            return self._rate(error)
+        error_ml = target - self._pumped_ml
+        if abs(error_ml) <= 0.01:
+            self.phase = "safe"
+            self.events.append("safe: model volume at 0 kPa restored")
+            return 0.0
+        # convert the remaining volume to a rate: slow down over the last mL as over the slow band
+        flow = self.settings.flow_ml_min * min(1.0, abs(error_ml))
+        return math.copysign(max(self.settings.min_flow_ml_min, flow), error_ml)
