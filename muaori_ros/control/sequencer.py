@@ -44,8 +44,8 @@ class SequencerSettings:
     """Gains, waits and budgets. Pressures kPa, flows mL/min, volumes mL, times s."""
 
     flow_ml_min: float = 10.0
-    min_flow_ml_min: float = 0.2
-    slow_band_kpa: float = 3.0
+    min_flow_ml_min: float = 0.5
+    slow_band_kpa: float = 1.5
     tolerance_kpa: float = 0.3
     settle_s: float = 1.0
     snap_wait_s: float = 3.0
@@ -336,16 +336,22 @@ class Sequencer:
         return run.waypoint.pressure_kpa + self._direction(run.waypoint) * run.overshoot_kpa
 
     def _rate(self, error_kpa: float) -> float:
+        """Full rate far from the set-point; inside the slow band the rate goes as the square
+        root of the error (constant deceleration), so the set-point is met in finite time
+        instead of the exponential tail a proportional law would give."""
         settings = self.settings
-        magnitude = settings.flow_ml_min * min(1.0, abs(error_kpa) / settings.slow_band_kpa)
+        magnitude = settings.flow_ml_min * min(1.0, math.sqrt(abs(error_kpa) / settings.slow_band_kpa))
         return math.copysign(max(settings.min_flow_ml_min, magnitude), error_kpa)
 
     def _approach(self) -> float:
         run = self._run
         error = self._setpoint() - self._pressure
         moving = self.flow_ml_min
-        passed = moving != 0.0 and math.copysign(1.0, moving) != math.copysign(1.0, error)
-        if abs(error) <= self.settings.tolerance_kpa or passed:
+        # Stop on reaching or passing the set-point, not on entering the tolerance: the sensor
+        # reads the cavity plus the tubing's drop R q, so stopping early would leave the
+        # settled pressure short and creep towards the set-point in tiny re-approaches.
+        passed = moving != 0.0 and (error == 0.0 or math.copysign(1.0, moving) != math.copysign(1.0, error))
+        if passed or (moving == 0.0 and abs(error) <= self.settings.tolerance_kpa):
             self.phase, run.phase_since = "settle", self._now
             return 0.0
         return self._rate(error)
