@@ -19,3 +19,7 @@ class StateError(MuaoriError):
 
 class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
+
+
+class LogError(MuaoriError):
+    """A pump/pressure log that cannot be read (missing columns, no valid rows)."""

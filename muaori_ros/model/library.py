@@ -33,6 +33,7 @@ class Threshold:
     mean_kpa: float
     spread_kpa: float
     source: str
+    n: int | None = None      # observations behind a calibrated threshold, when known
 
 
 @dataclass(frozen=True)
@@ -144,12 +145,15 @@ class _Reader:
 
 
 def _threshold(reader: _Reader, node: Any, where: str) -> Threshold:
-    reader.mapping(node, where, ("mean", "spread", "source"))
+    reader.mapping(node, where, ("mean", "spread", "source"), ("n",))
     reader.source(node, where)
     mean, spread = reader.number(node, where, "mean"), reader.number(node, where, "spread")
     if spread < 0:
         raise reader.fail(f"{where}.spread", f"must be >= 0, got {spread}")
-    return Threshold(mean, spread, node["source"])
+    n = node.get("n")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise reader.fail(f"{where}.n", f"must be a whole number >= 1, got {n!r}")
+    return Threshold(mean, spread, node["source"], n)
 
 
 def _cavity(reader: _Reader, node: Any, where: str, bistable: bool) -> CavityCurve:

@@ -1,0 +1,1 @@
+"""Estimation and control logic in plain Python: snap detection, state belief, calibration."""

@@ -1,0 +1,226 @@
+"""Belief over an actuator's states, updated by snap events and by sweeps that saw none.
+
+The hidden state is how many units of each group have their panel out (a group of n units
+snaps as up to n separate events, MODEL.md section 6), so the belief is a probability over
+count vectors `(k_1..k_g)`, `0 <= k_i <= n_i`. The actuator state of the state diagram
+(`2^g`, bit i = group i out) is the mass of the count vectors where every group is all in or
+all out; the rest is reported as `partial` (a group caught half-way).
+
+A snap event "+" at compensated pressure p with popped volume dV is explained by: group i
+with units still in, m of them snapping at once, with likelihood
+`N(p; mu_i+, s_i+) * N(dV; m dV_pop_i, ...) * prior(m)`; or by a false alarm (a small prior
+times a flat density), so one spurious event cannot force a wrong state. Thresholds and pop
+volumes come from the module library. A "+" event when every group is out in every state
+with mass, or one no group explains, is a fault: reported, belief unchanged.
+
+A sweep that reached pressure P without a snap of group i is evidence too: each unit still
+in had its threshold above P, probability `1 - Phi((P - mu)/s)`. Applied as a ratio over the
+highest pressure already accounted for, so repeated sweeps to the same pressure count once.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.special import ndtr
+
+from ..model.actuator import Actuator
+
+# Prior odds of m units of one group snapping in one detected event, relative to one.
+MULTI_UNIT_PRIOR = 0.05
+# Prior probability that a detected event is not a snap, and its flat density over pressure.
+FALSE_ALARM_PRIOR = 1e-4
+FALSE_ALARM_DENSITY = 1.0 / 200.0   # per kPa, over the sensor's +-100 kPa
+# Floor on "no snap seen" likelihoods: a missed detection must not zero out the truth.
+MISS_FLOOR = 1e-3
+POP_VOLUME_REL_ERROR = 0.3
+
+
+@dataclass(frozen=True)
+class GroupInfo:
+    delta_mm: int
+    n_units: int
+    plus_mean_kpa: float
+    plus_spread_kpa: float
+    minus_mean_kpa: float
+    minus_spread_kpa: float
+    pop_volume_ml: float
+
+
+@dataclass(frozen=True)
+class Attribution:
+    """What the belief made of one snap event."""
+
+    direction: str
+    group: int | None             # index of the most probable group (None: no explanation)
+    delta_mm: int | None
+    units: int                    # most probable number of units in the event
+    probability: float            # posterior probability of that group
+    group_probabilities: dict[int, float]   # delta_mm -> probability
+    false_alarm_probability: float
+    fault: str | None = None
+
+
+@dataclass
+class Belief:
+    """Probability over unit-count vectors; see the module docstring."""
+
+    groups: tuple[GroupInfo, ...]
+    measurement_kpa: float = 0.5
+    fault_sigma: float = 5.0
+    counts: np.ndarray = field(init=False)
+    probability: np.ndarray = field(init=False)
+    faults: list[str] = field(default_factory=list, init=False)
+    _accounted: dict = field(default_factory=dict, init=False)
+
+    def __post_init__(self) -> None:
+        ranges = [range(g.n_units + 1) for g in self.groups]
+        self.counts = np.array(list(itertools.product(*ranges)), dtype=int).reshape(-1, len(self.groups))
+        self.probability = np.zeros(len(self.counts))
+        self.reset(0)
+
+    @classmethod
+    def for_actuator(cls, actuator: Actuator, **kwargs) -> "Belief":
+        groups = []
+        for i, group in enumerate(actuator.diagram.groups):
+            module_type = actuator.library.module_type(group.delta_mm)
+            groups.append(GroupInfo(group.delta_mm, int(np.sum(actuator.module_groups == i)),
+                                    group.p_plus.mean_kpa, group.p_plus.spread_kpa,
+                                    group.p_minus.mean_kpa, group.p_minus.spread_kpa,
+                                    module_type.cavity.pop_volume_ml))
+        return cls(tuple(groups), **kwargs)
+
+    # -- setting and reading ----------------------------------------------------------------
+    def reset(self, state: int | None) -> None:
+        """Certain of `state` (every unit of a set group out), or uniform over states if None."""
+        full = self._full_state_index()
+        self.probability[:] = 0.0
+        if state is None:
+            self.probability[list(full.values())] = 1.0 / len(full)
+        else:
+            self.probability[full[state]] = 1.0
+        self._accounted.clear()
+
+    def _full_state_index(self) -> dict[int, int]:
+        index = {}
+        n = np.array([g.n_units for g in self.groups])
+        for row, counts in enumerate(self.counts):
+            if np.all((counts == 0) | (counts == n)):
+                index[int(sum(1 << i for i, c in enumerate(counts) if c > 0))] = row
+        return index
+
+    def state_probabilities(self) -> tuple[np.ndarray, float]:
+        """(probability of each of the 2^g states, mass of partial count vectors)."""
+        full = self._full_state_index()
+        states = np.zeros(1 << len(self.groups))
+        for state, row in full.items():
+            states[state] = self.probability[row]
+        return states, float(max(0.0, 1.0 - states.sum()))
+
+    def most_probable_counts(self) -> tuple[int, ...]:
+        return tuple(int(c) for c in self.counts[int(np.argmax(self.probability))])
+
+    def most_probable_state(self) -> int:
+        """State whose bits are the groups with more than half their units out, in the MAP
+        count vector (a group caught half-way counts as where most of it is)."""
+        counts = self.most_probable_counts()
+        return sum(1 << i for i, (c, g) in enumerate(zip(counts, self.groups)) if 2 * c > g.n_units)
+
+    # -- evidence ---------------------------------------------------------------------------
+    def _threshold(self, i: int, direction: str) -> tuple[float, float]:
+        g = self.groups[i]
+        if direction == "+":
+            return g.plus_mean_kpa, math.hypot(g.plus_spread_kpa, self.measurement_kpa)
+        return g.minus_mean_kpa, math.hypot(g.minus_spread_kpa, self.measurement_kpa)
+
+    def observe_snap(self, direction: str, pressure_kpa: float,
+                     popped_volume_ml: float = math.nan) -> Attribution:
+        """Update on one detected snap; returns the attribution (with a fault if impossible)."""
+        if direction not in ("+", "-"):
+            raise ValueError(f"direction must be '+' or '-', got {direction!r}")
+        n_units = np.array([g.n_units for g in self.groups])
+        new = np.zeros_like(self.probability)
+        group_mass = np.zeros(len(self.groups))
+        unit_mass: dict[tuple[int, int], float] = {}
+        false_alarm = FALSE_ALARM_PRIOR * FALSE_ALARM_DENSITY
+        total_fa = 0.0
+        index = {tuple(c): row for row, c in enumerate(self.counts)}
+        live = np.flatnonzero(self.probability > 0)
+        possible = False
+        for row in live:
+            prior = self.probability[row]
+            counts = self.counts[row]
+            total_fa += prior * false_alarm
+            new[row] += prior * false_alarm
+            for i in range(len(self.groups)):
+                available = n_units[i] - counts[i] if direction == "+" else counts[i]
+                if available <= 0:
+                    continue
+                possible = True
+                mean, sd = self._threshold(i, direction)
+                likelihood_p = math.exp(-0.5 * ((pressure_kpa - mean) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
+                for m in range(1, min(available, 3) + 1):
+                    weight = prior * likelihood_p * MULTI_UNIT_PRIOR ** (m - 1)
+                    if math.isfinite(popped_volume_ml):
+                        expected = m * self.groups[i].pop_volume_ml
+                        spread = POP_VOLUME_REL_ERROR * expected + 0.1
+                        weight *= math.exp(-0.5 * ((popped_volume_ml - expected) / spread) ** 2)
+                    target = counts.copy()
+                    target[i] += m if direction == "+" else -m
+                    new[index[tuple(target)]] += weight
+                    group_mass[i] += weight
+                    unit_mass[(i, m)] = unit_mass.get((i, m), 0.0) + weight
+        if not possible:
+            fault = (f"{'inflation' if direction == '+' else 'deflation'} snap at "
+                     f"{pressure_kpa:.2f} kPa but every group is already "
+                     f"{'out' if direction == '+' else 'in'}")
+            self.faults.append(fault)
+            return Attribution(direction, None, None, 0, 0.0, {}, 1.0, fault)
+        total = float(new.sum())
+        group_probabilities = {g.delta_mm: float(group_mass[i] / total) for i, g in enumerate(self.groups)}
+        fa_probability = total_fa / total
+        best = int(np.argmax(group_mass))
+        units = max((m for (i, m) in unit_mass if i == best), key=lambda m: unit_mass[(best, m)])
+        mean, sd = self._threshold(best, direction)
+        fault = None
+        if abs(pressure_kpa - mean) > self.fault_sigma * sd or fa_probability > 0.5:
+            fault = (f"snap {direction} at {pressure_kpa:.2f} kPa is inconsistent with every group "
+                     f"the belief allows (nearest: Delta = {self.groups[best].delta_mm} mm, "
+                     f"{mean:.1f} +- {sd:.1f} kPa)")
+            self.faults.append(fault)
+        self.probability = new / total
+        for key in [k for k in self._accounted if k[0] == best]:
+            del self._accounted[key]
+        return Attribution(direction, best, self.groups[best].delta_mm, units,
+                           group_probabilities[self.groups[best].delta_mm], group_probabilities,
+                           fa_probability, fault)
+
+    def observe_sweep_extreme(self, direction: str, pressure_kpa: float) -> None:
+        """A sweep ("+" rising, "-" falling) reached `pressure_kpa` with no further snap."""
+        likelihood = np.ones(len(self.counts))
+        n_units = np.array([g.n_units for g in self.groups])
+        for i in range(len(self.groups)):
+            mean, sd = self._threshold(i, direction)
+            key = (i, direction)
+            previous = self._accounted.get(key)
+            if direction == "+":
+                survive = lambda p: 1.0 - float(ndtr((p - mean) / sd))  # noqa: E731
+                if previous is not None and pressure_kpa <= previous:
+                    continue
+                remaining = n_units[i] - self.counts[:, i]
+            else:
+                survive = lambda p: float(ndtr((p - mean) / sd))  # noqa: E731
+                if previous is not None and pressure_kpa >= previous:
+                    continue
+                remaining = self.counts[:, i]
+            denominator = survive(previous) if previous is not None else 1.0
+            if denominator <= 0.0:
+                continue
+            ratio = survive(pressure_kpa) / denominator
+            likelihood *= np.maximum(ratio ** remaining, MISS_FLOOR ** np.minimum(remaining, 1))
+            self._accounted[key] = pressure_kpa
+        updated = self.probability * likelihood
+        if updated.sum() > 0:
+            self.probability = updated / updated.sum()

@@ -1,0 +1,359 @@
+"""Snap detection: a step in pressure against pumped volume, against the sweep's sign.
+
+Under volume control a panel snapping out drops the pressure at (almost) constant pumped
+volume, and snapping in raises it (MODEL.md section 6). Between snaps, pressure is a smooth
+increasing function of volume. So the detector works in the pressure-volume plane, one sweep
+(a run of samples pumping the same way) at a time:
+
+- Flow compensation. The sensor sits on the pump side of the tubing and reads
+  `p1 = pa + R q` (NUMERICS.md): a rate change shifts the reading at constant volume, which
+  would look like a snap. The detector subtracts `R q_f`, where `q_f` is the pump flow (from
+  the volume stream) passed through the tube's first-order lag `tau`, so rate changes, stops
+  and restarts leave the compensated pressure continuous. What remains is the cavity pressure.
+- Step test. For each candidate boundary c it fits one common slope and two offsets to the
+  `window` samples before c and the `window` samples after a `guard` (which lets the tube
+  relax after the snap): the offset difference is the step, and its standard deviation
+  follows from the noise level and the volume spread of the windows (ordinary least
+  squares). A snap is a run of boundaries whose step, signed against the sweep, exceeds
+  `k_sigma` standard deviations and `min_step_kpa`.
+- Noise level. Estimated online from second differences (which cancel the local slope),
+  trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
+- Timing. The snap is placed at the first sample that leaves the before-window's line by a
+  clear fraction of the step, so tube lag delays the reported time by about a sample.
+
+It is streaming (`push` one sample, get the snaps confirmed by it), so the estimator node and
+offline replay run the same code; the decision comes `about 1.5 window + guard` samples after
+the snap. A stop inside a sweep is skipped over (the volume does not move); a reversal starts
+a new sweep.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+# Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
+_TRIM_KEEP = 0.98
+_TRIM_RMS = 0.9349
+_D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6) sigma
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    window: int = 8
+    slope_window: int = 96
+    chord_ml: float = 1.0
+    guard: int = 3
+    k_sigma: float = 6.0
+    min_step_kpa: float = 0.1
+    min_flow_ml_min: float = 0.05
+    tube_resistance_kpa_per_ml_min: float = 0.0
+    tube_tau_s: float = 0.0
+    noise_kpa: float | None = None
+    lsb_kpa: float = 0.0
+    # A step at a flow change may be left over from an imperfect R: tolerate this fraction.
+    flow_change_tolerance: float = 0.3
+    min_noise_history: int = 32
+
+    def __post_init__(self) -> None:
+        if self.window < 3 or self.guard < 0:
+            raise ValueError("window must be >= 3 samples and guard >= 0")
+
+
+@dataclass(frozen=True)
+class Snap:
+    """One detected snap. Pressures are flow-compensated (cavity) estimates in kPa."""
+
+    index: int                  # sample index of the first sample after the snap
+    t_s: float
+    volume_ml: float
+    direction: str              # "+" snap out (drop while inflating), "-" snap in
+    pressure_before_kpa: float  # where the snap happened: the threshold estimate
+    pressure_after_kpa: float
+    sensor_pressure_kpa: float  # raw reading of the last sample before the snap
+    step_kpa: float             # after - before (negative for "+")
+    z: float                    # step in standard deviations, signed against the sweep
+    confidence: float           # Phi(z - k_sigma): 0.5 at the threshold, -> 1 above
+    slope_kpa_per_ml: float     # dp/dV around the snap
+    flow_ml_min: float
+
+    @property
+    def popped_volume_ml(self) -> float:
+        """Volume the snap added (or removed) at constant pressure: |step| / (dp/dV)."""
+        return abs(self.step_kpa) / self.slope_kpa_per_ml if self.slope_kpa_per_ml > 0 else math.nan
+
+
+@dataclass
+class _Sample:
+    index: int
+    t: float
+    v: float
+    p: float          # compensated
+    raw: float
+    flow: float
+    flow_change: float  # |flow - previous moving sample's flow|
+
+
+class SnapDetector:
+    """Streaming snap detector; see the module docstring."""
+
+    def __init__(self, config: DetectorConfig | None = None):
+        self.config = config or DetectorConfig()
+        self._sweep: list[_Sample] = []
+        self._v: list[float] = []       # the sweep's volumes, compensated pressures and flow
+        self._p: list[float] = []       # changes, as plain lists for quick slicing
+        self._flow_change: list[float] = []
+        self._slope_start = 0           # sweep position where the slope history may begin
+        # Block means of (volume, pressure) since the sweep began or the last snap settled:
+        # a chord over about a millilitre gives dp/dV for the popped volume far better than
+        # a fit over the few samples around a snap.
+        self._blocks: deque[tuple[float, float]] = deque(maxlen=512)
+        self._block: list[tuple[float, float]] = []
+        self._offset = 0              # sweep position of self._sweep[0]
+        self._direction = 0
+        self._previous: tuple[float, float] | None = None
+        self._flow_filtered = 0.0
+        self._last_flow = 0.0
+        self._index = -1
+        self._moving = 0
+        self._compensated: float | None = None
+        self._d2: deque[float] = deque(maxlen=1024)
+        self._sigma: float | None = None
+        self._since_sigma = 0
+        self._run: dict | None = None
+        self._next_candidate = 0      # sweep position of the first boundary still to test
+
+    # -- public -----------------------------------------------------------------------------
+    @property
+    def noise_kpa(self) -> float | None:
+        """Noise level in use (given, or estimated so far); None before enough samples."""
+        if self.config.noise_kpa is not None:
+            return max(self.config.noise_kpa, self.config.lsb_kpa / math.sqrt(12.0))
+        return self._sigma
+
+    @property
+    def direction(self) -> int:
+        """+1 inflating, -1 deflating, 0 stopped (as of the latest sample)."""
+        return self._moving
+
+    @property
+    def compensated_kpa(self) -> float | None:
+        """Latest pressure with the tube's flow offset removed (cavity estimate)."""
+        return self._compensated
+
+    def push(self, t_s: float, volume_ml: float, pressure_kpa: float) -> list[Snap]:
+        """Add one sample; returns the snaps it confirms (usually none)."""
+        self._index += 1
+        cfg = self.config
+        if self._previous is None:
+            self._previous = (t_s, volume_ml)
+            self._flow_filtered = 0.0
+            return []
+        t0, v0 = self._previous
+        dt = t_s - t0
+        if not dt > 0:
+            raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
+        self._previous = (t_s, volume_ml)
+        flow = (volume_ml - v0) / dt * 60.0  # mL/min
+        if cfg.tube_tau_s > 0:
+            self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow - self._flow_filtered)
+        else:
+            self._flow_filtered = flow
+        compensated = pressure_kpa - cfg.tube_resistance_kpa_per_ml_min * self._flow_filtered
+        direction = 0 if abs(flow) < cfg.min_flow_ml_min else (1 if flow > 0 else -1)
+        self._moving, self._compensated = direction, compensated
+        if direction == 0:
+            return []
+        found: list[Snap] = []
+        if direction != self._direction:
+            found += self._end_sweep()
+            self._direction = direction
+        sample = _Sample(self._index, t_s, volume_ml, compensated, pressure_kpa, flow,
+                         abs(flow - self._last_flow) if self._sweep else 0.0)
+        self._last_flow = flow
+        self._append(sample)
+        found += self._test_latest()
+        return found
+
+    def finish(self) -> list[Snap]:
+        """End of data: test what the last samples still allow."""
+        return self._end_sweep()
+
+    # -- internals --------------------------------------------------------------------------
+    def _append(self, sample: _Sample) -> None:
+        sweep = self._sweep
+        sweep.append(sample)
+        self._v.append(sample.v)
+        self._p.append(sample.p)
+        self._flow_change.append(sample.flow_change)
+        if self._offset + len(sweep) - 1 >= self._slope_start:
+            self._block.append((sample.v, sample.p))
+            if len(self._block) == 16:
+                self._blocks.append((sum(b[0] for b in self._block) / 16,
+                                     sum(b[1] for b in self._block) / 16))
+                self._block = []
+        if len(sweep) >= 3:
+            a, b, c = sweep[-3].p, sweep[-2].p, sweep[-1].p
+            self._d2.append(abs(c - 2.0 * b + a))
+            self._since_sigma += 1
+            if self._sigma is None or self._since_sigma >= 32:
+                self._update_sigma()
+        # Keep what a run in progress and the windows need.
+        keep = self.config.slope_window + 2 * self.config.window + 2 * self.config.guard + 8
+        if self._run is None and len(sweep) > 2 * keep:
+            drop = len(sweep) - keep
+            for buffer in (sweep, self._v, self._p, self._flow_change):
+                del buffer[:drop]
+            self._offset += drop
+
+    def _update_sigma(self) -> None:
+        self._since_sigma = 0
+        if len(self._d2) < self.config.min_noise_history:
+            return
+        values = np.sort(np.fromiter(self._d2, float))
+        kept = values[: max(1, int(len(values) * _TRIM_KEEP))]
+        sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
+        self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
+
+    def _position(self, k: int) -> _Sample:
+        return self._sweep[k - self._offset]
+
+    def _test_latest(self) -> list[Snap]:
+        w, g = self.config.window, self.config.guard
+        end = self._offset + len(self._sweep)       # one past the last sweep position
+        candidate = end - w - g
+        if candidate - w < self._offset or candidate < self._next_candidate:
+            return []
+        return self._consider(candidate, candidate + g, end)
+
+    def _end_sweep(self) -> list[Snap]:
+        """Test the tail of a sweep with shortened after-windows, then start afresh."""
+        found: list[Snap] = []
+        w, g = self.config.window, self.config.guard
+        end = self._offset + len(self._sweep)
+        min_after = max(3, w // 2)
+        first = max(end - w - g + 1, self._next_candidate, self._offset + w)
+        for candidate in range(first, end - g - min_after + 1):
+            if candidate < self._next_candidate:  # an event was just emitted
+                continue
+            found += self._consider(candidate, candidate + g, end)
+        if self._run is not None:
+            found.append(self._emit())
+        self._sweep, self._offset, self._run = [], 0, None
+        self._v, self._p, self._flow_change, self._slope_start = [], [], [], 0
+        self._blocks.clear()
+        self._block = []
+        self._next_candidate, self._last_flow = 0, 0.0
+        return found
+
+    def _consider(self, candidate: int, after_start: int, end: int) -> list[Snap]:
+        w = self.config.window
+        fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
+        found: list[Snap] = []
+        passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
+            abs(fit["step"]) >= fit["min_step"]
+        if passes:
+            if self._run is None:
+                self._run = {"start": candidate, "best": candidate, "fit": fit}
+            elif fit["signed_z"] > self._run["fit"]["signed_z"]:
+                self._run["best"], self._run["fit"] = candidate, fit
+            # A run cannot be longer than the windows explain; end it rather than grow forever.
+            if candidate - self._run["start"] > 2 * w + self.config.guard:
+                found.append(self._emit())
+        elif self._run is not None:
+            found.append(self._emit())
+        return found
+
+    def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+        """Step between sweep positions [b0, b1) and [a0, a1) on a common slope.
+
+        The slope comes from the longer history before the boundary (`slope_window`
+        samples since the last snap settled): over a few samples the pressure barely moves
+        with volume, so a slope fitted to the short windows alone would be mostly noise."""
+        sigma = self.noise_kpa
+        if sigma is None or a1 - a0 < 2:
+            return None
+        cfg = self.config
+        v = np.asarray(self._v[b0 - self._offset:a1 - self._offset])
+        p = np.asarray(self._p[b0 - self._offset:a1 - self._offset])
+        n1, split = b1 - b0, a0 - b0
+        vb, pb, va, pa = v[:n1], p[:n1], v[split:], p[split:]
+        n2 = len(va)
+        mv1, mp1, mv2, mp2 = vb.mean(), pb.mean(), va.mean(), pa.mean()
+        h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
+        if b1 - h0 >= 2 * cfg.window:
+            vh = np.asarray(self._v[h0 - self._offset:b1 - self._offset])
+            ph = np.asarray(self._p[h0 - self._offset:b1 - self._offset])
+            dv = vh - vh.mean()
+            sxx = float(dv @ dv)
+            sxy = float(dv @ (ph - ph.mean()))
+        else:  # not enough history since the last snap: pool the two windows
+            dvb, dva = vb - mv1, va - mv2
+            sxx = float(dvb @ dvb + dva @ dva)
+            sxy = float(dvb @ (pb - mp1) + dva @ (pa - mp2))
+        if sxx <= 0:
+            return None
+        slope = sxy / sxx
+        step = float((mp2 - mp1) - slope * (mv2 - mv1))
+        sd = sigma * math.sqrt(1.0 / n1 + 1.0 / n2 + (mv2 - mv1) ** 2 / sxx)
+        changes = self._flow_change[b0 + 1 - self._offset:a1 - self._offset]
+        flow_change = max(changes) if changes else 0.0
+        min_step = cfg.min_step_kpa + (cfg.flow_change_tolerance
+                                       * cfg.tube_resistance_kpa_per_ml_min * flow_change)
+        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
+                "intercept_before": float(mp1 - slope * mv1), "min_step": min_step}
+
+    def _emit(self) -> Snap:
+        run, self._run = self._run, None
+        fit, best = run["fit"], run["best"]
+        w, g = self.config.window, self.config.guard
+        sigma = self.noise_kpa or 0.0
+        # First sample that clearly left the before-window's line.
+        threshold = max(2.5 * sigma, 0.3 * abs(fit["step"]))
+        last = self._offset + len(self._sweep) - 1
+        snap_at = best
+        for k in range(best, min(best + g + 1, last) + 1):
+            sample = self._position(k)
+            residual = sample.p - (fit["intercept_before"] + fit["slope"] * sample.v)
+            if -self._direction * residual > threshold:
+                snap_at = k
+                break
+        sample = self._position(snap_at)
+        previous = self._position(snap_at - 1)
+        before = fit["intercept_before"] + fit["slope"] * sample.v
+        self._next_candidate = snap_at + g + w
+        self._slope_start = snap_at + g
+        chord = self._chord_slope(sample.v, before)
+        self._blocks.clear()
+        self._block = []
+        z = fit["signed_z"]
+        return Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
+                    direction="+" if self._direction > 0 else "-",
+                    pressure_before_kpa=before, pressure_after_kpa=before + fit["step"],
+                    sensor_pressure_kpa=previous.raw, step_kpa=fit["step"], z=z,
+                    confidence=float(ndtr(z - self.config.k_sigma)),
+                    slope_kpa_per_ml=chord if chord is not None else fit["slope"],
+                    flow_ml_min=previous.flow)
+
+    def _chord_slope(self, volume: float, pressure: float) -> float | None:
+        """dp/dV from the block that lies about `chord_ml` back along the sweep, if any."""
+        span = self.config.chord_ml
+        best = None
+        for v, p in self._blocks:
+            distance = (volume - v) * self._direction
+            if distance >= 0.2 * span and (best is None or abs(distance - span) < abs(best[0] - span)):
+                best = (distance, (pressure - p) / (volume - v))
+        return best[1] if best is not None and best[1] > 0 else None
+
+
+def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None) -> list[Snap]:
+    """Run the streaming detector over whole arrays."""
+    detector = SnapDetector(config)
+    found: list[Snap] = []
+    for t, v, p in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
+                       np.asarray(pressure_kpa, float).tolist()):
+        found += detector.push(t, v, p)
+    return found + detector.finish()
