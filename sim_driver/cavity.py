@@ -148,3 +148,18 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
         if np.all(done):
             return p
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
+
+
+DEFAULT_KNOTS_KPA = tuple(float(k) for k in range(-60, 61, 5))
+
+
+def piecewise_linear_library(library, knots_kpa=DEFAULT_KNOTS_KPA):
+    """The same library with every cavity curve in `piecewise_linear` form on `knots_kpa`.
+
+    What a library file selects with `cavity.form`; handy for scenes and benchmarks that
+    want the exact engine without editing the file."""
+    from dataclasses import replace
+    types = {key: replace(t, cavity=replace(t.cavity, form="piecewise_linear",
+                                            knots_kpa=tuple(float(k) for k in knots_kpa)))
+             for key, t in library.types.items()}
+    return replace(library, types=types)

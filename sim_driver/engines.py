@@ -217,7 +217,7 @@ def _first_crossing(function, level, rising, cuts):
         if (rising and fa < 0.0 <= fb) or (not rising and fa > 0.0 >= fb):
             if fb == 0.0:
                 return b
-            return brentq(lambda t: float(function(t)) - level, a, b, xtol=1e-15, rtol=4.5e-16,
+            return brentq(lambda t: float(function(t)) - level, a, b, xtol=1e-15, rtol=8.9e-16,
                           maxiter=200)
     return None
 

@@ -464,7 +464,8 @@ class _Recorder:
         self.next_index = last + 1
 
     def _append(self, times, p1, pa, plant: Plant, t0: float | None = None):
-        pumped = plant.pumped_volume_ml + (plant._flow * (times - t0) if t0 is not None else 0.0)
+        elapsed = times - (t0 if t0 is not None else plant.t_s)
+        pumped = plant.pumped_volume_ml + plant._flow * elapsed
         sensor = p1 if plant.parameters.sensor_position == "pump" else pa
         states = np.repeat(np.array(plant.unit_states, dtype=np.int8)[None, :], len(times), axis=0)
         self.chunks.append((times, pumped, sensor, pa, states))

@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import states
+from . import sim, states
 
-COMMANDS = (states,)
+COMMANDS = (states, sim)
