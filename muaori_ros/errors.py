@@ -21,5 +21,9 @@ class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
 
 
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
+
+
 class LogError(MuaoriError):
     """A pump/pressure log that cannot be read (missing columns, no valid rows)."""
