@@ -25,6 +25,10 @@ class SimulationError(MuaoriError):
     """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
 
 
+class LogError(MuaoriError):
+    """A pump/pressure log that cannot be read (missing columns, no valid rows)."""
+
+
 class PlanError(MuaoriError):
     """A target or plan the planner rejects (not finite, wrong frame, out of reach, needing
     more volume or pressure than allowed); the message says why."""

@@ -1,1 +1,1 @@
-"""Closed-loop control: estimator, planner and sequencer logic (plain Python, no ROS)."""
+"""Estimation and control logic in plain Python: snap detection, state belief, calibration, planning and sequencing."""
