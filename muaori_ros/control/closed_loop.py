@@ -60,19 +60,30 @@ class ClosedLoopResult:
 
 def run_on_plant(plan: Plan, actuator: Actuator, plant, settings: SequencerSettings = SequencerSettings(),
                  *, period_s: float = 0.05, max_seconds: float | None = None,
-                 believed_state: Callable[[object], int | None] | None = None,
+                 believed_state=None,
                  cancel_at_s: float | None = None,
                  sensor: Callable[[object], float | None] | None = None) -> ClosedLoopResult:
     """Step plant and sequencer until the sequencer finishes (or `max_seconds` of sim time).
 
+    `believed_state` is a callable `plant -> state | None`, or an estimator (anything with
+    `push(t_s, volume_ml, pressure_kpa)` and `state`) that is fed the sensor stream.
+
     `sensor(plant)` may return None to model a dropped sample (default: the plant's sensor
     pressure, noise-free)."""
-    if believed_state is None:
-        def believed_state(p):
-            return true_group_state(actuator, p.unit_states)
     if sensor is None:
         def sensor(p):
             return p.sensor_pressure_kpa
+    if believed_state is None:
+        def believed_state(p):
+            return true_group_state(actuator, p.unit_states)
+    elif hasattr(believed_state, "push"):   # an Estimator: feed it the sensor stream
+        estimator = believed_state
+
+        def believed_state(p):
+            pressure = sensor(p)
+            if pressure is not None:
+                estimator.push(p.t_s, p.pumped_volume_ml, pressure)
+            return estimator.state
     if max_seconds is None:
         max_seconds = 10.0 * plan.predicted_seconds + 600.0
     sequencer = Sequencer(plan, actuator, settings)

@@ -58,8 +58,8 @@ class PlannerSettings:
                 raise PlanError(f"planner setting {name} must be > 0, got {getattr(self, name)}")
         if self.pressure_limits_kpa is not None:
             low, high = self.pressure_limits_kpa
-            if not (math.isfinite(low) and math.isfinite(high) and low < 0 < high):
-                raise PlanError(f"pressure limits must be finite with min < 0 < max kPa, got "
+            if math.isnan(low) or math.isnan(high) or not low < 0 < high:
+                raise PlanError(f"pressure limits must satisfy min < 0 < max kPa, got "
                                 f"{self.pressure_limits_kpa!r}")
 
 

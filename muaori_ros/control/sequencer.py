@@ -59,6 +59,9 @@ class SequencerSettings:
     volume_slack_ml: float = 2.0
     return_tolerance_kpa: float = 1.0
     return_timeout_s: float = 600.0
+    # Sensor-to-cavity resistance if known (the estimator measures it from rate changes): the
+    # return by volume starts from the cavity pressure, the sensor reading minus R q.
+    tube_resistance_kpa_s_per_ml: float = 0.0
 
     def check(self) -> None:
         for name, value in self.__dict__.items():
@@ -157,6 +160,7 @@ class Sequencer:
         self._pending_fault: tuple[str, str] | None = None
         self._return: tuple[str, float] | None = None   # ("pressure", 0) or ("volume", target mL)
         self._return_since = 0.0
+        self._return_settling_since: float | None = None
 
     # -- inputs ----------------------------------------------------------------------------------
     def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None) -> None:
@@ -168,7 +172,8 @@ class Sequencer:
         if pressure_kpa is None or not math.isfinite(pressure_kpa):
             return
         self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
-        self._last_good = (float(t_s), float(pressure_kpa), self._pumped_ml)
+        drop = self.settings.tube_resistance_kpa_s_per_ml * self.flow_ml_min / 60.0
+        self._last_good = (float(t_s), float(pressure_kpa) - drop, self._pumped_ml)
 
     def on_state(self, t_s: float, state: int | None) -> None:
         """The estimator's believed state, or None while its belief is ambiguous."""
@@ -343,15 +348,20 @@ class Sequencer:
         magnitude = settings.flow_ml_min * min(1.0, math.sqrt(abs(error_kpa) / settings.slow_band_kpa))
         return math.copysign(max(settings.min_flow_ml_min, magnitude), error_kpa)
 
+    def _arrived(self, error_kpa: float, tolerance_kpa: float) -> bool:
+        """Stop now? On reaching or passing the set-point while moving, not on entering the
+        tolerance: the sensor reads the cavity plus the tubing's drop R q, so stopping early
+        would leave the settled pressure short and creep up in tiny re-approaches. From
+        standstill, being within the tolerance is enough."""
+        moving = self.flow_ml_min
+        if moving == 0.0:
+            return abs(error_kpa) <= tolerance_kpa
+        return error_kpa == 0.0 or math.copysign(1.0, moving) != math.copysign(1.0, error_kpa)
+
     def _approach(self) -> float:
         run = self._run
         error = self._setpoint() - self._pressure
-        moving = self.flow_ml_min
-        # Stop on reaching or passing the set-point, not on entering the tolerance: the sensor
-        # reads the cavity plus the tubing's drop R q, so stopping early would leave the
-        # settled pressure short and creep towards the set-point in tiny re-approaches.
-        passed = moving != 0.0 and (error == 0.0 or math.copysign(1.0, moving) != math.copysign(1.0, error))
-        if passed or (moving == 0.0 and abs(error) <= self.settings.tolerance_kpa):
+        if self._arrived(error, self.settings.tolerance_kpa):
             self.phase, run.phase_since = "settle", self._now
             return 0.0
         return self._rate(error)
@@ -459,10 +469,18 @@ class Sequencer:
             return 0.0
         mode, target = self._return
         if mode == "pressure":
+            # as for a set-point: stop on reaching zero, then judge the settled pressure
             error = target - self._pressure
-            if abs(error) <= self.settings.return_tolerance_kpa:
-                self.phase = "safe"
-                self.events.append(f"safe: pressure back at {self._pressure:.2f} kPa")
+            if self._return_settling_since is not None:
+                if self._now - self._return_settling_since < self.settings.settle_s:
+                    return 0.0
+                if abs(error) <= self.settings.return_tolerance_kpa:
+                    self.phase = "safe"
+                    self.events.append(f"safe: pressure back at {self._pressure:.2f} kPa")
+                    return 0.0
+                self._return_settling_since = None
+            if self._arrived(error, self.settings.return_tolerance_kpa):
+                self._return_settling_since = self._now
                 return 0.0
             return self._rate(error)
         error_ml = target - self._pumped_ml
