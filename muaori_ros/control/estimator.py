@@ -43,7 +43,11 @@ class Estimator:
         self.belief = Belief.for_actuator(actuator, measurement_kpa=measurement_kpa)
         self.belief.reset(initial_state)
         self.events: list[EstimatedSnap] = []
+        # What the belief was told, in order: calibration replays it with other thresholds.
+        self.evidence: list[tuple] = []
+        self.initial_state = initial_state
         self._recent = deque(maxlen=self.detector.config.window)
+        self._recent_sum = 0.0
         self._extreme: float | None = None
         self._sweep_direction = 0
         self.pressure_kpa = 0.0     # latest compensated pressure, smoothed over a window
@@ -64,8 +68,11 @@ class Estimator:
             self._sweep_direction = direction
         compensated = self.detector.compensated_kpa
         if compensated is not None:
+            if len(self._recent) == self._recent.maxlen:
+                self._recent_sum -= self._recent[0]
             self._recent.append(compensated)
-            self.pressure_kpa = float(np.mean(self._recent))
+            self._recent_sum += compensated
+            self.pressure_kpa = self._recent_sum / len(self._recent)
             if direction != 0 and len(self._recent) == self._recent.maxlen:
                 if self._extreme is None or (self.pressure_kpa - self._extreme) * direction > 0:
                     self._extreme = self.pressure_kpa
@@ -78,11 +85,13 @@ class Estimator:
 
     def _end_sweep(self) -> None:
         if self._sweep_direction != 0 and self._extreme is not None:
-            self.belief.observe_sweep_extreme("+" if self._sweep_direction > 0 else "-",
-                                              self._extreme)
+            direction = "+" if self._sweep_direction > 0 else "-"
+            self.belief.observe_sweep_extreme(direction, self._extreme)
+            self.evidence.append(("extreme", direction, self._extreme))
         self._extreme = None
 
     def _attribute(self, snap: Snap) -> EstimatedSnap:
+        self.evidence.append(("snap", snap))
         attribution = self.belief.observe_snap(snap.direction, snap.pressure_before_kpa,
                                                snap.popped_volume_ml)
         event = EstimatedSnap(snap, attribution, self.state)

@@ -43,7 +43,7 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    window: int = 8
+    window: int = 12
     slope_window: int = 96
     chord_ml: float = 1.0
     guard: int = 3
@@ -107,6 +107,7 @@ class SnapDetector:
         self._p: list[float] = []       # changes, as plain lists for quick slicing
         self._flow_change: list[float] = []
         self._slope_start = 0           # sweep position where the slope history may begin
+        self._slope_cache: tuple | None = None
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -118,6 +119,7 @@ class SnapDetector:
         self._flow_filtered = 0.0
         self._last_flow = 0.0
         self._index = -1
+        self.skipped = 0
         self._moving = 0
         self._compensated: float | None = None
         self._d2: deque[float] = deque(maxlen=1024)
@@ -145,7 +147,13 @@ class SnapDetector:
         return self._compensated
 
     def push(self, t_s: float, volume_ml: float, pressure_kpa: float) -> list[Snap]:
-        """Add one sample; returns the snaps it confirms (usually none)."""
+        """Add one sample; returns the snaps it confirms (usually none).
+
+        A sample with a non-finite value (a saturated or dropped reading) is counted in
+        `skipped` and ignored: it carries no pressure."""
+        if not (math.isfinite(t_s) and math.isfinite(volume_ml) and math.isfinite(pressure_kpa)):
+            self.skipped += 1
+            return []
         self._index += 1
         cfg = self.config
         if self._previous is None:
@@ -244,6 +252,7 @@ class SnapDetector:
             found.append(self._emit())
         self._sweep, self._offset, self._run = [], 0, None
         self._v, self._p, self._flow_change, self._slope_start = [], [], [], 0
+        self._slope_cache = None
         self._blocks.clear()
         self._block = []
         self._next_candidate, self._last_flow = 0, 0.0
@@ -267,7 +276,8 @@ class SnapDetector:
             found.append(self._emit())
         return found
 
-    def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+    def _step_fit(self, b0: int, b1: int, a0: int, a1: int,
+                  history: tuple[float, float] | None = None) -> dict | None:
         """Step between sweep positions [b0, b1) and [a0, a1) on a common slope.
 
         The slope comes from the longer history before the boundary (`slope_window`
@@ -277,23 +287,20 @@ class SnapDetector:
         if sigma is None or a1 - a0 < 2:
             return None
         cfg = self.config
-        v = np.asarray(self._v[b0 - self._offset:a1 - self._offset])
-        p = np.asarray(self._p[b0 - self._offset:a1 - self._offset])
-        n1, split = b1 - b0, a0 - b0
-        vb, pb, va, pa = v[:n1], p[:n1], v[split:], p[split:]
-        n2 = len(va)
-        mv1, mp1, mv2, mp2 = vb.mean(), pb.mean(), va.mean(), pa.mean()
-        h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
-        if b1 - h0 >= 2 * cfg.window:
-            vh = np.asarray(self._v[h0 - self._offset:b1 - self._offset])
-            ph = np.asarray(self._p[h0 - self._offset:b1 - self._offset])
-            dv = vh - vh.mean()
-            sxx = float(dv @ dv)
-            sxy = float(dv @ (ph - ph.mean()))
+        o = self._offset
+        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
+        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
+        n1, n2 = len(vb), len(va)
+        mv1, mp1, mv2, mp2 = sum(vb) / n1, sum(pb) / n1, sum(va) / n2, sum(pa) / n2
+        h0 = max(o, self._slope_start, b1 - cfg.slope_window)
+        if history is not None:
+            sxx, sxy = history
+        elif b1 - h0 >= 2 * cfg.window:
+            sxx, sxy = self._history_fit(h0, b1)
         else:  # not enough history since the last snap: pool the two windows
-            dvb, dva = vb - mv1, va - mv2
-            sxx = float(dvb @ dvb + dva @ dva)
-            sxy = float(dvb @ (pb - mp1) + dva @ (pa - mp2))
+            sxx = sum((x - mv1) ** 2 for x in vb) + sum((x - mv2) ** 2 for x in va)
+            sxy = (sum((x - mv1) * (y - mp1) for x, y in zip(vb, pb))
+                   + sum((x - mv2) * (y - mp2) for x, y in zip(va, pa)))
         if sxx <= 0:
             return None
         slope = sxy / sxx
@@ -306,26 +313,61 @@ class SnapDetector:
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
                 "intercept_before": float(mp1 - slope * mv1), "min_step": min_step}
 
+    def _history_fit(self, h0: int, h1: int) -> tuple[float, float]:
+        """(Sxx, Sxy) of the slope history [h0, h1); refitted every few samples only, since
+        the curve's slope changes far slower than the samples come."""
+        cached = self._slope_cache
+        if cached is not None and 0 <= h1 - cached[1] < 8 and cached[0] >= self._slope_start:
+            return cached[2], cached[3]
+        o = self._offset
+        vh = np.asarray(self._v[h0 - o:h1 - o])
+        ph = np.asarray(self._p[h0 - o:h1 - o])
+        dv = vh - vh.sum() / len(vh)
+        sxx = float(dv @ dv)
+        sxy = float(dv @ (ph - ph.sum() / len(ph)))
+        self._slope_cache = (h0, h1, sxx, sxy)
+        return sxx, sxy
+
     def _emit(self) -> Snap:
         run, self._run = self._run, None
         fit, best = run["fit"], run["best"]
         w, g = self.config.window, self.config.guard
         sigma = self.noise_kpa or 0.0
-        # First sample that clearly left the before-window's line.
-        threshold = max(2.5 * sigma, 0.3 * abs(fit["step"]))
-        last = self._offset + len(self._sweep) - 1
-        snap_at = best
-        for k in range(best, min(best + g + 1, last) + 1):
-            sample = self._position(k)
-            residual = sample.p - (fit["intercept_before"] + fit["slope"] * sample.v)
-            if -self._direction * residual > threshold:
-                snap_at = k
-                break
+        # Where exactly: the boundary whose template (a step relaxing with the tube's time
+        # constant, on the history's slope) explains the samples around the run best. A
+        # threshold on single residuals, or a plain step split, would be late by the lag.
+        last = self._offset + len(self._sweep)
+        first = max(best - g, self._offset + w, self._slope_start + w)
+        h0 = max(self._offset, self._slope_start, first - self.config.slope_window)
+        if first - h0 >= 2 * w:
+            sxx, sxy = self._history_fit(h0, first)
+            slope = sxy / sxx if sxx > 0 else fit["slope"]
+        else:
+            slope = fit["slope"]
+        self._slope_cache = None
+        snap_at, best_score = best, -math.inf
+        tau = self.config.tube_tau_s
+        for k in range(first, min(best + g, last - w - g) + 1):
+            points = [self._position(j) for j in range(k - w, k + w + g)]
+            t_snap = 0.5 * (points[w - 1].t + points[w].t)
+            y = np.array([q.p - slope * q.v for q in points])
+            u = np.array([0.0 if j < w else (1.0 if tau <= 0 else -math.expm1(-(q.t - t_snap) / tau))
+                          for j, q in enumerate(points)])
+            du = u - u.mean()
+            covariance = float(du @ (y - y.mean()))
+            # Signed against the sweep: only a drop (inflating) or rise (deflating) counts.
+            score = -self._direction * covariance * abs(covariance) / float(du @ du)
+            if score > best_score:
+                snap_at, best_score = k, score
+        before_points = [self._position(j) for j in range(snap_at - w, snap_at)]
+        intercept = sum(q.p - slope * q.v for q in before_points) / w
+        fit = {**fit, "intercept_before": intercept, "slope": slope}
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
         self._next_candidate = snap_at + g + w
         self._slope_start = snap_at + g
+        self._slope_cache = None
         chord = self._chord_slope(sample.v, before)
         self._blocks.clear()
         self._block = []

@@ -35,7 +35,7 @@ def flow_ml_min(t_s: np.ndarray, volume_ml: np.ndarray) -> np.ndarray:
     return flow
 
 
-def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 8, guard: int = 3,
+def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 16, guard: int = 12,
                              min_change_ml_min: float = 1.0) -> TubeEstimate | None:
     """Median of (pressure step / flow step) over the log's rate changes; None if there are none.
 

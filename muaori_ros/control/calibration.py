@@ -1,0 +1,149 @@
+"""Self-calibration: each group's snap thresholds from logged sweeps, written as a module library.
+
+Every attributed snap is one observation of a unit's threshold: the flow-compensated
+pressure just before it (the cavity pressure at which the unit let go). An event the belief
+reads as m units at once counts m times. Attribution uses the library's thresholds, which
+may be rough estimates, so the fit iterates: attribute with the current thresholds, refit
+mean and spread per group and direction, attribute again, until the attribution stops
+changing. The detector runs once; only the belief is replayed.
+
+The output library is the input one with the fitted thresholds replaced and tagged
+`calibrated`, with `n` observations; groups or directions with fewer than two
+observations keep their previous numbers (one snap gives no spread).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import yaml
+
+from ..errors import LibraryError
+from ..model.actuator import Actuator
+from ..model.library import ModuleLibrary, parse_library
+from ..paths import default_library_path
+from .belief import Belief, GroupInfo
+from .snap_detector import Snap
+
+MAX_ITERATIONS = 6
+# Spread used for attribution is never taken below this: two lucky observations must not
+# make a group's threshold so sharp that its next unit looks impossible.
+MIN_ATTRIBUTION_SPREAD_KPA = 0.3
+
+
+@dataclass(frozen=True)
+class ThresholdEstimate:
+    mean_kpa: float | None
+    std_kpa: float | None
+    n: int
+
+    def as_dict(self) -> dict:
+        return {"mean": self.mean_kpa, "std": self.std_kpa, "n": self.n}
+
+
+def _estimate(values: list[float]) -> ThresholdEstimate:
+    if not values:
+        return ThresholdEstimate(None, None, 0)
+    array = np.asarray(values, float)
+    std = float(np.std(array, ddof=1)) if len(array) > 1 else None
+    return ThresholdEstimate(float(np.mean(array)), std, len(array))
+
+
+def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, int | None]],
+                     measurement_kpa: float = 0.5) -> list[list[tuple[Snap, int | None, int]]]:
+    """Replay the belief over each run's ordered items; returns (snap, group, units) per run.
+
+    A run is (items, initial_state) where items are ("snap", Snap) and ("extreme", direction,
+    pressure) in time order, as the estimator met them."""
+    results = []
+    for items, initial_state in runs:
+        belief = Belief(groups, measurement_kpa=measurement_kpa)
+        belief.reset(initial_state)
+        attributed = []
+        for item in items:
+            if item[0] == "snap":
+                snap = item[1]
+                a = belief.observe_snap(snap.direction, snap.pressure_before_kpa, snap.popped_volume_ml)
+                attributed.append((snap, a.group if a.fault is None else None, a.units))
+            else:
+                belief.observe_sweep_extreme(item[1], item[2])
+        results.append(attributed)
+    return results
+
+
+def fit_thresholds(groups: tuple[GroupInfo, ...], attributed_runs) -> dict[int, dict[str, ThresholdEstimate]]:
+    """Per group (by Delta mm): {"plus": estimate, "minus": estimate} from attributed snaps."""
+    values = {(i, d): [] for i in range(len(groups)) for d in "+-"}
+    for run in attributed_runs:
+        for snap, group, units in run:
+            if group is not None:
+                values[(group, snap.direction)].extend([snap.pressure_before_kpa] * units)
+    return {g.delta_mm: {"plus": _estimate(values[(i, "+")]), "minus": _estimate(values[(i, "-")])}
+            for i, g in enumerate(groups)}
+
+
+def _updated_groups(groups, fitted) -> tuple[GroupInfo, ...]:
+    out = []
+    for g in groups:
+        fit = fitted[g.delta_mm]
+        changes = {}
+        for side in ("plus", "minus"):
+            estimate = fit[side]
+            if estimate.n >= 2:
+                changes[f"{side}_mean_kpa"] = estimate.mean_kpa
+                changes[f"{side}_spread_kpa"] = max(estimate.std_kpa, MIN_ATTRIBUTION_SPREAD_KPA)
+        out.append(replace(g, **changes))
+    return tuple(out)
+
+
+def calibrate(actuator: Actuator, runs, measurement_kpa: float = 0.5):
+    """Iterate attribution and fit; returns (fitted thresholds by Delta, attributed runs)."""
+    runs = list(runs)
+    groups = Belief.for_actuator(actuator).groups
+    previous = None
+    for _ in range(MAX_ITERATIONS):
+        attributed = attribute_sweeps(groups, runs, measurement_kpa)
+        assignment = [[(group, units) for _, group, units in run] for run in attributed]
+        fitted = fit_thresholds(groups, attributed)
+        if assignment == previous:
+            break
+        previous = assignment
+        groups = _updated_groups(groups, fitted)
+    return fitted, attributed
+
+
+def calibrated_library_data(library: ModuleLibrary, fitted: dict[int, dict[str, ThresholdEstimate]]) -> dict:
+    """The library's YAML tree with fitted thresholds (n >= 2) replaced, tagged `calibrated`."""
+    path = library.path if library.path is not None else default_library_path()
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise LibraryError(f"library {path}: cannot re-read it to write a calibrated copy ({exc})") from exc
+    data = copy.deepcopy(data)
+    types = {str(k): v for k, v in data["module_types"].items()}
+    data["module_types"] = types
+    for delta, sides in fitted.items():
+        thresholds = types[str(delta)]["thresholds_kpa"]
+        for side, estimate in sides.items():
+            if estimate.n >= 2 and estimate.std_kpa is not None and math.isfinite(estimate.std_kpa):
+                thresholds[side] = {"mean": round(estimate.mean_kpa, 3),
+                                    "spread": round(estimate.std_kpa, 3),
+                                    "n": estimate.n, "source": "calibrated"}
+    parse_library(data, f"{path} (calibrated)")  # what we write must load
+    return data
+
+
+def write_calibrated_library(library: ModuleLibrary, fitted, out_path: str | Path) -> Path:
+    data = calibrated_library_data(library, fitted)
+    out_path = Path(out_path)
+    header = ("# MuA-Ori module library, thresholds calibrated from logged sweeps by muaori.\n"
+              "# Entries with source: calibrated carry the number of snaps (n) they rest on.\n")
+    try:
+        out_path.write_text(header + yaml.safe_dump(data, sort_keys=False))
+    except OSError as exc:
+        raise LibraryError(f"cannot write calibrated library {out_path} ({exc.strerror})") from exc
+    return out_path

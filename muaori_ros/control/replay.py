@@ -1,0 +1,62 @@
+"""Offline replay of a pump log: tube estimate, detector settings, estimator, calibration.
+
+What `muaori replay` and the calibration tests run. The tube resistance is taken as given or
+estimated from the log's rate changes; the guard after each snap covers a few tube time
+constants at the log's sample period.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..io.pump_log import PumpLog
+from ..model.actuator import Actuator
+from .calibration import ThresholdEstimate, calibrate
+from .estimator import Estimator, run_estimator
+from .snap_detector import DetectorConfig
+from .tubing import TubeEstimate, estimate_tube_resistance
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ReplayResult:
+    log: PumpLog
+    estimator: Estimator
+    config: DetectorConfig
+    tube: TubeEstimate | None
+    thresholds: dict[int, dict[str, ThresholdEstimate]]
+
+
+def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
+                    tube_tau_s: float = 0.0, noise_kpa: float | None = None,
+                    k_sigma: float = 6.0) -> tuple[DetectorConfig, TubeEstimate | None]:
+    """Detector settings for a log; estimates R from its rate changes when not given."""
+    tube = None
+    if resistance_kpa_per_ml_min is None:
+        tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa)
+        resistance_kpa_per_ml_min = tube.resistance_kpa_per_ml_min if tube else 0.0
+        if tube is None:
+            log.warning("log %s: no pump rate change to estimate the tube resistance from; "
+                        "assuming 0 (snap pressures then include the flow offset R q)",
+                        pump_log.origin)
+    period = float(np.median(np.diff(pump_log.t_s))) if len(pump_log) > 1 else 1.0
+    guard = max(3, math.ceil(3.0 * tube_tau_s / period)) if period > 0 else 3
+    config = DetectorConfig(guard=guard, k_sigma=k_sigma,
+                            tube_resistance_kpa_per_ml_min=resistance_kpa_per_ml_min,
+                            tube_tau_s=tube_tau_s, noise_kpa=noise_kpa)
+    return config, tube
+
+
+def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
+           tube_tau_s: float = 0.0, initial_state: int | None = 0,
+           noise_kpa: float | None = None) -> ReplayResult:
+    """Run the estimator over a log and fit thresholds from what it saw."""
+    config, tube = detector_config(pump_log, resistance_kpa_per_ml_min, tube_tau_s, noise_kpa)
+    estimator = run_estimator(actuator, pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
+                              config, initial_state)
+    fitted, _ = calibrate(actuator, [(estimator.evidence, initial_state)])
+    return ReplayResult(pump_log, estimator, config, tube, fitted)
