@@ -32,12 +32,15 @@ class ReplayResult:
 
 
 def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
-                    tube_tau_s: float = 0.0, noise_kpa: float | None = None,
+                    tube_tau_s: float | None = None, noise_kpa: float | None = None,
                     k_sigma: float = 6.0) -> tuple[DetectorConfig, TubeEstimate | None]:
-    """Detector settings for a log; estimates R from its rate changes when not given."""
+    """Detector settings for a log; estimates R (and tau) from its rate changes when not given."""
     tube = None
-    if resistance_kpa_per_ml_min is None:
+    if resistance_kpa_per_ml_min is None or tube_tau_s is None:
         tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa)
+    if tube_tau_s is None:
+        tube_tau_s = tube.tau_s if tube else 0.0
+    if resistance_kpa_per_ml_min is None:
         resistance_kpa_per_ml_min = tube.resistance_kpa_per_ml_min if tube else 0.0
         if tube is None:
             log.warning("log %s: no pump rate change to estimate the tube resistance from; "
@@ -52,7 +55,7 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
 
 
 def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
-           tube_tau_s: float = 0.0, initial_state: int | None = 0,
+           tube_tau_s: float | None = None, initial_state: int | None = 0,
            noise_kpa: float | None = None) -> ReplayResult:
     """Run the estimator over a log and fit thresholds from what it saw."""
     config, tube = detector_config(pump_log, resistance_kpa_per_ml_min, tube_tau_s, noise_kpa)

@@ -119,6 +119,7 @@ class SnapDetector:
         self._flow_filtered = 0.0
         self._last_flow = 0.0
         self._index = -1
+        self._settling = 0
         self.skipped = 0
         self._moving = 0
         self._compensated: float | None = None
@@ -179,6 +180,13 @@ class SnapDetector:
         if direction != self._direction:
             found += self._end_sweep()
             self._direction = direction
+            self._settling = self.config.guard
+        if self._settling > 0:
+            # The first samples after a reversal carry the tube's transient (2 R q relaxing):
+            # whatever compensation is left over must not open the sweep's first window.
+            self._settling -= 1
+            self._last_flow = flow
+            return found
         sample = _Sample(self._index, t_s, volume_ml, compensated, pressure_kpa, flow,
                          abs(flow - self._last_flow) if self._sweep else 0.0)
         self._last_flow = flow

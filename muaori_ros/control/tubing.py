@@ -17,6 +17,7 @@ class TubeEstimate:
     resistance_kpa_per_ml_min: float
     n_changes: int
     spread_kpa_per_ml_min: float
+    tau_s: float = 0.0          # tube time constant from the relaxation after each change
 
 
 def _line_at(t: np.ndarray, p: np.ndarray, t0: float) -> float:
@@ -35,7 +36,7 @@ def flow_ml_min(t_s: np.ndarray, volume_ml: np.ndarray) -> np.ndarray:
     return flow
 
 
-def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 16, guard: int = 12,
+def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 40, guard: int = 20,
                              min_change_ml_min: float = 1.0) -> TubeEstimate | None:
     """Median of (pressure step / flow step) over the log's rate changes; None if there are none.
 
@@ -46,7 +47,7 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 16, gua
     t = np.asarray(t_s, float)
     p = np.asarray(pressure_kpa, float)
     flow = flow_ml_min(t, volume_ml)
-    ratios = []
+    ratios, taus = [], []
     n = len(t)
     k = window + 1
     while k < n - window - guard - 1:
@@ -68,10 +69,32 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 16, gua
         p_before = _line_at(t[k - window:k], p[k - window:k], t0)
         p_after = _line_at(t[k + guard:k + guard + window], p[k + guard:k + guard + window], t0)
         ratios.append((p_after - p_before) / dq)
+        taus.extend(_relaxation_times(t, p, k, guard, window, p_before, p_after))
         k += guard + window
     if not ratios:
         return None
     ratios = np.array(ratios)
     median = float(np.median(ratios))
     spread = float(1.4826 * np.median(np.abs(ratios - median)))
-    return TubeEstimate(max(median, 0.0), len(ratios), spread)
+    return TubeEstimate(max(median, 0.0), len(ratios), spread,
+                        float(np.median(taus)) if taus else 0.0)
+
+
+def _relaxation_times(t, p, k, guard, window, p_before, p_after) -> list[float]:
+    """First-order time constants implied by the samples between a change and the settled line.
+
+    The change happened somewhere in (t[k-1], t[k]]: take the middle. Only samples that are
+    clearly between the two levels (5..95 % of the way) say anything about the time constant."""
+    step = p_after - p_before
+    if step == 0:
+        return []
+    after = slice(k + guard, k + guard + window)
+    slope, intercept = np.polyfit(t[after] - t[k - 1], p[after], 1)
+    t0 = 0.5 * (t[k - 1] + t[k])
+    taus = []
+    for j in range(k, k + guard):
+        settled = intercept + slope * (t[j] - t[k - 1])
+        remaining = (settled - p[j]) / step
+        if 0.05 < remaining < 0.95:
+            taus.append((t[j] - t0) / -np.log(remaining))
+    return taus

@@ -28,6 +28,9 @@ from ..errors import LogError
 log = logging.getLogger(__name__)
 
 DEFAULT_COLUMNS = ("t_s", "volume_ml", "pressure_kpa")
+# Other names the default columns go by (`muaori sim --csv` writes these), used only when a
+# log has no column of the default name.
+COLUMN_ALIASES = {"volume_ml": ("pumped_volume_ml",), "pressure_kpa": ("sensor_pressure_kpa",)}
 # A time step this many times the median step counts as a gap.
 GAP_FACTOR = 5.0
 
@@ -83,6 +86,10 @@ def parse_pump_csv(text: str, origin: str = "<memory>",
     if header_index is None:
         raise LogError(f"log {origin}: empty (no header line)")
     header = _split(lines[header_index])
+    if tuple(columns) == DEFAULT_COLUMNS:
+        columns = tuple(name if name in header else next(
+            (alias for alias in COLUMN_ALIASES.get(name, ()) if alias in header), name)
+            for name in columns)
     missing = [name for name in columns if name not in header]
     if missing:
         raise LogError(f"log {origin}: line {header_index + 1}: missing column(s) "

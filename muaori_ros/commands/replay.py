@@ -1,0 +1,163 @@
+"""`muaori replay LOG --design DESIGN`: run the state estimator offline over a pump log.
+
+Detects snaps in the pressure and pumped-volume streams, attributes each to a group, tracks
+the belief over states and fits each group's thresholds from what it saw. The log is a CSV
+pump log (`t_s,volume_ml,pressure_kpa`); rows that are malformed, NaN, duplicated, out of
+order or cut off are reported and skipped.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..control.calibration import write_calibrated_library
+from ..control.replay import ReplayResult, replay
+from ..errors import MuaoriError
+from ..io.pump_log import DEFAULT_COLUMNS, read_pump_csv
+from .common import actuator_from_args, format_table, print_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
+                                   description=__doc__)
+    parser.add_argument("log", metavar="LOG", help="CSV pump log")
+    parser.add_argument("--design", required=True, metavar="DESIGN",
+                        help="design text such as '[2//3;4//6]', a design file or a shipped name")
+    parser.add_argument("--library", metavar="FILE", default=None,
+                        help="module library YAML (default: the shipped config/modules.yaml)")
+    parser.add_argument("--columns", metavar="T,V,P", type=_columns, default=DEFAULT_COLUMNS,
+                        help="names of the time (s), pumped volume (mL) and pressure (kPa) "
+                             "columns (default t_s,volume_ml,pressure_kpa)")
+    parser.add_argument("--tube-resistance", metavar="KPA_PER_ML_MIN", type=float, default=None,
+                        help="sensor offset per unit of flow, R (default: estimated from the "
+                             "log's pump rate changes)")
+    parser.add_argument("--tube-tau-ms", metavar="MS", type=float, default=None,
+                        help="tube time constant R C (default: estimated from the relaxation "
+                             "after the log's rate changes)")
+    parser.add_argument("--noise-kpa", metavar="KPA", type=float, default=None,
+                        help="sensor noise, one sigma (default: estimated from the log)")
+    parser.add_argument("--initial-state", metavar="BITS", default=None,
+                        help="state at the start of the log, e.g. 000 (default: all in); "
+                             "'unknown' for a uniform belief")
+    parser.add_argument("--write-library", metavar="FILE",
+                        help="write a module library with the fitted thresholds (source: calibrated)")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.add_argument("--plot", metavar="FILE", help="pressure against volume, snaps marked")
+    parser.set_defaults(func=run)
+
+
+def _columns(text: str) -> tuple[str, str, str]:
+    names = tuple(part.strip() for part in text.split(","))
+    if len(names) != 3 or not all(names):
+        raise argparse.ArgumentTypeError(f"expected three column names T,V,P, got {text!r}")
+    return names
+
+
+def report_of(result: ReplayResult) -> dict:
+    """Everything `muaori replay` reports, as plain data."""
+    estimator = result.estimator
+    diagram = estimator.actuator.diagram
+    states, partial = estimator.belief.state_probabilities()
+    log = result.log
+    config = result.config
+    tube = {"resistance_kpa_per_ml_min": config.tube_resistance_kpa_per_ml_min,
+            "tau_s": config.tube_tau_s, "guard_samples": config.guard}
+    if result.tube is not None:
+        tube.update({"estimated_from_rate_changes": result.tube.n_changes,
+                     "estimated_resistance_kpa_per_ml_min": result.tube.resistance_kpa_per_ml_min,
+                     "estimated_spread_kpa_per_ml_min": result.tube.spread_kpa_per_ml_min,
+                     "estimated_tau_s": result.tube.tau_s})
+    counts = estimator.belief.most_probable_counts()
+    return {
+        "log": {"path": log.origin, "samples": len(log), "skipped_rows": log.skipped_rows,
+                "problem_counts": log.problem_counts(),
+                "problems": [{"line": p.line, "kind": p.kind, "message": p.message}
+                             for p in log.problems],
+                "gaps": [{"start_s": a, "end_s": b} for a, b in log.gaps]},
+        "design": str(estimator.actuator.design),
+        "tube": tube,
+        "noise_kpa": estimator.detector.noise_kpa,
+        "events": [e.as_dict(diagram) for e in estimator.events],
+        "final_state": diagram.label(estimator.state),
+        "belief": {diagram.label(s): float(p) for s, p in enumerate(states)},
+        "partial_probability": partial,
+        "final_units_out": {str(g.delta_mm): {"out": c, "of": g.n_units}
+                            for g, c in zip(estimator.belief.groups, counts)},
+        "faults": list(estimator.belief.faults),
+        "thresholds": {str(delta): {"plus_kpa": sides["plus"].as_dict(),
+                                    "minus_kpa": sides["minus"].as_dict()}
+                       for delta, sides in result.thresholds.items()},
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    actuator = actuator_from_args(args)
+    if args.initial_state is None:
+        initial = 0
+    elif args.initial_state.strip().lower() == "unknown":
+        initial = None
+    else:
+        initial = actuator.diagram.parse_state(args.initial_state)
+    if args.tube_tau_ms is not None and not args.tube_tau_ms >= 0:
+        raise MuaoriError(f"--tube-tau-ms must be >= 0, got {args.tube_tau_ms}")
+    if args.tube_resistance is not None and not args.tube_resistance >= 0:
+        raise MuaoriError(f"--tube-resistance must be >= 0, got {args.tube_resistance}")
+    pump_log = read_pump_csv(args.log, args.columns)
+    print(f"muaori replay: {len(pump_log)} samples from {args.log}"
+          + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
+          file=sys.stderr)
+    tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
+    result = replay(actuator, pump_log, args.tube_resistance, tau_s, initial, args.noise_kpa)
+    report = report_of(result)
+    if args.write_library:
+        path = write_calibrated_library(actuator.library, result.thresholds, args.write_library)
+        report["library_written"] = str(path)
+    if args.plot:
+        from ..plots.replay import plot_replay
+        plot_replay(pump_log.volume_ml, pump_log.pressure_kpa, report["events"], args.plot,
+                    title=f"{report['design']}: {len(report['events'])} snaps")
+    if args.json:
+        print_json(report)
+        return 0
+    _print_report(report)
+    return 0
+
+
+def _print_report(report: dict) -> None:
+    log = report["log"]
+    print(f"log {log['path']}: {log['samples']} samples, {log['skipped_rows']} bad rows skipped")
+    for problem in log["problems"][:20]:
+        print(f"  {problem['message']}")
+    if len(log["problems"]) > 20:
+        print(f"  ... and {len(log['problems']) - 20} more")
+    tube = report["tube"]
+    print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
+          f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
+          + (f" (estimated from {tube['estimated_from_rate_changes']} rate changes)"
+             if "estimated_from_rate_changes" in tube else "")
+          + f"; noise {report['noise_kpa'] or float('nan'):.3f} kPa")
+    if report["events"]:
+        print("\nsnaps")
+        print(format_table(["t s", "dir", "kPa", "after kPa", "V mL", "Delta mm", "units", "p group",
+                            "confidence", "state"],
+                           [(f"{e['t_s']:.3f}", e["direction"], f"{e['pressure_kpa']:.2f}",
+                             f"{e['pressure_after_kpa']:.2f}", f"{e['volume_ml']:.2f}",
+                             e["group_delta_mm"] if e["group_delta_mm"] is not None else "-",
+                             e["units"], f"{e['group_probability']:.3f}",
+                             f"{e['confidence']:.3f}", e["state_after"]) for e in report["events"]]))
+    else:
+        print("\nno snaps detected")
+    print(f"\nfinal state {report['final_state']} (p = {report['belief'][report['final_state']]:.3f}"
+          f", partial {report['partial_probability']:.3f})")
+    print("\nthresholds seen (kPa)")
+    rows = []
+    for delta, sides in report["thresholds"].items():
+        for side in ("plus_kpa", "minus_kpa"):
+            t = sides[side]
+            rows.append((delta, side[:-4], "-" if t["mean"] is None else f"{t['mean']:.2f}",
+                         "-" if t["std"] is None else f"{t['std']:.2f}", t["n"]))
+    print(format_table(["Delta mm", "side", "mean", "std", "n"], rows))
+    for fault in report["faults"]:
+        print(f"fault: {fault}")
+    if report.get("library_written"):
+        print(f"\ncalibrated library written to {report['library_written']}")

@@ -1,0 +1,34 @@
+"""Pressure against pumped volume with the detected snaps marked (the paper's Fig. 1d-e)."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import pyplot
+
+DIRECTION_STYLE = {"+": ("v", "tab:red", "snap out (+)"), "-": ("^", "tab:blue", "snap in (-)")}
+
+
+def plot_replay(volume_ml, pressure_kpa, events: list[dict], path: str, title: str = "") -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    ax.plot(np.asarray(volume_ml), np.asarray(pressure_kpa), color="0.35", lw=0.6,
+            label="sensor pressure")
+    for direction, (marker, color, label) in DIRECTION_STYLE.items():
+        chosen = [e for e in events if e["direction"] == direction]
+        if not chosen:
+            continue
+        ax.scatter([e["volume_ml"] for e in chosen], [e["pressure_kpa"] for e in chosen],
+                   marker=marker, s=60, color=color, zorder=3, label=label)
+        for e in chosen:
+            group = "?" if e["group_delta_mm"] is None else f"{e['group_delta_mm']}"
+            ax.annotate(f"$\\Delta$={group}", (e["volume_ml"], e["pressure_kpa"]),
+                        textcoords="offset points", xytext=(6, 6 if direction == "+" else -12),
+                        fontsize=8, color=color)
+    ax.set_xlabel("pumped volume (mL)")
+    ax.set_ylabel("pressure (kPa)")
+    ax.set_title(title)
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
