@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import plan, sim, states
+from . import plan, replay, sim, states
 
-COMMANDS = (states, sim, plan)
+COMMANDS = (states, sim, replay, plan)
