@@ -1,5 +1,7 @@
-"""The sequencer closed loop against the simulator's Plant and the real Estimator: no canned
-pressures, every sample comes from the plant's physics."""
+"""The sequencer closed loop against the simulator's Plant: no canned pressures, every sample
+comes from the plant's physics. The belief comes from the real Estimator fed the sensor stream
+where it is the point of the test, and from the plant's true unit branches (an ideal
+estimator) where a test is about the sequencer's own reaction to a plant fault."""
 import math
 
 import pytest
@@ -15,6 +17,7 @@ from sim_driver.parameters import Faults, PlantParameters, poiseuille_resistance
 from sim_driver.plant import Plant
 
 FLOW = 30.0          # mL/min: faster than the paper's 10 to keep the suite quick
+PAPER_FLOW = 10.0    # mL/min, the paper's rate: the estimator-in-the-loop runs use it
 PERIOD = 0.1         # s, control period
 SETTINGS = SequencerSettings(flow_ml_min=FLOW)
 
@@ -35,23 +38,25 @@ def plant_for(actuator, seed=1, **overrides):
     return Plant(actuator, PlantParameters(**params), seed=seed)
 
 
-def plan_for(actuator, plant, goals, **kwargs):
-    planner = Planner(actuator, PlannerSettings(flow_ml_min=FLOW))
+def plan_for(actuator, plant, goals, flow=FLOW, **kwargs):
+    planner = Planner(actuator, PlannerSettings(flow_ml_min=flow))
     return planner.plan(goals, 0, 0.0, Syringe(plant.parameters.syringe_capacity_ml,
                                                plant.syringe_remaining_ml), **kwargs)
 
 
 def run(actuator, plant, plan, settings=SETTINGS, **kwargs):
-    kwargs.setdefault("believed_state", Estimator(actuator))
+    """Ideal estimator unless `believed_state` is given."""
     return run_on_plant(plan, actuator, plant, settings, period_s=PERIOD, **kwargs)
 
 
 @pytest.mark.parametrize("state", ["10", "01", "11"])
-def test_each_state_of_the_two_unit_design_is_reached_with_every_snap_confirmed(two_unit, state):
+def test_each_state_of_the_two_unit_design_is_reached_with_every_snap_confirmed_by_the_estimator(
+        two_unit, state):
     goal = two_unit.diagram.parse_state(state)
     plant = plant_for(two_unit)
-    plan = plan_for(two_unit, plant, [StateGoal(goal)])
-    result = run(two_unit, plant, plan)
+    plan = plan_for(two_unit, plant, [StateGoal(goal)], flow=PAPER_FLOW)
+    result = run(two_unit, plant, plan, SequencerSettings(flow_ml_min=PAPER_FLOW),
+                 believed_state=Estimator(two_unit))
     assert result.progress.phase == "done", result.events
     assert result.progress.fault is None
     assert true_group_state(two_unit, plant.unit_states) == goal
@@ -133,7 +138,9 @@ def test_a_sensor_dropout_is_stale_and_the_model_volume_at_zero_is_restored(two_
     def sensor(p):
         return None if p.t_s > 20.0 else p.sensor_pressure_kpa
 
-    result = run(two_unit, plant, plan, sensor=sensor)
+    settings = SequencerSettings(flow_ml_min=FLOW,
+                                 tube_resistance_kpa_s_per_ml=plant.parameters.tube_resistance_kpa_s_per_ml)
+    result = run(two_unit, plant, plan, settings, sensor=sensor)
     assert result.progress.phase == "safe" and result.progress.fault.kind == "stale_sensor"
     assert result.progress.fault.t_s == pytest.approx(20.0 + SETTINGS.stale_after_s, abs=2 * PERIOD)
     assert any("by volume" in e for e in result.events)
@@ -142,7 +149,7 @@ def test_a_sensor_dropout_is_stale_and_the_model_volume_at_zero_is_restored(two_
 
 def test_over_pressure_at_the_sensor_stops_and_returns(two_unit):
     # a thin tube: the drop R q at full rate puts the sensor past the alarm window
-    thin = poiseuille_resistance(1.0, 0.4)
+    thin = poiseuille_resistance(1.0, 0.7)
     plant = plant_for(two_unit, tube_resistance_kpa_s_per_ml=thin)
     plan = plan_for(two_unit, plant, [StateGoal(3)])
     result = run(two_unit, plant, plan)

@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 
 PHASES = ("idle", "approach", "settle", "confirm", "safe_stop", "safe_return", "done", "safe")
 ACTIVE_PHASES = ("approach", "settle", "confirm")
+# A rate change of at least this fraction of the full rate is large enough to measure the
+# tube's resistance from the pressure step it causes; the last few such steps are kept.
+RATE_STEP_FRACTION = 0.2
+RESISTANCE_MEMORY = 7
 FAULT_KINDS = ("missing_snap", "unexpected_state", "over_pressure", "stale_sensor", "pump_fault",
                "timeout", "volume_budget", "cancelled")
 
@@ -59,8 +63,10 @@ class SequencerSettings:
     volume_slack_ml: float = 2.0
     return_tolerance_kpa: float = 1.0
     return_timeout_s: float = 600.0
-    # Sensor-to-cavity resistance if known (the estimator measures it from rate changes): the
-    # return by volume starts from the cavity pressure, the sensor reading minus R q.
+    # Sensor-to-cavity resistance (kPa s/mL) if known; 0: measured here from the pressure step
+    # at each rate change. Control acts on the cavity pressure, the sensor reading minus R q:
+    # otherwise a fast pump behind a resistive tube overshoots its set-point at the sensor,
+    # stops, and creeps towards it in a limit cycle.
     tube_resistance_kpa_s_per_ml: float = 0.0
 
     def check(self) -> None:
@@ -161,6 +167,8 @@ class Sequencer:
         self._return: tuple[str, float] | None = None   # ("pressure", 0) or ("volume", target mL)
         self._return_since = 0.0
         self._return_settling_since: float | None = None
+        self._rate_change: tuple[float, float] | None = None   # (kPa before, change mL/min)
+        self._resistances: list[float] = []
 
     # -- inputs ----------------------------------------------------------------------------------
     def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None) -> None:
@@ -171,9 +179,12 @@ class Sequencer:
             return
         if pressure_kpa is None or not math.isfinite(pressure_kpa):
             return
+        if self._rate_change is not None and self._pressure is not None:
+            before_kpa, change_ml_min = self._rate_change
+            self._learn_resistance((float(pressure_kpa) - before_kpa) / (change_ml_min / 60.0))
+        self._rate_change = None
         self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
-        drop = self.settings.tube_resistance_kpa_s_per_ml * self.flow_ml_min / 60.0
-        self._last_good = (float(t_s), float(pressure_kpa) - drop, self._pumped_ml)
+        self._last_good = (float(t_s), self._cavity_kpa(), self._pumped_ml)
 
     def on_state(self, t_s: float, state: int | None) -> None:
         """The estimator's believed state, or None while its belief is ambiguous."""
@@ -244,8 +255,31 @@ class Sequencer:
         return self._command(handler())
 
     def _command(self, flow: float) -> float:
-        self.flow_ml_min = float(flow)
+        flow = float(flow)
+        if abs(flow - self.flow_ml_min) >= RATE_STEP_FRACTION * self.settings.flow_ml_min \
+                and self._pressure is not None:
+            self._rate_change = (self._pressure, flow - self.flow_ml_min)
+        self.flow_ml_min = flow
         return self.flow_ml_min
+
+    # -- the tube between sensor and cavity ---------------------------------------------------
+    @property
+    def tube_resistance_kpa_s_per_ml(self) -> float:
+        """The configured resistance, else the median of the steps seen at rate changes."""
+        if self.settings.tube_resistance_kpa_s_per_ml > 0:
+            return self.settings.tube_resistance_kpa_s_per_ml
+        return float(sorted(self._resistances)[len(self._resistances) // 2]) if self._resistances else 0.0
+
+    def _learn_resistance(self, value: float) -> None:
+        # A snap in the same sample gives a step of the wrong sign or size: the median of the
+        # recent estimates ignores a few of them.
+        if math.isfinite(value) and value >= 0.0:
+            self._resistances.append(value)
+            del self._resistances[:-RESISTANCE_MEMORY]
+
+    def _cavity_kpa(self) -> float:
+        """Cavity pressure: the sensor reading minus the tube drop at the current flow."""
+        return self._pressure - self.tube_resistance_kpa_s_per_ml * self.flow_ml_min / 60.0
 
     def _label(self, state: int) -> str:
         return self.actuator.diagram.label(state)
@@ -360,7 +394,7 @@ class Sequencer:
 
     def _approach(self) -> float:
         run = self._run
-        error = self._setpoint() - self._pressure
+        error = self._setpoint() - self._cavity_kpa()
         if self._arrived(error, self.settings.tolerance_kpa):
             self.phase, run.phase_since = "settle", self._now
             return 0.0
@@ -470,7 +504,7 @@ class Sequencer:
         mode, target = self._return
         if mode == "pressure":
             # as for a set-point: stop on reaching zero, then judge the settled pressure
-            error = target - self._pressure
+            error = target - self._cavity_kpa()
             if self._return_settling_since is not None:
                 if self._now - self._return_settling_since < self.settings.settle_s:
                     return 0.0
