@@ -67,7 +67,7 @@ class DetectorConfig:
 class Snap:
     """One detected snap. Pressures are flow-compensated (cavity) estimates in kPa."""
 
-    index: int                  # sample index of the first sample after the snap
+    index: int                  # input index (0-based, every push) of the first sample after the snap
     t_s: float
     volume_ml: float
     direction: str              # "+" snap out (drop while inflating), "-" snap in
@@ -152,10 +152,10 @@ class SnapDetector:
 
         A sample with a non-finite value (a saturated or dropped reading) is counted in
         `skipped` and ignored: it carries no pressure."""
+        self._index += 1   # counts every sample offered, so indices match the input stream
         if not (math.isfinite(t_s) and math.isfinite(volume_ml) and math.isfinite(pressure_kpa)):
             self.skipped += 1
             return []
-        self._index += 1
         cfg = self.config
         if self._previous is None:
             self._previous = (t_s, volume_ml)

@@ -1,0 +1,119 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from muaori_ros.errors import LogError
+from muaori_ros.io.pump_log import parse_pump_csv, read_pump_csv, write_pump_csv
+
+HEADER = "t_s,volume_ml,pressure_kpa\n"
+
+
+def test_written_log_reads_back_exactly(tmp_path):
+    t = np.linspace(0, 1, 11)
+    v, p = 0.1 * t + 1e-9, np.sin(t) * 30
+    log = read_pump_csv(write_pump_csv(tmp_path / "a.csv", t, v, p))
+    assert np.array_equal(log.t_s, t) and np.array_equal(log.volume_ml, v)
+    assert np.array_equal(log.pressure_kpa, p) and log.problems == []
+
+
+@pytest.mark.parametrize("bad_line, kind", [
+    ("0.3,nan,1.0", "non_finite"),
+    ("0.3,0.3,inf", "non_finite"),
+    ("0.2,0.2,2.0", "duplicate"),
+    ("0.1,0.1,1.0", "out_of_order"),
+    ("0.3,0.3", "malformed"),
+    ("0.3,abc,1.0", "malformed"),
+])
+def test_a_bad_row_is_reported_with_its_line_and_skipped(bad_line, kind):
+    text = HEADER + "0.0,0.0,0.0\n0.1,0.1,1.0\n0.2,0.2,2.0\n" + bad_line + "\n0.4,0.4,4.0\n"
+    log = parse_pump_csv(text)
+    assert log.t_s.tolist() == [0.0, 0.1, 0.2, 0.4]
+    assert [(p.line, p.kind) for p in log.problems] == [(5, kind)]
+    assert "line 5" in log.problems[0].message
+
+
+def test_a_duplicate_with_other_values_says_so():
+    log = parse_pump_csv(HEADER + "0.0,0,0\n0.1,1,1\n0.1,1,9\n0.2,2,2\n")
+    assert log.problems[0].kind == "duplicate" and "different values" in log.problems[0].message
+    assert log.pressure_kpa.tolist() == [0.0, 1.0, 2.0]
+
+
+def test_a_last_line_without_newline_is_dropped_even_if_it_parses():
+    log = parse_pump_csv(HEADER + "0.0,0,0\n0.1,1,1\n0.2,2,2.7")
+    assert log.t_s.tolist() == [0.0, 0.1]
+    assert [p.kind for p in log.problems] == ["truncated"]
+
+
+def test_a_gap_is_reported_and_its_samples_kept():
+    rows = "".join(f"{t / 10},{t},{t}\n" for t in range(10)) + "5.0,10,10\n5.1,11,11\n"
+    log = parse_pump_csv(HEADER + rows)
+    assert len(log) == 12 and log.skipped_rows == 0
+    assert log.gaps == [(0.9, 5.0)] and log.problems[0].kind == "gap"
+
+
+def test_extra_columns_and_comments_are_ignored_and_columns_can_be_renamed():
+    text = "# rig 3\ntime,p,vol,note\n0,1.5,0.0,a\n1,2.5,0.1,b\n"
+    log = parse_pump_csv(text, columns=("time", "vol", "p"))
+    assert log.pressure_kpa.tolist() == [1.5, 2.5] and log.volume_ml.tolist() == [0.0, 0.1]
+
+
+def test_the_simulators_csv_names_are_understood():
+    log = parse_pump_csv("t_s,pumped_volume_ml,sensor_pressure_kpa,cavity_pressure_kpa,unit_states\n"
+                         "0,0,0.5,0.4,000\n0.01,0.1,0.6,0.5,000\n")
+    assert log.pressure_kpa.tolist() == [0.5, 0.6]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty"),
+    ("t_s,volume_ml\n0,1\n", "missing column(s) pressure_kpa (found: t_s, volume_ml)"),
+    (HEADER + "a,b,c\nnan,1,1\n", "no valid sample"),
+])
+def test_an_unusable_log_is_a_log_error(text, message):
+    with pytest.raises(LogError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        parse_pump_csv(text)
+
+
+def test_a_missing_file_is_a_log_error(tmp_path):
+    with pytest.raises(LogError, match="cannot read"):
+        read_pump_csv(tmp_path / "none.csv")
+
+
+rows = st.lists(st.tuples(st.sampled_from(["ok", "nan", "dup", "back", "short", "junk"]),
+                          st.floats(0.001, 1.0), st.floats(-50, 50)), min_size=1, max_size=60)
+
+
+@settings(max_examples=200, deadline=None)
+@given(rows, st.booleans())
+def test_any_mix_of_bad_rows_keeps_exactly_the_good_ones_in_order(spec, cut_tail):
+    lines, expected, t, last_good_t = [], [], 0.0, -math.inf
+    for kind, dt, p in spec:
+        if kind == "ok":
+            t += dt
+            lines.append(f"{t!r},{t!r},{p!r}")
+            expected.append((t, p))
+            last_good_t = t
+        elif kind == "nan":
+            lines.append(f"{t + dt!r},nan,{p!r}")
+        elif kind == "dup" and expected:
+            lines.append(f"{last_good_t!r},1,{p!r}")
+        elif kind == "back" and expected:
+            lines.append(f"{last_good_t - dt!r},1,{p!r}")
+        elif kind == "short":
+            lines.append(f"{t + dt!r},1")
+        else:
+            lines.append("x,y,z")
+    text = HEADER + "\n".join(lines) + ("" if cut_tail else "\n")
+    if cut_tail and lines and spec[-1][0] == "ok" and len(expected) >= 1:
+        expected = expected[:-1]
+    if not expected:
+        with pytest.raises(LogError):
+            parse_pump_csv(text)
+        return
+    log = parse_pump_csv(text)
+    assert list(zip(log.t_s.tolist(), log.pressure_kpa.tolist())) == expected
+    assert np.all(np.diff(log.t_s) > 0) and np.all(np.isfinite(log.pressure_kpa))
+    skipped = len([line for line in lines]) - len(expected)
+    assert log.skipped_rows == skipped

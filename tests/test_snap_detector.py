@@ -1,0 +1,130 @@
+"""Snap detection and attribution on the real simulator's sweeps (10-bit ADC, noisy sensor)."""
+import math
+
+import numpy as np
+import pytest
+
+from muaori_ros.control.estimator import run_estimator
+from muaori_ros.control.snap_detector import DetectorConfig, SnapDetector, detect_snaps
+from muaori_ros.control.tubing import estimate_tube_resistance
+from tests.sim_traces import THREE_GROUPS, THREE_GROUPS_TWO_UNITS_EACH, simulate
+
+LSB_10_BIT_KPA = 206.84 / 0.8 / 1024     # +-15 psi spans 80 % of supply; 1024 codes
+
+
+def config_for(trace, **kwargs):
+    guard = max(3, math.ceil(3 * trace.tau_s / 0.01))
+    return DetectorConfig(guard=guard, tube_resistance_kpa_per_ml_min=trace.resistance_kpa_per_ml_min,
+                          tube_tau_s=trace.tau_s, **kwargs)
+
+
+def sample_lag(trace, event, snap):
+    """Samples between the first sample after the true snap and the one the event names."""
+    return event.snap.index - int(np.searchsorted(trace.t_s, snap.t_s, side="right"))
+
+
+def match(trace, events, max_samples=3):
+    """Pairs (true snap, event) by direction and time; asserts one event per snap, no others."""
+    pairs, unused = [], list(events)
+    for snap in trace.snaps:
+        near = [e for e in unused if e.snap.direction == snap.direction
+                and abs(sample_lag(trace, e, snap)) <= max_samples]
+        assert len(near) == 1, f"snap {snap} matched {len(near)} events"
+        pairs.append((snap, near[0]))
+        unused.remove(near[0])
+    assert unused == [], f"false events: {[(e.snap.t_s, e.snap.direction) for e in unused]}"
+    return pairs
+
+
+@pytest.fixture(scope="module")
+def three_groups():
+    trace = simulate(THREE_GROUPS, seed=0, noise_kpa=0.1, adc_bits=10)
+    return trace, run_estimator(trace.actuator, trace.t_s, trace.volume_ml, trace.pressure_kpa,
+                                config_for(trace))
+
+
+def test_the_trace_is_a_long_real_simulation(three_groups):
+    trace, _ = three_groups
+    assert trace.t_s[-1] > 600.0 and len(trace.snaps) == 6
+    steps = np.unique(np.round(np.diff(trace.pressure_kpa[np.isfinite(trace.pressure_kpa)]), 6))
+    assert np.min(np.abs(steps[steps != 0])) == pytest.approx(LSB_10_BIT_KPA, rel=0.01)
+
+
+def test_every_snap_of_three_groups_is_found_within_three_samples_and_nothing_else(three_groups):
+    trace, estimator = three_groups
+    pairs = match(trace, estimator.events, max_samples=3)
+    for snap, event in pairs:
+        assert event.attribution.delta_mm == snap.delta_mm and event.attribution.fault is None
+        assert event.attribution.units == 1 and event.snap.confidence > 0.99
+
+
+def test_states_follow_the_snaps_and_end_where_they_started(three_groups):
+    trace, estimator = three_groups
+    assert [e.state_after for e in estimator.events] == [0b001, 0b011, 0b111, 0b110, 0b100, 0b000]
+    states, partial = estimator.belief.state_probabilities()
+    assert states[0] > 0.99 and estimator.belief.faults == []
+
+
+def test_reported_pressures_are_the_cavity_pressures_at_the_snap(three_groups):
+    trace, estimator = three_groups
+    for snap, event in match(trace, estimator.events):
+        assert event.snap.pressure_before_kpa == pytest.approx(snap.pressure_kpa, abs=0.25)
+        assert event.snap.pressure_after_kpa == pytest.approx(snap.pressure_after_kpa, abs=0.4)
+        assert (event.snap.step_kpa < 0) == (snap.direction == "+")
+        pop = trace.actuator.library.module_type(snap.delta_mm).cavity.pop_volume_ml
+        assert event.snap.popped_volume_ml == pytest.approx(pop, rel=0.35)
+
+
+def test_noise_level_is_estimated_with_the_quantisation_in_it(three_groups):
+    _, estimator = three_groups
+    expected = math.hypot(0.1, LSB_10_BIT_KPA / math.sqrt(12))
+    assert estimator.detector.noise_kpa == pytest.approx(expected, rel=0.15)
+
+
+def test_tube_resistance_and_time_constant_come_out_of_the_rate_changes(three_groups):
+    trace, _ = three_groups
+    tube = estimate_tube_resistance(trace.t_s, trace.volume_ml, trace.pressure_kpa)
+    assert tube.n_changes >= 5
+    assert tube.resistance_kpa_per_ml_min == pytest.approx(trace.resistance_kpa_per_ml_min, rel=0.05)
+    assert 0.5 * trace.tau_s < tube.tau_s < 2 * trace.tau_s
+
+
+def test_a_stack_of_plain_kresling_modules_gives_no_events_through_stops_and_reversals():
+    trace = simulate("[K//;K\\\\;K//]", seed=4, noise_kpa=0.1, adc_bits=10)
+    assert trace.snaps == []
+    assert detect_snaps(trace.t_s, trace.volume_ml, trace.pressure_kpa, config_for(trace)) == []
+
+
+def test_without_flow_compensation_a_rate_drop_looks_like_a_snap():
+    # Why the detector subtracts R q: the same K-only trace, compensation off, trips on the
+    # pressure drop of a rate change (about R * 5 mL/min = 0.5 kPa) or the stop.
+    trace = simulate("[K//;K\\\\;K//]", seed=4, noise_kpa=0.1, adc_bits=10)
+    uncompensated = DetectorConfig(guard=8)
+    assert detect_snaps(trace.t_s, trace.volume_ml, trace.pressure_kpa, uncompensated) != []
+
+
+def test_each_unit_of_a_group_is_counted():
+    trace = simulate(THREE_GROUPS_TWO_UNITS_EACH, seed=1, rate=15.0, rate_changes=False)
+    estimator = run_estimator(trace.actuator, trace.t_s, trace.volume_ml, trace.pressure_kpa,
+                              config_for(trace))
+    pairs = match(trace, estimator.events, max_samples=3)
+    assert all(event.attribution.delta_mm == snap.delta_mm for snap, event in pairs)
+    counts = [e.state_after for e in estimator.events]
+    assert counts[:6] == [0b000, 0b001, 0b001, 0b011, 0b011, 0b111]
+    assert estimator.belief.most_probable_counts() == (0, 0, 0)
+
+
+def test_unreadable_samples_are_skipped_not_used(three_groups):
+    trace, _ = three_groups
+    pressure = trace.pressure_kpa.copy()
+    pressure[5000:5100] = np.nan
+    config = config_for(trace)
+    detector = SnapDetector(config)
+    found = []
+    for t, v, p in zip(trace.t_s[:20000], trace.volume_ml[:20000], pressure[:20000]):
+        found += detector.push(t, v, p)
+    assert detector.skipped == 100
+    # Sample indices count the samples used, so compare times: the one snap in the first
+    # 200 s (Delta = 2 at 154 s) is found where it is without the gap.
+    clean = detect_snaps(trace.t_s[:20000], trace.volume_ml[:20000], trace.pressure_kpa[:20000], config)
+    assert [s.t_s for s in found] == [s.t_s for s in clean] and len(clean) == 1
