@@ -26,6 +26,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *tree("config"),
+        *tree("msg_defs"),
         *(tree("launch") if (HERE / "launch").is_dir() else []),
     ],
 )

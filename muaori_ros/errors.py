@@ -19,3 +19,23 @@ class StateError(MuaoriError):
 
 class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
+
+
+class MessageError(MuaoriError):
+    """An interface definition, a message value or serialised bytes that do not fit the types."""
+
+
+class ParameterError(MuaoriError):
+    """A node parameter (or parameter file) with a bad value, type or name."""
+
+
+class BagError(MuaoriError):
+    """A rosbag2 bag that cannot be written, read or repaired."""
+
+
+class LogError(MuaoriError):
+    """A pump log (CSV) that cannot be read at all (single bad rows are reported and skipped)."""
+
+
+class SceneError(MuaoriError):
+    """A scene file that names unknown nodes, parameters or files."""

@@ -1,0 +1,12 @@
+# A command to the syringe pump node. The pump node enforces its own hard limits whatever
+# it is told: a command that would cross them is refused and the pump is stopped.
+
+uint8 MODE_STOP=0
+# Run at flow_rate (m^3/s): positive infuses, negative withdraws.
+uint8 MODE_FLOW=1
+# Clear a latched safety stop (the pump stays stopped until the next MODE_FLOW).
+uint8 MODE_RESET=2
+
+std_msgs/Header header
+uint8 mode
+float64 flow_rate

@@ -1,0 +1,268 @@
+"""rosbag2 bags (mcap storage) written and read with rosbags, and salvage of bags cut short.
+
+Durability: rosbags' mcap writer keeps up to 1 MiB of messages in an in-memory chunk and
+writes the summary and metadata.yaml only on close, so a killed process loses the pending
+chunk and leaves a file no reader opens. `BagRecorder` instead closes the chunk after every
+message and flushes it to the operating system: each `write()` that returned is in the
+kernel's page cache and survives the death of the process (SIGKILL included; only a power
+loss or kernel crash could lose it, which would need an fsync per message). The price is
+one chunk header and message index per message (about 70 bytes), which bench/bag.py
+measures. A cut bag (no metadata.yaml, no mcap footer) is read by a linear scan of its
+complete records (`read_bag` does this by itself) and `repair_bag` rewrites it as a
+complete bag that `ros2 bag play` and `rosbags` open as usual.
+"""
+from __future__ import annotations
+
+import logging
+import shutil
+import struct
+from dataclasses import dataclass
+from io import BytesIO
+from pathlib import Path
+from typing import Any, Iterator
+
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import McapWriter, decompress, get_qos
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+from ..errors import BagError
+from ..runtime.qos import Qos
+from . import messages
+
+log = logging.getLogger(__name__)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x02, 0x0F
+
+
+class _FlushingMcapWriter(McapWriter):
+    """rosbags' mcap writer with one chunk per message, flushed as soon as it is written."""
+
+    def write(self, connection, timestamp: int, data) -> None:
+        super().write(connection, timestamp, data)
+        self.close_chunk()
+        self.bio.flush()
+
+
+class _DurableWriter(Writer):
+    STORAGE_PLUGINS = {StoragePlugin.MCAP: _FlushingMcapWriter, StoragePlugin.SQLITE3: Sqlite3Writer}
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    name: str
+    type: str
+    qos: tuple[Qos, ...]
+    count: int
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    type: str
+    t_ns: int
+    data: bytes
+
+    def decode(self) -> Any:
+        return messages.deserialize(self.data, self.type)
+
+
+class BagRecorder:
+    """Records topics to a new rosbag2 bag directory, every message flushed when written."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        try:
+            self._writer = _DurableWriter(self.path, version=Writer.VERSION_LATEST,
+                                          storage_plugin=StoragePlugin.MCAP)
+            self._writer.open()
+        except WriterError as exc:
+            raise BagError(f"cannot create bag {self.path}: {exc}") from exc
+        self._connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+
+    def add_topic(self, topic) -> None:
+        """Declare a topic (name, type, offered QoS) once; later calls for it are ignored."""
+        if topic.name in self._connections:
+            return
+        self._connections[topic.name] = self._writer.add_connection(
+            topic.name, topic.type, typestore=messages.typestore(),
+            offered_qos_profiles=[topic.qos.to_bag()])
+        self.counts[topic.name] = 0
+
+    def write(self, topic, t_ns: int, data: bytes) -> None:
+        self.add_topic(topic)
+        self._writer.write(self._connections[topic.name], t_ns, data)
+        self.counts[topic.name] += 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def __enter__(self) -> "BagRecorder":
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+
+# -- reading ------------------------------------------------------------------------------------
+def _mcap_files(path: Path) -> list[Path]:
+    files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{path} holds no .mcap file (not a rosbag2 bag with mcap storage?)")
+    return files
+
+
+def is_complete(path: str | Path) -> bool:
+    """True when the bag has its metadata.yaml and every mcap file ends with a footer."""
+    path = Path(path)
+    if not (path / "metadata.yaml").is_file():
+        return False
+    for file in path.glob("*.mcap"):
+        with file.open("rb") as handle:
+            handle.seek(0, 2)
+            if handle.tell() < 2 * len(MCAP_MAGIC):
+                return False
+            handle.seek(-len(MCAP_MAGIC), 2)
+            if handle.read() != MCAP_MAGIC:
+                return False
+    return True
+
+
+def _read_string(record: BytesIO) -> str:
+    (size,) = struct.unpack("<I", record.read(4))
+    return record.read(size).decode()
+
+
+@dataclass
+class _Salvage:
+    topics: dict[int, tuple[str, str, tuple[Qos, ...]]]
+    schemas: dict[int, tuple[str, str]]      # id -> (type name, definition)
+    messages: list[BagMessage]
+    cut_at: int
+
+
+def _scan_records(data: bytes, start: int, salvage: _Salvage, top_level: bool) -> int:
+    """Parse complete records from data[start:]; returns where the first incomplete one starts."""
+    pos = start
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (size,) = struct.unpack_from("<Q", data, pos + 1)
+        end = pos + 9 + size
+        if end > len(data):
+            break
+        body = BytesIO(data[pos + 9:end])
+        if op == OP_SCHEMA:
+            (schema_id,) = struct.unpack("<H", body.read(2))
+            name = _read_string(body)
+            _read_string(body)  # encoding
+            (length,) = struct.unpack("<I", body.read(4))
+            salvage.schemas[schema_id] = (name, body.read(length).decode())
+        elif op == OP_CHANNEL:
+            channel_id, schema_id = struct.unpack("<HH", body.read(4))
+            topic = _read_string(body)
+            _read_string(body)  # message encoding
+            metadata = body.read()
+            qos = tuple(Qos.from_bag(q) for q in get_qos(metadata[4:]))
+            salvage.topics[channel_id] = (topic, salvage.schemas.get(schema_id, ("", ""))[0], qos)
+        elif op == OP_MESSAGE:
+            channel_id, _, log_time, _ = struct.unpack("<HIQQ", body.read(22))
+            if channel_id in salvage.topics:
+                topic, typename, _ = salvage.topics[channel_id]
+                salvage.messages.append(BagMessage(topic, typename, log_time, body.read()))
+        elif op == OP_CHUNK and top_level:
+            _, _, uncompressed_size, crc = struct.unpack("<QQQI", body.read(28))
+            compression = _read_string(body)
+            (compressed_size,) = struct.unpack("<Q", body.read(8))
+            try:
+                raw = decompress(body.read(compressed_size), compression, uncompressed_size, crc)
+            except ReaderError as exc:
+                log.warning("bag chunk at byte %d is damaged (%s); salvage stops there", pos, exc)
+                break
+            _scan_records(raw, 0, salvage, top_level=False)
+        elif op in (OP_FOOTER, OP_DATA_END) and top_level:
+            return pos
+        pos = end
+    return pos
+
+
+def salvage_mcap(file: Path) -> _Salvage:
+    """Every complete message of an mcap file, however it ends (footer or cut mid-record)."""
+    data = file.read_bytes()
+    if not data.startswith(MCAP_MAGIC):
+        raise BagError(f"{file} is not an mcap file (bad magic)")
+    salvage = _Salvage({}, {}, [], 0)
+    salvage.cut_at = _scan_records(data, len(MCAP_MAGIC), salvage, top_level=True)
+    return salvage
+
+
+def bag_topics(path: str | Path) -> list[BagTopic]:
+    """Topics with type, recorded QoS and message count (a cut bag is scanned)."""
+    path = Path(path)
+    if is_complete(path):
+        try:
+            with Reader(path) as reader:
+                return [BagTopic(c.topic, c.msgtype,
+                                 tuple(Qos.from_bag(q) for q in c.ext.offered_qos_profiles),
+                                 c.msgcount) for c in reader.connections]
+        except ReaderError as exc:
+            raise BagError(f"cannot read bag {path}: {exc}") from exc
+    counts: dict[str, BagTopic] = {}
+    for file in _mcap_files(path):
+        salvage = salvage_mcap(file)
+        for topic, typename, qos in salvage.topics.values():
+            n = sum(1 for m in salvage.messages if m.topic == topic)
+            old = counts.get(topic)
+            counts[topic] = BagTopic(topic, typename, qos, n + (old.count if old else 0))
+    return list(counts.values())
+
+
+def read_bag(path: str | Path) -> Iterator[BagMessage]:
+    """Every message of a bag in time order; a bag cut short yields all it holds."""
+    path = Path(path)
+    if not path.is_dir():
+        raise BagError(f"{path} is not a rosbag2 bag directory")
+    if is_complete(path):
+        try:
+            with Reader(path) as reader:
+                for connection, t_ns, data in reader.messages():
+                    yield BagMessage(connection.topic, connection.msgtype, t_ns, bytes(data))
+            return
+        except ReaderError as exc:
+            raise BagError(f"cannot read bag {path}: {exc}") from exc
+    log.warning("bag %s was not closed (process killed?): reading its complete records", path)
+    found: list[BagMessage] = []
+    for file in _mcap_files(path):
+        found.extend(salvage_mcap(file).messages)
+    found.sort(key=lambda m: m.t_ns)
+    yield from found
+
+
+def repair_bag(path: str | Path) -> int:
+    """Rewrite a cut bag as a complete one (metadata.yaml, mcap summary); returns messages kept.
+
+    The original mcap files are kept beside it as `<name>.cut`."""
+    path = Path(path)
+    if is_complete(path):
+        return sum(t.count for t in bag_topics(path))
+    topics = {t.name: t for t in bag_topics(path)}
+    kept = list(read_bag(path))
+    # Written beside the bag under the same name, so metadata.yaml names the right file.
+    workdir = path.with_name(f".{path.name}.repairing")
+    if workdir.exists():
+        shutil.rmtree(workdir)
+    workdir.mkdir()
+    staging = workdir / path.name
+    writer = _DurableWriter(staging, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+    with writer:
+        connections = {name: writer.add_connection(name, topic.type, typestore=messages.typestore(),
+                                                   offered_qos_profiles=[q.to_bag() for q in topic.qos])
+                       for name, topic in topics.items()}
+        for message in kept:
+            writer.write(connections[message.topic], message.t_ns, message.data)
+    for file in _mcap_files(path):
+        file.rename(file.with_suffix(".mcap.cut"))
+    for file in staging.iterdir():
+        file.replace(path / file.name)
+    shutil.rmtree(workdir)
+    return len(kept)

@@ -1,0 +1,369 @@
+"""The one mapping between the stack's domain values and its ROS messages.
+
+Messages are the rosbags typestore's dataclasses (exactly the fields rosidl generates from
+msg_defs/), carry SI units (Pa, m^3, m^3/s, m, s), and serialise to real CDR. Domain values
+use the model's units (kPa, mL, mL/min, mm, s); the conversion happens here and nowhere else.
+Node shells build and read messages only through these functions; add a function here when
+a node needs a new one rather than filling fields by hand elsewhere.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+from rosbags.interfaces import Nodetype
+
+from .. import units
+from ..errors import MessageError
+from .typestore import typestore
+
+GAUGE_PRESSURE = "muaori_msgs/msg/GaugePressure"
+PUMP_COMMAND = "muaori_msgs/msg/PumpCommand"
+PUMP_STATUS = "muaori_msgs/msg/PumpStatus"
+SNAP_EVENT = "muaori_msgs/msg/SnapEvent"
+ACTUATOR_STATE = "muaori_msgs/msg/ActuatorState"
+PATH_WAYPOINT = "muaori_msgs/msg/PathWaypoint"
+PRESSURE_PATH = "muaori_msgs/msg/PressurePath"
+PLAN_PATH = "muaori_msgs/srv/PlanPath"
+REACH_TARGET = "muaori_msgs/action/ReachTarget"
+FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+
+_NUMPY_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
+                 "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
+                 "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
+                 "float32": np.float32, "float64": np.float64}
+
+
+# -- generic: defaults, CDR, constants ---------------------------------------------------------
+def _default_value(desc) -> Any:
+    kind, detail = desc
+    if kind == Nodetype.BASE:
+        name = detail[0]
+        if name == "string":
+            return ""
+        if name == "bool":
+            return False
+        return 0.0 if name.startswith("float") else 0
+    if kind == Nodetype.NAME:
+        return make(detail)
+    sub, length = detail
+    if sub[0] == Nodetype.BASE and sub[1][0] in _NUMPY_DTYPES:
+        size = length if kind == Nodetype.ARRAY else 0
+        return np.zeros(size, dtype=_NUMPY_DTYPES[sub[1][0]])
+    return [_default_value(sub) for _ in range(length if kind == Nodetype.ARRAY else 0)]
+
+
+def make(typename: str, **fields: Any) -> Any:
+    """A message of `typename` with every field not given at its rosidl default."""
+    store = typestore()
+    try:
+        _, defs = store.fielddefs[typename]
+        cls = store.types[typename]
+    except KeyError:
+        raise MessageError(f"unknown message type {typename!r}") from None
+    names = [name for name, _ in defs]
+    unknown = set(fields) - set(names)
+    if unknown:
+        raise MessageError(f"{typename} has no field(s) {', '.join(sorted(unknown))}")
+    values = {name: fields[name] if name in fields else _default_value(desc) for name, desc in defs}
+    return cls(**values)
+
+
+def type_name(message: Any) -> str:
+    try:
+        return message.__msgtype__
+    except AttributeError:
+        raise MessageError(f"{type(message).__name__} is not a typestore message") from None
+
+
+def serialize(message: Any, typename: str | None = None) -> bytes:
+    """CDR bytes (with encapsulation header) exactly as a ROS publisher sends them."""
+    typename = typename or type_name(message)
+    try:
+        return bytes(typestore().serialize_cdr(message, typename))
+    except (TypeError, ValueError, AttributeError, KeyError, OverflowError, IndexError) as exc:
+        raise MessageError(f"cannot serialise {typename}: {exc}") from exc
+
+
+def deserialize(data: bytes | memoryview, typename: str) -> Any:
+    try:
+        return typestore().deserialize_cdr(data, typename)
+    except Exception as exc:  # noqa: BLE001 - rosbags raises struct.error, IndexError, ... on bad bytes
+        raise MessageError(f"bytes are not a valid {typename}: {exc}") from exc
+
+
+def constant(typename: str, name: str) -> int | float | str:
+    consts, _ = typestore().fielddefs[typename]
+    for const_name, _, value in consts:
+        if const_name == name:
+            return value
+    raise MessageError(f"{typename} has no constant {name}")
+
+
+def constants(typename: str, prefix: str) -> dict[str, int]:
+    """Constants whose name starts with prefix, e.g. the STATUS_* of GaugePressure."""
+    consts, _ = typestore().fielddefs[typename]
+    return {name[len(prefix):].lower(): value for name, _, value in consts if name.startswith(prefix)}
+
+
+# -- time ---------------------------------------------------------------------------------------
+def stamp(t_s: float) -> Any:
+    """builtin_interfaces/Time for a time in seconds (sim or epoch time); t_s must be >= 0."""
+    if not math.isfinite(t_s) or t_s < 0:
+        raise MessageError(f"a stamp needs a finite time >= 0 s, got {t_s!r}")
+    t_ns = units.seconds_to_ns(t_s)
+    return make("builtin_interfaces/msg/Time", sec=t_ns // units.NS_PER_S,
+                nanosec=t_ns % units.NS_PER_S)
+
+
+def stamp_ns(time_msg: Any) -> int:
+    return int(time_msg.sec) * units.NS_PER_S + int(time_msg.nanosec)
+
+
+def seconds(time_msg: Any) -> float:
+    return units.ns_to_seconds(stamp_ns(time_msg))
+
+
+def duration(t_s: float) -> Any:
+    t_ns = units.seconds_to_ns(t_s) if math.isfinite(t_s) else 0
+    return make("builtin_interfaces/msg/Duration", sec=t_ns // units.NS_PER_S,
+                nanosec=t_ns % units.NS_PER_S)
+
+
+def header(t_s: float, frame_id: str = "") -> Any:
+    return make("std_msgs/msg/Header", stamp=stamp(t_s), frame_id=frame_id)
+
+
+def point_m(xyz_mm: Sequence[float]) -> Any:
+    x, y, z = (units.mm_to_m(float(v)) for v in xyz_mm)
+    return make("geometry_msgs/msg/Point", x=x, y=y, z=z)
+
+
+def point_mm(point: Any) -> np.ndarray:
+    return np.array([units.m_to_mm(point.x), units.m_to_mm(point.y), units.m_to_mm(point.z)])
+
+
+# -- pressure -----------------------------------------------------------------------------------
+PRESSURE_STATUS = ("valid", "saturated_high", "saturated_low", "stale", "fault")
+
+
+@dataclass(frozen=True)
+class PressureReading:
+    t_s: float
+    pressure_kpa: float      # NaN unless status == "valid"
+    variance_kpa2: float     # 0 = unknown
+    status: str
+
+    @property
+    def valid(self) -> bool:
+        return self.status == "valid"
+
+
+def gauge_pressure(t_s: float, pressure_kpa: float, variance_kpa2: float = 0.0,
+                   status: str = "valid", frame_id: str = "") -> Any:
+    """GaugePressure; a reading that is not valid never carries a number (NaN)."""
+    codes = constants(GAUGE_PRESSURE, "STATUS_")
+    if status not in codes:
+        raise MessageError(f"pressure status must be one of {', '.join(codes)}, got {status!r}")
+    if status == "valid" and not math.isfinite(pressure_kpa):
+        raise MessageError(f"a valid pressure must be finite, got {pressure_kpa!r}")
+    value = units.kpa_to_pa(pressure_kpa) if status == "valid" else math.nan
+    return make(GAUGE_PRESSURE, header=header(t_s, frame_id), gauge_pressure=value,
+                variance=variance_kpa2 * units.PA_PER_KPA ** 2, status=codes[status])
+
+
+def read_gauge_pressure(message: Any) -> PressureReading:
+    names = {v: k for k, v in constants(GAUGE_PRESSURE, "STATUS_").items()}
+    status = names.get(int(message.status), "fault")
+    value = units.pa_to_kpa(message.gauge_pressure)
+    if status == "valid" and not math.isfinite(value):
+        status = "fault"
+    return PressureReading(seconds(message.header.stamp), value if status == "valid" else math.nan,
+                           message.variance / units.PA_PER_KPA ** 2, status)
+
+
+def fluid_pressure(t_s: float, pressure_kpa: float, ambient_kpa: float,
+                   variance_kpa2: float = 0.0, frame_id: str = "") -> Any:
+    """sensor_msgs/FluidPressure is absolute: gauge plus the configured ambient, in Pa."""
+    if not (math.isfinite(pressure_kpa) and math.isfinite(ambient_kpa) and ambient_kpa > 0):
+        raise MessageError("FluidPressure needs a finite gauge pressure and a positive ambient, "
+                           f"got {pressure_kpa!r} and {ambient_kpa!r} kPa")
+    return make(FLUID_PRESSURE, header=header(t_s, frame_id),
+                fluid_pressure=units.kpa_to_pa(pressure_kpa + ambient_kpa),
+                variance=variance_kpa2 * units.PA_PER_KPA ** 2)
+
+
+# -- pump ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PumpCommand:
+    t_s: float
+    mode: str                # "stop", "flow" or "reset"
+    flow_ml_min: float       # + infuses, - withdraws; 0 unless mode == "flow"
+
+
+def pump_command(t_s: float, mode: str, flow_ml_min: float = 0.0) -> Any:
+    codes = constants(PUMP_COMMAND, "MODE_")
+    if mode not in codes:
+        raise MessageError(f"pump command mode must be one of {', '.join(codes)}, got {mode!r}")
+    return make(PUMP_COMMAND, header=header(t_s), mode=codes[mode],
+                flow_rate=units.ml_min_to_m3_s(flow_ml_min))
+
+
+def read_pump_command(message: Any) -> PumpCommand:
+    """The command as domain values; MessageError for an unknown mode or a non-finite rate."""
+    names = {v: k for k, v in constants(PUMP_COMMAND, "MODE_").items()}
+    mode = names.get(int(message.mode))
+    if mode is None:
+        raise MessageError(f"pump command has unknown mode {int(message.mode)}")
+    flow = float(message.flow_rate)
+    if not math.isfinite(flow):
+        raise MessageError(f"pump command has a non-finite flow rate {flow!r} m^3/s")
+    return PumpCommand(seconds(message.header.stamp), mode,
+                       units.m3_s_to_ml_min(flow) if mode == "flow" else 0.0)
+
+
+@dataclass(frozen=True)
+class PumpStatus:
+    t_s: float
+    state: str
+    flow_ml_min: float
+    pumped_volume_ml: float
+    syringe_remaining_ml: float
+    fault: str
+
+
+def pump_status(t_s: float, state: str, flow_ml_min: float, pumped_volume_ml: float,
+                syringe_remaining_ml: float = math.nan, fault: str = "") -> Any:
+    codes = constants(PUMP_STATUS, "STATE_")
+    if state not in codes:
+        raise MessageError(f"pump state must be one of {', '.join(codes)}, got {state!r}")
+    return make(PUMP_STATUS, header=header(t_s), state=codes[state],
+                flow_rate=units.ml_min_to_m3_s(flow_ml_min),
+                pumped_volume=units.ml_to_m3(pumped_volume_ml),
+                syringe_remaining=units.ml_to_m3(syringe_remaining_ml), fault=fault)
+
+
+def read_pump_status(message: Any) -> PumpStatus:
+    names = {v: k for k, v in constants(PUMP_STATUS, "STATE_").items()}
+    return PumpStatus(seconds(message.header.stamp), names.get(int(message.state), "lost"),
+                      units.m3_s_to_ml_min(message.flow_rate), units.m3_to_ml(message.pumped_volume),
+                      units.m3_to_ml(message.syringe_remaining), message.fault)
+
+
+# -- snaps --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SnapRecord:
+    t_s: float
+    direction: str           # "+" out, "-" in
+    unit: int                # -1 unknown
+    group: int               # -1 unattributed
+    delta_mm: float          # NaN unattributed
+    pressure_kpa: float
+    pressure_before_kpa: float
+    pressure_after_kpa: float
+    pumped_volume_ml: float
+    confidence: float
+
+
+def snap_event(t_s: float, direction: str, pressure_kpa: float, *, unit: int = -1,
+               group: int = -1, delta_mm: float = math.nan,
+               pressure_before_kpa: float = math.nan, pressure_after_kpa: float = math.nan,
+               pumped_volume_ml: float = math.nan, confidence: float = 1.0) -> Any:
+    if direction not in ("+", "-"):
+        raise MessageError(f"snap direction must be '+' (out) or '-' (in), got {direction!r}")
+    code = constant(SNAP_EVENT, "DIRECTION_OUT" if direction == "+" else "DIRECTION_IN")
+    return make(SNAP_EVENT, header=header(t_s), direction=code, unit=unit, group=group,
+                panel_depth=units.mm_to_m(delta_mm),
+                gauge_pressure=units.kpa_to_pa(pressure_kpa),
+                gauge_pressure_before=units.kpa_to_pa(pressure_before_kpa),
+                gauge_pressure_after=units.kpa_to_pa(pressure_after_kpa),
+                pumped_volume=units.ml_to_m3(pumped_volume_ml), confidence=confidence)
+
+
+def snap_event_from_plant(event: Any, *, group: int = -1, pumped_volume_ml: float = math.nan) -> Any:
+    """SnapEvent from the simulator's `SnapEvent(t_s, unit, delta_mm, direction, pressure_kpa)`."""
+    return snap_event(event.t_s, event.direction, event.pressure_kpa, unit=event.unit,
+                      group=group, delta_mm=event.delta_mm, pumped_volume_ml=pumped_volume_ml)
+
+
+def read_snap_event(message: Any) -> SnapRecord:
+    return SnapRecord(seconds(message.header.stamp), "+" if message.direction > 0 else "-",
+                      int(message.unit), int(message.group), units.m_to_mm(message.panel_depth),
+                      units.pa_to_kpa(message.gauge_pressure),
+                      units.pa_to_kpa(message.gauge_pressure_before),
+                      units.pa_to_kpa(message.gauge_pressure_after),
+                      units.m3_to_ml(message.pumped_volume), float(message.confidence))
+
+
+# -- actuator state and paths -------------------------------------------------------------------
+def actuator_state(t_s: float, diagram: Any, design_text: str, belief: Iterable[float],
+                   pressure_kpa: float, pumped_volume_ml: float, tip_mm: Sequence[float],
+                   fault_reason: str = "") -> Any:
+    """ActuatorState for a belief over the diagram's states (most probable state labelled)."""
+    belief = np.asarray(list(belief), dtype=np.float64)
+    if belief.shape != (diagram.n_states,) or not np.all(np.isfinite(belief)) or np.any(belief < 0):
+        raise MessageError(f"belief must be {diagram.n_states} finite probabilities >= 0")
+    total = belief.sum()
+    if total <= 0:
+        raise MessageError("belief must not be all zero")
+    belief = belief / total
+    best = int(np.argmax(belief))
+    return make(ACTUATOR_STATE, header=header(t_s), design=design_text,
+                label=diagram.label(best), bits=best, belief=belief,
+                gauge_pressure=units.kpa_to_pa(pressure_kpa),
+                pumped_volume=units.ml_to_m3(pumped_volume_ml), predicted_tip=point_m(tip_mm),
+                fault=bool(fault_reason), fault_reason=fault_reason)
+
+
+def pressure_path(t_s: float, path: Any, diagram: Any, design_text: str, *,
+                  predicted_tip_mm: Sequence[float] = (math.nan,) * 3,
+                  predicted_error_mm: float = math.nan, predicted_seconds: float = math.nan,
+                  pumped_volume_ml: float = math.nan) -> Any:
+    """PressurePath from the model's PressurePath (muaori_ros.model.pressure_path)."""
+    waypoints = [make(PATH_WAYPOINT, gauge_pressure=units.kpa_to_pa(s.setpoint_kpa),
+                      expected_state=s.state_after, expected_label=diagram.label(s.state_after))
+                 for s in path.sweeps]
+    return make(PRESSURE_PATH, header=header(t_s), design=design_text,
+                start_state=path.start_state,
+                start_gauge_pressure=units.kpa_to_pa(path.start_kpa), goal_state=path.goal_state,
+                goal_label=diagram.label(path.goal_state), waypoints=waypoints,
+                predicted_error=units.mm_to_m(predicted_error_mm),
+                predicted_tip=point_m(predicted_tip_mm),
+                predicted_duration=duration(predicted_seconds),
+                pumped_volume=units.ml_to_m3(pumped_volume_ml))
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    pressure_kpa: float
+    expected_state: int
+
+
+def read_waypoints(message: Any) -> list[Waypoint]:
+    """The set-points of a PressurePath message, in kPa, with the state expected after each."""
+    return [Waypoint(units.pa_to_kpa(w.gauge_pressure), int(w.expected_state))
+            for w in message.waypoints]
+
+
+def point_stamped(t_s: float, frame_id: str, xyz_mm: Sequence[float]) -> Any:
+    return make(POINT_STAMPED, header=header(t_s, frame_id), point=point_m(xyz_mm))
+
+
+def read_point_stamped(message: Any) -> tuple[str, np.ndarray]:
+    """(frame_id, point in mm); MessageError for a non-finite coordinate."""
+    xyz = point_mm(message.point)
+    if not np.all(np.isfinite(xyz)):
+        raise MessageError(f"target point must be finite, got {xyz.tolist()} mm")
+    return message.header.frame_id, xyz
+
+
+def restamped(message: Any, t_s: float) -> Any:
+    """The same message with header.stamp set to t_s (messages without a header unchanged)."""
+    header_value = getattr(message, "header", None)
+    if header_value is None:
+        return message
+    header_value.stamp = stamp(t_s)
+    return message

@@ -1,0 +1,33 @@
+"""Every topic, service and action of the stack: name, type and QoS, in one table.
+
+Publishers and subscribers both take their QoS from here, so the two ends of a topic can
+never disagree (a reliable subscription gets nothing from a best-effort publisher in ROS).
+"""
+from __future__ import annotations
+
+from ..runtime.port import ActionSpec, ServiceSpec, Topic
+from ..runtime.qos import COMMANDS, EVENTS, LATCHED, SENSOR_DATA
+from . import messages as m
+
+PRESSURE = Topic("/muaori/pressure", m.GAUGE_PRESSURE, SENSOR_DATA)
+PRESSURE_ABSOLUTE = Topic("/muaori/pressure/absolute", m.FLUID_PRESSURE, SENSOR_DATA)
+PUMP_COMMAND = Topic("/muaori/pump/command", m.PUMP_COMMAND, COMMANDS)
+PUMP_STATUS = Topic("/muaori/pump/status", m.PUMP_STATUS, LATCHED)
+SNAP_EVENTS = Topic("/muaori/snap_events", m.SNAP_EVENT, EVENTS)
+SIM_SNAP_EVENTS = Topic("/muaori/sim/snap_events", m.SNAP_EVENT, EVENTS)
+STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
+PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
+TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
+
+PLAN_SERVICE = ServiceSpec("/muaori/plan_path", m.PLAN_PATH)
+REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
+
+TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
+          STATE, PLAN, TARGET)
+
+
+def by_name(name: str) -> Topic:
+    for topic in TOPICS:
+        if topic.name == name:
+            return topic
+    raise KeyError(name)

@@ -1,0 +1,1 @@
+"""Node shells: one module per node, each a class built as `Shell(runtime)` plus `main()`."""

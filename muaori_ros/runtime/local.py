@@ -1,0 +1,388 @@
+"""LocalRuntime: many node shells in one process on a deterministic scheduler.
+
+One `LocalGraph` holds the clock (simulated, or the wall clock for real hardware), an event
+queue ordered by (time, sequence number), the topic bus and an optional recorder. Every
+callback -- timer, delivery, service, action -- is an event, so a run is a pure function of
+its inputs: the same scene gives the same messages in the same order at the same times.
+
+Published messages are serialised to CDR once (which checks them against the typestore),
+recorded, and delivered to each subscription as its own deserialised copy, after the
+publishing callback returns. QoS follows ROS's request-vs-offer rule: an incompatible pair is
+not connected and a warning is logged; a transient-local subscription receives the last
+`depth` messages of transient-local publishers when it joins.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import math
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+from .. import units
+from ..errors import MessageError, ParameterError
+from ..io import messages
+from .params import checked_value, node_parameters
+from .port import ActionSpec, ServiceSpec, Topic
+from .qos import Qos
+
+log = logging.getLogger(__name__)
+
+
+class SimClock:
+    """Simulated time: jumps to each event's time; starts at start_s."""
+
+    wall = False
+
+    def __init__(self, start_s: float = 0.0):
+        self.now_ns = units.seconds_to_ns(start_s)
+
+    def wait_until(self, t_ns: int) -> None:
+        self.now_ns = max(self.now_ns, t_ns)
+
+
+class WallClock:
+    """Wall time since the epoch (as ROS without use_sim_time); waits by sleeping."""
+
+    wall = True
+
+    def __init__(self):
+        self._epoch0 = time.time_ns()
+        self._mono0 = time.monotonic_ns()
+
+    @property
+    def now_ns(self) -> int:
+        return self._epoch0 + time.monotonic_ns() - self._mono0
+
+    def wait_until(self, t_ns: int) -> None:
+        delay = (t_ns - self.now_ns) / units.NS_PER_S
+        if delay > 0:
+            time.sleep(delay)
+
+
+@dataclass
+class _Subscription:
+    node: str
+    topic: Topic
+    callback: Callable[[Any], None]
+
+
+@dataclass
+class _Latched:
+    qos: Qos
+    history: deque = field(default_factory=deque)
+
+
+class LocalTimer:
+    def __init__(self, graph: "LocalGraph", period_s: float, callback: Callable[[], None]):
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ParameterError(f"timer period must be a positive number of seconds, got {period_s!r}")
+        self._graph, self._callback = graph, callback
+        self._period_ns = max(1, units.seconds_to_ns(period_s))
+        self._start_ns = graph.now_ns
+        self._ticks = 0
+        self.cancelled = False
+        self._arm()
+
+    def _arm(self) -> None:
+        # Ticks at start + k * period exactly: no drift however long the run.
+        self._ticks += 1
+        self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire)
+
+    def _fire(self) -> None:
+        if self.cancelled:
+            return
+        self._arm()
+        self._callback()
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+
+class LocalPublisher:
+    def __init__(self, graph: "LocalGraph", node: str, topic: Topic):
+        self.topic, self._graph, self._node = topic, graph, node
+
+    def publish(self, message: Any) -> None:
+        self._graph.publish(self._node, self.topic, message)
+
+
+class LocalGoalHandle:
+    """Server side of one goal; feedback and the result reach the client as events."""
+
+    def __init__(self, graph: "LocalGraph", spec: ActionSpec, goal: Any,
+                 on_feedback: Callable[[Any], None] | None, on_result: Callable[[str, Any], None]):
+        self.goal, self._graph, self._spec = goal, graph, spec
+        self._on_feedback, self._on_result = on_feedback, on_result
+        self._cancel_requested = False
+        self.status = "executing"
+
+    @property
+    def cancel_requested(self) -> bool:
+        return self._cancel_requested
+
+    @property
+    def active(self) -> bool:
+        return self.status == "executing"
+
+    def request_cancel(self) -> None:
+        # The server sees it through `cancel_requested` (it polls, as with rclpy).
+        if self.active:
+            self._cancel_requested = True
+
+    def publish_feedback(self, feedback: Any) -> None:
+        self._check(feedback, "Feedback")
+        if self._on_feedback is not None and self.active:
+            copy = self._graph.copy(feedback)
+            self._graph.schedule(self._graph.now_ns, lambda: self._on_feedback(copy))
+
+    def _finish(self, status: str, result: Any) -> None:
+        self._check(result, "Result")
+        if not self.active:
+            raise MessageError(f"action {self._spec.name}: goal already finished ({self.status})")
+        self.status = status
+        copy = self._graph.copy(result)
+        self._graph.schedule(self._graph.now_ns, lambda: self._on_result(status, copy))
+
+    def succeed(self, result: Any) -> None:
+        self._finish("succeeded", result)
+
+    def abort(self, result: Any) -> None:
+        self._finish("aborted", result)
+
+    def canceled(self, result: Any) -> None:
+        self._finish("canceled", result)
+
+    def _check(self, message: Any, part: str) -> None:
+        expected = f"{self._spec.type}_{part}"
+        if messages.type_name(message) != expected:
+            raise MessageError(f"action {self._spec.name}: expected {expected}, got "
+                               f"{messages.type_name(message)}")
+
+
+class LocalRuntime:
+    """The Runtime port for one node shell inside a LocalGraph."""
+
+    def __init__(self, graph: "LocalGraph", node_name: str, overrides: Mapping[str, Any]):
+        self.node_name = node_name
+        self.logger = logging.getLogger(f"muaori.node.{node_name}")
+        self._graph = graph
+        self._overrides = dict(overrides)
+        self.declared: dict[str, Any] = {}
+        self.shutdown_callbacks: list[Callable[[], None]] = []
+
+    def now_s(self) -> float:
+        return units.ns_to_seconds(self._graph.now_ns)
+
+    def parameter(self, name: str, default: Any, description: str) -> Any:
+        if name in self.declared:
+            raise ParameterError(f"node {self.node_name}: parameter {name!r} declared twice")
+        value = default
+        if name in self._overrides:
+            value = checked_value(self.node_name, name, default, self._overrides[name])
+        self.declared[name] = value
+        return value
+
+    def unknown_parameters(self) -> list[str]:
+        """Overrides given for this node that it never declared (a misspelt name, usually)."""
+        return sorted(set(self._overrides) - set(self.declared) - {"use_sim_time"})
+
+    def publisher(self, topic: Topic) -> LocalPublisher:
+        self._graph.advertise(self.node_name, topic)
+        return LocalPublisher(self._graph, self.node_name, topic)
+
+    def subscription(self, topic: Topic, callback: Callable[[Any], None]) -> None:
+        self._graph.subscribe(_Subscription(self.node_name, topic, callback))
+
+    def timer(self, period_s: float, callback: Callable[[], None]) -> LocalTimer:
+        return LocalTimer(self._graph, period_s, callback)
+
+    def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
+        self._graph.add_service(spec, callback)
+
+    def call_service(self, spec: ServiceSpec, request: Any,
+                     on_response: Callable[[Any], None]) -> None:
+        self._graph.call_service(spec, request, on_response)
+
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+        self._graph.add_action_server(spec, on_goal)
+
+    def on_shutdown(self, callback: Callable[[], None]) -> None:
+        self.shutdown_callbacks.append(callback)
+
+
+class LocalGraph:
+    """The in-process ROS graph: clock, scheduler, topic bus, services, actions, recorder."""
+
+    def __init__(self, *, wall_clock: bool = False, start_s: float = 0.0,
+                 parameters: Mapping[str, Mapping[str, Any]] | None = None,
+                 recorder: Any = None):
+        self.clock = WallClock() if wall_clock else SimClock(start_s)
+        self.parameters = dict(parameters or {})
+        self.recorder = recorder
+        self.nodes: dict[str, tuple[Any, LocalRuntime]] = {}
+        self.counts: Counter[str] = Counter()
+        self._queue: list[tuple[int, int, Callable[[], None]]] = []
+        self._seq = itertools.count()
+        self._subscriptions: dict[str, list[_Subscription]] = {}
+        self._offered: dict[str, list[tuple[str, Qos, str]]] = {}  # topic -> (node, qos, type)
+        self._latched: dict[tuple[str, str], _Latched] = {}
+        self._services: dict[str, tuple[ServiceSpec, Callable[[Any], Any]]] = {}
+        self._actions: dict[str, tuple[ActionSpec, Callable[[Any], None]]] = {}
+        self._shut_down = False
+
+    # -- nodes ------------------------------------------------------------------------------
+    @property
+    def now_ns(self) -> int:
+        return self.clock.now_ns
+
+    def now_s(self) -> float:
+        return units.ns_to_seconds(self.now_ns)
+
+    def add_node(self, shell: Callable[[LocalRuntime], Any], name: str, namespace: str = "") -> Any:
+        if name in self.nodes:
+            raise ParameterError(f"a node named {name!r} already exists")
+        runtime = LocalRuntime(self, name, node_parameters(self.parameters, name, namespace))
+        instance = shell(runtime)
+        self.nodes[name] = (instance, runtime)
+        return instance
+
+    def unknown_parameters(self) -> dict[str, list[str]]:
+        return {name: unknown for name, (_, rt) in self.nodes.items()
+                if (unknown := rt.unknown_parameters())}
+
+    # -- scheduling -------------------------------------------------------------------------
+    def schedule(self, t_ns: int, callback: Callable[[], None]) -> None:
+        heapq.heappush(self._queue, (max(t_ns, self.now_ns), next(self._seq), callback))
+
+    def run_until(self, t_end_s: float) -> int:
+        """Run every event due at or before t_end_s; the clock ends at t_end_s. Returns events run."""
+        end_ns = units.seconds_to_ns(t_end_s)
+        done = 0
+        while self._queue and self._queue[0][0] <= end_ns and not self._shut_down:
+            t_ns, _, callback = heapq.heappop(self._queue)
+            self.clock.wait_until(t_ns)
+            callback()
+            done += 1
+        if not self._shut_down:
+            self.clock.wait_until(end_ns)
+        return done
+
+    def run_for(self, duration_s: float) -> int:
+        return self.run_until(self.now_s() + duration_s)
+
+    def shutdown(self) -> None:
+        """Run every node's shutdown callbacks (last node first); later events are dropped."""
+        if self._shut_down:
+            return
+        self._shut_down = True
+        errors = []
+        for name, (_, runtime) in reversed(list(self.nodes.items())):
+            for callback in reversed(runtime.shutdown_callbacks):
+                try:
+                    callback()
+                except Exception as exc:  # noqa: BLE001 - every node must get its turn to stop
+                    log.error("node %s: shutdown callback failed: %s", name, exc)
+                    errors.append(exc)
+        self._queue.clear()
+        if errors:
+            raise errors[0]
+
+    # -- topics -----------------------------------------------------------------------------
+    def advertise(self, node: str, topic: Topic) -> None:
+        offered = self._offered.setdefault(topic.name, [])
+        for _, _, other_type in offered:
+            if other_type != topic.type:
+                raise MessageError(f"topic {topic.name} already carries {other_type}, "
+                                   f"node {node} offers {topic.type}")
+        offered.append((node, topic.qos, topic.type))
+        if self.recorder is not None:
+            self.recorder.add_topic(topic)
+
+    def subscribe(self, subscription: _Subscription) -> None:
+        topic = subscription.topic
+        self._subscriptions.setdefault(topic.name, []).append(subscription)
+        if topic.qos.durability != "transient_local":
+            return
+        for (name, node), latched in self._latched.items():
+            if name == topic.name and topic.qos.accepts(latched.qos) is None:
+                for data in latched.history:
+                    self._deliver(subscription, data)
+
+    def publish(self, node: str, topic: Topic, message: Any) -> None:
+        if messages.type_name(message) != topic.type:
+            raise MessageError(f"node {node}: topic {topic.name} carries {topic.type}, "
+                               f"got {messages.type_name(message)}")
+        data = messages.serialize(message, topic.type)
+        self.counts[topic.name] += 1
+        if self.recorder is not None:
+            self.recorder.write(topic, self.now_ns, data)
+        if topic.qos.durability == "transient_local":
+            latched = self._latched.setdefault((topic.name, node), _Latched(topic.qos))
+            latched.history.append(data)
+            while len(latched.history) > topic.qos.depth:
+                latched.history.popleft()
+        for subscription in self._subscriptions.get(topic.name, []):
+            why = subscription.topic.qos.accepts(topic.qos)
+            if why is not None:
+                log.warning("topic %s: %s (node %s) gets nothing from %s: %s", topic.name,
+                            subscription.node, subscription.node, node, why)
+                continue
+            if subscription.topic.type != topic.type:
+                raise MessageError(f"topic {topic.name}: node {subscription.node} subscribes with "
+                                   f"{subscription.topic.type}, {node} publishes {topic.type}")
+            self._deliver(subscription, data)
+
+    def _deliver(self, subscription: _Subscription, data: bytes) -> None:
+        typename = subscription.topic.type
+        self.schedule(self.now_ns,
+                      lambda: subscription.callback(messages.deserialize(data, typename)))
+
+    def copy(self, message: Any) -> Any:
+        """A deserialised copy: what crosses a process boundary in ROS crosses CDR here too."""
+        typename = messages.type_name(message)
+        return messages.deserialize(messages.serialize(message, typename), typename)
+
+    # -- services and actions ---------------------------------------------------------------
+    def add_service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
+        if spec.name in self._services:
+            raise MessageError(f"service {spec.name} already has a server")
+        self._services[spec.name] = (spec, callback)
+
+    def call_service(self, spec: ServiceSpec, request: Any,
+                     on_response: Callable[[Any], None]) -> None:
+        """Asynchronous call: the server runs as an event, the response as the next one."""
+        if messages.type_name(request) != f"{spec.type}_Request":
+            raise MessageError(f"service {spec.name} takes {spec.type}_Request")
+        request = self.copy(request)
+
+        def serve():
+            if spec.name not in self._services:
+                raise MessageError(f"service {spec.name} has no server")
+            _, callback = self._services[spec.name]
+            response = callback(request)
+            if messages.type_name(response) != f"{spec.type}_Response":
+                raise MessageError(f"service {spec.name} must answer {spec.type}_Response")
+            copy = self.copy(response)
+            self.schedule(self.now_ns, lambda: on_response(copy))
+        self.schedule(self.now_ns, serve)
+
+    def add_action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+        if spec.name in self._actions:
+            raise MessageError(f"action {spec.name} already has a server")
+        self._actions[spec.name] = (spec, on_goal)
+
+    def send_goal(self, spec: ActionSpec, goal: Any, on_result: Callable[[str, Any], None],
+                  on_feedback: Callable[[Any], None] | None = None) -> LocalGoalHandle:
+        """Client side (tests, `muaori run`): the goal reaches the server as an event."""
+        if messages.type_name(goal) != f"{spec.type}_Goal":
+            raise MessageError(f"action {spec.name} takes {spec.type}_Goal")
+        if spec.name not in self._actions:
+            raise MessageError(f"action {spec.name} has no server")
+        _, on_goal = self._actions[spec.name]
+        handle = LocalGoalHandle(self, spec, self.copy(goal), on_feedback, on_result)
+        self.schedule(self.now_ns, lambda: on_goal(handle))
+        return handle

@@ -1,0 +1,82 @@
+"""The Runtime port: the few verbs a node shell may use, whatever runs it.
+
+A node shell is a class built as `Shell(runtime)`. It declares its parameters, publishers,
+subscriptions, timers and services in `__init__` and reacts in callbacks; it never sleeps,
+spins or reads a clock other than `runtime.now_s()`. Loggers take one finished string (rclpy's
+loggers accept no %-arguments). Messages are the typestore dataclasses of
+`muaori_ros.io.messages`; treat received ones as read-only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
+from .qos import Qos
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str
+    qos: Qos
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    name: str
+    type: str          # e.g. "muaori_msgs/srv/PlanPath" (parts X_Request / X_Response)
+
+
+@dataclass(frozen=True)
+class ActionSpec:
+    name: str
+    type: str          # e.g. "muaori_msgs/action/ReachTarget" (parts X_Goal / X_Result / X_Feedback)
+
+
+class Publisher(Protocol):
+    topic: Topic
+
+    def publish(self, message: Any) -> None: ...
+
+
+class Timer(Protocol):
+    def cancel(self) -> None: ...
+
+
+class Logger(Protocol):
+    def debug(self, message: str) -> Any: ...
+    def info(self, message: str) -> Any: ...
+    def warning(self, message: str) -> Any: ...
+    def error(self, message: str) -> Any: ...
+
+
+class GoalHandle(Protocol):
+    """An accepted action goal. The shell finishes it exactly once (succeed, abort, canceled)."""
+
+    goal: Any
+
+    @property
+    def cancel_requested(self) -> bool: ...
+    @property
+    def active(self) -> bool: ...
+
+    def publish_feedback(self, feedback: Any) -> None: ...
+    def succeed(self, result: Any) -> None: ...
+    def abort(self, result: Any) -> None: ...
+    def canceled(self, result: Any) -> None: ...
+
+
+class Runtime(Protocol):
+    node_name: str
+    logger: Logger
+
+    def now_s(self) -> float: ...
+    def parameter(self, name: str, default: Any, description: str) -> Any: ...
+    def publisher(self, topic: Topic) -> Publisher: ...
+    def subscription(self, topic: Topic, callback: Callable[[Any], None]) -> None: ...
+    def timer(self, period_s: float, callback: Callable[[], None]) -> Timer: ...
+    def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None: ...
+    def call_service(self, spec: ServiceSpec, request: Any,
+                     on_response: Callable[[Any], None]) -> None: ...
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[GoalHandle], None]) -> None: ...
+    def on_shutdown(self, callback: Callable[[], None]) -> None: ...

@@ -1,0 +1,203 @@
+"""RosRuntime: the Runtime port on one rclpy node (ROS 2 Jazzy API).
+
+Messages cross the boundary as CDR bytes: publishers publish the bytes rosbags serialised,
+subscriptions are `raw=True`, and service and action parts go through
+`rclpy.serialization`. So the shells keep the typestore's dataclasses and ROS gets exactly
+its own wire format; the rclpy classes are only needed for type support (looked up by name
+with rosidl_runtime_py). Shell callbacks run one at a time (a lock), as in the local runtime,
+while an action's execute callback waits in its own thread for the shell to finish the goal.
+`use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
+"""
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable
+
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rcl_interfaces.msg import ParameterDescriptor
+from rosidl_runtime_py.utilities import get_action, get_message, get_service
+
+from .. import units
+from ..io import messages
+from .port import ActionSpec, ServiceSpec, Topic
+from .qos import Qos
+
+
+def ros_qos(qos: Qos) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+        reliability=(ReliabilityPolicy.RELIABLE if qos.reliability == "reliable"
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
+
+
+def _to_ours(ros_message: Any, typename: str) -> Any:
+    return messages.deserialize(serialize_message(ros_message), typename)
+
+
+def _to_ros(message: Any, ros_type: Any) -> Any:
+    return deserialize_message(messages.serialize(message), ros_type)
+
+
+class _Publisher:
+    def __init__(self, publisher: Any, topic: Topic):
+        self._publisher, self.topic = publisher, topic
+
+    def publish(self, message: Any) -> None:
+        self._publisher.publish(messages.serialize(message, self.topic.type))
+
+
+class _GoalHandle:
+    def __init__(self, ros_handle: Any, spec: ActionSpec, action_type: Any):
+        self._ros, self._spec, self._type = ros_handle, spec, action_type
+        self.goal = _to_ours(ros_handle.request, f"{spec.type}_Goal")
+        self.outcome: tuple[str, Any] | None = None
+        self.done = threading.Event()
+
+    @property
+    def cancel_requested(self) -> bool:
+        return self._ros.is_cancel_requested
+
+    @property
+    def active(self) -> bool:
+        return self.outcome is None and self._ros.is_active
+
+    def publish_feedback(self, feedback: Any) -> None:
+        self._ros.publish_feedback(_to_ros(feedback, self._type.Feedback))
+
+    def _finish(self, status: str, result: Any) -> None:
+        self.outcome = (status, _to_ros(result, self._type.Result))
+        self.done.set()
+
+    def succeed(self, result: Any) -> None:
+        self._finish("succeeded", result)
+
+    def abort(self, result: Any) -> None:
+        self._finish("aborted", result)
+
+    def canceled(self, result: Any) -> None:
+        self._finish("canceled", result)
+
+
+class RosRuntime:
+    def __init__(self, node: Node):
+        self._node = node
+        self.node_name = node.get_name()
+        self.logger = node.get_logger()
+        self._lock = threading.RLock()
+        self._shell_group = MutuallyExclusiveCallbackGroup()
+        self._action_group = ReentrantCallbackGroup()
+        self._clients: dict[str, Any] = {}
+        self._keep: list[Any] = []   # rclpy entities live as long as the runtime
+        self.shutdown_callbacks: list[Callable[[], None]] = []
+
+    def _guard(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        def guarded(*args):
+            with self._lock:
+                return callback(*args)
+        return guarded
+
+    def now_s(self) -> float:
+        return units.ns_to_seconds(self._node.get_clock().now().nanoseconds)
+
+    def parameter(self, name: str, default: Any, description: str) -> Any:
+        descriptor = ParameterDescriptor(description=description)
+        return self._node.declare_parameter(name, default, descriptor).value
+
+    def publisher(self, topic: Topic) -> _Publisher:
+        publisher = self._node.create_publisher(get_message(topic.type), topic.name, ros_qos(topic.qos))
+        self._keep.append(publisher)
+        return _Publisher(publisher, topic)
+
+    def subscription(self, topic: Topic, callback: Callable[[Any], None]) -> None:
+        guarded = self._guard(callback)
+        self._keep.append(self._node.create_subscription(
+            get_message(topic.type), topic.name,
+            lambda data: guarded(messages.deserialize(data, topic.type)),
+            ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
+
+    def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
+        timer = self._node.create_timer(period_s, self._guard(callback),
+                                        callback_group=self._shell_group)
+        self._keep.append(timer)
+        return timer
+
+    def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
+        service_type = get_service(spec.type)
+        guarded = self._guard(callback)
+
+        def handle(request, response):
+            del response  # the shell builds its own; rclpy takes whatever we return
+            answer = guarded(_to_ours(request, f"{spec.type}_Request"))
+            return _to_ros(answer, service_type.Response)
+        self._keep.append(self._node.create_service(service_type, spec.name, handle,
+                                                    callback_group=self._shell_group))
+
+    def call_service(self, spec: ServiceSpec, request: Any,
+                     on_response: Callable[[Any], None]) -> None:
+        service_type = get_service(spec.type)
+        if spec.name not in self._clients:
+            self._clients[spec.name] = self._node.create_client(service_type, spec.name,
+                                                                callback_group=self._shell_group)
+        future = self._clients[spec.name].call_async(_to_ros(request, service_type.Request))
+        guarded = self._guard(on_response)
+        future.add_done_callback(
+            lambda done: guarded(_to_ours(done.result(), f"{spec.type}_Response")))
+
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+        action_type = get_action(spec.type)
+
+        def execute(ros_handle):
+            handle = _GoalHandle(ros_handle, spec, action_type)
+            with self._lock:
+                on_goal(handle)
+            handle.done.wait()
+            status, result = handle.outcome
+            if status == "succeeded":
+                ros_handle.succeed()
+            elif status == "canceled" and ros_handle.is_cancel_requested:
+                ros_handle.canceled()
+            else:
+                ros_handle.abort()
+            return result
+
+        self._keep.append(ActionServer(
+            self._node, action_type, spec.name, execute_callback=execute,
+            goal_callback=lambda request: GoalResponse.ACCEPT,
+            cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
+            callback_group=self._action_group))
+
+    def on_shutdown(self, callback: Callable[[], None]) -> None:
+        self.shutdown_callbacks.append(callback)
+
+    def run_shutdown_callbacks(self) -> None:
+        with self._lock:
+            for callback in reversed(self.shutdown_callbacks):
+                callback()
+
+
+def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> None:
+    """`ros2 run muaori_ros <node>`: one shell on one node, Jazzy's shutdown pattern."""
+    rclpy.init(args=args)
+    node = Node(node_name)
+    runtime = RosRuntime(node)
+    # Threads: shell callbacks (serialised by the lock) plus one per action goal being executed.
+    executor = MultiThreadedExecutor(num_threads=4)
+    try:
+        shell(runtime)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        runtime.run_shutdown_callbacks()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
