@@ -39,3 +39,7 @@ class LogError(MuaoriError):
 
 class SceneError(MuaoriError):
     """A scene file that names unknown nodes, parameters or files."""
+
+
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
