@@ -1,0 +1,1 @@
+"""Simulated hardware: the hydraulic plant (pump, tubing, cavity, snapping), sensor and faults."""
