@@ -128,12 +128,12 @@ class _PumpTwinBase:
     def _sync(self, now: float) -> None:
         with self.backend.lock:
             plant = self.backend.sync(now)
-            volume = plant.pumped_volume_ml
+            volume, plant_t = plant.pumped_volume_ml, plant.t_s
             if self._last_volume is None:
-                self._last_volume, self._last_sync = volume, now
+                self._last_volume, self._last_sync = volume, plant_t
                 return
             moved, self._last_volume = volume - self._last_volume, volume
-            elapsed, self._last_sync = now - self._last_sync, now
+            elapsed, self._last_sync = plant_t - self._last_sync, plant_t  # plant seconds
             for name, drive in self.drives.items():
                 if not drive.running:
                     continue
