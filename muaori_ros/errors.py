@@ -21,9 +21,25 @@ class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
 
 
-class SimulationError(MuaoriError):
-    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
+class MessageError(MuaoriError):
+    """An interface definition, a message value or serialised bytes that do not fit the types."""
+
+
+class ParameterError(MuaoriError):
+    """A node parameter (or parameter file) with a bad value, type or name."""
+
+
+class BagError(MuaoriError):
+    """A rosbag2 bag that cannot be written, read or repaired."""
 
 
 class LogError(MuaoriError):
-    """A pump/pressure log that cannot be read (missing columns, no valid rows)."""
+    """A pump log (CSV) that cannot be read at all (single bad rows are reported and skipped)."""
+
+
+class SceneError(MuaoriError):
+    """A scene file that names unknown nodes, parameters or files."""
+
+
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""

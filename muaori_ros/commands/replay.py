@@ -13,21 +13,28 @@ import sys
 from ..control.calibration import write_calibrated_library
 from ..control.replay import ReplayResult, replay
 from ..errors import MuaoriError
-from ..io.pump_log import DEFAULT_COLUMNS, read_pump_csv
+from pathlib import Path
+
+from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
 from .common import actuator_from_args, format_table, print_json
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
                                    description=__doc__)
-    parser.add_argument("log", metavar="LOG", help="CSV pump log")
+    parser.add_argument("log", metavar="LOG",
+                        help="CSV pump log, or a rosbag2 bag directory (/muaori/pressure and "
+                             "/muaori/pump/status)")
     parser.add_argument("--design", required=True, metavar="DESIGN",
                         help="design text such as '[2//3;4//6]', a design file or a shipped name")
     parser.add_argument("--library", metavar="FILE", default=None,
                         help="module library YAML (default: the shipped config/modules.yaml)")
-    parser.add_argument("--columns", metavar="T,V,P", type=_columns, default=DEFAULT_COLUMNS,
-                        help="names of the time (s), pumped volume (mL) and pressure (kPa) "
-                             "columns (default t_s,volume_ml,pressure_kpa)")
+    parser.add_argument("--columns", metavar="T,V,P", type=_triple, default=("t_s", "volume_ml",
+                                                                               "pressure_kpa"),
+                        help="CSV: names of the time, pumped volume and pressure columns "
+                             "(default t_s,volume_ml,pressure_kpa)")
+    parser.add_argument("--units", metavar="T,V,P", type=_triple, default=("s", "ml", "kpa"),
+                        help="CSV: their units (default s,ml,kpa; also ms, ul, pa, psi, ...)")
     parser.add_argument("--tube-resistance", metavar="KPA_PER_ML_MIN", type=float, default=None,
                         help="sensor offset per unit of flow, R (default: estimated from the "
                              "log's pump rate changes)")
@@ -46,10 +53,10 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _columns(text: str) -> tuple[str, str, str]:
+def _triple(text: str) -> tuple[str, str, str]:
     names = tuple(part.strip() for part in text.split(","))
     if len(names) != 3 or not all(names):
-        raise argparse.ArgumentTypeError(f"expected three column names T,V,P, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected three comma-separated names T,V,P, got {text!r}")
     return names
 
 
@@ -102,7 +109,10 @@ def run(args: argparse.Namespace) -> int:
         raise MuaoriError(f"--tube-tau-ms must be >= 0, got {args.tube_tau_ms}")
     if args.tube_resistance is not None and not args.tube_resistance >= 0:
         raise MuaoriError(f"--tube-resistance must be >= 0, got {args.tube_resistance}")
-    pump_log = read_pump_csv(args.log, args.columns)
+    if Path(args.log).is_dir():
+        pump_log = read_pump_bag(args.log)
+    else:
+        pump_log = read_pump_log(args.log, PumpLogColumns(*args.columns, *args.units))
     print(f"muaori replay: {len(pump_log)} samples from {args.log}"
           + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
           file=sys.stderr)

@@ -1,1 +1,1 @@
-"""Logs (CSV pump logs, rosbag2) and the mapping between domain objects and messages."""
+"""Input and output: message types and their mapping, rosbag2 bags, pump logs."""
