@@ -225,7 +225,9 @@ def write_pump_log(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
 def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
                   status_topic: str | None = None) -> PumpLog:
     """The same samples from a rosbag2 bag: each valid pressure reading, with the pumped volume
-    interpolated linearly between the pump status messages around it.
+    carried forward from the latest pump status by its flow rate (the pump runs at a constant
+    commanded rate between status messages; interpolating between them instead would smear
+    each rate change over a status period, which the snap detector would see as a step).
 
     Readings that are not valid (saturated, stale, fault), readings outside the span of the
     pump's status messages, and messages that do not decode are reported and skipped."""
@@ -237,7 +239,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     status_topic = status_topic or topics.PUMP_STATUS.name
     source = str(path)
     pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
-    statuses: list[tuple[float, float]] = []           # (t, mL)
+    statuses: list[tuple[float, float, float]] = []    # (t, mL, mL/min)
     result = PumpLog([], origin=source)
 
     def skip(number: int, kind: str, reason: str) -> None:
@@ -260,22 +262,26 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
             pressures.append((number, reading.t_s, reading.pressure_kpa))
         else:
             status = messages.read_pump_status(message)
-            if math.isfinite(status.pumped_volume_ml):
-                statuses.append((status.t_s, status.pumped_volume_ml))
+            if math.isfinite(status.pumped_volume_ml) and math.isfinite(status.flow_ml_min):
+                flow = status.flow_ml_min if status.state in ("infusing", "withdrawing") else 0.0
+                statuses.append((status.t_s, status.pumped_volume_ml, flow))
     if not statuses:
         raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
     statuses.sort()
     status_t = np.array([s[0] for s in statuses])
     status_v = np.array([s[1] for s in statuses])
+    status_q = np.array([s[2] for s in statuses]) / 60.0
     for number, t, p in sorted(pressures, key=lambda item: item[1]):
-        if not status_t[0] <= t <= status_t[-1]:
-            skip(number, "out_of_span", f"pressure at {t:g} s is outside the pump status span")
+        if t < status_t[0]:
+            skip(number, "out_of_span", f"pressure at {t:g} s comes before any pump status")
             continue
+        k = int(np.searchsorted(status_t, t, side="right")) - 1
+        volume = float(status_v[k] + status_q[k] * (t - status_t[k]))
         if result.rows and t <= result.rows[-1].t_s:
             skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
                  f"time {t:g} s does not increase")
             continue
-        result.rows.append(PumpLogRow(t, float(np.interp(t, status_t, status_v)), p))
+        result.rows.append(PumpLogRow(t, volume, p))
     if not result.rows:
         raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
     result.gaps = find_gaps(result.t_s)

@@ -1,0 +1,117 @@
+"""`muaori replay` as a user runs it, on logs written from the simulator."""
+import math
+
+import numpy as np
+import pytest
+
+from muaori_ros.io import messages as m, topics
+from muaori_ros.io.bag import BagRecorder
+from muaori_ros.io.pump_log import write_pump_log
+from tests.cli import muaori
+from tests.sim_traces import THREE_GROUPS, simulate
+
+DESIGN = THREE_GROUPS
+
+
+@pytest.fixture(scope="module")
+def trace():
+    return simulate(DESIGN, seed=7, rate=20.0)
+
+
+@pytest.fixture(scope="module")
+def clean_log(trace, tmp_path_factory):
+    return write_pump_log(tmp_path_factory.mktemp("logs") / "clean.csv", trace.t_s, trace.volume_ml,
+                          trace.pressure_kpa)
+
+
+@pytest.fixture(scope="module")
+def clean_report(clean_log):
+    return muaori("replay", clean_log, "--design", DESIGN, "--json", check_json=True)
+
+
+def test_json_has_the_documented_fields(clean_report, trace):
+    events = clean_report["events"]
+    assert len(events) == len(trace.snaps) == 6
+    for event, snap in zip(events, trace.snaps):
+        assert {"t_s", "pressure_kpa", "direction", "group_delta_mm", "confidence"} <= set(event)
+        assert event["direction"] == snap.direction and event["group_delta_mm"] == snap.delta_mm
+        assert abs(event["t_s"] - snap.t_s) < 0.04 and 0.5 < event["confidence"] <= 1.0
+        assert event["pressure_kpa"] == pytest.approx(snap.pressure_kpa, abs=0.4)
+    assert clean_report["final_state"] == "s^{000}"
+    assert set(clean_report["thresholds"]) == {"2", "3", "4"}
+    for sides in clean_report["thresholds"].values():
+        assert set(sides) == {"plus_kpa", "minus_kpa"}
+        for side in sides.values():
+            assert set(side) == {"mean", "std", "n"} and side["n"] == 1 and side["std"] is None
+    assert clean_report["log"]["skipped_rows"] == 0 and clean_report["faults"] == []
+
+
+def test_the_tube_is_estimated_from_the_log_when_not_given(clean_report, trace):
+    tube = clean_report["tube"]
+    assert tube["estimated_from_rate_changes"] >= 5
+    assert tube["resistance_kpa_per_ml_min"] == pytest.approx(trace.resistance_kpa_per_ml_min, rel=0.1)
+
+
+def test_a_damaged_log_is_reported_row_by_row_and_gives_the_same_snaps(trace, clean_report, tmp_path):
+    lines = [f"{t!r},{v!r},{p!r}" for t, v, p in zip(trace.t_s.tolist(), trace.volume_ml.tolist(),
+                                                       trace.pressure_kpa.tolist())]
+    damaged = lines[:1000] + [lines[999]] + lines[1000:2000] + ["1.5,nan,3.0"] + lines[2000:3000]
+    damaged += [lines[2500]] + lines[3000:40000] + lines[40300:]      # duplicate, back, 3 s gap
+    text = "t_s,volume_ml,pressure_kpa\n" + "\n".join(damaged) + "\n" + lines[-1][:-3]
+    path = tmp_path / "damaged.csv"
+    path.write_text(text)
+    report = muaori("replay", path, "--design", DESIGN, "--json", check_json=True)
+    assert report["log"]["problem_counts"] == {"duplicate": 1, "non_finite": 1, "out_of_order": 1,
+                                               "truncated": 1, "gap": 1}
+    assert report["log"]["skipped_rows"] == 4
+    clean = [(e["direction"], e["group_delta_mm"], round(e["t_s"], 2)) for e in clean_report["events"]]
+    assert [(e["direction"], e["group_delta_mm"], round(e["t_s"], 2)) for e in report["events"]] == clean
+
+
+def test_a_log_without_the_columns_exits_2_with_one_line(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("time,p\n0,1\n")
+    result = muaori("replay", path, "--design", DESIGN)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "missing column(s) t_s, volume_ml, pressure_kpa (header has time, p)" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_table_plot_and_calibrated_library(clean_log, tmp_path):
+    plot, library = tmp_path / "pv.png", tmp_path / "calibrated.yaml"
+    result = muaori("replay", clean_log, "--design", DESIGN, "--plot", plot, "--write-library", library)
+    assert result.returncode == 0, result.stderr
+    assert "final state s^{000}" in result.stdout and "Delta mm" in result.stdout
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
+    # One sweep gives one snap per group and direction: no spread, so nothing is replaced yet.
+    assert "calibrated" not in library.read_text().split("\n", 2)[2]
+    states = muaori("states", DESIGN, "--library", library, "--json", check_json=True)
+    assert len(states["states"]) == 8
+
+
+def test_a_bag_replays_like_the_csv(trace, clean_report, tmp_path):
+    # The inflation half of the log (the three snaps out), as the pressure and pump nodes
+    # publish it: a reading per sample, a pump status with its flow rate every 20 samples.
+    bag = tmp_path / "run"
+    recorder = BagRecorder(bag)
+    end = int(np.searchsorted(trace.t_s, trace.snaps[2].t_s)) + 3000
+    flow = np.diff(trace.volume_ml, append=trace.volume_ml[-1]) / 0.01 * 60.0
+    for k in range(end):
+        t, v, p = float(trace.t_s[k]), float(trace.volume_ml[k]), float(trace.pressure_kpa[k])
+        stamp = int(round(t * 1e9))
+        if k % 20 == 0 or abs(flow[k] - flow[k - 1]) > 0.01:
+            state = "infusing" if flow[k] > 0 else "withdrawing" if flow[k] < 0 else "idle"
+            recorder.write(topics.PUMP_STATUS, stamp,
+                           m.serialize(m.pump_status(t, state, float(flow[k]), v), m.PUMP_STATUS))
+        recorder.write(topics.PRESSURE, stamp, m.serialize(m.gauge_pressure(t, p), m.GAUGE_PRESSURE))
+    recorder.write(topics.PRESSURE, stamp + 1000,
+                   m.serialize(m.gauge_pressure(t + 1e-6, math.nan, status="saturated_high"),
+                               m.GAUGE_PRESSURE))
+    recorder.close()
+    report = muaori("replay", bag, "--design", DESIGN, "--json", check_json=True)
+    assert report["log"]["problem_counts"].get("non_finite") == 1
+    expected = clean_report["events"][:3]
+    assert [(e["direction"], e["group_delta_mm"]) for e in report["events"]] == \
+        [(e["direction"], e["group_delta_mm"]) for e in expected]
+    assert np.allclose([e["t_s"] for e in report["events"]], [e["t_s"] for e in expected], atol=0.03)
+    assert report["final_state"] == "s^{111}"
