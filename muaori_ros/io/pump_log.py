@@ -1,24 +1,28 @@
-"""CSV pump logs: time, pumped volume and sensor pressure, read defensively.
+"""CSV pump logs: time, pumped volume and pressure per row, with configurable columns and units.
 
-A log is a header line naming the columns, then one sample per line (default columns
-`t_s,volume_ml,pressure_kpa`; other columns are ignored, `#` lines are comments). Logs written
-by real rigs go wrong in a few ways; each is reported and the row skipped, never guessed at:
+Default columns `t_s,volume_ml,pressure_kpa` (other columns are ignored, `#` lines are
+comments; `muaori sim --csv` names `pumped_volume_ml`, `sensor_pressure_kpa` are understood
+when the default names are absent). Logs written by real rigs go wrong in a few ways; each
+bad row is skipped and reported with its line number and kind, the rows around it kept:
 
-- a row with the wrong number of fields or a field that is not a number (`malformed`);
+- wrong number of fields, or a value that is not a number (`malformed`);
 - NaN or infinite values (`non_finite`);
-- a timestamp equal to the previous accepted one (`duplicate`) or earlier (`out_of_order`);
+- a time equal to the previous kept one (`duplicate`) or earlier (`out_of_order`);
 - a last line without its newline (`truncated`): the writer died mid-line, so even a line
-  that parses may hold a cut number (`12.3` of `12.375`), and it is dropped.
+  that parses may hold a cut number (`12.3` of `12.375`); it is dropped, not guessed at.
 
 Gaps (a time step far above the log's typical step) keep their rows but are reported, so a
-user knows where events cannot be timed. A file with no valid row or without the required
-columns is a LogError.
+user knows where events cannot be timed. A file with no usable header or no usable row is a
+LogError.
 """
 from __future__ import annotations
 
+import csv
+import io
 import logging
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -27,17 +31,43 @@ from ..errors import LogError
 
 log = logging.getLogger(__name__)
 
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0}
+VOLUME_UNITS = {"ml": 1.0, "ul": 1e-3, "l": 1e3, "m3": 1e6}
+PRESSURE_UNITS = {"kpa": 1.0, "pa": 1e-3, "mbar": 0.1, "bar": 100.0, "psi": 6.894757293168361}
 DEFAULT_COLUMNS = ("t_s", "volume_ml", "pressure_kpa")
-# Other names the default columns go by (`muaori sim --csv` writes these), used only when a
-# log has no column of the default name.
+# Other names the default columns go by, used only when a log has no column of the default name.
 COLUMN_ALIASES = {"volume_ml": ("pumped_volume_ml",), "pressure_kpa": ("sensor_pressure_kpa",)}
 # A time step this many times the median step counts as a gap.
 GAP_FACTOR = 5.0
 
 
 @dataclass(frozen=True)
+class PumpLogColumns:
+    time: str = "t_s"
+    volume: str = "volume_ml"
+    pressure: str = "pressure_kpa"
+    time_unit: str = "s"
+    volume_unit: str = "ml"
+    pressure_unit: str = "kpa"
+
+    def __post_init__(self):
+        for what, unit, table in (("time", self.time_unit, TIME_UNITS),
+                                  ("volume", self.volume_unit, VOLUME_UNITS),
+                                  ("pressure", self.pressure_unit, PRESSURE_UNITS)):
+            if unit.lower() not in table:
+                raise LogError(f"unknown {what} unit {unit!r}; use one of {', '.join(table)}")
+
+
+@dataclass(frozen=True)
+class PumpLogRow:
+    t_s: float
+    volume_ml: float
+    pressure_kpa: float
+
+
+@dataclass(frozen=True)
 class LogProblem:
-    """One thing wrong with a log: where (1-based line), what kind, and a readable message."""
+    """One thing wrong with a log: where (1-based line, 0 for a gap), what kind, and why."""
 
     line: int
     kind: str
@@ -46,21 +76,41 @@ class LogProblem:
 
 @dataclass
 class PumpLog:
-    """Valid samples of a log, in time order, and every problem met while reading it."""
+    """Usable rows of a log, in time order, and every problem met while reading it."""
 
-    t_s: np.ndarray
-    volume_ml: np.ndarray
-    pressure_kpa: np.ndarray
-    origin: str = "<memory>"
+    rows: list[PumpLogRow]
+    skipped: list[tuple[int, str]] = field(default_factory=list)   # (line number, reason)
     problems: list[LogProblem] = field(default_factory=list)
     gaps: list[tuple[float, float]] = field(default_factory=list)
+    origin: str = "pump log"
 
     def __len__(self) -> int:
-        return len(self.t_s)
+        return len(self.rows)
+
+    @property
+    def duration_s(self) -> float:
+        return self.rows[-1].t_s - self.rows[0].t_s if self.rows else 0.0
+
+    @cached_property
+    def _arrays(self) -> np.ndarray:
+        return np.array([(r.t_s, r.volume_ml, r.pressure_kpa) for r in self.rows],
+                        dtype=float).reshape(-1, 3)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self._arrays[:, 0]
+
+    @property
+    def volume_ml(self) -> np.ndarray:
+        return self._arrays[:, 1]
+
+    @property
+    def pressure_kpa(self) -> np.ndarray:
+        return self._arrays[:, 2]
 
     @property
     def skipped_rows(self) -> int:
-        return sum(1 for p in self.problems if p.kind != "gap")
+        return len(self.skipped)
 
     def problem_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
@@ -69,82 +119,74 @@ class PumpLog:
         return counts
 
 
-def _split(line: str) -> list[str]:
-    return [field.strip() for field in line.split(",")]
+def _resolve(wanted: str, default: str, header: list[str]) -> str:
+    if wanted == default and wanted not in header:
+        return next((alias for alias in COLUMN_ALIASES.get(wanted, ()) if alias in header), wanted)
+    return wanted
 
 
-def parse_pump_csv(text: str, origin: str = "<memory>",
-                   columns: tuple[str, str, str] = DEFAULT_COLUMNS,
-                   gap_factor: float = GAP_FACTOR) -> PumpLog:
+def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
+                   source: str = "pump log", gap_factor: float = GAP_FACTOR) -> PumpLog:
     """Parse the text of a CSV pump log; see the module docstring for what is skipped."""
-    lines = text.split("\n")
-    # split("\n") leaves "" after a final newline; anything else there is a cut last line.
-    truncated_tail = lines[-1].strip() != ""
-    problems: list[LogProblem] = []
-    header_index = next((i for i, line in enumerate(lines)
-                         if line.strip() and not line.lstrip().startswith("#")), None)
-    if header_index is None:
-        raise LogError(f"log {origin}: empty (no header line)")
-    header = _split(lines[header_index])
-    if tuple(columns) == DEFAULT_COLUMNS:
-        columns = tuple(name if name in header else next(
-            (alias for alias in COLUMN_ALIASES.get(name, ()) if alias in header), name)
-            for name in columns)
-    missing = [name for name in columns if name not in header]
+    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
+             if line.strip() and not line.lstrip().startswith("#")]
+    if not lines:
+        raise LogError(f"{source}: no header line")
+    header_no, header_line = lines[0]
+    header = [h.strip() for h in next(csv.reader([header_line]))]
+    wanted = tuple(_resolve(w, d, header) for w, d in
+                   zip((columns.time, columns.volume, columns.pressure), DEFAULT_COLUMNS))
+    missing = [c for c in wanted if c not in header]
     if missing:
-        raise LogError(f"log {origin}: line {header_index + 1}: missing column(s) "
-                       f"{', '.join(missing)} (found: {', '.join(header)})")
-    where = [header.index(name) for name in columns]
-    rows: list[tuple[float, float, float]] = []
-    last_t = -math.inf
-    last_row: tuple[float, float, float] | None = None
-    for index in range(header_index + 1, len(lines)):
-        line = lines[index]
-        number = index + 1
-        if not line.strip() or line.lstrip().startswith("#"):
+        raise LogError(f"{source} line {header_no}: missing column(s) {', '.join(missing)} "
+                       f"(header has {', '.join(header) or 'nothing'})")
+    index = [header.index(c) for c in wanted]
+    scale = (TIME_UNITS[columns.time_unit.lower()], VOLUME_UNITS[columns.volume_unit.lower()],
+             PRESSURE_UNITS[columns.pressure_unit.lower()])
+    result = PumpLog([], origin=source)
+    truncated_tail = not text.endswith(("\n", "\r"))
+
+    def skip(number: int, kind: str, reason: str) -> None:
+        result.skipped.append((number, reason))
+        result.problems.append(LogProblem(number, kind, f"line {number}: {reason}; skipped"))
+
+    for position, (number, line) in enumerate(lines[1:], start=2):
+        if position == len(lines) and truncated_tail:
+            skip(number, "truncated", "truncated last line")
             continue
-        if index == len(lines) - 1 and truncated_tail:
-            problems.append(LogProblem(number, "truncated",
-                                       f"line {number}: last line has no newline (cut off); skipped"))
-            continue
-        fields = _split(line)
+        fields = next(csv.reader(io.StringIO(line)), [])
         if len(fields) != len(header):
-            problems.append(LogProblem(number, "malformed", f"line {number}: {len(fields)} fields, "
-                                       f"header has {len(header)}; skipped"))
+            skip(number, "malformed", f"{len(fields)} fields, expected {len(header)}")
             continue
         try:
-            row = tuple(float(fields[i]) for i in where)
+            values = [float(fields[i]) * s for i, s in zip(index, scale)]
         except ValueError:
-            problems.append(LogProblem(number, "malformed",
-                                       f"line {number}: not a number in {line.strip()!r}; skipped"))
+            skip(number, "malformed", "a value is not a number")
             continue
-        if not all(math.isfinite(v) for v in row):
-            problems.append(LogProblem(number, "non_finite",
-                                       f"line {number}: NaN or infinite value; skipped"))
+        if not all(math.isfinite(v) for v in values):
+            skip(number, "non_finite", "a value is NaN or infinite")
             continue
-        t = row[0]
-        if t == last_t:
-            same = "same values" if row == last_row else "different values"
-            problems.append(LogProblem(number, "duplicate",
-                                       f"line {number}: duplicated timestamp {t} s ({same}); skipped"))
+        if result.rows and values[0] <= result.rows[-1].t_s:
+            previous = result.rows[-1]
+            if values[0] == previous.t_s:
+                same = "same values" if values == [previous.t_s, previous.volume_ml,
+                                                   previous.pressure_kpa] else "different values"
+                skip(number, "duplicate", f"duplicated time {values[0]:g} s ({same})")
+            else:
+                skip(number, "out_of_order", f"out-of-order time {values[0]:g} s "
+                                             f"(previous {previous.t_s:g} s)")
             continue
-        if t < last_t:
-            problems.append(LogProblem(number, "out_of_order", f"line {number}: timestamp {t} s is "
-                                       f"before the previous sample ({last_t} s); skipped"))
-            continue
-        rows.append(row)
-        last_t, last_row = t, row
-    if not rows:
-        raise LogError(f"log {origin}: no valid sample (" + (
-            "; ".join(p.message for p in problems[:3]) or "no data rows") + ")")
-    data = np.array(rows, dtype=float)
-    result = PumpLog(data[:, 0], data[:, 1], data[:, 2], origin, problems)
+        result.rows.append(PumpLogRow(*values))
+    if not result.rows:
+        raise LogError(f"{source}: no usable row ({len(result.skipped)} skipped"
+                       + (f", first: line {result.skipped[0][0]}: {result.skipped[0][1]}"
+                          if result.skipped else "") + ")")
     result.gaps = find_gaps(result.t_s, gap_factor)
     for start, end in result.gaps:
         result.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from {start:.6g} s "
                                                    f"to {end:.6g} s (samples kept)"))
     for problem in result.problems:
-        log.warning("log %s: %s", origin, problem.message)
+        log.warning("%s: %s", source, problem.message)
     return result
 
 
@@ -157,19 +199,18 @@ def find_gaps(t_s: np.ndarray, gap_factor: float = GAP_FACTOR) -> list[tuple[flo
     return [(float(t_s[i]), float(t_s[i + 1])) for i in np.flatnonzero(steps > gap_factor * typical)]
 
 
-def read_pump_csv(path: str | Path, columns: tuple[str, str, str] = DEFAULT_COLUMNS,
+def read_pump_log(path: str | Path, columns: PumpLogColumns = PumpLogColumns(),
                   gap_factor: float = GAP_FACTOR) -> PumpLog:
-    """Read a CSV pump log from a file (see parse_pump_csv)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text = path.read_text(errors="replace")
     except OSError as exc:
-        raise LogError(f"log {path}: cannot read ({exc.strerror})") from exc
-    return parse_pump_csv(text, str(path), columns, gap_factor)
+        raise LogError(f"cannot read pump log {path}: {exc.strerror}") from exc
+    return parse_pump_log(text, columns, str(path), gap_factor)
 
 
-def write_pump_csv(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
-    """Write samples in the default column layout (what read_pump_csv reads back)."""
+def write_pump_log(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
+    """Write samples in the default column layout (what read_pump_log reads back exactly)."""
     path = Path(path)
     data = np.column_stack([np.asarray(t_s, float), np.asarray(volume_ml, float),
                             np.asarray(pressure_kpa, float)])
@@ -179,3 +220,72 @@ def write_pump_csv(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
             # repr keeps every digit: a log read back gives the same floats.
             handle.write(f"{t!r},{v!r},{p!r}\n")
     return path
+
+
+def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
+                  status_topic: str | None = None) -> PumpLog:
+    """The same samples from a rosbag2 bag: each valid pressure reading, with the pumped volume
+    carried forward from the latest pump status by its flow rate (the pump runs at a constant
+    commanded rate between status messages; interpolating between them instead would smear
+    each rate change over a status period, which the snap detector would see as a step).
+
+    Readings that are not valid (saturated, stale, fault), readings outside the span of the
+    pump's status messages, and messages that do not decode are reported and skipped."""
+    from . import messages, topics
+    from .bag import read_bag
+    from ..errors import MessageError
+
+    pressure_topic = pressure_topic or topics.PRESSURE.name
+    status_topic = status_topic or topics.PUMP_STATUS.name
+    source = str(path)
+    pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
+    statuses: list[tuple[float, float, float]] = []    # (t, mL, mL/min)
+    result = PumpLog([], origin=source)
+
+    def skip(number: int, kind: str, reason: str) -> None:
+        result.skipped.append((number, reason))
+        result.problems.append(LogProblem(number, kind, f"message {number}: {reason}; skipped"))
+
+    for number, logged in enumerate(read_bag(path), start=1):
+        if logged.topic not in (pressure_topic, status_topic):
+            continue
+        try:
+            message = logged.decode()
+        except MessageError as exc:
+            skip(number, "malformed", f"{logged.topic} does not decode ({exc})")
+            continue
+        if logged.topic == pressure_topic:
+            reading = messages.read_gauge_pressure(message)
+            if not reading.valid:
+                skip(number, "non_finite", f"pressure reading is {reading.status}")
+                continue
+            pressures.append((number, reading.t_s, reading.pressure_kpa))
+        else:
+            status = messages.read_pump_status(message)
+            if math.isfinite(status.pumped_volume_ml) and math.isfinite(status.flow_ml_min):
+                flow = status.flow_ml_min if status.state in ("infusing", "withdrawing") else 0.0
+                statuses.append((status.t_s, status.pumped_volume_ml, flow))
+    if not statuses:
+        raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
+    statuses.sort()
+    status_t = np.array([s[0] for s in statuses])
+    status_v = np.array([s[1] for s in statuses])
+    status_q = np.array([s[2] for s in statuses]) / 60.0
+    for number, t, p in sorted(pressures, key=lambda item: item[1]):
+        if t < status_t[0]:
+            skip(number, "out_of_span", f"pressure at {t:g} s comes before any pump status")
+            continue
+        k = int(np.searchsorted(status_t, t, side="right")) - 1
+        volume = float(status_v[k] + status_q[k] * (t - status_t[k]))
+        if result.rows and t <= result.rows[-1].t_s:
+            skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
+                 f"time {t:g} s does not increase")
+            continue
+        result.rows.append(PumpLogRow(t, volume, p))
+    if not result.rows:
+        raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
+    result.gaps = find_gaps(result.t_s)
+    for start, end in result.gaps:
+        result.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from {start:.6g} s "
+                                                   f"to {end:.6g} s (samples kept)"))
+    return result
