@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import sim, states
+from . import run, sim, states
 
-COMMANDS = (states, sim)
+COMMANDS = (states, sim, run)

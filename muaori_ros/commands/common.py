@@ -23,10 +23,13 @@ def add_design_arguments(parser: argparse.ArgumentParser) -> None:
                         help="module library YAML (default: the shipped config/modules.yaml)")
 
 
+def actuator_from_spec(design: str, library: str | None = None) -> Actuator:
+    """An actuator from a design text, file or shipped name, and a library file (None: shipped)."""
+    return Actuator(load_design(design, config_dir() / "designs"), load_library(library))
+
+
 def actuator_from_args(args: argparse.Namespace) -> Actuator:
-    library = load_library(args.library)
-    design = load_design(args.design, config_dir() / "designs")
-    return Actuator(design, library)
+    return actuator_from_spec(args.design, args.library)
 
 
 def to_jsonable(value: Any) -> Any:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -103,8 +104,9 @@ def constant(typename: str, name: str) -> int | float | str:
     raise MessageError(f"{typename} has no constant {name}")
 
 
+@lru_cache(maxsize=None)
 def constants(typename: str, prefix: str) -> dict[str, int]:
-    """Constants whose name starts with prefix, e.g. the STATUS_* of GaugePressure."""
+    """Constants whose name starts with prefix, e.g. the STATUS_* of GaugePressure (read-only)."""
     consts, _ = typestore().fielddefs[typename]
     return {name[len(prefix):].lower(): value for name, _, value in consts if name.startswith(prefix)}
 

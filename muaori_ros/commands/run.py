@@ -1,0 +1,49 @@
+"""`muaori run SCENE`: run a scene's nodes in-process (simulated or real hardware), record a bag."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..runner import run_scene
+from ..errors import SceneError
+from ..scene import load_scene
+from .common import format_table, print_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("run", help="run a scene (the whole stack in one process)",
+                                   description=__doc__)
+    parser.add_argument("scene", metavar="SCENE",
+                        help="scene YAML file or the name of a shipped scene (e.g. demo)")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
+                        help="output folder for the bag (default runs/<scene>-<UTC time>)")
+    parser.add_argument("--duration", metavar="S", type=float, default=None,
+                        help="run this long instead of the scene's duration_s")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.set_defaults(func=run)
+
+
+def _progress(done_s: float, total_s: float, last=[-1]) -> None:
+    tenth = int(10 * done_s / total_s)
+    if tenth != last[0]:
+        last[0] = tenth
+        print(f"muaori run: {done_s:7.1f} / {total_s:g} s", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    scene = load_scene(args.scene)
+    if args.duration is not None and not args.duration > 0:
+        raise SceneError("--duration must be > 0")
+    out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
+    report = run_scene(scene, out, duration_s=args.duration, progress=_progress)
+    if args.json:
+        print_json(report)
+        return 0
+    print(f"scene {report['scene']} ({report['hardware']}): {report['sim_seconds']:.1f} s of "
+          f"{'simulated' if report['hardware'] == 'sim' else 'wall'} time in "
+          f"{report['wall_seconds']:.1f} s, stopped by {report['stopped']}")
+    print(format_table(["topic", "messages"], sorted(report["topics"].items())))
+    print(f"bag: {report['bag']}")
+    return 0

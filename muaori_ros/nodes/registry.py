@@ -1,0 +1,34 @@
+"""The node kinds a scene (and a launch file) can start: shell class, executable, parameters.
+
+`muaori run` builds its in-process graph from this table and the launch files build their
+`launch_ros` Node actions from the same table, so the two start the same nodes with the
+same parameters. Each kind is also a console script (`ros2 run muaori_ros <executable>`).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+
+@dataclass(frozen=True)
+class NodeKind:
+    name: str                                   # default node name and executable name
+    shell: str                                  # "module:Class"
+    scene_parameters: tuple[str, ...] = ()      # scene-level keys it takes (design, ...)
+    path_parameters: tuple[str, ...] = ()       # parameters holding file paths (resolved)
+    port: str | None = None                     # "pump" or "sensor": needs a device port
+
+    def load(self) -> Callable[..., Any]:
+        module, _, attribute = self.shell.partition(":")
+        return getattr(importlib.import_module(module), attribute)
+
+
+NODE_KINDS: dict[str, NodeKind] = {kind.name: kind for kind in (
+    NodeKind("sim", "muaori_ros.nodes.sim:SimNode", ("design", "library", "seed"), ("library",)),
+    NodeKind("pump", "muaori_ros.nodes.pump:PumpNode", port="pump"),
+    NodeKind("pressure_sensor", "muaori_ros.nodes.pressure_sensor:PressureSensorNode",
+             path_parameters=("calibration_file",), port="sensor"),
+    NodeKind("sweep", "muaori_ros.nodes.sweep:SweepNode"),
+    NodeKind("replay", "muaori_ros.nodes.replay:ReplayNode", path_parameters=("log",)),
+)}

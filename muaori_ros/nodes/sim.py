@@ -1,0 +1,145 @@
+"""Node `sim`: the simulated pump and pressure sensor in one node, on the simulator's Plant.
+
+Publishes what `pump` and `pressure_sensor` publish (`/muaori/pump/status`,
+`/muaori/pressure`) and takes the same `/muaori/pump/command`, so the rest of the stack
+cannot tell it from hardware; it also publishes the plant's true snaps on
+`/muaori/sim/snap_events` (ground truth for the estimator's tests). The pump side is the
+`pump` node's own logic and hard limits (PumpNode) with the plant as its backend; the
+sensor side is the simulator's ASDX model (noise, quantisation, saturation, dropouts).
+The plant is advanced only to the sample times the node publishes at; its integration mode
+(quasi-static when the tubing is fast against the sample period) is the Plant's choice.
+"""
+from __future__ import annotations
+
+import math
+
+from ..commands.common import actuator_from_spec
+from ..errors import ParameterError
+from ..io import messages, topics
+from ..runtime.port import Runtime
+from .pump import PumpNode, PumpReadout
+from sim_driver.parameters import Faults, PlantParameters
+from sim_driver.plant import Plant
+from sim_driver.sensor import SensorFaults, SensorModel
+
+NODE_NAME = "sim"
+
+
+def parse_windows(text: str, name: str) -> tuple[tuple[float, float], ...]:
+    """Time windows written "START-END,START-END" in seconds ("" = none)."""
+    windows = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            start, end = (float(v) for v in part.split("-"))
+        except ValueError:
+            raise ParameterError(f"node sim: {name} {part!r}: expected START-END in seconds") from None
+        if not 0 <= start <= end:
+            raise ParameterError(f"node sim: {name} {part!r}: need 0 <= START <= END")
+        windows.append((start, end))
+    return tuple(windows)
+
+
+class PlantBackend:
+    """The Plant as a pump: flow commands set its flow, readouts come from its state."""
+
+    def __init__(self, plant: Plant):
+        self.plant = plant
+
+    def sync(self, now_s: float) -> None:
+        if now_s > self.plant.t_s:
+            self.plant.advance(now_s)
+
+    def apply_flow(self, flow_ml_min: float, now_s: float) -> None:
+        self.sync(now_s)
+        self.plant.set_flow(flow_ml_min)
+
+    def read(self, now_s: float) -> PumpReadout:
+        self.sync(now_s)
+        return PumpReadout(self.plant.pumped_volume_ml, self.plant.stalled,
+                           self.plant.syringe_remaining_ml)
+
+    def close(self) -> None:
+        """Nothing to release; stopping is apply_flow(0)."""
+
+
+class SimNode:
+    def __init__(self, rt: Runtime):
+        self.rt = rt
+        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
+        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        seed = rt.parameter("seed", 0, "seed of unit thresholds and sensor noise")
+        self.period_s = rt.parameter("sample_period_s", 0.01, "sensor sample period (s)")
+        defaults = PlantParameters()
+        fill = rt.parameter("syringe_fill_ml", -1.0, "water in the syringe at start (< 0: half)")
+        plant_parameters = PlantParameters(
+            tube_resistance_kpa_s_per_ml=rt.parameter(
+                "tube_resistance_kpa_s_per_ml", defaults.tube_resistance_kpa_s_per_ml,
+                "tubing resistance (kPa s/mL)"),
+            node_compliance_ml_per_kpa=rt.parameter(
+                "node_compliance_ml_per_kpa", defaults.node_compliance_ml_per_kpa,
+                "compliance of syringe, tube and fittings (mL/kPa)"),
+            syringe_capacity_ml=rt.parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
+                                             "syringe volume (mL)"),
+            syringe_fill_ml=None if fill < 0 else fill,
+            mode=rt.parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
+            output_period_s=self.period_s,
+            faults=Faults(
+                stall_at_pumped_ml=_none_if_nan(rt.parameter(
+                    "fault_stall_at_ml", math.nan, "occlusion: stall at this net volume (NaN = none)")),
+                leak_ml_min=rt.parameter("fault_leak_ml_min", 0.0, "cavity leak rate (mL/min)"),
+                break_unit=_none_if_negative(rt.parameter(
+                    "fault_break_unit", -1, "unit that breaks at fault_break_pressure_kpa (-1 = none)")),
+                break_pressure_kpa=rt.parameter("fault_break_pressure_kpa", math.inf,
+                                                "pressure at which that unit breaks")))
+        self.actuator = actuator_from_spec(design, library or None)
+        self.plant = Plant(self.actuator, plant_parameters, seed=seed)
+        self.sensor = SensorModel(
+            output=rt.parameter("sensor_output", "digital", "digital (14-bit) or analog (ADC)"),
+            adc_bits=rt.parameter("adc_bits", 10, "ADC resolution for an analog sensor"),
+            noise_kpa=rt.parameter("noise_kpa", 0.05, "sensor noise, one sigma (kPa)"),
+            zero_offset_kpa=rt.parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
+            seed=seed,
+            faults=SensorFaults(dropouts_s=parse_windows(rt.parameter(
+                "sensor_dropouts", "", "sensor dropout windows, e.g. '10-12,30-31' (s)"),
+                "sensor_dropouts")))
+        self.groups = {g.delta_mm: i for i, g in enumerate(self.actuator.diagram.groups)}
+        self.backend = PlantBackend(self.plant)
+        self.pressure_pub = rt.publisher(topics.PRESSURE)
+        self.snap_pub = rt.publisher(topics.SIM_SNAP_EVENTS)
+        self.pump = PumpNode(rt, backend=self.backend)
+        self.samples = 0
+        self.snaps_published = 0
+        rt.timer(self.period_s, self.on_sample)
+        rt.logger.info(f"simulating {self.actuator.design} ({self.plant.describe()['mode']})")
+
+    def on_sample(self) -> None:
+        now = self.rt.now_s()
+        self.backend.sync(now)
+        for snap in self.plant.snaps[self.snaps_published:]:
+            self.snap_pub.publish(messages.snap_event_from_plant(
+                snap, group=self.groups.get(snap.delta_mm, -1)))
+        self.snaps_published = len(self.plant.snaps)
+        reading = self.sensor.read(self.samples, now, self.plant.sensor_pressure_kpa)
+        self.samples += 1
+        if reading.valid[0]:
+            message = messages.gauge_pressure(now, float(reading.pressure_kpa[0]),
+                                              self.sensor.noise_kpa ** 2)
+        elif reading.saturated[0]:
+            side = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
+            message = messages.gauge_pressure(now, math.nan, status=side)
+        else:
+            return  # a dropout: nothing arrives, as from a silent sensor
+        self.pressure_pub.publish(message)
+
+
+def _none_if_nan(value: float) -> float | None:
+    return None if math.isnan(value) else value
+
+
+def _none_if_negative(value: int) -> int | None:
+    return None if value < 0 else value
+
+
+def main(args: list[str] | None = None) -> None:
+    from ..runtime.ros import run_node
+    run_node(SimNode, NODE_NAME, args)

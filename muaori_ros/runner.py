@@ -1,0 +1,128 @@
+"""Run a scene in-process: build the local graph from the scene's node list, record a bag.
+
+`hardware: sim` runs on the simulated clock (as fast as the machine allows, deterministic);
+`twins` and `serial` run on the wall clock, the twins' plant advancing `twin_time_scale`
+times faster than the wall. Whatever ends the run -- its length, the `until` node
+finishing, an error, Ctrl-C or SIGTERM -- every node's shutdown runs (the pump stops) and
+the bag is closed; a bag cut by a harder death is still readable (muaori_ros.io.bag).
+"""
+from __future__ import annotations
+
+import logging
+import signal
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import SceneError
+from .io.bag import BagRecorder
+from .runtime.local import LocalGraph
+from .scene import Scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Twins:
+    """The serial twins of pump and sensor on one real-time plant, reached without a port."""
+
+    plant: Any
+    pump_port: Any
+    sensor_port: Any
+
+
+def make_twins(scene: Scene) -> Twins:
+    from .commands.common import actuator_from_spec
+    from sim_driver.direct_port import DirectPort
+    from sim_driver.plant import Plant
+    from sim_driver.pump_twin import UltraPumpTwin
+    from sim_driver.realtime import RealTimePlant
+    from sim_driver.sensor_twin import AdcBridgeTwin
+    if not scene.design:
+        raise SceneError(f"scene {scene.path}: hardware: twins needs a design for the plant")
+    actuator = actuator_from_spec(scene.design, scene.library or None)
+    plant = RealTimePlant(Plant(actuator, seed=scene.seed), scene.twin_time_scale)
+    return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
+
+
+def build_graph(scene: Scene, recorder: BagRecorder | None = None,
+                twins: Twins | None = None) -> LocalGraph:
+    graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
+                       parameters={node.name: node.parameters for node in scene.nodes})
+    try:
+        for node in scene.nodes:
+            shell = node.kind.load()
+            if node.kind.port and twins is not None:
+                shell = partial(shell, port=twins.pump_port if node.kind.port == "pump" else twins.sensor_port)
+            graph.add_node(shell, node.name)
+        unknown = graph.unknown_parameters()
+        if unknown:
+            raise SceneError(f"scene {scene.path}: unknown parameter(s) " + "; ".join(
+                f"{name}: {', '.join(keys)}" for name, keys in unknown.items()))
+    except BaseException:
+        graph.shutdown()
+        raise
+    return graph
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM ends the run like Ctrl-C, so shutdown still stops the pump."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
+              progress: Callable[[float, float], None] | None = None) -> dict:
+    duration = scene.duration_s if duration_s is None else duration_s
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bag_path = out_dir / "bag"
+    twins = make_twins(scene) if scene.hardware == "twins" else None
+    recorder = BagRecorder(bag_path)
+    wall_start = time.monotonic()
+    stopped = "duration"
+    graph = None
+    try:
+        graph = build_graph(scene, recorder, twins)
+        start = graph.now_s()
+        step = min(1.0, duration / 20)
+        with _sigterm_as_interrupt():
+            try:
+                while graph.now_s() - start < duration - 1e-9:
+                    graph.run_until(min(start + duration, graph.now_s() + step))
+                    if progress:
+                        progress(graph.now_s() - start, duration)
+                    if scene.until and getattr(graph.nodes[scene.until][0], "finished", False):
+                        stopped = f"{scene.until} finished"
+                        break
+            except KeyboardInterrupt:
+                stopped = "interrupted"
+        sim_seconds = graph.now_s() - start
+    finally:
+        try:
+            if graph is not None:
+                graph.shutdown()
+        finally:
+            recorder.close()
+    report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
+              "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
+              "wall_seconds": time.monotonic() - wall_start, "stopped": stopped,
+              "nodes": [node.name for node in scene.nodes]}
+    if twins is not None:
+        report["plant_seconds"] = twins.plant.plant.t_s
+    for name, (instance, _) in graph.nodes.items():
+        if hasattr(instance, "plant"):
+            report.setdefault("sim", {})[name] = instance.plant.describe()
+    return report

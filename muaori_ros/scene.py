@@ -1,0 +1,151 @@
+"""Scenes: which nodes run, with which parameters, on which hardware, for how long.
+
+A scene file (`config/scenes/*.yaml`) names the design and library, the hardware (`sim`:
+the sim node stands in for pump and sensor; `twins`: the real drivers talk to the serial
+twins on the simulator's plant, in real time; `serial`: real ports), the nodes it needs
+and the run length. Nodes it does not name are not started. Each node's parameters are, in
+order of precedence: the scene's inline `parameters`, its `parameter_files` (ROS YAML form,
+relative to config/), and the scene-level design/library/seed for the kinds that take them.
+
+`scene_nodes()` is the one list both `muaori run` and the launch files start.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import SceneError
+from .nodes.registry import NODE_KINDS, NodeKind
+from .paths import config_dir
+from .runtime.params import load_parameter_file, node_parameters
+
+HARDWARE = ("sim", "twins", "serial")
+SCENE_KEYS = {"name", "description", "design", "library", "seed", "duration_s", "hardware",
+              "nodes", "until", "twin_time_scale"}
+NODE_KEYS = {"kind", "parameters", "parameter_files"}
+
+
+@dataclass(frozen=True)
+class SceneNode:
+    name: str
+    kind: NodeKind
+    parameters: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    path: Path
+    design: str
+    library: str
+    seed: int
+    duration_s: float
+    hardware: str
+    nodes: tuple[SceneNode, ...]
+    until: str | None = None
+    twin_time_scale: float = 1.0
+    description: str = ""
+    raw: dict = field(default_factory=dict, repr=False)
+
+
+def scene_path(spec: str | Path) -> Path:
+    """A scene file path, or the name of a shipped scene (`demo` -> config/scenes/demo.yaml)."""
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise SceneError(f"scene file {path} does not exist")
+        return path
+    shipped = config_dir() / "scenes" / f"{spec}.yaml"
+    if not shipped.is_file():
+        names = sorted(p.stem for p in (config_dir() / "scenes").glob("*.yaml"))
+        raise SceneError(f"no scene {spec!r}: give a YAML file or one of {', '.join(names)}")
+    return shipped
+
+
+def _resolve(value: str, base: Path) -> str:
+    if not value:
+        return value
+    path = Path(value).expanduser()
+    return str(path if path.is_absolute() else (base / path).resolve())
+
+
+def load_scene(spec: str | Path) -> Scene:
+    path = scene_path(spec)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise SceneError(f"scene {path} is not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise SceneError(f"scene {path}: expected a mapping at the top")
+    unknown = set(raw) - SCENE_KEYS
+    if unknown:
+        raise SceneError(f"scene {path}: unknown key(s) {', '.join(sorted(unknown))} "
+                         f"(known: {', '.join(sorted(SCENE_KEYS))})")
+    hardware = raw.get("hardware", "sim")
+    if hardware not in HARDWARE:
+        raise SceneError(f"scene {path}: hardware must be one of {', '.join(HARDWARE)}, got {hardware!r}")
+    duration = raw.get("duration_s")
+    if not isinstance(duration, (int, float)) or isinstance(duration, bool) \
+            or not math.isfinite(duration) or duration <= 0:
+        raise SceneError(f"scene {path}: duration_s must be a positive number of seconds, got {duration!r}")
+    seed = raw.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise SceneError(f"scene {path}: seed must be an integer, got {seed!r}")
+    scale = raw.get("twin_time_scale", 1.0)
+    if not isinstance(scale, (int, float)) or not scale > 0:
+        raise SceneError(f"scene {path}: twin_time_scale must be > 0, got {scale!r}")
+    nodes_raw = raw.get("nodes")
+    if not isinstance(nodes_raw, dict) or not nodes_raw:
+        raise SceneError(f"scene {path}: 'nodes' must map node names to their settings")
+    base = path.parent
+    scene_values = {"design": str(raw.get("design", "")),
+                    "library": _resolve(str(raw.get("library") or ""), base), "seed": seed}
+    nodes = []
+    for name, body in nodes_raw.items():
+        body = body or {}
+        if not isinstance(body, dict) or set(body) - NODE_KEYS:
+            raise SceneError(f"scene {path}: node {name!r} takes only {', '.join(sorted(NODE_KEYS))}")
+        kind_name = body.get("kind", name)
+        if kind_name not in NODE_KINDS:
+            raise SceneError(f"scene {path}: node {name!r}: unknown kind {kind_name!r} "
+                             f"(known: {', '.join(NODE_KINDS)})")
+        kind = NODE_KINDS[kind_name]
+        if kind.port and hardware == "sim":
+            raise SceneError(f"scene {path}: node {name!r} drives hardware; with hardware: sim "
+                             "the sim node stands in for it (or use hardware: twins / serial)")
+        parameters: dict[str, Any] = {}
+        for key in kind.scene_parameters:
+            if scene_values[key] not in ("", None):
+                parameters[key] = scene_values[key]
+        for file in body.get("parameter_files", []) or []:
+            file_path = Path(file) if Path(file).is_absolute() else config_dir() / file
+            if not file_path.is_file():
+                file_path = base / file
+            parameters.update(node_parameters(load_parameter_file(file_path), name))
+        inline = body.get("parameters", {}) or {}
+        if not isinstance(inline, dict):
+            raise SceneError(f"scene {path}: node {name!r}: parameters must be a mapping")
+        parameters.update(inline)
+        for key in kind.path_parameters:
+            if isinstance(parameters.get(key), str):
+                parameters[key] = _resolve(parameters[key], base)
+        nodes.append(SceneNode(str(name), kind, parameters))
+    until = raw.get("until")
+    if until is not None and until not in nodes_raw:
+        raise SceneError(f"scene {path}: until names {until!r}, which is not one of its nodes")
+    if hardware == "sim" and "sim" not in {n.kind.name for n in nodes} and \
+            {"pump", "pressure_sensor"} & {n.kind.name for n in nodes}:
+        raise SceneError(f"scene {path}: hardware: sim needs the sim node")
+    return Scene(str(raw.get("name", path.stem)), path, scene_values["design"],
+                 scene_values["library"], seed, float(duration), hardware, tuple(nodes),
+                 until, float(scale), str(raw.get("description", "")), raw)
+
+
+def scene_nodes(scene: Scene) -> list[tuple[str, str, dict[str, Any]]]:
+    """(node name, executable, parameters) for every node the scene starts: what the launch
+    files hand to launch_ros and what `muaori run` builds in-process."""
+    return [(node.name, node.kind.name, dict(node.parameters)) for node in scene.nodes]
