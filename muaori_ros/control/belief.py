@@ -122,11 +122,15 @@ class Belief:
     def most_probable_counts(self) -> tuple[int, ...]:
         return tuple(int(c) for c in self.counts[int(np.argmax(self.probability))])
 
+    def projected_state_probabilities(self) -> np.ndarray:
+        """Probability of each of the 2^g states, a group caught half-way counted where most
+        of its units are (more than half out = out). Sums to 1; what the state topic carries."""
+        n = np.array([g.n_units for g in self.groups])
+        bits = (2 * self.counts > n).astype(int) @ (1 << np.arange(len(self.groups)))
+        return np.bincount(bits, weights=self.probability, minlength=1 << len(self.groups))
+
     def most_probable_state(self) -> int:
-        """State whose bits are the groups with more than half their units out, in the MAP
-        count vector (a group caught half-way counts as where most of it is)."""
-        counts = self.most_probable_counts()
-        return sum(1 << i for i, (c, g) in enumerate(zip(counts, self.groups)) if 2 * c > g.n_units)
+        return int(np.argmax(self.projected_state_probabilities()))
 
     # -- evidence ---------------------------------------------------------------------------
     def _threshold(self, i: int, direction: str) -> tuple[float, float]:

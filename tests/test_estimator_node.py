@@ -1,0 +1,87 @@
+"""The estimator node in the local runtime, fed the simulator's readings over real messages."""
+import math
+
+import numpy as np
+import pytest
+
+from muaori_ros.errors import ParameterError
+from muaori_ros.io import messages as m, topics
+from muaori_ros.nodes.estimator import EstimatorNode
+from muaori_ros.runtime.local import LocalGraph
+from tests.sim_traces import THREE_GROUPS, simulate
+
+
+@pytest.fixture(scope="module")
+def trace():
+    return simulate(THREE_GROUPS, seed=3, rate=20.0, rate_changes=False)
+
+
+class Feeder:
+    """Publishes a slice of a trace as the pressure and pump nodes would: a reading per sample,
+    a pump status (with its flow) every 20 samples and at every rate change."""
+
+    def __init__(self, rt, trace, first, last):
+        pressure, status = rt.publisher(topics.PRESSURE), rt.publisher(topics.PUMP_STATUS)
+        flow = np.diff(trace.volume_ml, append=trace.volume_ml[-1]) / np.diff(trace.t_s, append=1) * 60
+        self.k = first
+
+        def tick():
+            k = self.k
+            if k >= last:
+                return
+            t = float(trace.t_s[k])
+            if (k - first) % 20 == 0 or abs(flow[k] - flow[k - 1]) > 0.01:
+                state = "infusing" if flow[k] > 0 else "withdrawing" if flow[k] < 0 else "idle"
+                status.publish(m.pump_status(t, state, float(flow[k]), float(trace.volume_ml[k])))
+            if k == first + 50:  # one saturated reading: counted, not used
+                pressure.publish(m.gauge_pressure(t, math.nan, status="saturated_high"))
+            else:
+                pressure.publish(m.gauge_pressure(t, float(trace.pressure_kpa[k])))
+            self.k += 1
+        rt.timer(0.01, tick)
+
+
+class Listener:
+    def __init__(self, rt):
+        self.snaps, self.states = [], []
+        rt.subscription(topics.SNAP_EVENTS, lambda msg: self.snaps.append(m.read_snap_event(msg)))
+        rt.subscription(topics.STATE, lambda msg: self.states.append(msg))
+
+
+def run(trace, parameters, first, last):
+    graph = LocalGraph(parameters={"estimator": parameters})
+    listener = graph.add_node(Listener, "listener")
+    node = graph.add_node(EstimatorNode, "estimator")
+    graph.add_node(lambda rt: Feeder(rt, trace, first, last), "feeder")
+    graph.run_until((last - first) * 0.01 + 1.0)
+    return node, listener
+
+
+def test_the_node_publishes_the_first_snap_and_the_state_it_leads_to(trace):
+    snap = trace.snaps[0]
+    k = int(np.searchsorted(trace.t_s, snap.t_s))
+    parameters = {"design": THREE_GROUPS, "tube_resistance_kpa_per_ml_min": trace.resistance_kpa_per_ml_min,
+                  "tube_tau_s": trace.tau_s, "guard_samples": 8}
+    node, listener = run(trace, parameters, k - 800, k + 300)
+    assert node.invalid_readings == 1
+    assert len(listener.snaps) == 1
+    record = listener.snaps[0]
+    assert record.direction == "+" and record.delta_mm == pytest.approx(2.0) and record.group == 0
+    assert abs(record.t_s - snap.t_s) < 0.04 and record.confidence > 0.9
+    assert record.pressure_kpa == pytest.approx(snap.pressure_kpa, abs=0.3)
+    last = listener.states[-1]
+    assert last.label == "s^{100}" and last.bits == 1 and not last.fault
+    assert last.belief[1] > 0.99 and len(last.belief) == 8
+    expected = node.actuator.pose(1, node.estimator.pressure_kpa).tip_mm
+    assert m.point_mm(last.predicted_tip) == pytest.approx(expected, abs=1e-6)
+    assert len(listener.states) >= 100      # the periodic state, not only at the snap
+
+
+def test_a_node_without_a_design_refuses_to_start(trace):
+    with pytest.raises(ParameterError, match="design"):
+        run(trace, {}, 0, 10)
+
+
+def test_a_bad_design_is_a_parameter_error(trace):
+    with pytest.raises(ParameterError, match="Delta must be K, 2, 3 or 4"):
+        run(trace, {"design": "[5//1]"}, 0, 10)
