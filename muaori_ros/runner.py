@@ -125,4 +125,6 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     for name, (instance, _) in graph.nodes.items():
         if hasattr(instance, "plant"):
             report.setdefault("sim", {})[name] = instance.plant.describe()
+        if callable(getattr(instance, "report", None)):   # nodes that summarise their run
+            report.update(instance.report())
     return report

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import PathError, PlanError
 from ..model.actuator import Actuator
-from ..model.pressure_path import PressurePath, plan_pressure_path, sweep_result
+from ..model.pressure_path import PressurePath, Sweep, plan_pressure_path, sweep_result
 from .configurations import Configuration, ConfigurationSet
 
 ORDERS = ("given", "shortest", "decreasing")
@@ -187,6 +187,57 @@ class Plan:
             "volume_ml": {"max_infused": max(volumes), "max_withdrawn": -min(volumes)},
             "notes": list(self.notes),
         }
+
+
+def assemble_plan(actuator: Actuator, start: tuple[int, float], legs, flow_ml_min: float,
+                  k_sigma: float, limits_kpa: tuple[float, float], order: str = "given",
+                  notes: tuple[str, ...] = ()) -> Plan:
+    """The plan of some legs: their sweeps as waypoints, with the snaps each expects and the
+    model's net pumped volume at each set-point."""
+    diagram = actuator.diagram
+    origin_ml = float(actuator.cavity_volume_ml(*start))
+    waypoints = []
+    for index, leg in enumerate(legs):
+        for k, sweep in enumerate(leg.path.sweeps):
+            snaps = tuple(ExpectedSnap(g, diagram.groups[g].delta_mm, sweep.direction, threshold)
+                          for g, threshold in sweep.crossed)
+            volume = float(actuator.cavity_volume_ml(sweep.state_after, sweep.setpoint_kpa)) - origin_ml
+            waypoints.append(Waypoint(sweep.setpoint_kpa, sweep.state_after, sweep.state_before,
+                                      snaps, index, volume, k == len(leg.path.sweeps) - 1))
+    return Plan(str(actuator.design), start[0], start[1], tuple(legs), tuple(waypoints),
+                flow_ml_min, k_sigma, limits_kpa, order, notes)
+
+
+def plan_from_setpoints(actuator: Actuator, start_state: int, start_kpa: float,
+                        setpoints: list[tuple[float, int]], *, k_sigma: float,
+                        limits_kpa: tuple[float, float], flow_ml_min: float) -> Plan:
+    """A plan rebuilt from set-points and expected states (a PressurePath message): the snaps
+    each sweep expects follow from the state diagram; a waypoint whose expected state a
+    monotone sweep cannot give is a PlanError."""
+    diagram = actuator.diagram
+    diagram.check_state(start_state)
+    state, pressure = start_state, float(start_kpa)
+    sweeps = []
+    for index, (setpoint, expected) in enumerate(setpoints, 1):
+        if not math.isfinite(setpoint):
+            raise PlanError(f"waypoint {index}: set-point must be finite, got {setpoint!r}")
+        diagram.check_state(expected)
+        result = sweep_result(diagram, state, pressure, setpoint, k_sigma) if setpoint != pressure else (state, ())
+        if result is None or result[0] != expected:
+            got = "a set-point inside a threshold's margin" if result is None else diagram.label(result[0])
+            raise PlanError(f"waypoint {index}: a sweep from {diagram.label(state)} at {pressure:g} kPa "
+                            f"to {setpoint:g} kPa gives {got}, not {diagram.label(expected)}")
+        volume = actuator.cavity_volume_ml
+        sweeps.append(Sweep(pressure, setpoint, state, expected, result[1],
+                            abs(float(volume(expected, setpoint)) - float(volume(state, pressure)))
+                            / flow_ml_min * 60.0))
+        state, pressure = expected, float(setpoint)
+    path = PressurePath(start_state, float(start_kpa), state, pressure, tuple(sweeps),
+                        sum(s.cost for s in sweeps), "time")
+    tip = tuple(map(float, actuator.pose(state, pressure).tip_mm))
+    leg = Leg(Configuration(state, pressure, "continuum", tip), path, None, None, path.cost)
+    return assemble_plan(actuator, (start_state, float(start_kpa)), [leg] if sweeps else [],
+                         flow_ml_min, k_sigma, limits_kpa)
 
 
 def check_target(target_mm) -> tuple[float, float, float]:
@@ -383,18 +434,18 @@ class Planner:
         return Leg(configuration, path, None, None, path.cost)
 
     def _assemble(self, start, legs, order, notes) -> Plan:
-        diagram = self.actuator.diagram
-        origin_ml = float(self.actuator.cavity_volume_ml(*start))
-        waypoints = []
-        for index, leg in enumerate(legs):
-            for k, sweep in enumerate(leg.path.sweeps):
-                snaps = tuple(ExpectedSnap(g, diagram.groups[g].delta_mm, sweep.direction, threshold)
-                              for g, threshold in sweep.crossed)
-                volume = float(self.actuator.cavity_volume_ml(sweep.state_after, sweep.setpoint_kpa)) - origin_ml
-                waypoints.append(Waypoint(sweep.setpoint_kpa, sweep.state_after, sweep.state_before,
-                                          snaps, index, volume, k == len(leg.path.sweeps) - 1))
-        return Plan(str(self.actuator.design), start[0], start[1], tuple(legs), tuple(waypoints),
-                    self.settings.flow_ml_min, self.settings.k_sigma, self.limits_kpa, order, notes)
+        return assemble_plan(self.actuator, start, legs, self.settings.flow_ml_min,
+                             self.settings.k_sigma, self.limits_kpa, order, notes)
+
+    def leg_from(self, configuration: Configuration, start_state: int, start_kpa: float,
+                 syringe: Syringe, target_mm=None) -> Plan:
+        """A one-leg plan to a configuration chosen before (a tour's next leg), re-planned from
+        the current belief."""
+        origin_ml = float(self.actuator.cavity_volume_ml(start_state, start_kpa))
+        path = self._feasible_path((start_state, start_kpa), configuration, origin_ml, syringe)
+        error = configuration.error_mm(target_mm) if target_mm is not None else None
+        leg = Leg(configuration, path, tuple(target_mm) if target_mm is not None else None, error, path.cost)
+        return self._assemble((start_state, float(start_kpa)), [leg], "given", ())
 
     # -- tours -----------------------------------------------------------------------------------
     def _quickest_order(self, goals, start, origin_ml, syringe):

@@ -369,3 +369,97 @@ def restamped(message: Any, t_s: float) -> Any:
         return message
     header_value.stamp = stamp(t_s)
     return message
+
+
+# -- diagnostics --------------------------------------------------------------------------------
+DIAGNOSTIC_STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
+DIAGNOSTIC_LEVELS = ("ok", "warn", "error", "stale")
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    level: str
+    name: str
+    message: str
+    hardware_id: str
+    values: dict
+
+
+def diagnostic_status(level: str, name: str, message: str, hardware_id: str = "",
+                      values: dict | None = None) -> Any:
+    """DiagnosticStatus with its key/value pairs as text (what diagnostic_msgs carries)."""
+    if level not in DIAGNOSTIC_LEVELS:
+        raise MessageError(f"diagnostic level must be one of {', '.join(DIAGNOSTIC_LEVELS)}, got {level!r}")
+    pairs = [make("diagnostic_msgs/msg/KeyValue", key=str(k), value=str(v))
+             for k, v in (values or {}).items()]
+    return make(DIAGNOSTIC_STATUS, level=DIAGNOSTIC_LEVELS.index(level), name=name, message=message,
+                hardware_id=hardware_id, values=pairs)
+
+
+def read_diagnostic_status(message: Any) -> Diagnostic:
+    level = int(message.level)
+    return Diagnostic(DIAGNOSTIC_LEVELS[level] if 0 <= level < len(DIAGNOSTIC_LEVELS) else "error",
+                      message.name, message.message, message.hardware_id,
+                      {kv.key: kv.value for kv in message.values})
+
+
+# -- state belief, planning service and reach action (read side and results) ------------------
+@dataclass(frozen=True)
+class BeliefReading:
+    t_s: float
+    state: int
+    probability: float       # of the most probable state
+    pressure_kpa: float
+    tip_mm: np.ndarray
+    fault_reason: str
+
+
+def read_actuator_state(message: Any) -> BeliefReading:
+    belief = np.asarray(message.belief, dtype=float)
+    probability = float(belief[int(message.bits)]) if 0 <= int(message.bits) < len(belief) else math.nan
+    return BeliefReading(seconds(message.header.stamp), int(message.bits), probability,
+                         units.pa_to_kpa(message.gauge_pressure), point_mm(message.predicted_tip),
+                         message.fault_reason if message.fault else "")
+
+
+def plan_request(target: Any = None, target_state: str = "") -> Any:
+    """PlanPath request: a PointStamped target, or a named state (then target is left empty)."""
+    fields = {"target_state": target_state}
+    if target is not None:
+        fields["target"] = target
+    return make(f"{PLAN_PATH}_Request", **fields)
+
+
+def plan_response(success: bool, message: str = "", path: Any = None) -> Any:
+    fields = {"success": success, "message": message}
+    if path is not None:
+        fields["path"] = path
+    return make(f"{PLAN_PATH}_Response", **fields)
+
+
+def reach_goal(target: Any = None, target_state: str = "") -> Any:
+    fields = {"target_state": target_state}
+    if target is not None:
+        fields["target"] = target
+    return make(f"{REACH_TARGET}_Goal", **fields)
+
+
+def reach_feedback(waypoint_index: int, waypoints_total: int, current_state: int,
+                   pressure_kpa: float, phase: str) -> Any:
+    return make(f"{REACH_TARGET}_Feedback", waypoint_index=waypoint_index,
+                waypoints_total=waypoints_total, current_state=current_state,
+                gauge_pressure=units.kpa_to_pa(pressure_kpa), phase=phase)
+
+
+def reach_result(success: bool, message: str, diagram: Any = None, reached_state: int = 0,
+                 predicted_tip_mm: Sequence[float] = (math.nan,) * 3,
+                 error_mm: float = math.nan) -> Any:
+    return make(f"{REACH_TARGET}_Result", success=success, message=message,
+                reached_state=reached_state,
+                reached_label=diagram.label(reached_state) if diagram is not None else "",
+                predicted_tip=point_m(predicted_tip_mm), error=units.mm_to_m(error_mm))
+
+
+def read_path_start(message: Any) -> tuple[int, float]:
+    """(start state, start gauge pressure kPa) of a PressurePath message."""
+    return int(message.start_state), units.pa_to_kpa(message.start_gauge_pressure)

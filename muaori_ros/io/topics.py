@@ -18,12 +18,13 @@ SIM_SNAP_EVENTS = Topic("/muaori/sim/snap_events", m.SNAP_EVENT, EVENTS)
 STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
 PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
+SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, LATCHED)
 
 PLAN_SERVICE = ServiceSpec("/muaori/plan_path", m.PLAN_PATH)
 REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
 
 TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
-          STATE, PLAN, TARGET)
+          STATE, PLAN, TARGET, SEQUENCER_STATUS)
 
 
 def by_name(name: str) -> Topic:

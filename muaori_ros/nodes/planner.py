@@ -1,0 +1,229 @@
+"""Node `planner`: targets in, pressure paths out (`ros2 run muaori_ros planner`).
+
+- `/muaori/target` (PointStamped, frame checked): plans from the estimator's current belief
+  (`/muaori/state`) and publishes the path on `/muaori/plan` for the sequencer to execute.
+- Service `/muaori/plan_path` (PlanPath): the same plan, returned and not executed (the
+  sequencer's reach action calls it).
+- Parameters `targets_mm` / `target_states` make a tour (scenes): planned as a whole at start
+  (order `given`, `shortest` or `decreasing`, `cycles` times), then sent leg by leg, each leg
+  re-planned from the belief once the sequencer (`/muaori/sequencer/status`) has finished the
+  one before. A fault there ends the tour.
+
+A target that is not finite, in another frame or out of reach is rejected with the reason in
+the log (and in the service response); the node stays ready for the next one.
+"""
+from __future__ import annotations
+
+import math
+
+from ..commands.common import actuator_from_spec
+from ..commands.plan import parse_point
+from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
+from ..errors import MessageError, MuaoriError, ParameterError
+from ..io import messages, topics
+from ..runtime.port import Runtime
+
+NODE_NAME = "planner"
+DEFAULT_FRAME = "muaori_base"
+
+
+class PlannerNode:
+    def __init__(self, rt: Runtime):
+        self.rt = rt
+        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
+        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.frame_id = rt.parameter("frame_id", DEFAULT_FRAME, "frame targets must be given in")
+        low = rt.parameter("min_pressure_kpa", math.nan, "lowest pressure to plan for (NaN: structural limit)")
+        high = rt.parameter("max_pressure_kpa", math.nan, "highest pressure to plan for (NaN: structural limit)")
+        self.syringe_ml = rt.parameter("syringe_capacity_ml", 60.0, "syringe capacity (mL)")
+        # text, not arrays: an empty array parameter has no type in ROS 2 (it cannot be declared)
+        targets = rt.parameter("targets_mm", "", "tour targets 'x,y,z; x,y,z' (mm, base frame)")
+        states = rt.parameter("target_states", "", "tour goal states, e.g. '10, 01, 11'")
+        self.order = rt.parameter("order", "given", "tour order: given, shortest or decreasing")
+        self.cycles = rt.parameter("cycles", 1, "repeat the tour this many times")
+        self.start_delay_s = rt.parameter("start_delay_s", 1.0, "wait this long before the tour")
+        try:
+            settings = PlannerSettings(
+                k_sigma=rt.parameter("margin_sigma", 2.0, "threshold margin in spreads"),
+                flow_ml_min=rt.parameter("flow_ml_min", 10.0, "flow rate plans are timed at (mL/min)"),
+                pressure_limits_kpa=None if math.isnan(low) and math.isnan(high) else (
+                    -math.inf if math.isnan(low) else low, math.inf if math.isnan(high) else high),
+                max_error_mm=rt.parameter("max_error_mm", 5.0, "reject targets farther than this (mm)"),
+                continuum=rt.parameter("continuum", True, "plan on the continuum, not only the paper's points"))
+            self.actuator = actuator_from_spec(design, library or None)
+            self.planner = Planner(self.actuator, settings)
+            if self.order not in ORDERS:
+                raise ParameterError(f"order must be one of {', '.join(ORDERS)}")
+            self.tour_goals = [PointGoal(parse_point(t)) for t in targets.split(";") if t.strip()]
+            self.tour_goals += [StateGoal(self.actuator.diagram.parse_state(s))
+                                for s in states.split(",") if s.strip()]
+        except MuaoriError as exc:
+            raise ParameterError(f"node planner: {exc}") from exc
+        self.diagram = self.actuator.diagram
+        self.design_text = str(self.actuator.design)
+        self.belief: messages.BeliefReading | None = None
+        self.syringe_remaining_ml = math.nan
+        self.plan_publisher = rt.publisher(topics.PLAN)
+        rt.subscription(topics.STATE, self._on_state)
+        rt.subscription(topics.PUMP_STATUS, self._on_pump)
+        rt.subscription(topics.TARGET, self._on_target)
+        rt.subscription(topics.SEQUENCER_STATUS, self._on_sequencer)
+        rt.service(topics.PLAN_SERVICE, self._on_plan_request)
+        self.rejections: list[str] = []
+        self.tour = None                 # the whole tour's plan, once made
+        self.legs: list[dict] = []       # per leg: what was planned and what came of it
+        self.tour_state = "none" if not self.tour_goals else "waiting"
+        self._sent_plan_ns: int | None = None
+        self._start_s = rt.now_s() + self.start_delay_s
+        if self.tour_goals:
+            rt.timer(0.1, self._on_tour_tick)
+
+    @property
+    def finished(self) -> bool:
+        return self.tour_state in ("done", "aborted", "rejected")
+
+    # -- inputs ------------------------------------------------------------------------------
+    def _on_state(self, message) -> None:
+        self.belief = messages.read_actuator_state(message)
+
+    def _on_pump(self, message) -> None:
+        self.syringe_remaining_ml = messages.read_pump_status(message).syringe_remaining_ml
+
+    def _syringe(self) -> Syringe:
+        remaining = self.syringe_remaining_ml
+        if not math.isfinite(remaining):
+            remaining = self.syringe_ml / 2.0   # unknown: assume the usual half-full start
+            self.rt.logger.warning("syringe content unknown: planning with a half-full syringe")
+        return Syringe(self.syringe_ml, min(max(remaining, 0.0), self.syringe_ml))
+
+    def _start(self) -> tuple[int, float]:
+        if self.belief is None:
+            raise MuaoriError("no state belief yet from the estimator (/muaori/state)")
+        start_kpa = self.belief.pressure_kpa if math.isfinite(self.belief.pressure_kpa) else 0.0
+        low, high = self.diagram.stable_interval(self.belief.state)
+        # the believed pressure can sit a hair outside the believed state's interval (noise)
+        return self.belief.state, min(max(start_kpa, low + 1e-6), high - 1e-6)
+
+    def _goal_from(self, target, target_state: str):
+        if target_state:
+            return StateGoal(self.diagram.parse_state(target_state))
+        frame, xyz = messages.read_point_stamped(target)
+        if frame != self.frame_id:
+            raise MuaoriError(f"target is in frame {frame!r}, expected {self.frame_id!r}")
+        return PointGoal(tuple(float(v) for v in xyz))
+
+    def plan_goal(self, goal):
+        start_state, start_kpa = self._start()
+        return self.planner.plan([goal], start_state, start_kpa, self._syringe())
+
+    def _path_message(self, plan):
+        leg = plan.legs[-1] if plan.legs else None
+        volume = sum(abs(w.volume_ml - (plan.waypoints[i - 1].volume_ml if i else 0.0))
+                     for i, w in enumerate(plan.waypoints))
+        from ..model.pressure_path import PressurePath
+        sweeps = tuple(s for leg_ in plan.legs for s in leg_.path.sweeps)
+        path = PressurePath(plan.start_state, plan.start_kpa, plan.goal_state,
+                            leg.goal.pressure_kpa if leg else plan.start_kpa, sweeps,
+                            plan.predicted_seconds, "time")
+        return messages.pressure_path(
+            self.rt.now_s(), path, self.diagram, self.design_text,
+            predicted_tip_mm=leg.goal.tip_mm if leg else (math.nan,) * 3,
+            predicted_error_mm=plan.predicted_error_mm if plan.predicted_error_mm is not None else math.nan,
+            predicted_seconds=plan.predicted_seconds, pumped_volume_ml=volume)
+
+    def _reject(self, what: str, exc: Exception) -> None:
+        text = f"{what} rejected: {exc}"
+        self.rejections.append(text)
+        self.rt.logger.warning(text)
+
+    def _on_target(self, message) -> None:
+        try:
+            plan = self.plan_goal(self._goal_from(message, ""))
+        except (MuaoriError, MessageError) as exc:
+            self._reject("target", exc)
+            return
+        self._publish(plan)
+
+    def _on_plan_request(self, request):
+        try:
+            goal = self._goal_from(request.target, request.target_state)
+            plan = self.plan_goal(goal)
+        except (MuaoriError, MessageError) as exc:
+            self._reject("plan request", exc)
+            return messages.plan_response(False, str(exc))
+        return messages.plan_response(True, "", self._path_message(plan))
+
+    def _publish(self, plan) -> None:
+        message = self._path_message(plan)
+        self._sent_plan_ns = messages.stamp_ns(message.header.stamp)
+        self.plan_publisher.publish(message)
+        self.rt.logger.info(f"plan to {self.diagram.label(plan.goal_state)}: "
+                            f"{len(plan.waypoints)} waypoint(s), {plan.predicted_seconds:.1f} s")
+
+    # -- tours ---------------------------------------------------------------------------------
+    def _on_tour_tick(self) -> None:
+        if self.tour_state != "waiting" or self.rt.now_s() < self._start_s or self.belief is None:
+            return
+        try:
+            start_state, start_kpa = self._start()
+            self.tour = self.planner.plan(self.tour_goals, start_state, start_kpa, self._syringe(),
+                                          order=self.order, cycles=self.cycles)
+        except MuaoriError as exc:
+            self._reject("tour", exc)
+            self.tour_state = "rejected"
+            return
+        self.tour_state = "running"
+        self._send_leg(0)
+
+    def _send_leg(self, index: int) -> None:
+        leg = self.tour.legs[index]
+        try:
+            start_state, start_kpa = self._start()
+            plan = self.planner.leg_from(leg.goal, start_state, start_kpa, self._syringe(), leg.target_mm)
+        except MuaoriError as exc:
+            self._reject(f"tour leg {index + 1}", exc)
+            self.tour_state = "aborted"
+            return
+        self.legs.append({"target_mm": list(leg.target_mm) if leg.target_mm else None,
+                          "planned_state": self.diagram.label(leg.goal.state),
+                          "planned_pressure_kpa": leg.goal.pressure_kpa,
+                          "predicted_tip_mm": list(leg.goal.tip_mm),
+                          "predicted_error_mm": plan.predicted_error_mm,
+                          "predicted_seconds": plan.predicted_seconds,
+                          "snaps_expected": plan.snaps_expected,
+                          "started_s": self.rt.now_s()})
+        self._publish(plan)
+
+    def _on_sequencer(self, message) -> None:
+        status = messages.read_diagnostic_status(message)
+        if self.tour_state != "running" or status.values.get("plan_ns") != str(self._sent_plan_ns):
+            return
+        phase = status.values.get("phase")
+        if phase not in ("done", "safe"):
+            return
+        record = self.legs[-1]
+        record["seconds"] = self.rt.now_s() - record["started_s"]
+        belief = self.belief
+        if belief is not None:
+            record["reached_state"] = self.diagram.label(belief.state)
+            record["reached_tip_mm"] = belief.tip_mm.tolist()
+            if record["target_mm"] is not None:
+                record["error_mm"] = float(math.dist(belief.tip_mm, record["target_mm"]))
+        if phase == "safe":
+            record["fault"] = status.values.get("fault_kind", "")
+            self.tour_state = "aborted"
+            self.rt.logger.warning(f"tour aborted at leg {len(self.legs)}: {status.message}")
+            return
+        if len(self.legs) == len(self.tour.legs):
+            self.tour_state = "done"
+            self.rt.logger.info("tour done")
+        else:
+            self._send_leg(len(self.legs))
+
+    def report(self) -> dict:
+        return {"tour": self.tour_state, "targets": self.legs, "rejections": self.rejections}
+
+
+def main(args: list[str] | None = None) -> None:
+    from ..runtime.ros import run_node
+    run_node(PlannerNode, NODE_NAME, args)
