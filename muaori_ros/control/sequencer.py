@@ -59,7 +59,7 @@ class SequencerSettings:
     stale_after_s: float = 0.5
     time_factor: float = 3.0
     time_slack_s: float = 30.0
-    volume_factor: float = 1.5
+    volume_factor: float = 1.25
     volume_slack_ml: float = 2.0
     return_tolerance_kpa: float = 1.0
     return_timeout_s: float = 600.0
@@ -248,6 +248,8 @@ class Sequencer:
                 self._enter_safe(*problem)
             elif problem[0] in ("pump_fault", "stale_sensor") and self.phase == "safe_return":
                 self._switch_return(problem)
+        if self.finished:          # the problem just ended the safe return
+            return self._command(0.0)
         if self._pressure is None and self.phase in ACTIVE_PHASES:
             return self._command(0.0)   # no sample yet: wait (the stale check bounds the wait)
         handler = {"approach": self._approach, "settle": self._settle, "confirm": self._confirm,
