@@ -38,6 +38,9 @@ ACTIVE_PHASES = ("approach", "settle", "confirm")
 # A rate change of at least this fraction of the full rate is large enough to measure the
 # tube's resistance from the pressure step it causes; the last few such steps are kept.
 RATE_STEP_FRACTION = 0.2
+# The step is read this long after the command: by then the pump has applied it (a command
+# travels through the pump node) and the tube has relaxed (its time constant is ~0.03 s).
+RATE_STEP_DELAY_S = 0.15
 RESISTANCE_MEMORY = 7
 FAULT_KINDS = ("missing_snap", "unexpected_state", "over_pressure", "stale_sensor", "pump_fault",
                "timeout", "volume_budget", "cancelled")
@@ -59,8 +62,8 @@ class SequencerSettings:
     stale_after_s: float = 0.5
     time_factor: float = 3.0
     time_slack_s: float = 30.0
-    volume_factor: float = 1.25
-    volume_slack_ml: float = 2.0
+    volume_factor: float = 1.2
+    volume_slack_ml: float = 4.0
     return_tolerance_kpa: float = 1.0
     return_timeout_s: float = 600.0
     # Sensor-to-cavity resistance (kPa s/mL) if known; 0: measured here from the pressure step
@@ -167,7 +170,7 @@ class Sequencer:
         self._return: tuple[str, float] | None = None   # ("pressure", 0) or ("volume", target mL)
         self._return_since = 0.0
         self._return_settling_since: float | None = None
-        self._rate_change: tuple[float, float] | None = None   # (kPa before, change mL/min)
+        self._rate_change: tuple[float, float, float] | None = None   # (t, kPa, flow before)
         self._resistances: list[float] = []
 
     # -- inputs ----------------------------------------------------------------------------------
@@ -179,10 +182,12 @@ class Sequencer:
             return
         if pressure_kpa is None or not math.isfinite(pressure_kpa):
             return
-        if self._rate_change is not None and self._pressure is not None:
-            before_kpa, change_ml_min = self._rate_change
-            self._learn_resistance((float(pressure_kpa) - before_kpa) / (change_ml_min / 60.0))
-        self._rate_change = None
+        if self._rate_change is not None and t_s >= self._rate_change[0] + RATE_STEP_DELAY_S:
+            _, before_kpa, flow_before = self._rate_change
+            change = self.flow_ml_min - flow_before     # the flow may have moved on since
+            if abs(change) >= RATE_STEP_FRACTION * self.settings.flow_ml_min:
+                self._learn_resistance((float(pressure_kpa) - before_kpa) / (change / 60.0))
+            self._rate_change = None
         self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
         self._last_good = (float(t_s), self._cavity_kpa(), self._pumped_ml)
 
@@ -258,9 +263,9 @@ class Sequencer:
 
     def _command(self, flow: float) -> float:
         flow = float(flow)
-        if abs(flow - self.flow_ml_min) >= RATE_STEP_FRACTION * self.settings.flow_ml_min \
-                and self._pressure is not None:
-            self._rate_change = (self._pressure, flow - self.flow_ml_min)
+        big = abs(flow - self.flow_ml_min) >= RATE_STEP_FRACTION * self.settings.flow_ml_min
+        if big and self._pressure is not None and self._rate_change is None:
+            self._rate_change = (self._now, self._pressure, self.flow_ml_min)
         self.flow_ml_min = flow
         return self.flow_ml_min
 

@@ -1,0 +1,131 @@
+"""The planner and sequencer nodes in the in-process graph with the sim and estimator nodes:
+targets over the topic, the plan service, the reach action (feedback, cancel), rejections,
+and `muaori run` of a closed-loop scene."""
+import json
+import math
+
+import pytest
+import yaml
+
+from muaori_ros.io import messages, topics
+from muaori_ros.runner import build_graph
+from muaori_ros.scene import load_scene
+from tests.cli import muaori
+
+FAST = 30.0   # mL/min, the sim pump's top rate: short runs
+
+
+def scene_file(tmp_path, planner=None, sim=None, name="closed_loop"):
+    scene = {
+        "name": name, "design": "paper_2unit", "seed": 1, "hardware": "sim",
+        "duration_s": 400, "until": "planner",
+        "nodes": {
+            "sim": {"parameter_files": ["params/sim.yaml"],
+                    "parameters": {"mode": "quasi-static", "sample_period_s": 0.05,
+                                   "syringe_capacity_ml": 100.0, "syringe_fill_ml": 60.0,
+                                   "max_volume_ml": 55.0, "min_volume_ml": -35.0, **(sim or {})}},
+            "estimator": {},
+            "planner": {"parameters": {"syringe_capacity_ml": 100.0, "flow_ml_min": FAST,
+                                       "start_delay_s": 0.5, **(planner or {})}},
+            "sequencer": {"parameters": {"flow_ml_min": FAST}},
+        }}
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return path
+
+
+@pytest.fixture
+def graph(tmp_path):
+    graph = build_graph(load_scene(scene_file(tmp_path)))
+    graph.run_until(1.0)     # first samples, belief and pump status
+    yield graph
+    graph.shutdown()
+
+
+def node(graph, name):
+    return graph.nodes[name][0]
+
+
+def publish_target(graph, frame, xyz):
+    runtime_publisher = graph.nodes["planner"][1].publisher(topics.TARGET)
+    runtime_publisher.publish(messages.point_stamped(graph.now_s(), frame, xyz))
+
+
+def test_targets_that_are_nan_in_another_frame_or_out_of_reach_are_rejected_and_the_planner_stays_ready(graph):
+    planner, sequencer = node(graph, "planner"), node(graph, "sequencer")
+    publish_target(graph, "world", (0.0, 0.0, 48.0))
+    publish_target(graph, "muaori_base", (math.nan, 0.0, 48.0))
+    publish_target(graph, "muaori_base", (0.0, 0.0, 300.0))
+    graph.run_until(2.0)
+    reasons = planner.rejections
+    assert len(reasons) == 3
+    assert "frame 'world'" in reasons[0] and "finite" in reasons[1] and "out of reach" in reasons[2]
+    assert sequencer.sequencer is None
+    # still ready: a reachable target is planned and executed
+    goal = tuple(node(graph, "planner").actuator.pose(1, -5.0).tip_mm)
+    publish_target(graph, "muaori_base", goal)
+    graph.run_until(200.0)
+    assert sequencer.sequencer is not None and sequencer.sequencer.phase == "done"
+    assert node(graph, "estimator").estimator.state == 1
+    assert sequencer.report()["snaps_confirmed"] == sequencer.report()["snaps_expected"] == 1
+
+
+def test_the_reach_action_reports_feedback_and_its_result(graph):
+    results, feedback = [], []
+    goal = messages.reach_goal(target_state="10")
+    graph.send_goal(topics.REACH_ACTION, goal, lambda status, result: results.append((status, result)),
+                    feedback.append)
+    graph.run_until(200.0)
+    assert results and results[0][0] == "succeeded", results
+    assert results[0][1].reached_label == "s^{10}"
+    assert {f.phase for f in feedback} >= {"approach", "settle"}
+    assert {f.waypoint_index for f in feedback} == {0, 1} and {f.waypoints_total for f in feedback} == {2}
+
+
+def test_a_reach_goal_that_cannot_be_planned_is_aborted_with_the_reason(graph):
+    results = []
+    goal = messages.reach_goal(messages.point_stamped(0.0, "muaori_base", (0.0, 0.0, 500.0)))
+    graph.send_goal(topics.REACH_ACTION, goal, lambda status, result: results.append((status, result)))
+    graph.run_until(3.0)
+    assert results[0][0] == "aborted" and "out of reach" in results[0][1].message
+    assert node(graph, "sequencer").sequencer is None
+
+
+def test_cancelling_the_reach_action_stops_the_pump_and_returns_towards_zero(graph):
+    results = []
+    handle = graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="11"),
+                             lambda status, result: results.append((status, result)))
+    graph.run_until(30.0)
+    assert node(graph, "sim").plant.cavity_pressure_kpa > 5.0
+    handle.request_cancel()
+    graph.run_until(120.0)
+    assert results[0][0] == "canceled"
+    plant = node(graph, "sim").plant
+    assert plant.commanded_flow_ml_min == 0.0 and abs(plant.cavity_pressure_kpa) < 1.5
+    assert node(graph, "sequencer").sequencer.fault.kind == "cancelled"
+
+
+def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_path):
+    target = "3.48, -6.1, 43.19"      # s^{10} at -5 kPa, to the hundredth of a mm
+    scene = scene_file(tmp_path, planner={"targets_mm": target})
+    report = muaori("run", scene, "--out", tmp_path / "out", "--json", check_json=True, timeout=300)
+    assert report["stopped"] == "planner finished" and report["tour"] == "done"
+    (leg,) = report["targets"]
+    assert leg["target_mm"] == [3.48, -6.1, 43.19]
+    assert leg["planned_state"] == "s^{10}" and leg["predicted_error_mm"] < 0.01
+    assert leg["reached_state"] == leg["planned_state"]
+    assert leg["error_mm"] == pytest.approx(leg["predicted_error_mm"], abs=0.3)
+    assert leg["seconds"] > 0
+    assert report["snaps_expected"] == report["snaps_confirmed"] >= 1
+    assert report["faults"] == []
+    assert report["topics"]["/muaori/sequencer/status"] > 0 and report["bag"].endswith("bag")
+
+
+def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):
+    scene = scene_file(tmp_path, planner={"target_states": "11"},
+                       sim={"fault_stall_at_ml": 8.0}, name="stall")
+    report = muaori("run", scene, "--out", tmp_path / "out", "--json", check_json=True, timeout=300)
+    assert report["tour"] == "aborted"
+    assert [f["kind"] for f in report["faults"]] == ["pump_fault"]
+    assert "stall" in report["faults"][0]["message"]
+    assert report["topics"]["/muaori/pump/command"] >= 2   # ...including the final stop
