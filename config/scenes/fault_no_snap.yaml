@@ -14,7 +14,13 @@ nodes:
     parameters: {mode: quasi-static, sample_period_s: 0.05, syringe_capacity_ml: 100.0,
                  syringe_fill_ml: 60.0, max_volume_ml: 55.0, min_volume_ml: -35.0,
                  fault_break_unit: 1, fault_break_pressure_kpa: 5.0}
-  estimator: {}
+  estimator:
+    parameters:
+      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
+      # calibrates from a log on a real bench
+      tube_resistance_kpa_per_ml_min: 0.1069
   planner:
     parameters: {target_states: "11", syringe_capacity_ml: 100.0}
-  sequencer: {}
+  sequencer:
+    parameters:
+      tube_resistance_kpa_s_per_ml: 6.415

@@ -21,7 +21,11 @@ nodes:
       syringe_fill_ml: 300.0
       max_volume_ml: 280.0
       min_volume_ml: -190.0
-  estimator: {}
+  estimator:
+    parameters:
+      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
+      # calibrates from a log on a real bench
+      tube_resistance_kpa_per_ml_min: 0.1069
   planner:
     parameters:
       targets_mm: "-146.0, -92.0, 158.0; 11.5, 67.0, 169.0; 36.0, -59.0, 181.5"
@@ -30,4 +34,5 @@ nodes:
       flow_ml_min: 30.0
   sequencer:
     parameters:
+      tube_resistance_kpa_s_per_ml: 6.415
       flow_ml_min: 30.0

@@ -20,7 +20,11 @@ nodes:
       syringe_fill_ml: 60.0
       max_volume_ml: 55.0
       min_volume_ml: -35.0
-  estimator: {}
+  estimator:
+    parameters:
+      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
+      # calibrates from a log on a real bench
+      tube_resistance_kpa_per_ml_min: 0.1069
   planner:
     parameters:
       target_states: "10, 01, 11, 00"
@@ -28,4 +32,5 @@ nodes:
       flow_ml_min: 10.0
   sequencer:
     parameters:
+      tube_resistance_kpa_s_per_ml: 6.415
       flow_ml_min: 10.0
