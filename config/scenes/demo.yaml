@@ -1,13 +1,14 @@
-# The quick-start scene: the paper's two-module actuator [2//3;4//6] on the simulator,
-# swept once to +45 kPa and down to -40 kPa (past every threshold: each module snaps out
-# and back in), then back to 0. Every topic goes to the bag.
+# The demo: the paper's two-module actuator [2//3;4//6] on the simulator, closed loop. The
+# planner sends the tip to a point (met on the continuum: s^{10} under a light vacuum), then
+# to the state s^{01}; the estimator follows the snaps, the sequencer drives the pump and
+# confirms each one. Every topic goes to the bag. (The open-loop sweep is scene `sweep`.)
 name: demo
-description: paper_2unit on the simulator, one pressure sweep over all thresholds
+description: paper_2unit on the simulator, closed loop to a point and a state
 design: paper_2unit
 seed: 1
 hardware: sim
-duration_s: 600
-until: sweep
+duration_s: 2000
+until: planner
 nodes:
   sim:
     parameter_files: [params/sim.yaml]
@@ -16,14 +17,21 @@ nodes:
       # quasi-static plant is exact enough and far cheaper (NUMERICS.md).
       mode: quasi-static
       sample_period_s: 0.05
-      # The cycle moves about 40 mL in and 30 mL out: a 100 mL syringe, half full plus some.
+      # s^{01} is reached through s^{11} at 37.4 kPa, about 36 mL in
       syringe_capacity_ml: 100.0
-      syringe_fill_ml: 55.0
-      max_volume_ml: 50.0
-      min_volume_ml: -50.0
-  sweep:
+      syringe_fill_ml: 60.0
+      max_volume_ml: 55.0
+      min_volume_ml: -35.0
+  estimator:
     parameters:
-      max_kpa: 45.0
-      min_kpa: -40.0
-      rate_ml_min: 25.0
-      cycles: 1
+      tube_resistance_kpa_per_ml_min: 0.1069
+  planner:
+    parameters:
+      targets_mm: "3.48, -6.1, 43.19"
+      target_states: "01"
+      syringe_capacity_ml: 100.0
+      flow_ml_min: 20.0
+  sequencer:
+    parameters:
+      tube_resistance_kpa_s_per_ml: 6.415
+      flow_ml_min: 20.0

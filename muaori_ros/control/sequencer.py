@@ -53,7 +53,7 @@ class SequencerSettings:
     flow_ml_min: float = 10.0
     min_flow_ml_min: float = 0.5
     slow_band_kpa: float = 1.5
-    tolerance_kpa: float = 0.3
+    tolerance_kpa: float = 0.15
     settle_s: float = 1.0
     snap_wait_s: float = 3.0
     overshoot_step_kpa: float = 1.0
