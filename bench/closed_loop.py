@@ -26,6 +26,7 @@ from muaori_ros.commands.common import actuator_from_spec  # noqa: E402
 from muaori_ros.commands.plan import parse_point  # noqa: E402
 from muaori_ros.control.closed_loop import run_on_plant  # noqa: E402
 from muaori_ros.control.estimator import Estimator  # noqa: E402
+from muaori_ros.control.snap_detector import DetectorConfig  # noqa: E402
 from muaori_ros.control.planner import Planner, PlannerSettings, PointGoal, StateGoal, Syringe  # noqa: E402
 from muaori_ros.control.sequencer import SequencerSettings  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
@@ -46,19 +47,24 @@ def scene_setup(name: str):
     flow = float(planner_p.get("flow_ml_min", 10.0))
     plant_parameters = PlantParameters(syringe_capacity_ml=sim_p["syringe_capacity_ml"],
                                        syringe_fill_ml=sim_p["syringe_fill_ml"], mode=sim_p.get("mode", "auto"))
-    return scene, actuator, goals, flow, planner_p, plant_parameters
+    return scene, actuator, goals, flow, planner_p, plant_parameters, params
 
 
 def run_scene(name: str, period_s: float) -> tuple[list[dict], dict]:
-    scene, actuator, goals, flow, planner_p, plant_parameters = scene_setup(name)
+    scene, actuator, goals, flow, planner_p, plant_parameters, params = scene_setup(name)
+    # the estimator and the sequencer get the tube resistance the scene gives their nodes
+    detector = DetectorConfig(tube_resistance_kpa_per_ml_min=float(
+        params["estimator"].get("tube_resistance_kpa_per_ml_min", 0.0)))
+    sequencer_settings = SequencerSettings(flow_ml_min=flow, tube_resistance_kpa_s_per_ml=float(
+        params["sequencer"].get("tube_resistance_kpa_s_per_ml", 0.0)))
     planner = Planner(actuator, PlannerSettings(flow_ml_min=flow))
     plant = Plant(actuator, plant_parameters, seed=scene.seed)
     syringe = Syringe(plant_parameters.syringe_capacity_ml, plant.syringe_remaining_ml)
     plan = planner.plan(goals, 0, 0.0, syringe, order=planner_p.get("order", "given"),
                         cycles=int(planner_p.get("cycles", 1)))
     wall = time.perf_counter()
-    result = run_on_plant(plan, actuator, plant, SequencerSettings(flow_ml_min=flow),
-                          period_s=period_s, believed_state=Estimator(actuator))
+    result = run_on_plant(plan, actuator, plant, sequencer_settings,
+                          period_s=period_s, believed_state=Estimator(actuator, detector))
     wall = time.perf_counter() - wall
     rows, previous_t = [], 0.0
     for outcome, leg in zip(result.legs, plan.legs):
@@ -81,7 +87,7 @@ def run_scene(name: str, period_s: float) -> tuple[list[dict], dict]:
 
 
 def planning_latency(name: str) -> list[dict]:
-    _, actuator, goals, flow, _, plant_parameters = scene_setup(name)
+    _, actuator, goals, flow, _, plant_parameters, _ = scene_setup(name)
     syringe = Syringe(plant_parameters.syringe_capacity_ml, plant_parameters.initial_fill_ml)
     points = [g for g in goals if isinstance(g, PointGoal)] or [
         PointGoal(tuple(actuator.pose(s, 0.0).tip_mm + 1.0)) for s in actuator.diagram.states]

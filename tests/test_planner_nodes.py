@@ -4,6 +4,7 @@ and `muaori run` of a closed-loop scene."""
 import json
 import math
 
+import numpy as np
 import pytest
 import yaml
 
@@ -129,3 +130,28 @@ def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):
     assert [f["kind"] for f in report["faults"]] == ["pump_fault"]
     assert "stall" in report["faults"][0]["message"]
     assert report["topics"]["/muaori/pump/command"] >= 2   # ...including the final stop
+
+
+def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path):
+    scene = yaml.safe_load(scene_file(tmp_path).read_text())
+    scene["nodes"]["markers"] = {}
+    path = tmp_path / "markers.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    graph = build_graph(load_scene(path))
+    try:
+        captured = []
+        graph.nodes["planner"][1].subscription(topics.MARKERS, captured.append)
+        graph.run_until(1.0)
+        publish_target(graph, "muaori_base", (3.48, -6.1, 43.19))
+        graph.run_until(20.0)
+    finally:
+        graph.shutdown()
+    by_ns = {m.ns: m for m in captured[-1].markers}
+    assert set(by_ns) == {"caps", "tip", "targets", "tip_path"}
+    assert len(by_ns["caps"].points) == 3 * 6 * 2             # base + 2 caps, 6 edges, 2 ends
+    assert by_ns["caps"].header.frame_id == "muaori_base"
+    tip = np.array([by_ns["tip"].points[0].x, by_ns["tip"].points[0].y, by_ns["tip"].points[0].z])
+    assert 0.03 < tip[2] < 0.06                                 # metres: the 48 mm stack, inflated
+    targets = [(p.x, p.y, p.z) for p in by_ns["targets"].points]
+    assert (0.00348, -0.0061, 0.04319) == pytest.approx(targets[0])
+    assert len(by_ns["tip_path"].points) >= 10

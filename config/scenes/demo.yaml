@@ -35,3 +35,4 @@ nodes:
     parameters:
       tube_resistance_kpa_s_per_ml: 6.415
       flow_ml_min: 20.0
+  markers: {}

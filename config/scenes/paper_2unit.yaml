@@ -34,3 +34,4 @@ nodes:
     parameters:
       tube_resistance_kpa_s_per_ml: 6.415
       flow_ml_min: 10.0
+  markers: {}

@@ -463,3 +463,36 @@ def reach_result(success: bool, message: str, diagram: Any = None, reached_state
 def read_path_start(message: Any) -> tuple[int, float]:
     """(start state, start gauge pressure kPa) of a PressurePath message."""
     return int(message.start_state), units.pa_to_kpa(message.start_gauge_pressure)
+
+
+# -- markers for RViz ---------------------------------------------------------------------------
+MARKER = "visualization_msgs/msg/Marker"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+
+
+def _marker(t_s: float, frame_id: str, ns: str, kind: str, points_mm, scale_m: float,
+            rgba: tuple[float, float, float, float]) -> Any:
+    return make(MARKER, header=header(t_s, frame_id), ns=ns, id=0,
+                type=constant(MARKER, kind), action=constant(MARKER, "ADD"),
+                pose=make("geometry_msgs/msg/Pose", orientation=make("geometry_msgs/msg/Quaternion", w=1.0)),
+                scale=make("geometry_msgs/msg/Vector3", x=scale_m, y=scale_m, z=scale_m),
+                color=make("std_msgs/msg/ColorRGBA", r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+                points=[point_m(p) for p in points_mm])
+
+
+def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.ndarray],
+                     tip_mm: Sequence[float], targets_mm: Sequence[Sequence[float]],
+                     tip_path_mm: Sequence[Sequence[float]]) -> Any:
+    """MarkerArray: cap outlines (closed polygons, one LINE_LIST), the tip, the targets and the
+    tip's path, all in metres in `frame_id`."""
+    segments = []
+    for outline in cap_outlines_mm:
+        for a, b in zip(outline, np.roll(outline, -1, axis=0)):
+            segments += [a, b]
+    markers = [_marker(t_s, frame_id, "caps", "LINE_LIST", segments, 0.001, (0.2, 0.5, 0.9, 1.0)),
+               _marker(t_s, frame_id, "tip", "SPHERE_LIST", [tip_mm], 0.004, (0.9, 0.3, 0.1, 1.0)),
+               _marker(t_s, frame_id, "targets", "SPHERE_LIST", list(targets_mm), 0.005,
+                       (0.1, 0.8, 0.2, 0.8)),
+               _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_mm), 0.0008,
+                       (0.9, 0.6, 0.1, 0.8))]
+    return make(MARKER_ARRAY, markers=markers)

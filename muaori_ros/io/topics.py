@@ -19,12 +19,13 @@ STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
 PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
 SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, LATCHED)
+MARKERS = Topic("/muaori/markers", m.MARKER_ARRAY, LATCHED)
 
 PLAN_SERVICE = ServiceSpec("/muaori/plan_path", m.PLAN_PATH)
 REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
 
 TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
-          STATE, PLAN, TARGET, SEQUENCER_STATUS)
+          STATE, PLAN, TARGET, SEQUENCER_STATUS, MARKERS)
 
 
 def by_name(name: str) -> Topic:

@@ -59,15 +59,23 @@ class Actuator:
         return np.array([interpolate_keys(t, int(b), pressure_kpa)
                          for t, b in zip(self.module_types, branches)])
 
-    def pose(self, state: int, pressure_kpa: float) -> Pose:
-        """Scalar forward kinematics: one (state, pressure)."""
+    def _module_transforms(self, state: int, pressure_kpa: float) -> list:
         self.diagram.check_state(state)
         keys = self.module_keys(state, pressure_kpa)
-        transforms = [module_transform(self.geometry, *k, m.chirality, m.face)
-                      for k, m in zip(keys, self.design)]
-        rotation, tip = chain_frames(transforms)
+        return [module_transform(self.geometry, *k, m.chirality, m.face)
+                for k, m in zip(keys, self.design)]
+
+    def pose(self, state: int, pressure_kpa: float) -> Pose:
+        """Scalar forward kinematics: one (state, pressure)."""
+        rotation, tip = chain_frames(self._module_transforms(state, pressure_kpa))
         deployment, theta_act = tip_metrics(tip, self.geometry.height_mm)
         return Pose(tip, rotation, float(deployment), float(theta_act))
+
+    def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
+        transforms = self._module_transforms(state, pressure_kpa)
+        return [(np.eye(3), np.zeros(3))] + [chain_frames(transforms[:k + 1])
+                                             for k in range(len(transforms))]
 
     def poses(self, states, pressures_kpa) -> tuple[np.ndarray, np.ndarray]:
         """Batched forward kinematics over many (state, pressure): (R (m,3,3), tips (m,3))."""

@@ -34,4 +34,5 @@ NODE_KINDS: dict[str, NodeKind] = {kind.name: kind for kind in (
     NodeKind("estimator", "muaori_ros.nodes.estimator:EstimatorNode", ("design", "library"), ("library",)),
     NodeKind("planner", "muaori_ros.nodes.planner:PlannerNode", ("design", "library"), ("library",)),
     NodeKind("sequencer", "muaori_ros.nodes.sequencer:SequencerNode", ("design", "library"), ("library",)),
+    NodeKind("markers", "muaori_ros.nodes.markers:MarkersNode", ("design", "library"), ("library",)),
 )}

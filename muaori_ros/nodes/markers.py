@@ -1,0 +1,81 @@
+"""Node `markers`: what RViz shows of the actuator, on `/muaori/markers` (MarkerArray).
+
+The caps' hexagons and the tip are the forward model of the estimator's believed state at
+its measured pressure (`/muaori/state`); the tip's path is the last `path_length` of those
+tips; the targets are the points sent on `/muaori/target` and the goal tip of every plan on
+`/muaori/plan`. All in metres in `frame_id` (the actuator's base frame).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from ..commands.common import actuator_from_spec
+from ..errors import MessageError, MuaoriError, ParameterError
+from ..io import messages, topics
+from ..runtime.port import Runtime
+from .planner import DEFAULT_FRAME
+
+NODE_NAME = "markers"
+
+
+class MarkersNode:
+    def __init__(self, rt: Runtime):
+        self.rt = rt
+        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
+        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.frame_id = rt.parameter("frame_id", DEFAULT_FRAME, "frame of the markers")
+        period_s = rt.parameter("period_s", 0.5, "publishing period (s)")
+        length = rt.parameter("path_length", 2000, "tips kept for the tip path")
+        if not (math.isfinite(period_s) and period_s > 0 and length >= 2):
+            raise ParameterError("node markers: period_s must be > 0 and path_length >= 2")
+        try:
+            self.actuator = actuator_from_spec(design, library or None)
+        except MuaoriError as exc:
+            raise ParameterError(f"node markers: {exc}") from exc
+        edge = self.actuator.library.edge_mm
+        # side 1's outward normal is +x, so the hexagon's corners sit at 30 + 60 k degrees
+        angles = np.radians(30.0 + 60.0 * np.arange(6))
+        self.outline = np.stack([edge * np.cos(angles), edge * np.sin(angles), np.zeros(6)], axis=1)
+        self.belief = None
+        self.targets: list[tuple[float, float, float]] = []
+        self.path: deque = deque(maxlen=int(length))
+        self.publisher = rt.publisher(topics.MARKERS)
+        rt.subscription(topics.STATE, self._on_state)
+        rt.subscription(topics.TARGET, self._on_target)
+        rt.subscription(topics.PLAN, self._on_plan)
+        rt.timer(period_s, self._publish)
+
+    def _on_state(self, message) -> None:
+        self.belief = messages.read_actuator_state(message)
+
+    def _on_target(self, message) -> None:
+        try:
+            frame, xyz = messages.read_point_stamped(message)
+        except MessageError:
+            return   # the planner logs the rejection; nothing to draw
+        if frame == self.frame_id:
+            self.targets.append(tuple(xyz))
+
+    def _on_plan(self, message) -> None:
+        tip = messages.point_mm(message.predicted_tip)
+        if np.all(np.isfinite(tip)):
+            self.targets.append(tuple(tip))
+
+    def _publish(self) -> None:
+        belief = self.belief
+        if belief is None or not math.isfinite(belief.pressure_kpa):
+            return
+        frames = self.actuator.cap_frames(belief.state, belief.pressure_kpa)
+        outlines = [position + self.outline @ rotation.T for rotation, position in frames]
+        tip = frames[-1][1]
+        self.path.append(tuple(tip))
+        self.publisher.publish(messages.actuator_markers(
+            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, list(self.path)))
+
+
+def main(args: list[str] | None = None) -> None:
+    from ..runtime.ros import run_node
+    run_node(MarkersNode, NODE_NAME, args)
