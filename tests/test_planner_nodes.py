@@ -120,6 +120,12 @@ def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_
     assert report["snaps_expected"] == report["snaps_confirmed"] >= 1
     assert report["faults"] == []
     assert report["topics"]["/muaori/sequencer/status"] > 0 and report["bag"].endswith("bag")
+    # ... and the run plots: pressure and state against time, tip path with the target
+    figure = tmp_path / "run.png"
+    summary = muaori("plot", tmp_path / "out", "--out", figure, "--json", check_json=True)
+    assert figure.stat().st_size > 10_000
+    assert summary["snaps"] == report["snaps_expected"] and summary["targets"] >= 1
+    assert summary["pressure_samples"] == report["topics"]["/muaori/pressure"]
 
 
 def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):

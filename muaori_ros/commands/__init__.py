@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import plan, replay, run, sim, states
+from . import plan, plot, replay, run, sim, states
 
-COMMANDS = (states, sim, replay, run, plan)
+COMMANDS = (states, sim, replay, run, plan, plot)
