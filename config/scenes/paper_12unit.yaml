@@ -17,10 +17,6 @@ nodes:
     parameters:
       mode: quasi-static
       sample_period_s: 0.05
-      # Twelve cavities in parallel are compliant: a 2 mm panel popping drops the pressure by
-      # only ~0.2 kPa. A quieter sensor than params/sim.yaml's (0.05 kPa), such as the ASDX
-      # through a 16-bit ADC, lets the estimator see every snap.
-      noise_kpa: 0.02
       syringe_capacity_ml: 500.0
       syringe_fill_ml: 300.0
       max_volume_ml: 280.0
