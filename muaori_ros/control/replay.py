@@ -16,7 +16,7 @@ from ..io.pump_log import PumpLog
 from ..model.actuator import Actuator
 from .calibration import ThresholdEstimate, calibrate
 from .estimator import Estimator, run_estimator
-from .snap_detector import DetectorConfig
+from .snap_detector import DetectorConfig, estimate_lsb
 from .tubing import TubeEstimate, estimate_tube_resistance
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,8 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
     guard = max(3, math.ceil(3.0 * tube_tau_s / period)) if period > 0 else 3
     config = DetectorConfig(guard=guard, k_sigma=k_sigma,
                             tube_resistance_kpa_per_ml_min=resistance_kpa_per_ml_min,
-                            tube_tau_s=tube_tau_s, noise_kpa=noise_kpa)
+                            tube_tau_s=tube_tau_s, noise_kpa=noise_kpa,
+                            lsb_kpa=estimate_lsb(pump_log.pressure_kpa))
     return config, tube
 
 

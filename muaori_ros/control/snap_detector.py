@@ -399,6 +399,26 @@ class SnapDetector:
         return best[1] if best is not None and best[1] > 0 else None
 
 
+def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:
+    """The quantisation step of readings that sit on a grid (an ADC's), else 0.
+
+    With little noise, quantised readings change by whole steps and mostly not at all: their
+    second differences then say almost nothing about the noise, and the detector needs the
+    step to floor its noise level at `lsb / sqrt(12)`."""
+    p = np.asarray(pressure_kpa, float)
+    p = p[np.isfinite(p)]
+    if len(p) < 3:
+        return 0.0
+    steps = np.abs(np.diff(p))
+    steps = steps[steps > tolerance * max(1.0, float(np.max(np.abs(p))))]
+    if len(steps) == 0:
+        return 0.0
+    quantum = float(np.min(steps))
+    multiples = steps / quantum
+    on_grid = np.abs(multiples - np.round(multiples)) < 1e-3
+    return quantum if np.mean(on_grid) > 0.99 else 0.0
+
+
 def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None) -> list[Snap]:
     """Run the streaming detector over whole arrays."""
     detector = SnapDetector(config)

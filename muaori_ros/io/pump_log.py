@@ -112,6 +112,17 @@ class PumpLog:
     def skipped_rows(self) -> int:
         return len(self.skipped)
 
+    def skip(self, number: int, kind: str, reason: str, what: str = "line") -> None:
+        """Record a row (or message) left out, with its kind and why."""
+        self.skipped.append((number, reason))
+        self.problems.append(LogProblem(number, kind, f"{what} {number}: {reason}; skipped"))
+
+    def report_gaps(self, gap_factor: float = GAP_FACTOR) -> None:
+        self.gaps = find_gaps(self.t_s, gap_factor)
+        for start, end in self.gaps:
+            self.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from "
+                                                      f"{start:.6g} s to {end:.6g} s (samples kept)"))
+
     def problem_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
         for problem in self.problems:
@@ -144,11 +155,8 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
     scale = (TIME_UNITS[columns.time_unit.lower()], VOLUME_UNITS[columns.volume_unit.lower()],
              PRESSURE_UNITS[columns.pressure_unit.lower()])
     result = PumpLog([], origin=source)
+    skip = result.skip
     truncated_tail = not text.endswith(("\n", "\r"))
-
-    def skip(number: int, kind: str, reason: str) -> None:
-        result.skipped.append((number, reason))
-        result.problems.append(LogProblem(number, kind, f"line {number}: {reason}; skipped"))
 
     for position, (number, line) in enumerate(lines[1:], start=2):
         if position == len(lines) and truncated_tail:
@@ -181,10 +189,7 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
         raise LogError(f"{source}: no usable row ({len(result.skipped)} skipped"
                        + (f", first: line {result.skipped[0][0]}: {result.skipped[0][1]}"
                           if result.skipped else "") + ")")
-    result.gaps = find_gaps(result.t_s, gap_factor)
-    for start, end in result.gaps:
-        result.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from {start:.6g} s "
-                                                   f"to {end:.6g} s (samples kept)"))
+    result.report_gaps(gap_factor)
     for problem in result.problems:
         log.warning("%s: %s", source, problem.message)
     return result
@@ -243,8 +248,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     result = PumpLog([], origin=source)
 
     def skip(number: int, kind: str, reason: str) -> None:
-        result.skipped.append((number, reason))
-        result.problems.append(LogProblem(number, kind, f"message {number}: {reason}; skipped"))
+        result.skip(number, kind, reason, what="message")
 
     for number, logged in enumerate(read_bag(path), start=1):
         if logged.topic not in (pressure_topic, status_topic):
@@ -284,8 +288,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
         result.rows.append(PumpLogRow(t, volume, p))
     if not result.rows:
         raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
-    result.gaps = find_gaps(result.t_s)
-    for start, end in result.gaps:
-        result.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from {start:.6g} s "
-                                                   f"to {end:.6g} s (samples kept)"))
+    result.report_gaps()
+    for problem in result.problems:
+        log.warning("%s: %s", source, problem.message)
     return result
