@@ -18,11 +18,14 @@ increasing function of volume. So the detector works in the pressure-volume plan
   `k_sigma` standard deviations and `min_step_kpa`.
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
-- Timing. The snap is placed at the first sample that leaves the before-window's line by a
-  clear fraction of the step, so tube lag delays the reported time by about a sample.
+- Timing. The snap is placed where a template (a step relaxing with the tube time constant,
+  on the history's slope) best explains the samples around the run: within a sample or two
+  of the true snap even though the sensor only shows part of the drop on the first sample.
+- Size. The popped volume is the step over dp/dV, the slope taken as a chord over about a
+  millilitre before the snap; the belief uses it to count units in one event.
 
 It is streaming (`push` one sample, get the snaps confirmed by it), so the estimator node and
-offline replay run the same code; the decision comes `about 1.5 window + guard` samples after
+offline replay run the same code; the decision comes about `1.5 window + guard` samples after
 the snap. A stop inside a sweep is skipped over (the volume does not move); a reversal starts
 a new sweep.
 """

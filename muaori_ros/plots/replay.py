@@ -5,7 +5,10 @@ import numpy as np
 
 from . import pyplot
 
-DIRECTION_STYLE = {"+": ("v", "tab:red", "snap out (+)"), "-": ("^", "tab:blue", "snap in (-)")}
+# Markers sit at the estimated cavity pressure of the snap (sensor minus the flow offset R q),
+# so they may sit a little off the sensor trace while the pump runs.
+DIRECTION_STYLE = {"+": ("v", "tab:red", "snap out (+), cavity pressure"),
+                   "-": ("^", "tab:blue", "snap in (-), cavity pressure")}
 
 
 def plot_replay(volume_ml, pressure_kpa, events: list[dict], path: str, title: str = "") -> None:
