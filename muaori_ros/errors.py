@@ -19,3 +19,7 @@ class StateError(MuaoriError):
 
 class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
+
+
+class SearchError(MuaoriError):
+    """Inverse-design input that cannot be searched: bad targets or search settings."""

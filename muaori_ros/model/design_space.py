@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import product
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -63,11 +64,20 @@ def signature_of(indices: np.ndarray) -> np.ndarray:
     return mask
 
 
-class DesignSpace:
-    """Batched evaluation of configuration tips for many designs sharing one library."""
+ConfigurationSet = Callable[[StateDiagram], Sequence[ConfigurationPoint]]
 
-    def __init__(self, library: ModuleLibrary):
+
+class DesignSpace:
+    """Batched evaluation of configuration tips for many designs sharing one library.
+
+    `configurations` picks the (state, pressure) points of a diagram that count as the
+    design's configurations: the paper's discrete set by default; the inverse design offers a
+    continuous-pressure set through it.
+    """
+
+    def __init__(self, library: ModuleLibrary, configurations: ConfigurationSet | None = None):
         self.library = library
+        self.configurations = configurations or StateDiagram.configurations
         self.geometry = Geometry(library.height_mm, library.alpha_deg, library.apothem_mm)
         self._tables: dict[int, SignatureTable] = {}
 
@@ -80,7 +90,7 @@ class DesignSpace:
         deltas = tuple(d for bit, d in enumerate(DELTAS_MM) if signature >> bit & 1)
         design = Design(tuple(ModuleSpec(d, 1, 1) for d in deltas) or (ModuleSpec(None, 1, None),))
         diagram = StateDiagram.for_design(design, self.library)
-        configs = diagram.configurations()
+        configs = tuple(self.configurations(diagram))
         group_of = {d: i for i, d in enumerate(deltas)}
         m = len(configs)
         keys = np.empty((len(MODULE_CHOICES), m, 3))
