@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import states
+from . import design, states
 
-COMMANDS = (states,)
+COMMANDS = (states, design)

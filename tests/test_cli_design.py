@@ -1,0 +1,63 @@
+"""`muaori design` as a user runs it."""
+import pytest
+
+from tests.cli import muaori
+
+
+def test_design_json_has_the_documented_fields():
+    report = muaori("design", "--target", "30,10,60", "--target", "-20,25,55", "--n-u", "1",
+                    "--n-max", "3", "--json", check_json=True)
+    assert {"design", "n", "psi", "evaluations", "seconds", "per_n", "method"} <= set(report)
+    assert report["method"] == "greedy" and report["evaluations"] == 3 * 38
+    assert [b["n"] for b in report["per_n"]] == [1, 2, 3]
+    assert all({"n", "psi", "design"} <= set(b) for b in report["per_n"])
+    assert report["psi"] == min(b["psi"] for b in report["per_n"])
+    assert report["design"] == next(b["design"] for b in report["per_n"] if b["n"] == report["n"])
+    assert report["psi_scalar_check"] == pytest.approx(report["psi"], abs=1e-9)
+    assert len(report["matches"]) == 2 and report["out_of_reach"] == []
+
+
+def test_negative_coordinates_need_no_equals_sign():
+    report = muaori("design", "--target", "-20,-5,50", "--method", "exhaustive", "--n-max", "1",
+                    "--json", check_json=True)
+    assert report["targets_mm"] == [[-20.0, -5.0, 50.0]] and report["evaluations"] == 38
+
+
+def test_design_table_and_progress_for_people(tmp_path):
+    plot = tmp_path / "psi.png"
+    result = muaori("design", "--target", "30,10,60", "--n-u", "2", "--n-max", "6",
+                    "--method", "beam", "--beam-width", "2", "--plot", plot)
+    assert result.returncode == 0, result.stderr
+    assert "beam search, objective psi" in result.stdout and "design" in result.stdout
+    assert "n = 6 (3/3)" in result.stderr                  # progress goes to stderr
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 10_000
+
+
+def test_far_target_is_answered_with_a_warning():
+    result = muaori("design", "--target", "0,0,5000", "--n-u", "1", "--n-max", "3")
+    assert result.returncode == 0, result.stderr
+    assert "warning: target T1 is out of reach" in result.stdout
+
+
+def test_lean_objective_without_targets():
+    report = muaori("design", "--objective", "theta", "--method", "exhaustive", "--n-max", "2",
+                    "--json", check_json=True)
+    assert report["objective"] == "theta" and report["psi"] < -35
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--target", "nan,0,0"), "must be finite"),
+    (("--target", "1,2"), "three numbers"),
+    (("--target", "inf,0,0"), "must be finite"),
+    ((), "needs at least one target"),
+    (("--target", "1,2,3", "--n-u", "4"), "n_u must be an integer in 1..3"),
+    (("--target", "1,2,3", "--method", "exhaustive", "--n-max", "5"), "79 million"),
+    (("--objective", "theta", "--target", "1,2,3"), "takes no targets"),
+    (("--target", "1,2,3", "--configurations", "continuous", "--samples-per-state", "1"),
+     "samples per state"),
+])
+def test_bad_design_input_exits_2_with_one_line(args, message):
+    result = muaori("design", *args, timeout=60)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
