@@ -152,17 +152,22 @@ def methods_section(library, target_sets, quick):
 
 def plot_work_precision(traces, path):
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(traces), figsize=(5 * len(traces), 4), squeeze=False)
-    for ax, (set_name, by_method) in zip(axes[0], traces.items()):
+    columns = 3
+    rows = -(-len(traces) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(5.5 * columns, 4.2 * rows), squeeze=False)
+    for ax in axes.flat[len(traces):]:
+        ax.axis("off")
+    for ax, (set_name, by_method) in zip(axes.flat, traces.items()):
         for label, trace in by_method.items():
             seconds = [max(t[0], 1e-4) for t in trace]
             ax.step(seconds, [t[2] for t in trace], where="post", label=label)
         ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.set_xlabel("wall time (s, 1 core)")
         ax.set_ylabel(r"best $\Psi$ so far")
         ax.set_title(set_name)
         ax.grid(True, alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

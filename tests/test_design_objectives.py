@@ -133,6 +133,7 @@ def test_continuous_configurations_contain_the_discrete_ones_and_never_score_wor
     ([[0, float("inf"), 0]], "must be finite"),
     ([[1, 2]], "X, Y, Z"),
     ([[1e12, 0, 0]], "targets are in mm"),
+    (np.ones((101, 3)), "at most 100 targets"),
 ])
 def test_bad_targets_are_rejected_with_a_message(targets, message):
     with pytest.raises(SearchError, match=message):

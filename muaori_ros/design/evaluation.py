@@ -33,6 +33,9 @@ MAX_CELL_LENGTH = 3
 CHOICE_SIGNATURES = signature_of(np.arange(N_CHOICES)[:, None])
 # Floats held at once by the generic evaluation's gathered frames (about 50 MB).
 GENERIC_CHUNK_FLOATS = 6_000_000
+# Stems scored together: 64 stems x 38 modules x 36 configurations keep an objective's
+# temporaries in cache, and bound its memory whatever the number of targets.
+STEM_CHUNK = 64
 
 
 @dataclass(frozen=True)
@@ -120,11 +123,14 @@ class Evaluator:
             if not len(rows):
                 continue
             prefix_rot, prefix_t = self.prefix_frames(prefix, signature)
-            frame_rot = prefix_rot[None] @ stems.rotations[rows]
-            frame_t = prefix_t[None] + np.einsum("mij,smj->smi", prefix_rot, stems.translations[rows])
-            block = self.objective.score_local(stems.last_tips, frame_rot, frame_t,
-                                               self.context(signature))
-            scores[stems.indices[rows][mask[rows]]] = block[mask[rows]]
+            context = self.context(signature)
+            for start in range(0, len(rows), STEM_CHUNK):
+                chunk = rows[start:start + STEM_CHUNK]
+                frame_rot = prefix_rot[None] @ stems.rotations[chunk]
+                frame_t = prefix_t[None] + np.einsum("mij,smj->smi", prefix_rot,
+                                                     stems.translations[chunk])
+                block = self.objective.score_local(stems.last_tips, frame_rot, frame_t, context)
+                scores[stems.indices[chunk][mask[chunk]]] = block[mask[chunk]]
         self.evaluations += scores.size
         return scores
 

@@ -22,8 +22,9 @@ OBJECTIVES = ("psi", "ordered", "theta", "deployment")
 # Farther than this (1000 km) a target is a unit mistake, and float64 distances between
 # designs' tips would no longer differ by more than rounding.
 MAX_TARGET_DISTANCE_MM = 1e9
-# Stems scored together: 64 stems x 38 modules x 36 configurations stay within cache.
-STEM_CHUNK = 64
+# The paper uses up to 4 targets; the searches' cost grows with the count (the ordered
+# objective's with the count times the configurations squared).
+MAX_TARGETS = 100
 
 
 def parse_target(text: str, position: int = 1) -> np.ndarray:
@@ -50,6 +51,8 @@ def validate_targets(targets) -> np.ndarray:
         array = array[None]
     if array.ndim != 2 or array.shape[1] != 3:
         raise SearchError(f"targets must be points X, Y, Z in mm; got shape {array.shape}")
+    if len(array) > MAX_TARGETS:
+        raise SearchError(f"at most {MAX_TARGETS} targets, got {len(array)}")
     for i, point in enumerate(array, start=1):
         if not np.all(np.isfinite(point)):
             raise SearchError(f"target {i} {point.tolist()}: coordinates must be finite")
@@ -129,12 +132,7 @@ class TargetError(Objective):
         return self._score(tips, self._plain_targets(tips.shape[2]))[0]
 
     def score_local(self, last, rotations, translations, context):
-        targets = _targets_in_frames(self.targets_mm, rotations, translations)
-        scores = np.empty((len(rotations), last.shape[1]))
-        for start in range(0, len(rotations), STEM_CHUNK):   # temporaries stay in cache
-            block = slice(start, start + STEM_CHUNK)
-            scores[block] = self._score(last, targets[block])
-        return scores
+        return self._score(last, _targets_in_frames(self.targets_mm, rotations, translations))
 
     def best_configurations(self, tips, context):
         distances = np.linalg.norm(tips.T[:, None, :] - self.targets_mm[None], axis=-1)  # (m, M)

@@ -85,9 +85,9 @@ class SearchLog:
         if held is None or psi < held.psi:
             self.per_n[n] = BestAtN(n, float(psi), design_from_indices(indices), indices,
                                     self.evaluations, self.elapsed)
-        if psi < self.best:
+        if psi < self.best:      # the trace keeps improvements only (and the end, below)
             self.best = float(psi)
-        self.trace.append((self.elapsed, self.evaluations, self.best))
+            self.trace.append((self.elapsed, self.evaluations, self.best))
 
     def say(self, message: str) -> None:
         if self.progress is not None:
@@ -99,6 +99,7 @@ class SearchLog:
             raise SearchError(f"{self.method}: the search evaluated no design")
         per_n = [self.per_n[n] for n in sorted(self.per_n)]
         best = min(per_n, key=lambda b: (b.psi, b.n))     # ties: the shorter actuator
+        self.trace.append((self.elapsed, self.evaluations, self.best))
         return SearchResult(self.method, self.evaluator.objective.name, best.design, best.n,
                             best.psi, self.evaluations, self.elapsed, per_n, self.trace,
                             self.settings)
