@@ -168,3 +168,13 @@ def test_no_tip_lies_beyond_the_reach_bound(library):
 def test_bad_search_settings_are_rejected(library, method, options, message):
     with pytest.raises(SearchError, match=message):
         run_search(psi_evaluator(library), method, **options)
+
+
+@pytest.mark.parametrize("objective", ["psi", "ordered"])
+def test_continuous_configurations_search_reports_honest_psi_no_worse_than_discrete(library, objective):
+    discrete = run_search(make_evaluator(library, objective, THREE_TARGETS), "exhaustive", n_max=2)
+    evaluator = make_evaluator(library, objective, THREE_TARGETS, "continuous", samples_per_state=5)
+    continuous = run_search(evaluator, "exhaustive", n_max=2)
+    for best, coarse in zip(continuous.per_n, discrete.per_n):
+        assert best.psi == pytest.approx(evaluator.fresh_score(best.indices), abs=1e-9)
+        assert best.psi <= coarse.psi + 1e-12

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import SearchError
 from ..model.actuator import Actuator
-from ..model.design import Design, ModuleSpec
+from ..model.design import DELTAS_MM, Design, ModuleSpec
 from ..model.design_space import MODULE_CHOICES, DesignSpace, design_from_indices, signature_of
 from ..model.kinematics import compose_chains
 from ..model.state_diagram import StateDiagram
@@ -114,7 +114,7 @@ class Evaluator:
         prefix = np.asarray(prefix, dtype=np.int64)
         prefix_signature = int(signature_of(prefix[None])[0]) if len(prefix) else 0
         scores = np.full(N_CHOICES ** length, np.nan)
-        for signature in range(8):
+        for signature in range(1 << len(DELTAS_MM)):
             if signature & prefix_signature != prefix_signature:
                 continue
             stems = self.stems(length, signature)
@@ -142,6 +142,7 @@ class Evaluator:
         if designs.min() < 0 or designs.max() >= N_CHOICES:
             raise SearchError(f"module choice indices must be 0..{N_CHOICES - 1}")
         scores = np.empty(len(designs))
+        # 12 floats per module frame, at most 36 configurations (three groups)
         chunk = max(1, GENERIC_CHUNK_FLOATS // (designs.shape[1] * 12 * 36))
         for start in range(0, len(designs), chunk):
             block = designs[start:start + chunk]
@@ -161,7 +162,7 @@ class Evaluator:
         points = tuple(self.space.configurations(actuator.diagram))
         signature = int(signature_of(indices[None])[0])
         if len(points) != len(self.space.table(signature).configurations):
-            raise AssertionError("configuration lists of a design and its signature differ")
+            raise RuntimeError("configuration lists of a design and its signature differ")
         tips = np.array([actuator.pose(p.state, p.pressure_kpa).tip_mm for p in points])
         return float(self.objective.score_tips(tips.T[:, None, :], self.context(signature))[0])
 
