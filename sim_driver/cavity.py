@@ -63,7 +63,13 @@ class CavityStack:
         self.pop_volumes_ml = np.array([c.pop_volume_ml for c in curves], dtype=float)
         tanh = [c for c in curves if c.form == "tanh"]
         linear = [c for c in curves if c.form == "piecewise_linear"]
-        self._tanh = CavityCurve.stack(tanh) if tanh else None
+        # Units of one type share their elastic curve: evaluate each distinct curve once.
+        distinct: dict[tuple, int] = {}
+        for c in tanh:
+            key = (c.compliance_ml_per_kpa, c.stiffening_plus_kpa, c.stiffening_minus_kpa)
+            distinct[key] = distinct.get(key, 0) + 1
+        self._tanh = CavityCurve.stack([CavityCurve(0.0, *key) for key in distinct]) if tanh else None
+        self._tanh_weights = np.array(list(distinct.values()), dtype=float)
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
         self.span_ml = tuple(float(sum(c.volume_span_ml()[i] for c in curves)) for i in (0, 1))
@@ -81,7 +87,7 @@ class CavityStack:
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
-            total = total + np.sum(self._tanh.elastic_volume_ml(p[..., None]), axis=-1)
+            total = total + self._tanh.elastic_volume_ml(p[..., None]) @ self._tanh_weights
         if self.piecewise_linear is not None:
             total = total + self.piecewise_linear(p)
         return total
@@ -91,7 +97,7 @@ class CavityStack:
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
-            total = total + np.sum(self._tanh.compliance(p[..., None]), axis=-1)
+            total = total + self._tanh.compliance(p[..., None]) @ self._tanh_weights
         if self.piecewise_linear is not None:
             slopes = self.piecewise_linear.piece_slopes()
             total = total + slopes[self.piecewise_linear.piece_of(p)]

@@ -56,10 +56,12 @@ class StepBudgetExceeded(SimulationError):
 class QuasiStaticEngine:
     """R C -> 0: pressure from volume bookkeeping on the current branches; events closed form.
 
-    The node and the cavity share one pressure apart from the resistive drop `R Q`, so the
-    elastic volume `X = C1 p1 + E(pa)` grows as `(Q - Q_leak) t` and `pa` solves
-    `C1 pa + E(pa) = X - C1 R Q`. A level is reached at `t = (G(L) - G(pa0)) / rate` with
-    `G(p) = C1 p + E(p)`: exact for any monotone cavity curve.
+    The elastic volume `X = C1 p1 + E(pa)` (node plus cavity, pops excluded) grows as
+    `(Q - Q_leak) t`. On the slow manifold both pressures move together, so the node takes
+    its share of the flow and the tube carries `q(pa) = (Ca Q + C1 Q_leak) / (C1 + Ca)`;
+    then `p1 = pa + R q(pa)` and `pa` solves `C1 (pa + R q(pa)) + E(pa) = X`. A cavity
+    level L is reached when `X = G(L)`, `G(p) = C1 (p + R q(p)) + E(p)`: a closed form for
+    any monotone cavity curve. Only the O(tau) relaxation after a jump is missed.
     """
 
     name = "quasi-static"
@@ -68,47 +70,82 @@ class QuasiStaticEngine:
     def __init__(self, cavity: CavityStack, resistance: float, node_compliance: float):
         self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
 
-    def g(self, p):
-        return self.c1 * p + self.cavity.elastic_ml(p)
+    def tube_flow(self, pa, flow, leak):
+        ca = self.cavity.compliance(pa)
+        return (ca * flow + self.c1 * leak) / (self.c1 + ca)
 
-    def project(self, p1: float, pa: float, flow: float) -> tuple[float, float]:
+    def g(self, pa, flow, leak):
+        return self.c1 * (pa + self.r * self.tube_flow(pa, flow, leak)) + self.cavity.elastic_ml(pa)
+
+    def solve(self, x, flow, leak, guess):
+        """pa on the manifold for elastic volume(s) x (fixed point on the tiny R q term)."""
+        pa = np.asarray(guess, dtype=float)
+        for _ in range(50):
+            drop = self.c1 * self.r * self.tube_flow(pa, flow, leak)
+            new = self.cavity.pressure_for(np.asarray(x) - drop, self.c1, pa)
+            if np.all(np.abs(new - pa) <= 1e-13 * (1.0 + np.abs(pa))):
+                return new
+            pa = new
+        return pa
+
+    def pump_pressure(self, pa, flow, leak):
+        return pa + self.r * self.tube_flow(pa, flow, leak)
+
+    def elastic_volume(self, p1, pa):
+        return self.c1 * p1 + float(self.cavity.elastic_ml(pa))
+
+    def project(self, p1, pa, flow, leak=0.0):
         """The point on the slow manifold with the same elastic volume, at this flow."""
-        x = self.c1 * p1 + float(self.cavity.elastic_ml(pa))
-        pa_new = float(self.cavity.pressure_for(x - self.c1 * self.r * flow, self.c1, pa))
-        return pa_new + self.r * flow, pa_new
+        pa_new = float(self.solve(self.elastic_volume(p1, pa), flow, leak, pa))
+        return float(self.pump_pressure(pa_new, flow, leak)), pa_new
 
-    def reset_after_snap(self, p1, pa, pop_change_ml, flow):
+    def reset_after_snap(self, p1, pa, pop_change_ml, flow, leak=0.0):
         """Instantaneous equilibration: the whole fluid volume is kept, node included."""
-        x = self.c1 * p1 + float(self.cavity.elastic_ml(pa)) - pop_change_ml
-        pa_new = float(self.cavity.pressure_for(x - self.c1 * self.r * flow, self.c1, pa))
-        return pa_new + self.r * flow, pa_new
+        x = self.elastic_volume(p1, pa) - pop_change_ml
+        pa_new = float(self.solve(x, flow, leak, pa))
+        return float(self.pump_pressure(pa_new, flow, leak)), pa_new
+
+    def _cavity_level_for_pump(self, level, flow, leak, guess):
+        pa = guess
+        for _ in range(50):
+            new = level - self.r * float(self.tube_flow(pa, flow, leak))
+            if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
+                return new
+            pa = new
+        return pa
 
     def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
-        p1, pa = self.project(p1, pa, flow)
+        p1, pa = self.project(p1, pa, flow, leak)
         rate = flow - leak
-        g0 = float(self.g(pa))
+        x0 = self.elastic_volume(p1, pa)
         candidates = []
         if rate != 0.0:
             for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
-                                ("pump_up", levels.pump_up - self.r * flow),
-                                ("pump_down", levels.pump_down - self.r * flow)):
+                                ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
+                if not math.isfinite(level):
+                    continue
+                if name.startswith("pump"):
+                    level = self._cavity_level_for_pump(level, flow, leak, level - self.r * flow)
                 rising = name.endswith("_up")
-                if math.isfinite(level) and (rate > 0) == rising and (level > pa) == rising:
-                    candidates.append((t0 + (float(self.g(level)) - g0) / rate, name, level))
+                if (rate > 0) == rising and (level > pa) == rising:
+                    t_hit = t0 + (float(self.g(level, flow, leak)) - x0) / rate
+                    candidates.append((t_hit, name, level))
         hit = min(candidates) if candidates else None
         if hit is not None and hit[0] <= t1:
             t_end, name, pa_end = hit
         else:
             t_end, name = t1, None
-            pa_end = float(self.cavity.pressure_for(g0 + rate * (t1 - t0), self.c1, pa))
-        r, c1, cavity = self.r, self.c1, self.cavity
+            pa_end = float(self.solve(x0 + rate * (t1 - t0), flow, leak, pa))
+        p1_end = float(self.pump_pressure(pa_end, flow, leak))
+        if name is not None and name.startswith("pump"):
+            p1_end = levels.pump_up if name == "pump_up" else levels.pump_down
 
         def dense(times):
-            target = g0 + rate * (np.asarray(times, dtype=float) - t0)
-            pa_t = cavity.pressure_for(target, c1, np.full(target.shape, pa))
-            return pa_t + r * flow, pa_t
+            x = x0 + rate * (np.asarray(times, dtype=float) - t0)
+            pa_t = self.solve(x, flow, leak, np.full(x.shape, pa))
+            return self.pump_pressure(pa_t, flow, leak), pa_t
 
-        return Segment(t_end, pa_end + self.r * flow, pa_end, name, dense)
+        return Segment(t_end, p1_end, pa_end, name, dense)
 
 
 class ExactEngine:
@@ -133,7 +170,7 @@ class ExactEngine:
         self.line = cavity.piecewise_linear
         self.slopes = self.line.piece_slopes()
 
-    def reset_after_snap(self, p1, pa, pop_change_ml, flow):
+    def reset_after_snap(self, p1, pa, pop_change_ml, flow, leak=0.0):
         """The cavity's fluid cannot move through R in zero time: its volume is kept."""
         target = float(self.cavity.elastic_ml(pa)) - pop_change_ml
         return p1, float(self.cavity.pressure_for(target, 0.0, pa))

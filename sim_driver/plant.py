@@ -248,7 +248,8 @@ class Plant:
     def _apply_flow(self, flow: float) -> None:
         self._flow = flow
         if not self.engine.dynamic:  # the resistive drop R Q follows the flow at once
-            self._p1, self._pa = self.engine.project(self._p1, self._pa, flow)
+            self._p1, self._pa = self.engine.project(self._p1, self._pa, flow,
+                                                     self._leak_rate())
 
     def _stall(self, reason: str) -> None:
         self._stalled = True
@@ -411,7 +412,8 @@ class Plant:
             else:
                 return events
             before_pa, before_sensor = self._pa, self.sensor_pressure_kpa
-            self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow)
+            self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow,
+                                                              self._leak_rate())
             self._branches[unit] ^= 1
             self.stats["resets"] += 1
             margin = self.parameters.snap_margin_kpa

@@ -1,0 +1,63 @@
+import csv
+
+import pytest
+
+from tests.cli import muaori
+
+TWELVE = "[" + ";".join(["2//1", "3\\\\4", "4//2", "K//"] * 3) + "]"
+
+
+def test_sim_json_reports_mode_timing_snaps_and_extremes():
+    report = muaori("sim", "[2//3;4//6]", "--cycle", "45,-36", "--seed", "2", "--json",
+                    check_json=True)
+    assert {"design", "mode", "sim_seconds", "wall_seconds", "snaps", "max_pressure_kpa",
+            "min_pressure_kpa"} <= set(report)
+    assert report["design"] == "[2//3;4//6]" and report["mode"] in ("quasi-static", "dynamic")
+    assert report["max_pressure_kpa"] == pytest.approx(45.0, abs=1e-6)
+    assert report["min_pressure_kpa"] == pytest.approx(-36.0, abs=1e-6)
+    snaps = report["snaps"]
+    assert [s["direction"] for s in snaps] == ["+", "+", "-", "-"]
+    assert set(snaps[0]) >= {"t_s", "unit", "delta_mm", "direction", "pressure_kpa"}
+    assert [s["delta_mm"] for s in snaps] == [2, 4, 2, 4]
+    assert [p["outcome"] for p in report["phases"]] == ["reached"] * 3
+    assert not report["ran_dry"]
+
+
+def test_sim_forced_quasi_static_twelve_modules_and_csv_trace(tmp_path):
+    out = tmp_path / "trace.csv"
+    report = muaori("sim", TWELVE, "--mode", "quasi-static", "--csv", out, "--json",
+                    check_json=True)
+    assert report["mode"] == "quasi-static" and report["mode_reason"] == "forced"
+    assert len(report["snaps"]) == 18
+    rows = list(csv.DictReader(out.open()))
+    assert list(rows[0]) == ["t_s", "pumped_volume_ml", "sensor_pressure_kpa",
+                             "cavity_pressure_kpa", "unit_states"]
+    assert len(rows) == pytest.approx(report["sim_seconds"] / 0.01, abs=2)
+    assert rows[0]["unit_states"] == "0" * 12
+    assert max(float(r["sensor_pressure_kpa"]) for r in rows) <= report["max_pressure_kpa"] + 1e-9
+
+
+def test_sim_with_a_small_syringe_reports_running_dry():
+    report = muaori("sim", "[2//3;4//6]", "--syringe-ml", "20", "--json", check_json=True)
+    assert report["ran_dry"] and report["phases"][0]["outcome"].startswith("stalled: syringe")
+
+
+def test_sim_table_names_mode_and_snaps():
+    result = muaori("sim", "paper_2unit", "--seed", "1")
+    assert result.returncode == 0, result.stderr
+    assert "dynamic (LSODA; tube time constant" in result.stdout and "snaps" in result.stdout
+    assert "inflate: reached" in result.stderr          # progress goes to stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--cycle", "40"), "expected PMAX_KPA,PMIN_KPA"),
+    (("--cycle", "10,5"), "cycle needs PMIN < 0 < PMAX"),
+    (("--resistance", "-1"), "tube_resistance_kpa_s_per_ml must be"),
+    (("--syringe-ml", "0"), "--syringe-ml must be > 0"),
+    (("--compliance", "nan"), "node_compliance_ml_per_kpa is NaN"),
+    (("--rate", "0"), "rate must be > 0"),
+])
+def test_sim_bad_scene_exits_2_with_a_message(args, message):
+    result = muaori("sim", "[3//1]", *args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
