@@ -8,6 +8,10 @@
 #   calibrated - written by the estimator's self-calibration from logged sweeps
 #
 # Units are in the key names. Pressures are gauge, in kPa.
+#
+# A type's `cavity` may add `form: {value: piecewise_linear, knots_kpa: [...], source: estimate}`:
+# the same curve interpolated linearly between the knots, which lets the simulator solve
+# its dynamics in closed form. Without it the curve is the smooth tanh form.
 schema: 1
 
 geometry:

@@ -429,8 +429,15 @@ class Plant:
                               "(Zeno behaviour): thresholds or pop volumes inconsistent")
 
     # -- recording -----------------------------------------------------------------------------
-    def start_recording(self, period_s: float | None = None) -> None:
-        """Record samples on the grid k * period (default: the output period) from now on."""
+    def start_recording(self, period_s: float | None = None, times_s=None) -> None:
+        """Record samples from now on: on the grid k * period (default: the output period),
+        or at the given increasing times."""
+        if times_s is not None:
+            times = np.asarray(times_s, dtype=float)
+            if times.ndim != 1 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
+                raise SimulationError("recording times must be finite and increasing")
+            self._recorder = _Recorder(times[times >= self._t], self)
+            return
         period = self.parameters.output_period_s if period_s is None else period_s
         if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
             raise SimulationError(f"recording period must be > 0, got {period!r}")
@@ -444,26 +451,41 @@ class Plant:
 
 
 class _Recorder:
-    """Samples on a fixed time grid, evaluated from each segment's dense output."""
+    """Samples on a fixed time grid (or at given times), from each segment's dense output."""
 
-    def __init__(self, period_s: float, plant: Plant):
-        self.period = period_s
-        self.next_index = math.ceil(plant.t_s / period_s - 1e-9)
+    def __init__(self, schedule, plant: Plant):
+        self.times = None if np.isscalar(schedule) else schedule
+        self.period = float(schedule) if self.times is None else math.nan
         self.chunks: list[tuple[np.ndarray, ...]] = []
-        if abs(self.next_index * period_s - plant.t_s) <= 1e-12 * max(1.0, plant.t_s):
-            self._append(np.array([plant.t_s]), np.array([plant.pump_pressure_kpa]),
-                         np.array([plant.cavity_pressure_kpa]), plant)
-            self.next_index += 1
+        if self.times is not None:
+            self.next_index = 0
+            at_start = len(self.times) and self.times[0] <= plant.t_s
+            count = int(np.searchsorted(self.times, plant.t_s, side="right")) if at_start else 0
+        else:
+            self.next_index = math.ceil(plant.t_s / self.period - 1e-9)
+            count = int(abs(self.next_index * self.period - plant.t_s)
+                        <= 1e-12 * max(1.0, plant.t_s))
+        if count:
+            self._append(np.full(count, plant.t_s), np.full(count, plant.pump_pressure_kpa),
+                         np.full(count, plant.cavity_pressure_kpa), plant)
+            self.next_index += count
 
     def record(self, plant: Plant, t0: float, segment) -> None:
-        last = math.floor(segment.t_end / self.period + 1e-9)
-        if last < self.next_index:
-            return
-        times = np.arange(self.next_index, last + 1) * self.period
+        if self.times is not None:
+            last = int(np.searchsorted(self.times, segment.t_end, side="right"))
+            times = self.times[self.next_index:last]
+            self.next_index = last
+            if not len(times):
+                return
+        else:
+            last = math.floor(segment.t_end / self.period + 1e-9)
+            if last < self.next_index:
+                return
+            times = np.arange(self.next_index, last + 1) * self.period
+            self.next_index = last + 1
         times = np.clip(times, t0, segment.t_end)
         p1, pa = segment.dense(times)
         self._append(times, np.asarray(p1, float), np.asarray(pa, float), plant, t0)
-        self.next_index = last + 1
 
     def _append(self, times, p1, pa, plant: Plant, t0: float | None = None):
         elapsed = times - (t0 if t0 is not None else plant.t_s)

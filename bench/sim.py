@@ -1,0 +1,249 @@
+"""Work against precision of the plant's engines on stiff and extreme scenes.
+
+Every case runs the same pressure cycle (inflate to PMAX, deflate to PMIN, back to 0 at the
+sensor) with piecewise-linear cavity curves, so the exact piecewise engine is the reference
+(closed form, about 1e-13). Other engines: quasi-static (closed form on the slow manifold),
+and scipy's Radau, BDF, LSODA and explicit RK45 over a tolerance sweep. Errors: whether the
+snap sequence is identical, the max snap-time error, and the max sensor-pressure error on
+the sensor's sample grid and at 1, 3 and 10 tube time constants after each snap (where the
+relaxation is). Work: minimum wall time over repeats after a warm-up, one thread, with step
+and right-hand-side counts. RK45 runs with a budget of right-hand-side evaluations per
+segment; on stiff scenes it exhausts it and is reported as failed: that is the result.
+
+Usage: python bench/sim.py [--quick]   (table on stdout, bench/results/sim.json and
+                                        bench/results/sim_work_precision.png)
+"""
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from bench.common import RESULTS, print_table, write_results  # noqa: E402
+from muaori_ros.model.actuator import Actuator  # noqa: E402
+from muaori_ros.model.design import parse_design  # noqa: E402
+from muaori_ros.model.library import load_library  # noqa: E402
+from sim_driver.cavity import piecewise_linear_library  # noqa: E402
+from sim_driver.cycle import default_cycle_kpa, run_cycle  # noqa: E402
+from sim_driver.parameters import PlantParameters, water_compliance  # noqa: E402
+from sim_driver.plant import Plant  # noqa: E402
+from muaori_ros.errors import SimulationError  # noqa: E402
+
+FIFTEEN = "[" + ";".join(["2//1", "3\\\\4", "4//2", "K//", "3//6"] * 3) + "]"
+TWELVE = "[" + ";".join(["2//1", "3\\\\4", "4//2", "K//"] * 3) + "]"
+RIGID = {"node_compliance_ml_per_kpa": water_compliance(2.0)}        # R C about 6 us
+SYRINGE = {"syringe_capacity_ml": 2000.0, "syringe_fill_ml": 1000.0}
+EQUAL = ((26.0, -21.0),) * 4
+
+# name, design, rate mL/min, plant options, cycle (PMAX, PMIN) or None for the default
+CASES = [
+    ("rigid water, 10 mL/min", "[2//3;4//6]", 10.0, RIGID, None),
+    ("soft tube, 10 mL/min", "[2//3;4//6]", 10.0, {}, None),
+    ("rigid, very slow 0.001 mL/min", "[3//1]", 0.001, RIGID, (30.0, -25.0)),
+    ("soft, very fast 100 mL/min, n=15", FIFTEEN, 100.0, {}, None),
+    ("rigid, n=15, 10 mL/min", FIFTEEN, 10.0, RIGID, None),
+    ("equal thresholds x4, soft", "[3//1;3//2;3//3;3//4]", 10.0, {"thresholds_kpa": EQUAL},
+     (30.0, -25.0)),
+    ("thresholds hit exactly, rigid", "[3//1;3//2;3//3;3//4]", 10.0,
+     dict(RIGID, thresholds_kpa=EQUAL, sensor_position="cavity"), (26.0, -21.0)),
+]
+TOLERANCES = (1e-4, 1e-6, 1e-8)
+RK45_BUDGET = 100_000
+
+
+def timed(function, min_total_s=0.3, max_repeats=5):
+    """(result, minimum wall time): warm-up run, then repeats while cheap."""
+    start = time.perf_counter()
+    result = function()
+    first = time.perf_counter() - start
+    best, spent = first, first
+    for _ in range(max_repeats):
+        if spent > min_total_s:
+            break
+        start = time.perf_counter()
+        result = function()
+        elapsed = time.perf_counter() - start
+        best, spent = min(best, elapsed), spent + elapsed
+    return result, best
+
+
+def simulate(actuator, options, rate, cycle, times=None):
+    plant = Plant(actuator, PlantParameters(**options), seed=1)
+    if times is not None:
+        plant.start_recording(times_s=times)
+    result = run_cycle(plant, cycle[0], cycle[1], rate)
+    trace = plant.recording() if times is not None else None
+    return plant, result, trace
+
+
+def sample_times(duration, snaps, tau, count=4000):
+    # Not the final instant: there the run stops, and a stop a few ms later reads R Q more
+    # (that timing is the reversal error column).
+    grid = np.linspace(0.0, duration, count + 1)[:-1]
+    after = [s.t_s + k * tau for s in snaps for k in (1.0, 3.0, 10.0)]
+    return grid, np.array(sorted(after))
+
+
+def errors(reference, candidate, grid_count):
+    ref_plant, ref_result, ref_trace = reference
+    plant, result, trace = candidate
+    same = ([(s.unit, s.direction) for s in ref_result.snaps]
+            == [(s.unit, s.direction) for s in result.snaps])
+    t_err = (max(abs(a.t_s - b.t_s) for a, b in zip(ref_result.snaps, result.snaps))
+             if same and result.snaps else (0.0 if same else math.nan))
+    n = min(len(trace["t_s"]), len(ref_trace["t_s"]))
+    diff = np.abs(trace["sensor_pressure_kpa"][:n] - ref_trace["sensor_pressure_kpa"][:n])
+    is_grid = ref_trace["is_grid"][:n]
+    reversal = max(abs(a.t_end_s - b.t_end_s) for a, b in zip(ref_result.phases, result.phases))
+    return {"events_match": same, "snap_time_err_s": t_err, "reversal_err_s": reversal,
+            "p_err_grid_kpa": float(np.max(diff[is_grid])) if is_grid.any() else math.nan,
+            "p_err_transient_kpa": float(np.max(diff[~is_grid])) if (~is_grid).any() else 0.0,
+            "complete": n == len(ref_trace["t_s"])}
+
+
+def run_case(name, design, rate, extra, cycle, library, tolerances, methods):
+    actuator = Actuator(parse_design(design), library)
+    cycle = cycle or default_cycle_kpa(actuator)
+    base = dict(SYRINGE, **extra)
+    exact_options = dict(base, mode="dynamic", method="exact")
+    plant, result, _ = simulate(actuator, exact_options, rate, cycle)
+    tau = plant.parameters.tube_time_constant_s
+    grid, after = sample_times(plant.t_s, result.snaps, tau)
+    times = np.concatenate([grid, after])
+    order = np.argsort(times, kind="stable")
+    times, is_grid = times[order], np.concatenate([np.ones(len(grid), bool),
+                                                   np.zeros(len(after), bool)])[order]
+    reference, ref_wall = timed(lambda: simulate(actuator, exact_options, rate, cycle, times))
+    reference[2]["is_grid"] = is_grid
+    sim_seconds = reference[0].t_s
+    rows = []
+
+    def row(method, tol, outcome, wall, plant=None, errs=None):
+        rows.append({"case": name, "method": method, "rtol": tol, "outcome": outcome,
+                     "wall_s": wall, "sim_s": sim_seconds,
+                     "sim_per_wall": sim_seconds / wall if wall else math.nan,
+                     "steps": plant.stats["steps"] if plant else -1,
+                     "rhs": plant.stats["rhs_evaluations"] if plant else -1,
+                     "tau_s": tau, **(errs or {"events_match": False, "snap_time_err_s": math.nan,
+                                               "reversal_err_s": math.nan,
+                                               "p_err_grid_kpa": math.nan,
+                                               "p_err_transient_kpa": math.nan})})
+
+    row("exact", math.nan, "ok", ref_wall, reference[0],
+        errors(reference, reference, len(grid)))
+    quasi, wall = timed(lambda: simulate(actuator, dict(base, mode="quasi-static"), rate, cycle,
+                                         times))
+    row("quasi-static", math.nan, "ok", wall, quasi[0], errors(reference, quasi, len(grid)))
+    for method in methods:
+        for tol in tolerances:
+            options = dict(base, mode="dynamic", method=method, rtol=tol, atol_kpa=tol * 10.0)
+            if method == "RK45":
+                options["max_rhs_evaluations"] = RK45_BUDGET
+            start = time.perf_counter()
+            try:
+                candidate, wall = timed(lambda: simulate(actuator, options, rate, cycle, times),
+                                        min_total_s=1.0)
+            except SimulationError as exc:
+                outcome = ("failed: > %d RHS evaluations in one segment" % RK45_BUDGET
+                           if "right-hand-side" in str(exc) else f"failed: {exc}")
+                row(method, tol, outcome, time.perf_counter() - start)
+                continue
+            row(method, tol, "ok", wall, candidate[0], errors(reference, candidate, len(grid)))
+    return rows
+
+
+def throughput(library):
+    """A whole 12-module cycle at 10 mL/min with 100 Hz recording; wall time per 10 sim min."""
+    high, low = default_cycle_kpa(Actuator(parse_design(TWELVE), library))
+    rows = []
+    for label, lib, options in (("quasi-static, tanh curves", load_library(),
+                                 {"mode": "quasi-static"}),
+                                ("quasi-static, piecewise-linear", library,
+                                 {"mode": "quasi-static"}),
+                                ("exact dynamic, piecewise-linear", library,
+                                 {"mode": "dynamic", "method": "exact"})):
+        actuator = Actuator(parse_design(TWELVE), lib)
+
+        def whole_cycle():
+            plant = Plant(actuator, PlantParameters(**SYRINGE, **options), seed=1)
+            plant.start_recording(0.01)
+            run_cycle(plant, high, low, 10.0)
+            return plant
+        plant, wall = timed(whole_cycle)
+        rows.append({"scene": label, "sim_s": plant.t_s, "wall_s": wall,
+                     "sim_per_wall": plant.t_s / wall, "samples": len(plant.recording()["t_s"]),
+                     "wall_per_10_sim_min_s": wall * 600.0 / plant.t_s,
+                     "snaps": len(plant.snaps)})
+    return rows
+
+
+def plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    columns = 4
+    fig, axes = plt.subplots(math.ceil(len(cases) / columns), columns,
+                             figsize=(4.2 * columns, 3.6 * math.ceil(len(cases) / columns)),
+                             squeeze=False)
+    markers = {"exact": "*", "quasi-static": "s", "Radau": "o", "BDF": "^", "LSODA": "D",
+               "RK45": "x"}
+    for ax, case in zip(axes.flat, cases):
+        for method in markers:
+            mine = [r for r in rows if r["case"] == case and r["method"] == method]
+            ok = [r for r in mine if r["outcome"] == "ok"]
+            if ok:
+                err = [max(r["p_err_grid_kpa"], 1e-14) for r in ok]
+                ax.loglog(err, [r["wall_s"] for r in ok], marker=markers[method], label=method)
+            failed = [r for r in mine if r["outcome"] != "ok"]
+            if failed:
+                ax.scatter([1e2] * len(failed), [r["wall_s"] for r in failed], marker="x",
+                           color="red", label=f"{method} failed")
+        ax.set_title(case, fontsize=9)
+        ax.set_xlabel("max sensor error on grid (kPa)")
+        ax.set_ylabel("wall time (s)")
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in list(axes.flat)[len(cases):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="two cases, one tolerance")
+    args = parser.parse_args()
+    library = piecewise_linear_library(load_library())
+    cases = CASES[:2] if args.quick else CASES
+    tolerances = TOLERANCES[1:2] if args.quick else TOLERANCES
+    rows = []
+    for case in cases:
+        print(f"case: {case[0]}", file=sys.stderr)
+        rows.extend(run_case(*case, library, tolerances, ("Radau", "BDF", "LSODA", "RK45")))
+    print_table(rows, [("case", ""), ("method", ""), ("rtol", ".0e"), ("outcome", ""),
+                       ("events_match", ""), ("snap_time_err_s", ".2e"), ("reversal_err_s", ".2e"),
+                       ("p_err_grid_kpa", ".2e"), ("p_err_transient_kpa", ".2e"),
+                       ("wall_s", ".4f"), ("sim_per_wall", ".3g"), ("steps", "d"),
+                       ("rhs", "d")])
+    speed = throughput(library)
+    print()
+    print_table(speed, [("scene", ""), ("sim_s", ".1f"), ("wall_s", ".4f"),
+                        ("sim_per_wall", ".3g"), ("wall_per_10_sim_min_s", ".4f"),
+                        ("samples", "d"), ("snaps", "d")])
+    RESULTS.mkdir(exist_ok=True)
+    figure = RESULTS / "sim_work_precision.png"
+    plot(rows, figure)
+    path = write_results("sim", rows, {"throughput": speed, "plot": str(figure),
+                                       "reference": "exact piecewise engine"})
+    print(f"results: {path}, plot: {figure}")
+
+
+if __name__ == "__main__":
+    main()
