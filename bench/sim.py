@@ -52,6 +52,10 @@ CASES = [
      (30.0, -25.0)),
     ("thresholds hit exactly, rigid", "[3//1;3//2;3//3;3//4]", 10.0,
      dict(RIGID, thresholds_kpa=EQUAL, sensor_position="cavity"), (26.0, -21.0)),
+    # The shipped smooth (tanh) curves: no closed form, so the reference is LSODA at rtol
+    # 1e-12, checked against Radau at 1e-12 (row "Radau 1e-12 vs reference").
+    ("soft tube, tanh curves", "[2//3;4//6]", 10.0, {"curves": "tanh"}, None),
+    ("rigid, tanh curves", "[2//3;4//6]", 10.0, dict(RIGID, curves="tanh"), None),
 ]
 TOLERANCES = (1e-4, 1e-6, 1e-8)
 RK45_BUDGET = 100_000
@@ -108,10 +112,13 @@ def errors(reference, candidate, grid_count):
 
 
 def run_case(name, design, rate, extra, cycle, library, tolerances, methods):
-    actuator = Actuator(parse_design(design), library)
+    extra = dict(extra)
+    smooth = extra.pop("curves", "piecewise_linear") == "tanh"
+    actuator = Actuator(parse_design(design), load_library() if smooth else library)
     cycle = cycle or default_cycle_kpa(actuator)
     base = dict(SYRINGE, **extra)
-    exact_options = dict(base, mode="dynamic", method="exact")
+    exact_options = (dict(base, mode="dynamic", method="LSODA", rtol=1e-12, atol_kpa=1e-11)
+                     if smooth else dict(base, mode="dynamic", method="exact"))
     plant, result, _ = simulate(actuator, exact_options, rate, cycle)
     tau = plant.parameters.tube_time_constant_s
     grid, after = sample_times(plant.t_s, result.snaps, tau)
@@ -135,8 +142,16 @@ def run_case(name, design, rate, extra, cycle, library, tolerances, methods):
                                                "p_err_grid_kpa": math.nan,
                                                "p_err_transient_kpa": math.nan})})
 
-    row("exact", math.nan, "ok", ref_wall, reference[0],
-        errors(reference, reference, len(grid)))
+    if smooth:
+        row("LSODA", 1e-12, "reference", ref_wall, reference[0],
+            errors(reference, reference, len(grid)))
+        check_options = dict(exact_options, method="Radau")
+        check, wall = timed(lambda: simulate(actuator, check_options, rate, cycle, times))
+        row("Radau", 1e-12, "ok (vs reference)", wall, check[0],
+            errors(reference, check, len(grid)))
+    else:
+        row("exact", math.nan, "ok", ref_wall, reference[0],
+            errors(reference, reference, len(grid)))
     quasi, wall = timed(lambda: simulate(actuator, dict(base, mode="quasi-static"), rate, cycle,
                                          times))
     row("quasi-static", math.nan, "ok", wall, quasi[0], errors(reference, quasi, len(grid)))
@@ -197,11 +212,11 @@ def plot(rows, path):
     for ax, case in zip(axes.flat, cases):
         for method in markers:
             mine = [r for r in rows if r["case"] == case and r["method"] == method]
-            ok = [r for r in mine if r["outcome"] == "ok"]
+            ok = [r for r in mine if r["outcome"].startswith("ok")]
             if ok:
                 err = [max(r["p_err_grid_kpa"], 1e-14) for r in ok]
                 ax.loglog(err, [r["wall_s"] for r in ok], marker=markers[method], label=method)
-            failed = [r for r in mine if r["outcome"] != "ok"]
+            failed = [r for r in mine if r["outcome"].startswith("failed")]
             if failed:
                 ax.scatter([1e2] * len(failed), [r["wall_s"] for r in failed], marker="x",
                            color="red", label=f"{method} failed")
@@ -211,7 +226,11 @@ def plot(rows, path):
         ax.grid(True, which="both", alpha=0.3)
     for ax in list(axes.flat)[len(cases):]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=7)
+    handles = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    fig.legend(handles.values(), handles.keys(), loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from muaori_ros.errors import SimulationError
 from sim_driver.cycle import default_cycle_kpa, run_cycle
@@ -304,3 +306,24 @@ def test_a_reset_past_the_opposite_threshold_is_refused_not_looped():
     p.set_flow(1.0)
     with pytest.raises(SimulationError, match="instantaneous-snap model does not hold"):
         p.advance(600.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([-40.0, -10.0, -1.0, 0.0, 1.0, 10.0, 40.0]),
+                          st.floats(0.0, 120.0)), min_size=1, max_size=8),
+       st.sampled_from(ENGINE_IDS[:2]), st.integers(0, 50))
+def test_any_command_sequence_keeps_volume_and_alternates_snaps(commands, engine, seed):
+    options, linear = ENGINES[ENGINE_IDS.index(engine)]
+    p = plant("[2//3;4//6;3//1]", linear=linear, seed=seed, **options)
+    snaps = []
+    for flow, duration in commands:
+        p.set_flow(flow)
+        snaps += p.advance(p.t_s + duration)
+        assert math.isfinite(p.sensor_pressure_kpa) and math.isfinite(p.cavity_pressure_kpa)
+    assert abs(p.volume_balance_error_ml) < 1e-9
+    for unit in range(3):
+        mine = [s.direction for s in snaps if s.unit == unit]
+        assert mine == ["+", "-"] * (len(mine) // 2) + ["+"] * (len(mine) % 2)
+        assert p.unit_states[unit] == len(mine) % 2
+    assert all((s.pressure_after_kpa < s.pressure_kpa) == (s.direction == "+") for s in snaps)
+    assert [s.t_s for s in snaps] == sorted(s.t_s for s in snaps)
