@@ -209,17 +209,20 @@ def plot(rows, path):
                              squeeze=False)
     markers = {"exact": "*", "quasi-static": "s", "Radau": "o", "BDF": "^", "LSODA": "D",
                "RK45": "x"}
+    colours = dict(zip(markers, ("C0", "C1", "C2", "C3", "C4", "C5")))
     for ax, case in zip(axes.flat, cases):
         for method in markers:
             mine = [r for r in rows if r["case"] == case and r["method"] == method]
-            ok = [r for r in mine if r["outcome"].startswith("ok")]
+            ok = sorted((r for r in mine if r["outcome"].startswith("ok")),
+                        key=lambda r: -r["rtol"] if r["rtol"] == r["rtol"] else 0.0)
             if ok:
                 err = [max(r["p_err_grid_kpa"], 1e-14) for r in ok]
-                ax.loglog(err, [r["wall_s"] for r in ok], marker=markers[method], label=method)
+                ax.loglog(err, [r["wall_s"] for r in ok], marker=markers[method],
+                          color=colours[method], label=method)
             failed = [r for r in mine if r["outcome"].startswith("failed")]
             if failed:
                 ax.scatter([1e2] * len(failed), [r["wall_s"] for r in failed], marker="x",
-                           color="red", label=f"{method} failed")
+                           color="red", label="failed (plotted at 1e2 kPa)")
         ax.set_title(case, fontsize=9)
         ax.set_xlabel("max sensor error on grid (kPa)")
         ax.set_ylabel("wall time (s)")
