@@ -21,5 +21,9 @@ class PathError(MuaoriError):
     """A pressure path that cannot be planned (margins overlap, goal unreachable)."""
 
 
+class SimulationError(MuaoriError):
+    """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
+
+
 class SearchError(MuaoriError):
     """Inverse-design input that cannot be searched: bad targets or search settings."""

@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import design, states
+from . import design, sim, states
 
-COMMANDS = (states, design)
+COMMANDS = (states, sim, design)
