@@ -74,10 +74,8 @@ def syringe_for_cycle(actuator: Actuator, params: PlantParameters, pmax_kpa: flo
     return capacity, fill
 
 
-def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float,
-              record_period_s: float | None = None,
-              progress: Callable[[str], None] | None = None) -> CycleResult:
-    """Inflate to PMAX, deflate to PMIN, return to 0 kPa at the sensor, then stop."""
+def check_cycle(pmax_kpa: float, pmin_kpa: float, rate_ml_min: float) -> None:
+    """Refuse a cycle that cannot run, naming the bad argument."""
     for name, value in (("PMAX", pmax_kpa), ("PMIN", pmin_kpa), ("rate", rate_ml_min)):
         if not math.isfinite(value):
             raise SimulationError(f"cycle {name} must be finite, got {value}")
@@ -85,6 +83,13 @@ def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float
         raise SimulationError(f"cycle needs PMIN < 0 < PMAX kPa, got {pmax_kpa}, {pmin_kpa}")
     if rate_ml_min <= 0:
         raise SimulationError(f"cycle rate must be > 0 mL/min, got {rate_ml_min}")
+
+
+def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float,
+              record_period_s: float | None = None,
+              progress: Callable[[str], None] | None = None) -> CycleResult:
+    """Inflate to PMAX, deflate to PMIN, return to 0 kPa at the sensor, then stop."""
+    check_cycle(pmax_kpa, pmin_kpa, rate_ml_min)
     if record_period_s is not None:
         plant.start_recording(record_period_s)
     wall = time.perf_counter()

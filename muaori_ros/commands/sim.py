@@ -58,12 +58,13 @@ def _cycle(text: str) -> tuple[float, float]:
 
 def simulate(args: argparse.Namespace) -> dict:
     """Run the scene the arguments describe; the report as plain data (and the trace)."""
-    from sim_driver.cycle import default_cycle_kpa, run_cycle, syringe_for_cycle
+    from sim_driver.cycle import check_cycle, default_cycle_kpa, run_cycle, syringe_for_cycle
     from sim_driver.parameters import Faults, PlantParameters
     from sim_driver.plant import Plant
 
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
+    check_cycle(pmax, pmin, args.rate)
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,
                "faults": Faults(stall_at_pumped_ml=args.stall_at, leak_ml_min=args.leak)}
