@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import replay, sim, states
+from . import design, replay, sim, states
 
-COMMANDS = (states, sim, replay)
+COMMANDS = (states, sim, design, replay)
