@@ -24,8 +24,10 @@ STATUS = {"valid": "valid", "stale": "stale", "no_data": "stale", "fault": "faul
 class PressureSensorNode:
     def __init__(self, rt: Runtime, port: Any = None):
         self.rt = rt
+        # Declared even when a port object is handed in (twins), so parameter files fit.
+        port_name = rt.parameter("port", "", "serial port of the ADC bridge (path or pyserial URL)")
         if port is None:
-            port = rt.parameter("port", "", "serial port of the ADC bridge (path or pyserial URL)")
+            port = port_name
             if port == "":
                 raise ParameterError("node pressure_sensor: parameter 'port' must name the bridge's port")
         baudrate = rt.parameter("baudrate", 115200, "bridge baud rate")

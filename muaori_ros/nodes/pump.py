@@ -48,11 +48,13 @@ class HarvardBackend:
         address = rt.parameter("address", 0, "daisy-chain address of the pump (0..99)")
         timeout_s = rt.parameter("timeout_s", 1.0, "reply timeout of the pump (s)")
         baudrate = rt.parameter("baudrate", 0, "serial baud rate (0 = the protocol's default)")
+        settle_s = rt.parameter("settle_s", 0.03, "quiet time that ends a reply (s)")
         diameter_mm = rt.parameter("syringe_diameter_mm", 26.59,
                                    "syringe inner diameter (mm); 26.59 = a 60 mL syringe (estimate)")
         volume_ml = rt.parameter("syringe_volume_ml", 60.0, "syringe volume (mL)")
         self.pump = open_pump(port, protocol, address=address, timeout_s=timeout_s,
-                              baudrate=baudrate or None, limits=PumpLimits(max_rate_ml_min))
+                              baudrate=baudrate or None, settle_s=settle_s,
+                              limits=PumpLimits(max_rate_ml_min))
         try:
             self.pump.stop()
             self.pump.configure_syringe(diameter_mm, volume_ml)
@@ -94,8 +96,9 @@ class PumpNode:
         status_period_s = rt.parameter("status_period_s", 0.1, "pump poll and status period (s)")
         self.guard = PumpGuard(self.limits)
         if backend is None:
-            port = port if port is not None else rt.parameter(
-                "port", "", "serial port of the pump (path or pyserial URL)")
+            # Declared even when a port object is handed in (twins), so parameter files fit.
+            port_name = rt.parameter("port", "", "serial port of the pump (path or pyserial URL)")
+            port = port if port is not None else port_name
             if port == "":
                 raise ParameterError("node pump: parameter 'port' must name the pump's serial port")
             backend = HarvardBackend(port, rt, self.limits.max_rate_ml_min)

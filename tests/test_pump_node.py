@@ -1,0 +1,164 @@
+"""The pump node stops the pump by itself: stale pressure, crossed limits, invalid commands,
+shutdown -- through the local runtime, the real drivers and the serial twins on the plant."""
+import math
+from functools import partial
+
+import pytest
+
+from muaori_ros.io import messages as m, topics
+from muaori_ros.nodes.pressure_sensor import PressureSensorNode
+from muaori_ros.nodes.pump import PumpNode
+from muaori_ros.runtime.local import LocalGraph
+from sim_driver.direct_port import DirectPort
+from sim_driver.pump_twin import UltraPumpTwin
+from sim_driver.sensor_twin import AdcBridgeTwin
+from twin_rig import make_plant
+
+LIMITS = {"max_pressure_kpa": 8.0, "min_pressure_kpa": -8.0, "max_volume_ml": 20.0,
+          "min_volume_ml": -20.0, "max_rate_ml_min": 30.0, "stale_pressure_s": 1.0,
+          "status_period_s": 0.1, "settle_s": 0.005}
+
+
+class Operator:
+    """Sends pump commands and keeps what the pump says about itself."""
+
+    def __init__(self, rt):
+        self.rt = rt
+        self.pub = rt.publisher(topics.PUMP_COMMAND)
+        self.status = []
+        rt.subscription(topics.PUMP_STATUS, lambda msg: self.status.append(m.read_pump_status(msg)))
+
+    def send(self, mode, flow=0.0):
+        self.pub.publish(m.pump_command(self.rt.now_s(), mode, flow))
+
+    def send_raw(self, mode, flow):
+        message = m.pump_command(self.rt.now_s(), "flow", 1.0)
+        message.mode, message.flow_rate = mode, flow
+        self.pub.publish(message)
+
+    @property
+    def last(self):
+        return self.status[-1]
+
+
+class Rig:
+    def __init__(self, **overrides):
+        self.plant = make_plant(time_scale=20.0)
+        self.sensor_twin = AdcBridgeTwin(self.plant, seed=1)
+        self.graph = LocalGraph(wall_clock=True, parameters={
+            "pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25, **overrides}})
+        self.pump = self.graph.add_node(partial(PumpNode, port=DirectPort(UltraPumpTwin(self.plant))), "pump")
+        self.sensor = self.graph.add_node(partial(PressureSensorNode, port=DirectPort(self.sensor_twin)),
+                                          "pressure_sensor")
+        self.operator = self.graph.add_node(Operator, "operator")
+        self.graph.run_for(0.3)   # fresh pressure reaches the pump's guard
+
+    @property
+    def plant_flow(self):
+        with self.plant.lock:
+            return self.plant.sync().commanded_flow_ml_min
+
+    def run_until(self, condition, timeout_s=8.0):
+        end = self.graph.now_s() + timeout_s
+        while not condition() and self.graph.now_s() < end:
+            self.graph.run_for(0.05)
+        return condition()
+
+
+@pytest.fixture
+def rig():
+    rigs = []
+
+    def make(**overrides):
+        rigs.append(Rig(**overrides))
+        return rigs[-1]
+    yield make
+    for r in rigs:
+        r.graph.shutdown()
+
+
+def infusing(r, flow=20.0):
+    r.operator.send("flow", flow)
+    assert r.run_until(lambda: r.plant_flow == pytest.approx(flow) and r.operator.last.state == "infusing")
+
+
+def test_the_pump_stops_when_pressure_crosses_the_limit(rig):
+    r = rig()
+    infusing(r)
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop")
+    assert r.plant_flow == 0.0
+    assert "pressure" in r.operator.last.fault and "limit 8" in r.operator.last.fault
+    tripped_at = float(r.operator.last.fault.split()[1])
+    assert 8.0 <= tripped_at < 9.5   # within one sensor sample of the limit at this rate
+
+
+def test_the_pump_stops_when_pressure_goes_stale(rig):
+    r = rig(max_pressure_kpa=60.0)
+    infusing(r)
+    r.sensor_twin.faults.stream_stopped = True
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop", timeout_s=4.0)
+    assert r.plant_flow == 0.0 and "stale" in r.operator.last.fault
+
+
+def test_the_pump_stops_when_the_volume_limit_is_reached(rig):
+    r = rig(max_pressure_kpa=60.0, max_volume_ml=0.5)
+    infusing(r, 2.0)
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop")
+    assert r.plant_flow == 0.0 and "volume" in r.operator.last.fault
+    # Volumes come from the pump's counters, polled: the overshoot is at most one poll of flow
+    # (2 mL/min for 0.1 s of wall time = 2 s of plant time on this twin: 0.067 mL).
+    assert 0.5 <= r.operator.last.pumped_volume_ml < 0.5 + 0.07
+
+
+@pytest.mark.parametrize("mode, flow, why", [
+    (1, math.nan, "non-finite"), (9, 0.0, "unknown mode"),
+    (1, 45.0 * 1e-6 / 60, "exceeds the limit")])
+def test_the_pump_stops_on_an_invalid_command(rig, mode, flow, why):
+    r = rig(max_pressure_kpa=60.0)
+    infusing(r)
+    r.operator.send_raw(mode, flow)
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop", timeout_s=2.0)
+    assert r.plant_flow == 0.0 and why in r.operator.last.fault
+
+
+def test_the_pump_stops_on_shutdown(rig):
+    r = rig(max_pressure_kpa=60.0)
+    infusing(r)
+    r.graph.shutdown()
+    assert r.plant_flow == 0.0
+
+
+def test_a_trip_latches_until_reset_and_then_only_moving_away_is_allowed(rig):
+    r = rig(max_pressure_kpa=60.0, max_volume_ml=0.5)
+    infusing(r, 5.0)
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop")
+    r.operator.send("flow", -10.0)
+    r.graph.run_for(0.3)
+    assert r.plant_flow == 0.0 and r.operator.last.state == "safety_stop"
+    r.operator.send("reset")
+    r.operator.send("flow", 10.0)       # towards the crossed limit: trips again at once
+    r.graph.run_for(0.3)
+    assert r.plant_flow == 0.0 and r.operator.last.state == "safety_stop"
+    r.operator.send("reset")
+    r.operator.send("flow", -10.0)      # away from it: allowed
+    assert r.run_until(lambda: r.plant_flow == pytest.approx(-10.0)
+                       and r.operator.last.state == "withdrawing", timeout_s=3.0)
+
+
+def test_no_flow_before_a_fresh_pressure_has_been_seen():
+    plant = make_plant(time_scale=20.0)
+    twin = AdcBridgeTwin(plant, seed=1)
+    twin.faults.stream_stopped = True
+    graph = LocalGraph(wall_clock=True, parameters={"pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25}})
+    graph.add_node(partial(PumpNode, port=DirectPort(UltraPumpTwin(plant))), "pump")
+    graph.add_node(partial(PressureSensorNode, port=DirectPort(twin)), "pressure_sensor")
+    operator = graph.add_node(Operator, "operator")
+    try:
+        graph.run_for(0.2)
+        operator.send("flow", 10.0)
+        graph.run_for(0.3)
+        with plant.lock:
+            assert plant.sync().commanded_flow_ml_min == 0.0
+        assert operator.last.state == "idle"
+    finally:
+        graph.shutdown()

@@ -1,0 +1,116 @@
+"""Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+
+from muaori_ros.errors import SceneError
+from muaori_ros.io.bag import bag_topics, read_bag
+from muaori_ros.launching import launch_node_specs
+from muaori_ros.nodes.registry import NODE_KINDS
+from muaori_ros.runner import build_graph
+from muaori_ros.scene import load_scene, scene_nodes
+from cli import muaori
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def write_scene(tmp_path, **changes):
+    scene = {"name": "t", "design": "paper_2unit", "seed": 2, "hardware": "sim", "duration_s": 5,
+             "nodes": {"sim": {"parameters": {"mode": "quasi-static", "sample_period_s": 0.05}}}}
+    scene.update(changes)
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return path
+
+
+def test_muaori_run_json_reports_the_bag_topic_counts_and_times(tmp_path):
+    report = muaori("run", write_scene(tmp_path), "--out", tmp_path / "out", "--json", check_json=True)
+    assert report["bag"] == str(tmp_path / "out" / "bag")
+    assert report["topics"]["/muaori/pressure"] == 100          # 5 s at 20 Hz
+    assert report["topics"]["/muaori/pump/status"] == 50
+    assert report["sim_seconds"] == pytest.approx(5.0) and report["wall_seconds"] > 0
+    counts = {t.name: t.count for t in bag_topics(report["bag"])}
+    assert {k: v for k, v in counts.items() if v} == {k: v for k, v in report["topics"].items() if v}
+
+
+def test_nodes_a_scene_does_not_name_are_not_started(tmp_path):
+    scene = load_scene(write_scene(tmp_path))
+    graph = build_graph(scene)
+    try:
+        assert list(graph.nodes) == ["sim"]
+    finally:
+        graph.shutdown()
+
+
+def test_the_demo_scene_sweeps_through_every_snap_and_ends_with_the_sweep(tmp_path):
+    report = muaori("run", "demo", "--out", tmp_path / "demo", "--json", timeout=300, check_json=True)
+    assert report["stopped"] == "sweep finished"
+    assert report["topics"]["/muaori/sim/snap_events"] == 4
+    snaps = [m.decode() for m in read_bag(report["bag"]) if m.topic == "/muaori/sim/snap_events"]
+    assert [s.direction for s in snaps] == [1, 1, -1, -1]
+    assert report["sim"]["sim"]["mode"] == "quasi-static"
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"nodes": {"planer": {}}}, "unknown kind 'planer'"),
+    ({"nodes": {"pump": {}}}, "drives hardware"),
+    ({"duration_s": -1}, "duration_s"),
+    ({"hardware": "moon"}, "hardware must be"),
+    ({"colour": "red"}, "unknown key"),
+    ({"until": "sweep"}, "until names"),
+    ({"nodes": {"sim": {"parameters": {"max_presure_kpa": 3.0}}}}, "unknown parameter.*max_presure_kpa"),
+])
+def test_a_bad_scene_is_one_clear_error_line(tmp_path, changes, match):
+    result = muaori("run", write_scene(tmp_path, **changes), "--out", tmp_path / "o")
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1
+    assert pytest.importorskip("re").search(match, result.stderr), result.stderr
+
+
+def test_an_unknown_scene_name_lists_the_shipped_ones():
+    with pytest.raises(SceneError, match="demo"):
+        load_scene("no_such_scene")
+
+
+@pytest.mark.parametrize("name", ["demo", "hardware"])
+def test_the_launch_files_start_the_graph_muaori_run_builds(name):
+    scene = load_scene(name)
+    assert launch_node_specs(name) == scene_nodes(scene)
+    for launch_file in (ROOT / "launch").glob("*.launch.py"):
+        assert "scene_launch_description" in launch_file.read_text()
+    if scene.hardware == "sim":   # the hardware scene needs real ports to build in-process
+        graph = build_graph(scene)
+        try:
+            assert list(graph.nodes) == [n for n, _, _ in scene_nodes(scene)]
+            for node, _, parameters in scene_nodes(scene):
+                declared = graph.nodes[node][1].declared
+                assert all(declared[k] == v for k, v in parameters.items())
+        finally:
+            graph.shutdown()
+
+
+def test_the_twins_scene_cannot_be_launched():
+    with pytest.raises(SceneError, match="twins"):
+        launch_node_specs("twins")
+
+
+def test_every_node_kind_is_a_console_script_with_a_main():
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    for name, kind in NODE_KINDS.items():
+        assert scripts[name] == kind.shell.split(":")[0] + ":main"
+        module = __import__(kind.shell.split(":")[0], fromlist=["main"])
+        assert callable(module.main)
+    setup_cfg = (ROOT / "setup.cfg").read_text()
+    assert "install_scripts=$base/lib/muaori_ros" in setup_cfg
+
+
+def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
+    report = muaori("run", "twins", "--out", tmp_path / "tw", "--duration", "3", "--json",
+                    timeout=120, check_json=True)
+    assert report["hardware"] == "twins"
+    assert report["topics"]["/muaori/pressure"] > 100
+    assert report["topics"]["/muaori/pump/status"] > 5
+    assert report["plant_seconds"] > 10

@@ -1,0 +1,73 @@
+"""The sim node: the pump's and the sensor's topics from the plant, with the pump's limits."""
+import pytest
+
+from muaori_ros.io import messages as m, topics
+from muaori_ros.nodes.sim import SimNode, parse_windows
+from muaori_ros.errors import ParameterError
+from muaori_ros.runtime.local import LocalGraph
+
+
+class Operator:
+    def __init__(self, rt):
+        self.rt = rt
+        self.pub = rt.publisher(topics.PUMP_COMMAND)
+        self.status, self.snaps, self.pressure = [], [], []
+        rt.subscription(topics.PUMP_STATUS, lambda x: self.status.append(m.read_pump_status(x)))
+        rt.subscription(topics.SIM_SNAP_EVENTS, lambda x: self.snaps.append(m.read_snap_event(x)))
+        rt.subscription(topics.PRESSURE, lambda x: self.pressure.append(m.read_gauge_pressure(x)))
+
+    def send(self, mode, flow=0.0):
+        self.pub.publish(m.pump_command(self.rt.now_s(), mode, flow))
+
+
+def graph_with(**sim_parameters):
+    graph = LocalGraph(parameters={"sim": {"mode": "quasi-static", "sample_period_s": 0.02,
+                                           "syringe_capacity_ml": 100.0, "max_volume_ml": 50.0,
+                                           **sim_parameters}})
+    sim = graph.add_node(SimNode, "sim")
+    return graph, sim, graph.add_node(Operator, "operator")
+
+
+def test_inflating_past_both_thresholds_snaps_each_group_out_and_reports_it():
+    graph, sim, operator = graph_with(max_pressure_kpa=45.0)
+    graph.run_until(0.5)
+    operator.send("flow", 25.0)
+    graph.run_until(150.0)
+    assert [(s.direction, s.group) for s in operator.snaps] == [("+", 0), ("+", 1)]
+    assert operator.status[-1].state == "safety_stop"       # the 45 kPa limit, as configured
+    assert max(p.pressure_kpa for p in operator.pressure if p.valid) < 47.0
+    assert sim.plant.unit_states == (1, 1)
+
+
+def test_the_sensor_rate_is_the_sample_period_and_the_plant_goes_no_further_than_asked():
+    graph, sim, operator = graph_with(sample_period_s=0.05)
+    graph.run_until(10.0)
+    assert len(operator.pressure) == 200
+    assert sim.plant.t_s == pytest.approx(10.0)
+
+
+def test_a_sensor_dropout_makes_the_pump_stop_on_stale_pressure():
+    graph, sim, operator = graph_with(sensor_dropouts="2-5", stale_pressure_s=0.5)
+    graph.run_until(1.0)
+    operator.send("flow", 5.0)
+    graph.run_until(4.0)
+    assert operator.status[-1].state == "safety_stop" and "stale" in operator.status[-1].fault
+    assert sim.plant.commanded_flow_ml_min == 0.0
+    stop = next(s.t_s for s in operator.status if s.state == "safety_stop")
+    assert 2.5 <= stop <= 2.7
+
+
+def test_two_runs_of_the_sim_give_the_same_bytes():
+    def run():
+        graph, _, operator = graph_with(seed=3)
+        graph.run_until(0.5)
+        operator.send("flow", 20.0)
+        graph.run_until(20.0)
+        return [m.serialize(m.gauge_pressure(p.t_s, p.pressure_kpa)) for p in operator.pressure]
+    assert run() == run()
+
+
+@pytest.mark.parametrize("text", ["1", "3-2", "a-b", "-1-2"])
+def test_bad_dropout_windows_are_refused(text):
+    with pytest.raises(ParameterError):
+        parse_windows(text, "sensor_dropouts")
