@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import math
 
-from ..commands.common import actuator_from_spec
 from ..errors import ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
 from .pump import PumpNode, PumpReadout
-from sim_driver.parameters import Faults, PlantParameters
+from sim_driver.parameters import PlantParameters
 from sim_driver.plant import Plant
-from sim_driver.sensor import SensorFaults, SensorModel
+from sim_driver.scene import scene_from_mapping
 
 NODE_NAME = "sim"
 
@@ -71,37 +70,42 @@ class SimNode:
         self.period_s = rt.parameter("sample_period_s", 0.01, "sensor sample period (s)")
         defaults = PlantParameters()
         fill = rt.parameter("syringe_fill_ml", -1.0, "water in the syringe at start (< 0: half)")
-        plant_parameters = PlantParameters(
-            tube_resistance_kpa_s_per_ml=rt.parameter(
-                "tube_resistance_kpa_s_per_ml", defaults.tube_resistance_kpa_s_per_ml,
-                "tubing resistance (kPa s/mL)"),
-            node_compliance_ml_per_kpa=rt.parameter(
-                "node_compliance_ml_per_kpa", defaults.node_compliance_ml_per_kpa,
-                "compliance of syringe, tube and fittings (mL/kPa)"),
-            syringe_capacity_ml=rt.parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
-                                             "syringe volume (mL)"),
-            syringe_fill_ml=None if fill < 0 else fill,
-            mode=rt.parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
-            output_period_s=self.period_s,
-            faults=Faults(
-                stall_at_pumped_ml=_none_if_nan(rt.parameter(
-                    "fault_stall_at_ml", math.nan, "occlusion: stall at this net volume (NaN = none)")),
-                leak_ml_min=rt.parameter("fault_leak_ml_min", 0.0, "cavity leak rate (mL/min)"),
-                break_unit=_none_if_negative(rt.parameter(
-                    "fault_break_unit", -1, "unit that breaks at fault_break_pressure_kpa (-1 = none)")),
-                break_pressure_kpa=rt.parameter("fault_break_pressure_kpa", math.inf,
-                                                "pressure at which that unit breaks")))
-        self.actuator = actuator_from_spec(design, library or None)
-        self.plant = Plant(self.actuator, plant_parameters, seed=seed)
-        self.sensor = SensorModel(
-            output=rt.parameter("sensor_output", "digital", "digital (14-bit) or analog (ADC)"),
-            adc_bits=rt.parameter("adc_bits", 10, "ADC resolution for an analog sensor"),
-            noise_kpa=rt.parameter("noise_kpa", 0.05, "sensor noise, one sigma (kPa)"),
-            zero_offset_kpa=rt.parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
-            seed=seed,
-            faults=SensorFaults(dropouts_s=parse_windows(rt.parameter(
-                "sensor_dropouts", "", "sensor dropout windows, e.g. '10-12,30-31' (s)"),
-                "sensor_dropouts")))
+        stall_at = rt.parameter("fault_stall_at_ml", math.nan, "occlusion: stall at this net volume (NaN = none)")
+        break_unit = rt.parameter("fault_break_unit", -1, "unit that breaks at fault_break_pressure_kpa (-1 = none)")
+        plant = {"tube_resistance_kpa_s_per_ml": rt.parameter(
+                     "tube_resistance_kpa_s_per_ml", defaults.tube_resistance_kpa_s_per_ml,
+                     "tubing resistance (kPa s/mL)"),
+                 "node_compliance_ml_per_kpa": rt.parameter(
+                     "node_compliance_ml_per_kpa", defaults.node_compliance_ml_per_kpa,
+                     "compliance of syringe, tube and fittings (mL/kPa)"),
+                 "syringe_capacity_ml": rt.parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
+                                                     "syringe volume (mL)"),
+                 "mode": rt.parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
+                 "output_period_s": self.period_s}
+        if fill >= 0:
+            plant["syringe_fill_ml"] = fill
+        faults = {"leak_ml_min": rt.parameter("fault_leak_ml_min", 0.0, "cavity leak rate (mL/min)"),
+                  "break_pressure_kpa": rt.parameter("fault_break_pressure_kpa", math.inf,
+                                                     "pressure at which that unit breaks")}
+        if not math.isnan(stall_at):
+            faults["stall_at_pumped_ml"] = stall_at
+        if break_unit >= 0:
+            faults["break_unit"] = break_unit
+        sensor = {"output": rt.parameter("sensor_output", "digital", "digital (14-bit) or analog (ADC)"),
+                  "adc_bits": rt.parameter("adc_bits", 10, "ADC resolution for an analog sensor"),
+                  "noise_kpa": rt.parameter("noise_kpa", 0.05, "sensor noise, one sigma (kPa)"),
+                  "zero_offset_kpa": rt.parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
+                  "seed": seed,
+                  "faults": {"dropouts_s": parse_windows(rt.parameter(
+                      "sensor_dropouts", "", "sensor dropout windows, e.g. '10-12,30-31' (s)"),
+                      "sensor_dropouts")}}
+        # The simulator's own scene builder validates all of it (one place for those rules).
+        scene = scene_from_mapping({"design": design, "library": library or None, "seed": seed,
+                                    "plant": plant, "faults": faults, "sensor": sensor},
+                                   f"node {rt.node_name}")
+        self.actuator = scene.actuator
+        self.plant = scene.plant()
+        self.sensor = scene.sensor
         self.groups = {g.delta_mm: i for i, g in enumerate(self.actuator.diagram.groups)}
         self.backend = PlantBackend(self.plant)
         self.pressure_pub = rt.publisher(topics.PRESSURE)
@@ -130,14 +134,6 @@ class SimNode:
         else:
             return  # a dropout: nothing arrives, as from a silent sensor
         self.pressure_pub.publish(message)
-
-
-def _none_if_nan(value: float) -> float | None:
-    return None if math.isnan(value) else value
-
-
-def _none_if_negative(value: int) -> int | None:
-    return None if value < 0 else value
 
 
 def main(args: list[str] | None = None) -> None:
