@@ -147,3 +147,18 @@ def test_a_recorder_refuses_to_overwrite_an_existing_bag(tmp_path):
     (tmp_path / "run").mkdir()
     with pytest.raises(BagError, match="cannot create"):
         BagRecorder(tmp_path / "run")
+
+
+def test_any_cut_of_a_recorded_file_yields_a_prefix_of_its_messages(tmp_path):
+    record(tmp_path / "run", 0.3)
+    full = [(x.topic, x.t_ns, x.data) for x in read_bag(tmp_path / "run")]
+    data = (tmp_path / "run" / "run.mcap").read_bytes()
+    seen = set()
+    for n, cut in enumerate(range(8, len(data), 53)):
+        bag = tmp_path / f"c{n}"
+        bag.mkdir()
+        (bag / f"c{n}.mcap").write_bytes(data[:cut])
+        got = [(x.topic, x.t_ns, x.data) for x in read_bag(bag)]
+        assert got == full[:len(got)]
+        seen.add(len(got))
+    assert min(seen) == 0 and max(seen) == len(full)
