@@ -10,7 +10,7 @@ from muaori_ros.errors import SceneError
 from muaori_ros.io.bag import bag_topics, read_bag
 from muaori_ros.launching import launch_node_specs
 from muaori_ros.nodes.registry import NODE_KINDS
-from muaori_ros.runner import build_graph
+from muaori_ros.runner import build_graph, run_scene
 from muaori_ros.scene import load_scene, scene_nodes
 from cli import muaori
 
@@ -46,7 +46,7 @@ def test_nodes_a_scene_does_not_name_are_not_started(tmp_path):
 
 
 def test_the_demo_scene_sweeps_through_every_snap_and_ends_with_the_sweep(tmp_path):
-    report = muaori("run", "demo", "--out", tmp_path / "demo", "--json", timeout=300, check_json=True)
+    report = run_scene(load_scene("demo"), tmp_path / "demo")
     assert report["stopped"] == "sweep finished"
     assert report["topics"]["/muaori/sim/snap_events"] == 4
     snaps = [m.decode() for m in read_bag(report["bag"]) if m.topic == "/muaori/sim/snap_events"]

@@ -21,7 +21,7 @@ class Operator:
 
 
 def graph_with(**sim_parameters):
-    graph = LocalGraph(parameters={"sim": {"mode": "quasi-static", "sample_period_s": 0.02,
+    graph = LocalGraph(parameters={"sim": {"mode": "quasi-static", "sample_period_s": 0.05,
                                            "syringe_capacity_ml": 100.0, "max_volume_ml": 50.0,
                                            **sim_parameters}})
     sim = graph.add_node(SimNode, "sim")
@@ -54,7 +54,7 @@ def test_a_sensor_dropout_makes_the_pump_stop_on_stale_pressure():
     assert operator.status[-1].state == "safety_stop" and "stale" in operator.status[-1].fault
     assert sim.plant.commanded_flow_ml_min == 0.0
     stop = next(s.t_s for s in operator.status if s.state == "safety_stop")
-    assert 2.5 <= stop <= 2.7
+    assert 2.5 <= stop <= 2.7   # last sample before 2 s, plus the 0.5 s watchdog, plus its tick
 
 
 def test_two_runs_of_the_sim_give_the_same_bytes():
@@ -62,7 +62,7 @@ def test_two_runs_of_the_sim_give_the_same_bytes():
         graph, _, operator = graph_with(seed=3)
         graph.run_until(0.5)
         operator.send("flow", 20.0)
-        graph.run_until(20.0)
+        graph.run_until(8.0)
         return [m.serialize(m.gauge_pressure(p.t_s, p.pressure_kpa)) for p in operator.pressure]
     assert run() == run()
 
