@@ -1,5 +1,4 @@
 """Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
-import json
 import tomllib
 from pathlib import Path
 

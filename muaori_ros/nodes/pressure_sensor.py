@@ -73,6 +73,6 @@ class PressureSensorNode:
             self.pub.publish(messages.gauge_pressure(now, float("nan"), status=status))
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(PressureSensorNode, NODE_NAME, args)
+    return run_node(PressureSensorNode, NODE_NAME, args)

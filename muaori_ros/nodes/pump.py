@@ -209,6 +209,6 @@ class PumpNode:
         self.backend.close()
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(PumpNode, NODE_NAME, args)
+    return run_node(PumpNode, NODE_NAME, args)

@@ -155,6 +155,6 @@ class ReplayNode:
         self._advance()
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(ReplayNode, NODE_NAME, args)
+    return run_node(ReplayNode, NODE_NAME, args)

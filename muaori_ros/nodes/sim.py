@@ -136,6 +136,6 @@ class SimNode:
         self.pressure_pub.publish(message)
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(SimNode, NODE_NAME, args)
+    return run_node(SimNode, NODE_NAME, args)

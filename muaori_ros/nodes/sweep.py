@@ -80,6 +80,6 @@ class SweepNode:
             self._enter("done", 0.0)
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(SweepNode, NODE_NAME, args)
+    return run_node(SweepNode, NODE_NAME, args)

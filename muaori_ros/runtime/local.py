@@ -26,7 +26,7 @@ from .. import units
 from ..errors import MessageError, ParameterError
 from ..io import messages
 from .params import checked_value, node_parameters
-from .port import ActionSpec, ServiceSpec, Topic
+from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
 log = logging.getLogger(__name__)
@@ -110,7 +110,7 @@ class LocalPublisher:
         self._graph.publish(self._node, self.topic, message)
 
 
-class LocalGoalHandle:
+class LocalGoalHandle(FinishVerbs):
     """Server side of one goal; feedback and the result reach the client as events."""
 
     def __init__(self, graph: "LocalGraph", spec: ActionSpec, goal: Any,
@@ -146,15 +146,6 @@ class LocalGoalHandle:
         self.status = status
         copy = self._graph.copy(result)
         self._graph.schedule(self._graph.now_ns, lambda: self._on_result(status, copy))
-
-    def succeed(self, result: Any) -> None:
-        self._finish("succeeded", result)
-
-    def abort(self, result: Any) -> None:
-        self._finish("aborted", result)
-
-    def canceled(self, result: Any) -> None:
-        self._finish("canceled", result)
 
     def _check(self, message: Any, part: str) -> None:
         expected = f"{self._spec.type}_{part}"

@@ -66,6 +66,22 @@ class GoalHandle(Protocol):
     def canceled(self, result: Any) -> None: ...
 
 
+class FinishVerbs:
+    """succeed/abort/canceled for a goal handle class that implements `_finish(status, result)`."""
+
+    def _finish(self, status: str, result: Any) -> None:
+        raise NotImplementedError
+
+    def succeed(self, result: Any) -> None:
+        self._finish("succeeded", result)
+
+    def abort(self, result: Any) -> None:
+        self._finish("aborted", result)
+
+    def canceled(self, result: Any) -> None:
+        self._finish("canceled", result)
+
+
 class Runtime(Protocol):
     node_name: str
     logger: Logger

@@ -24,8 +24,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rosidl_runtime_py.utilities import get_action, get_message, get_service
 
 from .. import units
+from ..errors import MuaoriError
 from ..io import messages
-from .port import ActionSpec, ServiceSpec, Topic
+from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
 
@@ -54,7 +55,7 @@ class _Publisher:
         self._publisher.publish(messages.serialize(message, self.topic.type))
 
 
-class _GoalHandle:
+class _GoalHandle(FinishVerbs):
     def __init__(self, ros_handle: Any, spec: ActionSpec, action_type: Any):
         self._ros, self._spec, self._type = ros_handle, spec, action_type
         self.goal = _to_ours(ros_handle.request, f"{spec.type}_Goal")
@@ -75,15 +76,6 @@ class _GoalHandle:
     def _finish(self, status: str, result: Any) -> None:
         self.outcome = (status, _to_ros(result, self._type.Result))
         self.done.set()
-
-    def succeed(self, result: Any) -> None:
-        self._finish("succeeded", result)
-
-    def abort(self, result: Any) -> None:
-        self._finish("aborted", result)
-
-    def canceled(self, result: Any) -> None:
-        self._finish("canceled", result)
 
 
 class RosRuntime:
@@ -183,21 +175,29 @@ class RosRuntime:
                 callback()
 
 
-def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> None:
-    """`ros2 run muaori_ros <node>`: one shell on one node, Jazzy's shutdown pattern."""
+def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
+    """`ros2 run muaori_ros <node>`: one shell on one node, Jazzy's shutdown pattern.
+
+    Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
+    which is logged as one line."""
     rclpy.init(args=args)
     node = Node(node_name)
     runtime = RosRuntime(node)
     # Threads: shell callbacks (serialised by the lock) plus one per action goal being executed.
     executor = MultiThreadedExecutor(num_threads=4)
+    status = 0
     try:
         shell(runtime)
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except MuaoriError as exc:
+        node.get_logger().error(str(exc))
+        status = 2
     finally:
         runtime.run_shutdown_callbacks()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    return status
