@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import design, replay, sim, states
+from . import design, replay, run, sim, states
 
-COMMANDS = (states, sim, design, replay)
+COMMANDS = (states, sim, design, run, replay)
