@@ -25,8 +25,16 @@ def clean_log(trace, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def clean_report(clean_log):
-    return muaori("replay", clean_log, "--design", DESIGN, "--json", check_json=True)
+def outputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("outputs")
+    return folder / "pv.png", folder / "calibrated.yaml"
+
+
+@pytest.fixture(scope="module")
+def clean_report(clean_log, outputs):
+    plot, library = outputs
+    return muaori("replay", clean_log, "--design", DESIGN, "--json", "--plot", plot,
+                  "--write-library", library, check_json=True)
 
 
 def test_json_has_the_documented_fields(clean_report, trace):
@@ -77,16 +85,24 @@ def test_a_log_without_the_columns_exits_2_with_one_line(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-def test_the_table_plot_and_calibrated_library(clean_log, tmp_path):
-    plot, library = tmp_path / "pv.png", tmp_path / "calibrated.yaml"
-    result = muaori("replay", clean_log, "--design", DESIGN, "--plot", plot, "--write-library", library)
-    assert result.returncode == 0, result.stderr
-    assert "final state s^{000}" in result.stdout and "Delta mm" in result.stdout
+def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):
+    plot, library = outputs
+    assert clean_report["library_written"] == str(library)
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
     # One sweep gives one snap per group and direction: no spread, so nothing is replaced yet.
     assert "calibrated" not in library.read_text().split("\n", 2)[2]
     states = muaori("states", DESIGN, "--library", library, "--json", check_json=True)
     assert len(states["states"]) == 8
+
+
+def test_the_table_names_the_snaps_and_the_final_state(trace, tmp_path):
+    end = int(np.searchsorted(trace.t_s, trace.snaps[0].t_s)) + 2000
+    path = write_pump_log(tmp_path / "first.csv", trace.t_s[:end], trace.volume_ml[:end],
+                          trace.pressure_kpa[:end])
+    result = muaori("replay", path, "--design", DESIGN)
+    assert result.returncode == 0, result.stderr
+    assert "final state s^{100}" in result.stdout and "Delta mm" in result.stdout
+    assert "samples from" in result.stderr
 
 
 def test_a_bag_replays_like_the_csv(trace, clean_report, tmp_path):

@@ -85,3 +85,53 @@ def test_a_node_without_a_design_refuses_to_start(trace):
 def test_a_bad_design_is_a_parameter_error(trace):
     with pytest.raises(ParameterError, match="Delta must be K, 2, 3 or 4"):
         run(trace, {"design": "[5//1]"}, 0, 10)
+
+
+SCENE = """
+name: estimator_check
+design: '[2//3;2//5]'
+seed: 2
+hardware: sim
+duration_s: 400
+until: sweep
+nodes:
+  sim:
+    parameter_files: [{params}]
+    parameters:
+      mode: quasi-static
+      sample_period_s: 0.05
+      syringe_capacity_ml: 100.0
+      syringe_fill_ml: 55.0
+      max_volume_ml: 50.0
+      min_volume_ml: -50.0
+  sweep:
+    parameters: {{max_kpa: 24.0, min_kpa: -20.0, rate_ml_min: 25.0, cycles: 1}}
+  estimator:
+    parameters: {{tube_resistance_kpa_per_ml_min: 0.1069}}
+"""
+
+
+def test_in_a_simulated_scene_the_estimator_reports_what_the_plant_did(tmp_path):
+    from muaori_ros.io.bag import read_bag
+    from tests.cli import muaori
+    from tests.conftest import ROOT
+
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(SCENE.format(params=ROOT / "config" / "params" / "sim.yaml"))
+    report = muaori("run", scene, "--out", tmp_path / "out", "--json", timeout=300, check_json=True)
+    assert report["stopped"] == "sweep finished"
+    truth, found, states = [], [], []
+    for message in read_bag(report["bag"]):
+        if message.topic == topics.SIM_SNAP_EVENTS.name:
+            truth.append(m.read_snap_event(message.decode()))
+        elif message.topic == topics.SNAP_EVENTS.name:
+            found.append(m.read_snap_event(message.decode()))
+        elif message.topic == topics.STATE.name:
+            states.append(message.decode())
+    assert len(truth) == 4 and [s.direction for s in truth] == ["+", "+", "-", "-"]
+    assert [(s.direction, s.delta_mm) for s in found] == [(s.direction, s.delta_mm) for s in truth]
+    for real, seen in zip(truth, found):
+        assert 0 <= seen.t_s - real.t_s <= 0.15          # within 3 samples at 20 Hz
+        assert seen.pressure_kpa == pytest.approx(real.pressure_kpa, abs=0.3)
+    labels = [s.label for s in states]
+    assert "s^{1}" in labels and labels[-1] == "s^{0}" and not any(s.fault for s in states)

@@ -31,4 +31,6 @@ NODE_KINDS: dict[str, NodeKind] = {kind.name: kind for kind in (
              path_parameters=("calibration_file",), port="sensor"),
     NodeKind("sweep", "muaori_ros.nodes.sweep:SweepNode"),
     NodeKind("replay", "muaori_ros.nodes.replay:ReplayNode", path_parameters=("log",)),
+    NodeKind("estimator", "muaori_ros.nodes.estimator:EstimatorNode", ("design", "library"),
+             ("library",)),
 )}
