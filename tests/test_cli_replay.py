@@ -131,3 +131,25 @@ def test_a_bag_replays_like_the_csv(trace, clean_report, tmp_path):
         [(e["direction"], e["group_delta_mm"]) for e in expected]
     assert np.allclose([e["t_s"] for e in report["events"]], [e["t_s"] for e in expected], atol=0.03)
     assert report["final_state"] == "s^{111}"
+
+
+def test_two_logs_are_calibrated_together_into_a_library(trace, clean_log, tmp_path, library):
+    from sim_driver.sensor import SensorModel
+    again = SensorModel(output="analog", adc_bits=10, noise_kpa=0.1, seed=99).read(
+        np.arange(len(trace.t_s)), trace.t_s, trace.true_sensor_kpa)
+    second = write_pump_log(tmp_path / "second.csv", trace.t_s, trace.volume_ml, again.pressure_kpa)
+    out = tmp_path / "calibrated.yaml"
+    report = muaori("replay", clean_log, second, "--design", DESIGN, "--json", "--write-library", out,
+                    check_json=True)
+    assert [entry["events"] for entry in report["logs"]] == [6, 6]
+    assert [e["log"] for e in report["events"]] == [0] * 6 + [1] * 6
+    truth = dict(zip(trace.plant.delta_mm, trace.plant.thresholds_kpa))
+    for delta, sides in report["thresholds"].items():
+        plus, minus = truth[int(delta)]
+        assert sides["plus_kpa"]["n"] == 2 and sides["minus_kpa"]["n"] == 2
+        spread = library.module_type(int(delta)).p_plus.spread_kpa
+        assert abs(sides["plus_kpa"]["mean"] - plus) < spread
+        assert abs(sides["minus_kpa"]["mean"] - minus) < spread
+    calibrated = muaori("states", DESIGN, "--library", out, "--json", check_json=True)
+    assert calibrated["thresholds_kpa"][0]["plus"] == pytest.approx(report["thresholds"]["2"]["plus_kpa"]["mean"], abs=1e-3)
+    assert "source: calibrated" in out.read_text() and "n: 2" in out.read_text()

@@ -128,3 +128,31 @@ def test_unreadable_samples_are_skipped_not_used(three_groups):
     # 200 s (Delta = 2 at 154 s) is found where it is without the gap.
     clean = detect_snaps(trace.t_s[:20000], trace.volume_ml[:20000], trace.pressure_kpa[:20000], config)
     assert [s.t_s for s in found] == [s.t_s for s in clean] and len(clean) == 1
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+samples = st.tuples(st.floats(0.001, 0.1), st.floats(0.0, 0.05), st.floats(-0.3, 0.3),
+                    st.sampled_from([0.0] * 20 + [-2.0, 2.0]), st.sampled_from([1] * 30 + [-1, 0]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(samples, min_size=5, max_size=400), st.booleans())
+def test_any_stream_gives_events_that_oppose_their_sweep(steps, quantised):
+    """Sweeps that turn and stop at random, with noise and random jumps either way: whatever
+    the detector reports is a step against its sweep, past its own thresholds."""
+    t, v, p, direction, out = 0.0, 0.0, 0.0, 1, []
+    detector = SnapDetector(DetectorConfig(window=4, slope_window=16, tube_resistance_kpa_per_ml_min=0.1,
+                                           tube_tau_s=0.02))
+    for dt, dv, noise, jump, turn in steps:
+        direction = direction * turn if turn else direction
+        step = direction * dv if turn else 0.0
+        t, v, p = t + dt, v + step, p + 2.0 * step + noise + jump
+        out += detector.push(t, v, round(p * 4) / 4 if quantised else p)
+    out += detector.finish()
+    for snap in out:
+        assert snap.direction in "+-" and 0.0 <= snap.confidence <= 1.0
+        assert (snap.step_kpa < 0) == (snap.direction == "+")
+        assert snap.z > detector.config.k_sigma and abs(snap.step_kpa) >= detector.config.min_step_kpa
+        assert math.isfinite(snap.pressure_before_kpa) and math.isfinite(snap.volume_ml)

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-
-from ..control.calibration import write_calibrated_library
-from ..control.replay import ReplayResult, replay
-from ..errors import MuaoriError
 from pathlib import Path
 
+from ..control.calibration import write_calibrated_library
+from ..control.replay import ReplayResult, replay_many
+from ..errors import MuaoriError
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
 from .common import actuator_from_args, format_table, print_json
 
@@ -22,9 +21,10 @@ from .common import actuator_from_args, format_table, print_json
 def register(subparsers) -> None:
     parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
                                    description=__doc__)
-    parser.add_argument("log", metavar="LOG",
+    parser.add_argument("log", metavar="LOG", nargs="+",
                         help="CSV pump log, or a rosbag2 bag directory (/muaori/pressure and "
-                             "/muaori/pump/status)")
+                             "/muaori/pump/status); several logs are replayed one by one and "
+                             "calibrated together")
     parser.add_argument("--design", required=True, metavar="DESIGN",
                         help="design text such as '[2//3;4//6]', a design file or a shipped name")
     parser.add_argument("--library", metavar="FILE", default=None,
@@ -61,7 +61,7 @@ def _triple(text: str) -> tuple[str, str, str]:
 
 
 def report_of(result: ReplayResult) -> dict:
-    """Everything `muaori replay` reports, as plain data."""
+    """Everything `muaori replay` reports for one log, as plain data."""
     estimator = result.estimator
     diagram = estimator.actuator.diagram
     states, partial = estimator.belief.state_probabilities()
@@ -97,6 +97,33 @@ def report_of(result: ReplayResult) -> dict:
     }
 
 
+def combined_report(results: list[ReplayResult], fitted) -> dict:
+    """One log: its report. Several: the last log's state, every log's events (with the index
+    of their log), the thresholds fitted from all of them, and a summary per log."""
+    reports = [report_of(r) for r in results]
+    report = dict(reports[-1])
+    report["log"] = reports[0]["log"]
+    report["events"] = [{**event, "log": i} for i, r in enumerate(reports) for event in r["events"]]
+    report["faults"] = [fault for r in reports for fault in r["faults"]]
+    report["logs"] = [{**r["log"], "final_state": r["final_state"], "events": len(r["events"]),
+                       "tube": r["tube"], "noise_kpa": r["noise_kpa"]} for r in reports]
+    report["thresholds"] = {str(delta): {"plus_kpa": sides["plus"].as_dict(),
+                                         "minus_kpa": sides["minus"].as_dict()}
+                            for delta, sides in fitted.items()}
+    return report
+
+
+def _read(path: str, args: argparse.Namespace):
+    if Path(path).is_dir():
+        pump_log = read_pump_bag(path)
+    else:
+        pump_log = read_pump_log(path, PumpLogColumns(*args.columns, *args.units))
+    print(f"muaori replay: {len(pump_log)} samples from {path}"
+          + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
+          file=sys.stderr)
+    return pump_log
+
+
 def run(args: argparse.Namespace) -> int:
     actuator = actuator_from_args(args)
     if args.initial_state is None:
@@ -109,23 +136,18 @@ def run(args: argparse.Namespace) -> int:
         raise MuaoriError(f"--tube-tau-ms must be >= 0, got {args.tube_tau_ms}")
     if args.tube_resistance is not None and not args.tube_resistance >= 0:
         raise MuaoriError(f"--tube-resistance must be >= 0, got {args.tube_resistance}")
-    if Path(args.log).is_dir():
-        pump_log = read_pump_bag(args.log)
-    else:
-        pump_log = read_pump_log(args.log, PumpLogColumns(*args.columns, *args.units))
-    print(f"muaori replay: {len(pump_log)} samples from {args.log}"
-          + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
-          file=sys.stderr)
+    pump_logs = [_read(path, args) for path in args.log]
     tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
-    result = replay(actuator, pump_log, args.tube_resistance, tau_s, initial, args.noise_kpa)
-    report = report_of(result)
+    results, fitted = replay_many(actuator, pump_logs, resistance_kpa_per_ml_min=args.tube_resistance,
+                                  tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa)
+    report = combined_report(results, fitted)
     if args.write_library:
-        path = write_calibrated_library(actuator.library, result.thresholds, args.write_library)
+        path = write_calibrated_library(actuator.library, fitted, args.write_library)
         report["library_written"] = str(path)
     if args.plot:
         from ..plots.replay import plot_replay
-        plot_replay(pump_log.volume_ml, pump_log.pressure_kpa, report["events"], args.plot,
-                    title=f"{report['design']}: {len(report['events'])} snaps")
+        plot_replay([(log.volume_ml, log.pressure_kpa) for log in pump_logs], report["events"],
+                    args.plot, title=f"{report['design']}: {len(report['events'])} snaps")
     if args.json:
         print_json(report)
         return 0

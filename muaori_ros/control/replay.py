@@ -64,3 +64,12 @@ def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: flo
                               config, initial_state)
     fitted, _ = calibrate(actuator, [(estimator.evidence, initial_state)])
     return ReplayResult(pump_log, estimator, config, tube, fitted)
+
+
+def replay_many(actuator: Actuator, pump_logs: list[PumpLog], **options):
+    """Replay each log on its own (own tube estimate, own start state), then fit thresholds
+    from all of them together: the calibration of several sweeps. Returns (results, fitted)."""
+    results = [replay(actuator, pump_log, **options) for pump_log in pump_logs]
+    initial = options.get("initial_state", 0)
+    fitted, _ = calibrate(actuator, [(r.estimator.evidence, initial) for r in results])
+    return results, fitted

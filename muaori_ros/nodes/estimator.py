@@ -32,6 +32,7 @@ class EstimatorNode:
                                   "sensor offset per unit of flow, R (pump-side sensor)")
         tau = rt.parameter("tube_tau_s", 0.0, "tube time constant R C")
         noise = rt.parameter("noise_kpa", 0.0, "sensor noise, one sigma (0 = estimate online)")
+        lsb = rt.parameter("lsb_kpa", 0.0, "quantisation step of the readings (floors the noise)")
         k_sigma = rt.parameter("k_sigma", 6.0, "detection threshold in step standard deviations")
         guard = rt.parameter("guard_samples", 3, "samples skipped after a snap (tube relaxation)")
         initial = rt.parameter("initial_state", "", "state at start, e.g. 000 ('' = all in, "
@@ -40,7 +41,7 @@ class EstimatorNode:
         if not design:
             raise ParameterError("node estimator: parameter 'design' must name a design")
         for name, value in (("tube_resistance_kpa_per_ml_min", resistance), ("tube_tau_s", tau),
-                            ("noise_kpa", noise)):
+                            ("noise_kpa", noise), ("lsb_kpa", lsb)):
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"node estimator: {name} must be a finite number >= 0, got {value}")
         if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
@@ -50,7 +51,7 @@ class EstimatorNode:
                                      load_library(library or None))
             config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
-                                    noise_kpa=noise or None)
+                                    noise_kpa=noise or None, lsb_kpa=lsb)
         except (MuaoriError, ValueError) as exc:
             raise ParameterError(f"node estimator: {exc}") from exc
         state = None if initial.strip().lower() == "unknown" else \

@@ -11,11 +11,14 @@ DIRECTION_STYLE = {"+": ("v", "tab:red", "snap out (+), cavity pressure"),
                    "-": ("^", "tab:blue", "snap in (-), cavity pressure")}
 
 
-def plot_replay(volume_ml, pressure_kpa, events: list[dict], path: str, title: str = "") -> None:
+def plot_replay(traces, events: list[dict], path: str, title: str = "") -> None:
+    """traces: (pumped volume mL, sensor pressure kPa) arrays, one pair per log."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5.5))
-    ax.plot(np.asarray(volume_ml), np.asarray(pressure_kpa), color="0.35", lw=0.6,
-            label="sensor pressure")
+    for k, (volume_ml, pressure_kpa) in enumerate(traces):
+        grey = f"{0.35 + 0.4 * k / max(1, len(traces) - 1):.2f}"   # later logs lighter
+        ax.plot(np.asarray(volume_ml), np.asarray(pressure_kpa), color=grey, lw=0.6,
+                label="sensor pressure" if k == 0 else None)
     for direction, (marker, color, label) in DIRECTION_STYLE.items():
         chosen = [e for e in events if e["direction"] == direction]
         if not chosen:
