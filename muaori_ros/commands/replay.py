@@ -171,12 +171,13 @@ def _print_report(report: dict) -> None:
     if report["events"]:
         print("\nsnaps")
         print(format_table(["t s", "dir", "kPa", "after kPa", "V mL", "Delta mm", "units", "p group",
-                            "confidence", "state"],
+                            "confidence", "state", "p state"],
                            [(f"{e['t_s']:.3f}", e["direction"], f"{e['pressure_kpa']:.2f}",
                              f"{e['pressure_after_kpa']:.2f}", f"{e['volume_ml']:.2f}",
                              e["group_delta_mm"] if e["group_delta_mm"] is not None else "-",
                              e["units"], f"{e['group_probability']:.3f}",
-                             f"{e['confidence']:.3f}", e["state_after"]) for e in report["events"]]))
+                             f"{e['confidence']:.3f}", e["state_after"],
+                             f"{e['state_probability']:.3f}") for e in report["events"]]))
     else:
         print("\nno snaps detected")
     print(f"\nfinal state {report['final_state']} (p = {report['belief'][report['final_state']]:.3f}"

@@ -22,6 +22,7 @@ class EstimatedSnap:
     snap: Snap
     attribution: Attribution
     state_after: int            # most probable actuator state after the event
+    state_probability: float    # its probability (low when the evidence leaves it open)
 
     def as_dict(self, diagram) -> dict:
         """The replay/JSON form of an event."""
@@ -32,7 +33,8 @@ class EstimatedSnap:
                 "direction": s.direction, "group_delta_mm": a.delta_mm, "units": a.units,
                 "group_probability": a.probability, "confidence": s.confidence,
                 "popped_volume_ml": s.popped_volume_ml, "step_kpa": s.step_kpa,
-                "state_after": diagram.label(self.state_after), "fault": a.fault}
+                "state_after": diagram.label(self.state_after),
+                "state_probability": self.state_probability, "fault": a.fault}
 
 
 class Estimator:
@@ -94,7 +96,9 @@ class Estimator:
         self.evidence.append(("snap", snap))
         attribution = self.belief.observe_snap(snap.direction, snap.pressure_before_kpa,
                                                snap.popped_volume_ml)
-        event = EstimatedSnap(snap, attribution, self.state)
+        probabilities = self.belief.projected_state_probabilities()
+        state = int(np.argmax(probabilities))
+        event = EstimatedSnap(snap, attribution, state, float(probabilities[state]))
         self.events.append(event)
         return event
 
