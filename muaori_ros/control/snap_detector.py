@@ -46,20 +46,22 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    window: int = 12
-    slope_window: int = 96
-    chord_ml: float = 1.0
-    guard: int = 3
-    k_sigma: float = 6.0
-    min_step_kpa: float = 0.1
-    min_flow_ml_min: float = 0.05
-    tube_resistance_kpa_per_ml_min: float = 0.0
-    tube_tau_s: float = 0.0
-    noise_kpa: float | None = None
-    lsb_kpa: float = 0.0
+    """Settings of the snap detector; windows in samples, the rest in the units named."""
+
+    window: int = 12                 # samples each side of a candidate step
+    slope_window: int = 96           # samples of history for dp/dV
+    chord_ml: float = 1.0            # volume baseline of the chord slope (popped volume)
+    guard: int = 3                   # samples skipped after a boundary: >= 3 tube time constants
+    k_sigma: float = 6.0             # detection threshold in step standard deviations
+    min_step_kpa: float = 0.1        # and in kPa, so a noiseless log does not trip on rounding
+    min_flow_ml_min: float = 0.05    # below this the pump counts as stopped
+    tube_resistance_kpa_per_ml_min: float = 0.0   # R: sensor offset per unit of flow
+    tube_tau_s: float = 0.0          # tube time constant R C
+    noise_kpa: float | None = None   # sensor noise (one sigma); None: estimate online
+    lsb_kpa: float = 0.0             # quantisation step of the readings (floors the noise)
     # A step at a flow change may be left over from an imperfect R: tolerate this fraction.
     flow_change_tolerance: float = 0.3
-    min_noise_history: int = 32
+    min_noise_history: int = 32      # second differences needed before the noise is trusted
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
