@@ -53,7 +53,9 @@ class AdcBridgeTwin:
         self._garble_rng = np.random.default_rng([self.seed, 1])
 
     def feed(self, data: bytes, now: float) -> None:
-        """The bridge ignores what the host sends."""
+        """Any line from the host asks for the header (asdx_bridge protocol)."""
+        if b"\n" in data or b"\r" in data:
+            self._next_header = -math.inf
 
     def _sample_value(self, pressure_kpa: float) -> int:
         noise = self.noise_kpa * np.random.default_rng([self.seed, 0, self._index]).standard_normal()

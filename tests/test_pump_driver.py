@@ -1,8 +1,4 @@
 """The pump drivers against the pump twins, byte level (direct) and over real PTYs alike."""
-import os
-import subprocess
-import sys
-import textwrap
 import time
 
 import pytest
@@ -14,13 +10,9 @@ from muaori_ros.drivers.harvard_pump import Model33Pump, PumpLimits, UltraPump, 
 from muaori_ros.drivers.serial_link import SerialLink
 from sim_driver.parameters import Faults
 from sim_driver.pump_twin import Model33Twin, UltraPumpTwin, WireFaults
-from tests.twin_rig import TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
+from tests.twin_rig import SETTLE_S, TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
 
 pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
-
-
-def ultra(transport, twin, **options):
-    return port_for(twin, transport), options
 
 
 class Rig:
@@ -35,7 +27,8 @@ class Rig:
         self.protocol = protocol
 
     def open(self, **options):
-        return within(5, open_pump, self.port, self.protocol, timeout_s=TIMEOUT_S, **options)
+        return within(5, open_pump, self.port, self.protocol, timeout_s=TIMEOUT_S,
+                      settle_s=SETTLE_S, **options)
 
     def close(self):
         self._ctx.__exit__(None, None, None)
@@ -356,3 +349,4 @@ def test_failed_open_closes_the_port(transport, rig):
     with pytest.raises(DeviceLost, match="no Harvard pump answered"):
         within(10, open_pump, port, "auto", timeout_s=TIMEOUT_S)
     assert not port.is_open
+

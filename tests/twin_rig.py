@@ -16,7 +16,8 @@ from sim_driver.pty_link import PtyServer
 from sim_driver.realtime import RealTimePlant
 
 TRANSPORTS = ("direct", "pty")
-TIMEOUT_S = 0.25   # driver reply timeout in the tests: short, so lost pumps are found fast
+TIMEOUT_S = 0.2    # driver reply timeout in the tests: short, so lost pumps are found fast
+SETTLE_S = 0.01    # quiet time that ends a reply without XON (a PTY has no baud-rate gaps)
 
 
 def make_plant(design: str = "paper_2unit", time_scale: float = 20.0, **parameters) -> RealTimePlant:

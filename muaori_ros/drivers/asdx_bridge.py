@@ -16,6 +16,9 @@ learns how to read the numbers:
   the sensor's supply, so that volts become a fraction of supply.
 - `rate_hz`: nominal sample rate; `checksum=1`: every sample line carries `*CC`.
 
+A host that joins mid-stream need not wait: any line it sends (`?` then LF by convention)
+makes the bridge send its header at once.
+
 Sample lines: `T,V` or `T,V*CC`. `T` is the bridge's clock in integer milliseconds
 (wrapping at 2^32), `V` the raw ADC counts in decimal (analog) or the raw word as four hex
 digits (digital14), `CC` the XOR of every byte before `*` as two hex digits. A line that
@@ -53,6 +56,8 @@ MAX_LINE = 120
 FORMATS = ("analog", "digital14")
 STATUS_BY_BITS = {0: "valid", 1: "command_mode", 2: "stale", 3: "fault"}
 T_WRAP_MS = 1 << 32
+HEADER_REQUEST = b"?\n"
+HEADER_REQUEST_EVERY = 10  # headerless samples between two requests
 
 
 @dataclass(frozen=True)
@@ -183,6 +188,7 @@ class LineSplitter:
     def __init__(self, max_line: int = MAX_LINE):
         self.max_line = max_line
         self._buffer = bytearray()
+        self._discarding = False  # inside a runaway line: skip to its LF
         self.dropped = 0
 
     def feed(self, data: bytes) -> list[str]:
@@ -191,14 +197,20 @@ class LineSplitter:
             if byte == 0x0A:
                 raw = bytes(self._buffer)
                 self._buffer.clear()
+                if self._discarding:
+                    self._discarding = False
+                    continue
                 try:
                     lines.append(raw.decode("ascii").rstrip("\r"))
                 except UnicodeDecodeError:
                     self.dropped += 1
+            elif self._discarding:
+                continue
             elif len(self._buffer) < self.max_line:
                 self._buffer.append(byte)
             else:
                 self._buffer.clear()
+                self._discarding = True
                 self.dropped += 1
         return lines
 
@@ -338,9 +350,17 @@ class PressureSensorReader:
             samples.append(sample)
         return samples
 
+    def request_header(self) -> None:
+        """Ask the bridge for its header now (sent on open, and while samples come without one)."""
+        self.link.write(HEADER_REQUEST)
+
     def poll(self, wait_s: float = 0.0) -> list[PressureSample]:
         """Read what the bridge sent (waiting up to `wait_s`) and parse it."""
-        return self.feed(self.link.read_available(wait_s))
+        before = self.counts["no_header"]
+        samples = self.feed(self.link.read_available(wait_s))
+        if self.counts["no_header"] // HEADER_REQUEST_EVERY > before // HEADER_REQUEST_EVERY:
+            self.request_header()
+        return samples
 
     # ---------------------------------------------------------------- readings
     def noise_variance_kpa2(self) -> float | None:
@@ -424,7 +444,9 @@ def open_sensor(port, *, baudrate: int = 115200, transfer: AsdxTransfer | None =
         calibration = ZeroCalibration.load(calibration)
     link = SerialLink(port, baudrate=baudrate)
     try:
-        return PressureSensorReader(link, transfer, calibration=calibration, **reader_options)
+        reader = PressureSensorReader(link, transfer, calibration=calibration, **reader_options)
+        reader.request_header()
+        return reader
     except BaseException:
         link.close()
         raise

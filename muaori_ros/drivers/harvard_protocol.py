@@ -133,10 +133,8 @@ def reply_end(buffer: bytes, dialect: Dialect = ULTRA, min_lines: int = 0) -> tu
     """
     stripped = buffer.rstrip(bytes((XON,)))
     definite = len(stripped) < len(buffer)
-    try:
-        text = _clean(stripped).decode("ascii")
-    except UnicodeDecodeError:
-        return False, False
+    # Garbled bytes do not hide the end: the reply is framed, then parse_reply refuses it.
+    text = _clean(stripped).decode("ascii", "replace")
     if "\n" not in text:
         return False, False
     segments = _segments(text)

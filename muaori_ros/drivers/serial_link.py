@@ -9,6 +9,7 @@ never blocks longer than its timeout and never sees a raw SerialException.
 from __future__ import annotations
 
 import logging
+import termios
 import threading
 import time
 from typing import Callable
@@ -26,6 +27,10 @@ _PORT_LOCKS_GUARD = threading.Lock()
 
 POLL_S = 0.01  # pyserial read timeout inside our own deadline loop
 MAX_REPLY_BYTES = 8192
+
+# What a failing port can raise: pyserial's own, the OS's, and termios.error (not an
+# OSError) from tcflush on a pty whose other end is gone.
+PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 
 Framing = Callable[[bytes], tuple[bool, bool]]
 
@@ -62,7 +67,7 @@ class SerialLink:
     def _open(self):
         try:
             return serial.serial_for_url(self._url, **self._settings)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (*PORT_ERRORS, ValueError) as exc:
             raise LinkError(f"cannot open serial port {self._url}: {exc}") from exc
 
     @property
@@ -81,7 +86,7 @@ class SerialLink:
         if self._serial is not None:
             try:
                 self._serial.close()
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 log.debug("closing %s: %s", self.name, exc)
         self._serial = None
 
@@ -107,7 +112,7 @@ class SerialLink:
             try:
                 port.write(data)
                 port.flush()
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 raise LinkError(f"write to {self.name} failed: {exc}") from exc
 
     def transact(self, data: bytes, framing: Framing, timeout_s: float | None = None) -> bytes:
@@ -125,7 +130,7 @@ class SerialLink:
                 port.write(data)
                 port.flush()
                 return self._read_reply(port, framing, timeout)
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 raise LinkError(f"serial port {self.name} failed: {exc}") from exc
 
     def _read_reply(self, port, framing: Framing, timeout: float) -> bytes:
@@ -166,6 +171,6 @@ class SerialLink:
                     if time.monotonic() >= deadline:
                         break
                     data += port.read(1)
-            except (serial.SerialException, OSError) as exc:
+            except PORT_ERRORS as exc:
                 raise LinkError(f"serial port {self.name} failed: {exc}") from exc
             return bytes(data)

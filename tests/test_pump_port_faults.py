@@ -1,0 +1,46 @@
+"""Port-level faults that need a real pseudo-terminal: unplugging, another process crashing."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from muaori_ros.drivers.errors import DeviceLost
+from muaori_ros.drivers.harvard_pump import open_pump
+from sim_driver.pump_twin import UltraPumpTwin
+from tests.twin_rig import SETTLE_S, TIMEOUT_S, make_plant, port_for, within
+
+
+def test_unplug_is_lost_and_replug_is_found_again(tmp_path):
+    plant = make_plant()
+    twin = UltraPumpTwin(plant)
+    with port_for(twin, "pty", tmp_path / "pump") as (path, server):
+        with within(5, open_pump, path, "ultra", timeout_s=TIMEOUT_S, settle_s=SETTLE_S) as pump:
+            server.unplug()
+            with pytest.raises(DeviceLost):
+                within(5, pump.volumes)
+            server.replug()
+            assert within(5, pump.identify).model == "pump33dds" and not pump.lost
+
+
+def test_a_crashing_process_leaves_the_pump_stopped():
+    twin = UltraPumpTwin(make_plant())
+    with port_for(twin, "pty") as (path, _):
+        run_crashing_controller(path)
+    assert "irun" in twin.commands_seen and twin.commands_seen[-1] == "stop"
+    assert twin.drives["a"].running is None
+
+
+def run_crashing_controller(path):
+    script = textwrap.dedent(f"""
+        from muaori_ros.drivers.harvard_pump import open_pump
+        pump = open_pump({path!r}, "ultra", timeout_s=0.5)
+        pump.set_infuse_rate(5.0)
+        pump.infuse()
+        raise RuntimeError("controller crashed with the pump running")
+    """)
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=30, env=env)
+    assert result.returncode != 0 and "controller crashed" in result.stderr
