@@ -248,7 +248,8 @@ class Plant:
     def _apply_flow(self, flow: float) -> None:
         self._flow = flow
         if not self.engine.dynamic:  # the resistive drop R Q follows the flow at once
-            self._p1, self._pa = self.engine.project(self._p1, self._pa, flow)
+            self._p1, self._pa = self.engine.project(self._p1, self._pa, flow,
+                                                     self._leak_rate())
 
     def _stall(self, reason: str) -> None:
         self._stalled = True
@@ -411,7 +412,8 @@ class Plant:
             else:
                 return events
             before_pa, before_sensor = self._pa, self.sensor_pressure_kpa
-            self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow)
+            self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow,
+                                                              self._leak_rate())
             self._branches[unit] ^= 1
             self.stats["resets"] += 1
             margin = self.parameters.snap_margin_kpa
@@ -464,7 +466,8 @@ class _Recorder:
         self.next_index = last + 1
 
     def _append(self, times, p1, pa, plant: Plant, t0: float | None = None):
-        pumped = plant.pumped_volume_ml + (plant._flow * (times - t0) if t0 is not None else 0.0)
+        elapsed = times - (t0 if t0 is not None else plant.t_s)
+        pumped = plant.pumped_volume_ml + plant._flow * elapsed
         sensor = p1 if plant.parameters.sensor_position == "pump" else pa
         states = np.repeat(np.array(plant.unit_states, dtype=np.int8)[None, :], len(times), axis=0)
         self.chunks.append((times, pumped, sensor, pa, states))
