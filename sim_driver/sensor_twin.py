@@ -1,15 +1,16 @@
 """Serial twin of the ADC bridge: streams the plant's sensor pressure in the bridge protocol.
 
 Each sample takes the plant's true `sensor_pressure_kpa` (after syncing it to now, so the
-pump twin's flow is what moved it), adds the sensor's zero offset and noise (drawn by
-sample index from a seeded generator: the same seed gives the same noise whatever the
-timing), turns it into output through the shared ASDX transfer function, clips to the
-output rails and quantises like the ADC (or a digital part). Lines follow
-`muaori_ros.drivers.asdx_bridge` (header, then `t_ms,value*CC`).
+pump twin's flow is what moved it) through the simulator's `SensorModel` (zero offset, noise
+by sample index, rails, quantisation: the same chain `muaori sim` uses, on the one ASDX
+transfer function) and writes its raw value as a line of `muaori_ros.drivers.asdx_bridge`
+(header, then `t_ms,value*CC`). The bridge format follows the model: `digital14` for a
+digital part, a ratiometric `analog` ADC of `adc_bits` otherwise.
 
-Faults (`SensorFaults`, changeable while serving): garbled lines, a pressure forced past the
-range (saturation), a stopped stream, a frozen bridge repeating its last line, a digital
-status other than 00, and a zero offset (drift).
+Faults on the wire (`WireSensorFaults`, changeable while serving): garbled lines, a pressure
+forced past the range (saturation), a stopped stream, a frozen bridge repeating its last
+line, a digital status other than 00. Sensor faults proper (drift, dropouts, stuck output)
+are the SensorModel's.
 """
 from __future__ import annotations
 
@@ -19,54 +20,49 @@ from dataclasses import dataclass
 import numpy as np
 
 from muaori_ros.drivers.asdx_bridge import BridgeFormat, encode_header, encode_sample
-from muaori_ros.sensors.asdx import COUNTS_FULL, AsdxTransfer, status_word
+from muaori_ros.sensors.asdx import status_word
 
-# Where the analog output clips outside the 10..90 % band (estimate; datasheet gives none here).
-OUTPUT_RAILS = (0.025, 0.975)
+from .sensor import SensorModel
 
 
 @dataclass
-class SensorFaults:
+class WireSensorFaults:
     garble_probability: float = 0.0      # per line
     force_pressure_kpa: float | None = None
     stream_stopped: bool = False         # nothing on the wire: the reader must call it stale
     frozen: bool = False                 # the last line again and again
     digital_status: int = 0              # 1 command mode, 2 stale, 3 fault
-    zero_offset_kpa: float = 0.0
+
+
+def bridge_format(model: SensorModel, rate_hz: float = 100.0) -> BridgeFormat:
+    """The header a bridge in front of this sensor model sends."""
+    if model.output == "digital":
+        return BridgeFormat(format="digital14", rate_hz=rate_hz)
+    supply = model.transfer.supply_v
+    return BridgeFormat(format="analog", bits=int(model.adc_bits), vref_v=supply,
+                        supply_v=supply, ratiometric=True, rate_hz=rate_hz)
 
 
 class AdcBridgeTwin:
-    def __init__(self, backend, transfer: AsdxTransfer | None = None,
-                 fmt: BridgeFormat | None = None, *, noise_kpa: float = 0.05, seed: int = 0,
-                 header_period_s: float = 1.0, faults: SensorFaults | None = None,
-                 max_lines_per_tick: int = 20):
-        self.backend, self.transfer = backend, transfer or AsdxTransfer()
-        self.fmt = fmt or BridgeFormat()
-        self.noise_kpa, self.seed = float(noise_kpa), int(seed)
-        self.header_period_s, self.faults = header_period_s, faults or SensorFaults()
+    def __init__(self, backend, model: SensorModel | None = None, *, rate_hz: float = 100.0,
+                 header_period_s: float = 1.0, faults: WireSensorFaults | None = None,
+                 max_lines_per_tick: int = 20, seed: int = 0):
+        self.backend = backend
+        self.model = model or SensorModel(output="analog")
+        self.fmt = bridge_format(self.model, rate_hz)
+        self.header_period_s, self.faults = header_period_s, faults or WireSensorFaults()
         self.max_lines_per_tick = max_lines_per_tick
         self._t0: float | None = None
         self._index = 0
         self._next_header = -math.inf
         self._last_line = b""
         self.garbled_lines = 0
-        self._garble_rng = np.random.default_rng([self.seed, 1])
+        self._garble_rng = np.random.default_rng([seed, 1])
 
     def feed(self, data: bytes, now: float) -> None:
         """Any line from the host asks for the header (asdx_bridge protocol)."""
         if b"\n" in data or b"\r" in data:
             self._next_header = -math.inf
-
-    def _sample_value(self, pressure_kpa: float) -> int:
-        noise = self.noise_kpa * np.random.default_rng([self.seed, 0, self._index]).standard_normal()
-        p = pressure_kpa + self.faults.zero_offset_kpa + noise
-        if self.fmt.format == "digital14":
-            counts = int(np.clip(round(float(self.transfer.counts(p))), 0, COUNTS_FULL - 1))
-            return status_word(self.faults.digital_status, counts)
-        fraction = float(np.clip(self.transfer.fraction(p), *OUTPUT_RAILS))
-        if not self.fmt.ratiometric:
-            fraction *= self.fmt.supply_v / self.fmt.vref_v
-        return int(np.clip(math.floor(fraction * (1 << self.fmt.bits)), 0, (1 << self.fmt.bits) - 1))
 
     def _garble(self, line: bytes) -> bytes:
         data = bytearray(line)
@@ -89,23 +85,29 @@ class AdcBridgeTwin:
         if due <= 0:
             return bytes(out)
         # A bridge that fell behind skips ahead rather than bursting stale samples.
-        skip = max(0, due - self.max_lines_per_tick)
-        self._index += skip
+        self._index += max(0, due - self.max_lines_per_tick)
+        due = min(due, self.max_lines_per_tick)
         with self.backend.lock:
             plant = self.backend.sync(now)
-            pressure = plant.sensor_pressure_kpa
+            pressure, plant_t = plant.sensor_pressure_kpa, plant.t_s
         if self.faults.force_pressure_kpa is not None:
             pressure = self.faults.force_pressure_kpa
-        for _ in range(due - skip):
+        indices = np.arange(self._index, self._index + due)
+        readings = self.model.read(indices, plant_t, pressure)
+        for index, raw in zip(indices, readings.raw):
             if self.faults.frozen and self._last_line:
                 line = self._last_line
+            elif raw < 0:   # the sensor model dropped this sample
+                continue
             else:
-                t_ms = int(round(self._index * period * 1000.0))
-                line = encode_sample(self.fmt, t_ms, self._sample_value(pressure))
+                value = int(raw)
+                if self.fmt.format == "digital14":
+                    value = status_word(self.faults.digital_status, value)
+                line = encode_sample(self.fmt, int(round(index * period * 1000.0)), value)
                 self._last_line = line
             if self.faults.garble_probability and \
                     self._garble_rng.random() < self.faults.garble_probability:
                 line = self._garble(line)
             out += line
-            self._index += 1
+        self._index += due
         return bytes(out)

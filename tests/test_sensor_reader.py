@@ -4,12 +4,12 @@ import time
 
 import pytest
 
-from muaori_ros.drivers.asdx_bridge import BridgeFormat, PressureSensorReader, open_sensor
+from muaori_ros.drivers.asdx_bridge import open_sensor
 from muaori_ros.drivers.errors import SensorDataError
 from muaori_ros.drivers.harvard_pump import open_pump
-from muaori_ros.drivers.serial_link import SerialLink
 from sim_driver.pump_twin import UltraPumpTwin
-from sim_driver.sensor_twin import AdcBridgeTwin, SensorFaults
+from sim_driver.sensor import SensorModel
+from sim_driver.sensor_twin import AdcBridgeTwin, WireSensorFaults
 from tests.twin_rig import SETTLE_S, TIMEOUT_S, TRANSPORTS, make_plant, port_for, within
 
 pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
@@ -19,9 +19,10 @@ pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
 def bench(request):
     opened = []
 
-    def make(transport, fmt=None, **twin_options):
+    def make(transport, output="analog", noise_kpa=0.05, zero_offset_kpa=0.0, **twin_options):
         plant = make_plant()
-        twin = AdcBridgeTwin(plant, fmt=fmt, **twin_options)
+        model = SensorModel(output=output, noise_kpa=noise_kpa, zero_offset_kpa=zero_offset_kpa)
+        twin = AdcBridgeTwin(plant, model, **twin_options)
         ctx = port_for(twin, transport)
         port, _ = ctx.__enter__()
         reader = open_sensor(port, stale_after_s=0.1)
@@ -41,7 +42,7 @@ def settle(reader, seconds=0.15):
 
 
 def test_zero_calibration_removes_the_sensor_offset(transport, bench):
-    plant, twin, reader = bench(transport, faults=SensorFaults(zero_offset_kpa=1.2))
+    plant, twin, reader = bench(transport, zero_offset_kpa=1.2)
     calibration = within(5, reader.calibrate_zero, 30)
     assert calibration.offset_kpa == pytest.approx(1.2, abs=0.3)  # quantisation 0.25 kPa/count
     reading = settle(reader)
@@ -49,7 +50,7 @@ def test_zero_calibration_removes_the_sensor_offset(transport, bench):
 
 
 def test_calibration_refuses_a_line_under_pressure(transport, bench):
-    plant, twin, reader = bench(transport, faults=SensorFaults(force_pressure_kpa=20.0))
+    plant, twin, reader = bench(transport, faults=WireSensorFaults(force_pressure_kpa=20.0))
     with pytest.raises(SensorDataError, match="open to atmosphere"):
         within(5, reader.calibrate_zero, 20)
 
@@ -73,8 +74,8 @@ def test_pumped_pressure_is_what_the_sensor_reads(transport, bench):
 
 
 def test_digital_bridge_reads_pressure(transport, bench):
-    plant, twin, reader = bench(transport, BridgeFormat(format="digital14"),
-                                faults=SensorFaults(force_pressure_kpa=30.0))
+    plant, twin, reader = bench(transport, "digital",
+                                faults=WireSensorFaults(force_pressure_kpa=30.0))
     reading = settle(reader)
     assert reading.valid and reading.pressure_kpa == pytest.approx(30.0, abs=0.2)
     assert reader.fmt.format == "digital14"
@@ -82,7 +83,7 @@ def test_digital_bridge_reads_pressure(transport, bench):
 
 @pytest.mark.parametrize("pressure_kpa", [110.0, -120.0])
 def test_saturated_sensor_is_never_a_pressure(transport, bench, pressure_kpa):
-    plant, twin, reader = bench(transport, faults=SensorFaults(force_pressure_kpa=pressure_kpa))
+    plant, twin, reader = bench(transport, faults=WireSensorFaults(force_pressure_kpa=pressure_kpa))
     reading = settle(reader)
     assert not reading.valid and reading.status == "saturated" and reading.pressure_kpa is None
 
@@ -100,15 +101,15 @@ def test_stopped_or_frozen_bridge_is_stale(transport, bench, fault, status):
 
 @pytest.mark.parametrize("status_bits, status", [(2, "stale"), (3, "fault"), (1, "command_mode")])
 def test_digital_status_faults_are_never_a_pressure(transport, bench, status_bits, status):
-    plant, twin, reader = bench(transport, BridgeFormat(format="digital14"),
-                                faults=SensorFaults(digital_status=status_bits))
+    plant, twin, reader = bench(transport, "digital",
+                                faults=WireSensorFaults(digital_status=status_bits))
     reading = settle(reader)
     assert not reading.valid and reading.status == status
 
 
 def test_line_noise_is_dropped_and_never_read_as_pressure(transport, bench):
     plant, twin, reader = bench(transport, noise_kpa=0.0,
-                                faults=SensorFaults(garble_probability=0.3, force_pressure_kpa=10.0))
+                                faults=WireSensorFaults(garble_probability=0.3, force_pressure_kpa=10.0))
     values = []
     deadline = time.monotonic() + 0.3
     while time.monotonic() < deadline:

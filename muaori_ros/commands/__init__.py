@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import sim, states
+from . import hw, serve_sim, sim, states
 
-COMMANDS = (states, sim)
+COMMANDS = (states, sim, serve_sim, hw)

@@ -310,8 +310,13 @@ class UltraPump(_HarvardPump):
                 raise PumpLimitError(f"force must be 1..100 %, not {force_percent}")
             self.command(self._words("force", str(int(round(force_percent)))))
         self._remember_syringe(volume_ml, fill_ml)
+        self.read_rate_ranges()
+
+    def read_rate_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The pump's own infuse and withdraw ranges for the syringe set (`irate lim`)."""
         self.infuse_range_ml_min = hp.parse_rate_limits(self._single(self._query("irate", "lim")))
         self.withdraw_range_ml_min = hp.parse_rate_limits(self._single(self._query("wrate", "lim")))
+        return self.infuse_range_ml_min, self.withdraw_range_ml_min
 
     def _set_rate(self, verb: str, rate_ml_min: float, pump_range) -> float:
         self._check_rate(rate_ml_min, *(pump_range or (0.0, None)))

@@ -1,0 +1,137 @@
+"""`muaori hw check --pump PORT --sensor PORT`: find the pump and the pressure sensor.
+
+The first thing to run on new hardware: identifies the pump (protocol, model), reads its
+prompt, volume counters and rate range, and reads the sensor bridge's header and a second of
+samples (pressure, variance, saturation, staleness). It changes no setting and starts
+nothing. Exit status 0 when every device asked for answered, 1 otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from ..drivers.errors import DriverError
+from ..errors import MuaoriError
+from .common import format_table, print_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("hw", help="check the lab hardware", description=__doc__)
+    actions = parser.add_subparsers(dest="hw_command", metavar="ACTION", required=True)
+    check = actions.add_parser("check", help="identify the pump and read the sensor",
+                               description=__doc__)
+    check.add_argument("--pump", metavar="PORT", help="pump port: path or pyserial URL")
+    check.add_argument("--sensor", metavar="PORT", help="sensor bridge port: path or URL")
+    check.add_argument("--protocol", choices=("auto", "elite", "model33"), default="auto",
+                       help="pump command set (default: detect from the version reply)")
+    check.add_argument("--baud", type=int, help="pump baud rate (default 9600)")
+    check.add_argument("--sensor-baud", type=int, default=115200, help="bridge baud rate")
+    check.add_argument("--address", type=int, default=0, help="pump daisy-chain address")
+    check.add_argument("--address-style", choices=("auto", "none", "digits", "colon"),
+                       default="auto", help="address prefix form (manuals disagree)")
+    check.add_argument("--condition", choices=("twin", "independent"), default="twin",
+                       help="Pump 33 DDS condition")
+    check.add_argument("--axis", choices=("a", "b", "ab"), help="axis in the Independent condition")
+    check.add_argument("--timeout", type=float, default=1.0, help="pump reply timeout (s)")
+    check.add_argument("--seconds", type=float, default=1.0, help="how long to read the sensor")
+    check.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    check.set_defaults(func=run)
+
+
+def check_pump(args) -> dict:
+    from ..drivers.harvard_pump import UltraPump, open_pump
+
+    options = {"address_style": args.address_style, "stop_on_close": False}
+    if args.condition == "independent":
+        options.update(condition="independent", axis=args.axis)
+    try:
+        pump = open_pump(args.pump, args.protocol, address=args.address, timeout_s=args.timeout,
+                         baudrate=args.baud, **options)
+    except DriverError as exc:
+        return {"port": args.pump, "ok": False, "error": str(exc)}
+    report = {"port": args.pump, "ok": True, "protocol": pump.identity.protocol,
+              "model": pump.identity.model, "version": pump.identity.text}
+    try:
+        with pump:
+            state = pump.state()
+            volumes = pump.volumes()
+            report.update(prompt=state.prompt.value if state.prompt else None, motion=state.motion,
+                          stalled=state.stalled, target_reached=state.target_reached,
+                          infused_ml=volumes.infused_ml, withdrawn_ml=volumes.withdrawn_ml,
+                          volume_source=volumes.source)
+            if isinstance(pump, UltraPump):
+                infuse, withdraw = pump.read_rate_ranges()
+                report.update(infuse_range_ml_min=list(infuse), withdraw_range_ml_min=list(withdraw))
+    except DriverError as exc:
+        report.update(ok=False, error=str(exc))
+    return report
+
+
+def check_sensor(args) -> dict:
+    from ..drivers.asdx_bridge import open_sensor
+
+    try:
+        reader = open_sensor(args.sensor, baudrate=args.sensor_baud, stale_after_s=0.2)
+    except DriverError as exc:
+        return {"port": args.sensor, "ok": False, "error": str(exc)}
+    with reader:
+        statuses: dict[str, int] = {}
+        try:
+            deadline = time.monotonic() + args.seconds
+            while time.monotonic() < deadline:
+                for sample in reader.poll(wait_s=0.05):
+                    statuses[sample.status] = statuses.get(sample.status, 0) + 1
+            reading = reader.reading()
+        except DriverError as exc:
+            return {"port": args.sensor, "ok": False, "error": str(exc)}
+    fmt = reader.fmt
+    return {"port": args.sensor, "ok": reading.valid,
+            "bridge": None if fmt is None else {"format": fmt.format, "bits": fmt.bits,
+                                                "vref_v": fmt.vref_v, "rate_hz": fmt.rate_hz,
+                                                "ratiometric": fmt.ratiometric},
+            "samples": statuses, "lines": reader.counts["lines"],
+            "parse_errors": reader.counts["parse_errors"], "status": reading.status,
+            "pressure_kpa_uncalibrated": reading.pressure_kpa,
+            "variance_kpa2": reading.variance_kpa2,
+            **({} if reading.valid else {"error": f"no valid pressure ({reading.status})"})}
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.pump and not args.sensor:
+        raise MuaoriError("give --pump PORT, --sensor PORT or both")
+    if args.condition == "independent" and not args.axis:
+        raise MuaoriError("--condition independent needs --axis a, b or ab")
+    report = {}
+    if args.pump:
+        print(f"hw check: pump on {args.pump} ...", file=sys.stderr)
+        report["pump"] = check_pump(args)
+    if args.sensor:
+        print(f"hw check: sensor on {args.sensor} ...", file=sys.stderr)
+        report["sensor"] = check_sensor(args)
+    ok = all(part["ok"] for part in report.values())
+    report["ok"] = ok
+    if args.json:
+        print_json(report)
+    else:
+        rows = []
+        for name in ("pump", "sensor"):
+            part = report.get(name)
+            if part is None:
+                continue
+            if not part["ok"]:
+                rows.append((name, part["port"], "NOT OK", part.get("error", "")))
+            elif name == "pump":
+                rows.append((name, part["port"], "ok",
+                             f"{part['model']} ({part['protocol']}) '{part['version']}', prompt "
+                             f"{part['prompt']!r}, infused {part['infused_ml']:.4g} mL, withdrawn "
+                             f"{part['withdrawn_ml']:.4g} mL ({part['volume_source']})"))
+            else:
+                bridge = part["bridge"]
+                rows.append((name, part["port"], "ok",
+                             f"{bridge['format']} {bridge['bits']}-bit at {bridge['rate_hz']:g} Hz, "
+                             f"{part['pressure_kpa_uncalibrated']:.2f} kPa (not zeroed), "
+                             f"sd {part['variance_kpa2'] ** 0.5:.3f} kPa, "
+                             f"{part['parse_errors']} bad lines"))
+        print(format_table(["device", "port", "status", "found"], rows))
+    return 0 if ok else 1

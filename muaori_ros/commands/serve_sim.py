@@ -1,0 +1,128 @@
+"""`muaori serve-sim DESIGN`: a simulated pump and pressure sensor on pseudo-terminals.
+
+Both twins run on one simulated plant (what the pump pumps is what the sensor sees) and
+speak the hardware's protocols, so the real drivers, `muaori hw check` or any serial client
+talk to them as to the lab's devices. Runs until interrupted (or for --duration seconds).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+
+from ..errors import MuaoriError
+from .common import actuator_from_args, add_design_arguments, print_json
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("serve-sim", help="simulated pump and sensor on serial ports",
+                                   description=__doc__)
+    add_design_arguments(parser)
+    parser.add_argument("--pump-link", metavar="PATH", required=True,
+                        help="symlink to create for the pump's port (e.g. /tmp/muaori-pump)")
+    parser.add_argument("--sensor-link", metavar="PATH", required=True,
+                        help="symlink to create for the sensor bridge's port")
+    parser.add_argument("--protocol", choices=("elite", "model33"), default="elite",
+                        help="pump command set: Ultra/Elite (default) or the old Model 33")
+    parser.add_argument("--model", choices=("pump33dds", "elite", "phd_ultra"), default="pump33dds",
+                        help="Ultra/Elite pump model (default pump33dds)")
+    parser.add_argument("--condition", choices=("twin", "independent"), default="twin",
+                        help="Pump 33 DDS condition: independent takes axes a/b/ab")
+    parser.add_argument("--address", type=int, default=0, help="daisy-chain address (default 0)")
+    parser.add_argument("--sensor-output", choices=("analog", "digital"), default="analog",
+                        help="bridge in front of an analog part (10-bit ADC) or a digital one")
+    parser.add_argument("--adc-bits", type=int, default=10, help="bridge ADC resolution (analog)")
+    parser.add_argument("--noise-kpa", type=float, default=0.05, help="sensor noise, 1 sigma")
+    parser.add_argument("--zero-offset-kpa", type=float, default=0.0, help="sensor zero drift")
+    parser.add_argument("--rate-hz", type=float, default=100.0, help="bridge sample rate")
+    parser.add_argument("--syringe-ml", type=float, default=60.0, help="syringe capacity")
+    parser.add_argument("--fill-ml", type=float, help="water in the syringe at start (default half)")
+    parser.add_argument("--stall-at", metavar="ML", type=float,
+                        help="fault: the pump stalls (occlusion) at this net pumped volume")
+    parser.add_argument("--time-scale", type=float, default=1.0,
+                        help="plant seconds per wall second (default 1: real time)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of thresholds and noise")
+    parser.add_argument("--duration", metavar="S", type=float,
+                        help="stop after this many seconds (default: until interrupted)")
+    parser.add_argument("--json", action="store_true",
+                        help="a JSON line with the ports when ready, a JSON summary at the end")
+    parser.set_defaults(func=run)
+
+
+def build_twins(args: argparse.Namespace):
+    """(plant, pump twin, bridge twin) for the arguments."""
+    from sim_driver.parameters import Faults, PlantParameters
+    from sim_driver.plant import Plant
+    from sim_driver.pump_twin import Model33Twin, UltraPumpTwin
+    from sim_driver.realtime import RealTimePlant
+    from sim_driver.sensor import SensorModel
+    from sim_driver.sensor_twin import AdcBridgeTwin
+
+    if not 0 <= args.address <= 99:
+        raise MuaoriError(f"--address must be 0..99, got {args.address}")
+    if not args.time_scale > 0 or not args.rate_hz > 0:
+        raise MuaoriError("--time-scale and --rate-hz must be > 0")
+    actuator = actuator_from_args(args)
+    parameters = PlantParameters(syringe_capacity_ml=args.syringe_ml, syringe_fill_ml=args.fill_ml,
+                                 output_period_s=1.0 / args.rate_hz,
+                                 faults=Faults(stall_at_pumped_ml=args.stall_at))
+    plant = RealTimePlant(Plant(actuator, parameters, seed=args.seed), args.time_scale)
+    if args.protocol == "model33":
+        pump = Model33Twin(plant, address=args.address)
+    else:
+        try:
+            pump = UltraPumpTwin(plant, model=args.model, condition=args.condition,
+                                 address=args.address)
+        except ValueError as exc:
+            raise MuaoriError(str(exc)) from None
+    model = SensorModel(output=args.sensor_output, adc_bits=args.adc_bits, noise_kpa=args.noise_kpa,
+                        zero_offset_kpa=args.zero_offset_kpa, seed=args.seed)
+    sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=args.seed)
+    return plant, pump, sensor
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim_driver.pty_link import PtyServer
+
+    plant, pump, sensor = build_twins(args)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    servers = []
+    try:
+        try:
+            servers.append(PtyServer(pump, args.pump_link).start())
+            servers.append(PtyServer(sensor, args.sensor_link).start())
+        except OSError as exc:
+            raise MuaoriError(f"cannot create the serial links: {exc}") from None
+        ready = {"pump": servers[0].path, "sensor": servers[1].path,
+                 "protocol": args.protocol, "design": str(plant.plant.actuator.design)}
+        if args.json:
+            sys.stdout.write(json.dumps(ready) + "\n")
+            sys.stdout.flush()
+        print(f"serve-sim: pump ({args.protocol}) on {ready['pump']}, sensor on "
+              f"{ready['sensor']}; Ctrl-C to stop", file=sys.stderr, flush=True)
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            stop.wait(0.2)
+    finally:
+        for server in servers:
+            server.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    with plant.lock:
+        summary = {"plant_time_s": plant.plant.t_s, "pumped_volume_ml": plant.plant.pumped_volume_ml,
+                   "unit_states": list(plant.plant.unit_states), "snaps": len(plant.events),
+                   "pump_commands": len(pump.commands_seen)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"serve-sim: stopped after {summary['plant_time_s']:.1f} plant s, "
+              f"{summary['pumped_volume_ml']:.3f} mL pumped, {summary['snaps']} snaps",
+              file=sys.stderr)
+    return 0

@@ -1,0 +1,74 @@
+"""`muaori serve-sim` and `muaori hw check` as a user runs them, in subprocesses."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from contextlib import contextmanager
+
+import pytest
+
+from tests.cli import muaori
+
+
+@contextmanager
+def serve_sim(tmp_path, *extra):
+    pump, sensor = tmp_path / "pump", tmp_path / "sensor"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit", "--pump-link", pump,
+         "--sensor-link", sensor, "--json", "--duration", "60", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(process.stdout.readline())
+        yield ready, process
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            raise
+
+
+@pytest.mark.parametrize("protocol, model", [("elite", "pump33dds"), ("model33", "model33")])
+def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
+    with serve_sim(tmp_path, "--protocol", protocol) as (ready, process):
+        assert os.path.islink(ready["pump"]) and os.path.islink(ready["sensor"])
+        report = muaori("hw", "check", "--pump", ready["pump"], "--sensor", ready["sensor"],
+                        "--timeout", "0.5", "--seconds", "0.5", "--json", timeout=60,
+                        check_json=True)
+        assert report["ok"] and report["pump"]["model"] == model
+        assert report["pump"]["motion"] == "idle" and report["pump"]["infused_ml"] == 0.0
+        sensor = report["sensor"]
+        assert sensor["bridge"]["format"] == "analog" and sensor["samples"]["valid"] > 10
+        assert sensor["pressure_kpa_uncalibrated"] == pytest.approx(0.0, abs=0.6)
+        process.send_signal(signal.SIGINT)
+        summary = json.loads(process.stdout.read())
+        assert process.wait(timeout=10) == 0 and summary["pump_commands"] > 0
+    assert not os.path.lexists(ready["pump"]) and not os.path.lexists(ready["sensor"])
+
+
+def test_hw_check_table_names_the_pump(tmp_path):
+    with serve_sim(tmp_path, "--model", "elite") as (ready, _):
+        result = muaori("hw", "check", "--pump", ready["pump"], "--timeout", "0.5", timeout=60)
+        assert result.returncode == 0, result.stderr
+        assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
+
+
+def test_hw_check_reports_a_missing_pump_and_exits_1(tmp_path):
+    result = muaori("hw", "check", "--pump", tmp_path / "nothing", "--json", timeout=60)
+    assert result.returncode == 1
+    report = json.loads(result.stdout)
+    assert not report["ok"] and "cannot open serial port" in report["pump"]["error"]
+
+
+def test_hw_check_without_devices_is_a_usage_error():
+    result = muaori("hw", "check")
+    assert result.returncode == 2 and "give --pump PORT" in result.stderr
+
+
+def test_serve_sim_refuses_a_bad_condition(tmp_path):
+    result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
+                    tmp_path / "s", "--model", "elite", "--condition", "independent", "--duration", "1")
+    assert result.returncode == 2 and "independent" in result.stderr and "Traceback" not in result.stderr
