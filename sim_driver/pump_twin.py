@@ -270,7 +270,7 @@ class UltraPumpTwin(_PumpTwinBase):
 
     def __init__(self, backend, *, model: str = "pump33dds", condition: str = "twin",
                  address: int = 0, faults: WireFaults | None = None, plant_drives=("a",),
-                 quick_start: bool = True):
+                 quick_start: bool = True, poll_mode: bool = False):
         if model not in VERSIONS:
             raise ValueError(f"model must be one of {sorted(VERSIONS)}")
         if condition not in ("twin", "independent") or (condition == "independent"
@@ -279,6 +279,7 @@ class UltraPumpTwin(_PumpTwinBase):
         drives = ("a", "b") if model == "pump33dds" else ("a",)
         super().__init__(backend, address, faults, drives, plant_drives)
         self.model, self.condition, self.quick_start = model, condition, quick_start
+        self.poll_mode = poll_mode  # an XON follows every prompt
 
     def _resolve(self, word: str) -> str:
         word = word.lower()
@@ -482,7 +483,8 @@ class UltraPumpTwin(_PumpTwinBase):
                     "range": f"Range error: {error.argument}"}[error.kind]
             lines = [head, f"   {error.reason}"]
         body = "".join(f"\n{line_prefix}{line}\r" for line in lines)
-        return f"{body}\n{prefix}{self.prompt()}".encode("ascii")
+        xon = "\x11" if self.poll_mode else ""
+        return f"{body}\n{prefix}{self.prompt()}{xon}".encode("ascii")
 
     def leak(self, reply: bytes) -> bytes:
         # A T* glued to the first reply line, as public drivers report; a reply without

@@ -350,3 +350,30 @@ def test_failed_open_closes_the_port(transport, rig):
         within(10, open_pump, port, "auto", timeout_s=TIMEOUT_S)
     assert not port.is_open
 
+
+
+@pytest.mark.parametrize("style", ["digits", "colon"])
+def test_daisy_chain_address_prefixes_reach_only_that_pump(transport, rig, style):
+    r = rig(transport, address=7)
+    with r.open(address=7, address_style=style) as pump:
+        assert pump.identify().model == "pump33dds"
+        pump.set_infuse_rate(2.0)
+        assert r.twin.drives["a"].infuse_ml_min == pytest.approx(2.0)
+    with pytest.raises(DeviceLost):
+        r.open(address=8, address_style=style)  # nobody at 8: silence, then lost
+
+
+def test_poll_mode_xon_ends_replies(transport, rig):
+    r = rig(transport, poll_mode=True)
+    with r.open() as pump:
+        assert pump.set_infuse_rate(4.0) == pytest.approx(4.0)
+        assert pump.state().prompt is hp.Prompt.IDLE
+
+
+def test_parameter_commands_off_the_quick_start_screen_are_errors(transport, rig):
+    r = rig(transport, quick_start=False)
+    with r.open() as pump:
+        with pytest.raises(PumpCommandError, match="Quick Start"):
+            pump.set_infuse_rate(4.0)
+        pump.infuse()  # running is still allowed
+        assert pump.state().motion == "infusing"
