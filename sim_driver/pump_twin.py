@@ -109,7 +109,8 @@ class _PumpTwinBase:
     def feed(self, data: bytes, now: float) -> None:
         for byte in data:
             if byte == 0x0D:  # CR ends a command
-                line = self._line.decode("ascii", "replace")
+                # Line noise becomes '?' so that an error reply quoting it stays printable ASCII.
+                line = "".join(chr(b) if 0x20 <= b <= 0x7E else "?" for b in self._line)
                 self._line.clear()
                 self._receive(line, now)
             elif byte != 0x0A and len(self._line) < 256:

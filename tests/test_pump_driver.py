@@ -377,3 +377,19 @@ def test_parameter_commands_off_the_quick_start_screen_are_errors(transport, rig
             pump.set_infuse_rate(4.0)
         pump.infuse()  # running is still allowed
         assert pump.state().motion == "infusing"
+
+
+def test_model33_stall_prompt_latches_until_cleared(transport, rig):
+    plant = make_plant(faults=Faults(stall_at_pumped_ml=0.05))
+    r = rig(transport, Model33Twin, protocol="model33", plant=plant)
+    with r.open() as pump:
+        pump.set_infuse_rate(10.0)
+        pump.infuse()
+        time.sleep(0.15)
+        assert pump.state().stalled and pump.stalled
+        with pytest.raises(PumpStalled):
+            pump.infuse()
+        pump.clear_stall()
+        pump.set_withdraw_rate(10.0)
+        pump.withdraw()
+        assert pump.state().motion == "withdrawing"

@@ -14,7 +14,6 @@ import atexit
 import logging
 import threading
 import time
-import weakref
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -82,7 +81,8 @@ class Pump(Protocol):
     def close(self) -> None: ...
 
 
-_OPEN_PUMPS: "weakref.WeakSet[_HarvardPump]" = weakref.WeakSet()
+# Strong references on purpose: a pump dropped without close() must still be stopped at exit.
+_OPEN_PUMPS: "set[_HarvardPump]" = set()
 
 
 @atexit.register
@@ -145,7 +145,7 @@ class _HarvardPump:
                 self.lost = True
                 raise DeviceLost(f"pump on {self.link.name} (address {self.address}) lost: "
                                  f"{text!r} failed twice, last: {failure}") from failure
-            self.lost = False
+            self.lost = self._link_failed = False
             self._note_prompt(reply)
         if reply.error is not None:
             raise PumpCommandError(f"pump rejected {text!r}: {reply.error.describe()}",
@@ -168,8 +168,8 @@ class _HarvardPump:
             if isinstance(exc, LinkError):
                 try:
                     self.link.reopen()
-                except LinkError:
-                    pass
+                except LinkError as reopen_error:
+                    log.warning("pump %s: reopen failed: %s", self.link.name, reopen_error)
 
     def _note_prompt(self, reply: hp.Reply) -> None:
         self.last_prompt = reply.prompt
