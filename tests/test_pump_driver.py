@@ -4,12 +4,12 @@ import time
 import pytest
 
 from muaori_ros.drivers import harvard_protocol as hp
-from muaori_ros.drivers.errors import (DeviceLost, LinkError, PumpCommandError, PumpLimitError,
+from muaori_ros.drivers.errors import (DeviceLost, PumpCommandError, PumpLimitError,
                                        PumpStalled)
 from muaori_ros.drivers.harvard_pump import Model33Pump, PumpLimits, UltraPump, open_pump
 from muaori_ros.drivers.serial_link import SerialLink
 from sim_driver.parameters import Faults
-from sim_driver.pump_twin import Model33Twin, UltraPumpTwin, WireFaults
+from sim_driver.pump_twin import Model33Twin, UltraPumpTwin
 from tests.twin_rig import SETTLE_S, TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
 
 pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
@@ -243,19 +243,21 @@ def test_model33_error_forms(transport, rig):
 
 # ------------------------------------------------------------------ faults on the wire
 
-def test_silent_pump_is_reported_lost_after_one_retry(transport, rig):
+def test_pump_falling_silent_mid_run_is_reported_lost_after_one_retry(transport, rig):
     r = rig(transport)
     with r.open() as pump:
+        pump.set_infuse_rate(5.0)
+        pump.infuse()
         r.twin.faults.silent = True
         seen = len(r.twin.commands_seen)
         with pytest.raises(DeviceLost, match="failed twice"):
-            within(5, pump.volumes)
+            within(5, pump.state)
         assert pump.lost
         # the command, the wake-up CR, the command again
-        assert r.twin.commands_seen[seen:] == ["ivolume", "", "ivolume"]
+        assert r.twin.commands_seen[seen:] == ["status", "", "status"]
         r.twin.faults.silent = False
-        pump.volumes()
-        assert not pump.lost
+        assert pump.volumes().infused_ml > 0 and not pump.lost
+    assert r.twin.drives["a"].running is None  # stopped on close once it answered again
 
 
 def test_late_reply_past_timeout_is_lost_but_within_timeout_is_fine(transport, rig):
