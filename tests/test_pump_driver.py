@@ -203,7 +203,8 @@ def test_twin_condition_refuses_an_axis(transport, rig):
         with pytest.raises(PumpCommandError, match="argument"):
             pump.command("irun a")
     with pytest.raises(PumpLimitError):
-        UltraPump(SerialLink("loop://"), condition="twin", axis="a")
+        with SerialLink("loop://") as link:
+            UltraPump(link, condition="twin", axis="a")
 
 
 def test_model33_full_cycle_with_estimated_volumes(transport, rig):

@@ -3,12 +3,15 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
+from muaori_ros.drivers.asdx_bridge import open_sensor
 from muaori_ros.drivers.errors import DeviceLost
 from muaori_ros.drivers.harvard_pump import open_pump
 from sim_driver.pump_twin import UltraPumpTwin
+from sim_driver.sensor_twin import AdcBridgeTwin
 from tests.twin_rig import SETTLE_S, TIMEOUT_S, make_plant, port_for, within
 
 
@@ -44,3 +47,22 @@ def run_crashing_controller(path):
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             timeout=30, env=env)
     assert result.returncode != 0 and "controller crashed" in result.stderr
+
+
+def test_unplugged_sensor_bridge_is_lost_goes_stale_and_is_found_again(tmp_path):
+    twin = AdcBridgeTwin(make_plant())
+    with port_for(twin, "pty", tmp_path / "sensor") as (path, server):
+        with open_sensor(path, stale_after_s=0.1) as reader:
+            within(5, reader.read, 1.0)
+            assert reader.reading().valid
+            server.unplug()
+            with pytest.raises(DeviceLost, match="sensor bridge"):
+                for _ in range(10):
+                    within(5, reader.poll, 0.02)
+            time.sleep(0.15)
+            assert not reader.reading().valid and reader.reading().status == "stale"
+            server.replug()
+            deadline = time.monotonic() + 3
+            while not reader.reading().valid and time.monotonic() < deadline:
+                within(5, reader.poll, 0.05)
+            assert reader.reading().valid

@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..sensors.asdx import AsdxTransfer, split_status_word
-from .errors import ProtocolParseError, SensorDataError
+from .errors import DeviceLost, LinkError, ProtocolParseError, SensorDataError
 from .serial_link import SerialLink
 
 log = logging.getLogger(__name__)
@@ -355,9 +355,23 @@ class PressureSensorReader:
         self.link.write(HEADER_REQUEST)
 
     def poll(self, wait_s: float = 0.0) -> list[PressureSample]:
-        """Read what the bridge sent (waiting up to `wait_s`) and parse it."""
+        """Read what the bridge sent (waiting up to `wait_s`) and parse it.
+
+        A port that fails (unplugged) is reopened once; if that fails too the bridge is
+        reported lost (DeviceLost) and the readings go stale. A later poll tries again.
+        """
         before = self.counts["no_header"]
-        samples = self.feed(self.link.read_available(wait_s))
+        try:
+            data = self.link.read_available(wait_s)
+        except LinkError as exc:
+            log.warning("sensor bridge %s failed (%s); reopening", self.link.name, exc)
+            try:
+                self.link.reopen()
+                self.request_header()
+            except LinkError as reopen_error:
+                raise DeviceLost(f"sensor bridge on {self.link.name} lost: {reopen_error}") from exc
+            data = b""
+        samples = self.feed(data)
         if self.counts["no_header"] // HEADER_REQUEST_EVERY > before // HEADER_REQUEST_EVERY:
             self.request_header()
         return samples
