@@ -396,3 +396,18 @@ def test_model33_stall_prompt_latches_until_cleared(transport, rig):
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
         assert pump.state().motion == "withdrawing"
+
+
+def test_full_syringe_by_the_counters_refuses_to_withdraw(transport, rig):
+    r = rig(transport)
+    with r.open() as pump:
+        pump.configure_syringe(14.57, 10.0, fill_ml=9.95)
+        pump.clear_volumes()
+        pump.set_withdraw_rate(10.0)
+        pump.withdraw()
+        time.sleep(0.15)
+        pump.stop()
+        with pytest.raises(PumpLimitError, match="syringe full"):
+            pump.withdraw()
+        pump.set_infuse_rate(1.0)
+        pump.infuse()  # emptying is allowed
