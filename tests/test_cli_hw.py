@@ -42,7 +42,7 @@ def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
         assert report["pump"]["motion"] == "idle" and report["pump"]["infused_ml"] == 0.0
         sensor = report["sensor"]
         assert sensor["bridge"]["format"] == "analog" and sensor["samples"]["valid"] > 10
-        assert sensor["pressure_kpa_uncalibrated"] == pytest.approx(0.0, abs=0.6)
+        assert sensor["pressure_kpa"] == pytest.approx(0.0, abs=0.6) and not sensor["zeroed"]
         process.send_signal(signal.SIGINT)
         summary = json.loads(process.stdout.read())
         assert process.wait(timeout=10) == 0 and summary["pump_commands"] > 0
@@ -72,3 +72,23 @@ def test_serve_sim_refuses_a_bad_condition(tmp_path):
     result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
                     tmp_path / "s", "--model", "elite", "--condition", "independent", "--duration", "1")
     assert result.returncode == 2 and "independent" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_hw_zero_stores_a_calibration_that_hw_check_applies(tmp_path):
+    with serve_sim(tmp_path, "--zero-offset-kpa", "2.0", "--noise-kpa", "0.02") as (ready, _):
+        out = tmp_path / "zero.json"
+        zero = muaori("hw", "zero", "--sensor", ready["sensor"], "--out", out, "--samples", "30",
+                      "--json", timeout=60, check_json=True)
+        assert zero["offset_kpa"] == pytest.approx(2.0, abs=0.3) and out.exists()
+        report = muaori("hw", "check", "--sensor", ready["sensor"], "--zero", out, "--seconds",
+                        "0.3", "--json", timeout=60, check_json=True)
+        assert report["sensor"]["zeroed"]
+        assert report["sensor"]["pressure_kpa"] == pytest.approx(0.0, abs=0.4)
+
+
+def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path):
+    with serve_sim(tmp_path, "--zero-offset-kpa", "12") as (ready, _):
+        result = muaori("hw", "zero", "--sensor", ready["sensor"], "--out", tmp_path / "z.json",
+                        "--samples", "20", timeout=60)
+        assert result.returncode == 2 and "open to atmosphere" in result.stderr
+        assert not (tmp_path / "z.json").exists()

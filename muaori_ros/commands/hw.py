@@ -4,6 +4,9 @@ The first thing to run on new hardware: identifies the pump (protocol, model), r
 prompt, volume counters and rate range, and reads the sensor bridge's header and a second of
 samples (pressure, variance, saturation, staleness). It changes no setting and starts
 nothing. Exit status 0 when every device asked for answered, 1 otherwise.
+
+`muaori hw zero --sensor PORT --out FILE` calibrates the sensor's zero to atmosphere (before
+each run, as the paper does) and stores it; `hw check --zero FILE` applies it.
 """
 from __future__ import annotations
 
@@ -36,7 +39,23 @@ def register(subparsers) -> None:
     check.add_argument("--timeout", type=float, default=1.0, help="pump reply timeout (s)")
     check.add_argument("--seconds", type=float, default=1.0, help="how long to read the sensor")
     check.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    check.add_argument("--zero", metavar="FILE",
+                       help="apply a stored zero calibration (from `muaori hw zero`)")
     check.set_defaults(func=run)
+
+    zero = actions.add_parser("zero", help="calibrate the sensor's zero to atmosphere and store it",
+                              description="Open the sensor line to atmosphere first. Averages "
+                                          "valid samples into the zero offset and writes it as "
+                                          "JSON for `hw check --zero` and the sensor node.")
+    zero.add_argument("--sensor", metavar="PORT", required=True, help="sensor bridge port")
+    zero.add_argument("--sensor-baud", type=int, default=115200, help="bridge baud rate")
+    zero.add_argument("--out", metavar="FILE", required=True, help="where to store the calibration")
+    zero.add_argument("--samples", type=int, default=200, help="samples to average (default 200)")
+    zero.add_argument("--timeout", type=float, default=10.0, help="give up after this many seconds")
+    zero.add_argument("--max-offset-kpa", type=float, default=5.0,
+                      help="refuse an offset larger than this (line not at atmosphere?)")
+    zero.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    zero.set_defaults(func=run_zero)
 
 
 def check_pump(args) -> dict:
@@ -72,7 +91,8 @@ def check_sensor(args) -> dict:
     from ..drivers.asdx_bridge import open_sensor
 
     try:
-        reader = open_sensor(args.sensor, baudrate=args.sensor_baud, stale_after_s=0.2)
+        reader = open_sensor(args.sensor, baudrate=args.sensor_baud, stale_after_s=0.2,
+                             calibration=args.zero)
     except DriverError as exc:
         return {"port": args.sensor, "ok": False, "error": str(exc)}
     with reader:
@@ -92,7 +112,7 @@ def check_sensor(args) -> dict:
                                                 "ratiometric": fmt.ratiometric},
             "samples": statuses, "lines": reader.counts["lines"],
             "parse_errors": reader.counts["parse_errors"], "status": reading.status,
-            "pressure_kpa_uncalibrated": reading.pressure_kpa,
+            "zeroed": reader.calibration is not None, "pressure_kpa": reading.pressure_kpa,
             "variance_kpa2": reading.variance_kpa2,
             **({} if reading.valid else {"error": f"no valid pressure ({reading.status})"})}
 
@@ -130,8 +150,29 @@ def run(args: argparse.Namespace) -> int:
                 bridge = part["bridge"]
                 rows.append((name, part["port"], "ok",
                              f"{bridge['format']} {bridge['bits']}-bit at {bridge['rate_hz']:g} Hz, "
-                             f"{part['pressure_kpa_uncalibrated']:.2f} kPa (not zeroed), "
+                             f"{part['pressure_kpa']:.2f} kPa "
+                             f"({'zeroed' if part['zeroed'] else 'not zeroed'}), "
                              f"sd {part['variance_kpa2'] ** 0.5:.3f} kPa, "
                              f"{part['parse_errors']} bad lines"))
         print(format_table(["device", "port", "status", "found"], rows))
     return 0 if ok else 1
+
+
+def run_zero(args: argparse.Namespace) -> int:
+    from ..drivers.asdx_bridge import open_sensor
+
+    if args.samples < 3:
+        raise MuaoriError("--samples must be at least 3")
+    print(f"hw zero: averaging {args.samples} samples on {args.sensor} ...", file=sys.stderr)
+    with open_sensor(args.sensor, baudrate=args.sensor_baud) as reader:
+        calibration = reader.calibrate_zero(args.samples, args.timeout, args.max_offset_kpa)
+    path = calibration.save(args.out)
+    if args.json:
+        print_json({"path": str(path), "offset_kpa": calibration.offset_kpa,
+                    "offset_variance_kpa2": calibration.offset_variance_kpa2,
+                    "n_samples": calibration.n_samples, "created_utc": calibration.created_utc})
+    else:
+        print(f"zero offset {calibration.offset_kpa:+.3f} kPa "
+              f"(sd of the mean {calibration.offset_variance_kpa2 ** 0.5:.4f} kPa, "
+              f"{calibration.n_samples} samples) written to {path}")
+    return 0
