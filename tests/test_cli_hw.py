@@ -92,3 +92,21 @@ def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path):
                         "--samples", "20", timeout=60)
         assert result.returncode == 2 and "open to atmosphere" in result.stderr
         assert not (tmp_path / "z.json").exists()
+
+
+def test_serve_sim_takes_plant_and_sensor_from_a_scene(tmp_path):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("design: '[2//3;4//6]'\nseed: 2\nsensor: {output: digital, zero_offset_kpa: 1.0}\n")
+    with serve_sim(tmp_path, "--scene", scene) as (ready, _):
+        report = muaori("hw", "check", "--sensor", ready["sensor"], "--seconds", "0.3", "--json",
+                        timeout=60, check_json=True)
+        assert report["sensor"]["bridge"]["format"] == "digital14"
+        assert report["sensor"]["pressure_kpa"] == pytest.approx(1.0, abs=0.3)
+
+
+def test_serve_sim_refuses_a_scene_for_another_design(tmp_path):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("design: '[3//1]'\n")
+    result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
+                    tmp_path / "s", "--scene", scene, "--duration", "1")
+    assert result.returncode == 2 and "is for design [3//1]" in result.stderr

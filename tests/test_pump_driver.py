@@ -6,7 +6,7 @@ import pytest
 from muaori_ros.drivers import harvard_protocol as hp
 from muaori_ros.drivers.errors import (DeviceLost, PumpCommandError, PumpLimitError,
                                        PumpStalled)
-from muaori_ros.drivers.harvard_pump import Model33Pump, PumpLimits, UltraPump, open_pump
+from muaori_ros.drivers.harvard_pump import Model33Pump, Pump, PumpLimits, UltraPump, open_pump
 from muaori_ros.drivers.serial_link import SerialLink
 from sim_driver.parameters import Faults
 from sim_driver.pump_twin import Model33Twin, UltraPumpTwin
@@ -51,13 +51,15 @@ def rig(request):
 def test_each_ultra_model_is_identified(transport, rig, model):
     r = rig(transport, model=model)
     with r.open() as pump:
-        assert isinstance(pump, UltraPump) and pump.identity.model == model
+        assert isinstance(pump, UltraPump) and isinstance(pump, Pump)
+        assert pump.identity.model == model
 
 
 def test_auto_detection_finds_the_model33(transport, rig):
     r = rig(transport, Model33Twin, protocol="auto")
     with r.open() as pump:
         assert isinstance(pump, Model33Pump) and pump.identity.text == "33V2.0"
+        assert isinstance(pump, Pump)  # both command sets behind the one interface
 
 
 def test_configure_reads_the_pumps_rate_range_and_rates_round_trip(transport, rig):

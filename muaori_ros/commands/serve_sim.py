@@ -45,6 +45,9 @@ def register(subparsers) -> None:
     parser.add_argument("--fill-ml", type=float, help="water in the syringe at start (default half)")
     parser.add_argument("--stall-at", metavar="ML", type=float,
                         help="fault: the pump stalls (occlusion) at this net pumped volume")
+    parser.add_argument("--scene", metavar="FILE",
+                        help="a scene file (see `muaori sim`): its plant, faults, sensor model and "
+                             "seed replace the options above; its design must be DESIGN")
     parser.add_argument("--time-scale", type=float, default=1.0,
                         help="plant seconds per wall second (default 1: real time)")
     parser.add_argument("--seed", type=int, default=0, help="seed of thresholds and noise")
@@ -69,10 +72,23 @@ def build_twins(args: argparse.Namespace):
     if not args.time_scale > 0 or not args.rate_hz > 0:
         raise MuaoriError("--time-scale and --rate-hz must be > 0")
     actuator = actuator_from_args(args)
-    parameters = PlantParameters(syringe_capacity_ml=args.syringe_ml, syringe_fill_ml=args.fill_ml,
-                                 output_period_s=1.0 / args.rate_hz,
-                                 faults=Faults(stall_at_pumped_ml=args.stall_at))
-    plant = RealTimePlant(Plant(actuator, parameters, seed=args.seed), args.time_scale)
+    if args.scene:
+        from sim_driver.scene import load_scene
+        scene = load_scene(args.scene)
+        if str(scene.actuator.design) != str(actuator.design):
+            raise MuaoriError(f"scene {args.scene} is for design {scene.actuator.design}, "
+                              f"not {actuator.design}")
+        plant = RealTimePlant(scene.plant(), args.time_scale)
+        model = scene.sensor
+    else:
+        parameters = PlantParameters(syringe_capacity_ml=args.syringe_ml,
+                                     syringe_fill_ml=args.fill_ml,
+                                     output_period_s=1.0 / args.rate_hz,
+                                     faults=Faults(stall_at_pumped_ml=args.stall_at))
+        plant = RealTimePlant(Plant(actuator, parameters, seed=args.seed), args.time_scale)
+        model = SensorModel(output=args.sensor_output, adc_bits=args.adc_bits,
+                            noise_kpa=args.noise_kpa, zero_offset_kpa=args.zero_offset_kpa,
+                            seed=args.seed)
     if args.protocol == "model33":
         pump = Model33Twin(plant, address=args.address)
     else:
@@ -81,8 +97,6 @@ def build_twins(args: argparse.Namespace):
                                  address=args.address)
         except ValueError as exc:
             raise MuaoriError(str(exc)) from None
-    model = SensorModel(output=args.sensor_output, adc_bits=args.adc_bits, noise_kpa=args.noise_kpa,
-                        zero_offset_kpa=args.zero_offset_kpa, seed=args.seed)
     sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=args.seed)
     return plant, pump, sensor
 

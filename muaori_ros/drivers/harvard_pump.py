@@ -15,7 +15,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
@@ -61,6 +61,7 @@ class PumpLimits:
     max_rate_ml_min: float = 50.0
 
 
+@runtime_checkable
 class Pump(Protocol):
     """The verbs the stack uses; rates in mL/min, volumes in mL, diameters in mm."""
 
