@@ -31,6 +31,14 @@ def serve_sim(tmp_path, *extra):
             raise
 
 
+@pytest.fixture(scope="module")
+def elite_sim(tmp_path_factory):
+    """One Pump 11 Elite and a sensor reading 2 kPa at atmosphere (zero drift), shared."""
+    with serve_sim(tmp_path_factory.mktemp("sim"), "--model", "elite", "--zero-offset-kpa", "2.0",
+                   "--noise-kpa", "0.02") as (ready, _):
+        yield ready
+
+
 @pytest.mark.parametrize("protocol, model", [("elite", "pump33dds"), ("model33", "model33")])
 def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
     with serve_sim(tmp_path, "--protocol", protocol) as (ready, process):
@@ -49,11 +57,10 @@ def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
     assert not os.path.lexists(ready["pump"]) and not os.path.lexists(ready["sensor"])
 
 
-def test_hw_check_table_names_the_pump(tmp_path):
-    with serve_sim(tmp_path, "--model", "elite") as (ready, _):
-        result = muaori("hw", "check", "--pump", ready["pump"], "--timeout", "0.5", timeout=60)
-        assert result.returncode == 0, result.stderr
-        assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
+def test_hw_check_table_names_the_pump(elite_sim):
+    result = muaori("hw", "check", "--pump", elite_sim["pump"], "--timeout", "0.5", timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
 
 
 def test_hw_check_reports_a_missing_pump_and_exits_1(tmp_path):
@@ -74,24 +81,22 @@ def test_serve_sim_refuses_a_bad_condition(tmp_path):
     assert result.returncode == 2 and "independent" in result.stderr and "Traceback" not in result.stderr
 
 
-def test_hw_zero_stores_a_calibration_that_hw_check_applies(tmp_path):
-    with serve_sim(tmp_path, "--zero-offset-kpa", "2.0", "--noise-kpa", "0.02") as (ready, _):
-        out = tmp_path / "zero.json"
-        zero = muaori("hw", "zero", "--sensor", ready["sensor"], "--out", out, "--samples", "30",
-                      "--json", timeout=60, check_json=True)
-        assert zero["offset_kpa"] == pytest.approx(2.0, abs=0.3) and out.exists()
-        report = muaori("hw", "check", "--sensor", ready["sensor"], "--zero", out, "--seconds",
-                        "0.3", "--json", timeout=60, check_json=True)
-        assert report["sensor"]["zeroed"]
-        assert report["sensor"]["pressure_kpa"] == pytest.approx(0.0, abs=0.4)
+def test_hw_zero_stores_a_calibration_that_hw_check_applies(tmp_path, elite_sim):
+    out = tmp_path / "zero.json"
+    zero = muaori("hw", "zero", "--sensor", elite_sim["sensor"], "--out", out, "--samples", "30",
+                  "--json", timeout=60, check_json=True)
+    assert zero["offset_kpa"] == pytest.approx(2.0, abs=0.3) and out.exists()
+    report = muaori("hw", "check", "--sensor", elite_sim["sensor"], "--zero", out, "--seconds",
+                    "0.3", "--json", timeout=60, check_json=True)
+    assert report["sensor"]["zeroed"]
+    assert report["sensor"]["pressure_kpa"] == pytest.approx(0.0, abs=0.4)
 
 
-def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path):
-    with serve_sim(tmp_path, "--zero-offset-kpa", "12") as (ready, _):
-        result = muaori("hw", "zero", "--sensor", ready["sensor"], "--out", tmp_path / "z.json",
-                        "--samples", "20", timeout=60)
-        assert result.returncode == 2 and "open to atmosphere" in result.stderr
-        assert not (tmp_path / "z.json").exists()
+def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path, elite_sim):
+    result = muaori("hw", "zero", "--sensor", elite_sim["sensor"], "--out", tmp_path / "z.json",
+                    "--samples", "20", "--max-offset-kpa", "1", timeout=60)
+    assert result.returncode == 2 and "open to atmosphere" in result.stderr
+    assert not (tmp_path / "z.json").exists()
 
 
 def test_serve_sim_takes_plant_and_sensor_from_a_scene(tmp_path):

@@ -13,6 +13,7 @@ from sim_driver.pump_twin import Model33Twin, UltraPumpTwin
 from tests.twin_rig import SETTLE_S, TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
 
 pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
+FAST = 40.0  # plant seconds per wall second: short sleeps still pump millilitres
 
 
 class Rig:
@@ -20,7 +21,7 @@ class Rig:
 
     def __init__(self, transport, twin_factory=UltraPumpTwin, protocol="ultra", plant=None,
                  **twin_options):
-        self.plant = plant or make_plant()
+        self.plant = plant or make_plant(time_scale=FAST)
         self.twin = twin_factory(self.plant, **twin_options)
         self._ctx = port_for(self.twin, transport)
         self.port, self.server = self._ctx.__enter__()
@@ -114,7 +115,7 @@ def test_infusing_moves_the_plant_and_the_counters_agree(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and pump.last_prompt is hp.Prompt.INFUSING
-        time.sleep(0.3)
+        time.sleep(0.15)
         pump.stop()
         volumes = pump.volumes()
         assert volumes.infused_ml > 0.2 and volumes.withdrawn_ml == 0.0
@@ -130,7 +131,7 @@ def test_withdrawing_pulls_a_vacuum(transport, rig):
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
         assert pump.last_prompt is hp.Prompt.WITHDRAWING
-        time.sleep(0.2)
+        time.sleep(0.1)
         pump.stop()
         assert pump.volumes().withdrawn_ml > 0.1 and r.plant.plant.sensor_pressure_kpa < -0.5
 
@@ -153,12 +154,12 @@ def test_clear_volumes_clears_counters_and_a_stale_target(transport, rig):
         pump.command("tvolume 0.01 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.1)
+        time.sleep(0.05)
         assert r.twin.drives["a"].target_reached  # the stale target stopped the run early
         pump.clear_volumes()
         assert r.twin.drives["a"].target_ml is None and pump.volumes().infused_ml == 0.0
         pump.infuse()
-        time.sleep(0.1)
+        time.sleep(0.05)
         assert pump.state().motion == "infusing"
 
 
@@ -168,7 +169,7 @@ def test_target_reached_prompt_is_reported(transport, rig):
         pump.command("tvolume 0.02 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         state = pump.state()
         assert state.target_reached and state.prompt is hp.Prompt.TARGET_REACHED
 
@@ -180,7 +181,7 @@ def test_pump33dds_independent_axes(transport, rig, axis):
         pump.configure_syringe(14.57, 10.0)
         pump.set_infuse_rate(6.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         pump.stop()
         volumes = pump.volumes()
         moved = [n for n, d in r.twin.drives.items() if d.infused_ml > 0]
@@ -216,7 +217,7 @@ def test_model33_full_cycle_with_estimated_volumes(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and r.twin.direction == "INF"
-        time.sleep(0.2)
+        time.sleep(0.1)
         pump.stop()
         volumes = pump.volumes()
         assert volumes.source == "estimated" and volumes.infused_ml > 0
@@ -304,12 +305,12 @@ def test_pump_in_a_menu_is_reopened_by_a_bare_cr(transport, rig):
 
 
 def test_stall_stops_the_pump_and_runs_are_refused_until_cleared(transport, rig):
-    plant = make_plant(faults=Faults(stall_at_pumped_ml=0.05))
+    plant = make_plant(time_scale=FAST, faults=Faults(stall_at_pumped_ml=0.05))
     r = rig(transport, plant=plant)
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         state = pump.state()
         assert state.stalled and pump.stalled
         assert r.twin.drives["a"].running is None  # the driver stopped it
@@ -328,7 +329,7 @@ def test_empty_syringe_by_the_counters_refuses_to_infuse(transport, rig):
         pump.clear_volumes()
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         pump.stop()
         with pytest.raises(PumpLimitError, match="syringe empty"):
             pump.infuse()
@@ -385,12 +386,12 @@ def test_parameter_commands_off_the_quick_start_screen_are_errors(transport, rig
 
 
 def test_model33_stall_prompt_latches_until_cleared(transport, rig):
-    plant = make_plant(faults=Faults(stall_at_pumped_ml=0.05))
+    plant = make_plant(time_scale=FAST, faults=Faults(stall_at_pumped_ml=0.05))
     r = rig(transport, Model33Twin, protocol="model33", plant=plant)
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         assert pump.state().stalled and pump.stalled
         with pytest.raises(PumpStalled):
             pump.infuse()
@@ -407,7 +408,7 @@ def test_full_syringe_by_the_counters_refuses_to_withdraw(transport, rig):
         pump.clear_volumes()
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
-        time.sleep(0.15)
+        time.sleep(0.08)
         pump.stop()
         with pytest.raises(PumpLimitError, match="syringe full"):
             pump.withdraw()
