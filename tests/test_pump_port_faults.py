@@ -66,3 +66,30 @@ def test_unplugged_sensor_bridge_is_lost_goes_stale_and_is_found_again(tmp_path)
             while not reader.reading().valid and time.monotonic() < deadline:
                 within(5, reader.poll, 0.05)
             assert reader.reading().valid
+
+
+def test_sigterm_leaves_the_pump_stopped_when_the_program_asked_for_it():
+    twin = UltraPumpTwin(make_plant())
+    with port_for(twin, "pty") as (path, _):
+        script = textwrap.dedent(f"""
+            import sys, time
+            from muaori_ros.drivers.harvard_pump import open_pump, stop_pumps_on_sigterm
+            stop_pumps_on_sigterm()
+            pump = open_pump({path!r}, "ultra", timeout_s=0.5)
+            pump.set_infuse_rate(5.0)
+            pump.infuse()
+            print("running", flush=True)
+            time.sleep(30)
+        """)
+        env = dict(os.environ, PYTHONPATH=os.getcwd())
+        process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            assert process.stdout.readline().strip() == "running"
+            assert twin.drives["a"].running == "infuse"
+            process.terminate()
+            assert process.wait(timeout=20) == 128 + 15
+        finally:
+            if process.poll() is None:
+                process.kill()
+    assert twin.commands_seen[-1] == "stop" and twin.drives["a"].running is None

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import atexit
 import logging
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -91,6 +92,19 @@ def _stop_open_pumps() -> None:
     """Last line of defence: a process that dies with a pump open leaves it stopped."""
     for pump in list(_OPEN_PUMPS):
         pump.close()
+
+
+def stop_pumps_on_sigterm() -> None:
+    """Make SIGTERM exit through Python (SystemExit), so `with` blocks, close() and the exit
+    hook stop every open pump; Python's default on SIGTERM skips all of them. Call it from a
+    program's main (a library must not take signals on its own); it leaves a handler that
+    someone else installed alone."""
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
+
+
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _motion(prompt: hp.Prompt | None) -> str:
