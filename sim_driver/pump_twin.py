@@ -93,6 +93,10 @@ class _Reject(Exception):
 class _PumpTwinBase:
     """Line assembly, faults, plant coupling; subclasses answer commands."""
 
+    # Ultra pumps: a bare CR re-opens the link after the screen was touched. The Model 33
+    # ignores the port until someone leaves its keypad menu.
+    cr_leaves_menu = True
+
     def __init__(self, backend, address: int = 0, faults: WireFaults | None = None,
                  drives=("a",), plant_drives=("a",)):
         self.backend, self.address = backend, address
@@ -179,7 +183,7 @@ class _PumpTwinBase:
             return
         self.commands_seen.append(body)
         if faults.in_menu:
-            if body.strip():
+            if body.strip() or not self.cr_leaves_menu:
                 return
             faults.in_menu = False
         if faults.silent:
@@ -502,6 +506,8 @@ class Model33Twin(_PumpTwinBase):
     """The old Model 33 Twin: upper-case three-letter commands, `?` `NA` `OOR` errors, one
     rate per syringe (A, B; both in parallel mode), direction by `DIR`. Syringe A is plumbed
     into the plant."""
+
+    cr_leaves_menu = False
 
     def __init__(self, backend, *, address: int = 0, faults: WireFaults | None = None,
                  plant_drives=("a",)):

@@ -414,3 +414,22 @@ def test_full_syringe_by_the_counters_refuses_to_withdraw(transport, rig):
             pump.withdraw()
         pump.set_infuse_rate(1.0)
         pump.infuse()  # emptying is allowed
+
+
+def test_rate_is_checked_against_the_pumps_range_even_without_configure(transport, rig):
+    r = rig(transport)
+    r.twin.drives["a"].diameter_mm = 3.0  # set on the keypad: maximum about 1.1 mL/min
+    with r.open() as pump:
+        with pytest.raises(PumpLimitError, match="pump's range"):
+            pump.set_infuse_rate(5.0)
+        assert pump.set_infuse_rate(1.0) == pytest.approx(1.0)
+
+
+def test_model33_in_its_keypad_menu_is_lost_until_the_menu_is_left(transport, rig):
+    r = rig(transport, Model33Twin, protocol="model33")
+    with r.open() as pump:
+        r.twin.faults.in_menu = True
+        with pytest.raises(DeviceLost):
+            within(5, pump.identify)
+        r.twin.faults.in_menu = False
+        assert pump.identify().text == "33V2.0"

@@ -334,7 +334,11 @@ class UltraPump(_HarvardPump):
         return self.infuse_range_ml_min, self.withdraw_range_ml_min
 
     def _set_rate(self, verb: str, rate_ml_min: float, pump_range) -> float:
-        self._check_rate(rate_ml_min, *(pump_range or (0.0, None)))
+        self._check_rate(rate_ml_min)
+        if pump_range is None:  # never configured here: ask the pump for its range first
+            infuse, withdraw = self.read_rate_ranges()
+            pump_range = infuse if verb == "irate" else withdraw
+        self._check_rate(rate_ml_min, *pump_range)
         number, unit = hp.format_rate(rate_ml_min, self.significant_digits)
         self.command(self._words(verb, number, unit))
         return hp.rate_to_ml_min(hp.parse_quantity(self._single(self._query(verb))))
