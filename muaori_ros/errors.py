@@ -23,3 +23,7 @@ class PathError(MuaoriError):
 
 class SimulationError(MuaoriError):
     """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
+
+
+class SearchError(MuaoriError):
+    """Inverse-design input that cannot be searched: bad targets or search settings."""

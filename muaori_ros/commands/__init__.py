@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import hw, serve_sim, sim, states
+from . import design, hw, serve_sim, sim, states
 
-COMMANDS = (states, sim, serve_sim, hw)
+COMMANDS = (states, sim, design, serve_sim, hw)
