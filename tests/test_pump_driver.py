@@ -1,26 +1,19 @@
 """The pump drivers against the pump twins, byte level (direct) and over real PTYs alike."""
-import os
-import subprocess
-import sys
-import textwrap
 import time
 
 import pytest
 
 from muaori_ros.drivers import harvard_protocol as hp
-from muaori_ros.drivers.errors import (DeviceLost, LinkError, PumpCommandError, PumpLimitError,
+from muaori_ros.drivers.errors import (DeviceLost, PumpCommandError, PumpLimitError,
                                        PumpStalled)
-from muaori_ros.drivers.harvard_pump import Model33Pump, PumpLimits, UltraPump, open_pump
+from muaori_ros.drivers.harvard_pump import Model33Pump, Pump, PumpLimits, UltraPump, open_pump
 from muaori_ros.drivers.serial_link import SerialLink
 from sim_driver.parameters import Faults
-from sim_driver.pump_twin import Model33Twin, UltraPumpTwin, WireFaults
-from tests.twin_rig import TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
+from sim_driver.pump_twin import Model33Twin, UltraPumpTwin
+from tests.twin_rig import SETTLE_S, TIMEOUT_S, TRANSPORTS, make_plant, port_for, pty_serial, within
 
 pytestmark = pytest.mark.parametrize("transport", TRANSPORTS)
-
-
-def ultra(transport, twin, **options):
-    return port_for(twin, transport), options
+FAST = 40.0  # plant seconds per wall second: short sleeps still pump millilitres
 
 
 class Rig:
@@ -28,14 +21,15 @@ class Rig:
 
     def __init__(self, transport, twin_factory=UltraPumpTwin, protocol="ultra", plant=None,
                  **twin_options):
-        self.plant = plant or make_plant()
+        self.plant = plant or make_plant(time_scale=FAST)
         self.twin = twin_factory(self.plant, **twin_options)
         self._ctx = port_for(self.twin, transport)
         self.port, self.server = self._ctx.__enter__()
         self.protocol = protocol
 
     def open(self, **options):
-        return within(5, open_pump, self.port, self.protocol, timeout_s=TIMEOUT_S, **options)
+        return within(5, open_pump, self.port, self.protocol, timeout_s=TIMEOUT_S,
+                      settle_s=SETTLE_S, **options)
 
     def close(self):
         self._ctx.__exit__(None, None, None)
@@ -58,13 +52,15 @@ def rig(request):
 def test_each_ultra_model_is_identified(transport, rig, model):
     r = rig(transport, model=model)
     with r.open() as pump:
-        assert isinstance(pump, UltraPump) and pump.identity.model == model
+        assert isinstance(pump, UltraPump) and isinstance(pump, Pump)
+        assert pump.identity.model == model
 
 
 def test_auto_detection_finds_the_model33(transport, rig):
     r = rig(transport, Model33Twin, protocol="auto")
     with r.open() as pump:
         assert isinstance(pump, Model33Pump) and pump.identity.text == "33V2.0"
+        assert isinstance(pump, Pump)  # both command sets behind the one interface
 
 
 def test_configure_reads_the_pumps_rate_range_and_rates_round_trip(transport, rig):
@@ -119,7 +115,7 @@ def test_infusing_moves_the_plant_and_the_counters_agree(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and pump.last_prompt is hp.Prompt.INFUSING
-        time.sleep(0.3)
+        time.sleep(0.15)
         pump.stop()
         volumes = pump.volumes()
         assert volumes.infused_ml > 0.2 and volumes.withdrawn_ml == 0.0
@@ -135,7 +131,7 @@ def test_withdrawing_pulls_a_vacuum(transport, rig):
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
         assert pump.last_prompt is hp.Prompt.WITHDRAWING
-        time.sleep(0.2)
+        time.sleep(0.1)
         pump.stop()
         assert pump.volumes().withdrawn_ml > 0.1 and r.plant.plant.sensor_pressure_kpa < -0.5
 
@@ -158,12 +154,12 @@ def test_clear_volumes_clears_counters_and_a_stale_target(transport, rig):
         pump.command("tvolume 0.01 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.1)
+        time.sleep(0.05)
         assert r.twin.drives["a"].target_reached  # the stale target stopped the run early
         pump.clear_volumes()
         assert r.twin.drives["a"].target_ml is None and pump.volumes().infused_ml == 0.0
         pump.infuse()
-        time.sleep(0.1)
+        time.sleep(0.05)
         assert pump.state().motion == "infusing"
 
 
@@ -173,7 +169,7 @@ def test_target_reached_prompt_is_reported(transport, rig):
         pump.command("tvolume 0.02 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         state = pump.state()
         assert state.target_reached and state.prompt is hp.Prompt.TARGET_REACHED
 
@@ -185,7 +181,7 @@ def test_pump33dds_independent_axes(transport, rig, axis):
         pump.configure_syringe(14.57, 10.0)
         pump.set_infuse_rate(6.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         pump.stop()
         volumes = pump.volumes()
         moved = [n for n, d in r.twin.drives.items() if d.infused_ml > 0]
@@ -210,7 +206,8 @@ def test_twin_condition_refuses_an_axis(transport, rig):
         with pytest.raises(PumpCommandError, match="argument"):
             pump.command("irun a")
     with pytest.raises(PumpLimitError):
-        UltraPump(SerialLink("loop://"), condition="twin", axis="a")
+        with SerialLink("loop://") as link:
+            UltraPump(link, condition="twin", axis="a")
 
 
 def test_model33_full_cycle_with_estimated_volumes(transport, rig):
@@ -220,7 +217,7 @@ def test_model33_full_cycle_with_estimated_volumes(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and r.twin.direction == "INF"
-        time.sleep(0.2)
+        time.sleep(0.1)
         pump.stop()
         volumes = pump.volumes()
         assert volumes.source == "estimated" and volumes.infused_ml > 0
@@ -250,19 +247,21 @@ def test_model33_error_forms(transport, rig):
 
 # ------------------------------------------------------------------ faults on the wire
 
-def test_silent_pump_is_reported_lost_after_one_retry(transport, rig):
+def test_pump_falling_silent_mid_run_is_reported_lost_after_one_retry(transport, rig):
     r = rig(transport)
     with r.open() as pump:
+        pump.set_infuse_rate(5.0)
+        pump.infuse()
         r.twin.faults.silent = True
         seen = len(r.twin.commands_seen)
         with pytest.raises(DeviceLost, match="failed twice"):
-            within(5, pump.volumes)
+            within(5, pump.state)
         assert pump.lost
         # the command, the wake-up CR, the command again
-        assert r.twin.commands_seen[seen:] == ["ivolume", "", "ivolume"]
+        assert r.twin.commands_seen[seen:] == ["status", "", "status"]
         r.twin.faults.silent = False
-        pump.volumes()
-        assert not pump.lost
+        assert pump.volumes().infused_ml > 0 and not pump.lost
+    assert r.twin.drives["a"].running is None  # stopped on close once it answered again
 
 
 def test_late_reply_past_timeout_is_lost_but_within_timeout_is_fine(transport, rig):
@@ -306,12 +305,12 @@ def test_pump_in_a_menu_is_reopened_by_a_bare_cr(transport, rig):
 
 
 def test_stall_stops_the_pump_and_runs_are_refused_until_cleared(transport, rig):
-    plant = make_plant(faults=Faults(stall_at_pumped_ml=0.05))
+    plant = make_plant(time_scale=FAST, faults=Faults(stall_at_pumped_ml=0.05))
     r = rig(transport, plant=plant)
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         state = pump.state()
         assert state.stalled and pump.stalled
         assert r.twin.drives["a"].running is None  # the driver stopped it
@@ -330,7 +329,7 @@ def test_empty_syringe_by_the_counters_refuses_to_infuse(transport, rig):
         pump.clear_volumes()
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.15)
+        time.sleep(0.08)
         pump.stop()
         with pytest.raises(PumpLimitError, match="syringe empty"):
             pump.infuse()
@@ -356,3 +355,81 @@ def test_failed_open_closes_the_port(transport, rig):
     with pytest.raises(DeviceLost, match="no Harvard pump answered"):
         within(10, open_pump, port, "auto", timeout_s=TIMEOUT_S)
     assert not port.is_open
+
+
+
+@pytest.mark.parametrize("style", ["digits", "colon"])
+def test_daisy_chain_address_prefixes_reach_only_that_pump(transport, rig, style):
+    r = rig(transport, address=7)
+    with r.open(address=7, address_style=style) as pump:
+        assert pump.identify().model == "pump33dds"
+        pump.set_infuse_rate(2.0)
+        assert r.twin.drives["a"].infuse_ml_min == pytest.approx(2.0)
+    with pytest.raises(DeviceLost):
+        r.open(address=8, address_style=style)  # nobody at 8: silence, then lost
+
+
+def test_poll_mode_xon_ends_replies(transport, rig):
+    r = rig(transport, poll_mode=True)
+    with r.open() as pump:
+        assert pump.set_infuse_rate(4.0) == pytest.approx(4.0)
+        assert pump.state().prompt is hp.Prompt.IDLE
+
+
+def test_parameter_commands_off_the_quick_start_screen_are_errors(transport, rig):
+    r = rig(transport, quick_start=False)
+    with r.open() as pump:
+        with pytest.raises(PumpCommandError, match="Quick Start"):
+            pump.set_infuse_rate(4.0)
+        pump.infuse()  # running is still allowed
+        assert pump.state().motion == "infusing"
+
+
+def test_model33_stall_prompt_latches_until_cleared(transport, rig):
+    plant = make_plant(time_scale=FAST, faults=Faults(stall_at_pumped_ml=0.05))
+    r = rig(transport, Model33Twin, protocol="model33", plant=plant)
+    with r.open() as pump:
+        pump.set_infuse_rate(10.0)
+        pump.infuse()
+        time.sleep(0.08)
+        assert pump.state().stalled and pump.stalled
+        with pytest.raises(PumpStalled):
+            pump.infuse()
+        pump.clear_stall()
+        pump.set_withdraw_rate(10.0)
+        pump.withdraw()
+        assert pump.state().motion == "withdrawing"
+
+
+def test_full_syringe_by_the_counters_refuses_to_withdraw(transport, rig):
+    r = rig(transport)
+    with r.open() as pump:
+        pump.configure_syringe(14.57, 10.0, fill_ml=9.95)
+        pump.clear_volumes()
+        pump.set_withdraw_rate(10.0)
+        pump.withdraw()
+        time.sleep(0.08)
+        pump.stop()
+        with pytest.raises(PumpLimitError, match="syringe full"):
+            pump.withdraw()
+        pump.set_infuse_rate(1.0)
+        pump.infuse()  # emptying is allowed
+
+
+def test_rate_is_checked_against_the_pumps_range_even_without_configure(transport, rig):
+    r = rig(transport)
+    r.twin.drives["a"].diameter_mm = 3.0  # set on the keypad: maximum about 1.1 mL/min
+    with r.open() as pump:
+        with pytest.raises(PumpLimitError, match="pump's range"):
+            pump.set_infuse_rate(5.0)
+        assert pump.set_infuse_rate(1.0) == pytest.approx(1.0)
+
+
+def test_model33_in_its_keypad_menu_is_lost_until_the_menu_is_left(transport, rig):
+    r = rig(transport, Model33Twin, protocol="model33")
+    with r.open() as pump:
+        r.twin.faults.in_menu = True
+        with pytest.raises(DeviceLost):
+            within(5, pump.identify)
+        r.twin.faults.in_menu = False
+        assert pump.identify().text == "33V2.0"

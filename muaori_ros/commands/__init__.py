@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import design, replay, run, sim, states
+from . import design, hw, replay, run, serve_sim, sim, states
 
-COMMANDS = (states, sim, design, run, replay)
+COMMANDS = (states, sim, design, serve_sim, hw, run, replay)
