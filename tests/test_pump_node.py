@@ -25,8 +25,10 @@ class Operator:
     def __init__(self, rt):
         self.rt = rt
         self.pub = rt.publisher(topics.PUMP_COMMAND)
-        self.status = []
+        self.status, self.pressure, self.absolute = [], [], []
         rt.subscription(topics.PUMP_STATUS, lambda msg: self.status.append(m.read_pump_status(msg)))
+        rt.subscription(topics.PRESSURE, lambda msg: self.pressure.append(m.read_gauge_pressure(msg)))
+        rt.subscription(topics.PRESSURE_ABSOLUTE, self.absolute.append)
 
     def send(self, mode, flow=0.0):
         self.pub.publish(m.pump_command(self.rt.now_s(), mode, flow))
@@ -42,11 +44,12 @@ class Operator:
 
 
 class Rig:
-    def __init__(self, **overrides):
+    def __init__(self, sensor=None, **overrides):
         self.plant = make_plant(time_scale=20.0)
         self.sensor_twin = AdcBridgeTwin(self.plant, seed=1)
         self.graph = LocalGraph(wall_clock=True, parameters={
-            "pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25, **overrides}})
+            "pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25, **overrides},
+            "pressure_sensor": sensor or {}})
         self.pump = self.graph.add_node(partial(PumpNode, port=DirectPort(UltraPumpTwin(self.plant))), "pump")
         self.sensor = self.graph.add_node(partial(PressureSensorNode, port=DirectPort(self.sensor_twin)),
                                           "pressure_sensor")
@@ -69,8 +72,8 @@ class Rig:
 def rig():
     rigs = []
 
-    def make(**overrides):
-        rigs.append(Rig(**overrides))
+    def make(sensor=None, **overrides):
+        rigs.append(Rig(sensor, **overrides))
         return rigs[-1]
     yield make
     for r in rigs:
@@ -162,3 +165,22 @@ def test_no_flow_before_a_fresh_pressure_has_been_seen():
         assert operator.last.state == "idle"
     finally:
         graph.shutdown()
+
+
+def test_a_saturated_sensor_never_reads_as_a_pressure_and_stops_the_infusion(rig):
+    r = rig(max_pressure_kpa=60.0)
+    infusing(r)
+    r.sensor_twin.faults.force_pressure_kpa = 150.0      # past the +-103 kPa range
+    assert r.run_until(lambda: r.operator.last.state == "safety_stop", timeout_s=3.0)
+    assert r.plant_flow == 0.0 and "saturated high" in r.operator.last.fault
+    saturated = [p for p in r.operator.pressure if p.status == "saturated_high"]
+    assert saturated and all(math.isnan(p.pressure_kpa) for p in saturated)
+    assert all(p.pressure_kpa < 103.5 for p in r.operator.pressure if p.valid)
+
+
+def test_the_sensor_can_also_publish_absolute_fluid_pressure(rig):
+    r = rig(sensor={"publish_absolute": True, "ambient_kpa": 100.0})
+    r.graph.run_for(0.3)
+    assert r.operator.absolute
+    gauge = [p.pressure_kpa for p in r.operator.pressure if p.valid]
+    assert r.operator.absolute[-1].fluid_pressure / 1000.0 == pytest.approx(100.0 + gauge[-1], abs=0.5)

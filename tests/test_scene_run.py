@@ -1,4 +1,5 @@
 """Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
+import json
 import tomllib
 from pathlib import Path
 
@@ -113,3 +114,48 @@ def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
     assert report["topics"]["/muaori/pressure"] > 100
     assert report["topics"]["/muaori/pump/status"] > 5
     assert report["plant_seconds"] > 10
+
+
+def _start_demo(tmp_path, after="1.0 / 600 s"):
+    import subprocess
+    import sys
+    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--out",
+                                str(tmp_path / "run"), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in process.stderr:          # progress lines: the run is under way
+        if after in line:
+            break
+    return process
+
+
+def test_a_killed_run_leaves_a_bag_that_reads_and_repairs(tmp_path):
+    import signal
+    from muaori_ros.io.bag import is_complete, repair_bag
+    process = _start_demo(tmp_path, after="60.0 / 600 s")
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    bag = tmp_path / "run" / "bag"
+    assert not is_complete(bag)
+    messages_ = list(read_bag(bag))
+    assert len(messages_) > 60 * 20   # 60 s of 20 Hz pressure at least
+    last = {}
+    for message in messages_:
+        message.decode()
+        assert message.t_ns >= last.get(message.topic, 0)
+        last[message.topic] = message.t_ns
+    assert repair_bag(bag) == len(messages_) and is_complete(bag)
+
+
+def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp_path):
+    import signal
+    from muaori_ros.io import messages as msgs
+    from muaori_ros.io.bag import is_complete
+    process = _start_demo(tmp_path)
+    process.send_signal(signal.SIGTERM)
+    out, _ = process.communicate(timeout=60)
+    assert process.returncode == 0
+    report = json.loads(out)
+    assert report["stopped"] == "interrupted" and is_complete(report["bag"])
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert status[-1].flow_ml_min == 0.0

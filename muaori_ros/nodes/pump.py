@@ -206,6 +206,10 @@ class PumpNode:
     def shutdown(self) -> None:
         self.rt.logger.info("shutting down: stopping the pump")
         self._apply(0.0)
+        try:
+            self.publish_status()   # the last word in the bag: stopped
+        except Exception as exc:  # noqa: BLE001 - under ROS the context may already be gone
+            self.rt.logger.warning(f"could not publish the final status: {exc}")
         self.backend.close()
 
 
