@@ -71,3 +71,13 @@ def test_two_runs_of_the_sim_give_the_same_bytes():
 def test_bad_dropout_windows_are_refused(text):
     with pytest.raises(ParameterError):
         parse_windows(text, "sensor_dropouts")
+
+
+def test_the_plant_clock_starts_when_the_node_starts_whatever_the_clock_reads():
+    # Under ROS the node clock is the epoch: the plant must not simulate since 1970.
+    graph = LocalGraph(start_s=1.7e9, parameters={"sim": {"mode": "quasi-static", "sample_period_s": 0.05}})
+    sim = graph.add_node(SimNode, "sim")
+    operator = graph.add_node(Operator, "operator")
+    graph.run_for(2.0)
+    assert sim.plant.t_s == pytest.approx(2.0)
+    assert operator.pressure[-1].t_s == pytest.approx(1.7e9 + 2.0)

@@ -285,9 +285,11 @@ def snap_event(t_s: float, direction: str, pressure_kpa: float, *, unit: int = -
                 pumped_volume=units.ml_to_m3(pumped_volume_ml), confidence=confidence)
 
 
-def snap_event_from_plant(event: Any, *, group: int = -1, pumped_volume_ml: float = math.nan) -> Any:
-    """SnapEvent from the simulator's `SnapEvent(t_s, unit, delta_mm, direction, pressure_kpa)`."""
-    return snap_event(event.t_s, event.direction, event.pressure_kpa, unit=event.unit,
+def snap_event_from_plant(event: Any, *, group: int = -1, pumped_volume_ml: float = math.nan,
+                          t_offset_s: float = 0.0) -> Any:
+    """SnapEvent from the simulator's `SnapEvent(t_s, unit, delta_mm, direction, pressure_kpa)`;
+    the stamp is t_offset_s + the plant's time (the plant starts at 0)."""
+    return snap_event(t_offset_s + event.t_s, event.direction, event.pressure_kpa, unit=event.unit,
                       group=group, delta_mm=event.delta_mm, pumped_volume_ml=pumped_volume_ml)
 
 

@@ -6,7 +6,7 @@ cannot tell it from hardware; it also publishes the plant's true snaps on
 `/muaori/sim/snap_events` (ground truth for the estimator's tests). The pump side is the
 `pump` node's own logic and hard limits (PumpNode) with the plant as its backend; the
 sensor side is the simulator's ASDX model (noise, quantisation, saturation, dropouts).
-The plant is advanced only to the sample times the node publishes at; its integration mode
+The plant (time 0 = node start) is advanced only to the sample times the node publishes at; its integration mode
 (quasi-static when the tubing is fast against the sample period) is the Plant's choice.
 """
 from __future__ import annotations
@@ -39,14 +39,20 @@ def parse_windows(text: str, name: str) -> tuple[tuple[float, float], ...]:
 
 
 class PlantBackend:
-    """The Plant as a pump: flow commands set its flow, readouts come from its state."""
+    """The Plant as a pump: flow commands set its flow, readouts come from its state.
 
-    def __init__(self, plant: Plant):
-        self.plant = plant
+    The plant's time starts at 0 when the node starts (`start_s` on the node's clock, which
+    under ROS is the epoch): plant time = now - start_s."""
+
+    def __init__(self, plant: Plant, start_s: float):
+        self.plant, self.start_s = plant, start_s
+
+    def plant_time(self, now_s: float) -> float:
+        return now_s - self.start_s
 
     def sync(self, now_s: float) -> None:
-        if now_s > self.plant.t_s:
-            self.plant.advance(now_s)
+        if self.plant_time(now_s) > self.plant.t_s:
+            self.plant.advance(self.plant_time(now_s))
 
     def apply_flow(self, flow_ml_min: float, now_s: float) -> None:
         self.sync(now_s)
@@ -97,7 +103,7 @@ class SimNode:
                   "zero_offset_kpa": rt.parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
                   "seed": seed,
                   "faults": {"dropouts_s": parse_windows(rt.parameter(
-                      "sensor_dropouts", "", "sensor dropout windows, e.g. '10-12,30-31' (s)"),
+                      "sensor_dropouts", "", "sensor dropout windows in s since the node started, e.g. '10-12,30-31'"),
                       "sensor_dropouts")}}
         # The simulator's own scene builder validates all of it (one place for those rules).
         scene = scene_from_mapping({"design": design, "library": library or None, "seed": seed,
@@ -107,7 +113,7 @@ class SimNode:
         self.plant = scene.plant()
         self.sensor = scene.sensor
         self.groups = {g.delta_mm: i for i, g in enumerate(self.actuator.diagram.groups)}
-        self.backend = PlantBackend(self.plant)
+        self.backend = PlantBackend(self.plant, rt.now_s())
         self.pressure_pub = rt.publisher(topics.PRESSURE)
         self.snap_pub = rt.publisher(topics.SIM_SNAP_EVENTS)
         self.pump = PumpNode(rt, backend=self.backend)
@@ -121,9 +127,9 @@ class SimNode:
         self.backend.sync(now)
         for snap in self.plant.snaps[self.snaps_published:]:
             self.snap_pub.publish(messages.snap_event_from_plant(
-                snap, group=self.groups.get(snap.delta_mm, -1)))
+                snap, group=self.groups.get(snap.delta_mm, -1), t_offset_s=self.backend.start_s))
         self.snaps_published = len(self.plant.snaps)
-        reading = self.sensor.read(self.samples, now, self.plant.sensor_pressure_kpa)
+        reading = self.sensor.read(self.samples, self.plant.t_s, self.plant.sensor_pressure_kpa)
         self.samples += 1
         if reading.valid[0]:
             message = messages.gauge_pressure(now, float(reading.pressure_kpa[0]),
