@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import run, sim, states
+from . import design, run, sim, states
 
-COMMANDS = (states, sim, run)
+COMMANDS = (states, sim, design, run)
