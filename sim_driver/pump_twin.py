@@ -93,6 +93,10 @@ class _Reject(Exception):
 class _PumpTwinBase:
     """Line assembly, faults, plant coupling; subclasses answer commands."""
 
+    # Ultra pumps: a bare CR re-opens the link after the screen was touched. The Model 33
+    # ignores the port until someone leaves its keypad menu.
+    cr_leaves_menu = True
+
     def __init__(self, backend, address: int = 0, faults: WireFaults | None = None,
                  drives=("a",), plant_drives=("a",)):
         self.backend, self.address = backend, address
@@ -109,7 +113,8 @@ class _PumpTwinBase:
     def feed(self, data: bytes, now: float) -> None:
         for byte in data:
             if byte == 0x0D:  # CR ends a command
-                line = self._line.decode("ascii", "replace")
+                # Line noise becomes '?' so that an error reply quoting it stays printable ASCII.
+                line = "".join(chr(b) if 0x20 <= b <= 0x7E else "?" for b in self._line)
                 self._line.clear()
                 self._receive(line, now)
             elif byte != 0x0A and len(self._line) < 256:
@@ -178,7 +183,7 @@ class _PumpTwinBase:
             return
         self.commands_seen.append(body)
         if faults.in_menu:
-            if body.strip():
+            if body.strip() or not self.cr_leaves_menu:
                 return
             faults.in_menu = False
         if faults.silent:
@@ -270,7 +275,7 @@ class UltraPumpTwin(_PumpTwinBase):
 
     def __init__(self, backend, *, model: str = "pump33dds", condition: str = "twin",
                  address: int = 0, faults: WireFaults | None = None, plant_drives=("a",),
-                 quick_start: bool = True):
+                 quick_start: bool = True, poll_mode: bool = False):
         if model not in VERSIONS:
             raise ValueError(f"model must be one of {sorted(VERSIONS)}")
         if condition not in ("twin", "independent") or (condition == "independent"
@@ -279,6 +284,7 @@ class UltraPumpTwin(_PumpTwinBase):
         drives = ("a", "b") if model == "pump33dds" else ("a",)
         super().__init__(backend, address, faults, drives, plant_drives)
         self.model, self.condition, self.quick_start = model, condition, quick_start
+        self.poll_mode = poll_mode  # an XON follows every prompt
 
     def _resolve(self, word: str) -> str:
         word = word.lower()
@@ -482,7 +488,8 @@ class UltraPumpTwin(_PumpTwinBase):
                     "range": f"Range error: {error.argument}"}[error.kind]
             lines = [head, f"   {error.reason}"]
         body = "".join(f"\n{line_prefix}{line}\r" for line in lines)
-        return f"{body}\n{prefix}{self.prompt()}".encode("ascii")
+        xon = "\x11" if self.poll_mode else ""
+        return f"{body}\n{prefix}{self.prompt()}{xon}".encode("ascii")
 
     def leak(self, reply: bytes) -> bytes:
         # A T* glued to the first reply line, as public drivers report; a reply without
@@ -499,6 +506,8 @@ class Model33Twin(_PumpTwinBase):
     """The old Model 33 Twin: upper-case three-letter commands, `?` `NA` `OOR` errors, one
     rate per syringe (A, B; both in parallel mode), direction by `DIR`. Syringe A is plumbed
     into the plant."""
+
+    cr_leaves_menu = False
 
     def __init__(self, backend, *, address: int = 0, faults: WireFaults | None = None,
                  plant_drives=("a",)):

@@ -1,4 +1,4 @@
 """Subcommands of the `muaori` CLI, one module each."""
-from . import design, run, sim, states
+from . import design, hw, run, serve_sim, sim, states
 
-COMMANDS = (states, sim, design, run)
+COMMANDS = (states, sim, design, serve_sim, hw, run)

@@ -1,0 +1,117 @@
+"""`muaori serve-sim` and `muaori hw check` as a user runs them, in subprocesses."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from contextlib import contextmanager
+
+import pytest
+
+from tests.cli import muaori
+
+
+@contextmanager
+def serve_sim(tmp_path, *extra):
+    pump, sensor = tmp_path / "pump", tmp_path / "sensor"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit", "--pump-link", pump,
+         "--sensor-link", sensor, "--json", "--duration", "60", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(process.stdout.readline())
+        yield ready, process
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            raise
+
+
+@pytest.fixture(scope="module")
+def elite_sim(tmp_path_factory):
+    """One Pump 11 Elite and a sensor reading 2 kPa at atmosphere (zero drift), shared."""
+    with serve_sim(tmp_path_factory.mktemp("sim"), "--model", "elite", "--zero-offset-kpa", "2.0",
+                   "--noise-kpa", "0.02") as (ready, _):
+        yield ready
+
+
+@pytest.mark.parametrize("protocol, model", [("elite", "pump33dds"), ("model33", "model33")])
+def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
+    with serve_sim(tmp_path, "--protocol", protocol) as (ready, process):
+        assert os.path.islink(ready["pump"]) and os.path.islink(ready["sensor"])
+        report = muaori("hw", "check", "--pump", ready["pump"], "--sensor", ready["sensor"],
+                        "--timeout", "0.5", "--seconds", "0.5", "--json", timeout=60,
+                        check_json=True)
+        assert report["ok"] and report["pump"]["model"] == model
+        assert report["pump"]["motion"] == "idle" and report["pump"]["infused_ml"] == 0.0
+        sensor = report["sensor"]
+        assert sensor["bridge"]["format"] == "analog" and sensor["samples"]["valid"] > 10
+        assert sensor["pressure_kpa"] == pytest.approx(0.0, abs=0.6) and not sensor["zeroed"]
+        process.send_signal(signal.SIGINT)
+        summary = json.loads(process.stdout.read())
+        assert process.wait(timeout=10) == 0 and summary["pump_commands"] > 0
+    assert not os.path.lexists(ready["pump"]) and not os.path.lexists(ready["sensor"])
+
+
+def test_hw_check_table_names_the_pump(elite_sim):
+    result = muaori("hw", "check", "--pump", elite_sim["pump"], "--timeout", "0.5", timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
+
+
+def test_hw_check_reports_a_missing_pump_and_exits_1(tmp_path):
+    result = muaori("hw", "check", "--pump", tmp_path / "nothing", "--json", timeout=60)
+    assert result.returncode == 1
+    report = json.loads(result.stdout)
+    assert not report["ok"] and "cannot open serial port" in report["pump"]["error"]
+
+
+def test_hw_check_without_devices_is_a_usage_error():
+    result = muaori("hw", "check")
+    assert result.returncode == 2 and "give --pump PORT" in result.stderr
+
+
+def test_serve_sim_refuses_a_bad_condition(tmp_path):
+    result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
+                    tmp_path / "s", "--model", "elite", "--condition", "independent", "--duration", "1")
+    assert result.returncode == 2 and "independent" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_hw_zero_stores_a_calibration_that_hw_check_applies(tmp_path, elite_sim):
+    out = tmp_path / "zero.json"
+    zero = muaori("hw", "zero", "--sensor", elite_sim["sensor"], "--out", out, "--samples", "30",
+                  "--json", timeout=60, check_json=True)
+    assert zero["offset_kpa"] == pytest.approx(2.0, abs=0.3) and out.exists()
+    report = muaori("hw", "check", "--sensor", elite_sim["sensor"], "--zero", out, "--seconds",
+                    "0.3", "--json", timeout=60, check_json=True)
+    assert report["sensor"]["zeroed"]
+    assert report["sensor"]["pressure_kpa"] == pytest.approx(0.0, abs=0.4)
+
+
+def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path, elite_sim):
+    result = muaori("hw", "zero", "--sensor", elite_sim["sensor"], "--out", tmp_path / "z.json",
+                    "--samples", "20", "--max-offset-kpa", "1", timeout=60)
+    assert result.returncode == 2 and "open to atmosphere" in result.stderr
+    assert not (tmp_path / "z.json").exists()
+
+
+def test_serve_sim_takes_plant_and_sensor_from_a_scene(tmp_path):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("design: '[2//3;4//6]'\nseed: 2\nsensor: {output: digital, zero_offset_kpa: 1.0}\n")
+    with serve_sim(tmp_path, "--scene", scene) as (ready, _):
+        report = muaori("hw", "check", "--sensor", ready["sensor"], "--seconds", "0.3", "--json",
+                        timeout=60, check_json=True)
+        assert report["sensor"]["bridge"]["format"] == "digital14"
+        assert report["sensor"]["pressure_kpa"] == pytest.approx(1.0, abs=0.3)
+
+
+def test_serve_sim_refuses_a_scene_for_another_design(tmp_path):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("design: '[3//1]'\n")
+    result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
+                    tmp_path / "s", "--scene", scene, "--duration", "1")
+    assert result.returncode == 2 and "is for design [3//1]" in result.stderr
