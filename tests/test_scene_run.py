@@ -30,7 +30,7 @@ def test_muaori_run_json_reports_the_bag_topic_counts_and_times(tmp_path):
     report = muaori("run", write_scene(tmp_path), "--out", tmp_path / "out", "--json", check_json=True)
     assert report["bag"] == str(tmp_path / "out" / "bag")
     assert report["topics"]["/muaori/pressure"] == 100          # 5 s at 20 Hz
-    assert report["topics"]["/muaori/pump/status"] == 50
+    assert report["topics"]["/muaori/pump/status"] == 50 + 1   # 10 Hz, plus the last word on shutdown
     assert report["sim_seconds"] == pytest.approx(5.0) and report["wall_seconds"] > 0
     counts = {t.name: t.count for t in bag_topics(report["bag"])}
     assert {k: v for k, v in counts.items() if v} == {k: v for k, v in report["topics"].items() if v}
