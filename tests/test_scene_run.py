@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from muaori_ros.errors import SceneError
+from muaori_ros.io import messages as msgs
 from muaori_ros.io.bag import bag_topics, read_bag
 from muaori_ros.launching import launch_node_specs
 from muaori_ros.nodes.registry import NODE_KINDS
@@ -158,4 +159,33 @@ def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp
     assert report["stopped"] == "interrupted" and is_complete(report["bag"])
     status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
               if m.topic == "/muaori/pump/status"]
+    assert status[-1].flow_ml_min == 0.0
+
+
+def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_path):
+    import subprocess
+    import sys
+    import time
+    pump_link, sensor_link = tmp_path / "pump", tmp_path / "sensor"
+    server = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit",
+                               "--pump-link", str(pump_link), "--sensor-link", str(sensor_link),
+                               "--time-scale", "20", "--duration", "60"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20
+        while not (pump_link.exists() and sensor_link.exists()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        scene = yaml.safe_load((ROOT / "config" / "scenes" / "serve_sim.yaml").read_text())
+        scene["nodes"]["pump"]["parameters"]["port"] = str(pump_link)
+        scene["nodes"]["pressure_sensor"]["parameters"]["port"] = str(sensor_link)
+        (tmp_path / "scene.yaml").write_text(yaml.safe_dump(scene))
+        report = muaori("run", tmp_path / "scene.yaml", "--out", tmp_path / "o", "--duration", "4",
+                        "--json", timeout=60, check_json=True)
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    assert report["topics"]["/muaori/pressure"] > 100
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert {s.state for s in status} >= {"infusing"} and "lost" not in {s.state for s in status}
     assert status[-1].flow_ml_min == 0.0
