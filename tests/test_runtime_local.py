@@ -230,3 +230,21 @@ def test_the_wall_clock_mode_waits_in_real_time():
     graph.run_for(0.25)
     assert time.monotonic() - start >= 0.2
     assert 1 <= len(listener.got) <= 3
+
+
+def test_a_late_wall_clock_timer_skips_missed_ticks_instead_of_bursting():
+    import time
+    ticks = []
+
+    class Slow:
+        def __init__(self, rt):
+            def tick():
+                ticks.append(rt.now_s())
+                if len(ticks) == 1:
+                    time.sleep(0.3)   # a blocking device call, six periods long
+            rt.timer(0.05, tick)
+    graph = LocalGraph(wall_clock=True)
+    graph.add_node(Slow, "slow")
+    graph.run_for(0.5)
+    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
+    assert len(ticks) <= 6 and min(gaps[1:]) > 0.03

@@ -88,8 +88,10 @@ class LocalTimer:
         self._arm()
 
     def _arm(self) -> None:
-        # Ticks at start + k * period exactly: no drift however long the run.
-        self._ticks += 1
+        # Ticks at start + k * period exactly: no drift however long the run. Ticks already
+        # past (a wall-clock run whose callbacks ran late) are skipped, not fired in a burst,
+        # as rcl's timers do.
+        self._ticks = max(self._ticks + 1, -(-(self._graph.now_ns - self._start_ns) // self._period_ns))
         self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire)
 
     def _fire(self) -> None:
