@@ -88,9 +88,10 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[float, float], None] | None = None) -> dict:
     duration = scene.duration_s if duration_s is None else duration_s
     out_dir.mkdir(parents=True, exist_ok=True)
-    bag_path = out_dir / "bag"
+    bag_path = (out_dir / "bag").absolute()
     twins = make_twins(scene) if scene.hardware == "twins" else None
-    recorder = BagRecorder(bag_path)
+    recorder = BagRecorder(bag_path, {"muaori.scene": scene.name, "muaori.design": scene.design,
+                                      "muaori.hardware": scene.hardware})
     wall_start = time.monotonic()
     stopped = "duration"
     graph = None

@@ -34,6 +34,9 @@ def test_muaori_run_json_reports_the_bag_topic_counts_and_times(tmp_path):
     assert report["topics"]["/muaori/pump/status"] == 50 + 1   # 10 Hz, plus the last word on shutdown
     assert report["sim_seconds"] == pytest.approx(5.0) and report["wall_seconds"] > 0
     counts = {t.name: t.count for t in bag_topics(report["bag"])}
+    custom = yaml.safe_load((Path(report["bag"]) / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]["custom_data"]
+    assert custom == {"muaori.scene": "t", "muaori.design": "paper_2unit", "muaori.hardware": "sim"}
     assert {k: v for k, v in counts.items() if v} == {k: v for k, v in report["topics"].items() if v}
 
 

@@ -70,11 +70,13 @@ class BagMessage:
 class BagRecorder:
     """Records topics to a new rosbag2 bag directory, every message flushed when written."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, custom_data: dict[str, str] | None = None):
         self.path = Path(path)
         try:
             self._writer = _DurableWriter(self.path, version=Writer.VERSION_LATEST,
                                           storage_plugin=StoragePlugin.MCAP)
+            for key, value in (custom_data or {}).items():   # metadata.yaml custom_data
+                self._writer.set_custom_data(key, str(value))
             self._writer.open()
         except WriterError as exc:
             raise BagError(f"cannot create bag {self.path}: {exc}") from exc
