@@ -50,7 +50,8 @@ class Rig:
         self.graph = LocalGraph(wall_clock=True, parameters={
             "pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25, **overrides},
             "pressure_sensor": sensor or {}})
-        self.pump = self.graph.add_node(partial(PumpNode, port=DirectPort(UltraPumpTwin(self.plant))), "pump")
+        self.pump_twin = UltraPumpTwin(self.plant)
+        self.pump = self.graph.add_node(partial(PumpNode, port=DirectPort(self.pump_twin)), "pump")
         self.sensor = self.graph.add_node(partial(PressureSensorNode, port=DirectPort(self.sensor_twin)),
                                           "pressure_sensor")
         self.operator = self.graph.add_node(Operator, "operator")
@@ -184,3 +185,15 @@ def test_the_sensor_can_also_publish_absolute_fluid_pressure(rig):
     assert r.operator.absolute
     gauge = [p.pressure_kpa for p in r.operator.pressure if p.valid]
     assert r.operator.absolute[-1].fluid_pressure / 1000.0 == pytest.approx(100.0 + gauge[-1], abs=0.5)
+
+
+def test_a_pump_that_stops_answering_is_reported_lost_and_flow_commands_are_refused(rig):
+    r = rig(max_pressure_kpa=60.0)
+    infusing(r, 5.0)
+    r.pump_twin.faults.silent = True
+    assert r.run_until(lambda: r.operator.last.state == "lost", timeout_s=5.0)
+    assert "lost" in r.operator.last.fault and r.pump.flow_ml_min == 0.0
+    r.pump_twin.faults.silent = False
+    r.operator.send("flow", 5.0)
+    r.graph.run_for(0.3)
+    assert r.operator.last.state == "lost"     # a lost pump is not driven again by this node

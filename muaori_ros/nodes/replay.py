@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .. import units
 from ..errors import LogError, MessageError, ParameterError
 from ..io import messages, topics
 from ..io.bag import bag_topics, read_bag
@@ -68,7 +69,7 @@ def events_from_bag(path: Path) -> tuple[list[LoggedMessage], list[str]]:
             except MessageError as exc:
                 notes.append(f"{path}: a message on {logged.topic} does not decode ({exc}); skipped")
                 continue
-            events.append(LoggedMessage(logged.t_ns / 1e9, replayable[logged.topic], message))
+            events.append(LoggedMessage(units.ns_to_seconds(logged.t_ns), replayable[logged.topic], message))
     return events, notes
 
 

@@ -321,8 +321,8 @@ class LocalGraph:
         for subscription in self._subscriptions.get(topic.name, []):
             why = subscription.topic.qos.accepts(topic.qos)
             if why is not None:
-                log.warning("topic %s: %s (node %s) gets nothing from %s: %s", topic.name,
-                            subscription.node, subscription.node, node, why)
+                log.warning("topic %s: node %s gets nothing from node %s: %s", topic.name,
+                            subscription.node, node, why)
                 continue
             if subscription.topic.type != topic.type:
                 raise MessageError(f"topic {topic.name}: node {subscription.node} subscribes with "
