@@ -185,7 +185,12 @@ class Belief:
         total = float(new.sum())
         group_probabilities = {g.delta_mm: float(group_mass[i] / total) for i, g in enumerate(self.groups)}
         fa_probability = total_fa / total
-        best = int(np.argmax(group_mass))
+        # Among the groups that could have snapped: the most probable, and when a pressure far
+        # from every threshold leaves them all at zero likelihood, the nearest in sigma.
+        candidates = sorted({i for i, _ in unit_mass})
+        best = max(candidates, key=lambda i: (group_mass[i],
+                                              -abs(pressure_kpa - self._threshold(i, direction)[0])
+                                              / self._threshold(i, direction)[1]))
         units = max((m for (i, m) in unit_mass if i == best), key=lambda m: unit_mass[(best, m)])
         mean, sd = self._threshold(best, direction)
         fault = None
