@@ -45,6 +45,10 @@ class SimulationError(MuaoriError):
     """A simulated scene that cannot run: bad plant parameters, or a model assumption that fails."""
 
 
+class SearchError(MuaoriError):
+    """Inverse-design input that cannot be searched: bad targets or search settings."""
+
+
 class PlanError(MuaoriError):
     """A target or plan the planner rejects (not finite, wrong frame, out of reach, needing
     more volume or pressure than allowed); the message says why."""

@@ -18,11 +18,14 @@ increasing function of volume. So the detector works in the pressure-volume plan
   `k_sigma` standard deviations and `min_step_kpa`.
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
-- Timing. The snap is placed at the first sample that leaves the before-window's line by a
-  clear fraction of the step, so tube lag delays the reported time by about a sample.
+- Timing. The snap is placed where a template (a step relaxing with the tube time constant,
+  on the history's slope) best explains the samples around the run: within a sample or two
+  of the true snap even though the sensor only shows part of the drop on the first sample.
+- Size. The popped volume is the step over dp/dV, the slope taken as a chord over about a
+  millilitre before the snap; the belief uses it to count units in one event.
 
 It is streaming (`push` one sample, get the snaps confirmed by it), so the estimator node and
-offline replay run the same code; the decision comes `about 1.5 window + guard` samples after
+offline replay run the same code; the decision comes about `1.5 window + guard` samples after
 the snap. A stop inside a sweep is skipped over (the volume does not move); a reversal starts
 a new sweep.
 """
@@ -43,20 +46,22 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    window: int = 12
-    slope_window: int = 96
-    chord_ml: float = 1.0
-    guard: int = 3
-    k_sigma: float = 6.0
-    min_step_kpa: float = 0.1
-    min_flow_ml_min: float = 0.05
-    tube_resistance_kpa_per_ml_min: float = 0.0
-    tube_tau_s: float = 0.0
-    noise_kpa: float | None = None
-    lsb_kpa: float = 0.0
+    """Settings of the snap detector; windows in samples, the rest in the units named."""
+
+    window: int = 12                 # samples each side of a candidate step
+    slope_window: int = 96           # samples of history for dp/dV
+    chord_ml: float = 1.0            # volume baseline of the chord slope (popped volume)
+    guard: int = 3                   # samples skipped after a boundary: >= 3 tube time constants
+    k_sigma: float = 6.0             # detection threshold in step standard deviations
+    min_step_kpa: float = 0.1        # and in kPa, so a noiseless log does not trip on rounding
+    min_flow_ml_min: float = 0.05    # below this the pump counts as stopped
+    tube_resistance_kpa_per_ml_min: float = 0.0   # R: sensor offset per unit of flow
+    tube_tau_s: float = 0.0          # tube time constant R C
+    noise_kpa: float | None = None   # sensor noise (one sigma); None: estimate online
+    lsb_kpa: float = 0.0             # quantisation step of the readings (floors the noise)
     # A step at a flow change may be left over from an imperfect R: tolerate this fraction.
     flow_change_tolerance: float = 0.3
-    min_noise_history: int = 32
+    min_noise_history: int = 32      # second differences needed before the noise is trusted
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
@@ -397,6 +402,26 @@ class SnapDetector:
             if distance >= 0.2 * span and (best is None or abs(distance - span) < abs(best[0] - span)):
                 best = (distance, (pressure - p) / (volume - v))
         return best[1] if best is not None and best[1] > 0 else None
+
+
+def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:
+    """The quantisation step of readings that sit on a grid (an ADC's), else 0.
+
+    With little noise, quantised readings change by whole steps and mostly not at all: their
+    second differences then say almost nothing about the noise, and the detector needs the
+    step to floor its noise level at `lsb / sqrt(12)`."""
+    p = np.asarray(pressure_kpa, float)
+    p = p[np.isfinite(p)]
+    if len(p) < 3:
+        return 0.0
+    steps = np.abs(np.diff(p))
+    steps = steps[steps > tolerance * max(1.0, float(np.max(np.abs(p))))]
+    if len(steps) == 0:
+        return 0.0
+    quantum = float(np.min(steps))
+    multiples = steps / quantum
+    on_grid = np.abs(multiples - np.round(multiples)) < 1e-3
+    return quantum if np.mean(on_grid) > 0.99 else 0.0
 
 
 def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None) -> list[Snap]:

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import atexit
 import logging
+import signal
 import threading
 import time
-import weakref
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
@@ -62,6 +62,7 @@ class PumpLimits:
     max_rate_ml_min: float = 50.0
 
 
+@runtime_checkable
 class Pump(Protocol):
     """The verbs the stack uses; rates in mL/min, volumes in mL, diameters in mm."""
 
@@ -82,7 +83,8 @@ class Pump(Protocol):
     def close(self) -> None: ...
 
 
-_OPEN_PUMPS: "weakref.WeakSet[_HarvardPump]" = weakref.WeakSet()
+# Strong references on purpose: a pump dropped without close() must still be stopped at exit.
+_OPEN_PUMPS: "set[_HarvardPump]" = set()
 
 
 @atexit.register
@@ -90,6 +92,19 @@ def _stop_open_pumps() -> None:
     """Last line of defence: a process that dies with a pump open leaves it stopped."""
     for pump in list(_OPEN_PUMPS):
         pump.close()
+
+
+def stop_pumps_on_sigterm() -> None:
+    """Make SIGTERM exit through Python (SystemExit), so `with` blocks, close() and the exit
+    hook stop every open pump; Python's default on SIGTERM skips all of them. Call it from a
+    program's main (a library must not take signals on its own); it leaves a handler that
+    someone else installed alone."""
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
+
+
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _motion(prompt: hp.Prompt | None) -> str:
@@ -145,7 +160,7 @@ class _HarvardPump:
                 self.lost = True
                 raise DeviceLost(f"pump on {self.link.name} (address {self.address}) lost: "
                                  f"{text!r} failed twice, last: {failure}") from failure
-            self.lost = False
+            self.lost = self._link_failed = False
             self._note_prompt(reply)
         if reply.error is not None:
             raise PumpCommandError(f"pump rejected {text!r}: {reply.error.describe()}",
@@ -168,8 +183,8 @@ class _HarvardPump:
             if isinstance(exc, LinkError):
                 try:
                     self.link.reopen()
-                except LinkError:
-                    pass
+                except LinkError as reopen_error:
+                    log.warning("pump %s: reopen failed: %s", self.link.name, reopen_error)
 
     def _note_prompt(self, reply: hp.Reply) -> None:
         self.last_prompt = reply.prompt
@@ -310,11 +325,20 @@ class UltraPump(_HarvardPump):
                 raise PumpLimitError(f"force must be 1..100 %, not {force_percent}")
             self.command(self._words("force", str(int(round(force_percent)))))
         self._remember_syringe(volume_ml, fill_ml)
+        self.read_rate_ranges()
+
+    def read_rate_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The pump's own infuse and withdraw ranges for the syringe set (`irate lim`)."""
         self.infuse_range_ml_min = hp.parse_rate_limits(self._single(self._query("irate", "lim")))
         self.withdraw_range_ml_min = hp.parse_rate_limits(self._single(self._query("wrate", "lim")))
+        return self.infuse_range_ml_min, self.withdraw_range_ml_min
 
     def _set_rate(self, verb: str, rate_ml_min: float, pump_range) -> float:
-        self._check_rate(rate_ml_min, *(pump_range or (0.0, None)))
+        self._check_rate(rate_ml_min)
+        if pump_range is None:  # never configured here: ask the pump for its range first
+            infuse, withdraw = self.read_rate_ranges()
+            pump_range = infuse if verb == "irate" else withdraw
+        self._check_rate(rate_ml_min, *pump_range)
         number, unit = hp.format_rate(rate_ml_min, self.significant_digits)
         self.command(self._words(verb, number, unit))
         return hp.rate_to_ml_min(hp.parse_quantity(self._single(self._query(verb))))

@@ -26,7 +26,7 @@ from .. import units
 from ..errors import MessageError, ParameterError
 from ..io import messages
 from .params import checked_value, node_parameters
-from .port import ActionSpec, ServiceSpec, Topic
+from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
 log = logging.getLogger(__name__)
@@ -88,8 +88,10 @@ class LocalTimer:
         self._arm()
 
     def _arm(self) -> None:
-        # Ticks at start + k * period exactly: no drift however long the run.
-        self._ticks += 1
+        # Ticks at start + k * period exactly: no drift however long the run. Ticks already
+        # past (a wall-clock run whose callbacks ran late) are skipped, not fired in a burst,
+        # as rcl's timers do.
+        self._ticks = max(self._ticks + 1, -(-(self._graph.now_ns - self._start_ns) // self._period_ns))
         self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire)
 
     def _fire(self) -> None:
@@ -110,7 +112,7 @@ class LocalPublisher:
         self._graph.publish(self._node, self.topic, message)
 
 
-class LocalGoalHandle:
+class LocalGoalHandle(FinishVerbs):
     """Server side of one goal; feedback and the result reach the client as events."""
 
     def __init__(self, graph: "LocalGraph", spec: ActionSpec, goal: Any,
@@ -146,15 +148,6 @@ class LocalGoalHandle:
         self.status = status
         copy = self._graph.copy(result)
         self._graph.schedule(self._graph.now_ns, lambda: self._on_result(status, copy))
-
-    def succeed(self, result: Any) -> None:
-        self._finish("succeeded", result)
-
-    def abort(self, result: Any) -> None:
-        self._finish("aborted", result)
-
-    def canceled(self, result: Any) -> None:
-        self._finish("canceled", result)
 
     def _check(self, message: Any, part: str) -> None:
         expected = f"{self._spec.type}_{part}"
@@ -328,8 +321,8 @@ class LocalGraph:
         for subscription in self._subscriptions.get(topic.name, []):
             why = subscription.topic.qos.accepts(topic.qos)
             if why is not None:
-                log.warning("topic %s: %s (node %s) gets nothing from %s: %s", topic.name,
-                            subscription.node, subscription.node, node, why)
+                log.warning("topic %s: node %s gets nothing from node %s: %s", topic.name,
+                            subscription.node, node, why)
                 continue
             if subscription.topic.type != topic.type:
                 raise MessageError(f"topic {topic.name}: node {subscription.node} subscribes with "
