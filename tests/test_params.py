@@ -56,3 +56,21 @@ def test_overrides_follow_rclpys_parameter_types(default, override, ok):
     else:
         with pytest.raises(ParameterError):
             checked_value("n", "p", default, override)
+
+
+from hypothesis import given, strategies as st  # noqa: E402
+
+yaml_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
+                           lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
+                           max_leaves=12)
+
+
+@given(yaml_values)
+def test_any_document_gives_parameters_or_a_parameter_error(document):
+    try:
+        nodes = parse_parameters(document)
+    except ParameterError:
+        return
+    assert all(isinstance(v, dict) for v in nodes.values())
+    for values in nodes.values():
+        assert not any(isinstance(v, dict) for v in values.values())   # flattened
