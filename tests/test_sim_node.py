@@ -81,3 +81,14 @@ def test_the_plant_clock_starts_when_the_node_starts_whatever_the_clock_reads():
     graph.run_for(2.0)
     assert sim.plant.t_s == pytest.approx(2.0)
     assert operator.pressure[-1].t_s == pytest.approx(1.7e9 + 2.0)
+
+
+def test_a_sweep_ends_when_the_syringe_runs_dry_and_the_pump_stalls():
+    from muaori_ros.nodes.sweep import SweepNode
+    graph = LocalGraph(parameters={
+        "sim": {"mode": "quasi-static", "sample_period_s": 0.05, "syringe_capacity_ml": 10.0},
+        "sweep": {"rate_ml_min": 25.0}})
+    graph.add_node(SimNode, "sim")
+    sweep = graph.add_node(SweepNode, "sweep")
+    graph.run_until(60.0)
+    assert sweep.phase == "aborted" and sweep.log[-1][0] < 20.0

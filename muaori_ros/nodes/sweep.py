@@ -52,7 +52,7 @@ class SweepNode:
 
     def on_status(self, message) -> None:
         self.pump_state = messages.read_pump_status(message).state
-        if self.pump_state in ("safety_stop", "lost") and self.phase not in ("done", "aborted"):
+        if self.pump_state in ("safety_stop", "lost", "stalled") and self.phase not in ("done", "aborted"):
             self._enter("aborted", 0.0)
 
     def _enter(self, phase: str, flow: float) -> None:
