@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from muaori_ros.io import messages, topics
-from muaori_ros.runner import build_graph
+from muaori_ros.runner import build_graph, run_scene
 from muaori_ros.scene import load_scene
 from tests.cli import muaori
 
@@ -161,3 +161,11 @@ def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path):
     targets = [(p.x, p.y, p.z) for p in by_ns["targets"].points]
     assert (0.00348, -0.0061, 0.04319) == pytest.approx(targets[0])
     assert len(by_ns["tip_path"].points) >= 10
+
+
+def test_the_demo_scene_reaches_its_point_and_its_state_in_closed_loop(tmp_path):
+    report = run_scene(load_scene("demo"), tmp_path / "demo")
+    assert report["stopped"] == "planner finished" and report["tour"] == "done"
+    assert [t["reached_state"] for t in report["targets"]] == ["s^{10}", "s^{01}"]
+    assert report["snaps_expected"] == report["snaps_confirmed"] == 3 and report["faults"] == []
+    assert report["targets"][0]["error_mm"] < 0.5

@@ -49,8 +49,8 @@ def test_nodes_a_scene_does_not_name_are_not_started(tmp_path):
         graph.shutdown()
 
 
-def test_the_demo_scene_sweeps_through_every_snap_and_ends_with_the_sweep(tmp_path):
-    report = run_scene(load_scene("demo"), tmp_path / "demo")
+def test_the_sweep_scene_sweeps_through_every_snap_and_ends_with_the_sweep(tmp_path):
+    report = run_scene(load_scene("sweep"), tmp_path / "sweep")
     assert report["stopped"] == "sweep finished"
     assert report["topics"]["/muaori/sim/snap_events"] == 4
     snaps = [m.decode() for m in read_bag(report["bag"]) if m.topic == "/muaori/sim/snap_events"]
@@ -123,7 +123,7 @@ def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
 def _start_demo(tmp_path, after="1.0 / 600 s"):
     import subprocess
     import sys
-    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--out",
+    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "sweep", "--out",
                                 str(tmp_path / "run"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in process.stderr:          # progress lines: the run is under way
