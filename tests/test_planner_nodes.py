@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from muaori_ros.io import messages, topics
+from muaori_ros.io.bag import read_bag
 from muaori_ros.runner import build_graph, run_scene
 from muaori_ros.scene import load_scene
 from tests.cli import muaori
@@ -136,6 +137,14 @@ def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):
     assert [f["kind"] for f in report["faults"]] == ["pump_fault"]
     assert "stall" in report["faults"][0]["message"]
     assert report["topics"]["/muaori/pump/command"] >= 2   # ...including the final stop
+    # the bag holds the run up to the fault and after: the fault status, then the pump stopped
+    recorded = list(read_bag(report["bag"]))
+    statuses = [messages.read_diagnostic_status(m.decode()) for m in recorded
+                if m.topic == topics.SEQUENCER_STATUS.name]
+    assert statuses[-1].level == "error" and statuses[-1].values["fault_kind"] == "pump_fault"
+    commands = [messages.read_pump_command(m.decode()) for m in recorded
+                if m.topic == topics.PUMP_COMMAND.name]
+    assert commands[0].mode == "flow" and commands[-1].mode == "stop"
 
 
 def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path):

@@ -108,6 +108,7 @@ def test_a_unit_that_never_snaps_ends_in_the_safe_state_after_the_overshoot(two_
     fault = result.progress.fault
     assert result.progress.phase == "safe" and fault.kind == "missing_snap"
     assert "Delta = 4 mm out" in fault.message
+    assert result.progress.snaps_confirmed == 1 < plan.snaps_expected == 2   # the 2 mm one came
     assert max(result.trace["cavity_kpa"]) <= 37.4 + SETTINGS.max_overshoot_kpa + 0.5
     assert abs(plant.cavity_pressure_kpa) <= SETTINGS.return_tolerance_kpa + 0.1
     assert plant.commanded_flow_ml_min == 0.0

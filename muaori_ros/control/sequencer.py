@@ -218,9 +218,11 @@ class Sequencer:
         run = self._run
         setpoint = (run.waypoint.pressure_kpa + self._direction(run.waypoint) * run.overshoot_kpa
                     if run is not None and self.phase in ACTIVE_PHASES else None)
+        # snaps of the waypoint under way count as soon as the estimator confirms them
+        confirmed = self.snaps_confirmed + (len(run.confirmed_groups) if run is not None else 0)
         return Progress(self.phase, self.index, len(self.plan.waypoints), setpoint,
                         run.overshoot_kpa if run else 0.0, self._pressure, self.plan.snaps_expected,
-                        self.snaps_confirmed, tuple(self.legs_done), self.fault,
+                        confirmed, tuple(self.legs_done), self.fault,
                         self._now - self._t0 if self._t0 is not None else 0.0)
 
     def drain_events(self) -> list[str]:
