@@ -1,0 +1,194 @@
+"""Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+
+from muaori_ros.errors import SceneError
+from muaori_ros.io import messages as msgs
+from muaori_ros.io.bag import bag_topics, read_bag
+from muaori_ros.launching import launch_node_specs
+from muaori_ros.nodes.registry import NODE_KINDS
+from muaori_ros.runner import build_graph, run_scene
+from muaori_ros.scene import load_scene, scene_nodes
+from cli import muaori
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def write_scene(tmp_path, **changes):
+    scene = {"name": "t", "design": "paper_2unit", "seed": 2, "hardware": "sim", "duration_s": 5,
+             "nodes": {"sim": {"parameters": {"mode": "quasi-static", "sample_period_s": 0.05}}}}
+    scene.update(changes)
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return path
+
+
+def test_muaori_run_json_reports_the_bag_topic_counts_and_times(tmp_path):
+    report = muaori("run", write_scene(tmp_path), "--out", tmp_path / "out", "--json", check_json=True)
+    assert report["bag"] == str(tmp_path / "out" / "bag")
+    assert report["topics"]["/muaori/pressure"] == 100          # 5 s at 20 Hz
+    assert report["topics"]["/muaori/pump/status"] == 50 + 1   # 10 Hz, plus the last word on shutdown
+    assert report["sim_seconds"] == pytest.approx(5.0) and report["wall_seconds"] > 0
+    counts = {t.name: t.count for t in bag_topics(report["bag"])}
+    custom = yaml.safe_load((Path(report["bag"]) / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]["custom_data"]
+    assert custom == {"muaori.scene": "t", "muaori.design": "paper_2unit", "muaori.hardware": "sim"}
+    assert {k: v for k, v in counts.items() if v} == {k: v for k, v in report["topics"].items() if v}
+
+
+def test_nodes_a_scene_does_not_name_are_not_started(tmp_path):
+    scene = load_scene(write_scene(tmp_path))
+    graph = build_graph(scene)
+    try:
+        assert list(graph.nodes) == ["sim"]
+    finally:
+        graph.shutdown()
+
+
+def test_the_demo_scene_sweeps_through_every_snap_and_ends_with_the_sweep(tmp_path):
+    report = run_scene(load_scene("demo"), tmp_path / "demo")
+    assert report["stopped"] == "sweep finished"
+    assert report["topics"]["/muaori/sim/snap_events"] == 4
+    snaps = [m.decode() for m in read_bag(report["bag"]) if m.topic == "/muaori/sim/snap_events"]
+    assert [s.direction for s in snaps] == [1, 1, -1, -1]
+    assert report["sim"]["sim"]["mode"] == "quasi-static"
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"nodes": {"planer": {}}}, "unknown kind 'planer'"),
+    ({"nodes": {"pump": {}}}, "drives hardware"),
+    ({"duration_s": -1}, "duration_s"),
+    ({"hardware": "moon"}, "hardware must be"),
+    ({"colour": "red"}, "unknown key"),
+    ({"until": "sweep"}, "until names"),
+    ({"nodes": {"sim": {"parameters": {"max_presure_kpa": 3.0}}}}, "unknown parameter.*max_presure_kpa"),
+])
+def test_a_bad_scene_is_one_clear_error_line(tmp_path, changes, match):
+    result = muaori("run", write_scene(tmp_path, **changes), "--out", tmp_path / "o")
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1
+    assert pytest.importorskip("re").search(match, result.stderr), result.stderr
+
+
+def test_an_unknown_scene_name_lists_the_shipped_ones():
+    with pytest.raises(SceneError, match="demo"):
+        load_scene("no_such_scene")
+
+
+@pytest.mark.parametrize("name", ["demo", "hardware"])
+def test_the_launch_files_start_the_graph_muaori_run_builds(name):
+    scene = load_scene(name)
+    assert launch_node_specs(name) == scene_nodes(scene)
+    for launch_file in (ROOT / "launch").glob("*.launch.py"):
+        assert "scene_launch_description" in launch_file.read_text()
+    if scene.hardware == "sim":   # the hardware scene needs real ports to build in-process
+        graph = build_graph(scene)
+        try:
+            assert list(graph.nodes) == [n for n, _, _ in scene_nodes(scene)]
+            for node, _, parameters in scene_nodes(scene):
+                declared = graph.nodes[node][1].declared
+                assert all(declared[k] == v for k, v in parameters.items())
+        finally:
+            graph.shutdown()
+
+
+def test_the_twins_scene_cannot_be_launched():
+    with pytest.raises(SceneError, match="twins"):
+        launch_node_specs("twins")
+
+
+def test_every_node_kind_is_a_console_script_with_a_main():
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    for name, kind in NODE_KINDS.items():
+        assert scripts[name] == kind.shell.split(":")[0] + ":main"
+        module = __import__(kind.shell.split(":")[0], fromlist=["main"])
+        assert callable(module.main)
+    setup_cfg = (ROOT / "setup.cfg").read_text()
+    assert "install_scripts=$base/lib/muaori_ros" in setup_cfg
+
+
+def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
+    report = muaori("run", "twins", "--out", tmp_path / "tw", "--duration", "3", "--json",
+                    timeout=120, check_json=True)
+    assert report["hardware"] == "twins"
+    assert report["topics"]["/muaori/pressure"] > 100
+    assert report["topics"]["/muaori/pump/status"] > 5
+    assert report["plant_seconds"] > 10
+
+
+def _start_demo(tmp_path, after="1.0 / 600 s"):
+    import subprocess
+    import sys
+    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--out",
+                                str(tmp_path / "run"), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in process.stderr:          # progress lines: the run is under way
+        if after in line:
+            break
+    return process
+
+
+def test_a_killed_run_leaves_a_bag_that_reads_and_repairs(tmp_path):
+    import signal
+    from muaori_ros.io.bag import is_complete, repair_bag
+    process = _start_demo(tmp_path, after="60.0 / 600 s")
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    bag = tmp_path / "run" / "bag"
+    assert not is_complete(bag)
+    messages_ = list(read_bag(bag))
+    assert len(messages_) > 60 * 20   # 60 s of 20 Hz pressure at least
+    last = {}
+    for message in messages_:
+        message.decode()
+        assert message.t_ns >= last.get(message.topic, 0)
+        last[message.topic] = message.t_ns
+    assert repair_bag(bag) == len(messages_) and is_complete(bag)
+
+
+def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp_path):
+    import signal
+    from muaori_ros.io import messages as msgs
+    from muaori_ros.io.bag import is_complete
+    process = _start_demo(tmp_path)
+    process.send_signal(signal.SIGTERM)
+    out, _ = process.communicate(timeout=60)
+    assert process.returncode == 0
+    report = json.loads(out)
+    assert report["stopped"] == "interrupted" and is_complete(report["bag"])
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert status[-1].flow_ml_min == 0.0
+
+
+def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_path):
+    import subprocess
+    import sys
+    import time
+    pump_link, sensor_link = tmp_path / "pump", tmp_path / "sensor"
+    server = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit",
+                               "--pump-link", str(pump_link), "--sensor-link", str(sensor_link),
+                               "--time-scale", "20", "--duration", "60"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20
+        while not (pump_link.exists() and sensor_link.exists()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        scene = yaml.safe_load((ROOT / "config" / "scenes" / "serve_sim.yaml").read_text())
+        scene["nodes"]["pump"]["parameters"]["port"] = str(pump_link)
+        scene["nodes"]["pressure_sensor"]["parameters"]["port"] = str(sensor_link)
+        (tmp_path / "scene.yaml").write_text(yaml.safe_dump(scene))
+        report = muaori("run", tmp_path / "scene.yaml", "--out", tmp_path / "o", "--duration", "4",
+                        "--json", timeout=60, check_json=True)
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    assert report["topics"]["/muaori/pressure"] > 100
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert {s.state for s in status} >= {"infusing"} and "lost" not in {s.state for s in status}
+    assert status[-1].flow_ml_min == 0.0
