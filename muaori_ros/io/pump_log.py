@@ -1,23 +1,44 @@
 """CSV pump logs: time, pumped volume and pressure per row, with configurable columns and units.
 
-Default columns `t_s,volume_ml,pressure_kpa`. A row that cannot be used -- wrong number of
-fields, a value that is not a finite number, a time that does not increase (duplicate or out
-of order), a truncated last line -- is skipped and reported with its line number; the rows
-around it are kept. A file with no usable header or no usable row is an error (LogError).
+Default columns `t_s,volume_ml,pressure_kpa` (other columns are ignored, `#` lines are
+comments; `muaori sim --csv` names `pumped_volume_ml`, `sensor_pressure_kpa` are understood
+when the default names are absent). Logs written by real rigs go wrong in a few ways; each
+bad row is skipped and reported with its line number and kind, the rows around it kept:
+
+- wrong number of fields, or a value that is not a number (`malformed`);
+- NaN or infinite values (`non_finite`);
+- a time equal to the previous kept one (`duplicate`) or earlier (`out_of_order`);
+- a last line without its newline (`truncated`): the writer died mid-line, so even a line
+  that parses may hold a cut number (`12.3` of `12.375`); it is dropped, not guessed at.
+
+Gaps (a time step far above the log's typical step) keep their rows but are reported, so a
+user knows where events cannot be timed. A file with no usable header or no usable row is a
+LogError.
 """
 from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import LogError
+
+log = logging.getLogger(__name__)
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0}
 VOLUME_UNITS = {"ml": 1.0, "ul": 1e-3, "l": 1e3, "m3": 1e6}
 PRESSURE_UNITS = {"kpa": 1.0, "pa": 1e-3, "mbar": 0.1, "bar": 100.0, "psi": 6.894757293168361}
+DEFAULT_COLUMNS = ("t_s", "volume_ml", "pressure_kpa")
+# Other names the default columns go by, used only when a log has no column of the default name.
+COLUMN_ALIASES = {"volume_ml": ("pumped_volume_ml",), "pressure_kpa": ("sensor_pressure_kpa",)}
+# A time step this many times the median step counts as a gap.
+GAP_FACTOR = 5.0
 
 
 @dataclass(frozen=True)
@@ -44,25 +65,88 @@ class PumpLogRow:
     pressure_kpa: float
 
 
+@dataclass(frozen=True)
+class LogProblem:
+    """One thing wrong with a log: where (1-based line, 0 for a gap), what kind, and why."""
+
+    line: int
+    kind: str
+    message: str
+
+
 @dataclass
 class PumpLog:
+    """Usable rows of a log, in time order, and every problem met while reading it."""
+
     rows: list[PumpLogRow]
     skipped: list[tuple[int, str]] = field(default_factory=list)   # (line number, reason)
+    problems: list[LogProblem] = field(default_factory=list)
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    origin: str = "pump log"
+
+    def __len__(self) -> int:
+        return len(self.rows)
 
     @property
     def duration_s(self) -> float:
         return self.rows[-1].t_s - self.rows[0].t_s if self.rows else 0.0
 
+    @cached_property
+    def _arrays(self) -> np.ndarray:
+        return np.array([(r.t_s, r.volume_ml, r.pressure_kpa) for r in self.rows],
+                        dtype=float).reshape(-1, 3)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self._arrays[:, 0]
+
+    @property
+    def volume_ml(self) -> np.ndarray:
+        return self._arrays[:, 1]
+
+    @property
+    def pressure_kpa(self) -> np.ndarray:
+        return self._arrays[:, 2]
+
+    @property
+    def skipped_rows(self) -> int:
+        return len(self.skipped)
+
+    def skip(self, number: int, kind: str, reason: str, what: str = "line") -> None:
+        """Record a row (or message) left out, with its kind and why."""
+        self.skipped.append((number, reason))
+        self.problems.append(LogProblem(number, kind, f"{what} {number}: {reason}; skipped"))
+
+    def report_gaps(self, gap_factor: float = GAP_FACTOR) -> None:
+        self.gaps = find_gaps(self.t_s, gap_factor)
+        for start, end in self.gaps:
+            self.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from "
+                                                      f"{start:.6g} s to {end:.6g} s (samples kept)"))
+
+    def problem_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for problem in self.problems:
+            counts[problem.kind] = counts.get(problem.kind, 0) + 1
+        return counts
+
+
+def _resolve(wanted: str, default: str, header: list[str]) -> str:
+    if wanted == default and wanted not in header:
+        return next((alias for alias in COLUMN_ALIASES.get(wanted, ()) if alias in header), wanted)
+    return wanted
+
 
 def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
-                   source: str = "pump log") -> PumpLog:
+                   source: str = "pump log", gap_factor: float = GAP_FACTOR) -> PumpLog:
+    """Parse the text of a CSV pump log; see the module docstring for what is skipped."""
     lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
         raise LogError(f"{source}: no header line")
     header_no, header_line = lines[0]
     header = [h.strip() for h in next(csv.reader([header_line]))]
-    wanted = (columns.time, columns.volume, columns.pressure)
+    wanted = tuple(_resolve(w, d, header) for w, d in
+                   zip((columns.time, columns.volume, columns.pressure), DEFAULT_COLUMNS))
     missing = [c for c in wanted if c not in header]
     if missing:
         raise LogError(f"{source} line {header_no}: missing column(s) {', '.join(missing)} "
@@ -70,40 +154,141 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
     index = [header.index(c) for c in wanted]
     scale = (TIME_UNITS[columns.time_unit.lower()], VOLUME_UNITS[columns.volume_unit.lower()],
              PRESSURE_UNITS[columns.pressure_unit.lower()])
-    log = PumpLog([])
+    result = PumpLog([], origin=source)
+    skip = result.skip
     truncated_tail = not text.endswith(("\n", "\r"))
+
     for position, (number, line) in enumerate(lines[1:], start=2):
+        if position == len(lines) and truncated_tail:
+            skip(number, "truncated", "truncated last line")
+            continue
         fields = next(csv.reader(io.StringIO(line)), [])
         if len(fields) != len(header):
-            last = position == len(lines)
-            why = "truncated last line" if last and truncated_tail else \
-                f"{len(fields)} fields, expected {len(header)}"
-            log.skipped.append((number, why))
+            skip(number, "malformed", f"{len(fields)} fields, expected {len(header)}")
             continue
         try:
             values = [float(fields[i]) * s for i, s in zip(index, scale)]
         except ValueError:
-            log.skipped.append((number, "a value is not a number"))
+            skip(number, "malformed", "a value is not a number")
             continue
         if not all(math.isfinite(v) for v in values):
-            log.skipped.append((number, "a value is NaN or infinite"))
+            skip(number, "non_finite", "a value is NaN or infinite")
             continue
-        if log.rows and values[0] <= log.rows[-1].t_s:
-            kind = "duplicated" if values[0] == log.rows[-1].t_s else "out-of-order"
-            log.skipped.append((number, f"{kind} time {values[0]:g} s"))
+        if result.rows and values[0] <= result.rows[-1].t_s:
+            previous = result.rows[-1]
+            if values[0] == previous.t_s:
+                same = "same values" if values == [previous.t_s, previous.volume_ml,
+                                                   previous.pressure_kpa] else "different values"
+                skip(number, "duplicate", f"duplicated time {values[0]:g} s ({same})")
+            else:
+                skip(number, "out_of_order", f"out-of-order time {values[0]:g} s "
+                                             f"(previous {previous.t_s:g} s)")
             continue
-        log.rows.append(PumpLogRow(*values))
-    if not log.rows:
-        raise LogError(f"{source}: no usable row ({len(log.skipped)} skipped"
-                       + (f", first: line {log.skipped[0][0]}: {log.skipped[0][1]}" if log.skipped else "")
-                       + ")")
-    return log
+        result.rows.append(PumpLogRow(*values))
+    if not result.rows:
+        raise LogError(f"{source}: no usable row ({len(result.skipped)} skipped"
+                       + (f", first: line {result.skipped[0][0]}: {result.skipped[0][1]}"
+                          if result.skipped else "") + ")")
+    result.report_gaps(gap_factor)
+    for problem in result.problems:
+        log.warning("%s: %s", source, problem.message)
+    return result
 
 
-def read_pump_log(path: str | Path, columns: PumpLogColumns = PumpLogColumns()) -> PumpLog:
+def find_gaps(t_s: np.ndarray, gap_factor: float = GAP_FACTOR) -> list[tuple[float, float]]:
+    """(start, end) of every time step longer than `gap_factor` times the median step."""
+    if len(t_s) < 3:
+        return []
+    steps = np.diff(t_s)
+    typical = float(np.median(steps))
+    return [(float(t_s[i]), float(t_s[i + 1])) for i in np.flatnonzero(steps > gap_factor * typical)]
+
+
+def read_pump_log(path: str | Path, columns: PumpLogColumns = PumpLogColumns(),
+                  gap_factor: float = GAP_FACTOR) -> PumpLog:
     path = Path(path)
     try:
         text = path.read_text(errors="replace")
     except OSError as exc:
         raise LogError(f"cannot read pump log {path}: {exc.strerror}") from exc
-    return parse_pump_log(text, columns, str(path))
+    return parse_pump_log(text, columns, str(path), gap_factor)
+
+
+def write_pump_log(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
+    """Write samples in the default column layout (what read_pump_log reads back exactly)."""
+    path = Path(path)
+    data = np.column_stack([np.asarray(t_s, float), np.asarray(volume_ml, float),
+                            np.asarray(pressure_kpa, float)])
+    with path.open("w", encoding="utf-8") as handle:
+        handle.write(",".join(DEFAULT_COLUMNS) + "\n")
+        for t, v, p in data.tolist():
+            # repr keeps every digit: a log read back gives the same floats.
+            handle.write(f"{t!r},{v!r},{p!r}\n")
+    return path
+
+
+def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
+                  status_topic: str | None = None) -> PumpLog:
+    """The same samples from a rosbag2 bag: each valid pressure reading, with the pumped volume
+    carried forward from the latest pump status by its flow rate (the pump runs at a constant
+    commanded rate between status messages; interpolating between them instead would smear
+    each rate change over a status period, which the snap detector would see as a step).
+
+    Readings that are not valid (saturated, stale, fault), readings outside the span of the
+    pump's status messages, and messages that do not decode are reported and skipped."""
+    from . import messages, topics
+    from .bag import read_bag
+    from ..errors import MessageError
+
+    pressure_topic = pressure_topic or topics.PRESSURE.name
+    status_topic = status_topic or topics.PUMP_STATUS.name
+    source = str(path)
+    pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
+    statuses: list[tuple[float, float, float]] = []    # (t, mL, mL/min)
+    result = PumpLog([], origin=source)
+
+    def skip(number: int, kind: str, reason: str) -> None:
+        result.skip(number, kind, reason, what="message")
+
+    for number, logged in enumerate(read_bag(path), start=1):
+        if logged.topic not in (pressure_topic, status_topic):
+            continue
+        try:
+            message = logged.decode()
+        except MessageError as exc:
+            skip(number, "malformed", f"{logged.topic} does not decode ({exc})")
+            continue
+        if logged.topic == pressure_topic:
+            reading = messages.read_gauge_pressure(message)
+            if not reading.valid:
+                skip(number, "non_finite", f"pressure reading is {reading.status}")
+                continue
+            pressures.append((number, reading.t_s, reading.pressure_kpa))
+        else:
+            status = messages.read_pump_status(message)
+            if math.isfinite(status.pumped_volume_ml) and math.isfinite(status.flow_ml_min):
+                flow = status.flow_ml_min if status.state in ("infusing", "withdrawing") else 0.0
+                statuses.append((status.t_s, status.pumped_volume_ml, flow))
+    if not statuses:
+        raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
+    statuses.sort()
+    status_t = np.array([s[0] for s in statuses])
+    status_v = np.array([s[1] for s in statuses])
+    status_q = np.array([s[2] for s in statuses]) / 60.0
+    for number, t, p in sorted(pressures, key=lambda item: item[1]):
+        if t < status_t[0]:
+            skip(number, "out_of_span", f"pressure at {t:g} s comes before any pump status")
+            continue
+        k = int(np.searchsorted(status_t, t, side="right")) - 1
+        volume = float(status_v[k] + status_q[k] * (t - status_t[k]))
+        if result.rows and t <= result.rows[-1].t_s:
+            skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
+                 f"time {t:g} s does not increase")
+            continue
+        result.rows.append(PumpLogRow(t, volume, p))
+    if not result.rows:
+        raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
+    result.report_gaps()
+    for problem in result.problems:
+        log.warning("%s: %s", source, problem.message)
+    return result

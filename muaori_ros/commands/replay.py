@@ -1,0 +1,196 @@
+"""`muaori replay LOG --design DESIGN`: run the state estimator offline over a pump log.
+
+Detects snaps in the pressure and pumped-volume streams, attributes each to a group, tracks
+the belief over states and fits each group's thresholds from what it saw. The log is a CSV
+pump log (`t_s,volume_ml,pressure_kpa`); rows that are malformed, NaN, duplicated, out of
+order or cut off are reported and skipped.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..control.calibration import write_calibrated_library
+from ..control.replay import ReplayResult, replay_many
+from ..errors import MuaoriError
+from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
+from .common import actuator_from_args, format_table, print_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
+                                   description=__doc__)
+    parser.add_argument("log", metavar="LOG", nargs="+",
+                        help="CSV pump log, or a rosbag2 bag directory (/muaori/pressure and "
+                             "/muaori/pump/status); several logs are replayed one by one and "
+                             "calibrated together")
+    parser.add_argument("--design", required=True, metavar="DESIGN",
+                        help="design text such as '[2//3;4//6]', a design file or a shipped name")
+    parser.add_argument("--library", metavar="FILE", default=None,
+                        help="module library YAML (default: the shipped config/modules.yaml)")
+    parser.add_argument("--columns", metavar="T,V,P", type=_triple, default=("t_s", "volume_ml",
+                                                                               "pressure_kpa"),
+                        help="CSV: names of the time, pumped volume and pressure columns "
+                             "(default t_s,volume_ml,pressure_kpa)")
+    parser.add_argument("--units", metavar="T,V,P", type=_triple, default=("s", "ml", "kpa"),
+                        help="CSV: their units (default s,ml,kpa; also ms, ul, pa, psi, ...)")
+    parser.add_argument("--tube-resistance", metavar="KPA_PER_ML_MIN", type=float, default=None,
+                        help="sensor offset per unit of flow, R (default: estimated from the "
+                             "log's pump rate changes)")
+    parser.add_argument("--tube-tau-ms", metavar="MS", type=float, default=None,
+                        help="tube time constant R C (default: estimated from the relaxation "
+                             "after the log's rate changes)")
+    parser.add_argument("--noise-kpa", metavar="KPA", type=float, default=None,
+                        help="sensor noise, one sigma (default: estimated from the log)")
+    parser.add_argument("--initial-state", metavar="BITS", default=None,
+                        help="state at the start of the log, e.g. 000 (default: all in); "
+                             "'unknown' for a uniform belief")
+    parser.add_argument("--write-library", metavar="FILE",
+                        help="write a module library with the fitted thresholds (source: calibrated)")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.add_argument("--plot", metavar="FILE", help="pressure against volume, snaps marked")
+    parser.set_defaults(func=run)
+
+
+def _triple(text: str) -> tuple[str, str, str]:
+    names = tuple(part.strip() for part in text.split(","))
+    if len(names) != 3 or not all(names):
+        raise argparse.ArgumentTypeError(f"expected three comma-separated names T,V,P, got {text!r}")
+    return names
+
+
+def report_of(result: ReplayResult) -> dict:
+    """Everything `muaori replay` reports for one log, as plain data."""
+    estimator = result.estimator
+    diagram = estimator.actuator.diagram
+    states, partial = estimator.belief.state_probabilities()
+    log = result.log
+    config = result.config
+    tube = {"resistance_kpa_per_ml_min": config.tube_resistance_kpa_per_ml_min,
+            "tau_s": config.tube_tau_s, "guard_samples": config.guard}
+    if result.tube is not None:
+        tube.update({"estimated_from_rate_changes": result.tube.n_changes,
+                     "estimated_resistance_kpa_per_ml_min": result.tube.resistance_kpa_per_ml_min,
+                     "estimated_spread_kpa_per_ml_min": result.tube.spread_kpa_per_ml_min,
+                     "estimated_tau_s": result.tube.tau_s})
+    counts = estimator.belief.most_probable_counts()
+    return {
+        "log": {"path": log.origin, "samples": len(log), "skipped_rows": log.skipped_rows,
+                "problem_counts": log.problem_counts(),
+                "problems": [{"line": p.line, "kind": p.kind, "message": p.message}
+                             for p in log.problems],
+                "gaps": [{"start_s": a, "end_s": b} for a, b in log.gaps]},
+        "design": str(estimator.actuator.design),
+        "tube": tube,
+        "noise_kpa": estimator.detector.noise_kpa,
+        "events": [e.as_dict(diagram) for e in estimator.events],
+        "final_state": diagram.label(estimator.state),
+        "belief": {diagram.label(s): float(p) for s, p in enumerate(states)},
+        "partial_probability": partial,
+        "final_units_out": {str(g.delta_mm): {"out": c, "of": g.n_units}
+                            for g, c in zip(estimator.belief.groups, counts)},
+        "faults": list(estimator.belief.faults),
+        "thresholds": {str(delta): {"plus_kpa": sides["plus"].as_dict(),
+                                    "minus_kpa": sides["minus"].as_dict()}
+                       for delta, sides in result.thresholds.items()},
+    }
+
+
+def combined_report(results: list[ReplayResult], fitted) -> dict:
+    """One log: its report. Several: the last log's state, every log's events (with the index
+    of their log), the thresholds fitted from all of them, and a summary per log."""
+    reports = [report_of(r) for r in results]
+    report = dict(reports[-1])
+    report["log"] = reports[0]["log"]
+    report["events"] = [{**event, "log": i} for i, r in enumerate(reports) for event in r["events"]]
+    report["faults"] = [fault for r in reports for fault in r["faults"]]
+    report["logs"] = [{**r["log"], "final_state": r["final_state"], "events": len(r["events"]),
+                       "tube": r["tube"], "noise_kpa": r["noise_kpa"]} for r in reports]
+    report["thresholds"] = {str(delta): {"plus_kpa": sides["plus"].as_dict(),
+                                         "minus_kpa": sides["minus"].as_dict()}
+                            for delta, sides in fitted.items()}
+    return report
+
+
+def _read(path: str, args: argparse.Namespace):
+    if Path(path).is_dir():
+        pump_log = read_pump_bag(path)
+    else:
+        pump_log = read_pump_log(path, PumpLogColumns(*args.columns, *args.units))
+    print(f"muaori replay: {len(pump_log)} samples from {path}"
+          + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
+          file=sys.stderr)
+    return pump_log
+
+
+def run(args: argparse.Namespace) -> int:
+    actuator = actuator_from_args(args)
+    if args.initial_state is None:
+        initial = 0
+    elif args.initial_state.strip().lower() == "unknown":
+        initial = None
+    else:
+        initial = actuator.diagram.parse_state(args.initial_state)
+    if args.tube_tau_ms is not None and not args.tube_tau_ms >= 0:
+        raise MuaoriError(f"--tube-tau-ms must be >= 0, got {args.tube_tau_ms}")
+    if args.tube_resistance is not None and not args.tube_resistance >= 0:
+        raise MuaoriError(f"--tube-resistance must be >= 0, got {args.tube_resistance}")
+    pump_logs = [_read(path, args) for path in args.log]
+    tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
+    results, fitted = replay_many(actuator, pump_logs, resistance_kpa_per_ml_min=args.tube_resistance,
+                                  tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa)
+    report = combined_report(results, fitted)
+    if args.write_library:
+        path = write_calibrated_library(actuator.library, fitted, args.write_library)
+        report["library_written"] = str(path)
+    if args.plot:
+        from ..plots.replay import plot_replay
+        plot_replay([(log.volume_ml, log.pressure_kpa) for log in pump_logs], report["events"],
+                    args.plot, title=f"{report['design']}: {len(report['events'])} snaps")
+    if args.json:
+        print_json(report)
+        return 0
+    _print_report(report)
+    return 0
+
+
+def _print_report(report: dict) -> None:
+    log = report["log"]
+    print(f"log {log['path']}: {log['samples']} samples, {log['skipped_rows']} bad rows skipped")
+    for problem in log["problems"][:20]:
+        print(f"  {problem['message']}")
+    if len(log["problems"]) > 20:
+        print(f"  ... and {len(log['problems']) - 20} more")
+    tube = report["tube"]
+    print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
+          f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
+          + (f" (estimated from {tube['estimated_from_rate_changes']} rate changes)"
+             if "estimated_from_rate_changes" in tube else "")
+          + f"; noise {report['noise_kpa'] or float('nan'):.3f} kPa")
+    if report["events"]:
+        print("\nsnaps")
+        print(format_table(["t s", "dir", "kPa", "after kPa", "V mL", "Delta mm", "units", "p group",
+                            "confidence", "state", "p state"],
+                           [(f"{e['t_s']:.3f}", e["direction"], f"{e['pressure_kpa']:.2f}",
+                             f"{e['pressure_after_kpa']:.2f}", f"{e['volume_ml']:.2f}",
+                             e["group_delta_mm"] if e["group_delta_mm"] is not None else "-",
+                             e["units"], f"{e['group_probability']:.3f}",
+                             f"{e['confidence']:.3f}", e["state_after"],
+                             f"{e['state_probability']:.3f}") for e in report["events"]]))
+    else:
+        print("\nno snaps detected")
+    print(f"\nfinal state {report['final_state']} (p = {report['belief'][report['final_state']]:.3f}"
+          f", partial {report['partial_probability']:.3f})")
+    print("\nthresholds seen (kPa)")
+    rows = []
+    for delta, sides in report["thresholds"].items():
+        for side in ("plus_kpa", "minus_kpa"):
+            t = sides[side]
+            rows.append((delta, side[:-4], "-" if t["mean"] is None else f"{t['mean']:.2f}",
+                         "-" if t["std"] is None else f"{t['std']:.2f}", t["n"]))
+    print(format_table(["Delta mm", "side", "mean", "std", "n"], rows))
+    for fault in report["faults"]:
+        print(f"fault: {fault}")
+    if report.get("library_written"):
+        print(f"\ncalibrated library written to {report['library_written']}")
