@@ -2,7 +2,9 @@
 
 `hardware: sim` runs on the simulated clock (as fast as the machine allows, deterministic);
 `twins` and `serial` run on the wall clock, the twins' plant advancing `twin_time_scale`
-times faster than the wall. Whatever ends the run -- its length, the `until` node
+times faster than the wall. A node fault -- an error a node logs (the pump's safety stop,
+a lost device) or a fault a node reports (the sequencer's) -- is the run's outcome: it is
+named in the report's `stopped` and listed in `faults`. Whatever ends the run -- its length, the `until` node
 finishing, an error, Ctrl-C or SIGTERM -- every node's shutdown runs (the pump stops) and
 the bag is closed; a bag cut by a harder death is still readable (muaori_ros.io.bag).
 """
@@ -68,6 +70,38 @@ def build_graph(scene: Scene, recorder: BagRecorder | None = None,
     return graph
 
 
+class _FaultLog(logging.Handler):
+    """Collects the errors the nodes log (logger muaori.node.<name>) with the graph time."""
+
+    PREFIX = "muaori.node."
+
+    def __init__(self, now_s: Callable[[], float]):
+        super().__init__(logging.ERROR)
+        self.now_s = now_s
+        self.faults: list[dict] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        node = record.name[len(self.PREFIX):] if record.name.startswith(self.PREFIX) else record.name
+        self.faults.append({"node": node, "kind": "error", "message": record.getMessage(),
+                            "t_s": self.now_s()})
+
+
+@contextmanager
+def _collect_node_faults(now_s: Callable[[], float]):
+    handler = _FaultLog(now_s)
+    logger = logging.getLogger(_FaultLog.PREFIX.rstrip("."))
+    logger.addHandler(handler)
+    try:
+        yield handler.faults
+    finally:
+        logger.removeHandler(handler)
+
+
+def is_failure(fault: dict) -> bool:
+    """A fault that fails the run: all but a cancellation (Ctrl-C, shutdown)."""
+    return fault.get("kind") != "cancelled"
+
+
 @contextmanager
 def _sigterm_as_interrupt():
     """SIGTERM ends the run like Ctrl-C, so shutdown still stops the pump."""
@@ -95,37 +129,50 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     wall_start = time.monotonic()
     stopped = "duration"
     graph = None
-    try:
-        graph = build_graph(scene, recorder, twins)
-        start = graph.now_s()
-        step = min(1.0, duration / 20)
-        with _sigterm_as_interrupt():
-            try:
-                while graph.now_s() - start < duration - 1e-9:
-                    graph.run_until(min(start + duration, graph.now_s() + step))
-                    if progress:
-                        progress(graph.now_s() - start, duration)
-                    if scene.until and getattr(graph.nodes[scene.until][0], "finished", False):
-                        stopped = f"{scene.until} finished"
-                        break
-            except KeyboardInterrupt:
-                stopped = "interrupted"
-        sim_seconds = graph.now_s() - start
-    finally:
+    clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
+    with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
-            if graph is not None:
-                graph.shutdown()
+            graph = build_graph(scene, recorder, twins)
+            start = graph.now_s()
+            clock[0] = lambda: graph.now_s() - start
+            step = min(1.0, duration / 20)
+            with _sigterm_as_interrupt():
+                try:
+                    while graph.now_s() - start < duration - 1e-9:
+                        graph.run_until(min(start + duration, graph.now_s() + step))
+                        if progress:
+                            progress(graph.now_s() - start, duration)
+                        if scene.until and getattr(graph.nodes[scene.until][0], "finished", False):
+                            stopped = f"{scene.until} finished"
+                            break
+                except KeyboardInterrupt:
+                    stopped = "interrupted"
+            sim_seconds = graph.now_s() - start
         finally:
-            recorder.close()
+            try:
+                if graph is not None:
+                    graph.shutdown()
+            finally:
+                recorder.close()
     report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
               "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
               "wall_seconds": time.monotonic() - wall_start, "stopped": stopped,
               "nodes": [node.name for node in scene.nodes]}
     if twins is not None:
         report["plant_seconds"] = twins.plant.plant.t_s
+    reported = []
     for name, (instance, _) in graph.nodes.items():
         if hasattr(instance, "plant"):
             report.setdefault("sim", {})[name] = instance.plant.describe()
         if callable(getattr(instance, "report", None)):   # nodes that summarise their run
-            report.update(instance.report())
+            summary = dict(instance.report())
+            reported += [{"node": name, **fault} for fault in summary.pop("faults", [])]
+            report.update(summary)
+    faults = sorted(reported + logged, key=lambda f: f.get("t_s", 0.0))
+    report["faults"] = faults
+    failures = [f for f in faults if is_failure(f)]
+    if failures:
+        # The first failure is what stopped the run doing its job; what ended the loop follows.
+        report["stopped"] = f"fault: {failures[0]['node']}: {failures[0]['message']} (then {stopped})"
+    report["failed"] = bool(failures)
     return report

@@ -63,6 +63,18 @@ def test_hw_check_table_names_the_pump(elite_sim):
     assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
 
 
+@pytest.mark.parametrize("protocol", ["ultra", "elite"])
+def test_hw_check_names_the_command_set_ultra_whichever_alias_was_given(elite_sim, protocol):
+    report = muaori("hw", "check", "--pump", elite_sim["pump"], "--protocol", protocol,
+                    "--timeout", "0.5", "--json", timeout=60, check_json=True)
+    assert report["pump"]["protocol"] == "ultra" and report["pump"]["model"] == "elite"
+
+
+def test_hw_check_help_says_elite_is_an_alias_of_ultra():
+    result = muaori("hw", "check", "--help")
+    assert "'elite' is accepted as an alias of ultra" in " ".join(result.stdout.split())
+
+
 def test_hw_check_reports_a_missing_pump_and_exits_1(tmp_path):
     result = muaori("hw", "check", "--pump", tmp_path / "nothing", "--json", timeout=60)
     assert result.returncode == 1
@@ -115,3 +127,52 @@ def test_serve_sim_refuses_a_scene_for_another_design(tmp_path):
     result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
                     tmp_path / "s", "--scene", scene, "--duration", "1")
     assert result.returncode == 2 and "is for design [3//1]" in result.stderr
+
+
+@contextmanager
+def pty_sending(chunk: bytes):
+    """A pseudo-terminal whose far end keeps sending `chunk` (a device that is not the bridge)."""
+    import threading
+    import tty
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def talk():
+        while not stop.is_set():
+            try:
+                os.write(master, chunk)
+            except OSError:     # the reader closed its side: nothing to send to
+                return
+            stop.wait(0.01)
+
+    sender = threading.Thread(target=talk, daemon=True)
+    sender.start()
+    try:
+        yield os.ttyname(slave)
+    finally:
+        stop.set()
+        sender.join(timeout=5)
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.parametrize("chunk, counted", [
+    (bytes(range(0x80, 0x100)) + b"\n", "dropped_lines"),    # a wrong baud rate: high bytes
+    (b"OK 1234 5678\r\n", "no_header"),                      # ASCII, but not the bridge
+])
+def test_hw_check_on_a_line_of_garbage_reports_what_arrived_and_suspects_the_baud(chunk, counted):
+    with pty_sending(chunk) as port:
+        result = muaori("hw", "check", "--sensor", port, "--seconds", "0.5", "--json", timeout=60)
+    assert result.returncode == 1, result.stderr
+    sensor = json.loads(result.stdout)["sensor"]
+    assert sensor["bytes"] >= len(chunk) and sensor[counted] >= 1
+    assert "wrong baud rate" in sensor["error"] and "not the ADC bridge" in sensor["error"]
+    assert f"{sensor['bytes']} bytes" in sensor["error"]
+
+
+def test_hw_check_on_a_silent_line_says_nothing_arrived():
+    with pty_sending(b"") as port:
+        result = muaori("hw", "check", "--sensor", port, "--seconds", "0.3", "--json", timeout=60)
+    sensor = json.loads(result.stdout)["sensor"]
+    assert result.returncode == 1 and sensor["bytes"] == 0 and "nothing arrived" in sensor["error"]

@@ -132,10 +132,13 @@ def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_
 def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):
     scene = scene_file(tmp_path, planner={"target_states": "11"},
                        sim={"fault_stall_at_ml": 8.0}, name="stall")
-    report = muaori("run", scene, "--out", tmp_path / "out", "--json", check_json=True, timeout=300)
-    assert report["tour"] == "aborted"
-    assert [f["kind"] for f in report["faults"]] == ["pump_fault"]
-    assert "stall" in report["faults"][0]["message"]
+    result = muaori("run", scene, "--out", tmp_path / "out", "--json", timeout=300)
+    assert result.returncode == 1, result.stderr      # the fault failed the run
+    report = json.loads(result.stdout)
+    assert report["tour"] == "aborted" and report["failed"]
+    reported = [f for f in report["faults"] if f["node"] == "sequencer"]
+    assert [f["kind"] for f in reported] == ["pump_fault"] and "stall" in reported[0]["message"]
+    assert "stall" in report["stopped"]
     assert report["topics"]["/muaori/pump/command"] >= 2   # ...including the final stop
     # the bag holds the run up to the fault and after: the fault status, then the pump stopped
     recorded = list(read_bag(report["bag"]))

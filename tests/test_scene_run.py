@@ -1,5 +1,6 @@
 """Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
 import json
+import re
 import tomllib
 from pathlib import Path
 
@@ -71,7 +72,7 @@ def test_a_bad_scene_is_one_clear_error_line(tmp_path, changes, match):
     result = muaori("run", write_scene(tmp_path, **changes), "--out", tmp_path / "o")
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1
-    assert pytest.importorskip("re").search(match, result.stderr), result.stderr
+    assert re.search(match, result.stderr), result.stderr
 
 
 def test_an_unknown_scene_name_lists_the_shipped_ones():
@@ -192,3 +193,18 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
               if m.topic == "/muaori/pump/status"]
     assert {s.state for s in status} >= {"infusing"} and "lost" not in {s.state for s in status}
     assert status[-1].flow_ml_min == 0.0
+
+
+def test_a_run_ended_by_a_safety_stop_reports_it_and_exits_1(tmp_path):
+    scene = yaml.safe_load((ROOT / "config" / "scenes" / "twins.yaml").read_text())
+    scene["nodes"]["pump"]["parameters"]["max_pressure_kpa"] = 8.0   # the sweep goes to 25 kPa
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    result = muaori("run", path, "--out", tmp_path / "o", "--json", timeout=120)
+    assert result.returncode == 1, result.stderr
+    report = json.loads(result.stdout)
+    assert report["failed"] and report["stopped"].startswith("fault: pump: safety stop: pressure")
+    assert report["faults"][0]["node"] == "pump" and "safety stop" in report["faults"][0]["message"]
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert "safety_stop" in {s.state for s in status} and status[-1].flow_ml_min == 0.0

@@ -14,7 +14,7 @@ nodes:
     parameter_files: [params/pump.yaml]
     parameters:
       port: /tmp/muaori-pump
-      protocol: elite
+      protocol: ultra
       settle_s: 0.005
       stale_pressure_s: 1.0
   pressure_sensor:

@@ -13,7 +13,7 @@ nodes:
   pump:
     parameter_files: [params/pump.yaml]
     parameters:
-      protocol: elite
+      protocol: ultra
       timeout_s: 0.25
       settle_s: 0.005
       # Pump I/O blocks the in-process graph for tens of ms per poll: leave the watchdog

@@ -15,6 +15,7 @@ import sys
 import time
 
 from ..drivers.errors import DriverError
+from ..drivers.harvard_protocol import PROTOCOL_CHOICES, PROTOCOL_HELP
 from ..errors import MuaoriError
 from .common import format_table, print_json
 
@@ -26,8 +27,8 @@ def register(subparsers) -> None:
                                description=__doc__)
     check.add_argument("--pump", metavar="PORT", help="pump port: path or pyserial URL")
     check.add_argument("--sensor", metavar="PORT", help="sensor bridge port: path or URL")
-    check.add_argument("--protocol", choices=("auto", "elite", "model33"), default="auto",
-                       help="pump command set (default: detect from the version reply)")
+    check.add_argument("--protocol", choices=PROTOCOL_CHOICES, default="auto",
+                       help=PROTOCOL_HELP + "; default auto: detect from the version reply")
     check.add_argument("--baud", type=int, help="pump baud rate (default 9600)")
     check.add_argument("--sensor-baud", type=int, default=115200, help="bridge baud rate")
     check.add_argument("--address", type=int, default=0, help="pump daisy-chain address")
@@ -106,15 +107,33 @@ def check_sensor(args) -> dict:
         except DriverError as exc:
             return {"port": args.sensor, "ok": False, "error": str(exc)}
     fmt = reader.fmt
-    return {"port": args.sensor, "ok": reading.valid,
-            "bridge": None if fmt is None else {"format": fmt.format, "bits": fmt.bits,
-                                                "vref_v": fmt.vref_v, "rate_hz": fmt.rate_hz,
-                                                "ratiometric": fmt.ratiometric},
-            "samples": statuses, "lines": reader.counts["lines"],
-            "parse_errors": reader.counts["parse_errors"], "status": reading.status,
-            "zeroed": reader.calibration is not None, "pressure_kpa": reading.pressure_kpa,
-            "variance_kpa2": reading.variance_kpa2,
-            **({} if reading.valid else {"error": f"no valid pressure ({reading.status})"})}
+    counts = reader.counts
+    report = {"port": args.sensor, "ok": reading.valid,
+              "bridge": None if fmt is None else {"format": fmt.format, "bits": fmt.bits,
+                                                  "vref_v": fmt.vref_v, "rate_hz": fmt.rate_hz,
+                                                  "ratiometric": fmt.ratiometric},
+              "samples": statuses, "bytes": counts["bytes"], "lines": counts["lines"],
+              "dropped_lines": counts["dropped"], "no_header": counts["no_header"],
+              "parse_errors": counts["parse_errors"], "status": reading.status,
+              "zeroed": reader.calibration is not None, "pressure_kpa": reading.pressure_kpa,
+              "variance_kpa2": reading.variance_kpa2}
+    if not reading.valid:
+        report["error"] = sensor_diagnosis(report, args.sensor_baud)
+    return report
+
+
+def sensor_diagnosis(report: dict, baud: int) -> str:
+    """Why a sensor check found no valid pressure, from what the line carried, in one line."""
+    seen = (f"{report['bytes']} bytes, {report['lines']} lines, {report['dropped_lines']} "
+            f"undecodable, {report['no_header']} without a header, {report['parse_errors']} "
+            f"unparsable")
+    if report["bytes"] == 0:
+        hint = "nothing arrived: is the bridge powered and on this port?"
+    elif not report["samples"]:
+        hint = f"no sample line: wrong baud rate (--sensor-baud {baud}) or not the ADC bridge"
+    else:
+        hint = "samples arrived but none was valid"
+    return f"no valid pressure ({report['status']}): {seen}; {hint}"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,6 +12,10 @@ from ..scene import load_scene
 from .common import format_table, print_json
 
 
+# Exit status of a run that a node fault ended (2 stays for bad input, as everywhere).
+RUN_FAILED = 1
+
+
 def register(subparsers) -> None:
     parser = subparsers.add_parser("run", help="run a scene (the whole stack in one process)",
                                    description=__doc__)
@@ -22,6 +26,8 @@ def register(subparsers) -> None:
     parser.add_argument("--duration", metavar="S", type=float, default=None,
                         help="run this long instead of the scene's duration_s")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.epilog = ("exit status: 0 the run ended without a fault, 1 a node fault (a safety "
+                     "stop, a lost device, a sequencer fault) failed it, 2 bad input")
     parser.set_defaults(func=run)
 
 
@@ -38,12 +44,17 @@ def run(args: argparse.Namespace) -> int:
         raise SceneError("--duration must be > 0")
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
     report = run_scene(scene, out, duration_s=args.duration, progress=_progress)
+    status = RUN_FAILED if report["failed"] else 0
     if args.json:
         print_json(report)
-        return 0
+        return status
     print(f"scene {report['scene']} ({report['hardware']}): {report['sim_seconds']:.1f} s of "
           f"{'simulated' if report['hardware'] == 'sim' else 'wall'} time in "
           f"{report['wall_seconds']:.1f} s, stopped by {report['stopped']}")
     print(format_table(["topic", "messages"], sorted(report["topics"].items())))
+    if report["faults"]:
+        print(format_table(["t (s)", "node", "fault", "message"],
+                           [(f"{f.get('t_s', 0.0):.2f}", f["node"], f["kind"], f["message"])
+                            for f in report["faults"]]))
     print(f"bag: {report['bag']}")
-    return 0
+    return status

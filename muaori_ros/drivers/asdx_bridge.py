@@ -291,7 +291,9 @@ class PressureSensorReader:
         self._window: deque[float] = deque(maxlen=window)
         self._last: PressureSample | None = None
         self._last_valid_host: float | None = None
-        self.counts = {"lines": 0, "parse_errors": 0, "no_header": 0, "headers": 0}
+        # bytes received; lines: complete ASCII lines; dropped: undecodable or runaway lines
+        self.counts = {"bytes": 0, "lines": 0, "dropped": 0, "parse_errors": 0, "no_header": 0,
+                       "headers": 0}
 
     # ---------------------------------------------------------------- samples
     def raw_pressure_kpa(self, counts: int, fmt: BridgeFormat) -> float:
@@ -317,7 +319,10 @@ class PressureSensorReader:
         """Parse bytes from the bridge (the part of `poll` that needs no port)."""
         now = self.clock() if now is None else now
         samples = []
-        for line in self._lines.feed(data):
+        self.counts["bytes"] += len(data)
+        lines = self._lines.feed(data)
+        self.counts["dropped"] = self._lines.dropped
+        for line in lines:
             self.counts["lines"] += 1
             if line.startswith(HEADER_TAG):
                 try:

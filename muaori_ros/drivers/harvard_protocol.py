@@ -51,6 +51,20 @@ ULTRA = Dialect("ultra", re.compile(r"(\d{1,2})?(T\*|[:<>*])"), None)
 MODEL33 = Dialect("model33", re.compile(r"(\d{1,2})?([:<>*])"), re.compile(r"(\d{1,2})?(\?|NA|OOR)"))
 DIALECTS = {d.name: d for d in (ULTRA, MODEL33)}
 
+# The names a user gives a command set. `elite` is an alias of `ultra` (the Pump 11 Elite
+# speaks it), kept because earlier scenes and scripts say `protocol: elite`; output always
+# names the command set by its dialect name. Pump *models* (pump33dds, elite, phd_ultra,
+# model33) are another thing: `PumpIdentity.model`.
+PROTOCOL_ALIASES = {"elite": "ultra"}
+PROTOCOL_CHOICES = ("auto", *DIALECTS, *PROTOCOL_ALIASES)
+PROTOCOL_HELP = ("pump command set: ultra (Pump 33 DDS, Pump 11 Elite, PHD ULTRA; 'elite' is "
+                 "accepted as an alias of ultra) or model33 (the old Model 33)")
+
+
+def protocol_name(name: str) -> str:
+    """The command set's own name for a user's choice (`elite` -> `ultra`); `auto` stays."""
+    return PROTOCOL_ALIASES.get(name, name)
+
 ADDRESS_STYLES = ("auto", "none", "digits", "colon")
 
 _ULTRA_ERROR = re.compile(r"(Command|Argument|Range) error:?\s*(.*)")

@@ -529,12 +529,13 @@ def open_pump(port, protocol: str = "auto", *, address: int = 0, timeout_s: floa
               parity: str = "N", settle_s: float = 0.03, **pump_options) -> UltraPump | Model33Pump:
     """Open `port` (path, URL or serial object) and return an identified pump.
 
-    `protocol`: `elite` / `ultra` (Ultra/Elite set), `model33`, or `auto`: ask `ver` and fall
-    back to `VER` when the pump does not understand it. The port is closed again on any error.
+    `protocol`: `ultra` (alias `elite`), `model33`, or `auto`: ask `ver` and fall back to
+    `VER` when the pump does not understand it. The port is closed again on any error.
     """
-    protocol = {"elite": "ultra"}.get(protocol, protocol)
-    if protocol not in ("auto", "ultra", "model33"):
-        raise DriverError(f"pump protocol must be auto, elite or model33, not {protocol!r}")
+    protocol = hp.protocol_name(protocol)
+    if protocol not in ("auto", *hp.DIALECTS):
+        raise DriverError(f"pump protocol must be auto, ultra (alias elite) or model33, "
+                          f"not {protocol!r}")
     serial_defaults = PROTOCOL_SERIAL_DEFAULTS["model33" if protocol == "model33" else "ultra"]
     link = SerialLink(port, baudrate=baudrate or serial_defaults["baudrate"],
                       stopbits=stopbits or serial_defaults["stopbits"], bytesize=bytesize,

@@ -44,7 +44,8 @@ class HarvardBackend:
     """A Harvard Apparatus pump through muaori_ros.drivers (port path, URL or serial object)."""
 
     def __init__(self, port: Any, rt: Runtime, max_rate_ml_min: float):
-        protocol = rt.parameter("protocol", "auto", "pump protocol: auto, elite or model33")
+        protocol = rt.parameter("protocol", "auto",
+                                "pump command set: auto, ultra (alias elite) or model33")
         address = rt.parameter("address", 0, "daisy-chain address of the pump (0..99)")
         timeout_s = rt.parameter("timeout_s", 1.0, "reply timeout of the pump (s)")
         baudrate = rt.parameter("baudrate", 0, "serial baud rate (0 = the protocol's default)")
