@@ -16,12 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .errors import SceneError
 from .nodes.registry import NODE_KINDS, NodeKind
 from .paths import config_dir
 from .runtime.params import load_parameter_file, node_parameters
+from .yaml_file import read_yaml, unknown_key_message
 
 HARDWARE = ("sim", "twins", "serial")
 SCENE_KEYS = {"name", "description", "design", "library", "seed", "duration_s", "hardware",
@@ -75,16 +74,12 @@ def _resolve(value: str, base: Path) -> str:
 
 def load_scene(spec: str | Path) -> Scene:
     path = scene_path(spec)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise SceneError(f"scene {path} is not valid YAML: {exc}") from exc
+    raw = read_yaml(path, SceneError, "scene")
     if not isinstance(raw, dict):
         raise SceneError(f"scene {path}: expected a mapping at the top")
-    unknown = set(raw) - SCENE_KEYS
+    unknown = sorted(str(key) for key in set(raw) - SCENE_KEYS)
     if unknown:
-        raise SceneError(f"scene {path}: unknown key(s) {', '.join(sorted(unknown))} "
-                         f"(known: {', '.join(sorted(SCENE_KEYS))})")
+        raise SceneError(f"scene {path}: {unknown_key_message(unknown[0], sorted(SCENE_KEYS))}")
     hardware = raw.get("hardware", "sim")
     if hardware not in HARDWARE:
         raise SceneError(f"scene {path}: hardware must be one of {', '.join(HARDWARE)}, got {hardware!r}")

@@ -5,6 +5,7 @@ PA_PER_KPA = 1000.0
 M3_PER_ML = 1e-6
 M3_S_PER_ML_MIN = 1e-6 / 60.0
 M_PER_MM = 1e-3
+S_PER_MIN = 60.0
 NS_PER_S = 1_000_000_000
 
 
@@ -30,6 +31,21 @@ def ml_min_to_m3_s(value: float) -> float:
 
 def m3_s_to_ml_min(value: float) -> float:
     return value / M3_S_PER_ML_MIN
+
+
+def ml_min_to_ml_s(value):
+    """mL/min -> mL/s (a float or a numpy array)."""
+    return value / S_PER_MIN
+
+
+def ml_s_to_ml_min(value):
+    """mL/s -> mL/min (a float or a numpy array)."""
+    return value * S_PER_MIN
+
+
+def flow_ml_min(volume_change_ml, duration_s):
+    """Mean flow (mL/min) of a volume change over a duration (floats or numpy arrays)."""
+    return ml_s_to_ml_min(volume_change_ml / duration_s)
 
 
 def mm_to_m(value: float) -> float:

@@ -153,3 +153,17 @@ def test_two_logs_are_calibrated_together_into_a_library(trace, clean_log, tmp_p
     calibrated = muaori("states", DESIGN, "--library", out, "--json", check_json=True)
     assert calibrated["thresholds_kpa"][0]["plus"] == pytest.approx(report["thresholds"]["2"]["plus_kpa"]["mean"], abs=1e-3)
     assert "source: calibrated" in out.read_text() and "n: 2" in out.read_text()
+
+
+def test_a_folder_of_csv_logs_replays_as_its_csv_files(clean_log, clean_report):
+    report = muaori("replay", clean_log.parent, "--design", DESIGN, "--json", check_json=True)
+    assert [entry["path"] for entry in report["logs"]] == [str(clean_log)]
+    assert report["events"] == [{**event, "log": 0} for event in clean_report["events"]]
+
+
+def test_a_folder_that_is_neither_a_bag_nor_csv_logs_is_one_clear_line(tmp_path):
+    (tmp_path / "notes.txt").write_text("not a log\n")
+    result = muaori("replay", tmp_path, "--design", DESIGN)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert "not a rosbag2 bag (no metadata.yaml / .mcap)" in result.stderr
+    assert "pass the CSV files" in result.stderr and "not closed" not in result.stderr

@@ -35,6 +35,19 @@ class Rig:
         self._ctx.__exit__(None, None, None)
 
 
+def wait_for(condition, what: str, deadline_s: float = 10.0):
+    """Poll `condition` until it holds; fail after a generous deadline (a hang guard, not a
+    timing assertion: the plant runs FAST times the wall, so it normally holds in ms)."""
+    end = time.monotonic() + deadline_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > end:
+            pytest.fail(f"still waiting after {deadline_s} s for {what}")
+        time.sleep(0.005)
+
+
 @pytest.fixture
 def rig(request):
     rigs = []
@@ -115,7 +128,7 @@ def test_infusing_moves_the_plant_and_the_counters_agree(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and pump.last_prompt is hp.Prompt.INFUSING
-        time.sleep(0.15)
+        wait_for(lambda: pump.volumes().infused_ml > 0.8, "0.8 mL infused")
         pump.stop()
         volumes = pump.volumes()
         assert volumes.infused_ml > 0.2 and volumes.withdrawn_ml == 0.0
@@ -131,7 +144,8 @@ def test_withdrawing_pulls_a_vacuum(transport, rig):
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
         assert pump.last_prompt is hp.Prompt.WITHDRAWING
-        time.sleep(0.1)
+        # about 1 kPa per mL here: 0.8 mL leaves the cavity well below -0.5 kPa once stopped
+        wait_for(lambda: pump.volumes().withdrawn_ml > 0.8, "0.8 mL withdrawn")
         pump.stop()
         assert pump.volumes().withdrawn_ml > 0.1 and r.plant.plant.sensor_pressure_kpa < -0.5
 
@@ -154,12 +168,13 @@ def test_clear_volumes_clears_counters_and_a_stale_target(transport, rig):
         pump.command("tvolume 0.01 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.05)
-        assert r.twin.drives["a"].target_reached  # the stale target stopped the run early
+        wait_for(lambda: pump.state().target_reached, "the stale target to stop the run")
+        assert r.twin.drives["a"].target_reached
         pump.clear_volumes()
         assert r.twin.drives["a"].target_ml is None and pump.volumes().infused_ml == 0.0
         pump.infuse()
-        time.sleep(0.05)
+        # past the old 0.01 mL target, and still running: the target is gone
+        wait_for(lambda: pump.volumes().infused_ml > 0.03, "0.03 mL infused")
         assert pump.state().motion == "infusing"
 
 
@@ -169,9 +184,9 @@ def test_target_reached_prompt_is_reported(transport, rig):
         pump.command("tvolume 0.02 ml")
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.08)
-        state = pump.state()
-        assert state.target_reached and state.prompt is hp.Prompt.TARGET_REACHED
+        state = wait_for(lambda: (lambda s: s if s.target_reached else None)(pump.state()),
+                         "the 0.02 mL target")
+        assert state.prompt is hp.Prompt.TARGET_REACHED
 
 
 @pytest.mark.parametrize("axis", ["a", "b", "ab"])
@@ -181,7 +196,7 @@ def test_pump33dds_independent_axes(transport, rig, axis):
         pump.configure_syringe(14.57, 10.0)
         pump.set_infuse_rate(6.0)
         pump.infuse()
-        time.sleep(0.08)
+        wait_for(lambda: all(pump.volumes().per_axis[a][0] > 0 for a in axis), "every axis to move")
         pump.stop()
         volumes = pump.volumes()
         moved = [n for n, d in r.twin.drives.items() if d.infused_ml > 0]
@@ -217,7 +232,7 @@ def test_model33_full_cycle_with_estimated_volumes(transport, rig):
         pump.set_infuse_rate(10.0)
         pump.infuse()
         assert pump.state().motion == "infusing" and r.twin.direction == "INF"
-        time.sleep(0.1)
+        wait_for(lambda: r.plant.sync().pumped_volume_ml > 0.05, "0.05 mL pumped")
         pump.stop()
         volumes = pump.volumes()
         assert volumes.source == "estimated" and volumes.infused_ml > 0
@@ -310,9 +325,8 @@ def test_stall_stops_the_pump_and_runs_are_refused_until_cleared(transport, rig)
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.08)
-        state = pump.state()
-        assert state.stalled and pump.stalled
+        state = wait_for(lambda: (lambda s: s if s.stalled else None)(pump.state()), "the stall")
+        assert pump.stalled
         assert r.twin.drives["a"].running is None  # the driver stopped it
         with pytest.raises(PumpStalled):
             pump.infuse()
@@ -322,18 +336,25 @@ def test_stall_stops_the_pump_and_runs_are_refused_until_cleared(transport, rig)
         assert pump.state().motion == "withdrawing"
 
 
-def test_empty_syringe_by_the_counters_refuses_to_infuse(transport, rig):
+@pytest.mark.parametrize("fill_ml, run, limit, other", [
+    (0.05, "infuse", "syringe empty", "withdraw"),      # refilling is allowed
+    (9.95, "withdraw", "syringe full", "infuse"),       # emptying is allowed
+])
+def test_the_syringe_by_the_counters_refuses_to_run_past_empty_or_full(transport, rig, fill_ml,
+                                                                       run, limit, other):
     r = rig(transport)
     with r.open() as pump:
-        pump.configure_syringe(14.57, 10.0, fill_ml=0.05)
+        pump.configure_syringe(14.57, 10.0, fill_ml=fill_ml)
         pump.clear_volumes()
-        pump.set_infuse_rate(10.0)
-        pump.infuse()
-        time.sleep(0.08)
+        getattr(pump, f"set_{run}_rate")(10.0)
+        getattr(pump, run)()
+        moved = "infused_ml" if run == "infuse" else "withdrawn_ml"
+        wait_for(lambda: getattr(pump.volumes(), moved) >= 0.05, f"0.05 mL {moved}")
         pump.stop()
-        with pytest.raises(PumpLimitError, match="syringe empty"):
-            pump.infuse()
-        pump.withdraw()  # refilling is allowed
+        with pytest.raises(PumpLimitError, match=limit):
+            getattr(pump, run)()
+        getattr(pump, f"set_{other}_rate")(1.0)
+        getattr(pump, other)()
 
 
 def test_leaving_the_with_block_on_an_exception_stops_the_pump(transport, rig):
@@ -391,29 +412,14 @@ def test_model33_stall_prompt_latches_until_cleared(transport, rig):
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        time.sleep(0.08)
-        assert pump.state().stalled and pump.stalled
+        wait_for(lambda: pump.state().stalled, "the stall")
+        assert pump.stalled
         with pytest.raises(PumpStalled):
             pump.infuse()
         pump.clear_stall()
         pump.set_withdraw_rate(10.0)
         pump.withdraw()
         assert pump.state().motion == "withdrawing"
-
-
-def test_full_syringe_by_the_counters_refuses_to_withdraw(transport, rig):
-    r = rig(transport)
-    with r.open() as pump:
-        pump.configure_syringe(14.57, 10.0, fill_ml=9.95)
-        pump.clear_volumes()
-        pump.set_withdraw_rate(10.0)
-        pump.withdraw()
-        time.sleep(0.08)
-        pump.stop()
-        with pytest.raises(PumpLimitError, match="syringe full"):
-            pump.withdraw()
-        pump.set_infuse_rate(1.0)
-        pump.infuse()  # emptying is allowed
 
 
 def test_rate_is_checked_against_the_pumps_range_even_without_configure(transport, rig):

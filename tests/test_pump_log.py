@@ -161,3 +161,17 @@ def test_any_mix_of_bad_rows_keeps_exactly_the_good_ones_in_order(spec, cut_tail
     assert np.all(np.diff(log.t_s) > 0) and np.all(np.isfinite(log.pressure_kpa))
     skipped = len([line for line in lines]) - len(expected)
     assert log.skipped_rows == skipped
+
+
+@pytest.mark.parametrize("state, flow, expected", [
+    ("infusing", 12.0, 2.0 + 12.0 / 60.0 * 0.5),   # carried forward at the flow
+    ("withdrawing", -6.0, 2.0 - 6.0 / 60.0 * 0.5),
+    ("safety_stop", 12.0, 2.0),                     # a stopped pump displaces nothing
+    ("idle", 12.0, 2.0),
+])
+def test_the_pumped_volume_is_carried_forward_from_the_last_status(state, flow, expected):
+    from muaori_ros.io.messages import PumpStatus
+    from muaori_ros.io.pump_log import pumped_volume_at
+    status = PumpStatus(t_s=10.0, state=state, flow_ml_min=flow, pumped_volume_ml=2.0,
+                        syringe_remaining_ml=50.0, fault="")
+    assert pumped_volume_at(status, 10.5) == pytest.approx(expected, abs=1e-12)

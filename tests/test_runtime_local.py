@@ -221,19 +221,41 @@ def test_shutdown_runs_every_nodes_callbacks_last_node_first_and_drops_later_eve
     assert calls == ["tick a", "tick b", "b", "a"]
 
 
-def test_the_wall_clock_mode_waits_in_real_time():
-    import time
-    graph = LocalGraph(wall_clock=True)
+class FakeTime:
+    """A stand-in for the time module: sleeping (the clock's or a blocking callback's) moves
+    time on by exactly that much, so wall-clock scheduling is checked without waiting."""
+
+    def __init__(self):
+        self.t_ns = 10**9   # small: the graph's float seconds keep every nanosecond
+        self.slept = []
+
+    def time_ns(self):
+        return self.t_ns
+
+    def monotonic_ns(self):
+        return self.t_ns
+
+    def sleep(self, seconds):
+        self.slept.append(seconds)
+        self.t_ns += round(seconds * 1e9)
+
+
+def test_the_wall_clock_mode_sleeps_until_each_event_and_then_to_the_end():
+    from muaori_ros.runtime.local import WallClock
+    fake = FakeTime()
+    graph = LocalGraph(clock=WallClock(fake))
+    start = graph.now_s()
     listener = graph.add_node(Listener, "listener")
     graph.add_node(lambda rt: Talker(rt), "talker")
-    start = time.monotonic()
     graph.run_for(0.25)
-    assert time.monotonic() - start >= 0.2
-    assert 1 <= len(listener.got) <= 3
+    assert sum(fake.slept) == pytest.approx(0.25, abs=1e-9)     # 0.1, 0.1 to the ticks, 0.05 to the end
+    assert fake.slept == pytest.approx([0.1, 0.1, 0.05], abs=1e-9)
+    assert [t - start for t, _ in listener.got] == pytest.approx([0.1, 0.2], abs=1e-9)
 
 
 def test_a_late_wall_clock_timer_skips_missed_ticks_instead_of_bursting():
-    import time
+    from muaori_ros.runtime.local import WallClock
+    fake = FakeTime()
     ticks = []
 
     class Slow:
@@ -241,10 +263,12 @@ def test_a_late_wall_clock_timer_skips_missed_ticks_instead_of_bursting():
             def tick():
                 ticks.append(rt.now_s())
                 if len(ticks) == 1:
-                    time.sleep(0.3)   # a blocking device call, six periods long
+                    fake.sleep(0.32)   # a blocking device call, over six periods long
             rt.timer(0.05, tick)
-    graph = LocalGraph(wall_clock=True)
+    graph = LocalGraph(clock=WallClock(fake))
+    start = graph.now_s()
     graph.add_node(Slow, "slow")
     graph.run_for(0.5)
-    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-    assert len(ticks) <= 6 and min(gaps[1:]) > 0.03
+    # The first tick (0.05) blocks until 0.37: the tick due at 0.10 runs late, once; those due
+    # at 0.15 .. 0.35 are skipped, not fired in a burst; the original grid resumes at 0.40.
+    assert [t - start for t in ticks] == pytest.approx([0.05, 0.37, 0.40, 0.45, 0.50], abs=1e-9)

@@ -9,6 +9,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from ..errors import MuaoriError
 from ..model.actuator import Actuator
 from ..model.design import load_design
 from ..model.library import load_library
@@ -30,6 +31,21 @@ def actuator_from_spec(design: str, library: str | None = None) -> Actuator:
 
 def actuator_from_args(args: argparse.Namespace) -> Actuator:
     return actuator_from_spec(args.design, args.library)
+
+
+def check_option(option: str, value: float | None, *, at_least: float | None = None,
+                 above: float | None = None) -> None:
+    """A numeric option is finite and in range, else one MuaoriError line naming the option as
+    the user typed it (`--margin-sigma`, not the model's parameter name). None: not given."""
+    if value is None:
+        return
+    bounds = [f">= {at_least:g}"] if at_least is not None else []
+    bounds += [f"> {above:g}"] if above is not None else []
+    ok = math.isfinite(value) and (at_least is None or value >= at_least) \
+        and (above is None or value > above)
+    if not ok:
+        raise MuaoriError(f"{option} must be a finite number{' ' if bounds else ''}"
+                          f"{' and '.join(bounds)}, got {value:g}")
 
 
 def to_jsonable(value: Any) -> Any:

@@ -14,17 +14,18 @@ from pathlib import Path
 from ..control.calibration import write_calibrated_library
 from ..control.replay import ReplayResult, replay_many
 from ..errors import MuaoriError
+from ..io.bag import looks_like_bag
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
-from .common import actuator_from_args, format_table, print_json
+from .common import actuator_from_args, check_option, format_table, print_json
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
                                    description=__doc__)
     parser.add_argument("log", metavar="LOG", nargs="+",
-                        help="CSV pump log, or a rosbag2 bag directory (/muaori/pressure and "
-                             "/muaori/pump/status); several logs are replayed one by one and "
-                             "calibrated together")
+                        help="CSV pump log, a folder of them, or a rosbag2 bag directory "
+                             "(/muaori/pressure and /muaori/pump/status); several logs are "
+                             "replayed one by one and calibrated together")
     parser.add_argument("--design", required=True, metavar="DESIGN",
                         help="design text such as '[2//3;4//6]', a design file or a shipped name")
     parser.add_argument("--library", metavar="FILE", default=None,
@@ -113,6 +114,23 @@ def combined_report(results: list[ReplayResult], fitted) -> dict:
     return report
 
 
+def log_paths(given: list[str]) -> list[str]:
+    """The logs to replay: files and bags as given, a folder of CSV logs as its CSV files."""
+    paths = []
+    for path in given:
+        folder = Path(path)
+        if not folder.is_dir() or looks_like_bag(folder):
+            paths.append(path)
+            continue
+        csvs = sorted(str(p) for p in folder.glob("*.csv"))
+        if not csvs:
+            raise MuaoriError(f"{path} is not a rosbag2 bag (no metadata.yaml / .mcap) and holds "
+                              f"no .csv pump log; pass the CSV files or a bag")
+        print(f"muaori replay: {path} is a folder of {len(csvs)} CSV logs", file=sys.stderr)
+        paths += csvs
+    return paths
+
+
 def _read(path: str, args: argparse.Namespace):
     if Path(path).is_dir():
         pump_log = read_pump_bag(path)
@@ -132,11 +150,10 @@ def run(args: argparse.Namespace) -> int:
         initial = None
     else:
         initial = actuator.diagram.parse_state(args.initial_state)
-    if args.tube_tau_ms is not None and not args.tube_tau_ms >= 0:
-        raise MuaoriError(f"--tube-tau-ms must be >= 0, got {args.tube_tau_ms}")
-    if args.tube_resistance is not None and not args.tube_resistance >= 0:
-        raise MuaoriError(f"--tube-resistance must be >= 0, got {args.tube_resistance}")
-    pump_logs = [_read(path, args) for path in args.log]
+    check_option("--tube-tau-ms", args.tube_tau_ms, at_least=0.0)
+    check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
+    check_option("--noise-kpa", args.noise_kpa, at_least=0.0)
+    pump_logs = [_read(path, args) for path in log_paths(args.log)]
     tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
     results, fitted = replay_many(actuator, pump_logs, resistance_kpa_per_ml_min=args.tube_resistance,
                                   tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa)

@@ -7,9 +7,8 @@ import time
 from pathlib import Path
 
 from ..runner import run_scene
-from ..errors import SceneError
 from ..scene import load_scene
-from .common import format_table, print_json
+from .common import check_option, format_table, print_json
 
 
 # Exit status of a run that a node fault ended (2 stays for bad input, as everywhere).
@@ -40,8 +39,7 @@ def _progress(done_s: float, total_s: float, last=[-1]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
-    if args.duration is not None and not args.duration > 0:
-        raise SceneError("--duration must be > 0")
+    check_option("--duration", args.duration, above=0.0)
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
     report = run_scene(scene, out, duration_s=args.duration, progress=_progress)
     status = RUN_FAILED if report["failed"] else 0

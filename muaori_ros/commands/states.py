@@ -6,7 +6,7 @@ import argparse
 from ..model.actuator import Actuator
 from ..model.kinematics import tip_metrics
 from ..model.pressure_path import plan_pressure_path
-from .common import actuator_from_args, add_design_arguments, format_table, print_json
+from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 
 
 def register(subparsers) -> None:
@@ -54,6 +54,7 @@ def describe_states(actuator: Actuator, margin_sigma: float = 2.0) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_option("--margin-sigma", args.margin_sigma, at_least=0.0)
     actuator = actuator_from_args(args)
     report = describe_states(actuator, args.margin_sigma)
     if args.plot:

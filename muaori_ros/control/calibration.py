@@ -26,6 +26,7 @@ from ..errors import LibraryError
 from ..model.actuator import Actuator
 from ..model.library import ModuleLibrary, parse_library
 from ..paths import default_library_path
+from ..yaml_file import read_yaml
 from .belief import Belief, GroupInfo
 from .snap_detector import Snap
 
@@ -119,10 +120,8 @@ def calibrate(actuator: Actuator, runs, measurement_kpa: float = 0.5):
 def calibrated_library_data(library: ModuleLibrary, fitted: dict[int, dict[str, ThresholdEstimate]]) -> dict:
     """The library's YAML tree with fitted thresholds (n >= 2) replaced, tagged `calibrated`."""
     path = library.path if library.path is not None else default_library_path()
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise LibraryError(f"library {path}: cannot re-read it to write a calibrated copy ({exc})") from exc
+    # Re-read the file rather than dump the parsed library: the copy keeps every key as written.
+    data = read_yaml(path, LibraryError, "library")
     data = copy.deepcopy(data)
     types = {str(k): v for k, v in data["module_types"].items()}
     data["module_types"] = types

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import units
+
 
 @dataclass(frozen=True)
 class TubeEstimate:
@@ -31,7 +33,7 @@ def flow_ml_min(t_s: np.ndarray, volume_ml: np.ndarray) -> np.ndarray:
     """Pump flow over each sample interval (mL/min); the first sample gets the second's."""
     t_s, volume_ml = np.asarray(t_s, float), np.asarray(volume_ml, float)
     flow = np.empty_like(t_s)
-    flow[1:] = np.diff(volume_ml) / np.diff(t_s) * 60.0
+    flow[1:] = units.flow_ml_min(np.diff(volume_ml), np.diff(t_s))
     flow[0] = flow[1] if len(flow) > 1 else 0.0
     return flow
 

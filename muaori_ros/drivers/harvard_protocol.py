@@ -21,6 +21,7 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 
+from .. import units
 from .errors import ProtocolParseError
 
 XON, XOFF = 0x11, 0x13
@@ -348,8 +349,8 @@ def parse_status(text: str) -> StatusReport:
     flags = parts[3]
     if len(flags) < 3 or flags[0] not in "IiWw":
         raise ProtocolParseError(f"bad status flags {flags!r}")
-    femto_ml = 1e-12
-    return StatusReport(rate_ml_min=int(parts[0]) * femto_ml * 60.0, time_raw=int(parts[1]),
+    femto_ml = 1e-12   # the status answer counts fL/s and fL
+    return StatusReport(rate_ml_min=units.ml_s_to_ml_min(int(parts[0]) * femto_ml), time_raw=int(parts[1]),
                         volume_ml=int(parts[2]) * femto_ml,
                         direction="infuse" if flags[0] in "Ii" else "withdraw",
                         running=flags[0].isupper(), stalled=flags[2] == "S",
@@ -362,7 +363,7 @@ def encode_status(rate_ml_min: float, time_raw: int, volume_ml: float, direction
     letter = "i" if direction == "infuse" else "w"
     flags = (letter.upper() if running else letter) + "." + ("S" if stalled else ".") + "..." \
         + ("T" if target_reached else ".")
-    return (f"{round(abs(rate_ml_min) / 60.0 * 1e12)} {int(time_raw)} "
+    return (f"{round(units.ml_min_to_ml_s(abs(rate_ml_min)) * 1e12)} {int(time_raw)} "
             f"{round(abs(volume_ml) * 1e12)} {flags}")
 
 

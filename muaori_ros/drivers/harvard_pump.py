@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from .. import units
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
                      PumpCommandError, PumpLimitError, PumpStalled)
@@ -464,7 +465,7 @@ class Model33Pump(_HarvardPump):
         """Add the volume moved since the run (or last rate change) started."""
         now = time.monotonic()
         if self._running:
-            moved = self._rates[self._running] * (now - self._run_started) / 60.0
+            moved = units.ml_min_to_ml_s(self._rates[self._running]) * (now - self._run_started)
             if self._running == "infuse":
                 self._infused_ml += moved
             else:

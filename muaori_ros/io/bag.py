@@ -115,6 +115,12 @@ def _mcap_files(path: Path) -> list[Path]:
     return files
 
 
+def looks_like_bag(path: str | Path) -> bool:
+    """A folder with a metadata.yaml or an .mcap file: a rosbag2 bag (perhaps cut short)."""
+    path = Path(path)
+    return path.is_dir() and ((path / "metadata.yaml").is_file() or any(path.glob("*.mcap")))
+
+
 def is_complete(path: str | Path) -> bool:
     """True when the bag has its metadata.yaml and every mcap file ends with a footer."""
     path = Path(path)
@@ -224,6 +230,8 @@ def read_bag(path: str | Path) -> Iterator[BagMessage]:
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"{path} is not a rosbag2 bag directory")
+    if not looks_like_bag(path):   # not a bag cut short either: nothing to salvage
+        raise BagError(f"{path} is not a rosbag2 bag (no metadata.yaml, no .mcap file)")
     if is_complete(path):
         try:
             with Reader(path) as reader:

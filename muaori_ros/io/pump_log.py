@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import units
 from ..errors import LogError
 
 log = logging.getLogger(__name__)
@@ -227,6 +228,22 @@ def write_pump_log(path: str | Path, t_s, volume_ml, pressure_kpa) -> Path:
     return path
 
 
+PUMP_MOVING_STATES = ("infusing", "withdrawing")
+
+
+def running_flow_ml_min(status) -> float:
+    """The flow a pump status says the pump runs at: its flow while infusing or withdrawing,
+    else 0 (a stopped, stalled or safety-stopped pump displaces nothing, whatever was set)."""
+    return status.flow_ml_min if status.state in PUMP_MOVING_STATES else 0.0
+
+
+def pumped_volume_at(status, t_s: float) -> float:
+    """Net pumped volume (mL) at `t_s`, carried forward from the last pump status (a
+    messages.PumpStatus) at its flow: the pump runs at a constant rate between statuses."""
+    return status.pumped_volume_ml + units.ml_min_to_ml_s(running_flow_ml_min(status)) \
+        * (t_s - status.t_s)
+
+
 def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
                   status_topic: str | None = None) -> PumpLog:
     """The same samples from a rosbag2 bag: each valid pressure reading, with the pumped volume
@@ -244,7 +261,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     status_topic = status_topic or topics.PUMP_STATUS.name
     source = str(path)
     pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
-    statuses: list[tuple[float, float, float]] = []    # (t, mL, mL/min)
+    statuses: list = []                                 # messages.PumpStatus
     result = PumpLog([], origin=source)
 
     def skip(number: int, kind: str, reason: str) -> None:
@@ -267,20 +284,17 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
         else:
             status = messages.read_pump_status(message)
             if math.isfinite(status.pumped_volume_ml) and math.isfinite(status.flow_ml_min):
-                flow = status.flow_ml_min if status.state in ("infusing", "withdrawing") else 0.0
-                statuses.append((status.t_s, status.pumped_volume_ml, flow))
+                statuses.append(status)
     if not statuses:
         raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
-    statuses.sort()
-    status_t = np.array([s[0] for s in statuses])
-    status_v = np.array([s[1] for s in statuses])
-    status_q = np.array([s[2] for s in statuses]) / 60.0
+    statuses.sort(key=lambda status: status.t_s)
+    status_t = np.array([status.t_s for status in statuses])
     for number, t, p in sorted(pressures, key=lambda item: item[1]):
         if t < status_t[0]:
             skip(number, "out_of_span", f"pressure at {t:g} s comes before any pump status")
             continue
         k = int(np.searchsorted(status_t, t, side="right")) - 1
-        volume = float(status_v[k] + status_q[k] * (t - status_t[k]))
+        volume = pumped_volume_at(statuses[k], t)
         if result.rows and t <= result.rows[-1].t_s:
             skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
                  f"time {t:g} s does not increase")

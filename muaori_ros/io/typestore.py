@@ -7,7 +7,6 @@ for an action `X_Goal`, `X_Result`, `X_Feedback` plus the wrappers that travel o
 """
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -16,6 +15,7 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typest
 from rosbags.typesys.store import Typestore
 
 from ..errors import MessageError
+from ..paths import shipped_dir
 
 PACKAGE = "muaori_msgs"
 SEPARATOR = "---"
@@ -32,19 +32,12 @@ class Interface:
 
 
 def msg_defs_dir() -> Path:
-    """msg_defs/ in a checkout, share/muaori_ros/msg_defs after pip, share/muaori_msgs on ROS."""
-    candidates = [Path(__file__).resolve().parents[2] / "msg_defs",
-                  Path(sys.prefix) / "share" / "muaori_ros" / "msg_defs"]
-    try:  # a colcon install: rosidl copies the interface files into share/muaori_msgs/
-        from ament_index_python.packages import get_package_share_directory  # type: ignore
-        candidates.append(Path(get_package_share_directory(PACKAGE)))
-    except Exception:  # noqa: BLE001 - not a ROS environment, or muaori_msgs not built
-        pass
-    for candidate in candidates:
-        if (candidate / "msg").is_dir():
-            return candidate
-    raise MessageError("cannot find the muaori_msgs interface files (looked in: "
-                       + ", ".join(str(c) for c in candidates) + ")")
+    """msg_defs/ in a checkout, share/muaori_ros/msg_defs after pip, share/muaori_msgs on ROS
+    (rosidl copies the interface files there)."""
+    try:
+        return shipped_dir("msg_defs", "msg", ament_package=PACKAGE, ament_subdir="")
+    except FileNotFoundError as exc:
+        raise MessageError(f"cannot find the muaori_msgs interface files: {exc}") from None
 
 
 def _split(text: str, n_parts: int, path: Path) -> list[str]:

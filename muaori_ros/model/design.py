@@ -5,13 +5,14 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from ..errors import DesignError
+from ..yaml_file import read_yaml, unknown_key_message
 
 DELTAS_MM = (2, 3, 4)
 CHIRALITY_TEXT = {+1: "//", -1: "\\\\"}
 _CHIRALITY_OF = {v: k for k, v in CHIRALITY_TEXT.items()}
+# A design file: the design text and what documents it (see config/designs/).
+DESIGN_FILE_KEYS = ("design", "name", "source", "note")
 _MODULE_RE = re.compile(r"^(?P<delta>[^/\\]*)(?P<chir>//|\\\\)(?P<face>.*)$")
 
 
@@ -112,14 +113,19 @@ def load_design(spec: str, designs_dir: Path | None = None) -> Design:
     if not path.is_file() and designs_dir is not None:
         path = designs_dir / f"{spec}.yaml"
     if not path.is_file():
-        raise DesignError(f"{spec!r} is neither a design text like '[2//3;4//6]' nor a design file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise DesignError(f"{path}: not valid YAML ({exc})") from exc
-    if not isinstance(data, dict) or not isinstance(data.get("design"), str):
-        raise DesignError(f"{path}: expected a mapping with a 'design' string")
+        shipped = sorted(p.stem for p in designs_dir.glob("*.yaml")) if designs_dir else []
+        names = f", or one of the shipped designs: {', '.join(shipped)}" if shipped else ""
+        raise DesignError(f"{spec!r} is neither a design text like '[2//3;4//6]' nor a design "
+                          f"file{names}")
+    data = read_yaml(path, DesignError, "design file")
+    if not isinstance(data, dict):
+        raise DesignError(f"design file {path}: expected a mapping with a 'design' string")
+    unknown = sorted(str(k) for k in data if k not in DESIGN_FILE_KEYS)
+    if unknown:   # before the missing key: `desgin:` is a typo, not a missing design
+        raise DesignError(f"design file {path}: {unknown_key_message(unknown[0], DESIGN_FILE_KEYS)}")
+    if not isinstance(data.get("design"), str):
+        raise DesignError(f"design file {path}: expected a 'design' string such as '[2//3;4//6]'")
     try:
         return parse_design(data["design"])
     except DesignError as exc:
-        raise DesignError(f"{path}: {exc}") from exc
+        raise DesignError(f"design file {path}: {exc}") from exc

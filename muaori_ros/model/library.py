@@ -6,17 +6,16 @@ must not silently fall back to a default) and names the offending key on any err
 """
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ..errors import LibraryError
 from ..paths import default_library_path
+from ..yaml_file import read_yaml, unknown_key_message
 from .hydraulics import CURVE_FORMS, CavityCurve
 
 SOURCES = ("paper", "estimate", "measured", "calibrated")
@@ -114,10 +113,7 @@ class _Reader:
         allowed = required + optional
         unknown = sorted(str(k) for k in node if k not in allowed)
         if unknown:  # before missing keys: a typo is reported as the typo it is
-            close = difflib.get_close_matches(unknown[0], allowed, n=1)
-            hint = f"did you mean '{close[0]}'? " if close else ""
-            raise self.fail(where, f"unknown key '{unknown[0]}' ({hint}allowed: "
-                                   + ", ".join(allowed) + ")")
+            raise self.fail(where, unknown_key_message(unknown[0], allowed))
         for key in required:
             if key not in node:
                 raise self.fail(where, f"missing key '{key}'")
@@ -285,12 +281,4 @@ def parse_library(data: Any, origin: str = "<memory>") -> ModuleLibrary:
 def load_library(path: str | Path | None = None) -> ModuleLibrary:
     """Load and validate a module library file (default: the shipped `config/modules.yaml`)."""
     path = Path(path) if path is not None else default_library_path()
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LibraryError(f"library {path}: cannot read ({exc.strerror})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise LibraryError(f"library {path}: not valid YAML ({exc})") from exc
-    return parse_library(data, str(path))
+    return parse_library(read_yaml(path, LibraryError, "library"), str(path))

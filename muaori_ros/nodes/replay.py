@@ -38,7 +38,7 @@ def events_from_csv(path: Path, columns: PumpLogColumns) -> tuple[list[LoggedMes
     previous = None
     for row in log.rows:
         flow = 0.0 if previous is None else \
-            (row.volume_ml - previous.volume_ml) / (row.t_s - previous.t_s) * 60.0
+            units.flow_ml_min(row.volume_ml - previous.volume_ml, row.t_s - previous.t_s)
         state = "infusing" if flow > 0 else "withdrawing" if flow < 0 else "idle"
         events.append(LoggedMessage(row.t_s, topics.PRESSURE,
                                     messages.gauge_pressure(row.t_s, row.pressure_kpa)))

@@ -45,22 +45,27 @@ class SimClock:
 
 
 class WallClock:
-    """Wall time since the epoch (as ROS without use_sim_time); waits by sleeping."""
+    """Wall time since the epoch (as ROS without use_sim_time); waits by sleeping.
+
+    `source` gives time_ns(), monotonic_ns() and sleep(s): the `time` module, or in a test a
+    stand-in whose sleep advances its own time, so wall-clock scheduling runs deterministically.
+    """
 
     wall = True
 
-    def __init__(self):
-        self._epoch0 = time.time_ns()
-        self._mono0 = time.monotonic_ns()
+    def __init__(self, source: Any = time):
+        self._source = source
+        self._epoch0 = source.time_ns()
+        self._mono0 = source.monotonic_ns()
 
     @property
     def now_ns(self) -> int:
-        return self._epoch0 + time.monotonic_ns() - self._mono0
+        return self._epoch0 + self._source.monotonic_ns() - self._mono0
 
     def wait_until(self, t_ns: int) -> None:
         delay = (t_ns - self.now_ns) / units.NS_PER_S
         if delay > 0:
-            time.sleep(delay)
+            self._source.sleep(delay)
 
 
 @dataclass
@@ -212,8 +217,8 @@ class LocalGraph:
 
     def __init__(self, *, wall_clock: bool = False, start_s: float = 0.0,
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
-                 recorder: Any = None):
-        self.clock = WallClock() if wall_clock else SimClock(start_s)
+                 recorder: Any = None, clock: SimClock | WallClock | None = None):
+        self.clock = clock or (WallClock() if wall_clock else SimClock(start_s))
         self.parameters = dict(parameters or {})
         self.recorder = recorder
         self.nodes: dict[str, tuple[Any, LocalRuntime]] = {}

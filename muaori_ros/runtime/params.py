@@ -14,6 +14,7 @@ from typing import Any, Mapping
 import yaml
 
 from ..errors import ParameterError
+from ..yaml_file import read_yaml
 
 ROS_PARAMETERS = "ros__parameters"
 WILDCARD = "/**"
@@ -53,13 +54,7 @@ def parse_parameters(document: Any, source: str = "parameters") -> dict[str, dic
 
 def load_parameter_file(path: str | Path) -> dict[str, dict[str, Any]]:
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ParameterError(f"cannot read parameter file {path}: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"parameter file {path} is not valid YAML: {exc}") from exc
-    return parse_parameters(document, str(path))
+    return parse_parameters(read_yaml(path, ParameterError, "parameter file"), str(path))
 
 
 def dump_parameters(nodes: Mapping[str, Mapping[str, Any]]) -> str:

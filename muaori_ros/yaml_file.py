@@ -1,0 +1,53 @@
+"""Read a YAML file for a loader: any failure becomes one line that names the file and line.
+
+Every loader of a configuration file (library, design, scene, parameters, calibration) reads
+through `read_yaml`, so a missing file or a YAML syntax error reads the same everywhere:
+`<what> <path>: line 3: mapping values are not allowed here` -- never PyYAML's multi-line
+report naming "<unicode string>". `unknown_key_message` is the shared did-you-mean for keys.
+"""
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+from .errors import MuaoriError
+
+
+def yaml_error_text(exc: yaml.YAMLError) -> str:
+    """'line N: problem' (or the error's first line when PyYAML marks no position)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None)
+    if problem is None:
+        lines = str(exc).strip().splitlines()
+        problem = lines[0] if lines else type(exc).__name__
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return where + " ".join(str(problem).split())
+
+
+def read_yaml(path: str | Path, error: type[MuaoriError], what: str) -> Any:
+    """The document in `path`; an unreadable file or bad YAML raises `error` in one line.
+
+    `what` names the kind of file in the message ("library", "scene", "parameter file").
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise error(f"{what} {path}: cannot read it ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} {path}: not a text file ({exc.reason} at byte {exc.start})") from exc
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{what} {path}: not valid YAML: {yaml_error_text(exc)}") from exc
+
+
+def unknown_key_message(key: str, allowed: Iterable[str]) -> str:
+    """"unknown key 'desgin' (did you mean 'design'? allowed: a, b)" for a mapping's bad key."""
+    allowed = list(allowed)
+    close = difflib.get_close_matches(str(key), allowed, n=1)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return f"unknown key '{key}' ({hint}allowed: {', '.join(allowed)})"
