@@ -325,7 +325,7 @@ def test_stall_stops_the_pump_and_runs_are_refused_until_cleared(transport, rig)
     with r.open() as pump:
         pump.set_infuse_rate(10.0)
         pump.infuse()
-        state = wait_for(lambda: (lambda s: s if s.stalled else None)(pump.state()), "the stall")
+        wait_for(lambda: (lambda s: s if s.stalled else None)(pump.state()), "the stall")
         assert pump.stalled
         assert r.twin.drives["a"].running is None  # the driver stopped it
         with pytest.raises(PumpStalled):
