@@ -1,7 +1,10 @@
 """ament_python glue: colcon on ROS 2 Jazzy builds this tree with `setup.py`.
 
-Metadata, dependencies and console scripts live in pyproject.toml; this file only adds the
-files colcon installs into share/ (the ament resource marker, package.xml, config, launch).
+Metadata, dependencies and the one console script (`muaori`) live in pyproject.toml; this
+file only adds the files colcon installs beside the Python package: the ament resource
+marker, package.xml, config, msg_defs and launch under share/muaori_ros/, and the node
+launchers of scripts/ under lib/muaori_ros/, where `ros2 run muaori_ros <node>` looks. They are
+data files, not console scripts, so `pip install` puts no generic `planner` or `sim` on PATH.
 """
 from pathlib import Path
 
@@ -28,5 +31,7 @@ setup(
         *tree("config"),
         *tree("msg_defs"),
         *(tree("launch") if (HERE / "launch").is_dir() else []),
+        (f"lib/{PACKAGE}", sorted(p.relative_to(HERE).as_posix()
+                                  for p in (HERE / "scripts").iterdir() if p.is_file())),
     ],
 )

@@ -47,3 +47,157 @@ def test_parameters_timers_and_the_clock_use_rclpy(ros_node):
     rt.timer(0.05, lambda: ticks.append(rt.now_s()))
     spin_until(ros_node, lambda: len(ticks) >= 3)
     assert len(ticks) >= 3 and ticks == sorted(ticks)
+
+
+# -- services, actions and shutdown (two nodes on one executor spinning in the background) ----
+import os  # noqa: E402
+import select  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rosidl_runtime_py.utilities import get_action  # noqa: E402
+
+from muaori_ros.errors import MessageError  # noqa: E402
+from muaori_ros.runtime.port import ServiceSpec  # noqa: E402
+from tests.conftest import ROOT  # noqa: E402
+
+NOBODY = ServiceSpec("/muaori/test_nobody_serves_this", m.PLAN_PATH)
+
+
+@pytest.fixture
+def two_nodes():
+    rclpy.init()
+    server, client = Node("muaori_test_server"), Node("muaori_test_client")
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(server)
+    executor.add_node(client)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    yield server, client
+    executor.shutdown(timeout_sec=5.0)
+    server.destroy_node()
+    client.destroy_node()
+    rclpy.try_shutdown()
+    spinner.join(timeout=5.0)
+
+
+def wait_for(condition, timeout_s=10.0):
+    end = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < end:
+        time.sleep(0.02)
+    return condition()
+
+
+def test_a_service_call_gets_the_servers_answer(two_nodes):
+    server, client = two_nodes
+    RosRuntime(server).service(topics.PLAN_SERVICE,
+                               lambda request: m.plan_response(False, f"no plan for {request.target_state}"))
+    answers, failures = [], []
+    RosRuntime(client).call_service(topics.PLAN_SERVICE, m.plan_request(target_state="01"),
+                                    answers.append, failures.append)
+    assert wait_for(lambda: answers)
+    assert answers[0].success is False and answers[0].message == "no plan for 01" and not failures
+
+
+def test_a_call_to_a_missing_service_fails_like_the_local_runtime(two_nodes):
+    _, client = two_nodes
+    rt = RosRuntime(client)
+    answers, failures = [], []
+    rt.call_service(NOBODY, m.plan_request(target_state="01"), answers.append, failures.append)
+    assert failures == [f"service {NOBODY.name} has no server"] and not answers
+    with pytest.raises(MessageError, match="has no server"):
+        rt.call_service(NOBODY, m.plan_request(target_state="01"), answers.append)
+
+
+def send_reach_goal(client, target_state="01"):
+    action_type = get_action(m.REACH_TARGET)
+    action_client = ActionClient(client, action_type, topics.REACH_ACTION.name)
+    assert action_client.wait_for_server(timeout_sec=10.0)
+    sent = action_client.send_goal_async(action_type.Goal(target_state=target_state))
+    assert wait_for(sent.done)
+    goal_handle = sent.result()
+    assert goal_handle.accepted
+    return action_client, goal_handle.get_result_async()
+
+
+def test_an_action_goal_finished_by_the_shell_reaches_the_client(two_nodes):
+    server, client = two_nodes
+    goals = []
+
+    def on_goal(handle):
+        goals.append(handle.goal.target_state)
+        handle.succeed(m.reach_result(True, "reached"))
+    RosRuntime(server).action_server(topics.REACH_ACTION, on_goal)
+    _, result = send_reach_goal(client)
+    assert wait_for(result.done)
+    assert goals == ["01"]
+    assert result.result().status == GoalStatus.STATUS_SUCCEEDED
+    assert result.result().result.success and result.result().result.message == "reached"
+
+
+def test_a_goal_the_shell_never_finishes_is_aborted_at_shutdown(two_nodes):
+    server, client = two_nodes
+    rt = RosRuntime(server)
+    held = []
+    rt.action_server(topics.REACH_ACTION, held.append)
+    _, result = send_reach_goal(client)
+    assert wait_for(lambda: held)
+    assert not result.done()
+    assert rt.abort_open_goals() == 1
+    assert wait_for(result.done)
+    assert result.result().status == GoalStatus.STATUS_ABORTED
+    assert rt.abort_open_goals() == 0
+
+
+NODE_PROGRAM = """
+import sys
+from muaori_ros.io import messages as m, topics
+from muaori_ros.runtime.ros import run_node
+
+class Shell:
+    def __init__(self, rt):
+        self.publisher = rt.publisher(topics.PUMP_COMMAND)
+        rt.action_server(topics.REACH_ACTION, self.on_goal)   # holds every goal
+        rt.on_shutdown(self.on_shutdown)
+        print("ready", flush=True)
+
+    def on_goal(self, handle):
+        print("goal", flush=True)
+
+    def on_shutdown(self):
+        self.publisher.publish(m.pump_command(0.0, "stop"))   # raises if the context is gone
+        print("stopped", flush=True)
+
+sys.exit(run_node(Shell, "muaori_test_shutdown"))
+"""
+
+
+def read_line(process, timeout_s=20.0):
+    ready, _, _ = select.select([process.stdout], [], [], timeout_s)
+    return process.stdout.readline().strip() if ready else None
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_a_node_cleanly_while_a_goal_runs(two_nodes, stop_signal):
+    _, client = two_nodes
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    process = subprocess.Popen([sys.executable, "-c", NODE_PROGRAM], stdout=subprocess.PIPE,
+                               text=True, env=env)
+    try:
+        assert read_line(process) == "ready"
+        _, result = send_reach_goal(client)
+        assert read_line(process) == "goal"
+        process.send_signal(stop_signal)
+        assert process.wait(timeout=30) == 0
+        assert read_line(process, 1.0) == "stopped"   # the pump stop was published
+        assert wait_for(result.done)
+        assert result.result().status == GoalStatus.STATUS_ABORTED
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=10)

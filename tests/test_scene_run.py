@@ -1,6 +1,5 @@
 """Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
 import json
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -10,7 +9,6 @@ from muaori_ros.errors import SceneError
 from muaori_ros.io import messages as msgs
 from muaori_ros.io.bag import bag_topics, read_bag
 from muaori_ros.launching import launch_node_specs
-from muaori_ros.nodes.registry import NODE_KINDS
 from muaori_ros.runner import build_graph, run_scene
 from muaori_ros.scene import load_scene, scene_nodes
 from cli import muaori
@@ -99,16 +97,6 @@ def test_the_launch_files_start_the_graph_muaori_run_builds(name):
 def test_the_twins_scene_cannot_be_launched():
     with pytest.raises(SceneError, match="twins"):
         launch_node_specs("twins")
-
-
-def test_every_node_kind_is_a_console_script_with_a_main():
-    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-    for name, kind in NODE_KINDS.items():
-        assert scripts[name] == kind.shell.split(":")[0] + ":main"
-        module = __import__(kind.shell.split(":")[0], fromlist=["main"])
-        assert callable(module.main)
-    setup_cfg = (ROOT / "setup.cfg").read_text()
-    assert "install_scripts=$base/lib/muaori_ros" in setup_cfg
 
 
 def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):

@@ -114,6 +114,6 @@ class EstimatorNode:
             self.volume_ml, pose.tip_mm, fault_reason=self.fault))
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(EstimatorNode, NODE_NAME, args)
+    return run_node(EstimatorNode, NODE_NAME, args)

@@ -76,6 +76,6 @@ class MarkersNode:
             self.rt.now_s(), self.frame_id, outlines, tip, self.targets, list(self.path)))
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(MarkersNode, NODE_NAME, args)
+    return run_node(MarkersNode, NODE_NAME, args)

@@ -224,6 +224,6 @@ class PlannerNode:
         return {"tour": self.tour_state, "targets": self.legs, "rejections": self.rejections}
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(PlannerNode, NODE_NAME, args)
+    return run_node(PlannerNode, NODE_NAME, args)

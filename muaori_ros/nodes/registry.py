@@ -2,7 +2,8 @@
 
 `muaori run` builds its in-process graph from this table and the launch files build their
 `launch_ros` Node actions from the same table, so the two start the same nodes with the
-same parameters. Each kind is also a console script (`ros2 run muaori_ros <executable>`).
+same parameters. Each kind also has a launcher, scripts/<executable>, installed to
+lib/muaori_ros for `ros2 run muaori_ros <executable>`.
 """
 from __future__ import annotations
 

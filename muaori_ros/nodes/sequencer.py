@@ -134,7 +134,14 @@ class SequencerNode:
             return
         self.goal = handle
         request = messages.plan_request(handle.goal.target, handle.goal.target_state)
-        self.rt.call_service(topics.PLAN_SERVICE, request, self._on_planned)
+        self.rt.call_service(topics.PLAN_SERVICE, request, self._on_planned, self._on_plan_failed)
+
+    def _on_plan_failed(self, reason: str) -> None:
+        """No planner answered: the goal ends here instead of waiting forever."""
+        handle, self.goal = self.goal, None
+        self.rt.logger.error(f"reach goal aborted: {reason}")
+        if handle is not None and handle.active:
+            handle.abort(messages.reach_result(False, reason))
 
     def _on_planned(self, response) -> None:
         handle = self.goal
@@ -222,9 +229,13 @@ class SequencerNode:
             level, "muaori/sequencer", text, str(self.actuator.design), values))
 
     def _on_shutdown(self) -> None:
+        # Pump stop first: it is the one message that must get out whatever else fails.
+        self.command_publisher.publish(messages.pump_command(self.rt.now_s(), "stop"))
         if self.busy:
             self.sequencer.cancel("shutdown")
-        self.command_publisher.publish(messages.pump_command(self.rt.now_s(), "stop"))
+        handle, self.goal = self.goal, None
+        if handle is not None and handle.active:
+            handle.abort(messages.reach_result(False, "shutdown: the sequencer node stopped"))
 
     def report(self) -> dict:
         faults = [run["fault"] for run in self.runs if run.get("fault")]
@@ -250,6 +261,6 @@ SETTING_DESCRIPTIONS = {
 }
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
-    run_node(SequencerNode, NODE_NAME, args)
+    return run_node(SequencerNode, NODE_NAME, args)

@@ -196,9 +196,9 @@ class LocalRuntime:
     def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
         self._graph.add_service(spec, callback)
 
-    def call_service(self, spec: ServiceSpec, request: Any,
-                     on_response: Callable[[Any], None]) -> None:
-        self._graph.call_service(spec, request, on_response)
+    def call_service(self, spec: ServiceSpec, request: Any, on_response: Callable[[Any], None],
+                     on_failure: Callable[[str], None] | None = None) -> None:
+        self._graph.call_service(spec, request, on_response, on_failure)
 
     def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
         self._graph.add_action_server(spec, on_goal)
@@ -345,16 +345,21 @@ class LocalGraph:
             raise MessageError(f"service {spec.name} already has a server")
         self._services[spec.name] = (spec, callback)
 
-    def call_service(self, spec: ServiceSpec, request: Any,
-                     on_response: Callable[[Any], None]) -> None:
-        """Asynchronous call: the server runs as an event, the response as the next one."""
+    def call_service(self, spec: ServiceSpec, request: Any, on_response: Callable[[Any], None],
+                     on_failure: Callable[[str], None] | None = None) -> None:
+        """Asynchronous call: the server runs as an event, the response as the next one.
+
+        No server: on_failure(reason) as that event, or MessageError without on_failure."""
         if messages.type_name(request) != f"{spec.type}_Request":
             raise MessageError(f"service {spec.name} takes {spec.type}_Request")
         request = self.copy(request)
 
         def serve():
             if spec.name not in self._services:
-                raise MessageError(f"service {spec.name} has no server")
+                if on_failure is None:
+                    raise MessageError(f"service {spec.name} has no server")
+                on_failure(f"service {spec.name} has no server")
+                return
             _, callback = self._services[spec.name]
             response = callback(request)
             if messages.type_name(response) != f"{spec.type}_Response":

@@ -7,9 +7,16 @@ its own wire format; the rclpy classes are only needed for type support (looked 
 with rosidl_runtime_py). Shell callbacks run one at a time (a lock), as in the local runtime,
 while an action's execute callback waits in its own thread for the shell to finish the goal.
 `use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
+
+Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
+before our shutdown callbacks could publish a pump stop). Ctrl-C (and SIGTERM, which
+`ros2 launch` sends after SIGINT) arrive as KeyboardInterrupt; `run_node` then runs the shell's
+shutdown callbacks while the context is still valid, aborts every goal still open, and only
+then shuts the executor down (with a timeout), destroys the node and the context.
 """
 from __future__ import annotations
 
+import signal
 import threading
 from typing import Any, Callable
 
@@ -20,14 +27,20 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
 from rosidl_runtime_py.utilities import get_action, get_message, get_service
 
 from .. import units
-from ..errors import MuaoriError
+from ..errors import MessageError, MuaoriError
 from ..io import messages
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
+
+SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as absent
+SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
+EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
+SPIN_WAIT_S = 0.1                 # longest wait before a Ctrl-C is noticed
 
 
 def ros_qos(qos: Qos) -> QoSProfile:
@@ -77,6 +90,14 @@ class _GoalHandle(FinishVerbs):
         self.outcome = (status, _to_ros(result, self._type.Result))
         self.done.set()
 
+    def abandon(self) -> bool:
+        """Abort a goal the shell never finished (node shutting down); True if it was open."""
+        if self.outcome is not None:
+            return False
+        self.outcome = ("aborted", self._type.Result())
+        self.done.set()
+        return True
+
 
 class RosRuntime:
     def __init__(self, node: Node):
@@ -87,6 +108,7 @@ class RosRuntime:
         self._shell_group = MutuallyExclusiveCallbackGroup()
         self._action_group = ReentrantCallbackGroup()
         self._clients: dict[str, Any] = {}
+        self._open_goals: set[_GoalHandle] = set()
         self._keep: list[Any] = []   # rclpy entities live as long as the runtime
         self.shutdown_callbacks: list[Callable[[], None]] = []
 
@@ -132,16 +154,61 @@ class RosRuntime:
         self._keep.append(self._node.create_service(service_type, spec.name, handle,
                                                     callback_group=self._shell_group))
 
-    def call_service(self, spec: ServiceSpec, request: Any,
-                     on_response: Callable[[Any], None]) -> None:
+    def call_service(self, spec: ServiceSpec, request: Any, on_response: Callable[[Any], None],
+                     on_failure: Callable[[str], None] | None = None) -> None:
+        """Asynchronous call. A server that is not there, a call that fails or stays unanswered
+        goes to `on_failure(reason)`; without one, a missing server raises MessageError (as in
+        the local runtime) and a lost call is logged."""
         service_type = get_service(spec.type)
         if spec.name not in self._clients:
             self._clients[spec.name] = self._node.create_client(service_type, spec.name,
                                                                 callback_group=self._shell_group)
-        future = self._clients[spec.name].call_async(_to_ros(request, service_type.Request))
-        guarded = self._guard(on_response)
-        future.add_done_callback(
-            lambda done: guarded(_to_ours(done.result(), f"{spec.type}_Response")))
+        client = self._clients[spec.name]
+
+        def fail(reason: str) -> None:
+            if on_failure is None:
+                self.logger.error(reason)
+            else:
+                with self._lock:
+                    on_failure(reason)
+
+        # wait_for_service only sleeps and polls discovery (it needs no spinning), so it is safe
+        # inside a callback; it holds the shell lock for at most SERVICE_WAIT_S.
+        if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
+            reason = f"service {spec.name} has no server"
+            if on_failure is None:
+                raise MessageError(reason)
+            fail(reason)
+            return
+        future = client.call_async(_to_ros(request, service_type.Request))
+        timeout: list[Any] = []
+
+        def on_done(done: Any) -> None:
+            for timer in timeout:
+                timer.cancel()
+                self._node.destroy_timer(timer)
+            if done.cancelled():
+                return   # the timeout below already reported it
+            error = done.exception()   # checked first: result() re-raises it
+            response = None if error is not None else done.result()
+            if response is None:
+                fail(f"service {spec.name} failed: {error or 'no response'}")
+                return
+            with self._lock:
+                on_response(_to_ours(response, f"{spec.type}_Response"))
+
+        def on_timeout() -> None:
+            for timer in timeout:
+                timer.cancel()
+            if future.done():
+                return
+            client.remove_pending_request(future)
+            future.cancel()
+            fail(f"service {spec.name} did not answer within {SERVICE_RESPONSE_TIMEOUT_S:g} s")
+
+        timeout.append(self._node.create_timer(SERVICE_RESPONSE_TIMEOUT_S, on_timeout,
+                                               callback_group=self._shell_group))
+        future.add_done_callback(on_done)
 
     def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
         action_type = get_action(spec.type)
@@ -149,8 +216,18 @@ class RosRuntime:
         def execute(ros_handle):
             handle = _GoalHandle(ros_handle, spec, action_type)
             with self._lock:
-                on_goal(handle)
-            handle.done.wait()
+                self._open_goals.add(handle)
+                try:
+                    on_goal(handle)
+                except MuaoriError as exc:
+                    self.logger.error(f"action {spec.name}: {exc}")
+                    handle.abandon()
+            try:
+                # Released by the shell finishing the goal, or by abort_open_goals at shutdown.
+                handle.done.wait()
+            finally:
+                with self._lock:
+                    self._open_goals.discard(handle)
             status, result = handle.outcome
             if status == "succeeded":
                 ros_handle.succeed()
@@ -170,9 +247,44 @@ class RosRuntime:
         self.shutdown_callbacks.append(callback)
 
     def run_shutdown_callbacks(self) -> None:
+        """Last registered first; each is guarded so one failure does not skip the others."""
         with self._lock:
             for callback in reversed(self.shutdown_callbacks):
-                callback()
+                try:
+                    callback()
+                except Exception as exc:  # noqa: BLE001 - every callback must get its turn
+                    self.logger.error(f"shutdown callback failed: {exc!r}")
+
+    def has_open_goals(self) -> bool:
+        with self._lock:
+            return bool(self._open_goals)
+
+    def abort_open_goals(self) -> int:
+        """Abort every goal the shell has not finished, so no execute callback waits forever."""
+        with self._lock:
+            aborted = [handle for handle in list(self._open_goals) if handle.abandon()]
+        for handle in aborted:
+            self.logger.warning(f"action goal aborted at shutdown: {handle._spec.name}")
+        return len(aborted)
+
+
+def _deliver_results(executor: MultiThreadedExecutor, runtime: RosRuntime) -> None:
+    """Spin a little more so the aborted goals' execute callbacks return and their results
+    reach the clients (rclpy sends them from callbacks of their own)."""
+    for _ in range(int(EXECUTOR_SHUTDOWN_TIMEOUT_S / SPIN_WAIT_S)):
+        if not (rclpy.ok() and runtime.has_open_goals()):
+            break
+        executor.spin_once(timeout_sec=SPIN_WAIT_S)
+    if rclpy.ok():
+        executor.spin_once(timeout_sec=SPIN_WAIT_S)
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (ros2 launch escalates to it) stops the node like Ctrl-C does."""
+    def handler(signum, frame):
+        del signum, frame
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
 
 
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
@@ -180,7 +292,8 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
 
     Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
     which is logged as one line."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    _interrupt_on_sigterm()
     node = Node(node_name)
     runtime = RosRuntime(node)
     # Threads: shell callbacks (serialised by the lock) plus one per action goal being executed.
@@ -189,15 +302,24 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     try:
         shell(runtime)
         executor.add_node(node)
-        executor.spin()
+        # spin() in short waits: with rclpy's signal handler off nothing else wakes a wait
+        # blocked in rcl, and Python raises KeyboardInterrupt only once the wait returns.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_WAIT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except MuaoriError as exc:
         node.get_logger().error(str(exc))
         status = 2
     finally:
+        # The context is still valid here (no rclpy signal handler shut it down), so the
+        # shells' last messages -- the sequencer's pump stop -- are really published.
         runtime.run_shutdown_callbacks()
-        executor.shutdown()
+        if runtime.abort_open_goals():
+            _deliver_results(executor, runtime)
+        if not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_TIMEOUT_S):
+            node.get_logger().warning(
+                f"callbacks still running {EXECUTOR_SHUTDOWN_TIMEOUT_S:g} s after shutdown")
         node.destroy_node()
         rclpy.try_shutdown()
     return status
