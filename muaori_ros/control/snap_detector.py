@@ -10,12 +10,17 @@ increasing function of volume. So the detector works in the pressure-volume plan
   would look like a snap. The detector subtracts `R q_f`, where `q_f` is the pump flow (from
   the volume stream) passed through the tube's first-order lag `tau`, so rate changes, stops
   and restarts leave the compensated pressure continuous. What remains is the cavity pressure.
+  What a slightly wrong R (or a flow signal a little off in time) leaves follows `q_f`, so
+  the step test fits it as a residual resistance with a prior of `flow_change_tolerance R`:
+  a rate change alone then widens the step's uncertainty instead of passing as a snap, and
+  a flow that jitters from sample to sample (a sequencer slowing near its set-point) costs
+  a small snap in a long stack nothing.
 - Step test. For each candidate boundary c it fits one common slope and two offsets to the
   `window` samples before c and the `window` samples after a `guard` (which lets the tube
   relax after the snap): the offset difference is the step, and its standard deviation
   follows from the noise level and the volume spread of the windows (ordinary least
-  squares). A snap is a run of boundaries whose step, signed against the sweep, exceeds
-  `k_sigma` standard deviations and `min_step_kpa`.
+  squares, with the residual resistance). A snap is a run of boundaries whose step, signed
+  against the sweep, exceeds `k_sigma` standard deviations and `min_step_kpa`.
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
 - Timing. The snap is placed where a template (a step relaxing with the tube time constant,
@@ -59,8 +64,11 @@ class DetectorConfig:
     tube_tau_s: float = 0.0          # tube time constant R C
     noise_kpa: float | None = None   # sensor noise (one sigma); None: estimate online
     lsb_kpa: float = 0.0             # quantisation step of the readings (floors the noise)
-    # A step at a flow change may be left over from an imperfect R: tolerate this fraction.
-    flow_change_tolerance: float = 0.3
+    # R is known to this fraction (one sigma): what an imperfect R leaves at a rate change
+    # is fitted as a residual resistance with this prior, not taken for a snap. Measured: 0.1
+    # keeps 30 mL/min closed loops free of false events and a 12-module stack's 0.18 kPa
+    # unit snaps above threshold; 0.3 made the last of those z = 5.6 < k_sigma.
+    flow_change_tolerance: float = 0.1
     min_noise_history: int = 32      # second differences needed before the noise is trusted
 
     def __post_init__(self) -> None:
@@ -99,7 +107,7 @@ class _Sample:
     p: float          # compensated
     raw: float
     flow: float
-    flow_change: float  # |flow - previous moving sample's flow|
+    flow_filtered: float  # the flow that reaches the sensor through the tube's lag (mL/min)
 
 
 class SnapDetector:
@@ -108,9 +116,9 @@ class SnapDetector:
     def __init__(self, config: DetectorConfig | None = None):
         self.config = config or DetectorConfig()
         self._sweep: list[_Sample] = []
-        self._v: list[float] = []       # the sweep's volumes, compensated pressures and flow
-        self._p: list[float] = []       # changes, as plain lists for quick slicing
-        self._flow_change: list[float] = []
+        self._v: list[float] = []       # the sweep's volumes, compensated pressures and
+        self._p: list[float] = []       # lagged flows, as plain lists for quick slicing
+        self._q: list[float] = []
         self._slope_start = 0           # sweep position where the slope history may begin
         self._slope_cache: tuple | None = None
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
@@ -122,7 +130,6 @@ class SnapDetector:
         self._direction = 0
         self._previous: tuple[float, float] | None = None
         self._flow_filtered = 0.0
-        self._last_flow = 0.0
         self._index = -1
         self._settling = 0
         self.skipped = 0
@@ -190,11 +197,9 @@ class SnapDetector:
             # The first samples after a reversal carry the tube's transient (2 R q relaxing):
             # whatever compensation is left over must not open the sweep's first window.
             self._settling -= 1
-            self._last_flow = flow
             return found
         sample = _Sample(self._index, t_s, volume_ml, compensated, pressure_kpa, flow,
-                         abs(flow - self._last_flow) if self._sweep else 0.0)
-        self._last_flow = flow
+                         self._flow_filtered)
         self._append(sample)
         found += self._test_latest()
         return found
@@ -209,7 +214,7 @@ class SnapDetector:
         sweep.append(sample)
         self._v.append(sample.v)
         self._p.append(sample.p)
-        self._flow_change.append(sample.flow_change)
+        self._q.append(sample.flow_filtered)
         if self._offset + len(sweep) - 1 >= self._slope_start:
             self._block.append((sample.v, sample.p))
             if len(self._block) == 16:
@@ -226,7 +231,7 @@ class SnapDetector:
         keep = self.config.slope_window + 2 * self.config.window + 2 * self.config.guard + 8
         if self._run is None and len(sweep) > 2 * keep:
             drop = len(sweep) - keep
-            for buffer in (sweep, self._v, self._p, self._flow_change):
+            for buffer in (sweep, self._v, self._p, self._q):
                 del buffer[:drop]
             self._offset += drop
 
@@ -264,11 +269,11 @@ class SnapDetector:
         if self._run is not None:
             found.append(self._emit())
         self._sweep, self._offset, self._run = [], 0, None
-        self._v, self._p, self._flow_change, self._slope_start = [], [], [], 0
+        self._v, self._p, self._q, self._slope_start = [], [], [], 0
         self._slope_cache = None
         self._blocks.clear()
         self._block = []
-        self._next_candidate, self._last_flow = 0, 0.0
+        self._next_candidate = 0
         return found
 
     def _consider(self, candidate: int, after_start: int, end: int) -> list[Snap]:
@@ -276,7 +281,7 @@ class SnapDetector:
         fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
-            abs(fit["step"]) >= fit["min_step"]
+            abs(fit["step"]) >= self.config.min_step_kpa
         if passes:
             if self._run is None:
                 self._run = {"start": candidate, "best": candidate, "fit": fit}
@@ -318,13 +323,57 @@ class SnapDetector:
             return None
         slope = sxy / sxx
         step = float((mp2 - mp1) - slope * (mv2 - mv1))
-        sd = sigma * math.sqrt(1.0 / n1 + 1.0 / n2 + (mv2 - mv1) ** 2 / sxx)
-        changes = self._flow_change[b0 + 1 - self._offset:a1 - self._offset]
-        flow_change = max(changes) if changes else 0.0
-        min_step = cfg.min_step_kpa + (cfg.flow_change_tolerance
-                                       * cfg.tube_resistance_kpa_per_ml_min * flow_change)
+        variance = 1.0 / n1 + 1.0 / n2
+        residual = self._residual_resistance_fit(b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma)
+        if residual is not None:
+            step, variance = residual
+        sd = sigma * math.sqrt(variance + (mv2 - mv1) ** 2 / sxx)
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
-                "intercept_before": float(mp1 - slope * mv1), "min_step": min_step}
+                "intercept_before": float(mp1 - slope * mv1)}
+
+    def _residual_resistance_fit(self, b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma):
+        """(step, variance of the step / sigma^2) with a residual resistance fitted alongside.
+
+        Compensation removes `R q_f` with the configured R; what an R that is a little off
+        (or a flow signal a little late) leaves behind follows the flow, so it is fitted as
+        `r (q_f - mean)` with the prior r ~ N(0, (tolerance R)^2). Where the flow is steady
+        the prior keeps r at 0 and nothing changes; where it jitters (a sequencer slowing
+        near its set-point) r is pinned by the jitter and a snap stands out from it; at a
+        single rate change on the boundary r and the step share the evidence, and the step's
+        variance grows by about (tolerance R dq / sigma)^2 -- a rate change alone is not a
+        snap. None when there is nothing to fit (R = 0, or the flow never changes)."""
+        cfg = self.config
+        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
+        if not prior_sd > 0:
+            return None
+        o = self._offset
+        qb, qa = self._q[b0 - o:b1 - o], self._q[a0 - o:a1 - o]
+        n1, n2 = len(qb), len(qa)
+        mq1, mq2 = sum(qb) / n1, sum(qa) / n2
+        # Within each window, centred: the intercepts take the window means, so the flow
+        # term only sees the deviations plus the difference of the window means.
+        sqq = sum((q - mq1) ** 2 for q in qb) + sum((q - mq2) ** 2 for q in qa)
+        if sqq == 0.0 and mq1 == mq2:
+            return None
+        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
+        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
+        sqy = (sum((q - mq1) * ((y - mp1) - slope * (x - mv1)) for q, x, y in zip(qb, vb, pb))
+               + sum((q - mq2) * ((y - mp2) - slope * (x - mv2)) for q, x, y in zip(qa, va, pa)))
+        # Model per sample: y = a + s H + r q, solved for (a, s) in closed form per window:
+        # the window means give a and a + s once r is known, and r's normal equation
+        # combines the within-window covariance, the prior and the mean difference.
+        dq = mq2 - mq1
+        step0 = float((mp2 - mp1) - slope * (mv2 - mv1))
+        h = 1.0 / (1.0 / n1 + 1.0 / n2)        # information of the step from the two means
+        precision_r = sqq / sigma ** 2 + 1.0 / prior_sd ** 2
+        # Joint Gaussian over (s, r): information matrix [[h, h dq], [h dq, h dq^2 + P]] / sigma^2
+        # with P = precision_r sigma^2; eliminate r for the step's marginal.
+        info_ss, info_sr = h / sigma ** 2, h * dq / sigma ** 2
+        info_rr = h * dq ** 2 / sigma ** 2 + precision_r
+        b_s, b_r = h * step0 / sigma ** 2, (h * dq * step0 + sqy) / sigma ** 2
+        det = info_ss * info_rr - info_sr ** 2
+        step = (info_rr * b_s - info_sr * b_r) / det
+        return float(step), float(info_rr / det / sigma ** 2)   # var(step) = (I^-1)_ss
 
     def _history_fit(self, h0: int, h1: int) -> tuple[float, float]:
         """(Sxx, Sxy) of the slope history [h0, h1); refitted every few samples only, since
