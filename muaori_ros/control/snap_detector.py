@@ -352,13 +352,16 @@ class SnapDetector:
         mq1, mq2 = sum(qb) / n1, sum(qa) / n2
         # Within each window, centred: the intercepts take the window means, so the flow
         # term only sees the deviations plus the difference of the window means.
-        sqq = sum((q - mq1) ** 2 for q in qb) + sum((q - mq2) ** 2 for q in qa)
-        if sqq == 0.0 and mq1 == mq2:
-            return None
         vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
         va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
-        sqy = (sum((q - mq1) * ((y - mp1) - slope * (x - mv1)) for q, x, y in zip(qb, vb, pb))
-               + sum((q - mq2) * ((y - mp2) - slope * (x - mv2)) for q, x, y in zip(qa, va, pa)))
+        sqq = sqy = 0.0
+        for qs, vs, ps, mq, mv, mp in ((qb, vb, pb, mq1, mv1, mp1), (qa, va, pa, mq2, mv2, mp2)):
+            for q, x, y in zip(qs, vs, ps):
+                d = q - mq
+                sqq += d * d
+                sqy += d * ((y - mp) - slope * (x - mv))
+        if sqq == 0.0 and mq1 == mq2:
+            return None
         # Model per sample: y = a + s H + r q, solved for (a, s) in closed form per window:
         # the window means give a and a + s once r is known, and r's normal equation
         # combines the within-window covariance, the prior and the mean difference.
