@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from bench.common import best_time, print_table, write_results  # noqa: E402
-from muaori_ros.commands.common import actuator_from_spec  # noqa: E402
+from muaori_ros.model.actuator import load_actuator  # noqa: E402
 from muaori_ros.commands.plan import parse_point  # noqa: E402
 from muaori_ros.control.closed_loop import run_on_plant  # noqa: E402
 from muaori_ros.control.estimator import Estimator  # noqa: E402
@@ -40,7 +40,7 @@ def scene_setup(name: str):
     scene = load_scene(name)
     params = {node.kind.name: node.parameters for node in scene.nodes}
     planner_p, sim_p = params["planner"], params["sim"]
-    actuator = actuator_from_spec(scene.design, scene.library or None)
+    actuator = load_actuator(scene.design, scene.library)
     goals = [PointGoal(parse_point(t)) for t in planner_p.get("targets_mm", "").split(";") if t.strip()]
     goals += [StateGoal(actuator.diagram.parse_state(s))
               for s in planner_p.get("target_states", "").split(",") if s.strip()]

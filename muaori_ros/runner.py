@@ -37,7 +37,7 @@ class Twins:
 
 
 def make_twins(scene: Scene) -> Twins:
-    from .commands.common import actuator_from_spec
+    from .model.actuator import load_actuator
     from sim_driver.direct_port import DirectPort
     from sim_driver.plant import Plant
     from sim_driver.pump_twin import UltraPumpTwin
@@ -45,7 +45,7 @@ def make_twins(scene: Scene) -> Twins:
     from sim_driver.sensor_twin import AdcBridgeTwin
     if not scene.design:
         raise SceneError(f"scene {scene.path}: hardware: twins needs a design for the plant")
-    actuator = actuator_from_spec(scene.design, scene.library or None)
+    actuator = load_actuator(scene.design, scene.library)
     plant = RealTimePlant(Plant(actuator, seed=scene.seed), scene.twin_time_scale)
     return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
 

@@ -10,10 +10,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ..errors import MuaoriError
-from ..model.actuator import Actuator
-from ..model.design import load_design
-from ..model.library import load_library
-from ..paths import config_dir
+from ..model.actuator import Actuator, load_actuator
 
 
 def add_design_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,13 +21,8 @@ def add_design_arguments(parser: argparse.ArgumentParser) -> None:
                         help="module library YAML (default: the shipped config/modules.yaml)")
 
 
-def actuator_from_spec(design: str, library: str | None = None) -> Actuator:
-    """An actuator from a design text, file or shipped name, and a library file (None: shipped)."""
-    return Actuator(load_design(design, config_dir() / "designs"), load_library(library))
-
-
 def actuator_from_args(args: argparse.Namespace) -> Actuator:
-    return actuator_from_spec(args.design, args.library)
+    return load_actuator(args.design, args.library)
 
 
 def check_option(option: str, value: float | None, *, at_least: float | None = None,

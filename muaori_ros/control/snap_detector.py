@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtr
+from .. import units
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
 _TRIM_KEEP = 0.98
@@ -178,7 +179,7 @@ class SnapDetector:
         if not dt > 0:
             raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
         self._previous = (t_s, volume_ml)
-        flow = (volume_ml - v0) / dt * 60.0  # mL/min
+        flow = units.flow_ml_min(volume_ml - v0, dt)
         if cfg.tube_tau_s > 0:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow - self._flow_filtered)
         else:

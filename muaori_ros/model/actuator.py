@@ -6,10 +6,11 @@ from functools import cached_property
 
 import numpy as np
 
-from .design import Design
+from ..paths import config_dir
+from .design import Design, load_design
 from .kinematics import (Geometry, chain_frames, compose_chains, face_angle_rad,
                          module_transform, module_transforms, tip_metrics)
-from .library import ModuleLibrary, ModuleType
+from .library import ModuleLibrary, ModuleType, load_library
 from .state_diagram import StateDiagram
 
 
@@ -102,3 +103,9 @@ class Actuator:
         branches = self.module_branches(state)
         return sum(t.cavity.volume_ml(pressure_kpa, bool(b))
                    for t, b in zip(self.module_types, branches))
+
+
+def load_actuator(design: str, library: str | None = None) -> Actuator:
+    """An actuator from a design text, design file or shipped design name, and a library file
+    (None or empty: the shipped library)."""
+    return Actuator(load_design(design, config_dir() / "designs"), load_library(library or None))

@@ -14,11 +14,10 @@ from ..control.estimator import EstimatedSnap, Estimator
 from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
 from ..io import messages, topics
-from ..model.actuator import Actuator
-from ..model.design import load_design
-from ..model.library import load_library
-from ..paths import config_dir
+from ..io.pump_log import pumped_volume_at
+from ..model.actuator import load_actuator
 from ..runtime.port import Runtime
+
 
 NODE_NAME = "estimator"
 
@@ -47,8 +46,7 @@ class EstimatorNode:
         if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
             raise ParameterError(f"node estimator: state_period_s must be > 0, got {self.state_period_s}")
         try:
-            self.actuator = Actuator(load_design(design, config_dir() / "designs"),
-                                     load_library(library or None))
+            self.actuator = load_actuator(design, library)
             config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
                                     noise_kpa=noise or None, lsb_kpa=lsb)
@@ -81,8 +79,7 @@ class EstimatorNode:
         status = self._status
         if status is None:
             return  # no pumped volume yet: nothing to put the pressure against
-        flow = status.flow_ml_min if status.state in ("infusing", "withdrawing") else 0.0
-        self.volume_ml = status.pumped_volume_ml + flow / 60.0 * (reading.t_s - status.t_s)
+        self.volume_ml = pumped_volume_at(status, reading.t_s)
         try:
             events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa)
         except ValueError as exc:   # time going backwards: a restamped or reordered stream

@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from ..commands.common import actuator_from_spec
+from ..model.actuator import load_actuator
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
@@ -32,7 +32,7 @@ class MarkersNode:
         if not (math.isfinite(period_s) and period_s > 0 and length >= 2):
             raise ParameterError("node markers: period_s must be > 0 and path_length >= 2")
         try:
-            self.actuator = actuator_from_spec(design, library or None)
+            self.actuator = load_actuator(design, library)
         except MuaoriError as exc:
             raise ParameterError(f"node markers: {exc}") from exc
         edge = self.actuator.library.edge_mm

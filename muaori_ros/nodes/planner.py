@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from ..commands.common import actuator_from_spec
+from ..model.actuator import load_actuator
 from ..commands.plan import parse_point
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
 from ..errors import MessageError, MuaoriError, ParameterError
@@ -50,7 +50,7 @@ class PlannerNode:
                     -math.inf if math.isnan(low) else low, math.inf if math.isnan(high) else high),
                 max_error_mm=rt.parameter("max_error_mm", 5.0, "reject targets farther than this (mm)"),
                 continuum=rt.parameter("continuum", True, "plan on the continuum, not only the paper's points"))
-            self.actuator = actuator_from_spec(design, library or None)
+            self.actuator = load_actuator(design, library)
             self.planner = Planner(self.actuator, settings)
             if self.order not in ORDERS:
                 raise ParameterError(f"order must be one of {', '.join(ORDERS)}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from ..commands.common import actuator_from_spec
+from ..model.actuator import load_actuator
 from ..control.planner import plan_from_setpoints, structural_limits_kpa
 from ..control.sequencer import Sequencer, SequencerSettings
 from ..errors import MuaoriError, ParameterError
@@ -39,7 +39,7 @@ class SequencerNode:
                 name: float(rt.parameter(name, getattr(defaults, name), description))
                 for name, description in SETTING_DESCRIPTIONS.items()})
             self.settings.check()
-            self.actuator = actuator_from_spec(design, library or None)
+            self.actuator = load_actuator(design, library)
         except MuaoriError as exc:
             raise ParameterError(f"node sequencer: {exc}") from exc
         if not (math.isfinite(period_s) and period_s > 0):
