@@ -72,7 +72,6 @@ class CavityStack:
         self._tanh_weights = np.array(list(distinct.values()), dtype=float)
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
-        self.span_ml = tuple(float(sum(c.volume_span_ml()[i] for c in curves)) for i in (0, 1))
 
     @staticmethod
     def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
@@ -121,10 +120,6 @@ class CavityStack:
                                       line.slope_below + node_compliance,
                                       line.slope_above + node_compliance)
             return shifted.inverse(target)
-        low, high = self.span_ml
-        if node_compliance <= 0 and (np.any(target <= low) or np.any(target >= high)):
-            raise SimulationError(f"cavity volume change {float(np.max(target)):.3f} mL is outside "
-                                  f"what the stack can hold ({low:.1f}..{high:.1f} mL)")
         return _solve_increasing(lambda p: node_compliance * p + self.elastic_ml(p),
                                  lambda p: node_compliance + self.compliance(p),
                                  target, np.broadcast_to(np.asarray(guess_kpa, float), target.shape))

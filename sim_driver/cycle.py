@@ -2,7 +2,8 @@
 
 Each reversal is pressure-triggered at the sensor (the plant locates the crossing as an
 event, no polling overshoot). A phase also ends when the pump stalls (syringe empty or
-full, occlusion, over-pressure) or when it runs out of time; the outcome says which.
+full, occlusion, over-pressure) or when it runs out of time; the outcome says which. When
+the cavity reaches a structural limit the plant latches a fault and the cycle ends there.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ class Phase:
     target_kpa: float
     t_start_s: float
     t_end_s: float = math.nan
-    outcome: str = ""          # "reached", "stalled: <reason>", "timeout"
+    outcome: str = ""          # "reached", "stalled: <reason>", "fault: <limit>", "timeout"
     sensor_pressure_kpa: float = math.nan
 
 
@@ -74,13 +75,22 @@ def syringe_for_cycle(actuator: Actuator, params: PlantParameters, pmax_kpa: flo
     return capacity, fill
 
 
-def check_cycle(pmax_kpa: float, pmin_kpa: float, rate_ml_min: float) -> None:
-    """Refuse a cycle that cannot run, naming the bad argument."""
+def check_cycle(pmax_kpa: float, pmin_kpa: float, rate_ml_min: float,
+                limits_kpa: tuple[float, float] | None = None) -> None:
+    """Refuse a cycle that cannot run, naming the bad argument; `limits_kpa` are the
+    structural limits (min, max) of the design's modules that the turn-arounds must respect."""
     for name, value in (("PMAX", pmax_kpa), ("PMIN", pmin_kpa), ("rate", rate_ml_min)):
         if not math.isfinite(value):
             raise SimulationError(f"cycle {name} must be finite, got {value}")
     if not pmin_kpa < 0.0 < pmax_kpa:
         raise SimulationError(f"cycle needs PMIN < 0 < PMAX kPa, got {pmax_kpa}, {pmin_kpa}")
+    if limits_kpa is not None:
+        low, high = limits_kpa
+        if not low < pmin_kpa or not pmax_kpa < high:
+            raise SimulationError(f"cycle {pmax_kpa:g},{pmin_kpa:g} kPa goes beyond the "
+                                  f"modules' structural limits {low:g}..{high:g} kPa "
+                                  "(library structural_limits_kpa): choose PMIN > "
+                                  f"{low:g} and PMAX < {high:g}")
     if rate_ml_min <= 0:
         raise SimulationError(f"cycle rate must be > 0 mL/min, got {rate_ml_min}")
 
@@ -89,7 +99,7 @@ def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float
               record_period_s: float | None = None,
               progress: Callable[[str], None] | None = None) -> CycleResult:
     """Inflate to PMAX, deflate to PMIN, return to 0 kPa at the sensor, then stop."""
-    check_cycle(pmax_kpa, pmin_kpa, rate_ml_min)
+    check_cycle(pmax_kpa, pmin_kpa, rate_ml_min, plant.structural_limits_kpa)
     if record_period_s is not None:
         plant.start_recording(record_period_s)
     wall = time.perf_counter()
@@ -101,13 +111,15 @@ def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float
         plant.set_flow(sign * rate_ml_min)
         # Generous time limit: the whole syringe at this rate, plus a minute.
         limit = plant.t_s + 60.0 * plant.parameters.syringe_capacity_ml / rate_ml_min + 60.0
-        new = plant.advance(limit, until_sensor_kpa=target)
+        new = plant.advance(limit, until_sensor_kpa=target, until_stalled=True)
         snaps.extend(new)
         for snap in new:
             extremes = [min(extremes[0], snap.sensor_pressure_kpa),
                         max(extremes[1], snap.sensor_pressure_kpa)]
         if plant.stopped_at_level:
             phase.outcome = "reached"
+        elif plant.structural_fault is not None:
+            phase.outcome = f"fault: {plant.structural_fault.detail}"
         elif plant.stalled:
             phase.outcome = f"stalled: {plant.faults[-1].detail}"
         else:
@@ -119,6 +131,8 @@ def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float
         if progress:
             progress(f"{name}: {phase.outcome} at t = {plant.t_s:.2f} s, "
                      f"{plant.sensor_pressure_kpa:.2f} kPa, {len(snaps)} snaps so far")
+        if plant.structural_fault is not None:
+            break       # latched: the plant will not move again, the cycle is over
     plant.set_flow(0.0)
     # Let the tube relax after the stop (a few time constants; quasi-static: nothing to do).
     settle = 10.0 * plant.parameters.tube_time_constant_s if plant.engine.dynamic else 0.0

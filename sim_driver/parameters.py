@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+import numpy as np
+
 from muaori_ros.errors import SimulationError
 
 WATER_VISCOSITY_PA_S = 1.0e-3    # at 20 degC
@@ -114,6 +116,9 @@ class PlantParameters:
                                      ("mode", self.mode, MODES), ("method", self.method, METHODS)):
             if value not in allowed:
                 raise SimulationError(f"{name} {value!r}: expected one of {', '.join(allowed)}")
+        if self.mode == "quasi-static" and self.method != "auto":
+            raise SimulationError(f"method {self.method!r} is a dynamic engine: mode "
+                                  "quasi-static integrates nothing (use mode dynamic or auto)")
         if self.thresholds_kpa is not None:
             if len(self.thresholds_kpa) != n_units:
                 raise SimulationError(f"thresholds_kpa has {len(self.thresholds_kpa)} entries, "
@@ -127,6 +132,13 @@ class PlantParameters:
                 raise SimulationError(f"initial_unit_states must be {n_units} values of 0 or 1")
         _nonnegative("snap_margin_kpa", self.snap_margin_kpa)
         self.faults.check(n_units)
+
+
+def check_seed(seed, where: str = "seed") -> int:
+    """A random seed as numpy takes it: an integer >= 0 (refused with a SimulationError)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise SimulationError(f"{where} must be an integer >= 0, got {seed!r}")
+    return int(seed)
 
 
 def _positive(name: str, value, allow_inf: bool = False) -> None:

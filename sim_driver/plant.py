@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from muaori_ros.errors import SimulationError
+from muaori_ros.control.planner import structural_limits_kpa
 from muaori_ros.model.actuator import Actuator
 
 from .cavity import CavityStack
 from .engines import ExactEngine, IvpEngine, Levels, QuasiStaticEngine, StepBudgetExceeded
-from .parameters import PlantParameters
+from .parameters import PlantParameters, check_seed
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ class FaultEvent:
     """Something the scene's faults or limits did: a stall, a unit breaking."""
 
     t_s: float
-    kind: str           # "stall" or "break"
+    kind: str           # "stall", "break" or "structural"
     detail: str
 
 
@@ -71,7 +72,7 @@ class Plant:
                  seed: int = 0):
         self.parameters = params = parameters if parameters is not None else PlantParameters()
         self.actuator = actuator
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
         n = len(actuator.design)
         params.check(n)
         self.n_units = n
@@ -92,6 +93,8 @@ class Plant:
         self._pumped = 0.0
         self._leaked = 0.0
         self._stalled = False
+        self._structural_fault: FaultEvent | None = None
+        self.structural_limits_kpa = structural_limits_kpa(actuator)
         self._broken = np.zeros(n, dtype=bool)
         self._initial_fluid_ml = self.fluid_volume_ml
         self.snaps: list[SnapEvent] = []
@@ -144,6 +147,8 @@ class Plant:
                                        f"{params.quasi_static_ratio:g} x output period "
                                        f"{params.output_period_s:g} s")
         if mode == "quasi-static":
+            if params.method != "auto":   # auto chose quasi-static: say the method is unused
+                reason += f"; method {params.method} unused (it applies in dynamic mode)"
             return mode, QuasiStaticEngine(self.cavity, r, c1), reason
         method = params.method
         if method == "auto":
@@ -195,7 +200,13 @@ class Plant:
 
     @property
     def stalled(self) -> bool:
-        return self._stalled
+        """The pump is not moving: a stall, or the latched structural fault."""
+        return self._stalled or self._structural_fault is not None
+
+    @property
+    def structural_fault(self) -> FaultEvent | None:
+        """The cavity reached a structural limit of the library: latched for good."""
+        return self._structural_fault
 
     @property
     def flow_ml_min(self) -> float:
@@ -241,6 +252,8 @@ class Plant:
             raise SimulationError(f"flow {flow_ml_min} mL/min exceeds the pump's "
                                   f"{self.parameters.max_flow_ml_min} mL/min")
         self._commanded = flow_ml_min / 60.0
+        if self._structural_fault is not None:
+            return      # latched: the pump stays stopped whatever it is told
         self._stalled = False
         self._apply_flow(self._commanded)
         self._check_stall()
@@ -281,11 +294,13 @@ class Plant:
         return reason is not None
 
     # -- time ----------------------------------------------------------------------------------
-    def advance(self, t_end_s: float, until_sensor_kpa: float | None = None) -> list[SnapEvent]:
+    def advance(self, t_end_s: float, until_sensor_kpa: float | None = None,
+                until_stalled: bool = False) -> list[SnapEvent]:
         """Run to `t_end_s` under the current command; the snaps on the way, in order.
 
         With `until_sensor_kpa`, stop early when the sensor pressure reaches that level in
-        the direction of the flow (pressure-triggered reversal); `stopped_at_level` tells."""
+        the direction of the flow (pressure-triggered reversal); `stopped_at_level` tells.
+        With `until_stalled`, stop as soon as the pump is stalled (or the plant faulted)."""
         if not isinstance(t_end_s, (int, float)) or not math.isfinite(t_end_s):
             raise SimulationError(f"advance: end time must be finite, got {t_end_s!r}")
         if t_end_s < self._t:
@@ -297,7 +312,10 @@ class Plant:
         budget = 100 * (self.n_units + 2) + 1000
         while True:
             new_snaps.extend(self._resolve_instant())
+            self._check_structural_limits()
             self._check_stall()
+            if until_stalled and self.stalled:
+                break
             if until_sensor_kpa is not None and self._level_reached(until_sensor_kpa):
                 self.stopped_at_level = True
                 break
@@ -314,7 +332,29 @@ class Plant:
         p = self.sensor_pressure_kpa
         return (self._flow > 0 and p >= level) or (self._flow < 0 and p <= level)
 
+    def _check_structural_limits(self) -> None:
+        """Latch the structural fault when the cavity reaches a limit of the library.
+
+        Beyond it the module is folded flat or torn and the cavity curve no longer holds, so
+        the plant stops there (pump stopped, leak stopped: nothing is integrated past it)."""
+        if self._structural_fault is not None:
+            return
+        low, high = self.structural_limits_kpa
+        if low < self._pa < high:
+            return
+        side = "maximum" if self._pa >= high else "minimum"
+        limit = high if self._pa >= high else low
+        self._structural_fault = FaultEvent(
+            self._t, "structural", f"cavity at {self._pa:.2f} kPa reached the structural "
+                                   f"{side} {limit:g} kPa of the modules")
+        self.faults.append(self._structural_fault)
+        self._stalled = True
+        self._apply_flow(0.0)
+        log.info("t = %.6g s: %s", self._t, self._structural_fault.detail)
+
     def _leak_rate(self) -> float:
+        if self._structural_fault is not None:
+            return 0.0
         faults = self.parameters.faults
         return (faults.leak_ml_min + faults.break_leak_ml_min * float(np.sum(self._broken))) / 60.0
 
@@ -330,6 +370,9 @@ class Plant:
         faults = self.parameters.faults
         if faults.break_unit is not None and not self._broken[faults.break_unit]:
             cavity_up = min(cavity_up, faults.break_pressure_kpa)
+        if self._structural_fault is None:
+            cavity_down = max(cavity_down, self.structural_limits_kpa[0])
+            cavity_up = min(cavity_up, self.structural_limits_kpa[1])
         pump_up, pump_down = math.inf, -math.inf
         if self._flow > 0:
             pump_up = self.parameters.stall_pressure_kpa
@@ -451,7 +494,12 @@ class Plant:
 
 
 class _Recorder:
-    """Samples on a fixed time grid (or at given times), from each segment's dense output."""
+    """Samples on a fixed time grid (or at given times), from each segment's dense output.
+
+    At most MAX_SAMPLES on a grid: a period far too short for the run is refused before the
+    samples are allocated, instead of filling memory."""
+
+    MAX_SAMPLES = 10_000_000
 
     def __init__(self, schedule, plant: Plant):
         self.times = None if np.isscalar(schedule) else schedule
@@ -481,6 +529,10 @@ class _Recorder:
             last = math.floor(segment.t_end / self.period + 1e-9)
             if last < self.next_index:
                 return
+            if last + 1 > self.MAX_SAMPLES:
+                raise SimulationError(
+                    f"recording every {self.period:g} s until t = {segment.t_end:.6g} s needs "
+                    f"more than {self.MAX_SAMPLES:,} samples: use a longer period")
             times = np.arange(self.next_index, last + 1) * self.period
             self.next_index = last + 1
         times = np.clip(times, t0, segment.t_end)

@@ -1,6 +1,8 @@
-"""A simulated scene: design, plant parameters, faults, sensor model and seed, from one mapping.
+"""The simulator's plant setup: design, plant parameters, faults, sensor model and seed, from one mapping.
 
-Scene files are YAML with these top-level keys (all but `design` optional):
+A scene file is a run scene (muaori_ros.scene, config/scenes/); its sim node's parameters
+are turned into this mapping by `muaori_ros.nodes.sim.plant_scene`, for the node and for
+`muaori serve-sim --scene` alike. The mapping's keys (all but `design` optional):
 
     design: "[2//3;4//6]"
     library: path/to/modules.yaml
@@ -17,10 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
-
-import yaml
 
 from muaori_ros.errors import SimulationError
 from muaori_ros.model.actuator import Actuator
@@ -28,7 +27,7 @@ from muaori_ros.model.design import load_design
 from muaori_ros.model.library import load_library
 from muaori_ros.paths import config_dir
 
-from .parameters import Faults, PlantParameters
+from .parameters import Faults, PlantParameters, check_seed
 from .plant import Plant
 from .sensor import SensorFaults, SensorModel
 
@@ -79,9 +78,7 @@ def scene_from_mapping(data: Any, origin: str = "<memory>") -> Scene:
                               + ", ".join(allowed) + ")")
     if "design" not in data:
         raise SimulationError(f"scene {origin}: missing key 'design'")
-    seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise SimulationError(f"scene {origin}: seed must be an integer, got {seed!r}")
+    seed = check_seed(data.get("seed", 0), f"scene {origin}: seed")
     actuator = Actuator(load_design(str(data["design"]), config_dir() / "designs"),
                         load_library(data.get("library")))
     faults = _build(Faults, data.get("faults"), "faults")
@@ -91,14 +88,3 @@ def scene_from_mapping(data: Any, origin: str = "<memory>") -> Scene:
     sensor = _build(SensorModel, sensor_node, "sensor", faults=sensor_faults)
     parameters.check(len(actuator.design))
     return Scene(actuator, parameters, sensor, seed)
-
-
-def load_scene(path: str | Path) -> Scene:
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SimulationError(f"scene {path}: cannot read ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise SimulationError(f"scene {path}: not valid YAML ({exc})") from exc
-    return scene_from_mapping(data, str(path))

@@ -19,6 +19,8 @@ import numpy as np
 from muaori_ros.errors import SimulationError
 from muaori_ros.sensors.asdx import BAND, COUNTS_MAX, COUNTS_MIN, AsdxTransfer
 
+from .parameters import check_seed
+
 _NOISE_BLOCK = 4096
 
 
@@ -65,6 +67,7 @@ class SensorModel:
     faults: SensorFaults = field(default_factory=SensorFaults)
 
     def __post_init__(self) -> None:
+        check_seed(self.seed, "sensor seed")
         if self.output not in ("digital", "analog"):
             raise SimulationError(f"sensor output {self.output!r}: expected digital or analog")
         if not 4 <= int(self.adc_bits) <= 24:

@@ -53,6 +53,8 @@ def test_lean_objective_without_targets():
     (("--target", "1,2,3", "--n-u", "4"), "n_u must be an integer in 1..3"),
     (("--target", "1,2,3", "--method", "exhaustive", "--n-max", "5"), "79 million"),
     (("--objective", "theta", "--target", "1,2,3"), "takes no targets"),
+    (("--target", "1,2,3", "--method", "ga", "--seed", "-1"), "seed must be an integer in 0.."),
+    (("--target", "1,2,3", "--method", "random", "--seed", "-1"), "seed must be an integer in 0.."),
     (("--target", "1,2,3", "--configurations", "continuous", "--samples-per-state", "1"),
      "samples per state"),
 ])

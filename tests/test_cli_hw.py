@@ -99,9 +99,18 @@ def test_hw_zero_refuses_a_line_that_is_not_at_atmosphere(tmp_path, elite_sim):
     assert not (tmp_path / "z.json").exists()
 
 
-def test_serve_sim_takes_plant_and_sensor_from_a_scene(tmp_path):
+RUN_SCENE = """design: '[2//3;4//6]'
+seed: 2
+duration_s: 10
+nodes:
+  sim:
+    parameters: {sensor_output: digital, zero_offset_kpa: 1.0, fault_leak_ml_min: 0.5}
+"""
+
+
+def test_serve_sim_takes_plant_and_sensor_from_a_run_scenes_sim_node(tmp_path):
     scene = tmp_path / "scene.yaml"
-    scene.write_text("design: '[2//3;4//6]'\nseed: 2\nsensor: {output: digital, zero_offset_kpa: 1.0}\n")
+    scene.write_text(RUN_SCENE)
     with serve_sim(tmp_path, "--scene", scene) as (ready, _):
         report = muaori("hw", "check", "--sensor", ready["sensor"], "--seconds", "0.3", "--json",
                         timeout=60, check_json=True)
@@ -109,9 +118,28 @@ def test_serve_sim_takes_plant_and_sensor_from_a_scene(tmp_path):
         assert report["sensor"]["pressure_kpa"] == pytest.approx(1.0, abs=0.3)
 
 
-def test_serve_sim_refuses_a_scene_for_another_design(tmp_path):
-    scene = tmp_path / "scene.yaml"
-    scene.write_text("design: '[3//1]'\n")
-    result = muaori("serve-sim", "paper_2unit", "--pump-link", tmp_path / "p", "--sensor-link",
-                    tmp_path / "s", "--scene", scene, "--duration", "1")
-    assert result.returncode == 2 and "is for design [3//1]" in result.stderr
+@pytest.mark.parametrize("spec", [("demo",), ("config/scenes/demo.yaml",),
+                                  ("paper_2unit", "demo")])
+def test_serve_sim_takes_a_shipped_scene_by_name_or_path_with_or_without_its_design(
+        tmp_path, spec):
+    from pathlib import Path
+    *design, scene = spec
+    path = scene if scene == "demo" else Path(__file__).resolve().parents[1] / scene
+    result = muaori("serve-sim", *design, "--scene", path, "--pump-link", tmp_path / "p",
+                    "--sensor-link", tmp_path / "s", "--duration", "0.3", "--json", timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.splitlines()[0])["design"] == "[2//3;4//6]"
+
+
+@pytest.mark.parametrize("args, message", [
+    (("[3//1]", "--scene", "demo"), "scene demo is for design [2//3;4//6], not [3//1]"),
+    (("--scene", "serve_sim"), "scene serve_sim has no sim node"),
+    (("--scene", "no_such_scene"), "no scene 'no_such_scene'"),
+    ((), "give a DESIGN, or a --scene"),
+    (("paper_2unit", "--seed", "-1"), "seed must be an integer >= 0, got -1"),
+])
+def test_serve_sim_refuses_a_bad_scene_or_seed_in_one_line(tmp_path, args, message):
+    result = muaori("serve-sim", *args, "--pump-link", tmp_path / "p", "--sensor-link",
+                    tmp_path / "s", "--duration", "0.2", timeout=60)
+    assert result.returncode == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

@@ -62,3 +62,46 @@ def test_sim_bad_scene_exits_2_with_a_message(args, message):
     result = muaori("sim", "[3//1]", *args)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--seed", "-1"), "seed must be an integer >= 0, got -1"),
+    (("--cycle", "1000,-36"), "beyond the modules' structural limits -60..60 kPa"),
+    (("--mode", "quasi-static", "--method", "LSODA"), "method 'LSODA' is a dynamic engine"),
+])
+def test_sim_refuses_what_it_cannot_simulate_in_one_line(args, message):
+    result = muaori("sim", "[3//1]", *args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_sim_refuses_a_cycle_beyond_the_four_mm_modules_limit():
+    result = muaori("sim", "paper_2unit", "--cycle", "1000,-36")
+    assert result.returncode == 2 and "-60..50 kPa" in result.stderr
+
+
+def test_sim_with_a_slow_leak_runs_the_syringe_dry_and_stays_within_the_limits():
+    report = muaori("sim", "paper_2unit", "--leak", "5", "--json", check_json=True)
+    assert report["ran_dry"] and [p["outcome"] for p in report["phases"]][1] == "reached"
+    assert report["min_pressure_kpa"] > -61.0
+
+
+def test_sim_with_a_fast_leak_ends_in_a_named_structural_fault():
+    report = muaori("sim", "paper_2unit", "--leak", "50", "--json", check_json=True)
+    structural = [f for f in report["faults"] if f["kind"] == "structural"]
+    assert len(structural) == 1 and "structural minimum -60 kPa" in structural[0]["detail"]
+    assert report["phases"][-1]["outcome"].startswith("fault: cavity at")
+    assert report["min_pressure_kpa"] > -61.0
+
+
+def test_sim_stall_at_zero_shows_at_once():
+    report = muaori("sim", "paper_2unit", "--stall-at", "0", "--json", check_json=True)
+    assert report["phases"][0]["outcome"] == "stalled: occlusion at 0 mL pumped"
+    assert report["phases"][0]["t_end_s"] == 0.0 and report["faults"][0]["t_s"] == 0.0
+
+
+def test_sim_refuses_a_trace_with_too_many_rows(tmp_path):
+    result = muaori("sim", "paper_2unit", "--period", "1e-9", "--csv", tmp_path / "t.csv")
+    assert result.returncode == 2 and "use a longer period" in result.stderr
+    assert "Traceback" not in result.stderr

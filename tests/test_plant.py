@@ -327,3 +327,85 @@ def test_any_command_sequence_keeps_volume_and_alternates_snaps(commands, engine
         assert p.unit_states[unit] == len(mine) % 2
     assert all((s.pressure_after_kpa < s.pressure_kpa) == (s.direction == "+") for s in snaps)
     assert [s.t_s for s in snaps] == sorted(s.t_s for s in snaps)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3"])
+def test_a_seed_that_is_not_a_non_negative_integer_is_refused(seed):
+    with pytest.raises(SimulationError, match="seed must be an integer >= 0"):
+        plant("[3//1]", seed=seed)
+
+
+@pytest.mark.parametrize("p_kpa", [-1e6, -2e4, -60.0, 0.0, 60.0, 2e4, 1e6])
+def test_cavity_compliance_stays_positive_and_finite_far_beyond_the_limits(p_kpa):
+    p = plant("[2//3;4//6]", mode="dynamic", method="LSODA")
+    with np.errstate(over="raise", divide="raise", invalid="raise"):
+        compliance = float(p.cavity.compliance(p_kpa))
+    assert math.isfinite(compliance) and compliance > 0.0
+
+
+@pytest.mark.parametrize("p_kpa", [-5000.0, -80.0, -30.0, 0.5, 30.0, 80.0, 5000.0])
+def test_cavity_compliance_is_the_slope_of_its_volume(p_kpa):
+    cavity = plant("[2//3;4//6]", mode="dynamic", method="LSODA").cavity
+    h = 1e-4 * (1.0 + abs(p_kpa))
+    slope = float(cavity.elastic_ml(p_kpa + h) - cavity.elastic_ml(p_kpa - h)) / (2 * h)
+    assert float(cavity.compliance(p_kpa)) == pytest.approx(slope, rel=1e-5)
+
+
+@pytest.mark.parametrize("options, linear", ENGINES, ids=ENGINE_IDS)
+def test_a_leak_into_deep_vacuum_latches_a_structural_fault_at_the_limit(options, linear):
+    p = plant("[2//3;4//6]", linear=linear, faults=Faults(leak_ml_min=50.0), **options)
+    low, _ = p.structural_limits_kpa
+    p.set_flow(10.0)
+    p.advance(600.0)
+    fault = p.structural_fault
+    assert fault is not None and fault.kind == "structural" and "structural minimum" in fault.detail
+    assert fault.t_s < 120.0                         # 20 mL of cavity drain at 40 mL/min net
+    assert p.cavity_pressure_kpa == pytest.approx(low, abs=0.5)
+    assert p.stalled and p.flow_ml_min == 0.0
+    held = p.cavity_pressure_kpa
+    p.set_flow(10.0)                                 # latched: a new command does not move it
+    p.advance(p.t_s + 100.0)
+    assert p.stalled and p.cavity_pressure_kpa == pytest.approx(held, abs=0.05)
+    assert [f.kind for f in p.faults].count("structural") == 1
+    assert abs(p.volume_balance_error_ml) < 1e-4
+
+
+def test_a_cycle_ends_at_a_structural_fault_and_names_it():
+    p = plant("[2//3;4//6]", mode="dynamic", method="LSODA", faults=Faults(leak_ml_min=12.0))
+    result = run_cycle(p, 42.0, -35.0, 10.0)
+    assert result.phases[-1].outcome.startswith("fault: cavity at")
+    assert any(f.kind == "structural" for f in result.faults)
+    assert p.cavity_pressure_kpa > p.structural_limits_kpa[0] - 0.5
+
+
+def test_a_cycle_beyond_the_structural_limits_is_refused():
+    p = plant("[2//3;4//6]", mode="quasi-static")          # the 4 mm module stops at 50 kPa
+    with pytest.raises(SimulationError, match="structural limits -60..50 kPa"):
+        run_cycle(p, 1000.0, -36.0, 10.0)
+    with pytest.raises(SimulationError, match="structural limits"):
+        run_cycle(p, 40.0, -70.0, 10.0)
+
+
+def test_a_stall_at_the_start_ends_the_phase_at_once():
+    p = plant("[2//3;4//6]", mode="quasi-static", faults=Faults(stall_at_pumped_ml=0.0))
+    result = run_cycle(p, 42.0, -35.0, 10.0)
+    assert result.phases[0].outcome == "stalled: occlusion at 0 mL pumped"
+    assert result.phases[0].t_end_s == 0.0
+
+
+def test_a_forced_quasi_static_mode_refuses_a_dynamic_method():
+    with pytest.raises(SimulationError, match="method 'LSODA' is a dynamic engine"):
+        plant("[3//1]", mode="quasi-static", method="LSODA")
+
+
+def test_auto_mode_reports_a_method_it_does_not_use():
+    p = plant("[3//1]", method="Radau", output_period_s=1.0)
+    assert p.mode == "quasi-static" and "method Radau unused" in p.describe()["reason"]
+
+
+def test_a_recording_period_too_short_for_the_run_is_refused():
+    p = plant("[3//1]", mode="quasi-static")
+    p.start_recording(1e-9)
+    p.set_flow(10.0)
+    with pytest.raises(SimulationError, match="more than 10,000,000 samples"):
+        p.advance(100.0)

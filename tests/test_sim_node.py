@@ -92,3 +92,15 @@ def test_a_sweep_ends_when_the_syringe_runs_dry_and_the_pump_stalls():
     sweep = graph.add_node(SweepNode, "sweep")
     graph.run_until(60.0)
     assert sweep.phase == "aborted" and sweep.log[-1][0] < 20.0
+
+
+def test_a_leak_to_the_structural_limit_is_a_latched_fault_the_node_reports(caplog):
+    graph, sim, operator = graph_with(fault_leak_ml_min=30.0)
+    with caplog.at_level("WARNING", logger="muaori.node.sim"):
+        graph.run_until(150.0)                  # the pump idle, the cavity draining
+    fault = sim.plant.structural_fault
+    assert fault is not None and "structural minimum -60 kPa" in fault.detail
+    assert sim.plant.cavity_pressure_kpa == pytest.approx(-60.0, abs=0.5)
+    assert operator.status[-1].state == "stalled"
+    reports = [r for r in caplog.records if "structural" in r.getMessage()]
+    assert len(reports) == 1 and reports[0].levelname == "ERROR"

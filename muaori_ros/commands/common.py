@@ -15,10 +15,12 @@ from ..model.library import load_library
 from ..paths import config_dir
 
 
-def add_design_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("design", metavar="DESIGN",
+def add_design_arguments(parser: argparse.ArgumentParser, optional_because: str = "") -> None:
+    """DESIGN and --library; DESIGN may be left out where `optional_because` says why."""
+    parser.add_argument("design", metavar="DESIGN", nargs="?" if optional_because else None,
                         help="design text such as '[2//3;4//6]' (quote it), a design YAML file, "
-                             "or the name of a shipped design (e.g. paper_2unit)")
+                             "or the name of a shipped design (e.g. paper_2unit)"
+                             + (f"; optional {optional_because}" if optional_because else ""))
     parser.add_argument("--library", metavar="FILE", default=None,
                         help="module library YAML (default: the shipped config/modules.yaml)")
 

@@ -3,6 +3,8 @@
 Both twins run on one simulated plant (what the pump pumps is what the sensor sees) and
 speak the hardware's protocols, so the real drivers, `muaori hw check` or any serial client
 talk to them as to the lab's devices. Runs until interrupted (or for --duration seconds).
+With --scene, the plant is the one a run scene's sim node would simulate (built by the
+sim node's own code), so a scene's faults can be served to the real drivers.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import sys
 import threading
 import time
 
-from ..errors import MuaoriError
+from ..errors import MuaoriError, SceneError
 from .common import actuator_from_args, add_design_arguments, print_json
 
 log = logging.getLogger(__name__)
@@ -23,7 +25,7 @@ log = logging.getLogger(__name__)
 def register(subparsers) -> None:
     parser = subparsers.add_parser("serve-sim", help="simulated pump and sensor on serial ports",
                                    description=__doc__)
-    add_design_arguments(parser)
+    add_design_arguments(parser, optional_because="with --scene (the scene's design)")
     parser.add_argument("--pump-link", metavar="PATH", required=True,
                         help="symlink to create for the pump's port (e.g. /tmp/muaori-pump)")
     parser.add_argument("--sensor-link", metavar="PATH", required=True,
@@ -45,9 +47,12 @@ def register(subparsers) -> None:
     parser.add_argument("--fill-ml", type=float, help="water in the syringe at start (default half)")
     parser.add_argument("--stall-at", metavar="ML", type=float,
                         help="fault: the pump stalls (occlusion) at this net pumped volume")
-    parser.add_argument("--scene", metavar="FILE",
-                        help="a scene file (see `muaori sim`): its plant, faults, sensor model and "
-                             "seed replace the options above; its design must be DESIGN")
+    parser.add_argument("--scene", metavar="SCENE",
+                        help="a run scene, by name or YAML file as for `muaori run` (e.g. "
+                             "fault_leak): its sim node's plant, fault and sensor parameters and "
+                             "its seed replace --syringe-ml, --fill-ml, --stall-at, --sensor-output, "
+                             "--adc-bits, --noise-kpa, --zero-offset-kpa and --seed; DESIGN, if "
+                             "given, must be the scene's design")
     parser.add_argument("--time-scale", type=float, default=1.0,
                         help="plant seconds per wall second (default 1: real time)")
     parser.add_argument("--seed", type=int, default=0, help="seed of thresholds and noise")
@@ -71,16 +76,19 @@ def build_twins(args: argparse.Namespace):
         raise MuaoriError(f"--address must be 0..99, got {args.address}")
     if not args.time_scale > 0 or not args.rate_hz > 0:
         raise MuaoriError("--time-scale and --rate-hz must be > 0")
-    actuator = actuator_from_args(args)
+    seed = args.seed
     if args.scene:
-        from sim_driver.scene import load_scene
-        scene = load_scene(args.scene)
-        if str(scene.actuator.design) != str(actuator.design):
+        scene = scene_plant(args.scene)
+        wanted = None if args.design is None else actuator_from_args(args).design
+        if wanted is not None and str(wanted) != str(scene.actuator.design):
             raise MuaoriError(f"scene {args.scene} is for design {scene.actuator.design}, "
-                              f"not {actuator.design}")
+                              f"not {wanted}")
         plant = RealTimePlant(scene.plant(), args.time_scale)
-        model = scene.sensor
+        model, seed = scene.sensor, scene.seed
+    elif args.design is None:
+        raise MuaoriError("give a DESIGN, or a --scene to take it from")
     else:
+        actuator = actuator_from_args(args)
         parameters = PlantParameters(syringe_capacity_ml=args.syringe_ml,
                                      syringe_fill_ml=args.fill_ml,
                                      output_period_s=1.0 / args.rate_hz,
@@ -97,8 +105,29 @@ def build_twins(args: argparse.Namespace):
                                  address=args.address)
         except ValueError as exc:
             raise MuaoriError(str(exc)) from None
-    sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=args.seed)
+    sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=seed)
     return plant, pump, sensor
+
+
+def scene_plant(spec: str):
+    """The simulator scene of a run scene's sim node: its parameters, read as the node reads
+    them (same defaults, same type checks, same builder)."""
+    from ..nodes.sim import plant_scene
+    from ..runtime.params import checked_value
+    from ..scene import load_scene
+
+    run_scene = load_scene(spec)
+    sims = [node for node in run_scene.nodes if node.kind.name == "sim"]
+    if not sims:
+        raise SceneError(f"scene {run_scene.name} has no sim node to take the plant from "
+                         f"(its hardware is {run_scene.hardware})")
+    values = sims[0].parameters
+    origin = f"scene {run_scene.name}, node {sims[0].name}"
+
+    def parameter(name, default, description):
+        return checked_value(origin, name, default, values[name]) if name in values else default
+
+    return plant_scene(parameter, origin)
 
 
 def run(args: argparse.Namespace) -> int:

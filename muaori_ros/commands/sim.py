@@ -62,9 +62,11 @@ def simulate(args: argparse.Namespace) -> dict:
     from sim_driver.parameters import Faults, PlantParameters
     from sim_driver.plant import Plant
 
+    from ..control.planner import structural_limits_kpa
+
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
-    check_cycle(pmax, pmin, args.rate)
+    check_cycle(pmax, pmin, args.rate, structural_limits_kpa(actuator))
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,
                "faults": Faults(stall_at_pumped_ml=args.stall_at, leak_ml_min=args.leak)}

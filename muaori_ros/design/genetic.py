@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .evaluation import N_CHOICES, Evaluator
-from .result import MAX_MODULES, SearchLog, SearchResult, check_int
+from .result import MAX_MODULES, MAX_SEED, SearchLog, SearchResult, check_int
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,7 @@ def genetic_search(evaluator: Evaluator, n_values, settings: GeneticSettings = G
                    seed: int = 0, progress=None) -> SearchResult:
     settings = settings.check()
     n_values = [check_int("n", n, 1, MAX_MODULES) for n in n_values]
+    seed = check_int("seed", seed, 0, MAX_SEED)
     log = SearchLog(evaluator, "ga", {**asdict(settings), "n_values": n_values, "seed": seed},
                     progress)
     elite = max(1, math.ceil(settings.elite_fraction * settings.population))

@@ -14,6 +14,7 @@ from .evaluation import Evaluator
 # The model ignores gravity; the paper stops at 15 modules. Twice that is still a chain the
 # kinematics handles exactly, and beyond it a design is no longer something one would build.
 MAX_MODULES = 30
+MAX_SEED = 2 ** 63 - 1      # numpy seeds are integers >= 0; any 64-bit one will do
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,13 @@
 """Cavity volume against pressure for one module, per branch (MODEL.md section 6).
 
-`V(p, s) = V_rest + s * dV_pop + C0 * p_c * tanh(p / p_c)` with `p_c` = stiffening scale on
-the positive or negative side. Smooth (C2 at p = 0, where both sides have slope C0),
-strictly increasing, and stiffening towards the structural limits: it saturates as the
-module folds flat under vacuum or reaches full extension. All parameters are estimates
-(the paper gives no volumes). The closed-form inverse lets a volume-controlled simulator
-find the pressure after a snap without iterating.
+`V(p, s) = V_rest + s * dV_pop + C0 * [(1 - f) p_c tanh(p / p_c) + f p]` with `p_c` =
+stiffening scale on the positive or negative side and `f` = `FLOOR_COMPLIANCE_FRACTION`.
+Smooth (C2 at p = 0, where both sides have slope C0), strictly increasing, and stiffening
+towards the structural limits as the module folds flat under vacuum or reaches full
+extension. The floor `f C0` is what stays compliant when the origami has stopped giving:
+the water and the PDMS wall. Without it the tanh slope underflows to exactly 0 far out
+(|p| > ~370 p_c) and an ODE on the cavity pressure divides by zero. All parameters are
+estimates (the paper gives no volumes).
 
 Form `piecewise_linear` is the same estimated curve interpolated linearly between knot
 pressures (and extended with the end pieces' slopes): a library can select it so that the
@@ -22,6 +24,10 @@ from typing import Sequence
 
 import numpy as np
 
+# estimate: the wall and water compliance left when the module is folded flat or fully
+# extended, as a fraction of the rest compliance C0 (small enough to leave the curve's
+# shape within the characterised range unchanged to 0.1 %).
+FLOOR_COMPLIANCE_FRACTION = 1e-3
 CURVE_FORMS = ("tanh", "piecewise_linear")
 
 
@@ -58,8 +64,9 @@ class CavityCurve:
         return np.where(np.asarray(p_kpa) >= 0.0, self.stiffening_plus_kpa, self.stiffening_minus_kpa)
 
     def _tanh_elastic(self, p_kpa):
-        scale = self._scale(p_kpa)
-        return self.compliance_ml_per_kpa * scale * np.tanh(np.asarray(p_kpa) / scale)
+        scale, p = self._scale(p_kpa), np.asarray(p_kpa)
+        f = FLOOR_COMPLIANCE_FRACTION
+        return self.compliance_ml_per_kpa * ((1.0 - f) * scale * np.tanh(p / scale) + f * p)
 
     def _pieces(self, p_kpa):
         """Knot volumes of the elastic part, piece index and slopes for the linear form."""
@@ -89,12 +96,12 @@ class CavityCurve:
         if self.form == "piecewise_linear":
             _, _, slopes, index = self._pieces(p_kpa)
             return np.take(slopes, index, axis=-1)
-        scale = self._scale(p_kpa)
-        return self.compliance_ml_per_kpa / np.cosh(np.asarray(p_kpa) / scale) ** 2
+        f = FLOOR_COMPLIANCE_FRACTION
+        return self.compliance_ml_per_kpa * ((1.0 - f) * _sech_squared(np.asarray(p_kpa)
+                                                                        / self._scale(p_kpa)) + f)
 
-    def volume_span_ml(self) -> tuple[float, float]:
-        """Open interval of elastic volume change (below, above rest) the curve can take."""
-        if self.form == "piecewise_linear":
-            return (-np.inf, np.inf)
-        return (-self.compliance_ml_per_kpa * self.stiffening_minus_kpa,
-                self.compliance_ml_per_kpa * self.stiffening_plus_kpa)
+
+def _sech_squared(x):
+    """1 / cosh(x)^2 without overflow: 4 e^(-2|x|) / (1 + e^(-2|x|))^2."""
+    e = np.exp(-2.0 * np.abs(x))
+    return 4.0 * e / (1.0 + e) ** 2

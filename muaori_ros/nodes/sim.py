@@ -67,48 +67,57 @@ class PlantBackend:
         """Nothing to release; stopping is apply_flow(0)."""
 
 
+def plant_scene(parameter, origin: str):
+    """The simulator scene (actuator, plant, sensor) that the sim node's parameters describe.
+
+    `parameter(name, default, description)` reads one parameter: the Runtime's
+    declare-and-read in the node, a lookup in a run scene's sim node for `muaori serve-sim`.
+    Both build their plant here, so a scene means the same plant either way."""
+    design = parameter("design", "paper_2unit", "design text, YAML file or shipped name")
+    library = parameter("library", "", "module library YAML ('' = the shipped one)")
+    seed = parameter("seed", 0, "seed of unit thresholds and sensor noise")
+    period_s = parameter("sample_period_s", 0.01, "sensor sample period (s)")
+    defaults = PlantParameters()
+    fill = parameter("syringe_fill_ml", -1.0, "water in the syringe at start (< 0: half)")
+    stall_at = parameter("fault_stall_at_ml", math.nan, "occlusion: stall at this net volume (NaN = none)")
+    break_unit = parameter("fault_break_unit", -1, "unit that breaks at fault_break_pressure_kpa (-1 = none)")
+    plant = {"tube_resistance_kpa_s_per_ml": parameter(
+                 "tube_resistance_kpa_s_per_ml", defaults.tube_resistance_kpa_s_per_ml,
+                 "tubing resistance (kPa s/mL)"),
+             "node_compliance_ml_per_kpa": parameter(
+                 "node_compliance_ml_per_kpa", defaults.node_compliance_ml_per_kpa,
+                 "compliance of syringe, tube and fittings (mL/kPa)"),
+             "syringe_capacity_ml": parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
+                                              "syringe volume (mL)"),
+             "mode": parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
+             "output_period_s": period_s}
+    if fill >= 0:
+        plant["syringe_fill_ml"] = fill
+    faults = {"leak_ml_min": parameter("fault_leak_ml_min", 0.0, "cavity leak rate (mL/min)"),
+              "break_pressure_kpa": parameter("fault_break_pressure_kpa", math.inf,
+                                              "pressure at which that unit breaks")}
+    if not math.isnan(stall_at):
+        faults["stall_at_pumped_ml"] = stall_at
+    if break_unit >= 0:
+        faults["break_unit"] = break_unit
+    sensor = {"output": parameter("sensor_output", "digital", "digital (14-bit) or analog (ADC)"),
+              "adc_bits": parameter("adc_bits", 10, "ADC resolution for an analog sensor"),
+              "noise_kpa": parameter("noise_kpa", 0.05, "sensor noise, one sigma (kPa)"),
+              "zero_offset_kpa": parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
+              "seed": seed,
+              "faults": {"dropouts_s": parse_windows(parameter(
+                  "sensor_dropouts", "", "sensor dropout windows in s since the node started, e.g. '10-12,30-31'"),
+                  "sensor_dropouts")}}
+    # The simulator's own scene builder validates all of it (one place for those rules).
+    return scene_from_mapping({"design": design, "library": library or None, "seed": seed,
+                               "plant": plant, "faults": faults, "sensor": sensor}, origin)
+
+
 class SimNode:
     def __init__(self, rt: Runtime):
         self.rt = rt
-        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
-        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
-        seed = rt.parameter("seed", 0, "seed of unit thresholds and sensor noise")
-        self.period_s = rt.parameter("sample_period_s", 0.01, "sensor sample period (s)")
-        defaults = PlantParameters()
-        fill = rt.parameter("syringe_fill_ml", -1.0, "water in the syringe at start (< 0: half)")
-        stall_at = rt.parameter("fault_stall_at_ml", math.nan, "occlusion: stall at this net volume (NaN = none)")
-        break_unit = rt.parameter("fault_break_unit", -1, "unit that breaks at fault_break_pressure_kpa (-1 = none)")
-        plant = {"tube_resistance_kpa_s_per_ml": rt.parameter(
-                     "tube_resistance_kpa_s_per_ml", defaults.tube_resistance_kpa_s_per_ml,
-                     "tubing resistance (kPa s/mL)"),
-                 "node_compliance_ml_per_kpa": rt.parameter(
-                     "node_compliance_ml_per_kpa", defaults.node_compliance_ml_per_kpa,
-                     "compliance of syringe, tube and fittings (mL/kPa)"),
-                 "syringe_capacity_ml": rt.parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
-                                                     "syringe volume (mL)"),
-                 "mode": rt.parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
-                 "output_period_s": self.period_s}
-        if fill >= 0:
-            plant["syringe_fill_ml"] = fill
-        faults = {"leak_ml_min": rt.parameter("fault_leak_ml_min", 0.0, "cavity leak rate (mL/min)"),
-                  "break_pressure_kpa": rt.parameter("fault_break_pressure_kpa", math.inf,
-                                                     "pressure at which that unit breaks")}
-        if not math.isnan(stall_at):
-            faults["stall_at_pumped_ml"] = stall_at
-        if break_unit >= 0:
-            faults["break_unit"] = break_unit
-        sensor = {"output": rt.parameter("sensor_output", "digital", "digital (14-bit) or analog (ADC)"),
-                  "adc_bits": rt.parameter("adc_bits", 10, "ADC resolution for an analog sensor"),
-                  "noise_kpa": rt.parameter("noise_kpa", 0.05, "sensor noise, one sigma (kPa)"),
-                  "zero_offset_kpa": rt.parameter("zero_offset_kpa", 0.0, "sensor zero offset (kPa)"),
-                  "seed": seed,
-                  "faults": {"dropouts_s": parse_windows(rt.parameter(
-                      "sensor_dropouts", "", "sensor dropout windows in s since the node started, e.g. '10-12,30-31'"),
-                      "sensor_dropouts")}}
-        # The simulator's own scene builder validates all of it (one place for those rules).
-        scene = scene_from_mapping({"design": design, "library": library or None, "seed": seed,
-                                    "plant": plant, "faults": faults, "sensor": sensor},
-                                   f"node {rt.node_name}")
+        scene = plant_scene(rt.parameter, f"node {rt.node_name}")
+        self.period_s = scene.plant_parameters.output_period_s
         self.actuator = scene.actuator
         self.plant = scene.plant()
         self.sensor = scene.sensor
@@ -119,6 +128,7 @@ class SimNode:
         self.pump = PumpNode(rt, backend=self.backend)
         self.samples = 0
         self.snaps_published = 0
+        self.faults_reported = 0
         rt.timer(self.period_s, self.on_sample)
         rt.logger.info(f"simulating {self.actuator.design} ({self.plant.describe()['mode']})")
 
@@ -129,6 +139,10 @@ class SimNode:
             self.snap_pub.publish(messages.snap_event_from_plant(
                 snap, group=self.groups.get(snap.delta_mm, -1), t_offset_s=self.backend.start_s))
         self.snaps_published = len(self.plant.snaps)
+        for fault in self.plant.faults[self.faults_reported:]:
+            report = self.rt.logger.error if fault.kind == "structural" else self.rt.logger.warning
+            report(f"plant fault at t = {fault.t_s:.2f} s: {fault.kind} ({fault.detail})")
+        self.faults_reported = len(self.plant.faults)
         reading = self.sensor.read(self.samples, self.plant.t_s, self.plant.sensor_pressure_kpa)
         self.samples += 1
         if reading.valid[0]:
