@@ -343,7 +343,7 @@ def test_cavity_compliance_stays_positive_and_finite_far_beyond_the_limits(p_kpa
     assert math.isfinite(compliance) and compliance > 0.0
 
 
-@pytest.mark.parametrize("p_kpa", [-5000.0, -80.0, -30.0, 0.5, 30.0, 80.0, 5000.0])
+@pytest.mark.parametrize("p_kpa", [-5000.0, -166.0, -80.0, -30.0, 0.5, 30.0, 80.0, 249.0, 5000.0])
 def test_cavity_compliance_is_the_slope_of_its_volume(p_kpa):
     cavity = plant("[2//3;4//6]", mode="dynamic", method="LSODA").cavity
     h = 1e-4 * (1.0 + abs(p_kpa))

@@ -1,13 +1,15 @@
 """Cavity volume against pressure for one module, per branch (MODEL.md section 6).
 
-`V(p, s) = V_rest + s * dV_pop + C0 * [(1 - f) p_c tanh(p / p_c) + f p]` with `p_c` =
-stiffening scale on the positive or negative side and `f` = `FLOOR_COMPLIANCE_FRACTION`.
-Smooth (C2 at p = 0, where both sides have slope C0), strictly increasing, and stiffening
-towards the structural limits as the module folds flat under vacuum or reaches full
-extension. The floor `f C0` is what stays compliant when the origami has stopped giving:
-the water and the PDMS wall. Without it the tanh slope underflows to exactly 0 far out
-(|p| > ~370 p_c) and an ODE on the cavity pressure divides by zero. All parameters are
-estimates (the paper gives no volumes).
+`V(p, s) = V_rest + s * dV_pop + C0 * p_c * tanh(p / p_c)` with `p_c` = stiffening scale on
+the positive or negative side. Smooth (C2 at p = 0, where both sides have slope C0),
+strictly increasing, and stiffening towards the structural limits as the module folds flat
+under vacuum or reaches full extension. Far past them (where the tanh slope has fallen to
+`FLOOR_COMPLIANCE_FRACTION` of C0, |p| > 4.1 p_c) the curve goes on as a straight line of
+that slope: what the water and the PDMS wall still give when the origami has nothing left.
+So the compliance never reaches zero in floating point (the bare tanh slope underflows
+past |p| ~ 370 p_c, and an ODE on the cavity pressure would divide by zero), while inside
+the structural limits the curve is the tanh unchanged. All parameters are estimates (the
+paper gives no volumes).
 
 Form `piecewise_linear` is the same estimated curve interpolated linearly between knot
 pressures (and extended with the end pieces' slopes): a library can select it so that the
@@ -25,9 +27,10 @@ from typing import Sequence
 import numpy as np
 
 # estimate: the wall and water compliance left when the module is folded flat or fully
-# extended, as a fraction of the rest compliance C0 (small enough to leave the curve's
-# shape within the characterised range unchanged to 0.1 %).
+# extended, as a fraction of the rest compliance C0. The tanh slope falls to it at
+# |p| / p_c = acosh(1 / sqrt(f)) = 4.1, far outside every structural limit of the library.
 FLOOR_COMPLIANCE_FRACTION = 1e-3
+_FLOOR_RATIO = float(np.arccosh(1.0 / np.sqrt(FLOOR_COMPLIANCE_FRACTION)))
 CURVE_FORMS = ("tanh", "piecewise_linear")
 
 
@@ -64,9 +67,11 @@ class CavityCurve:
         return np.where(np.asarray(p_kpa) >= 0.0, self.stiffening_plus_kpa, self.stiffening_minus_kpa)
 
     def _tanh_elastic(self, p_kpa):
-        scale, p = self._scale(p_kpa), np.asarray(p_kpa)
-        f = FLOOR_COMPLIANCE_FRACTION
-        return self.compliance_ml_per_kpa * ((1.0 - f) * scale * np.tanh(p / scale) + f * p)
+        scale = self._scale(p_kpa)
+        x = np.asarray(p_kpa) / scale
+        inside = np.clip(x, -_FLOOR_RATIO, _FLOOR_RATIO)     # beyond: the floor's straight line
+        return self.compliance_ml_per_kpa * scale * (
+            np.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside))
 
     def _pieces(self, p_kpa):
         """Knot volumes of the elastic part, piece index and slopes for the linear form."""
@@ -92,13 +97,12 @@ class CavityCurve:
                 + self.elastic_volume_ml(p_kpa))
 
     def compliance(self, p_kpa):
-        """dV/dp (mL/kPa): C0 at rest, falling towards zero as the module stiffens."""
+        """dV/dp (mL/kPa): C0 at rest, falling to the floor f C0 as the module stiffens."""
         if self.form == "piecewise_linear":
             _, _, slopes, index = self._pieces(p_kpa)
             return np.take(slopes, index, axis=-1)
-        f = FLOOR_COMPLIANCE_FRACTION
-        return self.compliance_ml_per_kpa * ((1.0 - f) * _sech_squared(np.asarray(p_kpa)
-                                                                        / self._scale(p_kpa)) + f)
+        x = np.asarray(p_kpa) / self._scale(p_kpa)
+        return self.compliance_ml_per_kpa * np.maximum(_sech_squared(x), FLOOR_COMPLIANCE_FRACTION)
 
 
 def _sech_squared(x):
