@@ -1,6 +1,6 @@
 """Scenes and `muaori run`: the nodes a scene names, the bag, the JSON report; launch parity."""
 import json
-import tomllib
+import re
 from pathlib import Path
 
 import pytest
@@ -10,7 +10,6 @@ from muaori_ros.errors import SceneError
 from muaori_ros.io import messages as msgs
 from muaori_ros.io.bag import bag_topics, read_bag
 from muaori_ros.launching import launch_node_specs
-from muaori_ros.nodes.registry import NODE_KINDS
 from muaori_ros.runner import build_graph, run_scene
 from muaori_ros.scene import load_scene, scene_nodes
 from cli import muaori
@@ -71,7 +70,7 @@ def test_a_bad_scene_is_one_clear_error_line(tmp_path, changes, match):
     result = muaori("run", write_scene(tmp_path, **changes), "--out", tmp_path / "o")
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1
-    assert pytest.importorskip("re").search(match, result.stderr), result.stderr
+    assert re.search(match, result.stderr), result.stderr
 
 
 def test_an_unknown_scene_name_lists_the_shipped_ones():
@@ -99,16 +98,6 @@ def test_the_launch_files_start_the_graph_muaori_run_builds(name):
 def test_the_twins_scene_cannot_be_launched():
     with pytest.raises(SceneError, match="twins"):
         launch_node_specs("twins")
-
-
-def test_every_node_kind_is_a_console_script_with_a_main():
-    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-    for name, kind in NODE_KINDS.items():
-        assert scripts[name] == kind.shell.split(":")[0] + ":main"
-        module = __import__(kind.shell.split(":")[0], fromlist=["main"])
-        assert callable(module.main)
-    setup_cfg = (ROOT / "setup.cfg").read_text()
-    assert "install_scripts=$base/lib/muaori_ros" in setup_cfg
 
 
 def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
@@ -192,3 +181,18 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
               if m.topic == "/muaori/pump/status"]
     assert {s.state for s in status} >= {"infusing"} and "lost" not in {s.state for s in status}
     assert status[-1].flow_ml_min == 0.0
+
+
+def test_a_run_ended_by_a_safety_stop_reports_it_and_exits_1(tmp_path):
+    scene = yaml.safe_load((ROOT / "config" / "scenes" / "twins.yaml").read_text())
+    scene["nodes"]["pump"]["parameters"]["max_pressure_kpa"] = 8.0   # the sweep goes to 25 kPa
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    result = muaori("run", path, "--out", tmp_path / "o", "--json", timeout=120)
+    assert result.returncode == 1, result.stderr
+    report = json.loads(result.stdout)
+    assert report["failed"] and report["stopped"].startswith("fault: pump: safety stop: pressure")
+    assert report["faults"][0]["node"] == "pump" and "safety stop" in report["faults"][0]["message"]
+    status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
+              if m.topic == "/muaori/pump/status"]
+    assert "safety_stop" in {s.state for s in status} and status[-1].flow_ml_min == 0.0

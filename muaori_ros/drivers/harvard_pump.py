@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from .. import units
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
                      PumpCommandError, PumpLimitError, PumpStalled)
@@ -464,7 +465,7 @@ class Model33Pump(_HarvardPump):
         """Add the volume moved since the run (or last rate change) started."""
         now = time.monotonic()
         if self._running:
-            moved = self._rates[self._running] * (now - self._run_started) / 60.0
+            moved = units.ml_min_to_ml_s(self._rates[self._running]) * (now - self._run_started)
             if self._running == "infuse":
                 self._infused_ml += moved
             else:
@@ -529,12 +530,13 @@ def open_pump(port, protocol: str = "auto", *, address: int = 0, timeout_s: floa
               parity: str = "N", settle_s: float = 0.03, **pump_options) -> UltraPump | Model33Pump:
     """Open `port` (path, URL or serial object) and return an identified pump.
 
-    `protocol`: `elite` / `ultra` (Ultra/Elite set), `model33`, or `auto`: ask `ver` and fall
-    back to `VER` when the pump does not understand it. The port is closed again on any error.
+    `protocol`: `ultra` (alias `elite`), `model33`, or `auto`: ask `ver` and fall back to
+    `VER` when the pump does not understand it. The port is closed again on any error.
     """
-    protocol = {"elite": "ultra"}.get(protocol, protocol)
-    if protocol not in ("auto", "ultra", "model33"):
-        raise DriverError(f"pump protocol must be auto, elite or model33, not {protocol!r}")
+    protocol = hp.protocol_name(protocol)
+    if protocol not in ("auto", *hp.DIALECTS):
+        raise DriverError(f"pump protocol must be auto, ultra (alias elite) or model33, "
+                          f"not {protocol!r}")
     serial_defaults = PROTOCOL_SERIAL_DEFAULTS["model33" if protocol == "model33" else "ultra"]
     link = SerialLink(port, baudrate=baudrate or serial_defaults["baudrate"],
                       stopbits=stopbits or serial_defaults["stopbits"], bytesize=bytesize,
