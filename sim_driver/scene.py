@@ -22,10 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from muaori_ros.errors import SimulationError
-from muaori_ros.model.actuator import Actuator
-from muaori_ros.model.design import load_design
-from muaori_ros.model.library import load_library
-from muaori_ros.paths import config_dir
+from muaori_ros.model.actuator import Actuator, load_actuator
 
 from .parameters import Faults, PlantParameters, check_seed
 from .plant import Plant
@@ -79,8 +76,7 @@ def scene_from_mapping(data: Any, origin: str = "<memory>") -> Scene:
     if "design" not in data:
         raise SimulationError(f"scene {origin}: missing key 'design'")
     seed = check_seed(data.get("seed", 0), f"scene {origin}: seed")
-    actuator = Actuator(load_design(str(data["design"]), config_dir() / "designs"),
-                        load_library(data.get("library")))
+    actuator = load_actuator(str(data["design"]), data.get("library"))
     faults = _build(Faults, data.get("faults"), "faults")
     parameters = _build(PlantParameters, data.get("plant"), "plant", faults=faults)
     sensor_node = dict(data.get("sensor") or {})
