@@ -167,3 +167,25 @@ def test_a_folder_that_is_neither_a_bag_nor_csv_logs_is_one_clear_line(tmp_path)
     assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
     assert "not a rosbag2 bag (no metadata.yaml / .mcap)" in result.stderr
     assert "pass the CSV files" in result.stderr and "not closed" not in result.stderr
+
+
+def test_the_sweep_scenes_bag_replays_to_the_simulators_snaps_and_nothing_at_the_stop(tmp_path):
+    # A real simulated run: the sweep ends with a stop after its return to 0, where the pump's
+    # stop status carries the volume of its previous poll. Carried forward, that volume made
+    # a flow spike the detector took for a 5th snap (+ at -2.76 kPa) and a belief fault.
+    from muaori_ros.io.bag import read_bag
+    from muaori_ros.runner import run_scene
+    from muaori_ros.scene import load_scene
+    run = run_scene(load_scene("sweep"), tmp_path / "sweep")
+    simulated = [logged.decode() for logged in read_bag(run["bag"])
+                 if logged.topic == topics.SIM_SNAP_EVENTS.name]
+    times = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in simulated]
+    report = muaori("replay", run["bag"], "--design", "paper_2unit", "--json", check_json=True)
+    assert report["faults"] == []
+    assert report["final_state"] == "s^{00}"
+    assert len(report["events"]) == len(simulated) == 4
+    assert np.allclose([e["t_s"] for e in report["events"]], times, atol=0.1)
+    assert [e["direction"] for e in report["events"]] == ["+", "+", "-", "-"]
+    # Readings before the pump's first status are not bad rows.
+    assert report["log"]["skipped_rows"] == 0
+    assert report["log"]["before_first_status"] >= 1

@@ -175,3 +175,77 @@ def test_the_pumped_volume_is_carried_forward_from_the_last_status(state, flow, 
     status = PumpStatus(t_s=10.0, state=state, flow_ml_min=flow, pumped_volume_ml=2.0,
                         syringe_remaining_ml=50.0, fault="")
     assert pumped_volume_at(status, 10.5) == pytest.approx(expected, abs=1e-12)
+
+
+def _status(t, state, flow, volume):
+    from muaori_ros.io.messages import PumpStatus
+    return PumpStatus(t_s=t, state=state, flow_ml_min=flow, pumped_volume_ml=volume,
+                      syringe_remaining_ml=50.0, fault="")
+
+
+def test_a_status_sent_on_a_stop_with_its_previous_polls_volume_does_not_make_a_flow_spike():
+    # What the simulated pump sends: at the stop (t = 1.1) an idle status still carrying the
+    # volume of the 1.0 poll; the 1.2 status shows the 0.1 s run that really happened.
+    from muaori_ros.io.pump_log import PumpVolumeTrack
+    rate = 6.0 / 60.0   # mL/s
+    track = PumpVolumeTrack([_status(1.0, "infusing", 6.0, 1.0), _status(1.1, "idle", 0.0, 1.0),
+                             _status(1.2, "idle", 0.0, 1.0 + 0.1 * rate)], stop_times_s=[1.1])
+    volumes = [track.volume_ml(t) for t in (1.05, 1.1, 1.15, 1.2)]
+    assert volumes == pytest.approx([1.0 + 0.05 * rate] + [1.0 + 0.1 * rate] * 3, abs=1e-12)
+
+
+def test_the_volume_is_not_carried_forward_past_a_commanded_stop_between_statuses():
+    from muaori_ros.io.pump_log import PumpVolumeTrack
+    track = PumpVolumeTrack([_status(0.0, "infusing", 6.0, 0.0), _status(1.0, "idle", 0.0, 0.03)],
+                            stop_times_s=[0.3])
+    assert track.volume_ml(0.2) == pytest.approx(0.02, abs=1e-12)
+    assert track.volume_ml(0.6) == pytest.approx(0.03, abs=1e-12)   # stopped at 0.3 s
+    assert track.volume_ml(1.0) == pytest.approx(0.03, abs=1e-12)
+
+
+def test_a_rate_change_status_with_a_stale_volume_is_anchored_to_the_next_status():
+    from muaori_ros.io.pump_log import PumpVolumeTrack
+    # Reversal at 2.0: the withdrawing status reports the 1.9 volume (0.5); really 0.51.
+    track = PumpVolumeTrack([_status(1.9, "infusing", 6.0, 0.5), _status(2.0, "withdrawing", -6.0, 0.5),
+                             _status(2.1, "withdrawing", -6.0, 0.5)])
+    assert [track.volume_ml(t) for t in (2.0, 2.05, 2.1)] == pytest.approx([0.51, 0.505, 0.5])
+
+
+def test_a_run_of_rate_changes_acknowledged_with_the_last_polls_volume_is_anchored_from_the_poll():
+    # A sequencer changes the rate every 0.05 s; each change is acknowledged with the volume
+    # of the last 0.1 s poll. The true volume grows at each status's rate throughout.
+    from muaori_ros.io.pump_log import PumpVolumeTrack
+    flows = [10.0, 9.0, 8.0, 7.0, 6.0]
+    times = [0.0, 0.05, 0.1, 0.15, 0.2]
+    true = [0.0]
+    for k in range(1, len(times)):
+        true.append(true[-1] + flows[k - 1] / 60.0 * 0.05)
+    statuses = [_status(0.0, "infusing", 10.0, 0.0),
+                _status(0.05, "infusing", 9.0, 0.0),           # ack: volume of the 0.0 poll
+                _status(0.1, "infusing", 9.0, true[2]),        # poll
+                _status(0.1, "infusing", 8.0, true[2]),        # ack at the poll's time
+                _status(0.15, "infusing", 7.0, true[2]),       # ack: stale
+                _status(0.2, "infusing", 7.0, true[4])]        # poll
+    track = PumpVolumeTrack(statuses)
+    assert [track.volume_ml(t) for t in times] == pytest.approx(true, abs=1e-12)
+
+
+def test_bag_readings_before_the_first_pump_status_are_counted_apart_and_not_warned_about(
+        tmp_path, caplog):
+    import logging
+    from muaori_ros.io import messages as m, topics
+    from muaori_ros.io.bag import BagRecorder
+    from muaori_ros.io.pump_log import read_pump_bag
+    recorder = BagRecorder(tmp_path / "bag")
+    recorder.write(topics.PRESSURE, 50_000_000, m.serialize(m.gauge_pressure(0.05, 0.1), m.GAUGE_PRESSURE))
+    recorder.write(topics.PUMP_STATUS, 100_000_000,
+                   m.serialize(m.pump_status(0.1, "idle", 0.0, 0.0), m.PUMP_STATUS))
+    for k in range(2, 6):
+        recorder.write(topics.PRESSURE, k * 50_000_000,
+                       m.serialize(m.gauge_pressure(0.05 * k, 0.2), m.GAUGE_PRESSURE))
+    recorder.close()
+    with caplog.at_level(logging.DEBUG, logger="muaori_ros.io.pump_log"):
+        pump_log = read_pump_bag(tmp_path / "bag")
+    assert (len(pump_log), pump_log.skipped_rows, pump_log.before_first_status) == (4, 0, 1)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert any("before any pump status" in r.getMessage() for r in caplog.records)

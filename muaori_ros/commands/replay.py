@@ -78,6 +78,7 @@ def report_of(result: ReplayResult) -> dict:
     counts = estimator.belief.most_probable_counts()
     return {
         "log": {"path": log.origin, "samples": len(log), "skipped_rows": log.skipped_rows,
+                "before_first_status": log.before_first_status,
                 "problem_counts": log.problem_counts(),
                 "problems": [{"line": p.line, "kind": p.kind, "message": p.message}
                              for p in log.problems],
@@ -174,7 +175,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_report(report: dict) -> None:
     log = report["log"]
-    print(f"log {log['path']}: {log['samples']} samples, {log['skipped_rows']} bad rows skipped")
+    print(f"log {log['path']}: {log['samples']} samples, {log['skipped_rows']} bad rows skipped"
+          + (f", {log['before_first_status']} readings before the first pump status left out"
+             if log["before_first_status"] else ""))
     for problem in log["problems"][:20]:
         print(f"  {problem['message']}")
     if len(log["problems"]) > 20:

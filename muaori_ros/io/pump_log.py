@@ -18,6 +18,7 @@ LogError.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import logging
 import math
@@ -84,6 +85,8 @@ class PumpLog:
     problems: list[LogProblem] = field(default_factory=list)
     gaps: list[tuple[float, float]] = field(default_factory=list)
     origin: str = "pump log"
+    # Bag readings from before the pump's first status: no volume yet, left out (not bad).
+    before_first_status: int = 0
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -244,38 +247,110 @@ def pumped_volume_at(status, t_s: float) -> float:
         * (t_s - status.t_s)
 
 
+def settle_stale_volumes(statuses: list, stop_times_s=()) -> list:
+    """Statuses (time order), each one that starts a run anchored to the status after it.
+
+    A status that reports a new state or rate (the one a pump sends on a command) may carry
+    the volume of its previous poll, read before the old run's last stretch was counted;
+    carrying that forward, the volume would jump at the next status (a flow spike the snap
+    detector takes for a rate change, then a second one back). The next status measures the
+    run that really started: the volume at the transition is that status's volume less what
+    the new rate displaced in between (not when a stop was commanded in between: the run then
+    ended early). A status that changes nothing is left as it is."""
+    stops = np.sort(np.asarray(list(stop_times_s), float))
+    settled = list(statuses)
+    # Backwards, so a run of such statuses (a sequencer changing the rate at every sample,
+    # each acknowledged with the last poll's volume) is anchored from the poll that ends it.
+    for i in range(len(settled) - 2, 0, -1):
+        before, here, after = settled[i - 1], settled[i], settled[i + 1]
+        dt = after.t_s - here.t_s
+        starts_run = (here.state, here.flow_ml_min) != (before.state, before.flow_ml_min)
+        stopped_between = np.any((stops > here.t_s) & (stops < after.t_s))
+        if starts_run and dt > 0 and not stopped_between:
+            volume = after.pumped_volume_ml - units.ml_min_to_ml_s(running_flow_ml_min(here)) * dt
+            settled[i] = dataclasses.replace(here, pumped_volume_ml=volume)
+    return settled
+
+
+class PumpVolumeTrack:
+    """Pumped volume at any time from a recording's pump statuses and commands.
+
+    Between statuses the pump runs at the last status's rate, but not past what the
+    recording says ended that run: a stop command (the pump stops when told to, however slow
+    its status stream), or a next status that finds the pump stopped at a volume (the run
+    ended there, whenever in between it did)."""
+
+    def __init__(self, statuses: list, stop_times_s=()):
+        self._stops = np.sort(np.asarray(list(stop_times_s), float))
+        self.statuses = settle_stale_volumes(sorted(statuses, key=lambda status: status.t_s),
+                                             self._stops)
+        self._t = np.array([status.t_s for status in self.statuses])
+
+    @property
+    def start_s(self) -> float:
+        return float(self._t[0])
+
+    def volume_ml(self, t_s: float) -> float:
+        """Net pumped volume (mL) at `t_s` (not before the first status)."""
+        k = int(np.searchsorted(self._t, t_s, side="right")) - 1
+        status = self.statuses[k]
+        flow = running_flow_ml_min(status)
+        if flow == 0.0:
+            return status.pumped_volume_ml
+        # A stop commanded after this status ends the run at the stop.
+        s = int(np.searchsorted(self._stops, status.t_s, side="right"))
+        end = min(t_s, float(self._stops[s])) if s < len(self._stops) else t_s
+        volume = pumped_volume_at(status, end)
+        if k + 1 < len(self.statuses):
+            following = self.statuses[k + 1]
+            if following.state not in PUMP_MOVING_STATES:
+                # The next status found the pump stopped: the run went no further than that.
+                limit = following.pumped_volume_ml
+                volume = min(volume, limit) if flow > 0 else max(volume, limit)
+        return volume
+
+
 def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
-                  status_topic: str | None = None) -> PumpLog:
+                  status_topic: str | None = None, command_topic: str | None = None) -> PumpLog:
     """The same samples from a rosbag2 bag: each valid pressure reading, with the pumped volume
     carried forward from the latest pump status by its flow rate (the pump runs at a constant
     commanded rate between status messages; interpolating between them instead would smear
-    each rate change over a status period, which the snap detector would see as a step).
+    each rate change over a status period, which the snap detector would see as a step), but
+    not past a stop that the command stream or the next status reveals (PumpVolumeTrack).
 
-    Readings that are not valid (saturated, stale, fault), readings outside the span of the
-    pump's status messages, and messages that do not decode are reported and skipped."""
+    Readings that are not valid (saturated, stale, fault) and messages that do not decode are
+    reported and skipped. Readings from before the pump's first status (every recording starts
+    with some) are left out and counted in `before_first_status`, not reported as bad."""
     from . import messages, topics
     from .bag import read_bag
     from ..errors import MessageError
 
     pressure_topic = pressure_topic or topics.PRESSURE.name
     status_topic = status_topic or topics.PUMP_STATUS.name
+    command_topic = command_topic or topics.PUMP_COMMAND.name
     source = str(path)
     pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
     statuses: list = []                                 # messages.PumpStatus
+    stop_times: list[float] = []
     result = PumpLog([], origin=source)
 
     def skip(number: int, kind: str, reason: str) -> None:
         result.skip(number, kind, reason, what="message")
 
     for number, logged in enumerate(read_bag(path), start=1):
-        if logged.topic not in (pressure_topic, status_topic):
+        if logged.topic not in (pressure_topic, status_topic, command_topic):
             continue
         try:
             message = logged.decode()
+            if logged.topic == command_topic:
+                command = messages.read_pump_command(message)
         except MessageError as exc:
             skip(number, "malformed", f"{logged.topic} does not decode ({exc})")
             continue
-        if logged.topic == pressure_topic:
+        if logged.topic == command_topic:
+            if command.mode == "stop":
+                stop_times.append(command.t_s)
+        elif logged.topic == pressure_topic:
             reading = messages.read_gauge_pressure(message)
             if not reading.valid:
                 skip(number, "non_finite", f"pressure reading is {reading.status}")
@@ -287,19 +362,18 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
                 statuses.append(status)
     if not statuses:
         raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
-    statuses.sort(key=lambda status: status.t_s)
-    status_t = np.array([status.t_s for status in statuses])
+    track = PumpVolumeTrack(statuses, stop_times)
     for number, t, p in sorted(pressures, key=lambda item: item[1]):
-        if t < status_t[0]:
-            skip(number, "out_of_span", f"pressure at {t:g} s comes before any pump status")
+        if t < track.start_s:
+            result.before_first_status += 1
+            log.debug("%s: message %d: pressure at %g s comes before any pump status; left out",
+                      source, number, t)
             continue
-        k = int(np.searchsorted(status_t, t, side="right")) - 1
-        volume = pumped_volume_at(statuses[k], t)
         if result.rows and t <= result.rows[-1].t_s:
             skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
                  f"time {t:g} s does not increase")
             continue
-        result.rows.append(PumpLogRow(t, volume, p))
+        result.rows.append(PumpLogRow(t, track.volume_ml(t), p))
     if not result.rows:
         raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
     result.report_gaps()
