@@ -25,13 +25,19 @@ def bench(request):
         twin = AdcBridgeTwin(plant, model, **twin_options)
         ctx = port_for(twin, transport)
         port, _ = ctx.__enter__()
-        reader = open_sensor(port, stale_after_s=0.1)
+        reader = open_sensor(port, stale_after_s=STALE_AFTER_S)
         opened.append((reader, ctx))
         return plant, twin, reader
     yield make
     for reader, ctx in opened:
         reader.close()
         ctx.__exit__(None, None, None)
+
+
+# The twin streams in real time from a thread: on a loaded machine its samples can be late by
+# more than the reader's 0.1 s default, which these tests are not about (the age rule itself
+# is tested on a fake clock in test_asdx_bridge.py).
+STALE_AFTER_S = 0.5
 
 
 def settle(reader, seconds=0.15):
@@ -95,7 +101,7 @@ def test_stopped_or_frozen_bridge_is_stale(transport, bench, fault, status):
     assert settle(reader).valid
     for key, value in fault.items():
         setattr(twin.faults, key, value)
-    reading = settle(reader, 0.25)
+    reading = settle(reader, STALE_AFTER_S + 0.3)
     assert not reading.valid and reading.status == status and reading.pressure_kpa is None
 
 
