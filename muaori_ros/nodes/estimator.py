@@ -15,7 +15,7 @@ from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
 from ..io import messages, topics
 from ..io.pump_log import pumped_volume_at
-from ..model.actuator import load_actuator
+from .model_parameters import actuator_from_parameters
 from ..runtime.port import Runtime
 
 
@@ -25,8 +25,7 @@ NODE_NAME = "estimator"
 class EstimatorNode:
     def __init__(self, rt: Runtime):
         self.rt = rt
-        design = rt.parameter("design", "", "design text such as [2//3;4//6], a design file or name")
-        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.actuator = actuator_from_parameters(rt, NODE_NAME, default_design="")
         resistance = rt.parameter("tube_resistance_kpa_per_ml_min", 0.0,
                                   "sensor offset per unit of flow, R (pump-side sensor)")
         tau = rt.parameter("tube_tau_s", 0.0, "tube time constant R C")
@@ -37,8 +36,6 @@ class EstimatorNode:
         initial = rt.parameter("initial_state", "", "state at start, e.g. 000 ('' = all in, "
                                                     "'unknown' = uniform)")
         self.state_period_s = rt.parameter("state_period_s", 0.1, "period of /muaori/state")
-        if not design:
-            raise ParameterError("node estimator: parameter 'design' must name a design")
         for name, value in (("tube_resistance_kpa_per_ml_min", resistance), ("tube_tau_s", tau),
                             ("noise_kpa", noise), ("lsb_kpa", lsb)):
             if not (math.isfinite(value) and value >= 0):
@@ -46,7 +43,6 @@ class EstimatorNode:
         if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
             raise ParameterError(f"node estimator: state_period_s must be > 0, got {self.state_period_s}")
         try:
-            self.actuator = load_actuator(design, library)
             config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
                                     noise_kpa=noise or None, lsb_kpa=lsb)

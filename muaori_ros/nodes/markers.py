@@ -12,8 +12,8 @@ from collections import deque
 
 import numpy as np
 
-from ..model.actuator import load_actuator
-from ..errors import MessageError, MuaoriError, ParameterError
+from .model_parameters import actuator_from_parameters
+from ..errors import MessageError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
 from .planner import DEFAULT_FRAME
@@ -24,17 +24,12 @@ NODE_NAME = "markers"
 class MarkersNode:
     def __init__(self, rt: Runtime):
         self.rt = rt
-        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
-        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.actuator = actuator_from_parameters(rt, NODE_NAME)
         self.frame_id = rt.parameter("frame_id", DEFAULT_FRAME, "frame of the markers")
         period_s = rt.parameter("period_s", 0.5, "publishing period (s)")
         length = rt.parameter("path_length", 2000, "tips kept for the tip path")
         if not (math.isfinite(period_s) and period_s > 0 and length >= 2):
             raise ParameterError("node markers: period_s must be > 0 and path_length >= 2")
-        try:
-            self.actuator = load_actuator(design, library)
-        except MuaoriError as exc:
-            raise ParameterError(f"node markers: {exc}") from exc
         edge = self.actuator.library.edge_mm
         # side 1's outward normal is +x, so the hexagon's corners sit at 30 + 60 k degrees
         angles = np.radians(30.0 + 60.0 * np.arange(6))

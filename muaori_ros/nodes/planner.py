@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from ..model.actuator import load_actuator
+from .model_parameters import actuator_from_parameters
 from ..commands.plan import parse_point
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
 from ..errors import MessageError, MuaoriError, ParameterError
@@ -30,8 +30,7 @@ DEFAULT_FRAME = "muaori_base"
 class PlannerNode:
     def __init__(self, rt: Runtime):
         self.rt = rt
-        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
-        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.actuator = actuator_from_parameters(rt, NODE_NAME)
         self.frame_id = rt.parameter("frame_id", DEFAULT_FRAME, "frame targets must be given in")
         low = rt.parameter("min_pressure_kpa", math.nan, "lowest pressure to plan for (NaN: structural limit)")
         high = rt.parameter("max_pressure_kpa", math.nan, "highest pressure to plan for (NaN: structural limit)")
@@ -50,7 +49,6 @@ class PlannerNode:
                     -math.inf if math.isnan(low) else low, math.inf if math.isnan(high) else high),
                 max_error_mm=rt.parameter("max_error_mm", 5.0, "reject targets farther than this (mm)"),
                 continuum=rt.parameter("continuum", True, "plan on the continuum, not only the paper's points"))
-            self.actuator = load_actuator(design, library)
             self.planner = Planner(self.actuator, settings)
             if self.order not in ORDERS:
                 raise ParameterError(f"order must be one of {', '.join(ORDERS)}")

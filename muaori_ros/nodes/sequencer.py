@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from ..model.actuator import load_actuator
+from .model_parameters import actuator_from_parameters
 from ..control.planner import plan_from_setpoints, structural_limits_kpa
 from ..control.sequencer import Sequencer, SequencerSettings
 from ..errors import MuaoriError, ParameterError
@@ -26,8 +26,7 @@ PUMP_FAULT_STATES = ("stalled", "safety_stop", "lost")
 class SequencerNode:
     def __init__(self, rt: Runtime):
         self.rt = rt
-        design = rt.parameter("design", "paper_2unit", "design text, YAML file or shipped name")
-        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.actuator = actuator_from_parameters(rt, NODE_NAME)
         self.k_sigma = rt.parameter("margin_sigma", 2.0, "threshold margin in spreads (as the planner)")
         low = rt.parameter("min_pressure_kpa", math.nan, "lowest allowed pressure (NaN: structural limit)")
         high = rt.parameter("max_pressure_kpa", math.nan, "highest allowed pressure (NaN: structural limit)")
@@ -39,7 +38,6 @@ class SequencerNode:
                 name: float(rt.parameter(name, getattr(defaults, name), description))
                 for name, description in SETTING_DESCRIPTIONS.items()})
             self.settings.check()
-            self.actuator = load_actuator(design, library)
         except MuaoriError as exc:
             raise ParameterError(f"node sequencer: {exc}") from exc
         if not (math.isfinite(period_s) and period_s > 0):
