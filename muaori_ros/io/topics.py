@@ -26,10 +26,3 @@ REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
 
 TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
           STATE, PLAN, TARGET, SEQUENCER_STATUS, MARKERS)
-
-
-def by_name(name: str) -> Topic:
-    for topic in TOPICS:
-        if topic.name == name:
-            return topic
-    raise KeyError(name)
