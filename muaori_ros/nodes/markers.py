@@ -74,3 +74,8 @@ class MarkersNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(MarkersNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

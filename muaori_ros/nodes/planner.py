@@ -225,3 +225,8 @@ class PlannerNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(PlannerNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

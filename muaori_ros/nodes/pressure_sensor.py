@@ -76,3 +76,8 @@ class PressureSensorNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(PressureSensorNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

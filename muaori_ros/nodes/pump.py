@@ -217,3 +217,8 @@ class PumpNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(PumpNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

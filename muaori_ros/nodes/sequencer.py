@@ -262,3 +262,8 @@ SETTING_DESCRIPTIONS = {
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(SequencerNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

@@ -83,3 +83,8 @@ class SweepNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(SweepNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

@@ -3,8 +3,8 @@
 Messages cross the boundary as CDR bytes: publishers publish the bytes rosbags serialised,
 subscriptions are `raw=True`, and service and action parts go through
 `rclpy.serialization`. So the shells keep the typestore's dataclasses and ROS gets exactly
-its own wire format; the rclpy classes are only needed for type support (looked up by name
-with rosidl_runtime_py). Shell callbacks run one at a time (a lock), as in the local runtime,
+its own wire format; the rclpy classes are only needed for type support (imported by name:
+`pkg/msg/Name` is `pkg.msg.Name`, so nothing beyond rclpy and the interface packages is needed). Shell callbacks run one at a time (a lock), as in the local runtime,
 while an action's execute callback waits in its own thread for the shell to finish the goal.
 `use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
 
@@ -16,6 +16,7 @@ then shuts the executor down (with a timeout), destroys the node and the context
 """
 from __future__ import annotations
 
+import importlib
 import signal
 import threading
 from typing import Any, Callable
@@ -29,7 +30,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
-from rosidl_runtime_py.utilities import get_action, get_message, get_service
 
 from .. import units
 from ..errors import MessageError, MuaoriError
@@ -41,6 +41,16 @@ SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as 
 SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
 EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
 SPIN_WAIT_S = 0.1                 # longest wait before a Ctrl-C is noticed
+
+
+def interface_class(typename: str) -> Any:
+    """The generated rclpy class of "pkg/msg/Name" (also srv and action): `pkg.msg.Name`."""
+    package, kind, name = typename.split("/")
+    try:
+        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    except (ImportError, AttributeError) as exc:
+        raise MuaoriError(f"ROS interface {typename} is not available ({exc}); "
+                          "run `muaori ros setup` to build muaori_msgs") from exc
 
 
 def ros_qos(qos: Qos) -> QoSProfile:
@@ -126,14 +136,14 @@ class RosRuntime:
         return self._node.declare_parameter(name, default, descriptor).value
 
     def publisher(self, topic: Topic) -> _Publisher:
-        publisher = self._node.create_publisher(get_message(topic.type), topic.name, ros_qos(topic.qos))
+        publisher = self._node.create_publisher(interface_class(topic.type), topic.name, ros_qos(topic.qos))
         self._keep.append(publisher)
         return _Publisher(publisher, topic)
 
     def subscription(self, topic: Topic, callback: Callable[[Any], None]) -> None:
         guarded = self._guard(callback)
         self._keep.append(self._node.create_subscription(
-            get_message(topic.type), topic.name,
+            interface_class(topic.type), topic.name,
             lambda data: guarded(messages.deserialize(data, topic.type)),
             ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
 
@@ -144,7 +154,7 @@ class RosRuntime:
         return timer
 
     def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
-        service_type = get_service(spec.type)
+        service_type = interface_class(spec.type)
         guarded = self._guard(callback)
 
         def handle(request, response):
@@ -159,7 +169,7 @@ class RosRuntime:
         """Asynchronous call. A server that is not there, a call that fails or stays unanswered
         goes to `on_failure(reason)`; without one, a missing server raises MessageError (as in
         the local runtime) and a lost call is logged."""
-        service_type = get_service(spec.type)
+        service_type = interface_class(spec.type)
         if spec.name not in self._clients:
             self._clients[spec.name] = self._node.create_client(service_type, spec.name,
                                                                 callback_group=self._shell_group)
@@ -211,7 +221,7 @@ class RosRuntime:
         future.add_done_callback(on_done)
 
     def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
-        action_type = get_action(spec.type)
+        action_type = interface_class(spec.type)
 
         def execute(ros_handle):
             handle = _GoalHandle(ros_handle, spec, action_type)
