@@ -42,6 +42,10 @@ RATE_STEP_FRACTION = 0.2
 # travels through the pump node) and the tube has relaxed (its time constant is ~0.03 s).
 RATE_STEP_DELAY_S = 0.15
 RESISTANCE_MEMORY = 7
+# A sensor is stale past `stale_after_s` or this many of its own sample intervals, whichever is longer.
+STALE_SAMPLES = 5
+# An estimator silent this long past the snap wait ends the wait (its belief would have come).
+ESTIMATOR_SILENT_S = 5.0
 FAULT_KINDS = ("missing_snap", "unexpected_state", "over_pressure", "stale_sensor", "pump_fault",
                "timeout", "volume_budget", "cancelled")
 
@@ -164,6 +168,11 @@ class Sequencer:
         self._pressure_t: float | None = None
         self._last_good: tuple[float, float, float | None] | None = None   # (t, kPa, pumped mL)
         self._state: int | None = None
+        self._state_t: float | None = None     # data time the estimator's belief is up to
+        self._previous_tick: float | None = None
+        self._pressure_received: float | None = None   # arrival of the newest sample (monotonic)
+        self._monotonic: float | None = None
+        self._sample_interval_s: float | None = None   # running estimate from the stamps
         self._pumped_ml: float | None = None
         self._pump_fault: str | None = None
         self._pending_fault: tuple[str, str] | None = None
@@ -174,9 +183,12 @@ class Sequencer:
         self._resistances: list[float] = []
 
     # -- inputs ----------------------------------------------------------------------------------
-    def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None) -> None:
+    def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None,
+                    received_s: float | None = None) -> None:
         """A pressure sample (gauge kPa). `saturated` is "high"/"low" when the sensor is out of
-        its band: that is an alarm, not a number. None or NaN is a dropped sample."""
+        its band: that is an alarm, not a number. None or NaN is a dropped sample.
+        `received_s`: when it arrived on the receiver's own (monotonic) clock, if that is not
+        the clock of `t_s` (a graph on a simulated clock)."""
         if saturated is not None:
             self._pending_fault = ("over_pressure", f"pressure sensor saturated {saturated} at t = {t_s:.2f} s")
             return
@@ -188,7 +200,12 @@ class Sequencer:
             if abs(change) >= RATE_STEP_FRACTION * self.settings.flow_ml_min:
                 self._learn_resistance((float(pressure_kpa) - before_kpa) / (change / 60.0))
             self._rate_change = None
+        if self._pressure_t is not None and t_s > self._pressure_t:
+            interval = float(t_s) - self._pressure_t
+            self._sample_interval_s = interval if self._sample_interval_s is None else \
+                self._sample_interval_s + 0.05 * (interval - self._sample_interval_s)
         self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
+        self._pressure_received = float(t_s) if received_s is None else float(received_s)
         self._last_good = (float(t_s), self._cavity_kpa(), self._pumped_ml)
 
     def on_state(self, t_s: float, state: int | None) -> None:
@@ -196,6 +213,7 @@ class Sequencer:
         if state is not None:
             self.actuator.diagram.check_state(state)
         self._state = state
+        self._state_t = float(t_s)
 
     def on_pump(self, t_s: float, pumped_volume_ml: float | None, fault: str | None = None) -> None:
         """Pump status: net volume displaced since its start, and a fault text (stall, lost)."""
@@ -242,11 +260,19 @@ class Sequencer:
             return
         self._begin_waypoint(0)
 
-    def tick(self, t_s: float) -> float:
-        """Advance to time t_s; returns the flow to command (mL/min)."""
+    def tick(self, t_s: float, monotonic_s: float | None = None) -> float:
+        """Advance to time t_s; returns the flow to command (mL/min). `monotonic_s`: the
+        receiver's own clock now, as given with each sample's `received_s`."""
         if self.phase == "idle":
             raise SequencerError("call start() before tick()")
         self._now = float(t_s)
+        self._monotonic = self._now if monotonic_s is None else float(monotonic_s)
+        try:
+            return self._step()
+        finally:
+            self._previous_tick = self._now
+
+    def _step(self) -> float:
         if self.finished:
             return self._command(0.0)
         problem = self._problem()
@@ -299,15 +325,42 @@ class Sequencer:
             return 1.0 if waypoint.snaps[0].direction == "+" else -1.0
         return 0.0
 
+    @property
+    def stale_limit_s(self) -> float:
+        """`stale_after_s`, or more for a sensor sampling so slowly that the setting would
+        fault between two good samples (STALE_SAMPLES of its own sample interval)."""
+        interval = self._sample_interval_s or 0.0
+        return max(self.settings.stale_after_s, STALE_SAMPLES * interval)
+
+    def _sensor_stale(self) -> bool:
+        """The newest sample is too old by its stamp, was so at the previous tick already, and
+        nothing has arrived for as long on the receiver's own clock.
+
+        Samples are judged by their stamps, but a late tick proves nothing about the sensor:
+        when this node itself was held up (a long callback, a loaded machine) the samples
+        sent meanwhile wait in its queue and are taken before the next tick, so a whole tick
+        interval must go by in which the sensor could have been heard and was not. And on a
+        simulated clock running N times faster than the wall, a moment's delay in delivery
+        is N times longer in stamps: the silence must also last the limit in the receiver's
+        own time (the same clock when the graph runs on the wall)."""
+        if self._pressure_t is None:
+            return True
+        limit = self.stale_limit_s
+        if self._now - self._pressure_t <= limit:
+            return False
+        if self._pressure_received is not None and self._monotonic - self._pressure_received <= limit:
+            return False
+        return self._previous_tick is not None and self._previous_tick - self._pressure_t > limit
+
     def _problem(self) -> tuple[str, str] | None:
         """The first reason to stop now, if any (checked before every decision)."""
         if self._pending_fault is not None:
             return self._pending_fault
         if self._pump_fault:
             return "pump_fault", f"pump reports a fault: {self._pump_fault}"
-        if self._pressure_t is None or self._now - self._pressure_t > self.settings.stale_after_s:
+        if self._sensor_stale():
             age = self._now - (self._pressure_t if self._pressure_t is not None else self._now)
-            return "stale_sensor", f"no valid pressure for {age:.2f} s (limit {self.settings.stale_after_s:g} s)"
+            return "stale_sensor", f"no valid pressure for {age:.2f} s (limit {self.stale_limit_s:g} s)"
         p = self._pressure
         if p is not None and not self.alarm_kpa[0] <= p <= self.alarm_kpa[1]:
             return "over_pressure", (f"pressure {p:.2f} kPa beyond the alarm window "
@@ -438,7 +491,7 @@ class Sequencer:
         if abs(self._setpoint() - self._pressure) > 2 * self.settings.tolerance_kpa:
             self.phase, run.phase_since = "approach", self._now   # hold the set-point
             return self._approach()
-        if self._now - run.phase_since < self.settings.snap_wait_s:
+        if not self._snap_wait_over(run):
             return 0.0
         missing = [s for s in waypoint.snaps if s.group not in run.confirmed_groups]
         step = self.settings.overshoot_step_kpa
@@ -454,6 +507,17 @@ class Sequencer:
                                          f"(planned {waypoint.pressure_kpa:.2f} kPa, overshoot "
                                          f"{run.overshoot_kpa:.2f} of at most {run.overshoot_room_kpa:.2f} kPa)")
         return 0.0
+
+    def _snap_wait_over(self, run: _WaypointRun) -> bool:
+        """Has the estimator had `snap_wait_s` of data since the set-point was held?
+
+        Judged on the estimator's data time (the stamp of its belief), so a belief that is
+        late in arriving is never taken for a snap that did not come; an estimator silent for
+        ESTIMATOR_SILENT_S on top of the wait ends the wait all the same."""
+        wait = self.settings.snap_wait_s
+        heard = self._state_t if self._state_t is not None else -math.inf
+        return (min(heard, self._now) - run.phase_since >= wait
+                or self._now - run.phase_since >= wait + ESTIMATOR_SILENT_S)
 
     # -- safe state ------------------------------------------------------------------------------
     def _enter_safe(self, kind: str, message: str) -> None:

@@ -31,6 +31,7 @@ PLAN_PATH = "muaori_msgs/srv/PlanPath"
 REACH_TARGET = "muaori_msgs/action/ReachTarget"
 FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+CLOCK = "rosgraph_msgs/msg/Clock"
 
 _NUMPY_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
                  "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
@@ -204,6 +205,11 @@ class PumpCommand:
     t_s: float
     mode: str                # "stop", "flow" or "reset"
     flow_ml_min: float       # + infuses, - withdraws; 0 unless mode == "flow"
+
+
+def clock(t_s: float) -> Any:
+    """/clock: the graph's simulated time (rosgraph_msgs/Clock), followed with use_sim_time."""
+    return make(CLOCK, clock=stamp(t_s))
 
 
 def pump_command(t_s: float, mode: str, flow_ml_min: float = 0.0) -> Any:

@@ -6,13 +6,17 @@ never disagree (a reliable subscription gets nothing from a best-effort publishe
 from __future__ import annotations
 
 from ..runtime.port import ActionSpec, ServiceSpec, Topic
-from ..runtime.qos import COMMANDS, EVENTS, LATCHED, SENSOR_DATA
+from ..runtime.qos import COMMANDS, EVENTS, LATCHED, SENSOR_DATA, Qos
 from . import messages as m
 
-PRESSURE = Topic("/muaori/pressure", m.GAUGE_PRESSURE, SENSOR_DATA)
+# Best effort as sensor data, but a deep queue: a subscriber held up for a moment (a loaded
+# machine, a graph run faster than the wall) takes the samples late instead of losing them.
+PRESSURE = Topic("/muaori/pressure", m.GAUGE_PRESSURE, Qos("best_effort", "volatile", 100))
 PRESSURE_ABSOLUTE = Topic("/muaori/pressure/absolute", m.FLUID_PRESSURE, SENSOR_DATA)
 PUMP_COMMAND = Topic("/muaori/pump/command", m.PUMP_COMMAND, COMMANDS)
-PUMP_STATUS = Topic("/muaori/pump/status", m.PUMP_STATUS, LATCHED)
+# Latched, and deep: the estimator puts each sample against the status stamped before it,
+# so the statuses of quick rate changes must all arrive.
+PUMP_STATUS = Topic("/muaori/pump/status", m.PUMP_STATUS, Qos("reliable", "transient_local", 50))
 SNAP_EVENTS = Topic("/muaori/snap_events", m.SNAP_EVENT, EVENTS)
 SIM_SNAP_EVENTS = Topic("/muaori/sim/snap_events", m.SNAP_EVENT, EVENTS)
 STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
@@ -20,9 +24,11 @@ PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
 SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, LATCHED)
 MARKERS = Topic("/muaori/markers", m.MARKER_ARRAY, LATCHED)
+# rclpy's time source takes /clock best effort, depth 1: only the newest time matters.
+CLOCK = Topic("/clock", m.CLOCK, Qos("best_effort", "volatile", 1))
 
 PLAN_SERVICE = ServiceSpec("/muaori/plan_path", m.PLAN_PATH)
 REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
 
 TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
-          STATE, PLAN, TARGET, SEQUENCER_STATUS, MARKERS)
+          STATE, PLAN, TARGET, SEQUENCER_STATUS, MARKERS, CLOCK)

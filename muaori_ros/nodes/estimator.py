@@ -2,13 +2,22 @@
 
 Subscribes to /muaori/pressure (GaugePressure) and /muaori/pump/status (PumpStatus), runs the
 streaming estimator of `muaori_ros.control.estimator` on each valid reading (the pumped volume
-carried forward from the latest status by its flow), publishes every detected snap on
-/muaori/snap_events and the belief with the predicted tip on /muaori/state: at each snap and
-every `state_period_s`. Readings that are not valid (saturated, stale) are counted and skipped.
+carried forward from the last status stamped at or before it, by its flow), publishes every
+detected snap on /muaori/snap_events and the belief with the predicted tip on /muaori/state: at
+each snap and every `state_period_s`. Readings that are not valid (saturated, stale) are
+counted and skipped.
+
+The two topics come from different devices (or processes), so a reading can arrive before the
+status of a rate change that happened before it. Readings therefore wait, in stamp order, until
+a status stamped at or after them has arrived (the pump sends one at every command and every
+poll), at most STATUS_WAIT_S of data time. The belief's stamp is the data time it is up to (the
+newest reading taken), not the clock: a consumer (the sequencer) can tell a late belief from
+one that has seen no snap.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from ..control.estimator import EstimatedSnap, Estimator
 from ..control.snap_detector import DetectorConfig
@@ -20,6 +29,8 @@ from ..runtime.port import Runtime
 
 
 NODE_NAME = "estimator"
+STATUS_WAIT_S = 1.0     # longest a reading waits (data time) for the pump status covering it
+STATUS_HISTORY = 64     # statuses kept to find the one before each waiting reading
 
 
 class EstimatorNode:
@@ -46,6 +57,8 @@ class EstimatorNode:
             config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
                                     noise_kpa=noise or None, lsb_kpa=lsb)
+        except ParameterError:
+            raise   # already names the node and the parameter
         except (MuaoriError, ValueError) as exc:
             raise ParameterError(f"node estimator: {exc}") from exc
         state = None if initial.strip().lower() == "unknown" else \
@@ -54,7 +67,9 @@ class EstimatorNode:
         self.design_text = str(self.actuator.design)
         self.snap_publisher = rt.publisher(topics.SNAP_EVENTS)
         self.state_publisher = rt.publisher(topics.STATE)
-        self._status: messages.PumpStatus | None = None
+        self._statuses: deque[messages.PumpStatus] = deque(maxlen=STATUS_HISTORY)
+        self._waiting: deque[messages.PressureReading] = deque()
+        self._data_t: float | None = None
         self.invalid_readings = 0
         self.volume_ml = math.nan
         self.fault = ""
@@ -63,7 +78,11 @@ class EstimatorNode:
         rt.timer(self.state_period_s, self._publish_state)
 
     def _on_status(self, message) -> None:
-        self._status = messages.read_pump_status(message)
+        status = messages.read_pump_status(message)
+        if self._statuses and status.t_s < self._statuses[-1].t_s:
+            return   # an old status, re-delivered (latched) or reordered: the history has newer
+        self._statuses.append(status)
+        self._take_waiting()
 
     def _on_pressure(self, message) -> None:
         reading = messages.read_gauge_pressure(message)
@@ -72,19 +91,48 @@ class EstimatorNode:
             if self.invalid_readings == 1:
                 self.rt.logger.warning(f"pressure reading {reading.status}: skipped (and any after)")
             return
-        status = self._status
-        if status is None:
-            return  # no pumped volume yet: nothing to put the pressure against
+        self._waiting.append(reading)
+        self._take_waiting()
+
+    def _status_before(self, t_s: float) -> messages.PumpStatus | None:
+        for status in reversed(self._statuses):
+            if status.t_s <= t_s:
+                return status
+        return None
+
+    def _take_waiting(self) -> None:
+        """Run the estimator on every waiting reading whose pumped volume is known."""
+        published = False
+        newest = self._waiting[-1].t_s if self._waiting else None
+        while self._waiting:
+            reading = self._waiting[0]
+            covered = bool(self._statuses) and self._statuses[-1].t_s >= reading.t_s
+            if not covered and newest - reading.t_s <= STATUS_WAIT_S:
+                break
+            self._waiting.popleft()
+            status = self._status_before(reading.t_s)
+            if status is None:
+                continue   # before the first pump status: nothing to put the pressure against
+            published |= self._take(reading, status)
+        if published:
+            self._publish_state()
+
+    def _take(self, reading: messages.PressureReading, status: messages.PumpStatus) -> bool:
+        """One reading into the estimator; True if it found snaps (published)."""
+        if self._data_t is not None and reading.t_s <= self._data_t:
+            self.rt.logger.warning(f"pressure at {reading.t_s:.6f} s skipped: not after "
+                                   f"{self._data_t:.6f} s (a restamped or reordered stream)")
+            return False
         self.volume_ml = pumped_volume_at(status, reading.t_s)
         try:
             events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa)
         except ValueError as exc:   # time going backwards: a restamped or reordered stream
             self.rt.logger.warning(f"pressure at {reading.t_s:.6f} s skipped: {exc}")
-            return
+            return False
+        self._data_t = reading.t_s
         for event in events:
             self._publish_snap(event)
-        if events:
-            self._publish_state()
+        return bool(events)
 
     def _publish_snap(self, event: EstimatedSnap) -> None:
         snap, attribution = event.snap, event.attribution
@@ -102,7 +150,7 @@ class EstimatorNode:
         estimator = self.estimator
         pose = estimator.predicted_pose()
         self.state_publisher.publish(messages.actuator_state(
-            self.rt.now_s(), self.actuator.diagram, self.design_text,
+            self._data_t if self._data_t is not None else self.rt.now_s(), self.actuator.diagram, self.design_text,
             estimator.belief.projected_state_probabilities(), estimator.pressure_kpa,
             self.volume_ml, pose.tip_mm, fault_reason=self.fault))
 

@@ -16,5 +16,7 @@ def actuator_from_parameters(rt: Runtime, node_name: str, default_design: str = 
         raise ParameterError(f"node {node_name}: parameter 'design' must name a design")
     try:
         return load_actuator(design, library)
+    except ParameterError:
+        raise   # already names the node and the parameter
     except MuaoriError as exc:
         raise ParameterError(f"node {node_name}: {exc}") from exc

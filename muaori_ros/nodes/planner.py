@@ -55,6 +55,8 @@ class PlannerNode:
             self.tour_goals = [PointGoal(parse_point(t)) for t in targets.split(";") if t.strip()]
             self.tour_goals += [StateGoal(self.actuator.diagram.parse_state(s))
                                 for s in states.split(",") if s.strip()]
+        except ParameterError:
+            raise   # already names the node and the parameter
         except MuaoriError as exc:
             raise ParameterError(f"node planner: {exc}") from exc
         self.diagram = self.actuator.diagram

@@ -85,7 +85,12 @@ class HarvardBackend:
 
 
 class PumpNode:
-    def __init__(self, rt: Runtime, backend: PumpBackend | None = None, port: Any = None):
+    """`own_sensor`: the pressure comes from the same node (the sim), handed to
+    `take_pressure` directly instead of over /muaori/pressure, so the watchdog judges the
+    sensor and not the transport."""
+
+    def __init__(self, rt: Runtime, backend: PumpBackend | None = None, port: Any = None,
+                 own_sensor: bool = False):
         self.rt = rt
         self.limits = SafetyLimits(
             rt.parameter("max_pressure_kpa", 60.0, "stop when infusing at or above this gauge pressure"),
@@ -106,10 +111,15 @@ class PumpNode:
         self.backend = backend
         self.flow_ml_min = 0.0
         self.readout = PumpReadout(0.0, False)
+        # The net volume at a known time, carried forward at the commanded flow between polls,
+        # so that every status (also one sent on a command, between polls) states the volume
+        # at its own stamp: what a subscriber extrapolates from it is then right.
+        self._volume_anchor = (rt.now_s(), 0.0)
         self.lost: str | None = None
         self.status_pub = rt.publisher(topics.PUMP_STATUS)
         rt.subscription(topics.PUMP_COMMAND, self.on_command)
-        rt.subscription(topics.PRESSURE, self.on_pressure)
+        if not own_sensor:
+            rt.subscription(topics.PRESSURE, self.on_pressure)
         rt.timer(status_period_s, self.on_poll)
         # The watchdog runs faster than the staleness it detects.
         rt.timer(min(status_period_s, self.limits.stale_pressure_s / 4), self.on_watchdog)
@@ -118,10 +128,14 @@ class PumpNode:
     # -- actions -----------------------------------------------------------------------------
     def _apply(self, flow_ml_min: float) -> None:
         if self.lost:
+            now = self.rt.now_s()
+            self._volume_anchor = (now, self.volume_at(now))
             self.flow_ml_min = 0.0
             return
         try:
-            self.backend.apply_flow(flow_ml_min, self.rt.now_s())
+            now = self.rt.now_s()
+            self._volume_anchor = (now, self.volume_at(now))
+            self.backend.apply_flow(flow_ml_min, now)
             self.flow_ml_min = flow_ml_min
         except PumpStalled as exc:
             self.flow_ml_min = 0.0
@@ -131,6 +145,8 @@ class PumpNode:
 
     def _lose(self, exc: Exception) -> None:
         self.lost = str(exc)
+        now = self.rt.now_s()
+        self._volume_anchor = (now, self.volume_at(now))
         self.flow_ml_min = 0.0
         self.guard.trip(f"pump lost: {exc}")
         self.rt.logger.error(f"pump lost: {exc}")
@@ -165,7 +181,10 @@ class PumpNode:
 
     def on_pressure(self, message: Any) -> None:
         reading = messages.read_gauge_pressure(message)
-        self.guard.on_pressure(self.rt.now_s(), reading.status, reading.pressure_kpa)
+        self.take_pressure(reading.status, reading.pressure_kpa)
+
+    def take_pressure(self, status: str, pressure_kpa: float) -> None:
+        self.guard.on_pressure(self.rt.now_s(), status, pressure_kpa)
         self.check()
 
     def check(self) -> None:
@@ -179,7 +198,9 @@ class PumpNode:
     def on_poll(self) -> None:
         if not self.lost:
             try:
-                self.readout = self.backend.read(self.rt.now_s())
+                now = self.rt.now_s()
+                self.readout = self.backend.read(now)
+                self._volume_anchor = (now, self.readout.pumped_volume_ml)
             except DriverError as exc:
                 self._lose(exc)
         self.guard.on_volume(self.readout.pumped_volume_ml)
@@ -198,10 +219,16 @@ class PumpNode:
             return "stalled"
         return "infusing" if self.flow_ml_min > 0 else "withdrawing" if self.flow_ml_min < 0 else "idle"
 
+    def volume_at(self, now_s: float) -> float:
+        """Net pumped volume now: the last poll's, plus the flow commanded since."""
+        t, volume = self._volume_anchor
+        return volume + self.flow_ml_min / 60.0 * max(0.0, now_s - t)
+
     def publish_status(self) -> None:
         fault = self.guard.latched or ("pump stalled" if self.readout.stalled else "")
+        now = self.rt.now_s()
         self.status_pub.publish(messages.pump_status(
-            self.rt.now_s(), self.state(), self.flow_ml_min, self.readout.pumped_volume_ml,
+            now, self.state(), self.flow_ml_min, self.volume_at(now),
             self.readout.syringe_remaining_ml, fault))
 
     def shutdown(self) -> None:

@@ -38,6 +38,8 @@ class SequencerNode:
                 name: float(rt.parameter(name, getattr(defaults, name), description))
                 for name, description in SETTING_DESCRIPTIONS.items()})
             self.settings.check()
+        except ParameterError:
+            raise   # already names the node and the parameter
         except MuaoriError as exc:
             raise ParameterError(f"node sequencer: {exc}") from exc
         if not (math.isfinite(period_s) and period_s > 0):
@@ -56,6 +58,8 @@ class SequencerNode:
         rt.on_shutdown(self._on_shutdown)
         rt.timer(period_s, self._on_tick)
         self.sequencer: Sequencer | None = None
+        self.belief: messages.BeliefReading | None = None
+        self._goal_target_mm = None      # the reach goal's point (mm), None for a state goal
         self.plan_ns: int | None = None
         self.goal = None
         self.runs: list[dict] = []
@@ -70,10 +74,11 @@ class SequencerNode:
     # -- inputs ------------------------------------------------------------------------------
     def _on_pressure(self, message) -> None:
         reading = messages.read_gauge_pressure(message)
+        received = self.rt.monotonic_s()
         if reading.valid:
-            self._last["pressure"] = (reading.t_s, reading.pressure_kpa, None)
+            self._last["pressure"] = (reading.t_s, reading.pressure_kpa, None, received)
         elif reading.status in ("saturated_high", "saturated_low"):
-            self._last["pressure"] = (reading.t_s, None, reading.status.split("_")[1])
+            self._last["pressure"] = (reading.t_s, None, reading.status.split("_")[1], received)
         else:
             return   # stale or fault readings are not pressures; staleness shows by their absence
         if self.sequencer is not None:
@@ -81,6 +86,7 @@ class SequencerNode:
 
     def _on_state(self, message) -> None:
         belief = messages.read_actuator_state(message)
+        self.belief = belief
         state = belief.state if belief.probability >= self.min_belief else None
         self._last["state"] = (belief.t_s, state)
         if self.sequencer is not None:
@@ -131,6 +137,8 @@ class SequencerNode:
             handle.abort(messages.reach_result(False, "busy: a path is running"))
             return
         self.goal = handle
+        self._goal_target_mm = None if handle.goal.target_state else \
+            messages.read_point_stamped(handle.goal.target)[1]
         request = messages.plan_request(handle.goal.target, handle.goal.target_state)
         self.rt.call_service(topics.PLAN_SERVICE, request, self._on_planned, self._on_plan_failed)
 
@@ -155,24 +163,34 @@ class SequencerNode:
         if refused:
             handle.abort(messages.reach_result(False, refused))
             self.goal = None
-        else:
-            self._goal_tip = messages.point_mm(response.path.predicted_tip)
-            self._goal_error = float(response.path.predicted_error) * 1e3
 
     def _finish_goal(self) -> None:
+        """The result is what the estimator believes now (state, tip and its distance to a
+        point goal), not what the plan expected: a goal is reached only if the actuator is."""
         handle, sequencer = self.goal, self.sequencer
         self.goal = None
         if handle is None or not handle.active:
             return
         fault = sequencer.fault
-        state = sequencer.plan.waypoints[-1].expected_state if sequencer.plan.waypoints else sequencer.plan.start_state
-        if fault is None:
-            handle.succeed(messages.reach_result(True, "reached", self.diagram, state,
-                                                 self._goal_tip, self._goal_error))
+        belief = self.belief
+        if belief is None:
+            handle.abort(messages.reach_result(False, "no state belief from the estimator"))
+            return
+        tip = belief.tip_mm
+        error = float(math.dist(tip, self._goal_target_mm)) if self._goal_target_mm is not None else math.nan
+        expected = sequencer.plan.waypoints[-1].expected_state if sequencer.plan.waypoints \
+            else sequencer.plan.start_state
+        if fault is None and belief.state != expected:
+            handle.abort(messages.reach_result(
+                False, f"the path ended but the estimator believes {self.diagram.label(belief.state)}, "
+                       f"not {self.diagram.label(expected)}", self.diagram, belief.state, tip, error))
+        elif fault is None:
+            handle.succeed(messages.reach_result(True, "reached", self.diagram, belief.state, tip, error))
         elif fault.kind == "cancelled":
-            handle.canceled(messages.reach_result(False, fault.message, self.diagram, state))
+            handle.canceled(messages.reach_result(False, fault.message, self.diagram, belief.state, tip, error))
         else:
-            handle.abort(messages.reach_result(False, f"{fault.kind}: {fault.message}", self.diagram, state))
+            handle.abort(messages.reach_result(False, f"{fault.kind}: {fault.message}", self.diagram,
+                                               belief.state, tip, error))
 
     # -- control -------------------------------------------------------------------------------
     def _on_tick(self) -> None:
@@ -183,7 +201,7 @@ class SequencerNode:
         if self.goal is not None and self.goal.cancel_requested:
             sequencer.cancel("cancelled by the action client")
         was_finished = sequencer.finished
-        flow = sequencer.tick(now)
+        flow = sequencer.tick(now, self.rt.monotonic_s())
         if flow != self._sent_flow:
             mode = "flow" if flow else "stop"
             self.command_publisher.publish(messages.pump_command(now, mode, flow))

@@ -17,6 +17,7 @@ from ..errors import ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
 from .pump import PumpNode, PumpReadout
+from .sim_clock import SimClockRuntime
 from sim_driver.parameters import PlantParameters
 from sim_driver.plant import Plant
 from sim_driver.scene import scene_from_mapping
@@ -115,8 +116,16 @@ def plant_scene(parameter, origin: str):
 
 class SimNode:
     def __init__(self, rt: Runtime):
-        self.rt = rt
+        publish_clock = rt.parameter(
+            "publish_clock", False, "own the graph's time: publish /clock (other nodes: use_sim_time)")
+        time_scale = rt.parameter("time_scale", 1.0, "with publish_clock: simulated seconds per wall second")
         scene = plant_scene(rt.parameter, f"node {rt.node_name}")
+        if publish_clock:
+            if rt.parameter("use_sim_time", False, "follow /clock (not for the node that publishes it)"):
+                raise ParameterError(f"node {rt.node_name}: publish_clock makes this node the clock; "
+                                     "it cannot also follow /clock (use_sim_time)")
+            rt = SimClockRuntime(rt, scene.plant_parameters.output_period_s, time_scale)
+        self.rt = rt
         self.period_s = scene.plant_parameters.output_period_s
         self.actuator = scene.actuator
         self.plant = scene.plant()
@@ -125,7 +134,7 @@ class SimNode:
         self.backend = PlantBackend(self.plant, rt.now_s())
         self.pressure_pub = rt.publisher(topics.PRESSURE)
         self.snap_pub = rt.publisher(topics.SIM_SNAP_EVENTS)
-        self.pump = PumpNode(rt, backend=self.backend)
+        self.pump = PumpNode(rt, backend=self.backend, own_sensor=True)
         self.samples = 0
         self.snaps_published = 0
         self.faults_reported = 0
@@ -146,14 +155,14 @@ class SimNode:
         reading = self.sensor.read(self.samples, self.plant.t_s, self.plant.sensor_pressure_kpa)
         self.samples += 1
         if reading.valid[0]:
-            message = messages.gauge_pressure(now, float(reading.pressure_kpa[0]),
-                                              self.sensor.noise_kpa ** 2)
+            status, kpa = "valid", float(reading.pressure_kpa[0])
         elif reading.saturated[0]:
-            side = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
-            message = messages.gauge_pressure(now, math.nan, status=side)
+            status = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
+            kpa = math.nan
         else:
             return  # a dropout: nothing arrives, as from a silent sensor
-        self.pressure_pub.publish(message)
+        self.pressure_pub.publish(messages.gauge_pressure(now, kpa, self.sensor.noise_kpa ** 2, status))
+        self.pump.take_pressure(status, kpa)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -175,6 +175,10 @@ class LocalRuntime:
     def now_s(self) -> float:
         return units.ns_to_seconds(self._graph.now_ns)
 
+    def monotonic_s(self) -> float:
+        """The graph clock: in one process on one clock, nothing arrives late."""
+        return self.now_s()
+
     def parameter(self, name: str, default: Any, description: str) -> Any:
         if name in self.declared:
             raise ParameterError(f"node {self.node_name}: parameter {name!r} declared twice")

@@ -4,8 +4,14 @@ Messages cross the boundary as CDR bytes: publishers publish the bytes rosbags s
 subscriptions are `raw=True`, and service and action parts go through
 `rclpy.serialization`. So the shells keep the typestore's dataclasses and ROS gets exactly
 its own wire format; the rclpy classes are only needed for type support (imported by name:
-`pkg/msg/Name` is `pkg.msg.Name`, so nothing beyond rclpy and the interface packages is needed). Shell callbacks run one at a time (a lock), as in the local runtime,
-while an action's execute callback waits in its own thread for the shell to finish the goal.
+`pkg/msg/Name` is `pkg.msg.Name`, so nothing beyond rclpy and the interface packages is needed).
+
+Shell callbacks run one at a time (a lock), as in the local runtime, while an action's execute
+callback waits in its own thread for the shell to finish the goal. Each subscription, timer and
+service has a callback group of its own: one shared group would let a timer that is due again
+at every wait (a loaded machine, a fast /clock) win over the subscriptions each time, so that
+samples wait in their queues while the node judges them missing. With a group each, every
+ready entity is dispatched, messages of one topic still in order, and the lock takes turns.
 `use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
@@ -19,11 +25,13 @@ from __future__ import annotations
 import importlib
 import signal
 import threading
+import time
 from typing import Any, Callable
 
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -32,7 +40,7 @@ from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .. import units
-from ..errors import MessageError, MuaoriError
+from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
@@ -115,7 +123,6 @@ class RosRuntime:
         self.node_name = node.get_name()
         self.logger = node.get_logger()
         self._lock = threading.RLock()
-        self._shell_group = MutuallyExclusiveCallbackGroup()
         self._action_group = ReentrantCallbackGroup()
         self._clients: dict[str, Any] = {}
         self._open_goals: set[_GoalHandle] = set()
@@ -131,9 +138,17 @@ class RosRuntime:
     def now_s(self) -> float:
         return units.ns_to_seconds(self._node.get_clock().now().nanoseconds)
 
+    def monotonic_s(self) -> float:
+        return time.monotonic()
+
     def parameter(self, name: str, default: Any, description: str) -> Any:
+        if self._node.has_parameter(name):   # rclpy's own, such as use_sim_time
+            return self._node.get_parameter(name).value
         descriptor = ParameterDescriptor(description=description)
-        return self._node.declare_parameter(name, default, descriptor).value
+        try:
+            return self._node.declare_parameter(name, default, descriptor).value
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raise ParameterError(f"node {self.node_name}: parameter {name!r}: {exc}") from exc
 
     def publisher(self, topic: Topic) -> _Publisher:
         publisher = self._node.create_publisher(interface_class(topic.type), topic.name, ros_qos(topic.qos))
@@ -145,11 +160,11 @@ class RosRuntime:
         self._keep.append(self._node.create_subscription(
             interface_class(topic.type), topic.name,
             lambda data: guarded(messages.deserialize(data, topic.type)),
-            ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
+            ros_qos(topic.qos), callback_group=MutuallyExclusiveCallbackGroup(), raw=True))
 
     def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
         timer = self._node.create_timer(period_s, self._guard(callback),
-                                        callback_group=self._shell_group)
+                                        callback_group=MutuallyExclusiveCallbackGroup())
         self._keep.append(timer)
         return timer
 
@@ -162,7 +177,7 @@ class RosRuntime:
             answer = guarded(_to_ours(request, f"{spec.type}_Request"))
             return _to_ros(answer, service_type.Response)
         self._keep.append(self._node.create_service(service_type, spec.name, handle,
-                                                    callback_group=self._shell_group))
+                                                    callback_group=MutuallyExclusiveCallbackGroup()))
 
     def call_service(self, spec: ServiceSpec, request: Any, on_response: Callable[[Any], None],
                      on_failure: Callable[[str], None] | None = None) -> None:
@@ -172,7 +187,7 @@ class RosRuntime:
         service_type = interface_class(spec.type)
         if spec.name not in self._clients:
             self._clients[spec.name] = self._node.create_client(service_type, spec.name,
-                                                                callback_group=self._shell_group)
+                                                                callback_group=MutuallyExclusiveCallbackGroup())
         client = self._clients[spec.name]
 
         def fail(reason: str) -> None:
@@ -217,7 +232,7 @@ class RosRuntime:
             fail(f"service {spec.name} did not answer within {SERVICE_RESPONSE_TIMEOUT_S:g} s")
 
         timeout.append(self._node.create_timer(SERVICE_RESPONSE_TIMEOUT_S, on_timeout,
-                                               callback_group=self._shell_group))
+                                               callback_group=MutuallyExclusiveCallbackGroup()))
         future.add_done_callback(on_done)
 
     def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
@@ -289,12 +304,25 @@ def _deliver_results(executor: MultiThreadedExecutor, runtime: RosRuntime) -> No
         executor.spin_once(timeout_sec=SPIN_WAIT_S)
 
 
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM (ros2 launch escalates to it) stops the node like Ctrl-C does."""
-    def handler(signum, frame):
+class _StopSignals:
+    """SIGINT and SIGTERM stop the node once: the first raises KeyboardInterrupt in the spin
+    loop, every later one (Ctrl-C under `ros2 launch` reaches a node twice: from the
+    terminal's process group and from launch itself, which then escalates to SIGTERM) only
+    notes that a stop is under way, so the shutdown that is already running is never cut
+    short by a KeyboardInterrupt inside rclpy."""
+
+    def __init__(self):
+        self.received = 0
+
+    def install(self) -> None:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum, frame) -> None:
         del signum, frame
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, handler)
+        self.received += 1
+        if self.received == 1:
+            raise KeyboardInterrupt
 
 
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
@@ -303,7 +331,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
     which is logged as one line."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    _interrupt_on_sigterm()
+    _StopSignals().install()
     node = Node(node_name)
     runtime = RosRuntime(node)
     # Threads: shell callbacks (serialised by the lock) plus one per action goal being executed.
@@ -331,5 +359,11 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
             node.get_logger().warning(
                 f"callbacks still running {EXECUTOR_SHUTDOWN_TIMEOUT_S:g} s after shutdown")
         node.destroy_node()
-        rclpy.try_shutdown()
+        # rclpy installed no handlers, so none to uninstall: uninstalling would put the default
+        # ones back, and a second Ctrl-C arriving now would kill the process (exit 130).
+        rclpy.try_shutdown(uninstall_handlers=False)
+        # The node is down: nothing is left to stop. Python's finalisation would put the default
+        # handlers back, and a late signal would then kill the process with 130 or 143.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return status

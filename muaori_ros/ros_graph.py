@@ -1,0 +1,143 @@
+"""A scene's nodes as a real ROS 2 graph: every node its own process, over DDS.
+
+What `ros2 launch muaori_ros sim.launch.py` does on a ROS machine, for environments that have
+rclpy (the PyPI wheels) but no `launch`: each node of the scene is started as
+`python -m muaori_ros.nodes.<kind> --ros-args -r __node:=<name> --params-file <file>`, with
+the scene's parameters written as a ROS parameter file. With `time_scale` the sim node owns
+the time (`publish_clock`) and every other node follows it (`use_sim_time`).
+
+Stopping sends one signal to each node (SIGINT by default, as Ctrl-C or `ros2 launch` do),
+waits for them to exit and kills what is left after the timeout. Exit codes and each node's
+log file are kept for whoever started the graph.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import SceneError
+from .scene import load_scene, scene_nodes
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    kind: str
+    command: list[str]
+    log_path: Path
+    process: subprocess.Popen | None = None
+    exit_code: int | None = None
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+
+def node_command(kind: str, name: str, params_file: Path | None = None,
+                 parameters: dict[str, Any] | None = None) -> list[str]:
+    """The command line of one node process (`-p` for each of `parameters`)."""
+    command = [sys.executable, "-m", f"muaori_ros.nodes.{kind}", "--ros-args", "-r", f"__node:={name}"]
+    if params_file is not None:
+        command += ["--params-file", str(params_file)]
+    for key, value in (parameters or {}).items():
+        command += ["-p", f"{key}:={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
+    return command
+
+
+@dataclass
+class RosGraph:
+    """The processes of one scene's graph. Use as a context manager (stops on exit)."""
+
+    scene: str
+    folder: Path
+    time_scale: float | None = None
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    only: tuple[str, ...] | None = None          # start just these nodes of the scene
+    env: dict[str, str] | None = None
+    nodes: list[NodeProcess] = field(default_factory=list)
+
+    def plan(self) -> list[NodeProcess]:
+        """Write each node's parameter file and return the processes to start."""
+        scene = load_scene(self.scene)
+        if scene.hardware == "twins":
+            raise SceneError(f"scene {scene.name}: the serial twins exist only under `muaori run`")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        planned = []
+        for name, kind, parameters in scene_nodes(scene):
+            if self.only is not None and name not in self.only:
+                continue
+            parameters = {**parameters, **self.overrides.get(name, {})}
+            if self.time_scale is not None:
+                if kind == "sim":
+                    parameters.update(publish_clock=True, time_scale=float(self.time_scale))
+                else:
+                    parameters["use_sim_time"] = True
+            params_file = self.folder / f"{name}.params.yaml"
+            params_file.write_text(yaml.safe_dump({name: {"ros__parameters": parameters}}, sort_keys=True))
+            planned.append(NodeProcess(name, kind, node_command(kind, name, params_file),
+                                       self.folder / f"{name}.log"))
+        return planned
+
+    def start(self) -> "RosGraph":
+        self.nodes = self.plan()
+        env = dict(os.environ if self.env is None else self.env)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        # rclpy prints its log lines to stderr; line-buffered so a killed node keeps them
+        env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
+        for node in self.nodes:
+            with node.log_path.open("w") as log:
+                # own process group: a signal reaches a node only when it is sent to it
+                node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
+                                                env=env, start_new_session=True)
+        return self
+
+    def node(self, name: str) -> NodeProcess:
+        for node in self.nodes:
+            if node.name == name:
+                return node
+        raise KeyError(name)
+
+    def running(self) -> list[str]:
+        return [n.name for n in self.nodes if n.process is not None and n.process.poll() is None]
+
+    def send_signal(self, name: str, signum: int) -> None:
+        process = self.node(name).process
+        if process is not None and process.poll() is None:
+            process.send_signal(signum)
+
+    def wait(self, name: str, timeout_s: float) -> int | None:
+        node = self.node(name)
+        try:
+            node.exit_code = node.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+        return node.exit_code
+
+    def stop(self, signum: int = signal.SIGINT, timeout_s: float = 20.0) -> dict[str, int]:
+        """One signal to every running node, then wait; what is still running is killed."""
+        for node in self.nodes:
+            if node.process is not None and node.process.poll() is None:
+                node.process.send_signal(signum)
+        deadline = time.monotonic() + timeout_s
+        for node in self.nodes:
+            if node.process is None:
+                continue
+            try:
+                node.exit_code = node.process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                node.process.kill()
+                node.exit_code = node.process.wait()
+        return {node.name: node.exit_code for node in self.nodes}
+
+    def __enter__(self) -> "RosGraph":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
