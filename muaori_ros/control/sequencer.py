@@ -360,7 +360,10 @@ class Sequencer:
             return "pump_fault", f"pump reports a fault: {self._pump_fault}"
         if self._sensor_stale():
             age = self._now - (self._pressure_t if self._pressure_t is not None else self._now)
-            return "stale_sensor", f"no valid pressure for {age:.2f} s (limit {self.stale_limit_s:g} s)"
+            silent = "" if self._pressure_received is None or self._pressure_received == self._pressure_t \
+                else f", nothing received for {self._monotonic - self._pressure_received:.2f} s"
+            return "stale_sensor", (f"no valid pressure for {age:.2f} s (limit {self.stale_limit_s:g} s"
+                                    f"{silent})")
         p = self._pressure
         if p is not None and not self.alarm_kpa[0] <= p <= self.alarm_kpa[1]:
             return "over_pressure", (f"pressure {p:.2f} kPa beyond the alarm window "

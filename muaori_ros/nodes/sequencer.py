@@ -59,6 +59,7 @@ class SequencerNode:
         rt.timer(period_s, self._on_tick)
         self.sequencer: Sequencer | None = None
         self.belief: messages.BeliefReading | None = None
+        self.pressure_messages = 0
         self._goal_target_mm = None      # the reach goal's point (mm), None for a state goal
         self.plan_ns: int | None = None
         self.goal = None
@@ -75,6 +76,7 @@ class SequencerNode:
     def _on_pressure(self, message) -> None:
         reading = messages.read_gauge_pressure(message)
         received = self.rt.monotonic_s()
+        self.pressure_messages += 1
         if reading.valid:
             self._last["pressure"] = (reading.t_s, reading.pressure_kpa, None, received)
         elif reading.status in ("saturated_high", "saturated_low"):
@@ -208,6 +210,9 @@ class SequencerNode:
             self._sent_flow = flow
         for event in sequencer.drain_events():
             self.rt.logger.info(f"sequencer: {event}")
+            if event.startswith("fault"):
+                self.rt.logger.info(f"sequencer: {self.pressure_messages} pressure messages so far; "
+                                    f"clock {now:.3f} s, monotonic {self.rt.monotonic_s():.3f} s")
         progress = sequencer.progress()
         if self.goal is not None and self.goal.active and not sequencer.finished:
             current = self._last.get("state", (0, None))[1]
