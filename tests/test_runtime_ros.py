@@ -60,12 +60,13 @@ import threading  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
-from rosidl_runtime_py.utilities import get_action  # noqa: E402
+from muaori_ros.runtime.ros import interface_class as get_action  # noqa: E402
 
 from muaori_ros.errors import MessageError  # noqa: E402
 from muaori_ros.runtime.port import ServiceSpec  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
 
+ACTION_RUNTIMES: list = []
 NOBODY = ServiceSpec("/muaori/test_nobody_serves_this", m.PLAN_PATH)
 
 
@@ -79,6 +80,9 @@ def two_nodes():
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     yield server, client
+    for runtime in ACTION_RUNTIMES:   # their companion action nodes leave the graph too
+        runtime.close_actions()
+    ACTION_RUNTIMES.clear()
     executor.shutdown(timeout_sec=5.0)
     server.destroy_node()
     client.destroy_node()
@@ -114,9 +118,9 @@ def test_a_call_to_a_missing_service_fails_like_the_local_runtime(two_nodes):
         rt.call_service(NOBODY, m.plan_request(target_state="01"), answers.append)
 
 
-def send_reach_goal(client, target_state="01"):
+def send_reach_goal(client, target_state="01", name=topics.REACH_ACTION.name):
     action_type = get_action(m.REACH_TARGET)
-    action_client = ActionClient(client, action_type, topics.REACH_ACTION.name)
+    action_client = ActionClient(client, action_type, name)
     assert action_client.wait_for_server(timeout_sec=10.0)
     sent = action_client.send_goal_async(action_type.Goal(target_state=target_state))
     assert wait_for(sent.done)
@@ -132,7 +136,9 @@ def test_an_action_goal_finished_by_the_shell_reaches_the_client(two_nodes):
     def on_goal(handle):
         goals.append(handle.goal.target_state)
         handle.succeed(m.reach_result(True, "reached"))
-    RosRuntime(server).action_server(topics.REACH_ACTION, on_goal)
+    rt = RosRuntime(server)
+    ACTION_RUNTIMES.append(rt)
+    rt.action_server(topics.REACH_ACTION, on_goal)
     _, result = send_reach_goal(client)
     assert wait_for(result.done)
     assert goals == ["01"]
@@ -143,6 +149,7 @@ def test_an_action_goal_finished_by_the_shell_reaches_the_client(two_nodes):
 def test_a_goal_the_shell_never_finishes_is_aborted_at_shutdown(two_nodes):
     server, client = two_nodes
     rt = RosRuntime(server)
+    ACTION_RUNTIMES.append(rt)
     held = []
     rt.action_server(topics.REACH_ACTION, held.append)
     _, result = send_reach_goal(client)
@@ -157,12 +164,14 @@ def test_a_goal_the_shell_never_finishes_is_aborted_at_shutdown(two_nodes):
 NODE_PROGRAM = """
 import sys
 from muaori_ros.io import messages as m, topics
+from muaori_ros.runtime.port import ActionSpec
 from muaori_ros.runtime.ros import run_node
 
 class Shell:
     def __init__(self, rt):
         self.publisher = rt.publisher(topics.PUMP_COMMAND)
-        rt.action_server(topics.REACH_ACTION, self.on_goal)   # holds every goal
+        # an action of its own: the in-process servers of the tests before may linger in discovery
+        rt.action_server(ActionSpec("/muaori/test_shutdown_reach", m.REACH_TARGET), self.on_goal)
         rt.on_shutdown(self.on_shutdown)
         print("ready", flush=True)
 
@@ -190,7 +199,7 @@ def test_a_signal_stops_a_node_cleanly_while_a_goal_runs(two_nodes, stop_signal)
                                text=True, env=env)
     try:
         assert read_line(process) == "ready"
-        _, result = send_reach_goal(client)
+        _, result = send_reach_goal(client, name="/muaori/test_shutdown_reach")
         assert read_line(process) == "goal"
         process.send_signal(stop_signal)
         assert process.wait(timeout=30) == 0

@@ -6,12 +6,12 @@ subscriptions are `raw=True`, and service and action parts go through
 its own wire format; the rclpy classes are only needed for type support (imported by name:
 `pkg/msg/Name` is `pkg.msg.Name`, so nothing beyond rclpy and the interface packages is needed).
 
-Shell callbacks run one at a time (a lock), as in the local runtime, while an action's execute
-callback waits in its own thread for the shell to finish the goal. Each subscription, timer and
-service has a callback group of its own: one shared group would let a timer that is due again
-at every wait (a loaded machine, a fast /clock) win over the subscriptions each time, so that
-samples wait in their queues while the node judges them missing. With a group each, every
-ready entity is dispatched, messages of one topic still in order, and the lock takes turns.
+Threads: the node spins on a single-threaded executor (rclpy's cheapest per message, and it
+serves every entity that one wait finds ready before it waits again, so a timer that is due at
+every wait cannot starve the subscriptions). An action's execute callback must block until the
+shell finishes the goal, so action servers live on a companion node, `<node>_actions`, spun by
+a multi-threaded executor in a thread of its own. Shell callbacks from both run one at a time
+(a lock), as in the local runtime.
 `use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
@@ -32,7 +32,7 @@ import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -49,6 +49,7 @@ SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as 
 SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
 EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
 SPIN_WAIT_S = 0.1                 # longest wait before a Ctrl-C is noticed
+RESULT_GRACE_S = 0.2              # for the results of goals aborted at shutdown to go out
 
 
 def interface_class(typename: str) -> Any:
@@ -123,7 +124,9 @@ class RosRuntime:
         self.node_name = node.get_name()
         self.logger = node.get_logger()
         self._lock = threading.RLock()
-        self._action_group = ReentrantCallbackGroup()
+        self._action_node: Node | None = None
+        self._action_executor: MultiThreadedExecutor | None = None
+        self._action_thread: threading.Thread | None = None
         self._clients: dict[str, Any] = {}
         self._open_goals: set[_GoalHandle] = set()
         self._keep: list[Any] = []   # rclpy entities live as long as the runtime
@@ -263,10 +266,44 @@ class RosRuntime:
             return result
 
         self._keep.append(ActionServer(
-            self._node, action_type, spec.name, execute_callback=execute,
+            self._actions_node(), action_type, spec.name, execute_callback=execute,
             goal_callback=lambda request: GoalResponse.ACCEPT,
             cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
-            callback_group=self._action_group))
+            callback_group=ReentrantCallbackGroup()))
+
+    def _actions_node(self) -> Node:
+        """The companion node action servers live on, spinning in its own thread."""
+        if self._action_node is None:
+            context = self._node.context
+            # Not under the process's --ros-args: `-r __node:=NAME` (what launch passes) would
+            # rename it to the main node's name as well.
+            self._action_node = Node(f"{self.node_name}_actions", context=context,
+                                     use_global_arguments=False)
+            self._action_executor = MultiThreadedExecutor(num_threads=3, context=context)
+            self._action_executor.add_node(self._action_node)
+            self._action_thread = threading.Thread(target=self._spin_actions, daemon=True,
+                                                   name=f"{self.node_name}_actions")
+            self._action_thread.start()
+        return self._action_node
+
+    def _spin_actions(self) -> None:
+        try:
+            self._action_executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def close_actions(self, timeout_s: float = EXECUTOR_SHUTDOWN_TIMEOUT_S) -> None:
+        """Let aborted goals' results reach their clients, then stop the companion node."""
+        if self._action_node is None:
+            return
+        end = time.monotonic() + timeout_s
+        while self.has_open_goals() and time.monotonic() < end:
+            time.sleep(0.02)
+        time.sleep(RESULT_GRACE_S)   # the result responses go out from the executor's threads
+        self._action_executor.shutdown(timeout_sec=timeout_s)
+        self._action_node.destroy_node()
+        self._action_thread.join(timeout=timeout_s)
+        self._action_node = None
 
     def on_shutdown(self, callback: Callable[[], None]) -> None:
         self.shutdown_callbacks.append(callback)
@@ -291,17 +328,6 @@ class RosRuntime:
         for handle in aborted:
             self.logger.warning(f"action goal aborted at shutdown: {handle._spec.name}")
         return len(aborted)
-
-
-def _deliver_results(executor: MultiThreadedExecutor, runtime: RosRuntime) -> None:
-    """Spin a little more so the aborted goals' execute callbacks return and their results
-    reach the clients (rclpy sends them from callbacks of their own)."""
-    for _ in range(int(EXECUTOR_SHUTDOWN_TIMEOUT_S / SPIN_WAIT_S)):
-        if not (rclpy.ok() and runtime.has_open_goals()):
-            break
-        executor.spin_once(timeout_sec=SPIN_WAIT_S)
-    if rclpy.ok():
-        executor.spin_once(timeout_sec=SPIN_WAIT_S)
 
 
 class _StopSignals:
@@ -334,8 +360,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     _StopSignals().install()
     node = Node(node_name)
     runtime = RosRuntime(node)
-    # Threads: shell callbacks (serialised by the lock) plus one per action goal being executed.
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = SingleThreadedExecutor()
     status = 0
     try:
         shell(runtime)
@@ -353,8 +378,8 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         # The context is still valid here (no rclpy signal handler shut it down), so the
         # shells' last messages -- the sequencer's pump stop -- are really published.
         runtime.run_shutdown_callbacks()
-        if runtime.abort_open_goals():
-            _deliver_results(executor, runtime)
+        runtime.abort_open_goals()
+        runtime.close_actions()
         if not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_TIMEOUT_S):
             node.get_logger().warning(
                 f"callbacks still running {EXECUTOR_SHUTDOWN_TIMEOUT_S:g} s after shutdown")
