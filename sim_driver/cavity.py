@@ -6,16 +6,24 @@ depend on the branches at all. A snap therefore only shifts volume by one pop vo
 elastic sum is evaluated with `CavityCurve` (the library's physics); for piecewise-linear
 curves it is itself piecewise linear on the union of the knots, which is what the exact
 engine needs.
+
+The plant calls these with one pressure at a time thousands of times per simulated minute,
+so a Python float takes a scalar path (the `math` module over the distinct curves, no
+arrays); arrays take the vectorised one. Both evaluate the same formulas and agree to a few
+ULP (tests/test_cavity_forms.py).
 """
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
 
 from muaori_ros.errors import SimulationError
-from muaori_ros.model.hydraulics import CavityCurve
+from muaori_ros.model.hydraulics import FLOOR_COMPLIANCE_FRACTION, FLOOR_RATIO, CavityCurve
 
 
 @dataclass(frozen=True)
@@ -36,6 +44,23 @@ class PiecewiseLinear:
         """Index of the piece holding x (on a knot: the piece in the direction of travel)."""
         side = "right" if going_up else "left"
         return np.searchsorted(self.knots, x, side=side)
+
+    def at(self, x: float) -> float:
+        """The function at one float (the scalar path of `__call__`)."""
+        knots, values = self.knots, self.values
+        if x < knots[0]:
+            return float(values[0] + self.slope_below * (x - knots[0]))
+        if x > knots[-1]:
+            return float(values[-1] + self.slope_above * (x - knots[-1]))
+        return float(np.interp(x, knots, values))
+
+    def slope_at(self, x: float) -> float:
+        """Slope of the piece holding x, going up (as `piece_of` with going_up)."""
+        return self._slopes[bisect_right(self.knots, x)]
+
+    @cached_property
+    def _slopes(self) -> list[float]:
+        return self.piece_slopes().tolist()
 
     def __call__(self, x):
         x = np.asarray(x, dtype=float)
@@ -70,6 +95,8 @@ class CavityStack:
             distinct[key] = distinct.get(key, 0) + 1
         self._tanh = CavityCurve.stack([CavityCurve(0.0, *key) for key in distinct]) if tanh else None
         self._tanh_weights = np.array(list(distinct.values()), dtype=float)
+        # (weight, C0, p_c+, p_c-) per distinct tanh curve: the scalar path's coefficients
+        self._tanh_scalar = tuple((float(w), *map(float, key)) for key, w in distinct.items())
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
 
@@ -83,6 +110,8 @@ class CavityStack:
 
     def elastic_ml(self, p_kpa):
         """Sum over units of the elastic volume change from rest (branch independent)."""
+        if isinstance(p_kpa, float):
+            return self._elastic_scalar(p_kpa)
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -93,6 +122,8 @@ class CavityStack:
 
     def compliance(self, p_kpa):
         """d(cavity volume)/dp (mL/kPa) of the whole stack."""
+        if isinstance(p_kpa, float):
+            return self._compliance_scalar(p_kpa)
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -100,6 +131,26 @@ class CavityStack:
         if self.piecewise_linear is not None:
             slopes = self.piecewise_linear.piece_slopes()
             total = total + slopes[self.piecewise_linear.piece_of(p)]
+        return total
+
+    def _elastic_scalar(self, p: float) -> float:
+        total = 0.0
+        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
+            scale = scale_plus if p >= 0.0 else scale_minus
+            x = p / scale
+            inside = min(max(x, -FLOOR_RATIO), FLOOR_RATIO)
+            total += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
+        if self.piecewise_linear is not None:
+            total += self.piecewise_linear.at(p)
+        return total
+
+    def _compliance_scalar(self, p: float) -> float:
+        total = 0.0
+        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
+            e = math.exp(-2.0 * abs(p / (scale_plus if p >= 0.0 else scale_minus)))
+            total += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
+        if self.piecewise_linear is not None:
+            total += self.piecewise_linear.slope_at(p)
         return total
 
     def popped_ml(self, branches) -> float:
@@ -112,14 +163,19 @@ class CavityStack:
     def pressure_for(self, target_ml, node_compliance: float, guess_kpa=0.0):
         """p with `node_compliance * p + elastic(p) = target_ml` (strictly increasing in p).
 
-        Closed form for piecewise-linear curves; safeguarded Newton (vectorised) otherwise."""
+        Closed form for piecewise-linear curves; safeguarded Newton (vectorised, or on floats
+        for one float target) otherwise."""
+        scalar = isinstance(target_ml, float)
+        if scalar and not self.is_piecewise_linear:
+            return _solve_increasing_scalar(self._elastic_scalar, self._compliance_scalar,
+                                            node_compliance, target_ml, float(guess_kpa))
         target = np.asarray(target_ml, dtype=float)
         if self.is_piecewise_linear:
             line = self.piecewise_linear
             shifted = PiecewiseLinear(line.knots, line.values + node_compliance * line.knots,
                                       line.slope_below + node_compliance,
                                       line.slope_above + node_compliance)
-            return shifted.inverse(target)
+            return float(shifted.inverse(target)) if scalar else shifted.inverse(target)
         return _solve_increasing(lambda p: node_compliance * p + self.elastic_ml(p),
                                  lambda p: node_compliance + self.compliance(p),
                                  target, np.broadcast_to(np.asarray(guess_kpa, float), target.shape))
@@ -148,6 +204,32 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
         p = np.where(residual == 0, p, candidate)
         if np.all(done):
             return p
+    raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
+
+
+def _solve_increasing_scalar(elastic, compliance, node_compliance, target, guess,
+                             tol_kpa=1e-12, max_iter=200):
+    """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target."""
+    p, low, high = guess, -math.inf, math.inf
+    for _ in range(max_iter):
+        residual = node_compliance * p + elastic(p) - target
+        if residual == 0.0:
+            return p
+        if residual < 0.0:
+            low = p
+        else:
+            high = p
+        candidate = p - residual / (node_compliance + compliance(p))
+        if candidate <= low or candidate >= high or not math.isfinite(candidate):
+            if math.isfinite(low) and math.isfinite(high):
+                candidate = 0.5 * (low + high)
+            elif math.isfinite(low):
+                candidate = 2 * abs(low) + 1
+            else:
+                candidate = -2 * abs(high) - 1
+        if abs(candidate - p) <= tol_kpa * (1 + abs(p)):
+            return candidate
+        p = candidate
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 

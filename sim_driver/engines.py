@@ -79,11 +79,24 @@ class QuasiStaticEngine:
 
     def solve(self, x, flow, leak, guess):
         """pa on the manifold for elastic volume(s) x (fixed point on the tiny R q term)."""
+        if isinstance(x, float):
+            return self._solve_scalar(x, flow, leak, float(guess))
         pa = np.asarray(guess, dtype=float)
         for _ in range(50):
             drop = self.c1 * self.r * self.tube_flow(pa, flow, leak)
             new = self.cavity.pressure_for(np.asarray(x) - drop, self.c1, pa)
             if np.all(np.abs(new - pa) <= 1e-13 * (1.0 + np.abs(pa))):
+                return new
+            pa = new
+        return pa
+
+    def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
+        """`solve` for one elastic volume, on floats (the plant's per-sample path)."""
+        c1r = self.c1 * self.r
+        for _ in range(50):
+            drop = c1r * self.tube_flow(pa, flow, leak)
+            new = self.cavity.pressure_for(x - drop, self.c1, pa)
+            if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
                 return new
             pa = new
         return pa

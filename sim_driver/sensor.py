@@ -119,6 +119,36 @@ class SensorModel:
         return SensorReadings(index, np.array(t), raw, pressure, saturated, dropped)
 
 
+    def read_one(self, index: int, t_s: float, true_pressure_kpa: float) -> tuple[float, bool, bool]:
+        """One sample as `read` gives it, on floats: (pressure_kpa or NaN, saturated, dropped).
+
+        The simulator's per-sample path (the sim node reads one sample per tick); the same
+        chain and the same arithmetic as `read`, which tests/test_sensor_model.py checks."""
+        if index < 0:
+            raise SimulationError("sensor sample index must be >= 0")
+        p = float(true_pressure_kpa)
+        noise = float(_noise_block(self.seed, index // _NOISE_BLOCK)[index % _NOISE_BLOCK])
+        measured = p + self.zero_offset_kpa + self.noise_kpa * noise
+        stuck = any(start <= t_s <= end for start, end in self.faults.stuck_high_s)
+        dropped = not math.isfinite(p) or any(start <= t_s <= end for start, end in self.faults.dropouts_s)
+        tr = self.transfer
+        level = measured if math.isfinite(measured) else 0.0
+        if self.output == "digital":
+            counts = COUNTS_MIN + (COUNTS_MAX - COUNTS_MIN) * (level - tr.pmin_kpa) / tr.span_kpa
+            raw = COUNTS_MAX if stuck else float(round(min(max(counts, COUNTS_MIN), COUNTS_MAX)))
+            saturated = raw <= COUNTS_MIN or raw >= COUNTS_MAX
+            decoded = (raw - COUNTS_MIN) * tr.span_kpa / (COUNTS_MAX - COUNTS_MIN) + tr.pmin_kpa
+        else:
+            full = 1 << int(self.adc_bits)
+            fraction = 0.8 * (level - tr.pmin_kpa) / tr.span_kpa + 0.1
+            fraction = BAND[1] if stuck else min(max(fraction, BAND[0]), BAND[1])
+            code = min(max(float(round(fraction * full)), 0.0), full - 1.0)
+            saturated = code / full <= BAND[0] or code / full >= BAND[1]
+            decoded = (code / full - 0.1) / 0.8 * tr.span_kpa + tr.pmin_kpa
+        saturated = saturated and not dropped
+        return (math.nan if saturated or dropped else decoded), saturated, dropped
+
+
 @lru_cache(maxsize=8)
 def _noise_block(seed: int, block: int) -> np.ndarray:
     return np.random.default_rng([seed, block]).standard_normal(_NOISE_BLOCK)

@@ -12,7 +12,7 @@ from rosbags.rosbag2 import Reader
 
 from muaori_ros.errors import BagError
 from muaori_ros.io import messages as m, topics
-from muaori_ros.io.bag import BagRecorder, bag_topics, is_complete, read_bag, repair_bag
+from muaori_ros.io.bag import FLUSH_MESSAGES, BagRecorder, bag_topics, is_complete, read_bag, repair_bag
 from muaori_ros.runtime.local import LocalGraph
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,8 +31,8 @@ class Sensor:
         rt.timer(0.01, tick)
 
 
-def record(path, seconds=2.0):
-    recorder = BagRecorder(path)
+def record(path, seconds=2.0, **flushing):
+    recorder = BagRecorder(path, **flushing)
     graph = LocalGraph(recorder=recorder)
     graph.add_node(Sensor, "sensor")
     graph.run_until(seconds)
@@ -75,7 +75,8 @@ CHILD = textwrap.dedent("""
         def write(self, topic, t_ns, data):
             super().write(topic, t_ns, data)
             self.written = getattr(self, "written", 0) + 1
-            print(self.written, flush=True)   # only after write() returned
+            # only after write() returned: written so far, and flushed to the OS so far
+            print(self.written, self.durable, flush=True)
 
     class Counter:
         def __init__(self, rt):
@@ -92,15 +93,17 @@ CHILD = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("kill_after", [1, 37, 400])
-def test_a_bag_cut_by_sigkill_still_yields_every_message_written_before_the_cut(tmp_path, kill_after):
+@pytest.mark.parametrize("kill_after", [1, 37, 400, 3000])
+def test_a_bag_cut_by_sigkill_loses_at_most_the_pending_batch(tmp_path, kill_after):
+    """Everything flushed before the kill is read back, in order, and what is lost is at
+    most the batch still pending (FLUSH_MESSAGES), whatever the machine's speed."""
     bag = tmp_path / "cut"
     child = subprocess.Popen([sys.executable, "-c", CHILD.format(root=str(ROOT), bag=str(bag))],
                              stdout=subprocess.PIPE, text=True)
     try:
-        announced = 0
+        announced = durable = 0
         for line in child.stdout:
-            announced = int(line)
+            announced, durable = map(int, line.split())
             if announced >= kill_after:
                 os.kill(child.pid, signal.SIGKILL)
                 break
@@ -109,13 +112,55 @@ def test_a_bag_cut_by_sigkill_still_yields_every_message_written_before_the_cut(
         child.wait(timeout=30)
     assert child.returncode == -signal.SIGKILL
     assert not is_complete(bag)
+    assert announced - durable < FLUSH_MESSAGES    # the bound holds at the moment of the kill
     flows = [m.read_pump_command(message.decode()).flow_ml_min for message in read_bag(bag)]
-    assert len(flows) >= announced
+    assert len(flows) >= durable
+    assert announced - len(flows) < FLUSH_MESSAGES
     assert flows == pytest.approx([float(i) for i in range(1, len(flows) + 1)])
+    if kill_after > FLUSH_MESSAGES:
+        assert durable > 0   # batches do reach the disk while the run goes on
+
+
+def test_a_recorder_flushes_a_batch_once_it_is_full_and_a_short_one_when_asked(tmp_path):
+    recorder = BagRecorder(tmp_path / "run", flush_messages=10, flush_s=3600.0)
+    for k in range(25):
+        recorder.write(topics.PUMP_COMMAND, k, m.serialize(m.pump_command(k * 0.1, "flow", 1.0)))
+    assert recorder.durable == 20            # two full batches, five pending
+    recorder.flush()
+    assert recorder.durable == 25
+    recorder.close()
+    assert len(list(read_bag(tmp_path / "run"))) == 25
+
+
+def test_a_wall_clock_graph_flushes_the_recorder_before_it_waits(tmp_path):
+    from muaori_ros.runtime.local import WallClock
+    recorder = BagRecorder(tmp_path / "run", flush_messages=1000, flush_s=3600.0)
+
+    class FakeTime:                       # sleep advances this clock: no real waiting
+        def __init__(self):
+            self.ns = 0
+        def time_ns(self):
+            return self.ns
+        def monotonic_ns(self):
+            return self.ns
+        def sleep(self, s):
+            self.ns += int(s * 1e9)
+
+    graph = LocalGraph(recorder=recorder, clock=WallClock(FakeTime()))
+    publisher = None
+
+    def node(rt):
+        nonlocal publisher
+        publisher = rt.publisher(topics.PUMP_COMMAND)
+        rt.timer(0.5, lambda: publisher.publish(m.pump_command(rt.now_s(), "stop")))
+    graph.add_node(node, "n")
+    graph.run_until(0.75)                 # one tick at 0.5 s, then an idle wait to 0.75 s
+    assert recorder.counts[topics.PUMP_COMMAND.name] == 1 and recorder.durable == 1
+    recorder.close()
 
 
 def test_a_repaired_bag_is_complete_and_opens_with_rosbags(tmp_path):
-    record(tmp_path / "run", 1.0)
+    record(tmp_path / "run", 1.0, flush_messages=8)   # small batches: a cut keeps some whole
     mcap = tmp_path / "run" / "run.mcap"
     data = mcap.read_bytes()
     cut = tmp_path / "cut"

@@ -65,3 +65,21 @@ def test_dropout_and_stuck_output_windows():
 def test_bad_sensor_settings_are_refused(bad):
     with pytest.raises(SimulationError):
         SensorModel(**bad)
+
+
+@pytest.mark.parametrize("settings", [dict(), dict(output="analog", adc_bits=10),
+                                      dict(output="analog", adc_bits=14, zero_offset_kpa=0.7)])
+def test_one_sample_at_a_time_reads_exactly_what_a_batch_reads(settings):
+    faults = SensorFaults(dropouts_s=((1.0, 2.0),), stuck_high_s=((3.0, 3.5),))
+    sensor = SensorModel(noise_kpa=0.3, seed=2, faults=faults, **settings)
+    index = np.arange(5000)
+    t = index * 0.001
+    # across the whole range, both rails, a NaN (a dead plant reads as a dropout)
+    pressure = np.linspace(-130.0, 130.0, len(index))
+    pressure[17] = np.nan
+    batch = sensor.read(index, t, pressure)
+    one = [sensor.read_one(int(i), float(ti), float(p)) for i, ti, p in zip(index, t, pressure)]
+    assert np.array_equal(batch.pressure_kpa, [r[0] for r in one], equal_nan=True)
+    assert list(batch.saturated) == [r[1] for r in one]
+    assert list(batch.dropped) == [r[2] for r in one]
+    assert batch.saturated.any() and batch.dropped.any() and batch.valid.any()

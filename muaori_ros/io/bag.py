@@ -2,12 +2,17 @@
 
 Durability: rosbags' mcap writer keeps up to 1 MiB of messages in an in-memory chunk and
 writes the summary and metadata.yaml only on close, so a killed process loses the pending
-chunk and leaves a file no reader opens. `BagRecorder` instead closes the chunk after every
-message and flushes it to the operating system: each `write()` that returned is in the
-kernel's page cache and survives the death of the process (SIGKILL included; only a power
-loss or kernel crash could lose it, which would need an fsync per message). The price is
-one chunk header and message index per message (about 70 bytes), which bench/bag.py
-measures. A cut bag (no metadata.yaml, no mcap footer) is read by a linear scan of its
+chunk and leaves a file no reader opens. `BagRecorder` instead closes the chunk and flushes
+it to the operating system in small batches: after `flush_messages` messages (256), or
+when the oldest pending message is `flush_s` of wall time old (0.1 s) at the next write,
+and whenever the graph is about to wait (a wall-clock run going idle calls `flush()`), and
+on close. So a SIGKILL loses at most the last 256 messages, all written within 0.1 s of
+wall time of one another (the messages still pending; `durable` counts the ones that are
+not); what was flushed is in the kernel's page cache and survives the death of the process
+(only a power loss or kernel crash could lose it, which would need an fsync). A chunk per
+message, as before, cost one chunk header and index each (about 70 bytes) and most of the
+recording time; `flush_messages=1` still gives that. A cut bag (no metadata.yaml, no mcap
+footer) is read by a linear scan of its
 complete records (`read_bag` does this by itself) and `repair_bag` rewrites it as a
 complete bag that `ros2 bag play` and `rosbags` open as usual.
 """
@@ -16,6 +21,7 @@ from __future__ import annotations
 import logging
 import shutil
 import struct
+import time
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
@@ -35,13 +41,40 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x02, 0x0F
 
 
+FLUSH_MESSAGES = 256     # at most this many messages pending (lost by a SIGKILL)
+FLUSH_S = 0.1            # ... and none pending longer than this (wall s) when the next one comes
+
+
 class _FlushingMcapWriter(McapWriter):
-    """rosbags' mcap writer with one chunk per message, flushed as soon as it is written."""
+    """rosbags' mcap writer that closes its chunk and flushes it in small batches.
+
+    `flush_messages` and `flush_s` are set by the recorder after construction (rosbags
+    builds the storage writer itself)."""
+
+    flush_messages = FLUSH_MESSAGES
+    flush_s = FLUSH_S
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.pending = 0
+        self.durable = 0
+        self._oldest_pending = 0.0
 
     def write(self, connection, timestamp: int, data) -> None:
         super().write(connection, timestamp, data)
-        self.close_chunk()
-        self.bio.flush()
+        if not self.pending:
+            self._oldest_pending = time.monotonic()
+        self.pending += 1
+        if self.pending >= self.flush_messages or time.monotonic() - self._oldest_pending >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the pending chunk and hand it to the operating system."""
+        if self.pending:
+            self.close_chunk()
+            self.bio.flush()
+            self.durable += self.pending
+            self.pending = 0
 
 
 class _DurableWriter(Writer):
@@ -68,9 +101,13 @@ class BagMessage:
 
 
 class BagRecorder:
-    """Records topics to a new rosbag2 bag directory, every message flushed when written."""
+    """Records topics to a new rosbag2 bag directory, flushed in small batches (see above)."""
 
-    def __init__(self, path: str | Path, custom_data: dict[str, str] | None = None):
+    def __init__(self, path: str | Path, custom_data: dict[str, str] | None = None, *,
+                 flush_messages: int = FLUSH_MESSAGES, flush_s: float = FLUSH_S):
+        if not (isinstance(flush_messages, int) and flush_messages >= 1 and flush_s >= 0):
+            raise BagError(f"bag flushing needs flush_messages >= 1 and flush_s >= 0, got "
+                           f"{flush_messages!r} and {flush_s!r}")
         self.path = Path(path)
         try:
             self._writer = _DurableWriter(self.path, version=Writer.VERSION_LATEST,
@@ -80,8 +117,20 @@ class BagRecorder:
             self._writer.open()
         except WriterError as exc:
             raise BagError(f"cannot create bag {self.path}: {exc}") from exc
+        self._storage = self._writer.storage       # the _FlushingMcapWriter
+        self._storage.flush_messages, self._storage.flush_s = flush_messages, flush_s
+        self._storage.bio.flush()   # the mcap header: even a bag killed at once reads (empty)
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+
+    @property
+    def durable(self) -> int:
+        """Messages flushed to the operating system (what a SIGKILL now would leave)."""
+        return self._storage.durable
+
+    def flush(self) -> None:
+        """Flush every pending message now (before an idle wait, say)."""
+        self._storage.flush()
 
     def add_topic(self, topic) -> None:
         """Declare a topic (name, type, offered QoS) once; later calls for it are ignored."""

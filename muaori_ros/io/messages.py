@@ -57,19 +57,39 @@ def _default_value(desc) -> Any:
     return [_default_value(sub) for _ in range(length if kind == Nodetype.ARRAY else 0)]
 
 
-def make(typename: str, **fields: Any) -> Any:
-    """A message of `typename` with every field not given at its rosidl default."""
+@lru_cache(maxsize=None)
+def _layout(typename: str) -> tuple[type, frozenset, tuple[tuple[str, Any, bool], ...]]:
+    """(class, field names, (name, default, is_factory) per field) of a message type, once.
+
+    Immutable defaults (numbers, strings) are shared; arrays and nested messages are built
+    fresh for every message (is_factory), as rosidl's constructors do."""
     store = typestore()
     try:
         _, defs = store.fielddefs[typename]
         cls = store.types[typename]
     except KeyError:
         raise MessageError(f"unknown message type {typename!r}") from None
-    names = [name for name, _ in defs]
-    unknown = set(fields) - set(names)
-    if unknown:
+    fields = []
+    for name, desc in defs:
+        if desc[0] == Nodetype.BASE:
+            fields.append((name, _default_value(desc), False))
+        else:
+            fields.append((name, lambda desc=desc: _default_value(desc), True))
+    return cls, frozenset(name for name, _, _ in fields), tuple(fields)
+
+
+def make(typename: str, **fields: Any) -> Any:
+    """A message of `typename` with every field not given at its rosidl default."""
+    cls, names, layout = _layout(typename)
+    if not names.issuperset(fields):
+        unknown = set(fields) - names
         raise MessageError(f"{typename} has no field(s) {', '.join(sorted(unknown))}")
-    values = {name: fields[name] if name in fields else _default_value(desc) for name, desc in defs}
+    values = {}
+    for name, default, factory in layout:
+        if name in fields:
+            values[name] = fields[name]
+        else:
+            values[name] = default() if factory else default
     return cls(**values)
 
 
@@ -117,8 +137,8 @@ def stamp(t_s: float) -> Any:
     if not math.isfinite(t_s) or t_s < 0:
         raise MessageError(f"a stamp needs a finite time >= 0 s, got {t_s!r}")
     t_ns = units.seconds_to_ns(t_s)
-    return make("builtin_interfaces/msg/Time", sec=t_ns // units.NS_PER_S,
-                nanosec=t_ns % units.NS_PER_S)
+    return _layout("builtin_interfaces/msg/Time")[0](sec=t_ns // units.NS_PER_S,
+                                                     nanosec=t_ns % units.NS_PER_S)
 
 
 def stamp_ns(time_msg: Any) -> int:
@@ -136,12 +156,13 @@ def duration(t_s: float) -> Any:
 
 
 def header(t_s: float, frame_id: str = "") -> Any:
-    return make("std_msgs/msg/Header", stamp=stamp(t_s), frame_id=frame_id)
+    return _layout("std_msgs/msg/Header")[0](stamp=stamp(t_s), frame_id=frame_id)
 
 
 def point_m(xyz_mm: Sequence[float]) -> Any:
-    x, y, z = (units.mm_to_m(float(v)) for v in xyz_mm)
-    return make("geometry_msgs/msg/Point", x=x, y=y, z=z)
+    x, y, z = xyz_mm
+    return _layout("geometry_msgs/msg/Point")[0](x=units.mm_to_m(float(x)), y=units.mm_to_m(float(y)),
+                                                 z=units.mm_to_m(float(z)))
 
 
 def point_mm(point: Any) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 # extended, as a fraction of the rest compliance C0. The tanh slope falls to it at
 # |p| / p_c = acosh(1 / sqrt(f)) = 4.1, far outside every structural limit of the library.
 FLOOR_COMPLIANCE_FRACTION = 1e-3
-_FLOOR_RATIO = float(np.arccosh(1.0 / np.sqrt(FLOOR_COMPLIANCE_FRACTION)))
+FLOOR_RATIO = float(np.arccosh(1.0 / np.sqrt(FLOOR_COMPLIANCE_FRACTION)))
 CURVE_FORMS = ("tanh", "piecewise_linear")
 
 
@@ -69,7 +69,7 @@ class CavityCurve:
     def _tanh_elastic(self, p_kpa):
         scale = self._scale(p_kpa)
         x = np.asarray(p_kpa) / scale
-        inside = np.clip(x, -_FLOOR_RATIO, _FLOOR_RATIO)     # beyond: the floor's straight line
+        inside = np.clip(x, -FLOOR_RATIO, FLOOR_RATIO)     # beyond: the floor's straight line
         return self.compliance_ml_per_kpa * scale * (
             np.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside))
 

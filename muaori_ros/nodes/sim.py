@@ -143,12 +143,12 @@ class SimNode:
             report = self.rt.logger.error if fault.kind == "structural" else self.rt.logger.warning
             report(f"plant fault at t = {fault.t_s:.2f} s: {fault.kind} ({fault.detail})")
         self.faults_reported = len(self.plant.faults)
-        reading = self.sensor.read(self.samples, self.plant.t_s, self.plant.sensor_pressure_kpa)
+        pressure, saturated, dropped = self.sensor.read_one(self.samples, self.plant.t_s,
+                                                            self.plant.sensor_pressure_kpa)
         self.samples += 1
-        if reading.valid[0]:
-            message = messages.gauge_pressure(now, float(reading.pressure_kpa[0]),
-                                              self.sensor.noise_kpa ** 2)
-        elif reading.saturated[0]:
+        if not (saturated or dropped):
+            message = messages.gauge_pressure(now, pressure, self.sensor.noise_kpa ** 2)
+        elif saturated:
             side = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
             message = messages.gauge_pressure(now, math.nan, status=side)
         else:

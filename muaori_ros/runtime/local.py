@@ -82,10 +82,11 @@ class _Latched:
 
 
 class LocalTimer:
-    def __init__(self, graph: "LocalGraph", period_s: float, callback: Callable[[], None]):
+    def __init__(self, graph: "LocalGraph", period_s: float, callback: Callable[[], None],
+                 node: str = ""):
         if not (math.isfinite(period_s) and period_s > 0):
             raise ParameterError(f"timer period must be a positive number of seconds, got {period_s!r}")
-        self._graph, self._callback = graph, callback
+        self._graph, self._callback, self._node = graph, callback, node
         self._period_ns = max(1, units.seconds_to_ns(period_s))
         self._start_ns = graph.now_ns
         self._ticks = 0
@@ -97,7 +98,7 @@ class LocalTimer:
         # past (a wall-clock run whose callbacks ran late) are skipped, not fired in a burst,
         # as rcl's timers do.
         self._ticks = max(self._ticks + 1, -(-(self._graph.now_ns - self._start_ns) // self._period_ns))
-        self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire)
+        self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire, self._node)
 
     def _fire(self) -> None:
         if self.cancelled:
@@ -196,7 +197,7 @@ class LocalRuntime:
         self._graph.subscribe(_Subscription(self.node_name, topic, callback))
 
     def timer(self, period_s: float, callback: Callable[[], None]) -> LocalTimer:
-        return LocalTimer(self._graph, period_s, callback)
+        return LocalTimer(self._graph, period_s, callback, self.node_name)
 
     def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
         self._graph.add_service(spec, callback)
@@ -223,7 +224,10 @@ class LocalGraph:
         self.recorder = recorder
         self.nodes: dict[str, tuple[Any, LocalRuntime]] = {}
         self.counts: Counter[str] = Counter()
-        self._queue: list[tuple[int, int, Callable[[], None]]] = []
+        # CPU seconds spent in each node's callbacks (and "graph" for the bus's own work),
+        # when a benchmark asks for it with `measure_nodes()`; None costs nothing.
+        self.node_seconds: Counter[str] | None = None
+        self._queue: list[tuple[int, int, str, Callable[[], None]]] = []
         self._seq = itertools.count()
         self._subscriptions: dict[str, list[_Subscription]] = {}
         self._offered: dict[str, list[tuple[str, Qos, str]]] = {}  # topic -> (node, qos, type)
@@ -253,21 +257,48 @@ class LocalGraph:
                 if (unknown := rt.unknown_parameters())}
 
     # -- scheduling -------------------------------------------------------------------------
-    def schedule(self, t_ns: int, callback: Callable[[], None]) -> None:
-        heapq.heappush(self._queue, (max(t_ns, self.now_ns), next(self._seq), callback))
+    def schedule(self, t_ns: int, callback: Callable[[], None], node: str = "") -> None:
+        """Run callback at t_ns (not before now), on behalf of `node` ("" = the graph)."""
+        heapq.heappush(self._queue, (max(t_ns, self.now_ns), next(self._seq), node, callback))
+
+    def measure_nodes(self) -> None:
+        """From now on, add the CPU time of every callback to `node_seconds[node]`."""
+        self.node_seconds = Counter()
+        self._bus_seconds = 0.0
 
     def run_until(self, t_end_s: float) -> int:
         """Run every event due at or before t_end_s; the clock ends at t_end_s. Returns events run."""
         end_ns = units.seconds_to_ns(t_end_s)
         done = 0
-        while self._queue and self._queue[0][0] <= end_ns and not self._shut_down:
-            t_ns, _, callback = heapq.heappop(self._queue)
-            self.clock.wait_until(t_ns)
-            callback()
+        queue, clock, pop = self._queue, self.clock, heapq.heappop
+        while queue and queue[0][0] <= end_ns and not self._shut_down:
+            t_ns, _, node, callback = pop(queue)
+            if clock.wall:
+                self._wait(t_ns)
+            else:
+                clock.wait_until(t_ns)
+            if self.node_seconds is None:
+                callback()
+            else:
+                self._bus_seconds, started = 0.0, time.process_time()
+                try:
+                    callback()
+                finally:
+                    self.node_seconds[node or "graph"] += (time.process_time() - started
+                                                           - self._bus_seconds)
             done += 1
         if not self._shut_down:
-            self.clock.wait_until(end_ns)
+            self._wait(end_ns)
         return done
+
+    def _wait(self, t_ns: int) -> None:
+        # Going idle on the wall clock: what the recorder holds goes to disk first, so a
+        # process killed while it waits loses nothing (muaori_ros.io.bag).
+        if self.clock.wall and t_ns > self.clock.now_ns and self.recorder is not None:
+            flush = getattr(self.recorder, "flush", None)
+            if flush is not None:
+                flush()
+        self.clock.wait_until(t_ns)
 
     def run_for(self, duration_s: float) -> int:
         return self.run_until(self.now_s() + duration_s)
@@ -311,6 +342,18 @@ class LocalGraph:
                     self._deliver(subscription, data)
 
     def publish(self, node: str, topic: Topic, message: Any) -> None:
+        if self.node_seconds is None:
+            self._publish(node, topic, message)
+            return
+        started = time.process_time()
+        try:
+            self._publish(node, topic, message)
+        finally:
+            spent = time.process_time() - started
+            self._bus_seconds += spent
+            self.node_seconds["bus (CDR, bag)"] += spent
+
+    def _publish(self, node: str, topic: Topic, message: Any) -> None:
         if messages.type_name(message) != topic.type:
             raise MessageError(f"node {node}: topic {topic.name} carries {topic.type}, "
                                f"got {messages.type_name(message)}")
@@ -337,7 +380,8 @@ class LocalGraph:
     def _deliver(self, subscription: _Subscription, data: bytes) -> None:
         typename = subscription.topic.type
         self.schedule(self.now_ns,
-                      lambda: subscription.callback(messages.deserialize(data, typename)))
+                      lambda: subscription.callback(messages.deserialize(data, typename)),
+                      subscription.node)
 
     def copy(self, message: Any) -> Any:
         """A deserialised copy: what crosses a process boundary in ROS crosses CDR here too."""
