@@ -1,8 +1,11 @@
 """The `muaori` command: the stack's jobs without ROS, one subcommand each.
 
 Every subcommand module in `muaori_ros.commands` exposes `register(subparsers)`, which adds
-its parser and sets `func(args) -> int`. User errors (MuaoriError) become one line on stderr
-and exit status 2, like argparse's own usage errors.
+its parser and sets `func(args) -> int`. Only the verb being run is imported and
+registered; the others appear in `muaori --help` by name and one line
+(`muaori_ros.commands.COMMANDS`), so starting the command costs what that verb needs.
+User errors (MuaoriError) become one line on stderr and exit status 2, like argparse's
+own usage errors.
 """
 from __future__ import annotations
 
@@ -11,26 +14,43 @@ import logging
 import sys
 
 from . import __version__
-from .commands import COMMANDS
+from .commands import COMMANDS, load
 from .errors import MuaoriError
 
 log = logging.getLogger("muaori")
 
+ALL = "*"   # build_parser(ALL): every verb registered in full (tests, documentation)
 
-def build_parser() -> argparse.ArgumentParser:
+
+def requested_verb(argv: list[str]) -> str | None:
+    """The subcommand argv names: its first word that is not an option (None if none)."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The parser with `verb` registered in full (every verb for ALL), the others as
+    one-line entries that `muaori --help` lists."""
     parser = argparse.ArgumentParser(
         prog="muaori", description="MuA-Ori multimodal origami actuators: model, design, "
                                    "simulation and control without ROS.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in COMMANDS:
-        command.register(subparsers)
+    for name, (_, help_text) in COMMANDS.items():
+        if verb == ALL or name == verb:
+            load(name).register(subparsers)
+        else:
+            subparsers.add_parser(name, help=help_text, add_help=False)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(requested_verb(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(levelname)s %(name)s: %(message)s")

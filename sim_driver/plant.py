@@ -80,6 +80,8 @@ class Plant:
         self.bistable = np.array([t.bistable for t in actuator.module_types], dtype=bool)
         self.cavity = CavityStack([t.cavity for t in actuator.module_types])
         self.p_plus, self.p_minus = self._thresholds()
+        self._p_plus_list, self._p_minus_list = self.p_plus.tolist(), self.p_minus.tolist()
+        self.p_plus.flags.writeable = self.p_minus.flags.writeable = False   # the lists mirror them
         self._branches = np.array(params.initial_unit_states or (0,) * n, dtype=int)
         if np.any(self._branches[~self.bistable]):
             raise SimulationError("initial_unit_states: a K module has no popped state")
@@ -361,12 +363,22 @@ class Plant:
     def _eligible(self) -> np.ndarray:
         return self.bistable & ~self._broken
 
+    def _units(self):
+        """(unit, branch, p+, p-) of every unit that can snap now (bistable, not broken).
+
+        Plain Python over n <= a few dozen units: the plant asks at every segment, and
+        numpy's per-call overhead on arrays this small is most of the cost."""
+        return [(j, b, plus, minus) for j, (b, plus, minus, ok) in enumerate(zip(
+            self._branches.tolist(), self._p_plus_list, self._p_minus_list,
+            self._eligible().tolist())) if ok]
+
     def _levels(self, until: float | None) -> Levels:
-        eligible = self._eligible()
-        out = eligible & (self._branches == 0)
-        inward = eligible & (self._branches == 1)
-        cavity_up = float(np.min(self.p_plus[out], initial=math.inf))
-        cavity_down = float(np.max(self.p_minus[inward], initial=-math.inf))
+        cavity_up, cavity_down = math.inf, -math.inf
+        for _, branch, plus, minus in self._units():
+            if branch == 0:
+                cavity_up = min(cavity_up, plus)
+            else:
+                cavity_down = max(cavity_down, minus)
         faults = self.parameters.faults
         if faults.break_unit is not None and not self._broken[faults.break_unit]:
             cavity_up = min(cavity_up, faults.break_pressure_kpa)
@@ -443,14 +455,15 @@ class Plant:
             log.info("t = %.6g s: unit %d broke", self._t, k)
         events = []
         for _ in range(2 * self.n_units + 2):
-            eligible = self._eligible()
-            out = np.flatnonzero(eligible & (self._branches == 0) & (self._pa >= self.p_plus))
-            inward = np.flatnonzero(eligible & (self._branches == 1) & (self._pa <= self.p_minus))
-            if len(out):
-                unit = int(min(out, key=lambda j: (self.p_plus[j], j)))
+            pa = self._pa
+            units = self._units()
+            out = [(plus, j) for j, branch, plus, _ in units if branch == 0 and pa >= plus]
+            inward = [(-minus, j) for j, branch, _, minus in units if branch == 1 and pa <= minus]
+            if out:
+                unit = min(out)[1]
                 direction, pop = "+", self.cavity.pop_volumes_ml[unit]
-            elif len(inward):
-                unit = int(min(inward, key=lambda j: (-self.p_minus[j], j)))
+            elif inward:
+                unit = min(inward)[1]
                 direction, pop = "-", -self.cavity.pop_volumes_ml[unit]
             else:
                 return events

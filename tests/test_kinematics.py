@@ -104,3 +104,15 @@ def test_design_space_reproduces_the_papers_leans(library):
     assert 1.9 <= deployment2[0] and deployment2[1] <= 2.3
     lean3, _, _ = _design_space_extremes(library, 3)
     assert abs(lean3 - 50.0) <= 5.0
+
+
+def test_the_scalar_interpolation_is_numpys_to_the_bit():
+    from muaori_ros.model.actuator import interp_scalar
+    rng = np.random.default_rng(4)
+    xp = np.sort(rng.uniform(-50, 50, 7))
+    fp = rng.normal(size=7)
+    xs = list(rng.uniform(-70, 70, 2000)) + list(xp) + [float("nan"), -np.inf, np.inf]
+    for x in xs:
+        expected = np.interp(x, xp, fp)
+        got = interp_scalar(float(x), xp.tolist(), fp.tolist())
+        assert got == expected or (np.isnan(got) and np.isnan(expected))

@@ -505,17 +505,24 @@ def _marker(t_s: float, frame_id: str, ns: str, kind: str, points_mm, scale_m: f
 
 def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.ndarray],
                      tip_mm: Sequence[float], targets_mm: Sequence[Sequence[float]],
-                     tip_path_mm: Sequence[Sequence[float]]) -> Any:
+                     tip_path_mm: Sequence[Sequence[float]] = (), *,
+                     tip_path_points: Sequence[Any] | None = None) -> Any:
     """MarkerArray: cap outlines (closed polygons, one LINE_LIST), the tip, the targets and the
-    tip's path, all in metres in `frame_id`."""
+    tip's path, all in metres in `frame_id`.
+
+    A caller that republishes a long path can give it as `tip_path_points`, Point messages
+    it built once (`point_m`), instead of converting every point again each time."""
     segments = []
     for outline in cap_outlines_mm:
         for a, b in zip(outline, np.roll(outline, -1, axis=0)):
             segments += [a, b]
+    path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", () if tip_path_points is not None
+                   else list(tip_path_mm), 0.0008, (0.9, 0.6, 0.1, 0.8))
+    if tip_path_points is not None:
+        path.points = list(tip_path_points)
     markers = [_marker(t_s, frame_id, "caps", "LINE_LIST", segments, 0.001, (0.2, 0.5, 0.9, 1.0)),
                _marker(t_s, frame_id, "tip", "SPHERE_LIST", [tip_mm], 0.004, (0.9, 0.3, 0.1, 1.0)),
                _marker(t_s, frame_id, "targets", "SPHERE_LIST", list(targets_mm), 0.005,
                        (0.1, 0.8, 0.2, 0.8)),
-               _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_mm), 0.0008,
-                       (0.9, 0.6, 0.1, 0.8))]
+               path]
     return make(MARKER_ARRAY, markers=markers)

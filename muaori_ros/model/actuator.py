@@ -1,6 +1,7 @@
 """An actuator: a design bound to a module library, with its pose at any (state, pressure)."""
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -33,6 +34,26 @@ def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.n
     return np.stack([np.interp(p, pressures, values[:, j]) for j in range(3)], axis=-1)
 
 
+def interp_scalar(x: float, xp: list[float], fp: list[float]) -> float:
+    """`np.interp(x, xp, fp)` for one float, the same arithmetic without the array round trip."""
+    if x != x:
+        return x
+    if x >= xp[-1]:
+        return fp[-1]
+    if x < xp[0]:
+        return fp[0]
+    j = bisect_right(xp, x) - 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if value != value:   # inf slope times 0: numpy's fall-backs
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if value != value and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
+
+
 class Actuator:
     """A design plus the library that gives its modules' behaviour."""
 
@@ -60,11 +81,35 @@ class Actuator:
         return np.array([interpolate_keys(t, int(b), pressure_kpa)
                          for t, b in zip(self.module_types, branches)])
 
+    @cached_property
+    def _key_tables(self) -> list[dict[int, tuple[list[float], list[list[float]]]]]:
+        """Per module, per branch: key pressures and the three key columns, as lists."""
+        tables = []
+        for module_type in self.module_types:
+            branches = (0, 1) if module_type.bistable else (0,)
+            per_branch = {}
+            for b in branches:
+                pressures, values = module_type.branch_table(b)
+                per_branch[b] = (pressures.tolist(), values.T.tolist())
+            tables.append(per_branch)
+        return tables
+
+    @cached_property
+    def _module_layout(self) -> list[tuple[int, int, int | None]]:
+        """(group or -1, chirality, face) of every module."""
+        return [(int(g), m.chirality, m.face) for g, m in zip(self.module_groups, self.design)]
+
     def _module_transforms(self, state: int, pressure_kpa: float) -> list:
+        # The scalar path on floats (the same interpolation as module_keys): the estimator
+        # and the markers call it at every state they publish.
         self.diagram.check_state(state)
-        keys = self.module_keys(state, pressure_kpa)
-        return [module_transform(self.geometry, *k, m.chirality, m.face)
-                for k, m in zip(keys, self.design)]
+        p = float(pressure_kpa)
+        transforms = []
+        for (group, chirality, face), table in zip(self._module_layout, self._key_tables):
+            xp, columns = table[(state >> group) & 1 if group >= 0 else 0]
+            u_z, theta, phi = (interp_scalar(p, xp, fp) for fp in columns)
+            transforms.append(module_transform(self.geometry, u_z, theta, phi, chirality, face))
+        return transforms
 
     def pose(self, state: int, pressure_kpa: float) -> Pose:
         """Scalar forward kinematics: one (state, pressure)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -35,14 +36,6 @@ def _rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation about a unit axis."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
-
-
 def module_transform(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
                      chirality: int, face: int | None) -> tuple[np.ndarray, np.ndarray]:
     """(R, t): the module's top frame in its bottom frame (mm)."""
@@ -50,12 +43,29 @@ def module_transform(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_de
     translation = np.array([0.0, 0.0, geometry.height_mm + u_z_mm])
     if face is None or theta_deg == 0.0:
         return rotation, translation
+    hinge_point, axis_cross, axis_cross_squared = _hinge(face, geometry.apothem_mm)
+    theta = math.radians(theta_deg)
+    c, s = math.cos(theta), math.sin(theta)
+    bend = _EYE3 + s * axis_cross + (1.0 - c) * axis_cross_squared    # Rodrigues
+    return bend @ rotation, hinge_point + bend @ (translation - hinge_point)
+
+
+_EYE3 = np.eye(3)
+
+
+@lru_cache(maxsize=64)
+def _hinge(face: int, apothem_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hinge point, cross-product matrix K of the hinge axis and K @ K for side `face` (cached:
+    they depend only on the side). Read-only arrays."""
     angle = face_angle_rad(face)
     normal = np.array([math.cos(angle), math.sin(angle), 0.0])
-    hinge_point = geometry.apothem_mm * normal
-    hinge_axis = np.cross(normal, [0.0, 0.0, 1.0])  # n_f x z: positive theta tips away from n_f
-    bend = _rot_axis(hinge_axis, math.radians(theta_deg))
-    return bend @ rotation, hinge_point + bend @ (translation - hinge_point)
+    hinge_point = apothem_mm * normal
+    x, y, z = np.cross(normal, [0.0, 0.0, 1.0])  # n_f x z: positive theta tips away from n_f
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    kk = k @ k
+    for array in (hinge_point, k, kk):
+        array.flags.writeable = False
+    return hinge_point, k, kk
 
 
 def chain_frames(transforms) -> tuple[np.ndarray, np.ndarray]:

@@ -4,6 +4,11 @@ The caps' hexagons and the tip are the forward model of the estimator's believed
 its measured pressure (`/muaori/state`); the tip's path is the last `path_length` of those
 tips; the targets are the points sent on `/muaori/target` and the goal tip of every plan on
 `/muaori/plan`. All in metres in `frame_id` (the actuator's base frame).
+
+Every `period_s` of the node's clock (2 Hz by default: what a person watching RViz follows)
+the node publishes, but only when the drawing changed: the tip moved by `min_step_mm` or
+more, or a target came. The topic is latched, so a viewer that joins late gets the last
+drawing. Each tip of the path becomes a message point once, when it is added.
 """
 from __future__ import annotations
 
@@ -28,15 +33,19 @@ class MarkersNode:
         self.frame_id = rt.parameter("frame_id", DEFAULT_FRAME, "frame of the markers")
         period_s = rt.parameter("period_s", 0.5, "publishing period (s)")
         length = rt.parameter("path_length", 2000, "tips kept for the tip path")
+        self.min_step_mm = rt.parameter("min_step_mm", 0.1, "tip movement that is drawn again (mm)")
         if not (math.isfinite(period_s) and period_s > 0 and length >= 2):
             raise ParameterError("node markers: period_s must be > 0 and path_length >= 2")
+        if not (math.isfinite(self.min_step_mm) and self.min_step_mm >= 0):
+            raise ParameterError("node markers: min_step_mm must be a finite number >= 0")
         edge = self.actuator.library.edge_mm
         # side 1's outward normal is +x, so the hexagon's corners sit at 30 + 60 k degrees
         angles = np.radians(30.0 + 60.0 * np.arange(6))
         self.outline = np.stack([edge * np.cos(angles), edge * np.sin(angles), np.zeros(6)], axis=1)
         self.belief = None
         self.targets: list[tuple[float, float, float]] = []
-        self.path: deque = deque(maxlen=int(length))
+        self.path: deque = deque(maxlen=int(length))   # Point messages, built once each
+        self._drawn: tuple | None = None                 # (tip, number of targets) last published
         self.publisher = rt.publisher(topics.MARKERS)
         rt.subscription(topics.STATE, self._on_state)
         rt.subscription(topics.TARGET, self._on_target)
@@ -64,11 +73,15 @@ class MarkersNode:
         if belief is None or not math.isfinite(belief.pressure_kpa):
             return
         frames = self.actuator.cap_frames(belief.state, belief.pressure_kpa)
-        outlines = [position + self.outline @ rotation.T for rotation, position in frames]
         tip = frames[-1][1]
-        self.path.append(tuple(tip))
+        if self._drawn is not None and len(self.targets) == self._drawn[1] and \
+                math.dist(tip, self._drawn[0]) < self.min_step_mm:
+            return   # nothing a viewer would see has changed; the latched drawing stands
+        self._drawn = (tuple(tip), len(self.targets))
+        outlines = [position + self.outline @ rotation.T for rotation, position in frames]
+        self.path.append(messages.point_m(tip))
         self.publisher.publish(messages.actuator_markers(
-            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, list(self.path)))
+            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=self.path))
 
 
 def main(args: list[str] | None = None) -> int:
