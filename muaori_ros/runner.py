@@ -118,15 +118,36 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+@dataclass(frozen=True)
+class Progress:
+    """Where a run is: its time against its length, and against the end that will stop it
+    when the scene has an `until` node that can tell (`progress()` -> done, total, what:
+    the planner's predicted seconds, the sweep's planned volume)."""
+
+    elapsed_s: float
+    duration_s: float
+    until: tuple[float, float, str] | None = None
+
+
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
-              progress: Callable[[float, float], None] | None = None) -> dict:
+              progress: Callable[[Progress], None] | None = None) -> dict:
+    """Run the scene; `progress` is called after every slice of the run (about one second
+    of its clock, never more than a twentieth of it), and once at the end.
+
+    `wall_seconds` in the report is the run's own wall time, from building the graph to the
+    bag closed; importing the node modules and opening the bag come before it
+    (`startup_seconds`), as a CLI's start does."""
     duration = scene.duration_s if duration_s is None else duration_s
+    startup = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
     bag_path = (out_dir / "bag").absolute()
+    for node in scene.nodes:
+        node.kind.load()          # imports only (scipy and friends): not the run's time
     twins = make_twins(scene) if scene.hardware == "twins" else None
     recorder = BagRecorder(bag_path, {"muaori.scene": scene.name, "muaori.design": scene.design,
                                       "muaori.hardware": scene.hardware})
     wall_start = time.monotonic()
+    startup = wall_start - startup
     stopped = "duration"
     graph = None
     clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
@@ -138,11 +159,13 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
             step = min(1.0, duration / 20)
             with _sigterm_as_interrupt():
                 try:
+                    until = graph.nodes[scene.until][0] if scene.until else None
+                    where = getattr(until, "progress", lambda: None)
                     while graph.now_s() - start < duration - 1e-9:
                         graph.run_until(min(start + duration, graph.now_s() + step))
                         if progress:
-                            progress(graph.now_s() - start, duration)
-                        if scene.until and getattr(graph.nodes[scene.until][0], "finished", False):
+                            progress(Progress(graph.now_s() - start, duration, where()))
+                        if until is not None and getattr(until, "finished", False):
                             stopped = f"{scene.until} finished"
                             break
                 except KeyboardInterrupt:
@@ -156,7 +179,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
                 recorder.close()
     report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
               "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
-              "wall_seconds": time.monotonic() - wall_start, "stopped": stopped,
+              "wall_seconds": time.monotonic() - wall_start, "startup_seconds": startup,
+              "stopped": stopped,
               "nodes": [node.name for node in scene.nodes]}
     if twins is not None:
         report["plant_seconds"] = twins.plant.plant.t_s

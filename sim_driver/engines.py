@@ -69,6 +69,8 @@ class QuasiStaticEngine:
 
     def __init__(self, cavity: CavityStack, resistance: float, node_compliance: float):
         self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
+        self._levels_seen: dict[tuple, tuple[float, float]] = {}
+        self._manifold_point: tuple | None = None   # (p1, pa, flow, leak) the last segment ended on
 
     def tube_flow(self, pa, flow, leak):
         ca = self.cavity.compliance(pa)
@@ -118,6 +120,21 @@ class QuasiStaticEngine:
         pa_new = float(self.solve(x, flow, leak, pa))
         return float(self.pump_pressure(pa_new, flow, leak)), pa_new
 
+    def _level_volume(self, at_pump: bool, level: float, flow: float, leak: float):
+        """(cavity pressure of a level, elastic volume G there): a pure function of its
+        arguments, kept because the same few levels (thresholds, the stall pressure) come
+        back at every segment of a run."""
+        key = (at_pump, level, flow, leak)
+        found = self._levels_seen.get(key)
+        if found is None:
+            cavity_level = (self._cavity_level_for_pump(level, flow, leak, level - self.r * flow)
+                            if at_pump else level)
+            found = (cavity_level, float(self.g(cavity_level, flow, leak)))
+            if len(self._levels_seen) > 4096:
+                self._levels_seen.clear()
+            self._levels_seen[key] = found
+        return found
+
     def _cavity_level_for_pump(self, level, flow, leak, guess):
         pa = guess
         for _ in range(50):
@@ -128,7 +145,10 @@ class QuasiStaticEngine:
         return pa
 
     def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
-        p1, pa = self.project(p1, pa, flow, leak)
+        # A segment that starts where the last one ended on the manifold (same flow and
+        # leak) is on it already: projecting again would return the same point to ~1e-13.
+        if (p1, pa, flow, leak) != self._manifold_point:
+            p1, pa = self.project(p1, pa, flow, leak)
         rate = flow - leak
         x0 = self.elastic_volume(p1, pa)
         candidates = []
@@ -137,11 +157,10 @@ class QuasiStaticEngine:
                                 ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
                 if not math.isfinite(level):
                     continue
-                if name.startswith("pump"):
-                    level = self._cavity_level_for_pump(level, flow, leak, level - self.r * flow)
+                level, volume = self._level_volume(name.startswith("pump"), level, flow, leak)
                 rising = name.endswith("_up")
                 if (rate > 0) == rising and (level > pa) == rising:
-                    t_hit = t0 + (float(self.g(level, flow, leak)) - x0) / rate
+                    t_hit = t0 + (volume - x0) / rate
                     candidates.append((t_hit, name, level))
         hit = min(candidates) if candidates else None
         if hit is not None and hit[0] <= t1:
@@ -150,8 +169,10 @@ class QuasiStaticEngine:
             t_end, name = t1, None
             pa_end = float(self.solve(x0 + rate * (t1 - t0), flow, leak, pa))
         p1_end = float(self.pump_pressure(pa_end, flow, leak))
+        self._manifold_point = (p1_end, pa_end, flow, leak)
         if name is not None and name.startswith("pump"):
             p1_end = levels.pump_up if name == "pump_up" else levels.pump_down
+            self._manifold_point = None
 
         def dense(times):
             x = x0 + rate * (np.asarray(times, dtype=float) - t0)

@@ -19,3 +19,10 @@ def library():
 def library_data():
     """A fresh, mutable copy of the shipped library's YAML tree."""
     return copy.deepcopy(yaml.safe_load(LIBRARY_PATH.read_text()))
+
+
+def pytest_configure(config):
+    # Whole scenes and wall-clock runs of minutes on a loaded machine. `pytest -q` (and CI)
+    # runs them too; `pytest -q -m "not slow"` is the quick loop while working.
+    config.addinivalue_line("markers", "slow: a long scene or wall-clock run (CI runs it; "
+                                       "deselect with -m 'not slow' for a quick loop)")

@@ -100,37 +100,54 @@ def test_the_twins_scene_cannot_be_launched():
         launch_node_specs("twins")
 
 
+@pytest.mark.slow
 def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
-    report = muaori("run", "twins", "--out", tmp_path / "tw", "--duration", "3", "--json",
-                    timeout=120, check_json=True)
-    assert report["hardware"] == "twins"
-    assert report["topics"]["/muaori/pressure"] > 100
+    # The run ends on a condition, not a wall-clock budget: the sweep reverses on the
+    # pressure the real sensor driver reads and finishes when it is back at 0 kPa, however
+    # slowly a loaded machine serves the twins (the scene's 40 s is only a backstop).
+    report = muaori("run", "twins", "--out", tmp_path / "tw", "--json", timeout=300,
+                    check_json=True)
+    assert report["hardware"] == "twins" and report["stopped"] == "sweep finished"
+    commands = [msgs.read_pump_command(m.decode()) for m in read_bag(report["bag"])
+                if m.topic == "/muaori/pump/command"]
+    assert [round(c.flow_ml_min) for c in commands] == [20, -20, 20, 0]   # in, out, back, stop
+    assert report["topics"]["/muaori/pressure"] > 100   # a whole sweep's worth of readings
     assert report["topics"]["/muaori/pump/status"] > 5
     assert report["plant_seconds"] > 10
 
 
-def _start_demo(tmp_path, after="1.0 / 600 s"):
+def _start_long_sweep(tmp_path, after_s=1.0):
+    """`muaori run` of a sweep of many cycles (far longer than a test waits), returned once
+    its progress lines say `after_s` of the run have passed."""
     import subprocess
     import sys
-    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "sweep", "--out",
+    scene = yaml.safe_load((ROOT / "config" / "scenes" / "sweep.yaml").read_text())
+    scene["nodes"]["sweep"]["parameters"]["cycles"] = 10_000
+    scene["duration_s"] = 1e6
+    scene["nodes"]["sim"]["parameters"].update(syringe_capacity_ml=1e4, syringe_fill_ml=5e3)
+    path = tmp_path / "long_sweep.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", str(path), "--out",
                                 str(tmp_path / "run"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in process.stderr:          # progress lines: the run is under way
-        if after in line:
+        run_s = re.search(r"([0-9.]+) s run$", line.strip())
+        if run_s and float(run_s.group(1)) >= after_s:
             break
     return process
 
 
 def test_a_killed_run_leaves_a_bag_that_reads_and_repairs(tmp_path):
     import signal
-    from muaori_ros.io.bag import is_complete, repair_bag
-    process = _start_demo(tmp_path, after="60.0 / 600 s")
+    from muaori_ros.io.bag import FLUSH_MESSAGES, is_complete, repair_bag
+    process = _start_long_sweep(tmp_path, after_s=60.0)
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=30)
     bag = tmp_path / "run" / "bag"
     assert not is_complete(bag)
     messages_ = list(read_bag(bag))
-    assert len(messages_) > 60 * 20   # 60 s of 20 Hz pressure at least
+    # 60 s of 20 Hz pressure at least, less what the recorder may still have held
+    assert len(messages_) > 60 * 20 - FLUSH_MESSAGES
     last = {}
     for message in messages_:
         message.decode()
@@ -143,7 +160,7 @@ def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp
     import signal
     from muaori_ros.io import messages as msgs
     from muaori_ros.io.bag import is_complete
-    process = _start_demo(tmp_path)
+    process = _start_long_sweep(tmp_path)
     process.send_signal(signal.SIGTERM)
     out, _ = process.communicate(timeout=60)
     assert process.returncode == 0

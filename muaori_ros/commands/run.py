@@ -30,18 +30,36 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _progress(done_s: float, total_s: float, last=[-1]) -> None:
-    tenth = int(10 * done_s / total_s)
-    if tenth != last[0]:
-        last[0] = tenth
-        print(f"muaori run: {done_s:7.1f} / {total_s:g} s", file=sys.stderr, flush=True)
+class ProgressLines:
+    """Progress on stderr against the end that will stop the run: the `until` node's own
+    measure when it has one (the planner's predicted seconds, the sweep's planned volume),
+    else the scene's length. A line at the start, at every tenth of the way, and at least
+    every `every_s` seconds of wall time in between, so a run is never silent for long."""
+
+    def __init__(self, every_s: float = 2.0, clock=time.monotonic):
+        self.every_s, self.clock = every_s, clock
+        self._last_wall = None
+        self._last_tenth = None
+
+    def __call__(self, at) -> None:
+        if at.until is not None:
+            done, total, what = at.until
+            line = f"{done:.1f} / {total:.1f} {what}, {at.elapsed_s:.1f} s run"
+        else:
+            done, total = at.elapsed_s, at.duration_s
+            line = f"{done:7.1f} / {total:g} s"
+        tenth = int(10 * done / total) if total > 0 else 0
+        now = self.clock()
+        if tenth != self._last_tenth or self._last_wall is None or now - self._last_wall >= self.every_s:
+            self._last_tenth, self._last_wall = tenth, now
+            print(f"muaori run: {line}", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     check_option("--duration", args.duration, above=0.0)
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
-    report = run_scene(scene, out, duration_s=args.duration, progress=_progress)
+    report = run_scene(scene, out, duration_s=args.duration, progress=ProgressLines())
     status = RUN_FAILED if report["failed"] else 0
     if args.json:
         print_json(report)

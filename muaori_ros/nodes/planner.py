@@ -221,6 +221,19 @@ class PlannerNode:
     def report(self) -> dict:
         return {"tour": self.tour_state, "targets": self.legs, "rejections": self.rejections}
 
+    def progress(self) -> tuple[float, float, str] | None:
+        """(seconds into the tour, seconds the plans predict for it, what): the end that
+        stops a scene run `until: planner`. Finished legs count with the time they took,
+        the current one with its plan's prediction; None before the tour is planned."""
+        if self.tour is None or not self.legs:
+            return None
+        done = [leg["seconds"] for leg in self.legs if "seconds" in leg]
+        current = self.legs[-1]
+        elapsed = sum(done) + (0.0 if "seconds" in current else self.rt.now_s() - current["started_s"])
+        planned_ahead = sum(leg.seconds for leg in self.tour.legs[len(self.legs):])
+        total = sum(done) + (0.0 if "seconds" in current else current["predicted_seconds"]) + planned_ahead
+        return elapsed, total, f"s of the plan (leg {len(self.legs)}/{len(self.tour.legs)})"
+
 
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node

@@ -4,6 +4,11 @@ Inflates at `rate_ml_min` until the measured pressure reaches `max_kpa`, deflate
 reaches `min_kpa`, then returns to `end_kpa` and stops; `cycles` times. Reversals are
 triggered by `/muaori/pressure`; the pump node's own limits still apply (a sweep past them
 ends in the pump's safety stop, and the sweep then ends too).
+
+With a `design` (a scene passes its own) the node also knows the volume its sweep should
+move, from the model's cavity curves on the branches each phase ends on (an estimate: the
+tubing's own compliance is left out), and reports its progress against it (`progress()`,
+which `muaori run` prints); without one, progress counts phases.
 """
 from __future__ import annotations
 
@@ -29,6 +34,19 @@ class SweepNode:
             raise ParameterError("node sweep: need min_kpa < end_kpa, 0 < max_kpa")
         if not (math.isfinite(self.rate) and self.rate > 0 and self.cycles >= 1 and start_s >= 0):
             raise ParameterError("node sweep: rate_ml_min > 0, cycles >= 1, start_delay_s >= 0")
+        design = rt.parameter("design", "", "design the sweep's volume is planned for ('' = none)")
+        library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
+        self.planned_volume_ml = math.nan
+        if design:
+            from ..errors import MuaoriError
+            from ..model.actuator import load_actuator
+            try:
+                self.planned_volume_ml = planned_volume_ml(
+                    load_actuator(design, library), self.phase_pressures())
+            except MuaoriError as exc:
+                raise ParameterError(f"node sweep: {exc}") from exc
+        self.moved_ml = 0.0
+        self._last_volume_ml = math.nan
         self.phase = "waiting"
         self.cycle = 0
         self.pressure_kpa = math.nan
@@ -50,8 +68,25 @@ class SweepNode:
             self.pressure_kpa = reading.pressure_kpa
             self.on_tick()
 
+    def phase_pressures(self) -> list[float]:
+        """The pressures the sweep turns at, from 0: max, min (each cycle), then end."""
+        return [0.0] + [self.max_kpa, self.min_kpa] * int(self.cycles) + [self.end_kpa]
+
+    def progress(self) -> tuple[float, float, str]:
+        """(done, total, what): volume moved of the planned volume, or phases without a design."""
+        if math.isfinite(self.planned_volume_ml):
+            return self.moved_ml, self.planned_volume_ml, "mL of the sweep's planned volume"
+        phases = 2 * int(self.cycles) + 1
+        done = {"waiting": 0, "inflating": 2 * self.cycle - 2, "deflating": 2 * self.cycle - 1,
+                "returning": phases - 1}.get(self.phase, phases)
+        return float(done), float(phases), "sweep phases"
+
     def on_status(self, message) -> None:
-        self.pump_state = messages.read_pump_status(message).state
+        status = messages.read_pump_status(message)
+        self.pump_state = status.state
+        if math.isfinite(self._last_volume_ml) and math.isfinite(status.pumped_volume_ml):
+            self.moved_ml += abs(status.pumped_volume_ml - self._last_volume_ml)
+        self._last_volume_ml = status.pumped_volume_ml
         if self.pump_state in ("safety_stop", "lost", "stalled") and self.phase not in ("done", "aborted"):
             self._enter("aborted", 0.0)
 
@@ -78,6 +113,24 @@ class SweepNode:
                 self._enter("returning", self.rate if self.end_kpa > p else -self.rate)
         elif self.phase == "returning" and p >= self.end_kpa:
             self._enter("done", 0.0)
+
+
+def planned_volume_ml(actuator, pressures_kpa: list[float]) -> float:
+    """Volume a sweep through `pressures_kpa` (starting all in, at the first) moves in total.
+
+    Each turn ends on the branches the model's mean thresholds give: a group is out after a
+    rise past its p+ and in after a fall past its p-."""
+    groups = actuator.diagram.groups
+    state, total = 0, 0.0
+    for start, end in zip(pressures_kpa, pressures_kpa[1:]):
+        before = float(actuator.cavity_volume_ml(state, start))
+        for i, group in enumerate(groups):
+            if end > start and end >= group.p_plus.mean_kpa:
+                state |= 1 << i
+            elif end < start and end <= group.p_minus.mean_kpa:
+                state &= ~(1 << i)
+        total += abs(float(actuator.cavity_volume_ml(state, end)) - before)
+    return total
 
 
 def main(args: list[str] | None = None) -> int:
