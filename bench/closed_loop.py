@@ -1,5 +1,14 @@
-"""Closed loop against the open-loop plan: time to target and target error for the scenes'
-targets, and planning latency per target for the discrete and the continuous configurations.
+"""Closed loop against the open-loop plan, the whole stack's speed per scene, the CLI's start.
+
+1. Time to target and target error for the scenes' targets, and planning latency per target
+   for the discrete and the continuous configurations (below).
+2. The whole stack as `muaori run` runs it (every node, the local graph, CDR, the bag) for
+   every shipped sim scene: simulated seconds per wall second, and CPU time per sensor
+   sample split by node (the local graph's accounting; "bus" is publishing: CDR, bag,
+   fan-out). Simulated seconds per CPU second of the process too: on a machine other jobs
+   keep busy, the wall ratio measures the machine, the CPU ratio the code. The scenes' outcomes are listed too, so a speed-up that changed them shows.
+3. The CLI's start: `muaori --help` and `muaori states paper_2unit` against a bare
+   `python3 -c "import numpy"`, best of several runs each, in the same run.
 
 Each scene's design, targets, order, syringe and flow come from its file in config/scenes/
 (the planner's parameters there); the loop is the sequencer against the simulator's Plant
@@ -8,12 +17,15 @@ the controller's, not the runtime's). The baseline in the same run is the plan i
 predicted seconds and predicted error, which an open-loop pump program would trust.
 
     python3 bench/closed_loop.py [--scenes paper_2unit,paper_3unit] [--period 0.1]
+                                 [--stack-scenes demo,sweep] [--skip-plan] [--cli-repeats 5]
 """
 from __future__ import annotations
 
 import argparse
 import math
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +46,9 @@ from sim_driver.parameters import PlantParameters  # noqa: E402
 from sim_driver.plant import Plant  # noqa: E402
 
 SCENES = ("paper_2unit", "paper_3unit", "paper_12unit")
+STACK_SCENES = ("demo", "paper_2unit", "paper_3unit", "paper_12unit", "sweep", "fault_dropout",
+                "fault_leak", "fault_no_snap", "fault_stall")
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def scene_setup(name: str):
@@ -102,11 +117,78 @@ def planning_latency(name: str) -> list[dict]:
     return rows
 
 
+def stack_run(name: str) -> tuple[dict, list[dict]]:
+    """One `muaori run` of a scene in-process, with the graph's per-node CPU accounting."""
+    from muaori_ros.runner import run_scene as run_stack
+    scene = load_scene(name)
+    with tempfile.TemporaryDirectory() as folder:
+        report = run_stack(scene, Path(folder) / "run", measure_nodes=True)
+    samples = max(1, report["topics"].get("/muaori/pressure", 0))
+    row = {"scene": name, "sim_seconds": report["sim_seconds"], "wall_seconds": report["wall_seconds"],
+           "sim_per_wall": report["sim_seconds"] / report["wall_seconds"],
+           "sim_per_cpu": report["sim_seconds"] / report["cpu_seconds"],
+           "startup_seconds": report["startup_seconds"], "samples": samples,
+           "us_per_sample": 1e6 * sum(report["node_cpu_seconds"].values()) / samples,
+           "stopped": report["stopped"][:60],
+           "targets": [(t.get("reached_state"), round(t["error_mm"], 3) if "error_mm" in t else None)
+                       for t in report.get("targets", [])],
+           "snaps": f"{report.get('snaps_confirmed', '-')}/{report.get('snaps_expected', '-')}"}
+    split = [{"scene": name, "node": node, "us_per_sample": 1e6 * seconds / samples,
+              "share": seconds / sum(report["node_cpu_seconds"].values())}
+             for node, seconds in report["node_cpu_seconds"].items()]
+    return row, split
+
+
+def cli_start_times(repeats: int) -> list[dict]:
+    """Best wall time of each command over `repeats` runs, and its ratio to bare numpy."""
+    commands = {"python3 -c 'import numpy'": [sys.executable, "-c", "import numpy"],
+                "muaori --help": [sys.executable, "-m", "muaori_ros.cli", "--help"],
+                "muaori states paper_2unit": [sys.executable, "-m", "muaori_ros.cli", "states",
+                                              "paper_2unit"]}
+    best = {}
+    for _ in range(repeats):        # interleaved, so a busy moment hits all of them alike
+        for label, command in commands.items():
+            start = time.perf_counter()
+            subprocess.run(command, cwd=ROOT, stdout=subprocess.DEVNULL, check=True)
+            best[label] = min(best.get(label, math.inf), time.perf_counter() - start)
+    baseline = best["python3 -c 'import numpy'"]
+    return [{"command": label, "best_s": seconds, "ratio_to_numpy": seconds / baseline}
+            for label, seconds in best.items()]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", default=",".join(SCENES))
     parser.add_argument("--period", type=float, default=0.1, help="control period (s)")
+    parser.add_argument("--stack-scenes", default=",".join(STACK_SCENES),
+                        help="scenes to run as `muaori run` does ('' = none)")
+    parser.add_argument("--skip-plan", action="store_true",
+                        help="skip part 1 (closed loop on the bare plant, planning latency)")
+    parser.add_argument("--cli-repeats", type=int, default=5)
     args = parser.parse_args(argv)
+    stack, split = [], []
+    for name in filter(None, args.stack_scenes.split(",")):
+        print(f"whole stack: {name} ...", file=sys.stderr, flush=True)
+        row, parts = stack_run(name)
+        stack.append(row)
+        split += parts
+    cli = cli_start_times(args.cli_repeats) if args.cli_repeats > 0 else []
+    if stack:
+        print("whole stack (muaori run): simulated seconds per wall second")
+        print_table(stack, [("scene", ""), ("sim_seconds", ".0f"), ("wall_seconds", ".2f"),
+                            ("sim_per_wall", ".0f"), ("sim_per_cpu", ".0f"), ("startup_seconds", ".2f"),
+                            ("samples", "d"),
+                            ("us_per_sample", ".0f"), ("snaps", ""), ("targets", ""), ("stopped", "")])
+        print("\nCPU time per sensor sample, by node")
+        print_table(split, [("scene", ""), ("node", ""), ("us_per_sample", ".1f"), ("share", ".2f")])
+    if cli:
+        print("\nCLI start against a bare numpy import (best of %d)" % args.cli_repeats)
+        print_table(cli, [("command", ""), ("best_s", ".3f"), ("ratio_to_numpy", ".2f")])
+    if args.skip_plan:
+        path = write_results("closed_loop", [], {"stack": stack, "stack_by_node": split,
+                                                 "cli_start": cli})
+        print(f"\nwritten {path}")
+        return 0
     legs, summaries, latency = [], [], []
     for name in filter(None, args.scenes.split(",")):
         print(f"closed loop: {name} ...", file=sys.stderr, flush=True)
@@ -126,7 +208,8 @@ def main(argv=None) -> int:
     print_table(latency, [("scene", ""), ("configurations", ""), ("targets", "d"),
                           ("ms_per_target", ".2f"), ("mean_error_mm", ".3f")])
     path = write_results("closed_loop", legs, {"runs": summaries, "planning": latency,
-                                               "period_s": args.period})
+                                               "period_s": args.period, "stack": stack,
+                                               "stack_by_node": split, "cli_start": cli})
     print(f"\nwritten {path}")
     return 0
 

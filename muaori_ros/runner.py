@@ -130,13 +130,15 @@ class Progress:
 
 
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
-              progress: Callable[[Progress], None] | None = None) -> dict:
+              progress: Callable[[Progress], None] | None = None,
+              measure_nodes: bool = False) -> dict:
     """Run the scene; `progress` is called after every slice of the run (about one second
     of its clock, never more than a twentieth of it), and once at the end.
 
     `wall_seconds` in the report is the run's own wall time, from building the graph to the
     bag closed; importing the node modules and opening the bag come before it
-    (`startup_seconds`), as a CLI's start does."""
+    (`startup_seconds`), as a CLI's start does. With `measure_nodes` the report also has
+    `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py)."""
     duration = scene.duration_s if duration_s is None else duration_s
     startup = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -146,7 +148,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     twins = make_twins(scene) if scene.hardware == "twins" else None
     recorder = BagRecorder(bag_path, {"muaori.scene": scene.name, "muaori.design": scene.design,
                                       "muaori.hardware": scene.hardware})
-    wall_start = time.monotonic()
+    wall_start, cpu_start = time.monotonic(), time.process_time()
     startup = wall_start - startup
     stopped = "duration"
     graph = None
@@ -154,6 +156,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
             graph = build_graph(scene, recorder, twins)
+            if measure_nodes:
+                graph.measure_nodes()
             start = graph.now_s()
             clock[0] = lambda: graph.now_s() - start
             step = min(1.0, duration / 20)
@@ -180,10 +184,14 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
               "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
               "wall_seconds": time.monotonic() - wall_start, "startup_seconds": startup,
+              # the process's CPU time over the same span: what a busy machine does not inflate
+              "cpu_seconds": time.process_time() - cpu_start,
               "stopped": stopped,
               "nodes": [node.name for node in scene.nodes]}
     if twins is not None:
         report["plant_seconds"] = twins.plant.plant.t_s
+    if graph.node_seconds is not None:
+        report["node_cpu_seconds"] = dict(graph.node_seconds.most_common())
     reported = []
     for name, (instance, _) in graph.nodes.items():
         if hasattr(instance, "plant"):

@@ -9,8 +9,8 @@ import numpy as np
 
 from ..paths import config_dir
 from .design import Design, load_design
-from .kinematics import (Geometry, chain_frames, compose_chains, face_angle_rad,
-                         module_transform, module_transforms, tip_metrics)
+from .kinematics import (Geometry, chain_frames_floats, compose_chains, face_angle_rad,
+                         module_transform_floats, module_transforms, tip_metrics)
 from .library import ModuleLibrary, ModuleType, load_library
 from .state_diagram import StateDiagram
 
@@ -108,20 +108,20 @@ class Actuator:
         for (group, chirality, face), table in zip(self._module_layout, self._key_tables):
             xp, columns = table[(state >> group) & 1 if group >= 0 else 0]
             u_z, theta, phi = (interp_scalar(p, xp, fp) for fp in columns)
-            transforms.append(module_transform(self.geometry, u_z, theta, phi, chirality, face))
+            transforms.append(module_transform_floats(self.geometry, u_z, theta, phi, chirality, face))
         return transforms
 
     def pose(self, state: int, pressure_kpa: float) -> Pose:
         """Scalar forward kinematics: one (state, pressure)."""
-        rotation, tip = chain_frames(self._module_transforms(state, pressure_kpa))
+        rotation, tip = chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1]
+        tip = np.array(tip)
         deployment, theta_act = tip_metrics(tip, self.geometry.height_mm)
-        return Pose(tip, rotation, float(deployment), float(theta_act))
+        return Pose(tip, np.array(rotation), float(deployment), float(theta_act))
 
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
-        transforms = self._module_transforms(state, pressure_kpa)
-        return [(np.eye(3), np.zeros(3))] + [chain_frames(transforms[:k + 1])
-                                             for k in range(len(transforms))]
+        frames = chain_frames_floats(self._module_transforms(state, pressure_kpa))
+        return [(np.eye(3), np.zeros(3))] + [(np.array(r), np.array(p)) for r, p in frames]
 
     def poses(self, states, pressures_kpa) -> tuple[np.ndarray, np.ndarray]:
         """Batched forward kinematics over many (state, pressure): (R (m,3,3), tips (m,3))."""

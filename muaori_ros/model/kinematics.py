@@ -6,9 +6,9 @@ line (bottom edge of the modified panel: through `a n_f`, along `n_f x z`), whic
 away from the panel. A rotation about an offset axis is well conditioned at theta = 0, so
 there is no special case there. The next module's bottom frame is this module's top frame.
 
-The scalar path (`module_transform`, `chain_frames`) is written for reading; the batched path
-(`module_transforms`, `compose_chains`) evaluates many designs x configurations with numpy in
-structure-of-arrays form. Tests hold them to the same numbers.
+The scalar path (`module_transform`, `chain_frames_floats`, on plain floats) is written for
+reading; the batched path (`module_transforms`, `compose_chains`) evaluates many designs x
+configurations with numpy in structure-of-arrays form. Tests hold them to the same numbers.
 """
 from __future__ import annotations
 
@@ -31,50 +31,67 @@ def face_angle_rad(face: int) -> float:
     return math.radians(60.0 * (face - 1))
 
 
-def _rot_z(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def module_transform(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
                      chirality: int, face: int | None) -> tuple[np.ndarray, np.ndarray]:
     """(R, t): the module's top frame in its bottom frame (mm)."""
-    rotation = _rot_z(chirality * math.radians(geometry.alpha_deg + phi_deg))
-    translation = np.array([0.0, 0.0, geometry.height_mm + u_z_mm])
+    rotation, translation = module_transform_floats(geometry, u_z_mm, theta_deg, phi_deg,
+                                                    chirality, face)
+    return np.array(rotation), np.array(translation)
+
+
+def module_transform_floats(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
+                            chirality: int, face: int | None):
+    """`module_transform` on plain floats: R as three row tuples, t as a tuple.
+
+    The estimator and the markers evaluate one pose per message; on 3 x 3 matrices numpy's
+    per-call cost is most of the work, so the scalar chain stays in floats."""
+    chi = chirality * math.radians(geometry.alpha_deg + phi_deg)
+    c, s = math.cos(chi), math.sin(chi)
+    rotation = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+    translation = (0.0, 0.0, geometry.height_mm + u_z_mm)
     if face is None or theta_deg == 0.0:
         return rotation, translation
-    hinge_point, axis_cross, axis_cross_squared = _hinge(face, geometry.apothem_mm)
+    hinge_point, k, kk = _hinge(face, geometry.apothem_mm)
     theta = math.radians(theta_deg)
-    c, s = math.cos(theta), math.sin(theta)
-    bend = _EYE3 + s * axis_cross + (1.0 - c) * axis_cross_squared    # Rodrigues
-    return bend @ rotation, hinge_point + bend @ (translation - hinge_point)
+    ct, st = math.cos(theta), math.sin(theta)
+    vt = 1.0 - ct
+    bend = tuple(tuple((1.0 if i == j else 0.0) + st * k[i][j] + vt * kk[i][j] for j in range(3))
+                 for i in range(3))                                   # Rodrigues
+    offset = tuple(a - b for a, b in zip(translation, hinge_point))
+    moved = _apply(bend, offset)
+    return _matmul(bend, rotation), tuple(a + b for a, b in zip(hinge_point, moved))
 
 
-_EYE3 = np.eye(3)
+def _apply(m, v):
+    return tuple(row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in m)
+
+
+def _matmul(a, b):
+    return tuple(tuple(row[0] * b[0][j] + row[1] * b[1][j] + row[2] * b[2][j] for j in range(3))
+                 for row in a)
 
 
 @lru_cache(maxsize=64)
-def _hinge(face: int, apothem_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hinge point, cross-product matrix K of the hinge axis and K @ K for side `face` (cached:
-    they depend only on the side). Read-only arrays."""
+def _hinge(face: int, apothem_mm: float):
+    """Hinge point, cross-product matrix K of the hinge axis n_f x z and K @ K for side
+    `face`, as tuples (cached: they depend only on the side)."""
     angle = face_angle_rad(face)
-    normal = np.array([math.cos(angle), math.sin(angle), 0.0])
-    hinge_point = apothem_mm * normal
-    x, y, z = np.cross(normal, [0.0, 0.0, 1.0])  # n_f x z: positive theta tips away from n_f
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    kk = k @ k
-    for array in (hinge_point, k, kk):
-        array.flags.writeable = False
-    return hinge_point, k, kk
+    nx, ny = math.cos(angle), math.sin(angle)
+    x, y, z = ny, -nx, 0.0        # n_f x z: positive theta tips away from n_f
+    k = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
+    return (apothem_mm * nx, apothem_mm * ny, 0.0), k, _matmul(k, k)
 
 
-def chain_frames(transforms) -> tuple[np.ndarray, np.ndarray]:
-    """Compose module transforms bottom to top; returns the last top frame (R, t) in the base."""
-    rotation, position = np.eye(3), np.zeros(3)
+def chain_frames_floats(transforms) -> list:
+    """Compose `module_transform_floats` results bottom to top: every top frame in the base."""
+    rotation = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    position = (0.0, 0.0, 0.0)
+    frames = []
     for local_rotation, local_translation in transforms:
-        position = position + rotation @ local_translation
-        rotation = rotation @ local_rotation
-    return rotation, position
+        position = tuple(a + b for a, b in zip(position, _apply(rotation, local_translation)))
+        rotation = _matmul(rotation, local_rotation)
+        frames.append((rotation, position))
+    return frames
 
 
 def module_transforms(geometry: Geometry, u_z_mm, theta_deg, phi_deg, chirality,
