@@ -106,8 +106,9 @@ class Actuator:
         p = float(pressure_kpa)
         transforms = []
         for (group, chirality, face), table in zip(self._module_layout, self._key_tables):
-            xp, columns = table[(state >> group) & 1 if group >= 0 else 0]
-            u_z, theta, phi = (interp_scalar(p, xp, fp) for fp in columns)
+            xp, (u_zs, thetas, phis) = table[(state >> group) & 1 if group >= 0 else 0]
+            u_z, theta, phi = interp_scalar(p, xp, u_zs), interp_scalar(p, xp, thetas), \
+                interp_scalar(p, xp, phis)
             transforms.append(module_transform_floats(self.geometry, u_z, theta, phi, chirality, face))
         return transforms
 

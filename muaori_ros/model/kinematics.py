@@ -55,20 +55,27 @@ def module_transform_floats(geometry: Geometry, u_z_mm: float, theta_deg: float,
     theta = math.radians(theta_deg)
     ct, st = math.cos(theta), math.sin(theta)
     vt = 1.0 - ct
-    bend = tuple(tuple((1.0 if i == j else 0.0) + st * k[i][j] + vt * kk[i][j] for j in range(3))
-                 for i in range(3))                                   # Rodrigues
-    offset = tuple(a - b for a, b in zip(translation, hinge_point))
-    moved = _apply(bend, offset)
-    return _matmul(bend, rotation), tuple(a + b for a, b in zip(hinge_point, moved))
+    (k0, k1, k2), (q0, q1, q2) = k, kk
+    bend = ((1.0 + st * k0[0] + vt * q0[0], st * k0[1] + vt * q0[1], st * k0[2] + vt * q0[2]),
+            (st * k1[0] + vt * q1[0], 1.0 + st * k1[1] + vt * q1[1], st * k1[2] + vt * q1[2]),
+            (st * k2[0] + vt * q2[0], st * k2[1] + vt * q2[1], 1.0 + st * k2[2] + vt * q2[2]))
+    hx, hy, hz = hinge_point
+    mx, my, mz = _apply(bend, (translation[0] - hx, translation[1] - hy, translation[2] - hz))
+    return _matmul(bend, rotation), (hx + mx, hy + my, hz + mz)
 
 
 def _apply(m, v):
-    return tuple(row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in m)
+    (a, b, c), (d, e, f), (g, h, i) = m
+    x, y, z = v
+    return (a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z)
 
 
-def _matmul(a, b):
-    return tuple(tuple(row[0] * b[0][j] + row[1] * b[1][j] + row[2] * b[2][j] for j in range(3))
-                 for row in a)
+def _matmul(m, n):
+    (a, b, c), (d, e, f), (g, h, i) = m
+    (p, q, r), (s, t, u), (v, w, x) = n
+    return ((a * p + b * s + c * v, a * q + b * t + c * w, a * r + b * u + c * x),
+            (d * p + e * s + f * v, d * q + e * t + f * w, d * r + e * u + f * x),
+            (g * p + h * s + i * v, g * q + h * t + i * w, g * r + h * u + i * x))
 
 
 @lru_cache(maxsize=64)
@@ -88,7 +95,8 @@ def chain_frames_floats(transforms) -> list:
     position = (0.0, 0.0, 0.0)
     frames = []
     for local_rotation, local_translation in transforms:
-        position = tuple(a + b for a, b in zip(position, _apply(rotation, local_translation)))
+        dx, dy, dz = _apply(rotation, local_translation)
+        position = (position[0] + dx, position[1] + dy, position[2] + dz)
         rotation = _matmul(rotation, local_rotation)
         frames.append((rotation, position))
     return frames
