@@ -171,6 +171,7 @@ def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp
     assert status[-1].flow_ml_min == 0.0
 
 
+@pytest.mark.slow
 def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_path):
     import subprocess
     import sys
@@ -178,7 +179,7 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
     pump_link, sensor_link = tmp_path / "pump", tmp_path / "sensor"
     server = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit",
                                "--pump-link", str(pump_link), "--sensor-link", str(sensor_link),
-                               "--time-scale", "20", "--duration", "60"],
+                               "--time-scale", "20", "--duration", "900"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 20
@@ -187,19 +188,24 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
         scene = yaml.safe_load((ROOT / "config" / "scenes" / "serve_sim.yaml").read_text())
         scene["nodes"]["pump"]["parameters"]["port"] = str(pump_link)
         scene["nodes"]["pressure_sensor"]["parameters"]["port"] = str(sensor_link)
+        # Ends when the sweep is done (it turns on the pressures the driver reads), not after
+        # a wall-clock budget a loaded machine may not meet; duration_s is only a backstop.
+        scene["duration_s"] = 600
         (tmp_path / "scene.yaml").write_text(yaml.safe_dump(scene))
-        report = muaori("run", tmp_path / "scene.yaml", "--out", tmp_path / "o", "--duration", "4",
-                        "--json", timeout=60, check_json=True)
+        report = muaori("run", tmp_path / "scene.yaml", "--out", tmp_path / "o", "--json",
+                        timeout=700, check_json=True)
     finally:
         server.terminate()
         server.wait(timeout=20)
-    assert report["topics"]["/muaori/pressure"] > 100
+    assert report["stopped"] == "sweep finished"
+    assert report["topics"]["/muaori/pressure"] > 100    # a whole sweep's worth of readings
     status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
               if m.topic == "/muaori/pump/status"]
     assert {s.state for s in status} >= {"infusing"} and "lost" not in {s.state for s in status}
     assert status[-1].flow_ml_min == 0.0
 
 
+@pytest.mark.slow
 def test_a_run_ended_by_a_safety_stop_reports_it_and_exits_1(tmp_path):
     scene = yaml.safe_load((ROOT / "config" / "scenes" / "twins.yaml").read_text())
     scene["nodes"]["pump"]["parameters"]["max_pressure_kpa"] = 8.0   # the sweep goes to 25 kPa
