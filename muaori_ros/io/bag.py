@@ -142,8 +142,15 @@ class BagRecorder:
         self.counts[topic.name] = 0
 
     def write(self, topic, t_ns: int, data: bytes) -> None:
-        self.add_topic(topic)
-        self._writer.write(self._connections[topic.name], t_ns, data)
+        connection = self._connections.get(topic.name)
+        if connection is None:
+            self.add_topic(topic)
+            connection = self._connections[topic.name]
+        # Straight to the storage writer: rosbags' Writer.write only checks that the
+        # connection is one of its own (a list scan of dataclass comparisons per message,
+        # most of its cost) -- ours always is -- and counts it for metadata.yaml, as here.
+        self._storage.write(connection, t_ns, data)
+        self._writer.counts[connection.id] += 1
         self.counts[topic.name] += 1
 
     def close(self) -> None:

@@ -131,6 +131,12 @@ def constants(typename: str, prefix: str) -> dict[str, int]:
     return {name[len(prefix):].lower(): value for name, _, value in consts if name.startswith(prefix)}
 
 
+@lru_cache(maxsize=None)
+def constant_names(typename: str, prefix: str) -> dict[int, str]:
+    """The inverse of `constants`: value -> lower-case name (read-only)."""
+    return {value: name for name, value in constants(typename, prefix).items()}
+
+
 # -- time ---------------------------------------------------------------------------------------
 def stamp(t_s: float) -> Any:
     """builtin_interfaces/Time for a time in seconds (sim or epoch time); t_s must be >= 0."""
@@ -199,7 +205,7 @@ def gauge_pressure(t_s: float, pressure_kpa: float, variance_kpa2: float = 0.0,
 
 
 def read_gauge_pressure(message: Any) -> PressureReading:
-    names = {v: k for k, v in constants(GAUGE_PRESSURE, "STATUS_").items()}
+    names = constant_names(GAUGE_PRESSURE, "STATUS_")
     status = names.get(int(message.status), "fault")
     value = units.pa_to_kpa(message.gauge_pressure)
     if status == "valid" and not math.isfinite(value):
@@ -237,7 +243,7 @@ def pump_command(t_s: float, mode: str, flow_ml_min: float = 0.0) -> Any:
 
 def read_pump_command(message: Any) -> PumpCommand:
     """The command as domain values; MessageError for an unknown mode or a non-finite rate."""
-    names = {v: k for k, v in constants(PUMP_COMMAND, "MODE_").items()}
+    names = constant_names(PUMP_COMMAND, "MODE_")
     mode = names.get(int(message.mode))
     if mode is None:
         raise MessageError(f"pump command has unknown mode {int(message.mode)}")
@@ -270,7 +276,7 @@ def pump_status(t_s: float, state: str, flow_ml_min: float, pumped_volume_ml: fl
 
 
 def read_pump_status(message: Any) -> PumpStatus:
-    names = {v: k for k, v in constants(PUMP_STATUS, "STATE_").items()}
+    names = constant_names(PUMP_STATUS, "STATE_")
     return PumpStatus(seconds(message.header.stamp), names.get(int(message.state), "lost"),
                       units.m3_s_to_ml_min(message.flow_rate), units.m3_to_ml(message.pumped_volume),
                       units.m3_to_ml(message.syringe_remaining), message.fault)
