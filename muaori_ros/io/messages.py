@@ -58,19 +58,39 @@ def _default_value(desc) -> Any:
     return [_default_value(sub) for _ in range(length if kind == Nodetype.ARRAY else 0)]
 
 
-def make(typename: str, **fields: Any) -> Any:
-    """A message of `typename` with every field not given at its rosidl default."""
+@lru_cache(maxsize=None)
+def _layout(typename: str) -> tuple[type, frozenset, tuple[tuple[str, Any, bool], ...]]:
+    """(class, field names, (name, default, is_factory) per field) of a message type, once.
+
+    Immutable defaults (numbers, strings) are shared; arrays and nested messages are built
+    fresh for every message (is_factory), as rosidl's constructors do."""
     store = typestore()
     try:
         _, defs = store.fielddefs[typename]
         cls = store.types[typename]
     except KeyError:
         raise MessageError(f"unknown message type {typename!r}") from None
-    names = [name for name, _ in defs]
-    unknown = set(fields) - set(names)
-    if unknown:
+    fields = []
+    for name, desc in defs:
+        if desc[0] == Nodetype.BASE:
+            fields.append((name, _default_value(desc), False))
+        else:
+            fields.append((name, lambda desc=desc: _default_value(desc), True))
+    return cls, frozenset(name for name, _, _ in fields), tuple(fields)
+
+
+def make(typename: str, **fields: Any) -> Any:
+    """A message of `typename` with every field not given at its rosidl default."""
+    cls, names, layout = _layout(typename)
+    if not names.issuperset(fields):
+        unknown = set(fields) - names
         raise MessageError(f"{typename} has no field(s) {', '.join(sorted(unknown))}")
-    values = {name: fields[name] if name in fields else _default_value(desc) for name, desc in defs}
+    values = {}
+    for name, default, factory in layout:
+        if name in fields:
+            values[name] = fields[name]
+        else:
+            values[name] = default() if factory else default
     return cls(**values)
 
 
@@ -112,14 +132,20 @@ def constants(typename: str, prefix: str) -> dict[str, int]:
     return {name[len(prefix):].lower(): value for name, _, value in consts if name.startswith(prefix)}
 
 
+@lru_cache(maxsize=None)
+def constant_names(typename: str, prefix: str) -> dict[int, str]:
+    """The inverse of `constants`: value -> lower-case name (read-only)."""
+    return {value: name for name, value in constants(typename, prefix).items()}
+
+
 # -- time ---------------------------------------------------------------------------------------
 def stamp(t_s: float) -> Any:
     """builtin_interfaces/Time for a time in seconds (sim or epoch time); t_s must be >= 0."""
     if not math.isfinite(t_s) or t_s < 0:
         raise MessageError(f"a stamp needs a finite time >= 0 s, got {t_s!r}")
     t_ns = units.seconds_to_ns(t_s)
-    return make("builtin_interfaces/msg/Time", sec=t_ns // units.NS_PER_S,
-                nanosec=t_ns % units.NS_PER_S)
+    return _layout("builtin_interfaces/msg/Time")[0](sec=t_ns // units.NS_PER_S,
+                                                     nanosec=t_ns % units.NS_PER_S)
 
 
 def stamp_ns(time_msg: Any) -> int:
@@ -137,12 +163,13 @@ def duration(t_s: float) -> Any:
 
 
 def header(t_s: float, frame_id: str = "") -> Any:
-    return make("std_msgs/msg/Header", stamp=stamp(t_s), frame_id=frame_id)
+    return _layout("std_msgs/msg/Header")[0](stamp=stamp(t_s), frame_id=frame_id)
 
 
 def point_m(xyz_mm: Sequence[float]) -> Any:
-    x, y, z = (units.mm_to_m(float(v)) for v in xyz_mm)
-    return make("geometry_msgs/msg/Point", x=x, y=y, z=z)
+    x, y, z = xyz_mm
+    return _layout("geometry_msgs/msg/Point")[0](x=units.mm_to_m(float(x)), y=units.mm_to_m(float(y)),
+                                                 z=units.mm_to_m(float(z)))
 
 
 def point_mm(point: Any) -> np.ndarray:
@@ -179,7 +206,7 @@ def gauge_pressure(t_s: float, pressure_kpa: float, variance_kpa2: float = 0.0,
 
 
 def read_gauge_pressure(message: Any) -> PressureReading:
-    names = {v: k for k, v in constants(GAUGE_PRESSURE, "STATUS_").items()}
+    names = constant_names(GAUGE_PRESSURE, "STATUS_")
     status = names.get(int(message.status), "fault")
     value = units.pa_to_kpa(message.gauge_pressure)
     if status == "valid" and not math.isfinite(value):
@@ -222,7 +249,7 @@ def pump_command(t_s: float, mode: str, flow_ml_min: float = 0.0) -> Any:
 
 def read_pump_command(message: Any) -> PumpCommand:
     """The command as domain values; MessageError for an unknown mode or a non-finite rate."""
-    names = {v: k for k, v in constants(PUMP_COMMAND, "MODE_").items()}
+    names = constant_names(PUMP_COMMAND, "MODE_")
     mode = names.get(int(message.mode))
     if mode is None:
         raise MessageError(f"pump command has unknown mode {int(message.mode)}")
@@ -255,7 +282,7 @@ def pump_status(t_s: float, state: str, flow_ml_min: float, pumped_volume_ml: fl
 
 
 def read_pump_status(message: Any) -> PumpStatus:
-    names = {v: k for k, v in constants(PUMP_STATUS, "STATE_").items()}
+    names = constant_names(PUMP_STATUS, "STATE_")
     return PumpStatus(seconds(message.header.stamp), names.get(int(message.state), "lost"),
                       units.m3_s_to_ml_min(message.flow_rate), units.m3_to_ml(message.pumped_volume),
                       units.m3_to_ml(message.syringe_remaining), message.fault)
@@ -490,17 +517,24 @@ def _marker(t_s: float, frame_id: str, ns: str, kind: str, points_mm, scale_m: f
 
 def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.ndarray],
                      tip_mm: Sequence[float], targets_mm: Sequence[Sequence[float]],
-                     tip_path_mm: Sequence[Sequence[float]]) -> Any:
+                     tip_path_mm: Sequence[Sequence[float]] = (), *,
+                     tip_path_points: Sequence[Any] | None = None) -> Any:
     """MarkerArray: cap outlines (closed polygons, one LINE_LIST), the tip, the targets and the
-    tip's path, all in metres in `frame_id`."""
+    tip's path, all in metres in `frame_id`.
+
+    A caller that republishes a long path can give it as `tip_path_points`, Point messages
+    it built once (`point_m`), instead of converting every point again each time."""
     segments = []
     for outline in cap_outlines_mm:
         for a, b in zip(outline, np.roll(outline, -1, axis=0)):
             segments += [a, b]
+    path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", () if tip_path_points is not None
+                   else list(tip_path_mm), 0.0008, (0.9, 0.6, 0.1, 0.8))
+    if tip_path_points is not None:
+        path.points = list(tip_path_points)
     markers = [_marker(t_s, frame_id, "caps", "LINE_LIST", segments, 0.001, (0.2, 0.5, 0.9, 1.0)),
                _marker(t_s, frame_id, "tip", "SPHERE_LIST", [tip_mm], 0.004, (0.9, 0.3, 0.1, 1.0)),
                _marker(t_s, frame_id, "targets", "SPHERE_LIST", list(targets_mm), 0.005,
                        (0.1, 0.8, 0.2, 0.8)),
-               _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_mm), 0.0008,
-                       (0.9, 0.6, 0.1, 0.8))]
+               path]
     return make(MARKER_ARRAY, markers=markers)

@@ -6,14 +6,15 @@ line (bottom edge of the modified panel: through `a n_f`, along `n_f x z`), whic
 away from the panel. A rotation about an offset axis is well conditioned at theta = 0, so
 there is no special case there. The next module's bottom frame is this module's top frame.
 
-The scalar path (`module_transform`, `chain_frames`) is written for reading; the batched path
-(`module_transforms`, `compose_chains`) evaluates many designs x configurations with numpy in
-structure-of-arrays form. Tests hold them to the same numbers.
+The scalar path (`module_transform`, `chain_frames_floats`, on plain floats) is written for
+reading; the batched path (`module_transforms`, `compose_chains`) evaluates many designs x
+configurations with numpy in structure-of-arrays form. Tests hold them to the same numbers.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -30,41 +31,75 @@ def face_angle_rad(face: int) -> float:
     return math.radians(60.0 * (face - 1))
 
 
-def _rot_z(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation about a unit axis."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
-
-
 def module_transform(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
                      chirality: int, face: int | None) -> tuple[np.ndarray, np.ndarray]:
     """(R, t): the module's top frame in its bottom frame (mm)."""
-    rotation = _rot_z(chirality * math.radians(geometry.alpha_deg + phi_deg))
-    translation = np.array([0.0, 0.0, geometry.height_mm + u_z_mm])
+    rotation, translation = module_transform_floats(geometry, u_z_mm, theta_deg, phi_deg,
+                                                    chirality, face)
+    return np.array(rotation), np.array(translation)
+
+
+def module_transform_floats(geometry: Geometry, u_z_mm: float, theta_deg: float, phi_deg: float,
+                            chirality: int, face: int | None):
+    """`module_transform` on plain floats: R as three row tuples, t as a tuple.
+
+    The estimator and the markers evaluate one pose per message; on 3 x 3 matrices numpy's
+    per-call cost is most of the work, so the scalar chain stays in floats."""
+    chi = chirality * math.radians(geometry.alpha_deg + phi_deg)
+    c, s = math.cos(chi), math.sin(chi)
+    rotation = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+    translation = (0.0, 0.0, geometry.height_mm + u_z_mm)
     if face is None or theta_deg == 0.0:
         return rotation, translation
+    hinge_point, k, kk = _hinge(face, geometry.apothem_mm)
+    theta = math.radians(theta_deg)
+    ct, st = math.cos(theta), math.sin(theta)
+    vt = 1.0 - ct
+    (k0, k1, k2), (q0, q1, q2) = k, kk
+    bend = ((1.0 + st * k0[0] + vt * q0[0], st * k0[1] + vt * q0[1], st * k0[2] + vt * q0[2]),
+            (st * k1[0] + vt * q1[0], 1.0 + st * k1[1] + vt * q1[1], st * k1[2] + vt * q1[2]),
+            (st * k2[0] + vt * q2[0], st * k2[1] + vt * q2[1], 1.0 + st * k2[2] + vt * q2[2]))
+    hx, hy, hz = hinge_point
+    mx, my, mz = _apply(bend, (translation[0] - hx, translation[1] - hy, translation[2] - hz))
+    return _matmul(bend, rotation), (hx + mx, hy + my, hz + mz)
+
+
+def _apply(m, v):
+    (a, b, c), (d, e, f), (g, h, i) = m
+    x, y, z = v
+    return (a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z)
+
+
+def _matmul(m, n):
+    (a, b, c), (d, e, f), (g, h, i) = m
+    (p, q, r), (s, t, u), (v, w, x) = n
+    return ((a * p + b * s + c * v, a * q + b * t + c * w, a * r + b * u + c * x),
+            (d * p + e * s + f * v, d * q + e * t + f * w, d * r + e * u + f * x),
+            (g * p + h * s + i * v, g * q + h * t + i * w, g * r + h * u + i * x))
+
+
+@lru_cache(maxsize=64)
+def _hinge(face: int, apothem_mm: float):
+    """Hinge point, cross-product matrix K of the hinge axis n_f x z and K @ K for side
+    `face`, as tuples (cached: they depend only on the side)."""
     angle = face_angle_rad(face)
-    normal = np.array([math.cos(angle), math.sin(angle), 0.0])
-    hinge_point = geometry.apothem_mm * normal
-    hinge_axis = np.cross(normal, [0.0, 0.0, 1.0])  # n_f x z: positive theta tips away from n_f
-    bend = _rot_axis(hinge_axis, math.radians(theta_deg))
-    return bend @ rotation, hinge_point + bend @ (translation - hinge_point)
+    nx, ny = math.cos(angle), math.sin(angle)
+    x, y, z = ny, -nx, 0.0        # n_f x z: positive theta tips away from n_f
+    k = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
+    return (apothem_mm * nx, apothem_mm * ny, 0.0), k, _matmul(k, k)
 
 
-def chain_frames(transforms) -> tuple[np.ndarray, np.ndarray]:
-    """Compose module transforms bottom to top; returns the last top frame (R, t) in the base."""
-    rotation, position = np.eye(3), np.zeros(3)
+def chain_frames_floats(transforms) -> list:
+    """Compose `module_transform_floats` results bottom to top: every top frame in the base."""
+    rotation = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    position = (0.0, 0.0, 0.0)
+    frames = []
     for local_rotation, local_translation in transforms:
-        position = position + rotation @ local_translation
-        rotation = rotation @ local_rotation
-    return rotation, position
+        dx, dy, dz = _apply(rotation, local_translation)
+        position = (position[0] + dx, position[1] + dy, position[2] + dz)
+        rotation = _matmul(rotation, local_rotation)
+        frames.append((rotation, position))
+    return frames
 
 
 def module_transforms(geometry: Geometry, u_z_mm, theta_deg, phi_deg, chirality,

@@ -152,11 +152,12 @@ class SimNode:
             report = self.rt.logger.error if fault.kind == "structural" else self.rt.logger.warning
             report(f"plant fault at t = {fault.t_s:.2f} s: {fault.kind} ({fault.detail})")
         self.faults_reported = len(self.plant.faults)
-        reading = self.sensor.read(self.samples, self.plant.t_s, self.plant.sensor_pressure_kpa)
+        pressure, saturated, dropped = self.sensor.read_one(self.samples, self.plant.t_s,
+                                                            self.plant.sensor_pressure_kpa)
         self.samples += 1
-        if reading.valid[0]:
-            status, kpa = "valid", float(reading.pressure_kpa[0])
-        elif reading.saturated[0]:
+        if not (saturated or dropped):
+            status, kpa = "valid", pressure
+        elif saturated:
             status = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
             kpa = math.nan
         else:
