@@ -1,10 +1,13 @@
 """ament_python glue: colcon on ROS 2 Jazzy builds this tree with `setup.py`.
 
-Metadata, dependencies and the one console script (`muaori`) live in pyproject.toml; this
-file only adds the files colcon installs beside the Python package: the ament resource
-marker, package.xml, config, msg_defs and launch under share/muaori_ros/, and the node
-launchers of scripts/ under lib/muaori_ros/, where `ros2 run muaori_ros <node>` looks. They are
-data files, not console scripts, so `pip install` puts no generic `planner` or `sim` on PATH.
+Metadata, dependencies and the one console script (`muaori`) live in pyproject.toml. This
+file adds `python_requires` (pyproject declares `requires-python` dynamic: given there,
+setuptools turns it into a SpecifierSet, whose repr colcon's setup.py introspection cannot
+`ast.literal_eval`; given here it stays a string, and wheels still carry `Requires-Python`)
+and the files colcon installs beside the Python package: the ament resource marker,
+package.xml, config, msg_defs and launch under share/muaori_ros/, and the node launchers of
+scripts/ under lib/muaori_ros/, where `ros2 run muaori_ros <node>` looks. They are data files,
+not console scripts, so `pip install` puts no generic `planner` or `sim` on PATH.
 """
 from pathlib import Path
 
@@ -25,6 +28,7 @@ def tree(folder: str) -> list[tuple[str, list[str]]]:
 
 
 setup(
+    python_requires=">=3.10",  # pyproject.toml: dynamic = ["requires-python"]
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
