@@ -11,8 +11,16 @@ Faults on the wire (`WireFaults`, changeable while serving): silence, late repli
 bytes, a `T*` leaking into the first reply line, command echo, a keypad menu that ignores
 commands until a bare CR. Unplugging is the PtyServer's.
 
-Numbers the manuals do not give here (linear speed limits, version strings) are estimates
-and say so; version strings end in "(simulated)".
+Reply forms follow the manuals where they were found (see HARDWARE.md): `ver` in the fixed
+form real pumps print (`11 ELITE I/W Single 3.0.4`), `status` with the five flags of the PHD
+ULTRA manual or the six of the Legato manuals, `irate lim` with its upper limit rounded down
+and its lower limit rounded up (a client that sets a shown limit stays in range), `metrics`
+and `crate` as public drivers read them. Where pumps differ by model or the manuals are
+silent, the form is a setting: `status_flags`, `version_text`, `address0_replies` (a pump at
+address 0 prefixes nothing, as the Legato manuals say, or `00:` as some clients expect) and
+`answers_unaddressed` (a pump on USB answers commands without its address). Numbers the
+manuals do not give here (linear speed limits, the 33 DDS and PHD ULTRA version strings) are
+estimates and say so; `metrics` says that the pump is simulated (serial number `SIMULATED`).
 """
 from __future__ import annotations
 
@@ -30,9 +38,17 @@ log = logging.getLogger(__name__)
 MAX_SPEED_MM_MIN = 160.0
 MIN_SPEED_MM_MIN = 1.0e-4
 
-VERSIONS = {"pump33dds": "Pump 33 DDS 1.0.5 (simulated)",
-            "elite": "Pump 11 Elite 3.0.6 (simulated)",
-            "phd_ultra": "PHD ULTRA 3.0.6 (simulated)"}
+# `ver` answers: family, `I/W` (infuse/withdraw), drive count, firmware. The Elite's is the form
+# real Pump 11 Elites print; the other two follow that form with estimated words and numbers.
+VERSIONS = {"pump33dds": "33 DDS I/W Dual 1.0.5",      # estimate (form of the Elite's)
+            "elite": "11 ELITE I/W Single 3.0.4",     # as real pumps answer
+            "phd_ultra": "PHD ULTRA I/W 3.0.4"}       # estimate (form of the Elite's)
+FAMILIES = {"pump33dds": "Pump 33 DDS", "elite": "Pump 11", "phd_ultra": "PHD ULTRA"}
+# Flag count of the `status` answer by model: the PHD ULTRA manual documents five; the Elite
+# and the 33 DDS are given the Legato manuals' six (same command set; estimate, no page found).
+STATUS_FLAGS = {"pump33dds": 6, "elite": 6, "phd_ultra": 5}
+ADDRESS0_REPLIES = ("bare", "prefixed")
+DIAMETER_RANGE_MM = (0.1, 50.0)
 
 
 @dataclass
@@ -108,6 +124,7 @@ class _PumpTwinBase:
         self._last_volume = None
         self._last_sync = None
         self.commands_seen: list[str] = []
+        self.rejected: list[tuple[str, str, str]] = []  # (command, error kind, reason)
 
     # ------------------------------------------------------------- PtyServer device
     def feed(self, data: bytes, now: float) -> None:
@@ -194,6 +211,7 @@ class _PumpTwinBase:
             error = None
         except _Reject as reject:
             lines, error = [], reject
+            self.rejected.append((body, reject.kind, reject.reason))
         reply = self.frame(lines, error)
         if faults.leak_target_prompt > 0:
             faults.leak_target_prompt -= 1
@@ -220,10 +238,17 @@ class _PumpTwinBase:
             if int(match.group(1)) != self.address:
                 return None  # another pump on the daisy chain
             return match.group(2)
-        return line if self.address == 0 else None
+        return line if self.address == 0 or self.answers_unaddressed else None
+
+    # Whether a pump at address 0 prefixes its replies (`00:`); bare by default, as the
+    # Legato manuals say only nonzero addresses prefix reply lines.
+    address0_prefixed = False
+    # Whether a pump at a nonzero address also answers commands without an address (the
+    # Legato 200 manual: on its USB port the address need not be given).
+    answers_unaddressed = False
 
     def _prefix(self) -> str:
-        return f"{self.address:02d}" if self.address else ""
+        return f"{self.address:02d}" if self.address or self.address0_prefixed else ""
 
     def prompt(self) -> str:
         drives = list(self.drives.values())
@@ -259,8 +284,8 @@ def _show_volume(ml: float) -> str:
     return f"{hp.format_number(ml)} ml"
 
 
-def _show_rate(ml_min: float) -> str:
-    number, unit = hp.format_rate(ml_min)
+def _show_rate(ml_min: float, rounding: str = "nearest") -> str:
+    number, unit = hp.format_rate(ml_min, rounding=rounding)
     return f"{number} {unit}"
 
 
@@ -269,15 +294,25 @@ class UltraPumpTwin(_PumpTwinBase):
     has two drives and the `independent` condition; in it every command takes `a`, `b` or
     `ab`, and queries answer one `A: value` line per axis."""
 
-    COMMANDS = ("ver", "version", "diameter", "svolume", "force", "irate", "wrate", "irun",
-                "wrun", "stop", "stp", "ivolume", "wvolume", "cvolume", "civolume",
-                "cwvolume", "tvolume", "ctvolume", "status", "nvram", "address")
+    COMMANDS = ("ver", "version", "metrics", "diameter", "svolume", "force", "irate", "wrate",
+                "crate", "irun", "wrun", "stop", "stp", "ivolume", "wvolume", "cvolume",
+                "civolume", "cwvolume", "tvolume", "ctvolume", "status", "nvram", "address")
 
     def __init__(self, backend, *, model: str = "pump33dds", condition: str = "twin",
                  address: int = 0, faults: WireFaults | None = None, plant_drives=("a",),
-                 quick_start: bool = True, poll_mode: bool = False):
+                 quick_start: bool = True, poll_mode: bool = False,
+                 status_flags: int | None = None, version_text: str | None = None,
+                 address0_replies: str = "bare", answers_unaddressed: bool = False):
         if model not in VERSIONS:
             raise ValueError(f"model must be one of {sorted(VERSIONS)}")
+        if status_flags not in (None, *hp.STATUS_TIME_S):
+            raise ValueError(f"status_flags must be 5 (PHD ULTRA form) or 6 (Legato form), "
+                             f"not {status_flags!r}")
+        if address0_replies not in ADDRESS0_REPLIES:
+            raise ValueError(f"address0_replies must be one of {ADDRESS0_REPLIES}")
+        if version_text is not None and (not version_text.strip() or any(
+                not 0x20 <= ord(c) <= 0x7E for c in version_text)):
+            raise ValueError(f"version_text must be printable ASCII, not {version_text!r}")
         if condition not in ("twin", "independent") or (condition == "independent"
                                                          and model != "pump33dds"):
             raise ValueError(f"condition {condition!r} not available on {model}")
@@ -285,6 +320,10 @@ class UltraPumpTwin(_PumpTwinBase):
         super().__init__(backend, address, faults, drives, plant_drives)
         self.model, self.condition, self.quick_start = model, condition, quick_start
         self.poll_mode = poll_mode  # an XON follows every prompt
+        self.status_flags = status_flags or STATUS_FLAGS[model]
+        self.version_text = version_text or VERSIONS[model]
+        self.address0_prefixed = address0_replies == "prefixed"
+        self.answers_unaddressed = answers_unaddressed
 
     def _resolve(self, word: str) -> str:
         word = word.lower()
@@ -318,7 +357,9 @@ class UltraPumpTwin(_PumpTwinBase):
         words = body.split()
         verb, args = self._resolve(words[0]), words[1:]
         if verb in ("ver", "version"):
-            return [VERSIONS[self.model]]
+            return [self.version_text]
+        if verb == "metrics":
+            return self._metrics()
         if verb == "nvram":
             return []
         if verb == "address":
@@ -335,8 +376,22 @@ class UltraPumpTwin(_PumpTwinBase):
         direction = drive.running or ("withdraw" if drive.withdrawn_ml > drive.infused_ml else "infuse")
         rate = abs(drive.flow_ml_min())
         volume = drive.withdrawn_ml if direction == "withdraw" else drive.infused_ml
-        return hp.encode_status(rate, int(drive.run_time_s * 1000), volume, direction,
-                                drive.running is not None, drive.stalled, drive.target_reached)
+        return hp.encode_status(rate, drive.run_time_s, volume, direction,
+                                drive.running is not None, drive.stalled, drive.target_reached,
+                                self.status_flags)
+
+    def _metrics(self) -> list[str]:
+        """`metrics`: one `label value` line each, in the layout public drivers parse."""
+        words = self.version_text.split()
+        type_string = " ".join(words[:-1]) if len(words) > 1 else self.version_text
+        withdraws = "I/W" in self.version_text.upper().split()
+        rows = [("Pump type", FAMILIES[self.model]), ("Pump type string", type_string),
+                ("Serial number", "SIMULATED"),
+                ("Min syringe size", f"{hp.format_number(DIAMETER_RANGE_MM[0])} mm"),
+                ("Max syringe size", f"{hp.format_number(DIAMETER_RANGE_MM[1])} mm"),
+                ("Direction", "Infuse/withdraw" if withdraws else "Infuse only"),
+                ("Limit switches", "No"), ("Command set", "Ultra")]
+        return [f"{label:<19}{value}" for label, value in rows]
 
     def _need_quick_start(self) -> None:
         if not self.quick_start:
@@ -352,7 +407,7 @@ class UltraPumpTwin(_PumpTwinBase):
         self._need_quick_start()
         self._running_check(drives)
         value = _quantity(args[0]).value
-        if not 0.1 <= value <= 50.0:
+        if not DIAMETER_RANGE_MM[0] <= value <= DIAMETER_RANGE_MM[1]:
             raise _Reject("range", args[0], "Out of range")
         for d in drives:
             d.diameter_mm = value
@@ -390,8 +445,10 @@ class UltraPumpTwin(_PumpTwinBase):
         if not args:
             return self._per_drive(names, lambda d: _show_rate(getattr(d, attribute)))
         if args[0].lower() == "lim":
+            # Shown inward (lower limit up, upper down): a shown limit can be set back.
             return self._per_drive(names, lambda d: "{} to {}".format(
-                *(_show_rate(r) for r in d.rate_range_ml_min())))
+                _show_rate(d.rate_range_ml_min()[0], "up"),
+                _show_rate(d.rate_range_ml_min()[1], "down")))
         self._need_quick_start()
         if len(args) != 2:
             raise _Reject("argument", " ".join(args), "Rate and units required")
@@ -413,6 +470,16 @@ class UltraPumpTwin(_PumpTwinBase):
 
     def _do_wrate(self, names, drives, args, now):
         return self._rate(names, drives, args, now, "withdraw_ml_min")
+
+    def _do_crate(self, names, drives, args, now):
+        """The rate the motor runs at now, with its direction (meaningful while running)."""
+        def show(d: Drive) -> str:
+            if d.running == "infuse":
+                return f"Infusing at {_show_rate(d.infuse_ml_min)}"
+            if d.running == "withdraw":
+                return f"Withdrawing at {_show_rate(d.withdraw_ml_min)}"
+            return "0 ml/min"
+        return self._per_drive(names, show)
 
     def _run(self, drives, direction, now):
         for d in drives:

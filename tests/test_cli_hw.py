@@ -39,9 +39,12 @@ def elite_sim(tmp_path_factory):
         yield ready
 
 
-@pytest.mark.parametrize("protocol, model", [("elite", "pump33dds"), ("model33", "model33")])
-def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
+@pytest.mark.parametrize("protocol, model, named", [("ultra", "pump33dds", "ultra"),
+                                                    ("elite", "pump33dds", "ultra"),
+                                                    ("model33", "model33", "model33")])
+def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model, named):
     with serve_sim(tmp_path, "--protocol", protocol) as (ready, process):
+        assert ready["protocol"] == named  # `elite` is only an alias of ultra
         assert os.path.islink(ready["pump"]) and os.path.islink(ready["sensor"])
         report = muaori("hw", "check", "--pump", ready["pump"], "--sensor", ready["sensor"],
                         "--timeout", "0.5", "--seconds", "0.5", "--json", timeout=60,
@@ -60,7 +63,7 @@ def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model):
 def test_hw_check_table_names_the_pump(elite_sim):
     result = muaori("hw", "check", "--pump", elite_sim["pump"], "--timeout", "0.5", timeout=60)
     assert result.returncode == 0, result.stderr
-    assert "elite (ultra)" in result.stdout and "Pump 11 Elite" in result.stdout
+    assert "elite (ultra)" in result.stdout and "11 ELITE I/W Single 3.0.4" in result.stdout
 
 
 @pytest.mark.parametrize("protocol", ["ultra", "elite"])
@@ -204,3 +207,17 @@ def test_hw_check_on_a_silent_line_says_nothing_arrived():
         result = muaori("hw", "check", "--sensor", port, "--seconds", "0.3", "--json", timeout=60)
     sensor = json.loads(result.stdout)["sensor"]
     assert result.returncode == 1 and sensor["bytes"] == 0 and "nothing arrived" in sensor["error"]
+
+
+def test_serve_sim_names_the_command_sets_ultra_and_model33():
+    result = muaori("serve-sim", "--help")
+    assert "{ultra,model33}" in result.stdout and "{elite" not in result.stdout
+    assert "alias" in result.stdout
+
+
+def test_serve_sim_serves_each_documented_reply_form(tmp_path):
+    with serve_sim(tmp_path, "--model", "phd_ultra", "--address", "0", "--address0-replies",
+                   "prefixed", "--version-text", "PHD ULTRA I/W 3.0.2") as (ready, _):
+        report = muaori("hw", "check", "--pump", ready["pump"], "--timeout", "0.5", "--json",
+                        timeout=60, check_json=True)
+        assert report["pump"]["model"] == "phd_ultra" and report["pump"]["motion"] == "idle"

@@ -128,13 +128,50 @@ def test_rate_limits_and_axis_lines():
 
 
 def test_status_flags_are_read():
-    text = hp.encode_status(10.0, 1234, 2.5, "withdraw", True, True, True)
+    text = hp.encode_status(10.0, 1.234, 2.5, "withdraw", True, True, True)
+    assert text.split()[1:] == ["1234", "2500000000000", "W.S.WT"]  # Legato: ms, six flags
     status = hp.parse_status(text)
     assert status.rate_ml_min == pytest.approx(10.0) and status.volume_ml == pytest.approx(2.5)
     assert (status.direction, status.running, status.stalled, status.target_reached) == \
         ("withdraw", True, True, True)
-    idle = hp.parse_status("0 0 0 i.....")
-    assert not idle.running and idle.direction == "infuse" and not idle.stalled
+    assert status.direction_port == "withdraw" and status.time_s == pytest.approx(1.234)
+    idle = hp.parse_status("0 0 0 i...I.")
+    assert idle.running is False and idle.direction == "infuse" and not idle.stalled
+    assert idle.target_reached is False
+
+
+def test_five_flag_phd_ultra_status_is_read_without_claiming_run_or_target():
+    # PHD ULTRA manual: five flags (direction, limit switch, stall, trigger, direction port),
+    # time in seconds, no target flag: a trigger `T` in the fourth place is not a target
+    text = hp.encode_status(1.0, 12.0, 0.5, "infuse", True, False, True, n_flags=5)
+    assert text.split()[1:] == ["12", "500000000000", "i...I"]
+    status = hp.parse_status("16666666667 12 500000000000 i..TI")
+    assert status.trigger_high and status.target_reached is None and status.running is None
+    assert status.direction == status.direction_port == "infuse" and status.time_s == 12.0
+    assert hp.parse_status("0 3 0 w.S.W").stalled
+    for bad in ("0 0 0 i.S.", "0 0 0 i.S.I.T", "0 0 0 x...I", "0 0 0 i.X.I"):
+        with pytest.raises(ProtocolParseError):
+            hp.parse_status(bad)
+
+
+def test_range_limits_are_shown_inward_so_a_shown_limit_stays_in_range():
+    assert hp.format_number(26.6655, 5, "down") == "26.665"
+    assert hp.format_number(26.6655, 5, "up") == "26.666"
+    assert hp.format_number(26.665, 5, "down") == hp.format_number(26.665, 5, "up") == "26.665"
+    assert hp.format_rate(0.016673456, rounding="up") == ("16.674", "ul/min")
+    assert hp.format_rate(0.016673456, rounding="down") == ("16.673", "ul/min")
+
+
+@pytest.mark.parametrize("text, model, withdraws, firmware", [
+    ("11 ELITE I/W Single 3.0.4", "elite", True, "3.0.4"),
+    ("11 PICO PLUS ELITE 3.0.7", "elite", None, "3.0.7"),
+    ("PHD ULTRA I/W 3.0.4", "phd_ultra", True, "3.0.4"),
+    ("33 DDS I/W Dual 1.0.5", "pump33dds", True, "1.0.5"),
+    ("Pump 11 Elite 3.0.6 (simulated)", "elite", None, "3.0.6"),
+])
+def test_version_forms_tell_model_direction_and_firmware(text, model, withdraws, firmware):
+    identity = hp.parse_identity([text])
+    assert (identity.model, identity.withdraws, identity.firmware) == (model, withdraws, firmware)
 
 
 @pytest.mark.parametrize("lines, protocol, model", [

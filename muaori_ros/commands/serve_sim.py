@@ -16,10 +16,14 @@ import sys
 import threading
 import time
 
+from ..drivers import harvard_protocol as hp
 from ..errors import MuaoriError, SceneError
 from .common import actuator_from_args, add_design_arguments, print_json
 
 log = logging.getLogger(__name__)
+
+# The command sets by their names (`elite` accepted as an alias of `ultra`, never printed).
+PROTOCOLS = tuple(name for name in hp.PROTOCOL_CHOICES if name != "auto")
 
 
 def register(subparsers) -> None:
@@ -30,10 +34,23 @@ def register(subparsers) -> None:
                         help="symlink to create for the pump's port (e.g. /tmp/muaori-pump)")
     parser.add_argument("--sensor-link", metavar="PATH", required=True,
                         help="symlink to create for the sensor bridge's port")
-    parser.add_argument("--protocol", choices=("elite", "model33"), default="elite",
-                        help="pump command set: Ultra/Elite (default) or the old Model 33")
+    parser.add_argument("--protocol", type=str.lower, choices=PROTOCOLS, default="ultra",
+                        metavar="{ultra,model33}",
+                        help=hp.PROTOCOL_HELP + "; default ultra")
     parser.add_argument("--model", choices=("pump33dds", "elite", "phd_ultra"), default="pump33dds",
-                        help="Ultra/Elite pump model (default pump33dds)")
+                        help="pump model speaking ultra (default pump33dds)")
+    parser.add_argument("--status-flags", type=int, choices=(5, 6), default=None,
+                        help="flags in the `status` answer: 5 as the PHD ULTRA manual documents, 6 "
+                             "as the Legato manuals do (default: 5 for phd_ultra, else 6)")
+    parser.add_argument("--address0-replies", choices=("bare", "prefixed"), default="bare",
+                        help="reply lines of a pump at address 0: bare (the Legato manuals: only a "
+                             "nonzero address prefixes replies) or prefixed with 00 (as clients "
+                             "such as flowchem expect)")
+    parser.add_argument("--answer-unaddressed", action="store_true",
+                        help="a pump at a nonzero address also answers commands without an "
+                             "address, as on its USB port (Legato 200 manual)")
+    parser.add_argument("--version-text", metavar="TEXT",
+                        help="the `ver` answer (default the model's, e.g. '11 ELITE I/W Single 3.0.4')")
     parser.add_argument("--condition", choices=("twin", "independent"), default="twin",
                         help="Pump 33 DDS condition: independent takes axes a/b/ab")
     parser.add_argument("--address", type=int, default=0, help="daisy-chain address (default 0)")
@@ -97,12 +114,15 @@ def build_twins(args: argparse.Namespace):
         model = SensorModel(output=args.sensor_output, adc_bits=args.adc_bits,
                             noise_kpa=args.noise_kpa, zero_offset_kpa=args.zero_offset_kpa,
                             seed=args.seed)
-    if args.protocol == "model33":
+    if hp.protocol_name(args.protocol) == "model33":
         pump = Model33Twin(plant, address=args.address)
     else:
         try:
             pump = UltraPumpTwin(plant, model=args.model, condition=args.condition,
-                                 address=args.address)
+                                 address=args.address, status_flags=args.status_flags,
+                                 version_text=args.version_text,
+                                 address0_replies=args.address0_replies,
+                                 answers_unaddressed=args.answer_unaddressed)
         except ValueError as exc:
             raise MuaoriError(str(exc)) from None
     sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=seed)
@@ -143,12 +163,13 @@ def run(args: argparse.Namespace) -> int:
             servers.append(PtyServer(sensor, args.sensor_link).start())
         except OSError as exc:
             raise MuaoriError(f"cannot create the serial links: {exc}") from None
+        protocol = hp.protocol_name(args.protocol)
         ready = {"pump": servers[0].path, "sensor": servers[1].path,
-                 "protocol": args.protocol, "design": str(plant.plant.actuator.design)}
+                 "protocol": protocol, "design": str(plant.plant.actuator.design)}
         if args.json:
             sys.stdout.write(json.dumps(ready) + "\n")
             sys.stdout.flush()
-        print(f"serve-sim: pump ({args.protocol}) on {ready['pump']}, sensor on "
+        print(f"serve-sim: pump ({protocol}) on {ready['pump']}, sensor on "
               f"{ready['sensor']}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):

@@ -17,8 +17,10 @@ ProtocolParseError on bytes it cannot read and never anything else.
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
+from decimal import Decimal
 from enum import Enum
 
 from .. import units
@@ -284,19 +286,28 @@ def rate_to_ml_min(quantity: Quantity) -> float:
     return quantity.value * _VOLUME_ML[volume] / _TIME_MIN[per]
 
 
-def format_number(value: float, significant: int = 5) -> str:
-    """A plain decimal the pump accepts (no exponent)."""
+def format_number(value: float, significant: int = 5, rounding: str = "nearest") -> str:
+    """A plain decimal the pump accepts (no exponent), to `significant` digits, rounded to the
+    nearest, `down` or `up` (a range's upper limit is shown rounded down and its lower limit
+    up, so that a client setting a rate to a shown limit stays inside the range)."""
+    if rounding != "nearest" and value > 0 and math.isfinite(value):
+        exponent = math.floor(math.log10(value)) - significant + 1
+        scaled = value / 10.0 ** exponent
+        whole = round(scaled)
+        if not math.isclose(scaled, whole, rel_tol=1e-12, abs_tol=1e-9):
+            whole = math.floor(scaled) if rounding == "down" else math.ceil(scaled)
+        value = float(Decimal(int(whole)).scaleb(exponent))
     text = f"{value:.{significant}g}"
     if "e" in text:
         text = f"{value:.{max(significant, 10)}f}".rstrip("0").rstrip(".")
     return text
 
 
-def format_rate(rate_ml_min: float, significant: int = 5) -> tuple[str, str]:
+def format_rate(rate_ml_min: float, significant: int = 5, rounding: str = "nearest") -> tuple[str, str]:
     """A rate as (number, unit) in `ml/min`, or `ul/min` below 0.1 mL/min to keep digits."""
     if rate_ml_min < 0.1:
-        return format_number(rate_ml_min * 1e3, significant), "ul/min"
-    return format_number(rate_ml_min, significant), "ml/min"
+        return format_number(rate_ml_min * 1e3, significant, rounding), "ul/min"
+    return format_number(rate_ml_min, significant, rounding), "ml/min"
 
 
 def parse_rate_limits(text: str) -> tuple[float, float]:
@@ -326,54 +337,99 @@ def parse_axis_lines(lines: tuple[str, ...] | list[str]) -> dict[str, str]:
     return values
 
 
+# The `status` answer differs by manual. PHD ULTRA (User's Manual 5419-002 Rev A, p. 88): five
+# flags -- motor direction `i`/`w`, limit switch `.`/`I`/`W`, stall `S`, trigger input `T`,
+# direction port `I`/`W` -- and the time field in seconds. KD Scientific Legato 100/130/200
+# (5617-006 Rev D, 5617-008 Rev D p. 57, 5617-002 Rev E p. 65), the same command set: six flags,
+# the first in upper case while the motor runs, the sixth `T` once the target time or volume
+# was reached, and the time field in milliseconds. Both forms are read; the twin writes either.
+STATUS_FLAG_COUNTS = {"phd_ultra": 5, "legato": 6}
+STATUS_TIME_S = {5: 1.0, 6: 1e-3}  # seconds per unit of the time field, by flag count
+
+
 @dataclass(frozen=True)
 class StatusReport:
-    """The `status` answer: rate, elapsed time (raw pump units), volume, flags."""
+    """The `status` answer: rate, elapsed time (raw pump units), volume, flags.
+
+    `running` and `target_reached` are None where the form does not tell (the five-flag PHD
+    ULTRA form documents neither a case rule nor a target flag); the prompt tells both."""
 
     rate_ml_min: float
     time_raw: int
     volume_ml: float
     direction: str  # "infuse" or "withdraw"
-    running: bool
+    running: bool | None
     stalled: bool
-    target_reached: bool
+    target_reached: bool | None
     flags: str
+    limit_switch: str | None = None     # "infuse", "withdraw" or None
+    trigger_high: bool = False
+    direction_port: str | None = None   # "infuse" or "withdraw"
+
+    @property
+    def time_s(self) -> float:
+        return self.time_raw * STATUS_TIME_S[min(len(self.flags), 6)]
+
+
+_DIRECTION_LETTER = {"i": "infuse", "w": "withdraw"}
 
 
 def parse_status(text: str) -> StatusReport:
-    """`"rate_fL/s time volume_fL flags"`; flags: direction letter (I/W, lower case = idle),
-    third flag `S` = stall, last flag `T` = target reached."""
+    """`"rate_fL/s time volume_fL flags"` in the five- or six-flag form (see STATUS_FLAG_COUNTS)."""
     parts = text.split() if isinstance(text, str) else []
     if len(parts) != 4 or not all(re.fullmatch(r"\d+", p) for p in parts[:3]):
         raise ProtocolParseError(f"not a status answer 'rate time volume flags': {text!r}")
     flags = parts[3]
-    if len(flags) < 3 or flags[0] not in "IiWw":
-        raise ProtocolParseError(f"bad status flags {flags!r}")
+    if len(flags) not in STATUS_FLAG_COUNTS.values() or flags[0] not in "IiWw" \
+            or flags[1] not in ".IiWw" or flags[2] not in ".S" or flags[3] not in ".T" \
+            or flags[4] not in ".IiWw" or (len(flags) == 6 and flags[5] not in ".T"):
+        raise ProtocolParseError(f"bad status flags {flags!r}: expected five (PHD ULTRA) or six "
+                                 f"(Legato) flags such as 'i...I' or 'I...I.'")
+    six = len(flags) == 6
     femto_ml = 1e-12   # the status answer counts fL/s and fL
     return StatusReport(rate_ml_min=units.ml_s_to_ml_min(int(parts[0]) * femto_ml), time_raw=int(parts[1]),
                         volume_ml=int(parts[2]) * femto_ml,
-                        direction="infuse" if flags[0] in "Ii" else "withdraw",
-                        running=flags[0].isupper(), stalled=flags[2] == "S",
-                        target_reached=flags[-1] == "T", flags=flags)
+                        direction=_DIRECTION_LETTER[flags[0].lower()],
+                        running=flags[0].isupper() if six else (True if flags[0].isupper() else None),
+                        stalled=flags[2] == "S",
+                        target_reached=(flags[5] == "T") if six else None, flags=flags,
+                        limit_switch=_DIRECTION_LETTER.get(flags[1].lower()),
+                        trigger_high=flags[3] == "T",
+                        direction_port=_DIRECTION_LETTER.get(flags[4].lower()))
 
 
-def encode_status(rate_ml_min: float, time_raw: int, volume_ml: float, direction: str,
-                  running: bool, stalled: bool, target_reached: bool) -> str:
-    """The inverse of parse_status (for the twin): six flag characters."""
+def encode_status(rate_ml_min: float, time_s: float, volume_ml: float, direction: str,
+                  running: bool, stalled: bool, target_reached: bool, n_flags: int = 6) -> str:
+    """The inverse of parse_status (for the twin), in the five- or six-flag form. The direction
+    port flag follows the drive's direction (no direction input is wired)."""
+    if n_flags not in STATUS_TIME_S:
+        raise ValueError(f"a status answer has 5 or 6 flags, not {n_flags}")
     letter = "i" if direction == "infuse" else "w"
-    flags = (letter.upper() if running else letter) + "." + ("S" if stalled else ".") + "..." \
-        + ("T" if target_reached else ".")
-    return (f"{round(units.ml_min_to_ml_s(abs(rate_ml_min)) * 1e12)} {int(time_raw)} "
+    first = letter.upper() if running and n_flags == 6 else letter
+    flags = first + "." + ("S" if stalled else ".") + "." + letter.upper()
+    if n_flags == 6:
+        flags += "T" if target_reached else "."
+    time_raw = int(time_s / STATUS_TIME_S[n_flags])
+    return (f"{round(units.ml_min_to_ml_s(abs(rate_ml_min)) * 1e12)} {time_raw} "
             f"{round(abs(volume_ml) * 1e12)} {flags}")
 
 
 @dataclass(frozen=True)
 class PumpIdentity:
-    """What `ver` / `VER` told: protocol, model family and the raw text."""
+    """What `ver` / `VER` told: protocol, model family, the raw text, and where the text says
+    so, whether the pump withdraws (`I/W`) and its firmware version."""
 
     protocol: str  # "ultra" or "model33"
     model: str     # "pump33dds", "elite", "phd_ultra", "model33" or "unknown"
     text: str
+    withdraws: bool | None = None
+    firmware: str | None = None
+
+
+# Real Pump 11 Elites answer `ver` in a fixed form, e.g. `11 ELITE I/W Single 3.0.4` (quoted by
+# public drivers and lab notes; `11 PICO PLUS ELITE 3.0.7` for the Pico Plus): family, `I/W`
+# for an infuse/withdraw pump, then the firmware version last. Clients read both.
+_FIRMWARE = re.compile(r"(\d+(?:\.\d+)+)")
 
 
 def parse_identity(lines: tuple[str, ...] | list[str], dialect: Dialect = ULTRA) -> PumpIdentity:
@@ -383,7 +439,7 @@ def parse_identity(lines: tuple[str, ...] | list[str], dialect: Dialect = ULTRA)
         raise ProtocolParseError("empty version answer")
     upper = text.upper()
     if re.fullmatch(r"33V\d+(\.\d+)*", upper):
-        return PumpIdentity("model33", "model33", text)
+        return PumpIdentity("model33", "model33", text, firmware=upper[3:])
     if dialect is MODEL33:
         return PumpIdentity("model33", "unknown", text)
     if "DDS" in upper or re.search(r"\bPUMP ?33\b", upper):
@@ -394,4 +450,7 @@ def parse_identity(lines: tuple[str, ...] | list[str], dialect: Dialect = ULTRA)
         model = "phd_ultra"
     else:
         model = "unknown"
-    return PumpIdentity("ultra", model, text)
+    words = upper.split()
+    withdraws = True if "I/W" in words else None
+    versions = [w for w in text.split() if _FIRMWARE.fullmatch(w)]
+    return PumpIdentity("ultra", model, text, withdraws, versions[-1] if versions else None)

@@ -394,7 +394,8 @@ class UltraPump(_HarvardPump):
             raise ProtocolParseError("no answer line to 'status'")
         status = hp.parse_status(text)
         stalled = self._stalled or status.stalled or reply.prompt is hp.Prompt.STALLED
-        target = status.target_reached or reply.prompt is hp.Prompt.TARGET_REACHED \
+        # The five-flag (PHD ULTRA) form has no target flag; the prompt tells it either way.
+        target = bool(status.target_reached) or reply.prompt is hp.Prompt.TARGET_REACHED \
             or hp.Prompt.TARGET_REACHED in reply.leaked_prompts
         return PumpState(reply.prompt, _motion(reply.prompt), stalled, target, status)
 

@@ -1,0 +1,56 @@
+"""The project's pump driver against a twin set to each reply form the manuals document.
+
+Where the manuals differ (status with five flags in the PHD ULTRA manual, six in the Legato
+manuals; a pump at address 0 that prefixes nothing or `00:`; `ver` in the fixed form real
+pumps print), the twin takes the form as a setting and the driver must read every one.
+"""
+import pytest
+
+from muaori_ros.drivers import harvard_protocol as hp
+from muaori_ros.drivers.harvard_pump import open_pump
+from sim_driver.pump_twin import UltraPumpTwin
+from tests.twin_rig import SETTLE_S, TIMEOUT_S, make_plant, port_for, within
+
+FORMS = [  # (model, status flags, address, address0_replies, address style, version text)
+    ("elite", 6, 0, "bare", "auto", None),
+    ("elite", 6, 0, "prefixed", "auto", None),
+    ("elite", 6, 1, "bare", "digits", None),
+    ("elite", 6, 12, "bare", "colon", "11 PICO PLUS ELITE 3.0.7"),
+    ("phd_ultra", 5, 0, "bare", "auto", None),
+    ("phd_ultra", 5, 3, "bare", "colon", None),
+    ("pump33dds", 6, 0, "prefixed", "auto", None),
+    ("pump33dds", 5, 7, "bare", "digits", None),
+]
+
+
+@pytest.mark.parametrize("transport", ["direct", "pty"])
+@pytest.mark.parametrize("model, flags, address, address0, style, version", FORMS)
+def test_driver_reads_every_documented_reply_form(transport, model, flags, address, address0,
+                                                  style, version):
+    plant = make_plant(time_scale=40.0)
+    twin = UltraPumpTwin(plant, model=model, address=address, status_flags=flags,
+                         address0_replies=address0, version_text=version)
+    with port_for(twin, transport) as (port, _server):
+        with within(5, open_pump, port, "ultra", address=address, address_style=style,
+                    timeout_s=TIMEOUT_S, settle_s=SETTLE_S) as pump:
+            assert pump.identity.model == model and pump.identity.text == twin.version_text
+            assert pump.identity.firmware == twin.version_text.split()[-1]
+            pump.configure_syringe(14.57, 10.0)
+            low, high = pump.infuse_range_ml_min
+            true_low, true_high = twin.drives["a"].rate_range_ml_min()
+            assert true_low <= low < high <= true_high  # shown inward
+            # the shown limits can be set back as they are
+            assert pump.set_infuse_rate(min(high, pump.limits.max_rate_ml_min)) > 0
+            assert pump.set_withdraw_rate(low) == pytest.approx(low, rel=1e-4)
+            pump.set_infuse_rate(2.0)
+            pump.infuse()
+            state = pump.state()
+            assert state.motion == "infusing" and not state.stalled
+            assert state.status.direction == state.status.direction_port == "infuse"
+            assert len(state.status.flags) == flags
+            assert state.status.running is (True if flags == 6 else None)
+            assert state.status.rate_ml_min == pytest.approx(2.0)
+            pump.stop()
+            idle = pump.state()
+            assert idle.motion == "idle" and idle.status.running is not True
+            assert pump.volumes().infused_ml > 0
