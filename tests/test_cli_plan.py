@@ -46,3 +46,24 @@ def test_bad_or_infeasible_requests_exit_2_with_one_line(args, message):
     result = muaori("plan", "paper_2unit", *args)
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_plan_from_a_state_that_cannot_occur_is_refused_with_the_reason(tmp_path, library_data):
+    import yaml
+    library_data["module_types"]["4"]["thresholds_kpa"]["minus"]["mean"] = -10.0
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(library_data))
+    result = muaori("plan", "paper_3unit", "--library", path, "--state", "11", "--from", "01")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "start state refused" in result.stderr and "cannot occur" in result.stderr
+    assert "-10 kPa" in result.stderr
+
+
+def test_a_plan_that_passes_over_a_closer_configuration_says_why():
+    # the default syringe (60 mL, half full) cannot reach s^{01}: its exact tip gets s^{00}
+    report = muaori("plan", "paper_2unit", "--target=-0.83,0.48,48.38", "--json", check_json=True)
+    assert report["goal_state"] == "s^{00}" and report["predicted_error_mm"] > 1.0
+    assert len(report["notes"]) == 1 and "s^{01}" in report["notes"][0]
+    assert "syringe holds 30.00 mL" in report["notes"][0]
+    table = muaori("plan", "paper_2unit", "--target=-0.83,0.48,48.38")
+    assert report["notes"][0] in table.stdout

@@ -64,3 +64,34 @@ def test_library_with_nan_exits_2(tmp_path, library_data):
 
 def test_console_script_is_installed():
     assert shutil.which("muaori"), "pip install -e . should put `muaori` on PATH"
+
+
+@pytest.mark.parametrize("group, side, value, occur, cannot", [
+    ("4", "minus", -10.0, ["s^{00}", "s^{10}", "s^{11}"], "s^{01}"),   # Delta 4 snaps in first
+    ("3", "plus", 40.0, ["s^{00}", "s^{01}", "s^{11}"], "s^{10}"),     # Delta 3 snaps out last
+])
+def test_states_of_a_library_with_unnested_thresholds_lists_what_can_occur(
+        tmp_path, library_data, group, side, value, occur, cannot):
+    import yaml
+    library_data["module_types"][group]["thresholds_kpa"][side]["mean"] = value
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(library_data))
+    report = muaori("states", "paper_3unit", "--library", path, "--json", check_json=True)
+    assert report["states"] == occur and list(report["paths_from_rest"]) == occur
+    assert len(report["transitions"]) == 4
+    assert {t["from"] for t in report["transitions"]} | {t["to"] for t in report["transitions"]} \
+        == set(occur)
+    assert {c["state"] for c in report["configurations"]} == set(occur)
+    [entry] = report["unreachable"]
+    assert entry["state"] == cannot and "cannot occur" in entry["reason"]
+    assert f"{value:g} kPa" in entry["reason"]
+    table = muaori("states", "paper_3unit", "--library", path)
+    assert table.returncode == 0, table.stderr
+    assert "3 states from rest, 4 transitions (1 cannot occur)" in table.stdout
+    assert entry["reason"] in table.stdout
+
+
+def test_states_of_the_paper_library_are_all_reachable():
+    report = muaori("states", "paper_3unit", "--json", check_json=True)
+    assert len(report["states"]) == 4 and len(report["transitions"]) == 6
+    assert report["unreachable"] == []

@@ -188,3 +188,68 @@ def test_discrete_configurations_are_holdable_and_sit_a_margin_from_their_snap(t
     befores = sorted(c.pressure_kpa for c in configurations.discrete if c.kind == "before")
     assert befores == pytest.approx(sorted([17.5 - 1.6, 35.0 - 2.4, -14.0 + 1.2, 17.5 - 1.6,
                                             -28.5 + 2.0, -14.0 + 1.2]))
+
+
+# ------------------------------------------------------------------ passing over closer configurations
+
+def _only_note(plan):
+    assert len(plan.notes) == 1, plan.notes
+    return plan.notes[0]
+
+
+def test_a_closer_configuration_passed_over_for_the_syringe_is_named(two_unit, planner):
+    # the 60 mL bench syringe half full cannot reach s^{01}: its exact tip gets s^{00}
+    plan = planner.plan([PointGoal(tip(two_unit, 0b10, 0.0))], 0, 0.0, Syringe(60.0, 30.0))
+    assert plan.goal_state == 0 and plan.predicted_error_mm == pytest.approx(1.03, abs=0.01)
+    note = _only_note(plan)
+    assert "s^{01}" in note and "syringe holds 30.00 mL" in note
+    assert plan.to_dict(two_unit)["notes"] == [note]
+    # with water enough s^{01} is planned; only a quicker point within the tie may be preferred
+    plenty = planner.plan([PointGoal(tip(two_unit, 0b10, 0.0))], 0, 0.0, BIG)
+    assert plenty.goal_state == 0b10 and all("within the tie" in n for n in plenty.notes)
+
+
+def test_a_closer_configuration_passed_over_for_the_margins_is_named(two_unit, planner):
+    # the paper's "just before s^{00} snaps out" sits at p+_2 itself: the planner stops 2 sigma short
+    plan = planner.plan([PointGoal(tip(two_unit, 0, 17.5))], 0, 0.0, BIG)
+    assert plan.goal_state == 0 and plan.legs[0].goal.pressure_kpa == pytest.approx(17.5 - 1.6)
+    note = _only_note(plan)
+    assert "s^{00} at 17.50 kPa" in note and "2-sigma margin" in note and "15.90" in note
+
+
+def test_a_closer_configuration_passed_over_for_the_limits_is_named(two_unit):
+    limited = Planner(two_unit, PlannerSettings(pressure_limits_kpa=(-40.0, 30.0)))
+    plan = limited.plan([PointGoal(tip(two_unit, 0b11, 0.0))], 0, 0.0, BIG)
+    assert plan.goal_state != 0b11
+    assert "s^{11}" in plan.notes[0] and "beyond the pressure limit 30 kPa" in plan.notes[0]
+
+
+def test_an_ordered_tour_says_what_meeting_targets_along_one_fall_cost(two_unit, planner):
+    # the second target lies at a higher pressure on the same branch: along one fall both
+    # legs settle for a compromise, and say so
+    targets = [tuple(np.asarray(tip(two_unit, 0, p)) + 0.3) for p in (-20.0, -10.0)]
+    plan = planner.plan([PointGoal(t) for t in targets], 0, 0.0, BIG, order="decreasing")
+    assert len(plan.notes) == 2
+    for index, (leg, note) in enumerate(zip(plan.legs, plan.notes), 1):
+        nearest = planner.configurations.ranked(leg.target_mm)[0][0]
+        assert leg.error_mm > nearest + planner.settings.tie_mm
+        assert note.startswith(f"leg {index}:") and "one fall of pressure" in note
+        assert f"{nearest:.2f} mm" in note
+
+
+def _unnested_actuator(library_data_module):
+    data = library_data_module
+    data["module_types"]["4"]["thresholds_kpa"]["minus"]["mean"] = -10.0
+    return Actuator(parse_design("[4\\\\2;3//6;4\\\\2]"), parse_library(data))
+
+
+def test_plans_from_a_state_that_cannot_occur_are_refused_with_the_reason(library_data):
+    actuator = _unnested_actuator(library_data)
+    planner = Planner(actuator)
+    with pytest.raises(PlanError, match=r"start state refused: s\^\{01\}.*cannot occur"):
+        planner.plan([StateGoal(0b11)], 0b10, 0.0, BIG)
+    with pytest.raises(PlanError, match="cannot occur"):
+        planner.plan([StateGoal(0b10)], 0, 0.0, BIG)  # nor planned to
+    # and a target at that state's tip is met elsewhere, with the reason in the notes
+    plan = planner.plan([PointGoal(tip(actuator, 0b10, 0.0))], 0, 0.0, BIG)
+    assert plan.goal_state != 0b10 and any("cannot occur" in n for n in plan.notes)

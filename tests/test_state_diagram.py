@@ -1,5 +1,5 @@
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from muaori_ros.errors import StateError
@@ -75,3 +75,88 @@ def test_equal_thresholds_snap_together():
     diagram = StateDiagram((_group(2, 10.0, -10.0), _group(3, 10.0, -12.0)))
     rise = diagram.rise(0)
     assert rise.groups == (0, 1) and rise.target == 0b11
+
+
+# ------------------------------------------------------------------ an independent hysteron model
+
+def hysteron_exploration(plus, minus):
+    """Every state and snap a set of independent hysterons (group i out once the pressure
+    reaches plus[i], in once it reaches minus[i]) shows from rest, over all sequences of
+    monotone sweeps to pressures between and beyond the thresholds. Written without the state
+    diagram's rules: each sweep moves every hysteron its thresholds say, one level at a time."""
+    levels = sorted(set(plus) | set(minus) | {0.0})
+    probes = [levels[0] - 1.0] + [(a + b) / 2 for a, b in zip(levels, levels[1:])] + [levels[-1] + 1.0]
+    start = (frozenset(), 0.0)
+    seen, frontier = {start}, [start]
+    states, snaps = {frozenset()}, set()
+    while frontier:
+        up, pressure = frontier.pop()
+        for goal in probes:
+            current = set(up)
+            if goal > pressure:
+                crossed = sorted({plus[i] for i in range(len(plus))
+                                  if i not in current and pressure < plus[i] <= goal})
+                for level in crossed:
+                    before = frozenset(current)
+                    current |= {i for i in range(len(plus)) if plus[i] == level}
+                    snaps.add((before, frozenset(current), level, "+"))
+            elif goal < pressure:
+                crossed = sorted({minus[i] for i in current if goal <= minus[i] < pressure}, reverse=True)
+                for level in crossed:
+                    before = frozenset(current)
+                    current -= {i for i in range(len(minus)) if minus[i] == level}
+                    snaps.add((before, frozenset(current), level, "-"))
+            node = (frozenset(current), goal)
+            states.add(node[0])
+            if node not in seen:
+                seen.add(node)
+                frontier.append(node)
+    return states, snaps
+
+
+def _bits(groups) -> int:
+    return sum(1 << i for i in groups)
+
+
+any_thresholds = st.integers(1, 4).flatmap(lambda g: st.tuples(
+    st.lists(st.sampled_from([x / 2 for x in range(10, 100)]), min_size=g, max_size=g),
+    st.lists(st.sampled_from([-x / 2 for x in range(10, 100)]), min_size=g, max_size=g)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(any_thresholds)
+def test_diagram_lists_exactly_what_independent_hysterons_show_for_any_thresholds(thresholds):
+    plus, minus = thresholds
+    diagram = StateDiagram(tuple(_group(d, p, m) for d, p, m in zip((1, 2, 3, 4), plus, minus)))
+    states, snaps = hysteron_exploration(plus, minus)
+    assert set(diagram.reachable_states) == {_bits(s) for s in states}
+    assert {(t.source, t.target, t.threshold_kpa, t.direction) for t in diagram.transitions} == \
+        {(_bits(a), _bits(b), level, d) for a, b, level, d in snaps}
+    for state in diagram.states:
+        reason = diagram.unreachable_reason(state)
+        assert (reason is None) == (state in diagram.reachable_states)
+        if reason is not None:
+            assert reason.startswith(diagram.label(state)) and "cannot occur" in reason
+    labels = [p.state for p in diagram.configurations()]
+    assert set(labels) <= set(diagram.reachable_states)
+
+
+def test_paper_nested_cases_keep_all_states_and_transitions(library):
+    two = Actuator(parse_design("[2//3;4//6]"), library).diagram
+    assert len(two.reachable_states) == 4 and len(two.transitions) == 6
+    twelve = Actuator(parse_design("[3//6;4\\\\2;K//;2//1;3\\\\4;4//3;2\\\\5;K\\\\;3//2;4\\\\6;2//4;3\\\\1]"),
+                      library).diagram
+    assert len(twelve.reachable_states) == 8 and len(twelve.transitions) == 14
+    assert all(twelve.unreachable_reason(s) is None for s in twelve.states)
+
+
+def test_unnested_library_leaves_a_state_with_its_reason():
+    # paper_3unit's groups with Delta 4's p- at -10 kPa (a lab's own modules)
+    diagram = StateDiagram((_group(3, 26.1, -21.2), _group(4, 35.0, -10.0)))
+    assert [diagram.label(s) for s in diagram.reachable_states] == ["s^{00}", "s^{10}", "s^{11}"]
+    assert len(diagram.transitions) == 4
+    reason = diagram.unreachable_reason(diagram.parse_state("01"))
+    assert "Delta 4 mm out, Delta 3 mm in" in reason and "-10 kPa" in reason and "35 kPa" in reason
+    # Delta 3's p+ above Delta 4's: now Delta 3 cannot be out alone
+    flipped = StateDiagram((_group(3, 40.0, -21.2), _group(4, 35.0, -28.5)))
+    assert [flipped.label(s) for s in flipped.reachable_states] == ["s^{00}", "s^{01}", "s^{11}"]

@@ -1,4 +1,7 @@
-"""`muaori states DESIGN`: groups, states, transitions and configurations of a design."""
+"""`muaori states DESIGN`: groups, states, transitions and configurations of a design.
+
+Only what can occur from rest is listed: with thresholds that are not nested (a lab's own
+library) some states cannot occur; they are named apart, each with the reason."""
 from __future__ import annotations
 
 import argparse
@@ -35,7 +38,7 @@ def describe_states(actuator: Actuator, margin_sigma: float = 2.0) -> dict:
                     "groups_mm": [diagram.groups[g].delta_mm for g in t.groups]}
                    for t in diagram.transitions]
     paths = {}
-    for state in diagram.states:
+    for state in diagram.reachable_states:
         path = plan_pressure_path(diagram, 0, 0.0, state, 0.0, k_sigma=margin_sigma)
         paths[diagram.label(state)] = {
             "setpoints_kpa": [s.setpoint_kpa for s in path.sweeps],
@@ -46,7 +49,9 @@ def describe_states(actuator: Actuator, margin_sigma: float = 2.0) -> dict:
             "thresholds_kpa": [{"delta_mm": g.delta_mm, "plus": g.p_plus.mean_kpa,
                                 "plus_spread": g.p_plus.spread_kpa, "minus": g.p_minus.mean_kpa,
                                 "minus_spread": g.p_minus.spread_kpa} for g in diagram.groups],
-            "states": [diagram.label(s) for s in diagram.states],
+            "states": [diagram.label(s) for s in diagram.reachable_states],
+            "unreachable": [{"state": diagram.label(s), "reason": diagram.unreachable_reason(s)}
+                            for s in diagram.states if not diagram.is_reachable(s)],
             "transitions": transitions,
             "configurations": configurations,
             "paths_from_rest": paths,
@@ -64,8 +69,11 @@ def run(args: argparse.Namespace) -> int:
         print_json(report)
         return 0
     print(f"design {report['design']}: {report['n_modules']} modules, groups Delta = "
-          f"{report['groups'] or 'none'} mm, {len(report['states'])} states, "
-          f"{len(report['transitions'])} transitions")
+          f"{report['groups'] or 'none'} mm, {len(report['states'])} states from rest, "
+          f"{len(report['transitions'])} transitions"
+          + (f" ({len(report['unreachable'])} cannot occur)" if report["unreachable"] else ""))
+    for entry in report["unreachable"]:
+        print(f"  {entry['reason']}")
     if report["transitions"]:
         print("\ntransitions")
         print(format_table(["from", "to", "snap", "threshold kPa"],

@@ -129,21 +129,34 @@ class ConfigurationSet:
         tip = self.actuator.pose(state, best_p).tip_mm
         return Configuration(state, best_p, "continuum", tuple(map(float, tip)))
 
+    def _state_optimum(self, state: int, target: np.ndarray, distances: np.ndarray) -> Configuration:
+        states, pressures, _ = self.grid()
+        index = np.flatnonzero(states == state)
+        best = index[np.argmin(distances[index])]
+        position = int(np.searchsorted(index, best))
+        # refine between the grid neighbours: the distance is smooth between them
+        below = pressures[index[max(position - 1, 0)]]
+        above = pressures[index[min(position + 1, len(index) - 1)]]
+        return self._refine(state, target, float(below), float(above), float(pressures[best]))
+
     def continuum_optima(self, target_mm) -> list[Configuration]:
         """Per state, the holdable pressure whose tip is nearest the target (refined)."""
         target = np.asarray(target_mm, dtype=float)
-        states, pressures, tips = self.grid()
-        distances = np.linalg.norm(tips - target, axis=-1)
-        optima = []
-        for state, (low, high) in self.intervals.items():
-            index = np.flatnonzero(states == state)
-            best = index[np.argmin(distances[index])]
-            position = int(np.searchsorted(index, best))
-            # refine between the grid neighbours: the distance is smooth between them
-            below = pressures[index[max(position - 1, 0)]]
-            above = pressures[index[min(position + 1, len(index) - 1)]]
-            optima.append(self._refine(state, target, float(below), float(above), float(pressures[best])))
-        return optima
+        distances = np.linalg.norm(self.grid()[2] - target, axis=-1)
+        return [self._state_optimum(state, target, distances) for state in self.intervals]
+
+    def nearest(self, target_mm, continuum: bool = True) -> tuple[float, Configuration] | None:
+        """(error, configuration) nearest the target: what `ranked` puts first, refined only in
+        the state whose grid comes nearest (cheaper when only the best one matters)."""
+        target = np.asarray(target_mm, dtype=float)
+        candidates = list(self.discrete)
+        states = self.grid()[0]
+        if continuum and len(states):
+            distances = np.linalg.norm(self.grid()[2] - target, axis=-1)
+            candidates.append(self._state_optimum(int(states[np.argmin(distances)]), target, distances))
+        if not candidates:
+            return None
+        return min(((c.error_mm(target), c) for c in candidates), key=lambda item: item[0])
 
     def ranked(self, target_mm, continuum: bool = True) -> list[tuple[float, Configuration]]:
         """Candidates nearest first: the discrete set, and with `continuum` the refined optima

@@ -122,6 +122,7 @@ class Leg:
     error_mm: float | None
     seconds: float
     rejected: tuple[str, ...] = ()
+    passed_over: tuple[str, ...] = ()   # why closer configurations were not planned
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,8 @@ class Plan:
                       "goal_state": label(leg.goal.state), "goal_pressure_kpa": leg.goal.pressure_kpa,
                       "configuration": leg.goal.kind, "predicted_tip_mm": list(leg.goal.tip_mm),
                       "predicted_error_mm": leg.error_mm, "predicted_seconds": leg.seconds,
-                      "steps": leg.path.describe(diagram), "rejected": list(leg.rejected)}
+                      "steps": leg.path.describe(diagram), "rejected": list(leg.rejected),
+                      "passed_over": list(leg.passed_over)}
                      for leg in self.legs],
             "order": self.order,
             "flow_ml_min": self.flow_ml_min,
@@ -204,8 +206,14 @@ def assemble_plan(actuator: Actuator, start: tuple[int, float], legs, flow_ml_mi
             volume = float(actuator.cavity_volume_ml(sweep.state_after, sweep.setpoint_kpa)) - origin_ml
             waypoints.append(Waypoint(sweep.setpoint_kpa, sweep.state_after, sweep.state_before,
                                       snaps, index, volume, k == len(leg.path.sweeps) - 1))
+    leg_notes = []
+    for index, leg in enumerate(legs, 1):
+        for note in leg.passed_over:
+            text = f"leg {index}: {note}" if len(legs) > 1 else note
+            if text not in leg_notes:
+                leg_notes.append(text)
     return Plan(str(actuator.design), start[0], start[1], tuple(legs), tuple(waypoints),
-                flow_ml_min, k_sigma, limits_kpa, order, notes)
+                flow_ml_min, k_sigma, limits_kpa, order, tuple(notes) + tuple(leg_notes))
 
 
 def plan_from_setpoints(actuator: Actuator, start_state: int, start_kpa: float,
@@ -272,6 +280,7 @@ class Planner:
         self.limits_kpa = (low, high)
         self.configurations = ConfigurationSet(actuator, settings.k_sigma, self.limits_kpa,
                                                settings.grid_kpa)
+        self._unconstrained: ConfigurationSet | None = None   # no margin: built on first need
 
     # -- single paths ---------------------------------------------------------------------------
     def _label(self, state: int) -> str:
@@ -335,7 +344,9 @@ class Planner:
                             f"{_mm(nearest.tip_mm)}) is {nearest_error:.2f} mm away, more than the "
                             f"allowed {settings.max_error_mm:g} mm")
         rejected: dict[tuple[int, str], str] = {}
+        passed: dict[int, str] = {}   # per state, why its closest configuration was passed over
         chosen: tuple[float, Configuration, PressurePath] | None = None
+        first: tuple[float, Configuration, PressurePath] | None = None
         for error, candidate in ranked[:MAX_CANDIDATES]:
             if error > settings.max_error_mm:
                 break
@@ -345,17 +356,63 @@ class Planner:
                 path = self._feasible_path(start, candidate, origin_ml, syringe)
             except PlanError as exc:
                 if chosen is None:
-                    rejected.setdefault((candidate.state, candidate.kind),
-                                        f"{self._label(candidate.state)} at {candidate.pressure_kpa:.2f} kPa "
-                                        f"({candidate.kind}, {error:.2f} mm): {exc}")
+                    why = (f"{self._label(candidate.state)} at {candidate.pressure_kpa:.2f} kPa "
+                           f"({candidate.kind}, {error:.2f} mm): {exc}")
+                    rejected.setdefault((candidate.state, candidate.kind), why)
+                    passed.setdefault(candidate.state, why)
                 continue
+            if first is None:
+                first = (error, candidate, path)
             if chosen is None or path.cost < chosen[2].cost:
                 chosen = (error, candidate, path) if chosen is None else (chosen[0], candidate, path)
         if chosen is None:
             raise PlanError(f"no feasible configuration within {settings.max_error_mm:g} mm of target "
                             f"{_mm(target)}: " + "; ".join(rejected.values()))
         _, goal, path = chosen
-        return Leg(goal, path, target, goal.error_mm(target), path.cost, tuple(rejected.values()))
+        error = goal.error_mm(target)
+        if first[1] is not goal:
+            passed.setdefault(first[1].state, (
+                f"{self._label(first[1].state)} at {first[1].pressure_kpa:.2f} kPa ({first[0]:.2f} mm) "
+                f"is within the tie of {settings.tie_mm:g} mm and slower ({first[2].cost:.1f} s, "
+                f"against {path.cost:.1f} s)"))
+        free = self._closest_unconstrained(target, start[0])
+        if free is not None and free[0] < error - max(settings.tie_mm, 1e-6) \
+                and free[1].state not in passed:
+            passed[free[1].state] = free[2]
+        notes = ()
+        if passed:
+            notes = (f"{self._label(goal.state)} at {goal.pressure_kpa:.2f} kPa ({error:.2f} mm from "
+                     f"the target) is planned over closer configurations: " + "; ".join(passed.values()),)
+        return Leg(goal, path, target, error, path.cost, tuple(rejected.values()), notes)
+
+    def _closest_unconstrained(self, target, start_state: int):
+        """(error, configuration, why it is not held) for the configuration nearest the target
+        with no margin and only the structural limits, when margins, limits or the state
+        diagram keep the planner from it; None when the planner could hold it."""
+        if self._unconstrained is None:
+            self._unconstrained = ConfigurationSet(self.actuator, 0.0, structural_limits_kpa(self.actuator),
+                                                   self.settings.grid_kpa)
+        found = self._unconstrained.nearest(target, self.settings.continuum)
+        if found is None:
+            return None
+        error, nearest = found
+        diagram, label = self.actuator.diagram, self._label(nearest.state)
+        where = f"{label} at {nearest.pressure_kpa:.2f} kPa ({nearest.kind}, {error:.2f} mm)"
+        if not diagram.is_reachable(nearest.state):
+            return error, nearest, f"{where}: {diagram.unreachable_reason(nearest.state)}"
+        if nearest.state not in diagram.reachable_from(start_state):
+            return error, nearest, (f"{where}: no sequence of snaps leads there from "
+                                    f"{self._label(start_state)}")
+        low, high = self.limits_kpa
+        if not low <= nearest.pressure_kpa <= high:
+            return error, nearest, f"{where}: beyond the pressure limits [{low:g}, {high:g}] kPa"
+        if not self.configurations.holds(nearest.state, nearest.pressure_kpa):
+            interval = self.configurations.intervals.get(nearest.state)
+            held = (f"holds {label} only in [{interval[0]:.2f}, {interval[1]:.2f}] kPa" if interval
+                    else f"cannot hold {label} at all")
+            return error, nearest, (f"{where}: within the {self.settings.k_sigma:g}-sigma margin of a "
+                                    f"threshold; the planner {held}")
+        return None
 
     def _leg_to_state(self, goal: StateGoal, start: tuple[int, float], origin_ml: float,
                       syringe: Syringe) -> Leg:
@@ -377,6 +434,13 @@ class Planner:
         raise PlanError(f"a goal is a PointGoal or a StateGoal, got {type(goal).__name__}")
 
     # -- plans -----------------------------------------------------------------------------------
+    def _check_start(self, start_state: int) -> None:
+        """A start state must be one that can occur from rest."""
+        diagram = self.actuator.diagram
+        diagram.check_state(start_state)
+        if not diagram.is_reachable(start_state):
+            raise PlanError(f"start state refused: {diagram.unreachable_reason(start_state)}")
+
     def plan(self, goals, start_state: int, start_kpa: float, syringe: Syringe, *,
              order: str = "given", cycles: int = 1) -> Plan:
         """A plan through `goals` from the believed (state, pressure).
@@ -393,7 +457,7 @@ class Planner:
             raise PlanError(f"cycles must be a whole number >= 1, got {cycles!r}")
         if not math.isfinite(start_kpa):
             raise PlanError(f"start pressure must be finite, got {start_kpa!r}")
-        self.actuator.diagram.check_state(start_state)
+        self._check_start(start_state)
         syringe.check()
         for goal in goals:
             if isinstance(goal, PointGoal):
@@ -416,7 +480,8 @@ class Planner:
                 if configurations is None:
                     leg = self._leg(goal, position, origin_ml, syringe)
                 else:
-                    leg = self._fixed_leg(goal, configurations[index], position, origin_ml, syringe)
+                    leg = self._fixed_leg(goal, configurations[index], position, origin_ml, syringe,
+                                          ordered=order == "decreasing" and cycle == 0)
                     if order == "decreasing" and index > 0 and any(
                             s.direction != "-" for s in leg.path.sweeps):
                         raise PlanError(f"goal {index + 1} is not met by one monotone fall from goal {index}")
@@ -426,11 +491,23 @@ class Planner:
                 configurations = [leg.goal for leg in legs[-len(goals):]]
         return self._assemble(start, legs, order, tuple(notes))
 
-    def _fixed_leg(self, goal, configuration: Configuration, position, origin_ml, syringe) -> Leg:
+    def _fixed_leg(self, goal, configuration: Configuration, position, origin_ml, syringe,
+                   ordered: bool = False) -> Leg:
+        """A leg to a configuration chosen before: a later cycle repeats the first (whose legs
+        carry the notes); `ordered` legs say what meeting the goals along one fall cost."""
         path = self._feasible_path(position, configuration, origin_ml, syringe)
         if isinstance(goal, PointGoal):
             target = check_target(goal.target_mm)
-            return Leg(configuration, path, target, configuration.error_mm(target), path.cost)
+            error = configuration.error_mm(target)
+            notes = ()
+            ranked = self.configurations.ranked(target, self.settings.continuum) if ordered else []
+            if ranked and ranked[0][0] < error - max(self.settings.tie_mm, 1e-6):
+                best_error, best = ranked[0]
+                notes = (f"{self._label(configuration.state)} at {configuration.pressure_kpa:.2f} kPa "
+                         f"({error:.2f} mm from the target) is planned over a closer configuration, "
+                         f"{self._label(best.state)} at {best.pressure_kpa:.2f} kPa ({best.kind}, "
+                         f"{best_error:.2f} mm): the goals are met in order along one fall of pressure",)
+            return Leg(configuration, path, target, error, path.cost, (), notes)
         return Leg(configuration, path, None, None, path.cost)
 
     def _assemble(self, start, legs, order, notes) -> Plan:
@@ -441,6 +518,7 @@ class Planner:
                  syringe: Syringe, target_mm=None) -> Plan:
         """A one-leg plan to a configuration chosen before (a tour's next leg), re-planned from
         the current belief."""
+        self._check_start(start_state)
         origin_ml = float(self.actuator.cavity_volume_ml(start_state, start_kpa))
         path = self._feasible_path((start_state, start_kpa), configuration, origin_ml, syringe)
         error = configuration.error_mm(target_mm) if target_mm is not None else None

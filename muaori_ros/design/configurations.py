@@ -41,7 +41,7 @@ class ContinuousConfigurations:
 
     def __call__(self, diagram: StateDiagram) -> tuple[ConfigurationPoint, ...]:
         points = list(diagram.configurations())
-        for state in diagram.states:
+        for state in diagram.reachable_states:
             low, high = diagram.stable_interval(state)
             low, high = max(low, self.lowest_kpa), min(high, self.highest_kpa)
             taken = [p.pressure_kpa for p in points if p.state == state]

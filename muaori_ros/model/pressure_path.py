@@ -203,6 +203,11 @@ def plan_pressure_path(diagram: StateDiagram, start_state: int, start_kpa: float
                     best[target] = key
                     previous[target] = (node, Sweep(p, setpoint, state, new_state, crossed, step))
                     heapq.heappush(queue, (key[0], key[1], new_state, setpoint))
+    if goal not in best and goal_state not in diagram.reachable_from(start_state):
+        why = diagram.unreachable_reason(goal_state) if diagram.is_reachable(start_state) else \
+            f"no sequence of snaps leads from {diagram.label(start_state)} to it"
+        raise PathError(f"{diagram.label(goal_state)} at {goal_kpa:g} kPa is unreachable from "
+                        f"{diagram.label(start_state)} at {start_kpa:g} kPa: {why}")
     if goal not in best:
         reasons = _overlap_reasons(diagram, k_sigma)
         why = "; ".join(reasons) if reasons else "no sequence of sweeps within the pressure limits reaches it"

@@ -4,7 +4,17 @@ Groups are the distinct panel depths in a design, in increasing Delta; the actua
 an integer whose bit i is group i's panel (1 = popped out). A monotone rise from a state
 snaps out the unset groups with the lowest `p+` (several at once only if their thresholds
 are equal); a monotone fall snaps in the set groups with the highest `p-`. So each state has
-at most one rising and one falling single-threshold transition: `2^(g+1) - 2` in all.
+at most one rising and one falling single-threshold transition.
+
+Not every state can occur. Each group is a hysteron (out above `p+`, in below `p-`), and from
+rest the states that a pressure history can leave are exactly those in which no group is out
+while a group that snaps out no later and snaps in no earlier is in: with `p+_i >= p+_j` and
+`p-_i >= p-_j`, a rise that snaps i out has passed j's `p+`, and a fall that snaps j in has
+passed i's `p-` first. When the thresholds are nested (a larger `p+` goes with a more
+negative `p-`, as in the paper's library) no such pair exists, all `2^g` states occur and
+there are `2^(g+1) - 2` transitions. Otherwise `transitions` and `configurations()` list only
+what can occur from rest, `reachable_states` the states, and `unreachable_reason` says why a
+state cannot occur.
 """
 from __future__ import annotations
 
@@ -116,9 +126,41 @@ class StateDiagram:
         return Transition(state, state & ~sum(1 << i for i in snapping), threshold, "-", snapping)
 
     @cached_property
+    def reachable_states(self) -> tuple[int, ...]:
+        """The states a pressure history from rest (all panels in, 0 kPa) can leave."""
+        return tuple(sorted(self.reachable_from(0)))
+
+    def is_reachable(self, state: int) -> bool:
+        self.check_state(state)
+        return state in self.reachable_states
+
+    def unreachable_reason(self, state: int) -> str | None:
+        """Why `state` cannot occur from rest (None if it can): a group out while a group
+        that snaps out no later and back in no earlier is in."""
+        if self.is_reachable(state):
+            return None
+        for i, out in enumerate(self.groups):
+            if not state >> i & 1:
+                continue
+            for j, inside in enumerate(self.groups):
+                if state >> j & 1 or j == i:
+                    continue
+                if out.p_plus.mean_kpa >= inside.p_plus.mean_kpa and \
+                        out.p_minus.mean_kpa >= inside.p_minus.mean_kpa:
+                    a, b = f"Delta {out.delta_mm} mm", f"Delta {inside.delta_mm} mm"
+                    return (f"{self.label(state)} ({a} out, {b} in) cannot occur: {a} snaps "
+                            f"out at {out.p_plus.mean_kpa:g} kPa, not below {b}'s p+ of "
+                            f"{inside.p_plus.mean_kpa:g} kPa, and back in at "
+                            f"{out.p_minus.mean_kpa:g} kPa, not below {b}'s p- of "
+                            f"{inside.p_minus.mean_kpa:g} kPa; so a rise that snaps {a} out "
+                            f"snaps {b} out too, and a fall that snaps {b} in snaps {a} in first")
+        return f"{self.label(state)} cannot occur: no pressure history from rest leaves it"
+
+    @cached_property
     def transitions(self) -> tuple[Transition, ...]:
+        """The transitions that can occur: out of every state reachable from rest."""
         found = []
-        for state in self.states:
+        for state in self.reachable_states:
             for transition in (self.rise(state), self.fall(state)):
                 if transition is not None:
                     found.append(transition)
@@ -135,8 +177,9 @@ class StateDiagram:
         return seen
 
     def configurations(self) -> tuple[ConfigurationPoint, ...]:
-        """Stable states at p = 0, then each transition just before and just after its snap."""
-        points = [ConfigurationPoint(s, "stable", 0.0) for s in self.states]
+        """Stable states at p = 0, then each transition just before and just after its snap
+        (only states and transitions that can occur from rest)."""
+        points = [ConfigurationPoint(s, "stable", 0.0) for s in self.reachable_states]
         for transition in self.transitions:
             points.append(ConfigurationPoint(transition.source, "before",
                                              transition.threshold_kpa, transition))
