@@ -3,8 +3,10 @@
 flowchem (PyPI) drives Harvard Apparatus Pump 11 Elites in chemistry labs; its reply parser,
 limit clamping and `metrics`/`crate`/`VER` readers were written against real pumps, so every
 call it exposes must work on the twin as it would on the pump. flowchem needs Python 3.11.
-Its reads end on a quiet time (0.1 s by default, twice per command); the test gives it 0.25 s,
-fifty times the twin's 5 ms service tick, so that a loaded machine does not cut a reply.
+flowchem's reads are timed, not framed: a reply must start within its serial timeout and ends
+on a quiet time of the same length (0.1 s by default, waited twice per command). The test
+gives it 0.4 s, eighty times the twin's 5 ms service tick, so that a loaded machine does not
+cut a reply; this costs about 0.8 s per command.
 """
 import asyncio
 import sys
@@ -21,7 +23,7 @@ from sim_driver.pty_link import PtyServer  # noqa: E402
 from sim_driver.pump_twin import UltraPumpTwin  # noqa: E402
 from tests.twin_rig import make_plant  # noqa: E402
 
-QUIET_S = 0.25
+QUIET_S = 0.4
 
 
 def serve(address, **options):

@@ -9,7 +9,8 @@ from tests.twin_rig import make_plant
 WORDS = st.sampled_from(["ver", "irate", "wrate", "lim", "irun", "wrun", "stop", "status", "a", "b",
                          "ab", "10", "-3", "1e9", "ml/min", "u/m", "tvolume", "ctvolume", "diameter",
                          "RUN", "STP", "RAT", "DIA", "DIR", "INF", "REF", "REV", "MOD", "PAR", "ON",
-                         "VER", "SAV", "MM", "UM", "@irun", " ", "\xff", "force", "svolume", "ml"])
+                         "VER", "SAV", "MM", "UM", "@irun", " ", "\xff", "force", "svolume", "ml",
+                         "metrics", "crate"])
 TEXT = st.text(alphabet=st.characters(blacklist_characters="\r\n"), max_size=8)
 
 
