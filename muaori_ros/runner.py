@@ -7,6 +7,11 @@ a lost device) or a fault a node reports (the sequencer's) -- is the run's outco
 named in the report's `stopped` and listed in `faults`. Whatever ends the run -- its length, the `until` node
 finishing, an error, Ctrl-C or SIGTERM -- every node's shutdown runs (the pump stops) and
 the bag is closed; a bag cut by a harder death is still readable (muaori_ros.io.bag).
+
+Live mode (`LiveOptions`) adds the `live` node first (so it sees every message from the
+start; it changes no other node's events) and, for a simulated scene, paces the simulated
+clock to the wall. The run then does not end when the `until` node finishes -- the scene's
+own targets done, a viewer may send more -- but at its duration or on Ctrl-C.
 """
 from __future__ import annotations
 
@@ -22,7 +27,7 @@ from typing import Any, Callable
 from .errors import SceneError
 from .io.bag import BagRecorder
 from .runtime.local import LocalGraph
-from .scene import Scene
+from .scene import Scene, SceneNode
 
 log = logging.getLogger(__name__)
 
@@ -50,12 +55,39 @@ def make_twins(scene: Scene) -> Twins:
     return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
 
 
+@dataclass(frozen=True)
+class LiveOptions:
+    """`muaori run --live`: where the live server listens and how fast a sim scene runs."""
+
+    host: str
+    port: int
+    speed: float = 1.0       # simulated seconds per wall second (sim scenes)
+
+    def node(self, scene: Scene) -> SceneNode:
+        from .nodes.registry import NODE_KINDS
+        if "live" in {node.name for node in scene.nodes}:
+            raise SceneError(f"scene {scene.path} already has a node named 'live'; "
+                             "run it without --live")
+        return SceneNode("live", NODE_KINDS["live"], {
+            "host": self.host, "port": self.port, "sim_clock": scene.hardware == "sim",
+            # in-process publishers connect at once: a watch-only run adds no topic to the bag
+            "lazy_publishers": True})
+
+    def clock(self, scene: Scene):
+        if scene.hardware != "sim":
+            return None      # twins and hardware run on the wall clock already
+        from .runtime.paced_clock import PacedSimClock
+        return PacedSimClock(self.speed)
+
+
 def build_graph(scene: Scene, recorder: BagRecorder | None = None,
-                twins: Twins | None = None) -> LocalGraph:
+                twins: Twins | None = None, live: LiveOptions | None = None) -> LocalGraph:
+    nodes = ((live.node(scene),) if live else ()) + scene.nodes
     graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
-                       parameters={node.name: node.parameters for node in scene.nodes})
+                       parameters={node.name: node.parameters for node in nodes},
+                       clock=live.clock(scene) if live else None)
     try:
-        for node in scene.nodes:
+        for node in nodes:
             shell = node.kind.load()
             if node.kind.port and twins is not None:
                 shell = partial(shell, port=twins.pump_port if node.kind.port == "pump" else twins.sensor_port)
@@ -119,7 +151,9 @@ def _sigterm_as_interrupt():
 
 
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
-              progress: Callable[[float, float], None] | None = None) -> dict:
+              progress: Callable[[float, float], None] | None = None,
+              live: LiveOptions | None = None,
+              announce: Callable[[str], None] | None = None) -> dict:
     duration = scene.duration_s if duration_s is None else duration_s
     out_dir.mkdir(parents=True, exist_ok=True)
     bag_path = (out_dir / "bag").absolute()
@@ -132,7 +166,9 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
     with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
-            graph = build_graph(scene, recorder, twins)
+            graph = build_graph(scene, recorder, twins, live)
+            if live and announce:
+                announce(f"live view on ws://{graph.nodes['live'][0].address} (Foxglove WebSocket)")
             start = graph.now_s()
             clock[0] = lambda: graph.now_s() - start
             step = min(1.0, duration / 20)
@@ -142,7 +178,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
                         graph.run_until(min(start + duration, graph.now_s() + step))
                         if progress:
                             progress(graph.now_s() - start, duration)
-                        if scene.until and getattr(graph.nodes[scene.until][0], "finished", False):
+                        if scene.until and not live and \
+                                getattr(graph.nodes[scene.until][0], "finished", False):
                             stopped = f"{scene.until} finished"
                             break
                 except KeyboardInterrupt:
@@ -157,7 +194,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
               "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
               "wall_seconds": time.monotonic() - wall_start, "stopped": stopped,
-              "nodes": [node.name for node in scene.nodes]}
+              "nodes": list(graph.nodes) if graph is not None else [node.name for node in scene.nodes]}
     if twins is not None:
         report["plant_seconds"] = twins.plant.plant.t_s
     reported = []

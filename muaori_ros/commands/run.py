@@ -6,8 +6,10 @@ import sys
 import time
 from pathlib import Path
 
-from ..runner import run_scene
+from ..runner import LiveOptions, run_scene
 from ..scene import load_scene
+from ..errors import MuaoriError
+from ..live.address import parse_address
 from .common import check_option, format_table, print_json
 
 
@@ -25,6 +27,13 @@ def register(subparsers) -> None:
     parser.add_argument("--duration", metavar="S", type=float, default=None,
                         help="run this long instead of the scene's duration_s")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.add_argument("--live", metavar="HOST:PORT", nargs="?", const="", default=None,
+                        help="serve the run on the Foxglove WebSocket protocol for a live view and "
+                             "control (default 127.0.0.1:8765, this machine only; needs "
+                             "foxglove-sdk); the run then goes on after the scene's own targets")
+    parser.add_argument("--speed", metavar="X", type=float, default=None,
+                        help="with --live, run a simulated scene X times as fast as the wall "
+                             "clock (default 1)")
     parser.epilog = ("exit status: 0 the run ended without a fault, 1 a node fault (a safety "
                      "stop, a lost device, a sequencer fault) failed it, 2 bad input")
     parser.set_defaults(func=run)
@@ -37,11 +46,26 @@ def _progress(done_s: float, total_s: float, last=[-1]) -> None:
         print(f"muaori run: {done_s:7.1f} / {total_s:g} s", file=sys.stderr, flush=True)
 
 
+def _live_options(args: argparse.Namespace, scene) -> LiveOptions | None:
+    if args.live is None:
+        if args.speed is not None:
+            raise MuaoriError("--speed paces a live run: give it with --live")
+        return None
+    if args.speed is not None and scene.hardware != "sim":
+        raise MuaoriError(f"--speed applies to simulated scenes; {scene.name} runs on "
+                          f"{scene.hardware} hardware in real time")
+    host, port = parse_address(args.live)
+    return LiveOptions(host, port, 1.0 if args.speed is None else args.speed)
+
+
 def run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     check_option("--duration", args.duration, above=0.0)
+    check_option("--speed", args.speed, above=0.0)
+    live = _live_options(args, scene)
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
-    report = run_scene(scene, out, duration_s=args.duration, progress=_progress)
+    report = run_scene(scene, out, duration_s=args.duration, progress=_progress, live=live,
+                       announce=lambda text: print(f"muaori run: {text}", file=sys.stderr, flush=True))
     status = RUN_FAILED if report["failed"] else 0
     if args.json:
         print_json(report)

@@ -6,8 +6,9 @@ saturated that way), pumped volume at a limit while pumping further, no valid pr
 longer than the watchdog allows while running, a rate above the maximum, or a command that
 does not read. A trip latches: the pump stays stopped, refusing flow commands, until a
 reset command; pumping *away* from a crossed limit is allowed after the reset, pumping
-towards it trips again at once. A flow command is refused (stop, no latch change) while the
-guard has not yet seen a fresh valid pressure -- it never runs blind.
+towards it trips again at once. A halt command trips it on purpose (an operator's stop).
+A flow command is refused (stop, no latch change) while the guard has not yet seen a fresh
+valid pressure -- it never runs blind.
 """
 from __future__ import annotations
 
@@ -113,6 +114,8 @@ class PumpGuard:
             return Decision(0.0)
         if mode == "stop":
             return Decision(0.0)
+        if mode == "halt":
+            return Decision(0.0, trip="halt commanded (an operator's stop)")
         if self.latched:
             return Decision(0.0, refused=f"safety stop latched ({self.latched}); send a reset first")
         if abs(flow_ml_min) > self.limits.max_rate_ml_min:

@@ -202,7 +202,7 @@ def fluid_pressure(t_s: float, pressure_kpa: float, ambient_kpa: float,
 @dataclass(frozen=True)
 class PumpCommand:
     t_s: float
-    mode: str                # "stop", "flow" or "reset"
+    mode: str                # "stop", "flow", "reset" or "halt"
     flow_ml_min: float       # + infuses, - withdraws; 0 unless mode == "flow"
 
 

@@ -37,4 +37,5 @@ NODE_KINDS: dict[str, NodeKind] = {kind.name: kind for kind in (
     NodeKind("planner", "muaori_ros.nodes.planner:PlannerNode", ("design", "library"), ("library",)),
     NodeKind("sequencer", "muaori_ros.nodes.sequencer:SequencerNode", ("design", "library"), ("library",)),
     NodeKind("markers", "muaori_ros.nodes.markers:MarkersNode", ("design", "library"), ("library",)),
+    NodeKind("live", "muaori_ros.nodes.live:LiveNode"),
 )}

@@ -73,6 +73,7 @@ class _Subscription:
     node: str
     topic: Topic
     callback: Callable[[Any], None]
+    raw: bool = False         # the callback takes the CDR bytes, not a message
 
 
 @dataclass
@@ -194,6 +195,9 @@ class LocalRuntime:
 
     def subscription(self, topic: Topic, callback: Callable[[Any], None]) -> None:
         self._graph.subscribe(_Subscription(self.node_name, topic, callback))
+
+    def raw_subscription(self, topic: Topic, callback: Callable[[bytes], None]) -> None:
+        self._graph.subscribe(_Subscription(self.node_name, topic, callback, raw=True))
 
     def timer(self, period_s: float, callback: Callable[[], None]) -> LocalTimer:
         return LocalTimer(self._graph, period_s, callback)
@@ -335,6 +339,9 @@ class LocalGraph:
             self._deliver(subscription, data)
 
     def _deliver(self, subscription: _Subscription, data: bytes) -> None:
+        if subscription.raw:
+            self.schedule(self.now_ns, lambda: subscription.callback(data))
+            return
         typename = subscription.topic.type
         self.schedule(self.now_ns,
                       lambda: subscription.callback(messages.deserialize(data, typename)))

@@ -137,6 +137,13 @@ class RosRuntime:
             lambda data: guarded(messages.deserialize(data, topic.type)),
             ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
 
+    def raw_subscription(self, topic: Topic, callback: Callable[[bytes], None]) -> None:
+        # rclpy hands a raw subscription's callback the serialized message as bytes: the CDR
+        # the publisher sent, which is what the local runtime delivers too.
+        self._keep.append(self._node.create_subscription(
+            get_message(topic.type), topic.name, self._guard(lambda data: callback(bytes(data))),
+            ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
+
     def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
         timer = self._node.create_timer(period_s, self._guard(callback),
                                         callback_group=self._shell_group)

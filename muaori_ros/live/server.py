@@ -1,0 +1,163 @@
+"""The Foxglove WebSocket server of live mode, on foxglove-sdk (an optional dependency).
+
+foxglove-sdk speaks the protocol under its current subprotocol name `foxglove.sdk.v1`
+(the same messages as `foxglove.websocket.v1`, which it no longer offers). Each stack topic
+becomes a channel with encoding `cdr` and a `ros2msg` schema the first time a message is
+seen on it; `log` hands the server the published bytes unchanged. The server's own threads
+run the listener and the service handlers; they only talk to the ClientGate, never to the
+graph. Refusals go back to the clients as status messages, at most one per reason per
+`STATUS_INTERVAL_S` so that a hostile client cannot flood the others.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from ..errors import ParameterError
+from ..io import topics
+from ..runtime.port import Topic
+from . import schemas
+from .address import format_address
+from .gate import (CLIENT_ENCODING, RESET_SERVICE, STOP_SERVICE, ClientGate, Refused)
+
+log = logging.getLogger("muaori.live")
+
+STATUS_INTERVAL_S = 1.0
+SDK_HINT = "live mode needs foxglove-sdk: pip install 'muaori_ros[live]' (or foxglove-sdk)"
+
+
+def import_sdk() -> Any:
+    try:
+        import foxglove
+        from foxglove import websocket
+    except ImportError as exc:
+        raise ParameterError(f"{SDK_HINT} ({exc})") from None
+    return foxglove, websocket
+
+
+class _Listener:
+    """foxglove's ServerListener protocol: client channels and their data, to the gate."""
+
+    def __init__(self, gate: ClientGate, report):
+        self._gate, self._report = gate, report
+
+    def on_client_advertise(self, client, channel) -> None:
+        why = self._gate.advertise(client.id, channel.id, channel.topic, channel.encoding,
+                                   channel.schema_name)
+        if why:
+            self._report(why)
+
+    def on_client_unadvertise(self, client, client_channel_id) -> None:
+        self._gate.unadvertise(client.id, client_channel_id)
+
+    def on_message_data(self, client, client_channel_id, data) -> None:
+        why = self._gate.message(client.id, client_channel_id, data)
+        if why:
+            self._report(why)
+
+    # The protocol's other callbacks (subscriptions, parameters, graph) need nothing from us.
+    def on_subscribe(self, client, channel) -> None: ...
+    def on_unsubscribe(self, client, channel) -> None: ...
+
+
+class LiveServer:
+    """One server: channels for the graph's topics, the client gate's services."""
+
+    def __init__(self, host: str, port: int, gate: ClientGate, *, name: str, sim_time: bool):
+        foxglove, websocket = import_sdk()
+        self._foxglove = foxglove
+        self._gate = gate
+        self._context = foxglove.Context()
+        self._channels: dict[str, Any] = {}
+        self._last_status: dict[str, float] = {}
+        self._status_lock = threading.Lock()
+        capabilities = [websocket.Capability.ClientPublish, websocket.Capability.Services]
+        if sim_time:   # the viewer's clock follows the graph's (simulated) time
+            capabilities.append(websocket.Capability.Time)
+        try:
+            self._server = foxglove.start_server(
+                name=name, host=host, port=port, context=self._context,
+                server_listener=_Listener(gate, self.report), capabilities=capabilities,
+                supported_encodings=[CLIENT_ENCODING], services=self._services())
+        except (RuntimeError, OSError, ValueError, TypeError, OverflowError) as exc:
+            raise ParameterError(f"live: cannot listen on {format_address(host, port)}: {exc}") from None
+        self.host, self.port = host, self._server.port
+        self.clock_channel = self._channel("/clock", schemas.CLOCK) if sim_time else None
+
+    # -- channels ------------------------------------------------------------------------------
+    def _schema(self, typename: str, text: str) -> Any:
+        return self._foxglove.Schema(name=typename, encoding="ros2msg", data=text.encode())
+
+    def _channel(self, name: str, typename: str) -> Any:
+        channel = self._foxglove.Channel(name, schema=self._schema(typename, schemas.definition(typename)),
+                                         message_encoding=CLIENT_ENCODING, context=self._context)
+        self._channels[name] = channel
+        return channel
+
+    def log(self, topic: Topic, data: bytes, t_ns: int) -> None:
+        """One published message, as bytes, at graph time t_ns (advertised on first use)."""
+        channel = self._channels.get(topic.name) or self._channel(topic.name, topic.type)
+        channel.log(data, log_time=t_ns)
+
+    def tick_time(self, t_ns: int) -> None:
+        """The graph's time, for a viewer on simulated time (/clock and the protocol's time)."""
+        if self.clock_channel is not None:
+            self.clock_channel.log(schemas.clock(t_ns), log_time=t_ns)
+            self._server.broadcast_time(t_ns)
+
+    # -- services ------------------------------------------------------------------------------
+    def _services(self) -> list[Any]:
+        foxglove = self._foxglove
+        plan = topics.PLAN_SERVICE
+
+        def message_schema(name: str, text: str) -> Any:
+            return foxglove.MessageSchema(encoding=CLIENT_ENCODING, schema=self._schema(name, text))
+
+        def trigger(name: str, reset: bool) -> Any:
+            return foxglove.Service(name=name, schema=foxglove.ServiceSchema(
+                name=schemas.TRIGGER,
+                request=message_schema(f"{schemas.TRIGGER}_Request", schemas.trigger_definition("Request")),
+                response=message_schema(f"{schemas.TRIGGER}_Response", schemas.trigger_definition("Response"))),
+                handler=lambda request: self._on_trigger(reset))
+
+        return [foxglove.Service(name=plan.name, schema=foxglove.ServiceSchema(
+                    name=plan.type,
+                    request=message_schema(f"{plan.type}_Request", schemas.definition(f"{plan.type}_Request")),
+                    response=message_schema(f"{plan.type}_Response", schemas.definition(f"{plan.type}_Response"))),
+                    handler=self._on_plan),
+                trigger(STOP_SERVICE, reset=False), trigger(RESET_SERVICE, reset=True)]
+
+    def _on_plan(self, request) -> bytes:
+        try:
+            return self._gate.call_plan(request.payload, request.encoding)
+        except Refused as exc:
+            self.report(str(exc))
+            raise RuntimeError(str(exc)) from None   # the SDK answers serviceCallFailure
+
+    def _on_trigger(self, reset: bool) -> bytes:
+        # The request's content is not read: a stop works whatever a client sends with it.
+        done, message = self._gate.stop_pump(reset=reset)
+        (log.warning if done else log.error)(f"live: {'reset' if reset else 'stop'} requested: {message}")
+        return schemas.trigger_response(done, message)
+
+    # -- status --------------------------------------------------------------------------------
+    def report(self, message: str, level: str = "warning") -> None:
+        """A status message to the clients (and the log), rate-limited per message."""
+        now = time.monotonic()
+        with self._status_lock:
+            last = self._last_status.get(message)
+            if last is not None and now - last < STATUS_INTERVAL_S:
+                return
+            self._last_status[message] = now
+            if len(self._last_status) > 1000:   # reasons carry client numbers: keep it bounded
+                self._last_status = {message: now}
+        log.warning(f"live: {message}")
+        status_level = {"info": self._foxglove.StatusLevel.Info,
+                        "warning": self._foxglove.StatusLevel.Warning,
+                        "error": self._foxglove.StatusLevel.Error}[level]
+        self._server.publish_status(message, status_level)
+
+    def stop(self) -> None:
+        self._server.stop()

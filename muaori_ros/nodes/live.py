@@ -1,0 +1,131 @@
+"""Node `live`: the running graph on the Foxglove WebSocket protocol, and control from a viewer.
+
+Every topic of the stack (muaori_ros.io.topics) is taken with a raw subscription and served
+as a channel with its ros2msg schema and the published CDR bytes unchanged, stamped with the
+node's clock; with `sim_clock` the node also serves `/clock` and the protocol's server time,
+so a viewer follows simulated time. What a viewer sends (muaori_ros.live.gate) is taken into
+the graph by a timer of this node, so it reaches the other nodes as any ROS message would:
+
+- a target point is published on `/muaori/target` for the planner, which checks it as it
+  checks every target (frame, finite, reachable) and plans it;
+- a target state is asked of the planner's `/muaori/plan_path`, and the path it returns is
+  published on `/muaori/plan` for the sequencer, as the planner itself does for a point;
+- a `/muaori/plan_path` call goes to the planner and its answer back to the viewer;
+- a stop publishes a pump `halt`: the pump node stops and latches a safety stop (the
+  sequencer, seeing it, stops its path) until a reset, which `/muaori/reset_pump` sends.
+
+Under rclpy the same node runs with `ros2 run muaori_ros live`.
+"""
+from __future__ import annotations
+
+import math
+from functools import partial
+
+from .. import units
+from ..errors import ParameterError
+from ..io import messages, topics
+from ..live.address import DEFAULT_HOST, DEFAULT_PORT, format_address
+from ..live.gate import ClientGate, GateSettings, Refused, Request
+from ..runtime.port import Runtime, Topic
+
+NODE_NAME = "live"
+
+
+class LiveNode:
+    def __init__(self, rt: Runtime):
+        self.rt = rt
+        host = rt.parameter("host", DEFAULT_HOST, "address to listen on (loopback unless changed)")
+        port = rt.parameter("port", DEFAULT_PORT, "TCP port to listen on (0: any free port)")
+        self.sim_clock = rt.parameter("sim_clock", False,
+                                      "serve /clock and the server time (a graph on simulated time)")
+        period_s = rt.parameter("period_s", 0.05, "how often viewer requests are taken into the graph (s)")
+        interval_s = rt.parameter("control_interval_s", 0.5, "at most one viewer target this often (s)")
+        self.lazy = rt.parameter("lazy_publishers", False,
+                                 "create the control publishers at first use (in-process graphs, "
+                                 "where a new publisher is connected at once)")
+        if not (math.isfinite(period_s) and period_s > 0 and math.isfinite(interval_s) and interval_s >= 0):
+            raise ParameterError("node live: period_s must be > 0 and control_interval_s >= 0")
+        if not (isinstance(port, int) and 0 <= port <= 65535):
+            raise ParameterError(f"node live: port must be 0..65535, got {port!r}")
+        from ..live.server import LiveServer   # foxglove-sdk is imported only here
+        self.gate = ClientGate(GateSettings(control_interval_s=interval_s))
+        self.server = LiveServer(host, port, self.gate, name=f"muaori {rt.node_name}",
+                                 sim_time=bool(self.sim_clock))
+        self.address = format_address(host, self.server.port)
+        self._publishers: dict[str, object] = {}
+        if not self.lazy:
+            for topic in (topics.TARGET, topics.PLAN, topics.PUMP_COMMAND):
+                self._publisher(topic)
+        self.forwarded = 0
+        for topic in topics.TOPICS:
+            rt.raw_subscription(topic, partial(self._forward, topic))
+        rt.timer(period_s, self._on_tick)
+        rt.on_shutdown(self._on_shutdown)
+        rt.logger.info(f"live view on ws://{self.address} (Foxglove WebSocket)")
+
+    # -- graph to viewer -----------------------------------------------------------------------
+    def _forward(self, topic: Topic, data: bytes) -> None:
+        self.server.log(topic, data, units.seconds_to_ns(self.rt.now_s()))
+        self.forwarded += 1
+
+    # -- viewer to graph -----------------------------------------------------------------------
+    def _publisher(self, topic: Topic):
+        if topic.name not in self._publishers:
+            self._publishers[topic.name] = self.rt.publisher(topic)
+        return self._publishers[topic.name]
+
+    def _on_tick(self) -> None:
+        for request in self.gate.take():
+            try:
+                self._serve(request)
+            except Exception as exc:  # noqa: BLE001 - no viewer request may end the run
+                self._answer(request, error=f"{request.kind} failed: {exc}")
+        self.server.tick_time(units.seconds_to_ns(self.rt.now_s()))
+
+    def _serve(self, request: Request) -> None:
+        now = self.rt.now_s()
+        if request.kind in ("stop", "reset"):
+            mode = "halt" if request.kind == "stop" else "reset"
+            self._publisher(topics.PUMP_COMMAND).publish(messages.pump_command(now, mode))
+            self.rt.logger.warning(f"viewer {request.kind}: pump {mode} sent")
+            self._answer(request, f"pump {mode} sent at t = {now:.2f} s")
+        elif request.kind == "target":
+            self._publisher(topics.TARGET).publish(request.message)
+            self.rt.logger.info(f"viewer target from client {request.client} sent to the planner")
+        elif request.kind == "target_state":
+            self.rt.call_service(topics.PLAN_SERVICE, messages.plan_request(target_state=request.message),
+                                 partial(self._on_state_plan, request),
+                                 lambda reason: self.server.report(f"target state {request.message!r}: {reason}"))
+        elif request.kind == "plan":
+            self.rt.call_service(topics.PLAN_SERVICE, request.message,
+                                 lambda response: self._answer(request, messages.serialize(response)),
+                                 lambda reason: self._answer(request, error=reason))
+
+    def _on_state_plan(self, request: Request, response) -> None:
+        if not response.success:
+            self.server.report(f"target state {request.message!r} rejected: {response.message}")
+            return
+        self._publisher(topics.PLAN).publish(messages.restamped(response.path, self.rt.now_s()))
+        self.rt.logger.info(f"viewer target state {request.message!r}: path sent to the sequencer")
+
+    @staticmethod
+    def _answer(request: Request, result=None, error: str | None = None) -> None:
+        if request.reply is None or request.reply.done():
+            return
+        if error is not None:
+            request.reply.set_exception(Refused(error))
+        else:
+            request.reply.set_result(result)
+
+    def _on_shutdown(self) -> None:
+        self.gate.close("the run has ended")
+        self.server.stop()
+
+    def report(self) -> dict:
+        return {"live": {"address": self.address, "forwarded": self.forwarded,
+                         "refused": self.gate.refusals}}
+
+
+def main(args: list[str] | None = None) -> int:
+    from ..runtime.ros import run_node
+    return run_node(LiveNode, NODE_NAME, args)
