@@ -1,0 +1,263 @@
+"""Live mode end to end: `muaori run --live` against a real protocol client.
+
+The runs are the shipped demo scene (or a copy without its tour, where a client's target
+is the only one), in a background thread; the client speaks the protocol over a socket on
+the loopback. Nothing here waits on wall-clock luck: every wait is on a condition (a
+message, an answer, the run's end), with a generous limit.
+"""
+from __future__ import annotations
+
+import socket
+import threading
+from concurrent.futures import Future
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk)")
+pytest.importorskip("websockets", reason="websockets is not installed")
+
+from websockets.exceptions import ConnectionClosed  # noqa: E402
+
+from muaori_ros.io import messages, topics  # noqa: E402
+from muaori_ros.io.bag import bag_topics, read_bag  # noqa: E402
+from muaori_ros.live import schemas  # noqa: E402
+from muaori_ros.runner import LiveOptions, run_scene  # noqa: E402
+from muaori_ros.scene import load_scene  # noqa: E402
+from tests.conftest import ROOT  # noqa: E402
+from tests.live_client import ProtocolClient, bag_schemas  # noqa: E402
+
+DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
+
+
+class LiveRun:
+    """run_scene in a thread; `url` once the server listens, `report()` when it ends."""
+
+    def __init__(self, scene, out: Path, *, duration_s: float, speed: float, host="127.0.0.1"):
+        self._listening = threading.Event()
+        self.url = None
+        self._report: Future = Future()
+
+        def announce(text: str) -> None:
+            self.url = text.split(" on ", 1)[1].split(" ")[0]
+            self._listening.set()
+
+        def run() -> None:
+            try:
+                self._report.set_result(run_scene(scene, out, duration_s=duration_s, announce=announce,
+                                                  live=LiveOptions(host, 0, speed)))
+            except BaseException as exc:  # noqa: BLE001 - handed to the test
+                self._report.set_exception(exc)
+                self._listening.set()
+
+        self.thread = threading.Thread(target=run, daemon=True)
+        self.thread.start()
+        assert self._listening.wait(120), "the live server never started"
+        if self._report.done():
+            self._report.result()
+
+    def report(self, timeout: float = 600) -> dict:
+        return self._report.result(timeout=timeout)
+
+
+def tourless_demo(tmp_path: Path, duration_s: float) -> Path:
+    """The demo scene with no tour of its own: a client's target is the only one."""
+    raw = yaml.safe_load((ROOT / "config" / "scenes" / "demo.yaml").read_text())
+    raw["name"] = "demo_live"
+    raw["duration_s"] = duration_s
+    raw.pop("until")
+    raw["nodes"]["planner"]["parameters"].pop("targets_mm")
+    raw["nodes"]["planner"]["parameters"].pop("target_states")
+    raw["nodes"]["sim"]["parameter_files"] = [str(ROOT / "config" / "params" / "sim.yaml")]
+    path = tmp_path / "demo_live.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def bag_messages(bag: Path) -> list[tuple[str, int, bytes]]:
+    return [(m.topic, m.t_ns, m.data) for m in read_bag(bag)]
+
+
+@pytest.fixture(scope="module")
+def plain_demo_60(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("plain")
+    run_scene(load_scene("demo"), out, duration_s=60.0)
+    return out / "bag"
+
+
+def test_a_watched_run_serves_every_topic_with_the_bags_schema_and_bytes_and_leaves_the_same_bag(
+        tmp_path, plain_demo_60):
+    run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=10.0)
+    client = ProtocolClient(run.url)
+    client.subscribe(*(t.name for t in topics.TOPICS), "/clock")
+    report = run.report()
+    client.close()
+    bag = tmp_path / "bag"
+    assert bag_messages(bag) == bag_messages(plain_demo_60)
+    assert {t.name: t.count for t in bag_topics(bag)} == {t.name: t.count for t in bag_topics(plain_demo_60)}
+    # advertise: every topic that carried a message, each with the bag's own schema
+    carried = {t.name for t in bag_topics(bag) if t.count}
+    assert carried <= set(client.channels)
+    for topic, (typename, definition) in bag_schemas(bag).items():
+        if topic in carried:
+            channel = client.channels[topic]
+            assert (channel["schemaName"], channel["schemaEncoding"], channel["encoding"]) == \
+                (typename, "ros2msg", "cdr")
+            assert channel["schema"] == definition
+    assert client.channels["/clock"]["schemaName"] == schemas.CLOCK
+    # what arrived is what the bag holds: same bytes at the same (simulated) time
+    in_bag = set(bag_messages(bag))
+    for name in (topics.PRESSURE.name, topics.STATE.name, topics.MARKERS.name):
+        got = client.received(name)
+        assert got, f"nothing received on {name}"
+        assert {(m.topic, m.t_ns, m.payload) for m in got} <= in_bag
+        messages.deserialize(got[-1].payload, {t.name: t.type for t in topics.TOPICS}[name])
+    # every message but the few the nodes publish while the graph shuts down
+    total = sum(t.count for t in bag_topics(bag))
+    assert total - 10 <= report["live"]["forwarded"] <= total
+    # the viewer's clock follows the simulated one
+    assert client.times and max(client.times) <= 60 * 10**9
+    assert "time" in client.server_info["capabilities"]
+
+
+def point_target(xyz_mm, frame="muaori_base") -> bytes:
+    return messages.serialize(messages.point_stamped(0.0, frame, xyz_mm))
+
+
+def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
+    run = LiveRun(load_scene(tourless_demo(tmp_path, 400.0)), tmp_path, duration_s=400.0, speed=40.0)
+    client = ProtocolClient(run.url)
+    client.subscribe(topics.SEQUENCER_STATUS.name)
+    client.advertise(1, topics.TARGET.name, topics.TARGET.type)
+    # the planner needs the estimator's belief first; the target waits for /muaori/state
+    assert client.wait(lambda: topics.STATE.name in client.channels)
+    client.publish(1, point_target(DEMO_TARGET_MM))
+    report = run.report()
+    client.close()
+    assert not report["failed"], report["faults"]
+    [path] = report["paths"]
+    assert path["phase"] == "done" and path["snaps_confirmed"] == path["snaps_expected"] == 1
+    targets = [m.decode() for m in read_bag(tmp_path / "bag") if m.topic == topics.TARGET.name]
+    assert len(targets) == 1 and targets[0].header.frame_id == "muaori_base"
+    last_state = [m for m in read_bag(tmp_path / "bag") if m.topic == topics.STATE.name][-1].decode()
+    tip = messages.read_actuator_state(last_state).tip_mm
+    assert np.linalg.norm(tip - np.array(DEMO_TARGET_MM)) < 1.0
+
+
+def test_a_target_state_from_a_client_is_planned_by_the_planner_and_sent_to_the_sequencer(tmp_path):
+    run = LiveRun(load_scene(tourless_demo(tmp_path, 60.0)), tmp_path, duration_s=60.0, speed=20.0)
+    client = ProtocolClient(run.url)
+    assert client.wait(lambda: topics.STATE.name in client.channels)
+    client.advertise(2, "/muaori/target_state", schemas.STRING)
+    client.publish(2, messages.serialize(messages.make(schemas.STRING, data="s^{01}"), schemas.STRING))
+    report = run.report()
+    client.close()
+    plans = [m.decode() for m in read_bag(tmp_path / "bag") if m.topic == topics.PLAN.name]
+    assert [p.goal_label for p in plans] == ["s^{01}"]
+    # from rest (s^{00}): out past p+_4 (both groups snap), back in past p-_2
+    assert report["paths"] and report["paths"][0]["snaps_expected"] == 3
+
+
+def test_plan_path_is_callable_from_the_viewer_and_answers_as_the_planner_does(tmp_path):
+    run = LiveRun(load_scene(tourless_demo(tmp_path, 60.0)), tmp_path, duration_s=60.0, speed=5.0)
+    client = ProtocolClient(run.url)
+    assert client.wait(lambda: topics.STATE.name in client.channels)
+    service = client.services[topics.PLAN_SERVICE.name]
+    assert service["type"] == topics.PLAN_SERVICE.type
+    assert service["request"]["schema"] == schemas.definition(f"{topics.PLAN_SERVICE.type}_Request")
+    kind, answer = client.call_service(topics.PLAN_SERVICE.name, messages.serialize(
+        messages.plan_request(target_state="01")))
+    assert kind == "response"
+    response = messages.deserialize(answer, f"{topics.PLAN_SERVICE.type}_Response")
+    assert response.success and response.path.goal_label == "s^{01}" and len(response.path.waypoints) == 3
+    target = messages.point_stamped(0.0, "elsewhere", DEMO_TARGET_MM)
+    kind, answer = client.call_service(topics.PLAN_SERVICE.name, messages.serialize(
+        messages.plan_request(target=target)))
+    response = messages.deserialize(answer, f"{topics.PLAN_SERVICE.type}_Response")
+    assert not response.success and "frame" in response.message
+    kind, answer = client.call_service(topics.PLAN_SERVICE.name, b"\x00\x01\x00\x00garbage")
+    assert kind == "failure" and "PlanPath_Request" in answer
+    report = run.report()
+    client.close()
+    assert not report["failed"] and report["paths"] == []   # planned, never executed
+
+
+def test_the_stop_service_halts_the_pump_mid_path_and_holds_until_a_reset(tmp_path):
+    run = LiveRun(load_scene("demo"), tmp_path, duration_s=80.0, speed=10.0)
+    client = ProtocolClient(run.url)
+    client.subscribe(topics.PUMP_STATUS.name)
+
+    def infusing():
+        return any(messages.read_pump_status(messages.deserialize(m.payload, topics.PUMP_STATUS.type)).state
+                   == "infusing" for m in client.received(topics.PUMP_STATUS.name))
+    assert client.wait(infusing)
+    kind, answer = client.call_service("/muaori/stop_pump", b"anything at all")
+    assert kind == "response"
+    done, text = schemas.read_trigger_response(answer)
+    assert done and "halt" in text
+    report = run.report()
+    client.close()
+    bag = list(read_bag(tmp_path / "bag"))
+    [halt] = [m for m in bag if m.topic == topics.PUMP_COMMAND.name and m.decode().mode == 3]
+    after = [messages.read_pump_status(m.decode()) for m in bag
+             if m.topic == topics.PUMP_STATUS.name and m.t_ns > halt.t_ns]
+    assert after and all(s.state == "safety_stop" and s.flow_ml_min == 0.0 for s in after)
+    assert report["failed"] and "halt commanded" in report["stopped"]
+    assert report["paths"][0]["fault"]["kind"] == "pump_fault"
+
+
+HOSTILE_JSON = ["not json {", "[]", '{"op": "subscribe"}', '{"op": "advertise", "channels": "x"}',
+                '{"op": "no_such_op"}', '{"op": "unsubscribe", "subscriptionIds": [99]}']
+
+
+def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp_path, plain_demo_60):
+    run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=10.0)
+    watcher = ProtocolClient(run.url)
+    watcher.subscribe(topics.PRESSURE.name)
+    hostile = ProtocolClient(run.url)
+    for text in HOSTILE_JSON:
+        hostile.send_raw(text)
+    hostile.advertise(1, topics.TARGET.name, schemas.STRING)                  # wrong schema
+    hostile.advertise(2, topics.TARGET.name, topics.TARGET.type, encoding="json")
+    hostile.advertise(3, topics.PUMP_COMMAND.name, topics.PUMP_COMMAND.type)  # not for clients
+    hostile.advertise(4, "/muaori/target_state", schemas.STRING)
+    for channel in (1, 2, 3):
+        hostile.publish(channel, point_target(DEMO_TARGET_MM))
+    hostile.publish(77, point_target(DEMO_TARGET_MM))                           # unknown channel
+    hostile.publish(4, b"\x00\x01\x00\x00" + b"\xff" * (1 << 20))              # huge payload
+    hostile.publish(4, b"\x00\x01\x00")                                        # cut CDR
+    hostile.publish(4, messages.serialize(messages.make(schemas.STRING, data="x" * 100), schemas.STRING))
+    hostile.call_service(topics.PLAN_SERVICE.name, b"\x00" * 5000)
+    assert hostile.wait(lambda: len(hostile.statuses) >= 8)
+    for _ in range(20):                                                       # come and go
+        ProtocolClient(run.url).close()
+    giant = ProtocolClient(run.url)
+    try:
+        giant.send_raw(b"\x01" + b"\x00" * (20 << 20))                        # over the frame limit
+    except (OSError, ConnectionClosed):
+        pass   # the server may drop the connection before the frame is through
+    assert giant.wait(lambda: giant.closed)
+    report = run.report()
+    watcher.close()
+    hostile.close()
+    assert not report["failed"] and report["stopped"] == "duration"
+    assert report["live"]["refused"] >= 8
+    assert bag_messages(tmp_path / "bag") == bag_messages(plain_demo_60)
+    assert watcher.received(topics.PRESSURE.name)
+    refused = " ".join(s["message"] for s in hostile.statuses)
+    for reason in ("carries geometry_msgs/msg/PointStamped", "takes cdr", "clients may publish only",
+                   "over the 4096-byte limit", "not a valid std_msgs/msg/String", "state label"):
+        assert reason in refused
+
+
+def test_the_server_listens_only_on_the_address_it_was_given(tmp_path):
+    run = LiveRun(load_scene("demo"), tmp_path, duration_s=5.0, speed=1.0)
+    port = int(run.url.rsplit(":", 1)[1])
+    assert run.url.startswith("ws://127.0.0.1:")
+    with socket.create_connection(("127.0.0.1", port), timeout=10):
+        pass
+    with pytest.raises(OSError):   # another loopback address of this machine: nothing there
+        socket.create_connection(("127.0.0.2", port), timeout=10).close()
+    run.report()
