@@ -5,7 +5,8 @@ every message, stamp and bag entry is the one an unpaced run makes); only `wait_
 differs: it sleeps until the wall clock has caught up with the event, at `speed` simulated
 seconds per wall second. A run that falls behind (events costing more than their share of
 the wall) is not hurried to catch up: it simply runs as fast as it can until it is back on
-schedule.
+schedule. The wall origin is taken at the first wait, when the graph starts running, so the
+time spent building the nodes does not count against the schedule.
 """
 from __future__ import annotations
 
@@ -29,10 +30,12 @@ class PacedSimClock:
         self._source = source
         self.now_ns = units.seconds_to_ns(start_s)
         self._sim0_ns = self.now_ns
-        self._wall0_ns = source.monotonic_ns()
+        self._wall0_ns: int | None = None
 
     def wall_due_ns(self, t_ns: int) -> int:
         """The monotonic wall time at which simulated time t_ns is due."""
+        if self._wall0_ns is None:
+            self._wall0_ns = self._source.monotonic_ns()
         return self._wall0_ns + round((t_ns - self._sim0_ns) / self.speed)
 
     def wait_until(self, t_ns: int) -> None:
