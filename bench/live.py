@@ -11,7 +11,10 @@ time of the process. Each live run's bag is compared with the baseline's. A seco
 measures, at 1x, how long a client that connects as the server starts waits for its first
 message on /muaori/pressure, /muaori/state and /muaori/markers.
 
-    python3 bench/live.py [--speed 5] [--sim-seconds 100]
+The machine is shared (other jobs run beside it), so the four ways take turns, round after
+round, and each row pools its rounds; the load average is printed with the table.
+
+    python3 bench/live.py [--speed 5] [--sim-seconds 60] [--rounds 3]
 """
 from __future__ import annotations
 
@@ -72,7 +75,6 @@ def hostile(url: str, stop: threading.Event, sent: list[int]) -> None:
 
 def run(config: str, speed: float, sim_seconds: float, out: Path) -> dict:
     scene = load_scene("demo")
-    TICKS.clear()
     live = LiveOptions("127.0.0.1", 0, speed) if config != "baseline" else None
     recorder = BagRecorder(out / "bag")
     graph = build_graph(scene, recorder, None, live)
@@ -98,13 +100,22 @@ def run(config: str, speed: float, sim_seconds: float, out: Path) -> dict:
     received = sum(len(c.messages) for c in clients)
     for client in clients:
         client.close()
-    late = np.array([t[0] for t in TICKS]) / 1e6
-    took = np.array([t[1] for t in TICKS]) / 1e3
-    return {"config": config, "ticks": len(TICKS), "late_p50_ms": float(np.median(late)),
-            "late_p99_ms": float(np.percentile(late, 99)), "late_max_ms": float(late.max()),
-            "tick_p50_us": float(np.median(took)), "tick_p99_us": float(np.percentile(took, 99)),
-            "cpu_s": cpu, "wall_s": wall, "received": received, "hostile_sent": sent[0],
+    return {"cpu_s": cpu, "wall_s": wall, "received": received, "hostile_sent": sent[0],
             "bag": [(m.topic, m.t_ns, m.data) for m in read_bag(out / "bag")]}
+
+
+def pooled(config: str, runs: list[dict], ticks: list[tuple[int, int]], baseline_bag) -> dict:
+    late = np.array([t[0] for t in ticks]) / 1e6
+    took = np.array([t[1] for t in ticks]) / 1e3
+    return {"config": config, "runs": len(runs), "ticks": len(ticks),
+            "late_p50_ms": float(np.median(late)), "late_p99_ms": float(np.percentile(late, 99)),
+            "late_max_ms": float(late.max()), "tick_p50_us": float(np.median(took)),
+            "tick_p99_us": float(np.percentile(took, 99)),
+            "cpu_s": float(np.mean([r["cpu_s"] for r in runs])),
+            "wall_s": float(np.mean([r["wall_s"] for r in runs])),
+            "received": int(np.mean([r["received"] for r in runs])),
+            "hostile_sent": int(np.mean([r["hostile_sent"] for r in runs])),
+            "bag_same": all(r["bag"] == baseline_bag for r in runs)}
 
 
 def first_messages(timeout_s: float = 30.0) -> dict:
@@ -137,23 +148,28 @@ def first_messages(timeout_s: float = 30.0) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speed", type=float, default=5.0, help="simulated seconds per wall second")
-    parser.add_argument("--sim-seconds", type=float, default=100.0, help="simulated span of each run")
+    parser.add_argument("--sim-seconds", type=float, default=60.0, help="simulated span of each run")
+    parser.add_argument("--rounds", type=int, default=3, help="runs of each way, taking turns")
     args = parser.parse_args(argv)
     SequencerNode._on_tick = _timed_tick
-    rows = []
+    load = os.getloadavg()
+    runs: dict[str, list[dict]] = {c: [] for c in CONFIGS}
+    ticks: dict[str, list] = {c: [] for c in CONFIGS}
     with tempfile.TemporaryDirectory() as folder:
-        for i, config in enumerate(CONFIGS):
-            print(f"live: {config} ...", file=sys.stderr, flush=True)
-            out = Path(folder) / str(i)
-            out.mkdir()
-            rows.append(run(config, args.speed, args.sim_seconds, out))
-    baseline = rows[0].pop("bag")
-    for row in rows[1:]:
-        row["bag_same"] = row.pop("bag") == baseline
-    rows[0]["bag_same"] = True
-    print(f"demo scene, {args.sim_seconds:g} s simulated at {args.speed:g}x the wall; "
-          f"sequencer period 0.05 s; {os.cpu_count()} cores")
-    print_table(rows, [("config", ""), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"),
+        for round_ in range(args.rounds):
+            for i, config in enumerate(CONFIGS):
+                print(f"live: round {round_ + 1}: {config} ...", file=sys.stderr, flush=True)
+                out = Path(folder) / f"{round_}-{i}"
+                out.mkdir()
+                TICKS.clear()
+                runs[config].append(run(config, args.speed, args.sim_seconds, out))
+                ticks[config] += TICKS
+    baseline_bag = runs[CONFIGS[0]][0]["bag"]
+    rows = [pooled(c, runs[c], ticks[c], baseline_bag) for c in CONFIGS]
+    print(f"demo scene, {args.sim_seconds:g} s simulated at {args.speed:g}x the wall, {args.rounds} "
+          f"round(s); sequencer period 0.05 s; {os.cpu_count()} cores; load average at start "
+          f"{load[0]:.1f}")
+    print_table(rows, [("config", ""), ("runs", "d"), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"),
                        ("late_max_ms", ".1f"), ("tick_p50_us", ".0f"), ("tick_p99_us", ".0f"),
                        ("cpu_s", ".2f"), ("wall_s", ".1f"), ("received", "d"), ("hostile_sent", "d"),
                        ("bag_same", "")])
@@ -162,6 +178,7 @@ def main(argv=None) -> int:
     print_table([{"topic": k, "seconds": v if v is not None else float("nan")} for k, v in first.items()],
                 [("topic", ""), ("seconds", ".2f")])
     path = write_results("live", rows, {"speed": args.speed, "sim_seconds": args.sim_seconds,
+                                        "rounds": args.rounds, "load_average": load,
                                         "first_message_s": first})
     print(f"\nwritten {path}")
     return 0
