@@ -236,3 +236,20 @@ def test_a_port_already_taken_is_reported_in_one_line(tmp_path):
                         "--out", tmp_path / "out")
     assert result.returncode == 2
     assert f"cannot listen on 127.0.0.1:{port}" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_without_foxglove_sdk_live_mode_says_how_to_install_it(monkeypatch):
+    from muaori_ros.live.server import import_sdk
+    monkeypatch.setitem(__import__("sys").modules, "foxglove", None)   # as if not installed
+    with pytest.raises(ParameterError, match=r"pip install 'muaori_ros\[live\]'"):
+        import_sdk()
+
+
+def test_a_run_without_live_never_imports_foxglove(tmp_path):
+    import subprocess
+    import sys
+    code = ("import sys; from muaori_ros import cli; "
+            f"status = cli.main(['run', 'demo', '--duration', '1', '--out', {str(tmp_path)!r}]); "
+            "print(status, 'foxglove' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.stdout.split()[-2:] == ["0", "False"], result.stderr
