@@ -17,6 +17,7 @@ from muaori_ros.runtime import COMMANDS, LATCHED, Topic
 from muaori_ros.runtime.local import LocalGraph
 from muaori_ros.runtime.paced_clock import PacedSimClock
 from tests.cli import muaori
+from tests.test_runtime_local import FakeTime as FakeWall   # sleeping advances its own time
 
 CMD = Topic("/t/cmd", m.PUMP_COMMAND, COMMANDS)
 LATCHED_CMD = Topic("/t/latched", m.PUMP_COMMAND, LATCHED)
@@ -37,26 +38,12 @@ def test_bad_live_addresses_are_refused_with_the_form_to_use(text):
         parse_address(text)
 
 
-class FakeWall:
-    """monotonic_ns and sleep on a clock of its own: sleeping advances it, nothing waits."""
-
-    def __init__(self):
-        self.ns, self.slept = 10**12, []
-
-    def monotonic_ns(self):
-        return self.ns
-
-    def sleep(self, seconds):
-        self.slept.append(seconds)
-        self.ns += round(seconds * 1e9)
-
-
 def test_the_paced_clock_keeps_simulated_time_and_waits_for_the_wall():
     wall = FakeWall()
     clock = PacedSimClock(speed=4.0, source=wall)
     clock.wait_until(8 * 10**9)                 # 8 simulated s at 4x: 2 s of wall
     assert clock.now_ns == 8 * 10**9 and wall.slept == [2.0]
-    wall.ns += 5 * 10**9                        # the run fell behind by 3 s of wall
+    wall.t_ns += 5 * 10**9                      # the run fell behind by 3 s of wall
     clock.wait_until(12 * 10**9)                # due at 3 s of wall: already past, no sleep
     assert clock.now_ns == 12 * 10**9 and wall.slept == [2.0]
 
