@@ -97,15 +97,13 @@ def test_a_watched_run_serves_every_topic_with_the_bags_schema_and_bytes_and_lea
     bag = tmp_path / "bag"
     assert bag_messages(bag) == bag_messages(plain_demo_60)
     assert {t.name: t.count for t in bag_topics(bag)} == {t.name: t.count for t in bag_topics(plain_demo_60)}
-    # advertise: every topic that carried a message, each with the bag's own schema
-    carried = {t.name for t in bag_topics(bag) if t.count}
-    assert carried <= set(client.channels)
+    # advertise: every topic of the stack (so every topic of the bag), each with the bag's schema
+    assert set(client.channels) == {t.name for t in topics.TOPICS} | {"/clock"}
     for topic, (typename, definition) in bag_schemas(bag).items():
-        if topic in carried:
-            channel = client.channels[topic]
-            assert (channel["schemaName"], channel["schemaEncoding"], channel["encoding"]) == \
-                (typename, "ros2msg", "cdr")
-            assert channel["schema"] == definition
+        channel = client.channels[topic]
+        assert (channel["schemaName"], channel["schemaEncoding"], channel["encoding"]) == \
+            (typename, "ros2msg", "cdr")
+        assert channel["schema"] == definition
     assert client.channels["/clock"]["schemaName"] == schemas.CLOCK
     # what arrived is what the bag holds: same bytes at the same (simulated) time
     in_bag = set(bag_messages(bag))
@@ -132,7 +130,8 @@ def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
     client.subscribe(topics.SEQUENCER_STATUS.name)
     client.advertise(1, topics.TARGET.name, topics.TARGET.type)
     # the planner needs the estimator's belief first; the target waits for /muaori/state
-    assert client.wait(lambda: topics.STATE.name in client.channels)
+    client.subscribe(topics.STATE.name)
+    assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
     client.publish(1, point_target(DEMO_TARGET_MM))
     report = run.report()
     client.close()
@@ -149,7 +148,8 @@ def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
 def test_a_target_state_from_a_client_is_planned_by_the_planner_and_sent_to_the_sequencer(tmp_path):
     run = LiveRun(load_scene(tourless_demo(tmp_path, 60.0)), tmp_path, duration_s=60.0, speed=20.0)
     client = ProtocolClient(run.url)
-    assert client.wait(lambda: topics.STATE.name in client.channels)
+    client.subscribe(topics.STATE.name)
+    assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
     client.advertise(2, "/muaori/target_state", schemas.STRING)
     client.publish(2, messages.serialize(messages.make(schemas.STRING, data="s^{01}"), schemas.STRING))
     report = run.report()
@@ -163,7 +163,8 @@ def test_a_target_state_from_a_client_is_planned_by_the_planner_and_sent_to_the_
 def test_plan_path_is_callable_from_the_viewer_and_answers_as_the_planner_does(tmp_path):
     run = LiveRun(load_scene(tourless_demo(tmp_path, 60.0)), tmp_path, duration_s=60.0, speed=5.0)
     client = ProtocolClient(run.url)
-    assert client.wait(lambda: topics.STATE.name in client.channels)
+    client.subscribe(topics.STATE.name)
+    assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
     service = client.services[topics.PLAN_SERVICE.name]
     assert service["type"] == topics.PLAN_SERVICE.type
     assert service["request"]["schema"] == schemas.definition(f"{topics.PLAN_SERVICE.type}_Request")
@@ -261,3 +262,52 @@ def test_the_server_listens_only_on_the_address_it_was_given(tmp_path):
     with pytest.raises(OSError):   # another loopback address of this machine: nothing there
         socket.create_connection(("127.0.0.2", port), timeout=10).close()
     run.report()
+
+
+def test_muaori_run_demo_live_serves_the_demo_and_then_takes_a_viewers_target(tmp_path):
+    """The command as a user runs it: the demo's own tour, then a target from the viewer."""
+    import json
+    import subprocess
+    import sys
+    process = subprocess.Popen(
+        [sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--live", "127.0.0.1:0", "--speed", "50",
+         "--duration", "800", "--out", str(tmp_path), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = None
+        for line in process.stderr:
+            if "live view on " in line:
+                url = line.split(" on ", 1)[1].split(" ")[0]
+                break
+        assert url, "no live server announced"
+        threading.Thread(target=process.stderr.read, daemon=True).start()   # keep the pipe drained
+        viewer = ProtocolClient(url)
+        viewer.subscribe(topics.PRESSURE.name, topics.STATE.name, topics.MARKERS.name)
+        assert viewer.wait(lambda: all(viewer.received(t) for t in
+                                       (topics.PRESSURE.name, topics.STATE.name, topics.MARKERS.name)))
+        viewer.close()
+        client = ProtocolClient(url)
+        client.subscribe(topics.PLAN.name, topics.SEQUENCER_STATUS.name)
+
+        def tour_done():   # the sequencer is done with the tour's second path
+            plans = client.received(topics.PLAN.name)
+            if len(plans) < 2:
+                return False
+            second = messages.deserialize(plans[1].payload, topics.PLAN.type)
+            statuses = [messages.read_diagnostic_status(messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type))
+                        for m in client.received(topics.SEQUENCER_STATUS.name)]
+            return any(s.values.get("phase") == "done" and
+                       s.values.get("plan_ns") == str(messages.stamp_ns(second.header.stamp)) for s in statuses)
+        assert client.wait(tour_done, timeout=300)
+        client.advertise(1, topics.TARGET.name, topics.TARGET.type)
+        client.publish(1, point_target(DEMO_TARGET_MM))
+        out, _ = process.communicate(timeout=600)
+        client.close()
+    finally:
+        if process.poll() is None:
+            process.kill()
+    report = json.loads(out)
+    assert process.returncode == 0 and report["stopped"] == "duration"
+    assert [p["phase"] for p in report["paths"]] == ["done", "done", "done"]
+    last_state = [m for m in read_bag(tmp_path / "bag") if m.topic == topics.STATE.name][-1].decode()
+    assert np.linalg.norm(messages.read_actuator_state(last_state).tip_mm - np.array(DEMO_TARGET_MM)) < 1.0

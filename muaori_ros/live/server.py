@@ -2,8 +2,10 @@
 
 foxglove-sdk speaks the protocol under its current subprotocol name `foxglove.sdk.v1`
 (the same messages as `foxglove.websocket.v1`, which it no longer offers). Each stack topic
-becomes a channel with encoding `cdr` and a `ros2msg` schema the first time a message is
-seen on it; `log` hands the server the published bytes unchanged. The server's own threads
+is a channel with encoding `cdr` and a `ros2msg` schema, all of them made before the server
+starts listening: a channel added while a client is connected can reach the client's
+subscription before the server knows it (the SDK then answers "Unknown channel ID"), so
+none is. `log` hands the server the published bytes unchanged. The server's own threads
 run the listener and the service handlers; they only talk to the ClientGate, never to the
 graph. Refusals go back to the clients as status messages, at most one per reason per
 `STATUS_INTERVAL_S` so that a hostile client cannot flood the others.
@@ -65,12 +67,16 @@ class _Listener:
 class LiveServer:
     """One server: channels for the graph's topics, the client gate's services."""
 
-    def __init__(self, host: str, port: int, gate: ClientGate, *, name: str, sim_time: bool):
+    def __init__(self, host: str, port: int, gate: ClientGate, *, name: str, sim_time: bool,
+                 served: tuple[Topic, ...]):
         foxglove, websocket = import_sdk()
         self._foxglove = foxglove
         self._gate = gate
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
+        for topic in served:
+            self._channel(topic.name, topic.type)
+        self.clock_channel = self._channel("/clock", schemas.CLOCK) if sim_time else None
         self._last_status: dict[str, float] = {}
         self._status_lock = threading.Lock()
         capabilities = [websocket.Capability.ClientPublish, websocket.Capability.Services]
@@ -84,7 +90,6 @@ class LiveServer:
         except (RuntimeError, OSError, ValueError, TypeError, OverflowError) as exc:
             raise ParameterError(f"live: cannot listen on {format_address(host, port)}: {exc}") from None
         self.host, self.port = host, self._server.port
-        self.clock_channel = self._channel("/clock", schemas.CLOCK) if sim_time else None
 
     # -- channels ------------------------------------------------------------------------------
     def _schema(self, typename: str, text: str) -> Any:
@@ -97,9 +102,8 @@ class LiveServer:
         return channel
 
     def log(self, topic: Topic, data: bytes, t_ns: int) -> None:
-        """One published message, as bytes, at graph time t_ns (advertised on first use)."""
-        channel = self._channels.get(topic.name) or self._channel(topic.name, topic.type)
-        channel.log(data, log_time=t_ns)
+        """One published message of a served topic, as bytes, at graph time t_ns."""
+        self._channels[topic.name].log(data, log_time=t_ns)
 
     def tick_time(self, t_ns: int) -> None:
         """The graph's time, for a viewer on simulated time (/clock and the protocol's time)."""

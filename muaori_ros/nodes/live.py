@@ -1,8 +1,8 @@
 """Node `live`: the running graph on the Foxglove WebSocket protocol, and control from a viewer.
 
-Every topic of the stack (muaori_ros.io.topics) is taken with a raw subscription and served
-as a channel with its ros2msg schema and the published CDR bytes unchanged, stamped with the
-node's clock; with `sim_clock` the node also serves `/clock` and the protocol's server time,
+Every topic of the stack (muaori_ros.io.topics) is advertised from the start, taken with a
+raw subscription and served as a channel with its ros2msg schema and the published CDR
+bytes unchanged, stamped with the node's clock; with `sim_clock` the node also serves `/clock` and the protocol's server time,
 so a viewer follows simulated time. What a viewer sends (muaori_ros.live.gate) is taken into
 the graph by a timer of this node, so it reaches the other nodes as any ROS message would:
 
@@ -50,7 +50,7 @@ class LiveNode:
         from ..live.server import LiveServer   # foxglove-sdk is imported only here
         self.gate = ClientGate(GateSettings(control_interval_s=interval_s))
         self.server = LiveServer(host, port, self.gate, name=f"muaori {rt.node_name}",
-                                 sim_time=bool(self.sim_clock))
+                                 sim_time=bool(self.sim_clock), served=topics.TOPICS)
         self.address = format_address(host, self.server.port)
         self._publishers: dict[str, object] = {}
         if not self.lazy:
