@@ -4,10 +4,12 @@ The demo scene runs paced to the wall (as `muaori run demo --live` runs it) in f
 each for the same simulated span: the baseline (paced clock, no live node), the live node
 with no client, the live node with a client subscribed to every topic, and the same with a
 hostile client beside it (bad JSON, refused channels, oversized and cut payloads, targets
-too soon, connections opened and dropped, for the whole run). For every sequencer tick the
+too soon, connections opened and dropped, for the whole run). The clients run in processes
+of their own, as a viewer does. For every sequencer tick the
 benchmark records how late it ran against its due wall time and how long its callback took
 (the sequencer class's tick is wrapped for the measurement); for the whole run the CPU
-time of the process. Each live run's bag is compared with the baseline's. A second part
+time of the graph's own thread (the control loop: every node's callbacks, the live node's
+included) and of the whole process (the server's threads too). Each live run's bag is compared with the baseline's. A second part
 measures, at 1x, how long a client that connects as the server starts waits for its first
 message on /muaori/pressure, /muaori/state and /muaori/markers.
 
@@ -19,6 +21,7 @@ round, and each row pools its rounds; the load average is printed with the table
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -52,25 +55,59 @@ def _timed_tick(self):
     TICKS.append((start - due, time.monotonic_ns() - start))
 
 
-def hostile(url: str, stop: threading.Event, sent: list[int]) -> None:
-    """Bad traffic for as long as the run lasts (bounded by the run; loopback only)."""
-    client = ProtocolClient(url)
+def hostile(client: ProtocolClient, url: str, until: float) -> int:
+    """Bad traffic until the monotonic time `until` (loopback only); returns frames sent."""
     client.advertise(1, topics.TARGET.name, schemas.STRING)
     client.advertise(2, "/muaori/target_state", schemas.STRING)
     bad = [("json", "not json {"), ("json", '{"op": "advertise", "channels": "x"}'),
            ("data", (1, b"\x00\x01\x00\x00abcd")), ("data", (2, b"\x00\x01\x00\x00" + bytes(100_000))),
            ("data", (2, b"\x00\x01")), ("data", (99, b"x"))]
-    while not stop.is_set():
+    sent = 0
+    while time.monotonic() < until and not client.closed:
         for kind, item in bad:
             if kind == "json":
                 client.send_raw(item)
             else:
                 client.publish(*item)
-            sent[0] += 1
+            sent += 1
         ProtocolClient(url).close()
-        sent[0] += 1
-        stop.wait(0.01)
+        sent += 1
+        time.sleep(0.01)
+    return sent
+
+
+def client_main(url: str, mode: str, seconds: float) -> int:
+    """A viewer in a process of its own: `watch` subscribes to everything, `hostile` attacks."""
+    import json
+    client = ProtocolClient(url)
+    sent = 0
+    client.wait(lambda: client.channels and client.services)
+    print("ready", flush=True)
+    sys.stdin.readline()            # the run starts
+    if mode == "watch":
+        client.subscribe(*(t.name for t in topics.TOPICS), "/clock")
+        client.wait(lambda: False, timeout=seconds)
+    else:
+        sent = hostile(client, url, time.monotonic() + seconds)
+    received = len(client.messages)
     client.close()
+    print(json.dumps({"received": received, "sent": sent}))
+    return 0
+
+
+def start_client(url: str, mode: str, seconds: float):
+    """A client process, connected and waiting for `go` (its start-up is not the loop's cost)."""
+    import subprocess
+    process = subprocess.Popen([sys.executable, __file__, "--client", url, "--mode", mode,
+                                "--seconds", str(seconds)], stdin=subprocess.PIPE,
+                               stdout=subprocess.PIPE, text=True)
+    assert process.stdout.readline().strip() == "ready", f"client {mode} did not connect"
+    return process
+
+
+def go(process) -> None:
+    process.stdin.write("go\n")
+    process.stdin.flush()
 
 
 def run(config: str, speed: float, sim_seconds: float, out: Path) -> dict:
@@ -80,27 +117,24 @@ def run(config: str, speed: float, sim_seconds: float, out: Path) -> dict:
     graph = build_graph(scene, recorder, None, live)
     if live is None:
         graph.clock = PacedSimClock(speed)     # the same pacing, without the live node
-    clients, stop, sent, threads = [], threading.Event(), [0], []
+    processes = []
     if "client" in config and "no client" not in config:
         url = f"ws://{graph.nodes['live'][0].address}"
-        watcher = ProtocolClient(url)
-        watcher.subscribe(*(t.name for t in topics.TOPICS), "/clock")
-        clients.append(watcher)
+        seconds = sim_seconds / speed
+        processes.append(start_client(url, "watch", seconds + 2))
         if "hostile" in config:
-            threads.append(threading.Thread(target=hostile, args=(url, stop, sent), daemon=True))
-            threads[-1].start()
-    cpu0, wall0 = time.process_time(), time.monotonic()
-    graph.run_until(sim_seconds)
-    cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
-    stop.set()
-    for thread in threads:
-        thread.join(timeout=30)
+            processes.append(start_client(url, "hostile", seconds))
+        for process in processes:
+            go(process)
+    cpu0, thread0, wall0 = time.process_time(), time.thread_time(), time.monotonic()
+    graph.run_until(sim_seconds)     # on this thread: thread_time is the control loop's CPU
+    cpu, loop_cpu = time.process_time() - cpu0, time.thread_time() - thread0
+    wall = time.monotonic() - wall0
+    counts = [json.loads(p.communicate(timeout=120)[0].strip().splitlines()[-1]) for p in processes]
     graph.shutdown()
     recorder.close()
-    received = sum(len(c.messages) for c in clients)
-    for client in clients:
-        client.close()
-    return {"cpu_s": cpu, "wall_s": wall, "received": received, "hostile_sent": sent[0],
+    return {"cpu_s": cpu, "loop_cpu_s": loop_cpu, "wall_s": wall, "received": sum(c.get("received", 0) for c in counts),
+            "hostile_sent": sum(c.get("sent", 0) for c in counts),
             "bag": [(m.topic, m.t_ns, m.data) for m in read_bag(out / "bag")]}
 
 
@@ -112,6 +146,7 @@ def pooled(config: str, runs: list[dict], ticks: list[tuple[int, int]], baseline
             "late_max_ms": float(late.max()), "tick_p50_us": float(np.median(took)),
             "tick_p99_us": float(np.percentile(took, 99)),
             "cpu_s": float(np.mean([r["cpu_s"] for r in runs])),
+            "loop_cpu_s": float(np.mean([r["loop_cpu_s"] for r in runs])),
             "wall_s": float(np.mean([r["wall_s"] for r in runs])),
             "received": int(np.mean([r["received"] for r in runs])),
             "hostile_sent": int(np.mean([r["hostile_sent"] for r in runs])),
@@ -150,7 +185,12 @@ def main(argv=None) -> int:
     parser.add_argument("--speed", type=float, default=5.0, help="simulated seconds per wall second")
     parser.add_argument("--sim-seconds", type=float, default=60.0, help="simulated span of each run")
     parser.add_argument("--rounds", type=int, default=3, help="runs of each way, taking turns")
+    parser.add_argument("--client", metavar="URL", help=argparse.SUPPRESS)   # a client process
+    parser.add_argument("--mode", default="watch", help=argparse.SUPPRESS)
+    parser.add_argument("--seconds", type=float, default=10.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.client:
+        return client_main(args.client, args.mode, args.seconds)
     SequencerNode._on_tick = _timed_tick
     load = os.getloadavg()
     runs: dict[str, list[dict]] = {c: [] for c in CONFIGS}
@@ -171,7 +211,7 @@ def main(argv=None) -> int:
           f"{load[0]:.1f}")
     print_table(rows, [("config", ""), ("runs", "d"), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"),
                        ("late_max_ms", ".1f"), ("tick_p50_us", ".0f"), ("tick_p99_us", ".0f"),
-                       ("cpu_s", ".2f"), ("wall_s", ".1f"), ("received", "d"), ("hostile_sent", "d"),
+                       ("loop_cpu_s", ".2f"), ("cpu_s", ".2f"), ("wall_s", ".1f"), ("received", "d"), ("hostile_sent", "d"),
                        ("bag_same", "")])
     first = first_messages()
     print("\nfirst message after the server starts listening (1x, wall seconds)")

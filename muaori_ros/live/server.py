@@ -8,11 +8,15 @@ subscription before the server knows it (the SDK then answers "Unknown channel I
 none is. `log` hands the server the published bytes unchanged. The server's own threads
 run the listener and the service handlers; they only talk to the ClientGate, never to the
 graph. Refusals go back to the clients as status messages, at most one per reason per
-`STATUS_INTERVAL_S` so that a hostile client cannot flood the others.
+`STATUS_INTERVAL_S` so that a hostile client cannot flood the others, sent by a thread of
+our own: nothing calls back into the SDK from inside one of its callbacks (a call there
+would hold the GIL while the SDK may be waiting for it elsewhere, stalling every thread of
+the process, the control loop's too).
 """
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from typing import Any
@@ -27,6 +31,7 @@ from .gate import (CLIENT_ENCODING, RESET_SERVICE, STOP_SERVICE, ClientGate, Ref
 log = logging.getLogger("muaori.live")
 
 STATUS_INTERVAL_S = 1.0
+STATUS_QUEUE = 100      # status messages waiting to be sent; more are dropped (and logged)
 SDK_HINT = "live mode needs foxglove-sdk: pip install 'muaori_ros[live]' (or foxglove-sdk)"
 
 
@@ -79,6 +84,7 @@ class LiveServer:
         self.clock_channel = self._channel("/clock", schemas.CLOCK) if sim_time else None
         self._last_status: dict[str, float] = {}
         self._status_lock = threading.Lock()
+        self._statuses: queue.Queue = queue.Queue(STATUS_QUEUE)
         capabilities = [websocket.Capability.ClientPublish, websocket.Capability.Services]
         if sim_time:   # the viewer's clock follows the graph's (simulated) time
             capabilities.append(websocket.Capability.Time)
@@ -90,6 +96,10 @@ class LiveServer:
         except (RuntimeError, OSError, ValueError, TypeError, OverflowError) as exc:
             raise ParameterError(f"live: cannot listen on {format_address(host, port)}: {exc}") from None
         self.host, self.port = host, self._server.port
+        self._status_levels = {"info": foxglove.StatusLevel.Info, "warning": foxglove.StatusLevel.Warning,
+                               "error": foxglove.StatusLevel.Error}
+        self._reporter = threading.Thread(target=self._send_statuses, name="live-status", daemon=True)
+        self._reporter.start()
 
     # -- channels ------------------------------------------------------------------------------
     def _schema(self, typename: str, text: str) -> Any:
@@ -158,10 +168,25 @@ class LiveServer:
             if len(self._last_status) > 1000:   # reasons carry client numbers: keep it bounded
                 self._last_status = {message: now}
         log.warning(f"live: {message}")
-        status_level = {"info": self._foxglove.StatusLevel.Info,
-                        "warning": self._foxglove.StatusLevel.Warning,
-                        "error": self._foxglove.StatusLevel.Error}[level]
-        self._server.publish_status(message, status_level)
+        try:
+            self._statuses.put_nowait((message, level))
+        except queue.Full:
+            log.warning("live: too many status messages waiting; this one is dropped")
+
+    def _send_statuses(self) -> None:
+        while True:
+            item = self._statuses.get()
+            if item is None:
+                return
+            message, level = item
+            self._server.publish_status(message, self._status_levels[level])
 
     def stop(self) -> None:
+        while True:
+            try:
+                self._statuses.put_nowait(None)
+                break
+            except queue.Full:   # the last reports are not worth waiting for at shutdown
+                self._statuses.get_nowait()
+        self._reporter.join(timeout=5)
         self._server.stop()
