@@ -4,7 +4,8 @@ The demo scene runs paced to the wall (as `muaori run demo --live` runs it) in f
 each for the same simulated span: the baseline (paced clock, no live node), the live node
 with no client, the live node with a client subscribed to every topic, and the same with a
 hostile client beside it (bad JSON, refused channels, oversized and cut payloads, targets
-too soon, connections opened and dropped, for the whole run). The clients run in processes
+too soon, connections opened and dropped, and a subscriber to everything that never reads,
+for the whole run). The clients run in processes
 of their own, as a viewer does. For every sequencer tick the
 benchmark records how late it ran against its due wall time and how long its callback took
 (the sequencer class's tick is wrapped for the measurement); for the whole run the CPU
@@ -41,7 +42,7 @@ from muaori_ros.nodes.sequencer import SequencerNode  # noqa: E402
 from muaori_ros.runner import LiveOptions, build_graph  # noqa: E402
 from muaori_ros.runtime.paced_clock import PacedSimClock  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
-from tests.live_client import ProtocolClient  # noqa: E402
+from tests.live_client import ProtocolClient, stalled_subscriber  # noqa: E402
 
 CONFIGS = ("baseline", "live, no client", "live, watching client", "live, watching + hostile client")
 TICKS: list[tuple[int, int]] = []      # (lateness ns, duration ns) of each sequencer tick
@@ -56,7 +57,9 @@ def _timed_tick(self):
 
 
 def hostile(client: ProtocolClient, url: str, until: float) -> int:
-    """Bad traffic until the monotonic time `until` (loopback only); returns frames sent."""
+    """Bad traffic until the monotonic time `until` (loopback only); returns frames sent.
+    A second connection subscribes to every channel and never reads."""
+    stalled = stalled_subscriber(url, [c["id"] for c in client.channels.values()])
     client.advertise(1, topics.TARGET.name, schemas.STRING)
     client.advertise(2, "/muaori/target_state", schemas.STRING)
     bad = [("json", "not json {"), ("json", '{"op": "advertise", "channels": "x"}'),
@@ -73,6 +76,7 @@ def hostile(client: ProtocolClient, url: str, until: float) -> int:
         ProtocolClient(url).close()
         sent += 1
         time.sleep(0.01)
+    stalled.close()
     return sent
 
 

@@ -164,3 +164,29 @@ def bag_schemas(bag: Path) -> dict[str, tuple[str, str]]:
     from rosbags.rosbag2 import Reader
     with Reader(bag) as reader:
         return {c.topic: (c.msgtype, c.msgdef.data) for c in reader.connections}
+
+
+def stalled_subscriber(url: str, channel_ids: list[int]):
+    """A client that subscribes to the channels and then never reads a byte (a raw socket
+    with a small receive buffer): the server must drop what it cannot send, not wait."""
+    import base64
+    import os
+    import socket
+    host, port = url.removeprefix("ws://").rsplit(":", 1)
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, int(port)))
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+                  f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                  f"Sec-WebSocket-Protocol: {SUBPROTOCOL}\r\n\r\n").encode())
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        reply += sock.recv(1)
+    assert reply.startswith(b"HTTP/1.1 101"), reply
+    payload = json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": i + 1, "channelId": c} for i, c in enumerate(channel_ids)]}).encode()
+    mask = os.urandom(4)
+    masked = bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+    sock.sendall(bytes([0x81, 0x80 | 126]) + struct.pack(">H", len(payload)) + mask + masked)
+    return sock

@@ -27,7 +27,7 @@ from muaori_ros.live import schemas  # noqa: E402
 from muaori_ros.runner import LiveOptions, run_scene  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
-from tests.live_client import ProtocolClient, bag_schemas  # noqa: E402
+from tests.live_client import ProtocolClient, bag_schemas, stalled_subscriber  # noqa: E402
 
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
 
@@ -209,6 +209,8 @@ def test_the_stop_service_halts_the_pump_mid_path_and_holds_until_a_reset(tmp_pa
     assert report["paths"][0]["fault"]["kind"] == "pump_fault"
 
 
+# besides these: a client that subscribes to everything and never reads, 20 that come and go,
+# and one that sends a frame over the server's size limit
 HOSTILE_JSON = ["not json {", "[]", '{"op": "subscribe"}', '{"op": "advertise", "channels": "x"}',
                 '{"op": "no_such_op"}', '{"op": "unsubscribe", "subscriptionIds": [99]}']
 
@@ -217,6 +219,8 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
     run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=10.0)
     watcher = ProtocolClient(run.url)
     watcher.subscribe(topics.PRESSURE.name)
+    assert watcher.wait(lambda: len(watcher.channels) == len(topics.TOPICS) + 1)
+    stalled = stalled_subscriber(run.url, [c["id"] for c in watcher.channels.values()])
     hostile = ProtocolClient(run.url)
     for text in HOSTILE_JSON:
         hostile.send_raw(text)
@@ -243,6 +247,7 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
     report = run.report()
     watcher.close()
     hostile.close()
+    stalled.close()
     assert not report["failed"] and report["stopped"] == "duration"
     assert report["live"]["refused"] >= 8
     assert bag_messages(tmp_path / "bag") == bag_messages(plain_demo_60)

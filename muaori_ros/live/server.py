@@ -113,7 +113,9 @@ class LiveServer:
 
     def log(self, topic: Topic, data: bytes, t_ns: int) -> None:
         """One published message of a served topic, as bytes, at graph time t_ns."""
-        self._channels[topic.name].log(data, log_time=t_ns)
+        channel = self._channels[topic.name]
+        if channel.has_sinks():   # a subscribed client; a bare log costs the loop ~20x more
+            channel.log(data, log_time=t_ns)
 
     def tick_time(self, t_ns: int) -> None:
         """The graph's time, for a viewer on simulated time (/clock and the protocol's time)."""

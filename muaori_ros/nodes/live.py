@@ -79,7 +79,10 @@ class LiveNode:
             try:
                 self._serve(request)
             except Exception as exc:  # noqa: BLE001 - no viewer request may end the run
-                self._answer(request, error=f"{request.kind} failed: {exc}")
+                reason = f"viewer {request.kind} from client {request.client} failed: {exc}"
+                self.rt.logger.warning(reason)   # a warning: a viewer's mistake is no run fault
+                self.server.report(reason)
+                self._answer(request, error=reason)
         self.server.tick_time(units.seconds_to_ns(self.rt.now_s()))
 
     def _serve(self, request: Request) -> None:
