@@ -55,6 +55,8 @@ class PlannerNode:
             self.tour_goals = [PointGoal(parse_point(t)) for t in targets.split(";") if t.strip()]
             self.tour_goals += [StateGoal(self.actuator.diagram.parse_state(s))
                                 for s in states.split(",") if s.strip()]
+        except ParameterError:
+            raise   # already names the node and the parameter
         except MuaoriError as exc:
             raise ParameterError(f"node planner: {exc}") from exc
         self.diagram = self.actuator.diagram
@@ -225,3 +227,8 @@ class PlannerNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(PlannerNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())
