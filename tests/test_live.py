@@ -219,7 +219,7 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
     run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=10.0)
     watcher = ProtocolClient(run.url)
     watcher.subscribe(topics.PRESSURE.name)
-    assert watcher.wait(lambda: len(watcher.channels) == len(topics.TOPICS) + 1)
+    assert watcher.wait(lambda: set(watcher.channels) == {t.name for t in topics.TOPICS} | {"/clock"})
     stalled = stalled_subscriber(run.url, [c["id"] for c in watcher.channels.values()])
     hostile = ProtocolClient(run.url)
     for text in HOSTILE_JSON:

@@ -17,7 +17,7 @@ from .. import units
 from ..io import messages
 from ..io.typestore import typestore
 
-CLOCK = "rosgraph_msgs/msg/Clock"
+CLOCK = messages.CLOCK
 STRING = "std_msgs/msg/String"
 TRIGGER = "std_srvs/srv/Trigger"
 _TRIGGER_PARTS = {f"{TRIGGER}_Request": "", f"{TRIGGER}_Response": "bool success\nstring message\n"}

@@ -81,7 +81,9 @@ class LiveServer:
         self._channels: dict[str, Any] = {}
         for topic in served:
             self._channel(topic.name, topic.type)
-        self.clock_channel = self._channel("/clock", schemas.CLOCK) if sim_time else None
+        self.clock_channel = None
+        if sim_time:   # the graph's /clock channel when it is served, else one of our own
+            self.clock_channel = self._channels.get("/clock") or self._channel("/clock", schemas.CLOCK)
         self._last_status: dict[str, float] = {}
         self._status_lock = threading.Lock()
         self._statuses: queue.Queue = queue.Queue(STATUS_QUEUE)
@@ -120,7 +122,8 @@ class LiveServer:
     def tick_time(self, t_ns: int) -> None:
         """The graph's time, for a viewer on simulated time (/clock and the protocol's time)."""
         if self.clock_channel is not None:
-            self.clock_channel.log(schemas.clock(t_ns), log_time=t_ns)
+            if self.clock_channel.has_sinks():
+                self.clock_channel.log(schemas.clock(t_ns), log_time=t_ns)
             self._server.broadcast_time(t_ns)
 
     # -- services ------------------------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 Every topic of the stack (muaori_ros.io.topics) is advertised from the start, taken with a
 raw subscription and served as a channel with its ros2msg schema and the published CDR
-bytes unchanged, stamped with the node's clock; with `sim_clock` the node also serves `/clock` and the protocol's server time,
-so a viewer follows simulated time. What a viewer sends (muaori_ros.live.gate) is taken into
+bytes unchanged, stamped with the node's clock; with `sim_clock` the node also publishes the graph's time on the `/clock` channel
+(for a graph where no node publishes /clock: the in-process runner's) and as the protocol's
+server time, so a viewer follows simulated time. What a viewer sends (muaori_ros.live.gate) is taken into
 the graph by a timer of this node, so it reaches the other nodes as any ROS message would:
 
 - a target point is published on `/muaori/target` for the planner, which checks it as it
@@ -132,3 +133,8 @@ class LiveNode:
 def main(args: list[str] | None = None) -> int:
     from ..runtime.ros import run_node
     return run_node(LiveNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

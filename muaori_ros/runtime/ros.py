@@ -166,8 +166,8 @@ class RosRuntime:
         # rclpy hands a raw subscription's callback the serialized message as bytes: the CDR
         # the publisher sent, which is what the local runtime delivers too.
         self._keep.append(self._node.create_subscription(
-            get_message(topic.type), topic.name, self._guard(lambda data: callback(bytes(data))),
-            ros_qos(topic.qos), callback_group=self._shell_group, raw=True))
+            interface_class(topic.type), topic.name, self._guard(lambda data: callback(bytes(data))),
+            ros_qos(topic.qos), callback_group=MutuallyExclusiveCallbackGroup(), raw=True))
 
     def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
         timer = self._node.create_timer(period_s, self._guard(callback),
