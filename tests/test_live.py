@@ -298,11 +298,14 @@ def test_muaori_run_demo_live_serves_the_demo_and_then_takes_a_viewers_target(tm
             plans = client.received(topics.PLAN.name)
             if len(plans) < 2:
                 return False
-            second = messages.deserialize(plans[1].payload, topics.PLAN.type)
-            statuses = [messages.read_diagnostic_status(messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type))
-                        for m in client.received(topics.SEQUENCER_STATUS.name)]
-            return any(s.values.get("phase") == "done" and
-                       s.values.get("plan_ns") == str(messages.stamp_ns(second.header.stamp)) for s in statuses)
+            second = str(messages.stamp_ns(messages.deserialize(plans[1].payload, topics.PLAN.type).header.stamp))
+            for m in client.received(topics.SEQUENCER_STATUS.name):
+                if b"done" in m.payload:   # decode only the few that can say so
+                    values = messages.read_diagnostic_status(
+                        messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type)).values
+                    if values.get("phase") == "done" and values.get("plan_ns") == second:
+                        return True
+            return False
         assert client.wait(tour_done, timeout=300)
         client.advertise(1, topics.TARGET.name, topics.TARGET.type)
         client.publish(1, point_target(DEMO_TARGET_MM))

@@ -31,6 +31,7 @@ from .gate import (CLIENT_ENCODING, RESET_SERVICE, STOP_SERVICE, ClientGate, Ref
 log = logging.getLogger("muaori.live")
 
 STATUS_INTERVAL_S = 1.0
+TIME_INTERVAL_S = 0.05  # wall seconds between the server's time messages
 STATUS_QUEUE = 100      # status messages waiting to be sent; more are dropped (and logged)
 SDK_HINT = "live mode needs foxglove-sdk: pip install 'muaori_ros[live]' (or foxglove-sdk)"
 
@@ -87,6 +88,7 @@ class LiveServer:
         self._last_status: dict[str, float] = {}
         self._status_lock = threading.Lock()
         self._statuses: queue.Queue = queue.Queue(STATUS_QUEUE)
+        self._last_time = -float("inf")
         capabilities = [websocket.Capability.ClientPublish, websocket.Capability.Services]
         if sim_time:   # the viewer's clock follows the graph's (simulated) time
             capabilities.append(websocket.Capability.Time)
@@ -120,7 +122,13 @@ class LiveServer:
             channel.log(data, log_time=t_ns)
 
     def tick_time(self, t_ns: int) -> None:
-        """The graph's time, for a viewer on simulated time (/clock and the protocol's time)."""
+        """The graph's time, for a viewer on simulated time (/clock and the protocol's time),
+        at most every TIME_INTERVAL_S of wall time however fast the simulation runs (a time
+        message is a control message: a flood of them would get a slow viewer disconnected)."""
+        now = time.monotonic()
+        if now - self._last_time < TIME_INTERVAL_S:
+            return
+        self._last_time = now
         if self.clock_channel is not None:
             if self.clock_channel.has_sinks():
                 self.clock_channel.log(schemas.clock(t_ns), log_time=t_ns)
