@@ -7,6 +7,11 @@ a lost device) or a fault a node reports (the sequencer's) -- is the run's outco
 named in the report's `stopped` and listed in `faults`. Whatever ends the run -- its length, the `until` node
 finishing, an error, Ctrl-C or SIGTERM -- every node's shutdown runs (the pump stops) and
 the bag is closed; a bag cut by a harder death is still readable (muaori_ros.io.bag).
+
+Live mode (`LiveOptions`) adds the `live` node first (so it sees every message from the
+start; it changes no other node's events) and, for a simulated scene, paces the simulated
+clock to the wall. The run then does not end when the `until` node finishes -- the scene's
+own targets done, a viewer may send more -- but at its duration or on Ctrl-C.
 """
 from __future__ import annotations
 
@@ -22,7 +27,7 @@ from typing import Any, Callable
 from .errors import SceneError
 from .io.bag import BagRecorder
 from .runtime.local import LocalGraph
-from .scene import Scene
+from .scene import Scene, SceneNode
 
 log = logging.getLogger(__name__)
 
@@ -50,12 +55,39 @@ def make_twins(scene: Scene) -> Twins:
     return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
 
 
+@dataclass(frozen=True)
+class LiveOptions:
+    """`muaori run --live`: where the live server listens and how fast a sim scene runs."""
+
+    host: str
+    port: int
+    speed: float = 1.0       # simulated seconds per wall second (sim scenes)
+
+    def node(self, scene: Scene) -> SceneNode:
+        from .nodes.registry import NODE_KINDS
+        if "live" in {node.name for node in scene.nodes}:
+            raise SceneError(f"scene {scene.path} already has a node named 'live'; "
+                             "run it without --live")
+        return SceneNode("live", NODE_KINDS["live"], {
+            "host": self.host, "port": self.port, "sim_clock": scene.hardware == "sim",
+            # in-process publishers connect at once: a watch-only run adds no topic to the bag
+            "lazy_publishers": True})
+
+    def clock(self, scene: Scene):
+        if scene.hardware != "sim":
+            return None      # twins and hardware run on the wall clock already
+        from .runtime.paced_clock import PacedSimClock
+        return PacedSimClock(self.speed)
+
+
 def build_graph(scene: Scene, recorder: BagRecorder | None = None,
-                twins: Twins | None = None) -> LocalGraph:
+                twins: Twins | None = None, live: LiveOptions | None = None) -> LocalGraph:
+    nodes = ((live.node(scene),) if live else ()) + scene.nodes
     graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
-                       parameters={node.name: node.parameters for node in scene.nodes})
+                       parameters={node.name: node.parameters for node in nodes},
+                       clock=live.clock(scene) if live else None)
     try:
-        for node in scene.nodes:
+        for node in nodes:
             shell = node.kind.load()
             if node.kind.port and twins is not None:
                 shell = partial(shell, port=twins.pump_port if node.kind.port == "pump" else twins.sensor_port)
@@ -131,14 +163,17 @@ class Progress:
 
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[Progress], None] | None = None,
-              measure_nodes: bool = False) -> dict:
+              measure_nodes: bool = False, live: LiveOptions | None = None,
+              announce: Callable[[str], None] | None = None) -> dict:
     """Run the scene; `progress` is called after every slice of the run (about one second
     of its clock, never more than a twentieth of it), and once at the end.
 
     `wall_seconds` in the report is the run's own wall time, from building the graph to the
     bag closed; importing the node modules and opening the bag come before it
     (`startup_seconds`), as a CLI's start does. With `measure_nodes` the report also has
-    `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py)."""
+    `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py). With `live`
+    the graph is served to viewers and runs paced to the wall; it keeps going after the `until`
+    node finishes (the viewer may send more targets) until its length or Ctrl-C."""
     duration = scene.duration_s if duration_s is None else duration_s
     startup = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -155,9 +190,11 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
     with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
-            graph = build_graph(scene, recorder, twins)
+            graph = build_graph(scene, recorder, twins, live)
             if measure_nodes:
                 graph.measure_nodes()
+            if live and announce:
+                announce(f"live view on ws://{graph.nodes['live'][0].address} (Foxglove WebSocket)")
             start = graph.now_s()
             clock[0] = lambda: graph.now_s() - start
             step = min(1.0, duration / 20)
@@ -169,7 +206,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
                         graph.run_until(min(start + duration, graph.now_s() + step))
                         if progress:
                             progress(Progress(graph.now_s() - start, duration, where()))
-                        if until is not None and getattr(until, "finished", False):
+                        if until is not None and not live and getattr(until, "finished", False):
                             stopped = f"{scene.until} finished"
                             break
                 except KeyboardInterrupt:
@@ -187,7 +224,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               # the process's CPU time over the same span: what a busy machine does not inflate
               "cpu_seconds": time.process_time() - cpu_start,
               "stopped": stopped,
-              "nodes": [node.name for node in scene.nodes]}
+              "nodes": list(graph.nodes) if graph is not None else [node.name for node in scene.nodes]}
     if twins is not None:
         report["plant_seconds"] = twins.plant.plant.t_s
     if graph.node_seconds is not None:
