@@ -2,16 +2,19 @@
 
 Every subcommand module in `muaori_ros.commands` exposes `register(subparsers)`, which adds
 its parser and sets `func(args) -> int`. User errors (MuaoriError) become one line on stderr
-and exit status 2, like argparse's own usage errors.
+and exit status 2, like argparse's own usage errors; Ctrl-C exits 130; the statuses are the
+same in every verb (commands.output).
 """
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+import warnings
 
 from . import __version__
 from .commands import COMMANDS
+from .commands.output import BAD_INPUT, DONE, EXIT_STATUS_HELP, FAILED, INTERRUPTED
 from .errors import MuaoriError
 
 log = logging.getLogger("muaori")
@@ -20,7 +23,9 @@ log = logging.getLogger("muaori")
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="muaori", description="MuA-Ori multimodal origami actuators: model, design, "
-                                   "simulation and control without ROS.")
+                                   "simulation and control without ROS.",
+        epilog=EXIT_STATUS_HELP + ". 'muaori COMMAND --help' shows each command's options, "
+                                  "defaults and an example.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -34,13 +39,26 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(levelname)s %(name)s: %(message)s")
+    # A numeric warning (overflow on an absurd input) is no message for a user: the verb
+    # reports what is wrong with the input; -vv shows the warnings in the log.
+    logging.captureWarnings(True)
+    warnings.simplefilter("default" if args.verbose >= 2 else "ignore", RuntimeWarning)
     try:
-        return int(args.func(args) or 0)
+        return int(args.func(args) or DONE)
     except MuaoriError as exc:
         print(f"muaori {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"muaori {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
     except BrokenPipeError:  # `muaori ... | head`
-        return 0
+        return DONE
+    except Exception as exc:  # a bug, not an input error: one line, the traceback with -v
+        if args.verbose:
+            log.error("internal error", exc_info=True)
+        print(f"muaori {args.command}: internal error: {type(exc).__name__}: {exc} (please "
+              f"report it; -v shows the traceback)", file=sys.stderr)
+        return FAILED
 
 
 if __name__ == "__main__":

@@ -37,8 +37,9 @@ def test_sim_forced_quasi_static_twelve_modules_and_csv_trace(tmp_path):
     assert max(float(r["sensor_pressure_kpa"]) for r in rows) <= report["max_pressure_kpa"] + 1e-9
 
 
-def test_sim_with_a_small_syringe_reports_running_dry():
-    report = muaori("sim", "[2//3;4//6]", "--syringe-ml", "20", "--json", check_json=True)
+def test_sim_with_a_small_syringe_reports_running_dry_and_exits_1():
+    report = muaori("sim", "[2//3;4//6]", "--syringe-ml", "20", "--json", check_json=True,
+                    status=1)
     assert report["ran_dry"] and report["phases"][0]["outcome"].startswith("stalled: syringe")
 
 
@@ -82,13 +83,13 @@ def test_sim_refuses_a_cycle_beyond_the_four_mm_modules_limit():
 
 
 def test_sim_with_a_slow_leak_runs_the_syringe_dry_and_stays_within_the_limits():
-    report = muaori("sim", "paper_2unit", "--leak", "5", "--json", check_json=True)
+    report = muaori("sim", "paper_2unit", "--leak", "5", "--json", check_json=True, status=1)
     assert report["ran_dry"] and [p["outcome"] for p in report["phases"]][1] == "reached"
     assert report["min_pressure_kpa"] > -61.0
 
 
-def test_sim_with_a_fast_leak_ends_in_a_named_structural_fault():
-    report = muaori("sim", "paper_2unit", "--leak", "50", "--json", check_json=True)
+def test_sim_with_a_fast_leak_ends_in_a_named_structural_fault_and_exits_1():
+    report = muaori("sim", "paper_2unit", "--leak", "50", "--json", check_json=True, status=1)
     structural = [f for f in report["faults"] if f["kind"] == "structural"]
     assert len(structural) == 1 and "structural minimum -60 kPa" in structural[0]["detail"]
     assert report["phases"][-1]["outcome"].startswith("fault: cavity at")
@@ -96,7 +97,7 @@ def test_sim_with_a_fast_leak_ends_in_a_named_structural_fault():
 
 
 def test_sim_stall_at_zero_shows_at_once():
-    report = muaori("sim", "paper_2unit", "--stall-at", "0", "--json", check_json=True)
+    report = muaori("sim", "paper_2unit", "--stall-at", "0", "--json", check_json=True, status=1)
     assert report["phases"][0]["outcome"] == "stalled: occlusion at 0 mL pumped"
     assert report["phases"][0]["t_end_s"] == 0.0 and report["faults"][0]["t_s"] == 0.0
 

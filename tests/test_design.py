@@ -20,6 +20,12 @@ def test_backslash_chirality_and_kresling_module():
     assert str(design) == "[K//;3\\\\1]"
 
 
+def test_a_kresling_module_may_leave_out_its_chirality_as_K_slash_slash():
+    design = parse_design("[K;2//3;K]")
+    assert design.modules[0] == design.modules[2] == ModuleSpec(None, +1, None)
+    assert str(design) == "[K//;2//3;K//]"
+
+
 def test_there_are_38_module_choices():
     assert len(MODULE_CHOICES) == 38 == len(set(MODULE_CHOICES))
 

@@ -5,7 +5,9 @@ import argparse
 import math
 
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
+from ..design.objectives import MAX_TARGET_DISTANCE_MM
 from ..errors import PlanError
+from .help import add_verb
 from .common import actuator_from_args, add_design_arguments, format_table, print_json
 
 # The simulator's bench defaults (sim_driver.parameters): a 60 mL syringe, half full, so the
@@ -15,8 +17,9 @@ DEFAULT_FLOW_ML_MIN = 10.0
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("plan", help="plan the pressure path to a target point or state",
-                                   description=__doc__)
+    parser = add_verb(subparsers, "plan", help="plan the pressure path to a target point or state",
+                      doc=__doc__, examples=["muaori plan paper_2unit --target 6.86,-12.06,33.98",
+                                             "muaori plan paper_2unit --state 01 --syringe-fill-ml 45"])
     add_design_arguments(parser)
     parser.add_argument("--target", action="append", default=[], metavar="X,Y,Z",
                         help="target tip position in mm, base frame (repeat for a tour; write "
@@ -29,9 +32,9 @@ def register(subparsers) -> None:
                         help="pressure at the start (default 0)")
     parser.add_argument("--order", choices=ORDERS, default="given",
                         help="tour order: as given, quickest, or along decreasing pressure "
-                             "(the paper's ordered targets)")
+                             "(the paper's ordered targets); default given")
     parser.add_argument("--cycles", type=int, default=1, metavar="N",
-                        help="repeat the target sequence N times (a closed loop)")
+                        help="repeat the target sequence N times (a closed loop; default 1)")
     parser.add_argument("--flow", type=float, default=DEFAULT_FLOW_ML_MIN, metavar="ML_MIN",
                         help=f"pump rate the time cost assumes (default {DEFAULT_FLOW_ML_MIN:g} mL/min)")
     parser.add_argument("--margin-sigma", type=float, default=2.0, metavar="K",
@@ -61,6 +64,9 @@ def parse_point(text: str) -> tuple[float, float, float]:
         raise PlanError(f"target {text!r}: expected X,Y,Z in mm, e.g. 5,-10,35") from None
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise PlanError(f"target {text!r}: expected three finite numbers X,Y,Z in mm")
+    if math.hypot(*values) > MAX_TARGET_DISTANCE_MM:
+        raise PlanError(f"target {text!r} is {math.hypot(*values):.3g} mm from the base: targets "
+                        f"are in mm (is this in another unit?)")
     return values
 
 

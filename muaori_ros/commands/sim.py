@@ -7,13 +7,18 @@ import sys
 
 from ..errors import SimulationError
 from .common import actuator_from_args, add_design_arguments, format_table, print_json
+from .help import add_verb
+from .output import DONE, FAILED, add_force_argument, check_output_file
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "sim", help="simulate inflation/deflation cycles with snapping", description=__doc__,
-        epilog="Runs inflation to PMAX, deflation to PMIN and back to 0 kPa at the sensor, "
-               "reversing when the sensor pressure reaches each level.")
+    parser = add_verb(
+        subparsers, "sim", help="simulate inflation/deflation cycles with snapping", doc=__doc__,
+        notes="Runs inflation to PMAX, deflation to PMIN and back to 0 kPa at the sensor, "
+              "reversing when the sensor pressure reaches each level. A cycle that a fault "
+              "cut short (the syringe ran dry or full, the pump stalled, a structural limit "
+              "was reached) exits 1.",
+        examples=["muaori sim paper_3unit --cycle 45,-36 --rate 10 --seed 3 --csv trace.csv"])
     add_design_arguments(parser)
     parser.add_argument("--cycle", metavar="PMAX_KPA,PMIN_KPA", type=_cycle,
                         help="turn-around pressures (default: clear every threshold by 4 sigma "
@@ -23,6 +28,7 @@ def register(subparsers) -> None:
     parser.add_argument("--seed", metavar="S", type=int, default=0,
                         help="seed of the per-unit thresholds (default 0)")
     parser.add_argument("--csv", metavar="FILE", help="write the trace (one row per sample)")
+    add_force_argument(parser)
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.add_argument("--syringe-ml", metavar="ML", type=float,
                         help="syringe capacity (default: one that holds enough for the cycle); "
@@ -39,9 +45,11 @@ def register(subparsers) -> None:
                         help="pump-side compliance: syringe, tube wall, water (default 0.004)")
     parser.add_argument("--period", metavar="S", type=float, default=0.01,
                         help="sensor/output sample period (default 0.01 s)")
-    parser.add_argument("--sensor-position", choices=("pump", "cavity"), default="pump")
+    parser.add_argument("--sensor-position", choices=("pump", "cavity"), default="pump",
+                        help="where the sensor reads: at the pump, behind the tube's drop R q, "
+                             "or in the cavity")
     parser.add_argument("--leak", metavar="ML_MIN", type=float, default=0.0,
-                        help="fault: water lost from the cavity at this rate")
+                        help="fault: water lost from the cavity at this rate (default 0)")
     parser.add_argument("--stall-at", metavar="ML", type=float,
                         help="fault: the pump stalls (occlusion) at this net pumped volume")
     parser.set_defaults(func=run)
@@ -64,6 +72,7 @@ def simulate(args: argparse.Namespace) -> dict:
 
     from ..control.planner import structural_limits_kpa
 
+    check_output_file(args.csv, "--csv", force=args.force, reads=[args.design, args.library])
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
     check_cycle(pmax, pmin, args.rate, structural_limits_kpa(actuator))
@@ -140,9 +149,10 @@ def _write_csv(path: str, trace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     report = simulate(args)
+    status = FAILED if report["faults"] else DONE
     if args.json:
         print_json(report)
-        return 0
+        return status
     print(f"design {report['design']}: {report['mode']} ({report['engine']}; "
           f"{report['mode_reason']}), {report['sim_seconds']:.2f} s simulated in "
           f"{report['wall_seconds']:.3f} s")
@@ -166,4 +176,4 @@ def run(args: argparse.Namespace) -> int:
         print("the syringe ran dry (or full) before the cycle finished")
     if args.csv:
         print(f"\ntrace written to {args.csv}")
-    return 0
+    return status

@@ -7,16 +7,20 @@ from ..model.actuator import Actuator
 from ..model.kinematics import tip_metrics
 from ..model.pressure_path import plan_pressure_path
 from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
+from .help import add_verb
+from .output import add_force_argument, check_plot_file
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("states", help="state diagram and configurations of a design",
-                                   description=__doc__)
+    parser = add_verb(subparsers, "states", help="state diagram and configurations of a design",
+                      doc=__doc__, examples=["muaori states '[2//3;4//6]' --plot fig2.png"])
     add_design_arguments(parser)
     parser.add_argument("--margin-sigma", type=float, default=2.0, metavar="K",
                         help="safety margin around thresholds for the paths from rest (default 2)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    parser.add_argument("--plot", metavar="FILE", help="draw the state diagram and configurations")
+    parser.add_argument("--plot", metavar="FILE",
+                        help="draw the state diagram and configurations (.png, .pdf, .svg, ...)")
+    add_force_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -55,6 +59,7 @@ def describe_states(actuator: Actuator, margin_sigma: float = 2.0) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     check_option("--margin-sigma", args.margin_sigma, at_least=0.0)
+    check_plot_file(args.plot, "--plot", force=args.force, reads=[args.design, args.library])
     actuator = actuator_from_args(args)
     report = describe_states(actuator, args.margin_sigma)
     if args.plot:

@@ -584,4 +584,5 @@ def _held_karp(from_start: list[float], between: list[list[float]]) -> list[int]
 
 
 def _mm(point) -> str:
-    return "(" + ", ".join(f"{v:.2f}" for v in point) + ") mm"
+    # 0.01 mm is the resolution that matters; an absurd coordinate (1e308) stays short
+    return "(" + ", ".join(f"{v:.2f}" if abs(v) < 1e6 else f"{v:.3g}" for v in point) + ") mm"

@@ -12,6 +12,8 @@ An objective scores designs from their configuration tips, in structure-of-array
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,8 +58,9 @@ def validate_targets(targets) -> np.ndarray:
     for i, point in enumerate(array, start=1):
         if not np.all(np.isfinite(point)):
             raise SearchError(f"target {i} {point.tolist()}: coordinates must be finite")
-        if np.linalg.norm(point) > MAX_TARGET_DISTANCE_MM:
-            raise SearchError(f"target {i} is {np.linalg.norm(point):.3g} mm from the base: "
+        distance_mm = math.hypot(*point)   # no overflow warning for 1e300
+        if distance_mm > MAX_TARGET_DISTANCE_MM:
+            raise SearchError(f"target {i} is {distance_mm:.3g} mm from the base: "
                               "targets are in mm (is this in another unit?)")
     return array
 

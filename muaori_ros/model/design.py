@@ -70,8 +70,11 @@ class Design:
 
 
 def parse_module(text: str, position: int = 1) -> ModuleSpec:
-    """Parse one module such as `3//6`, `4\\\\2` or `K//`; `position` (1-based) goes into errors."""
+    """Parse one module such as `3//6`, `4\\\\2` or `K//`; `position` (1-based) goes into errors.
+    A bare `K` (no chirality given) is `K//`, the design text's first chirality."""
     where = f"module {position} {text!r}"
+    if text == "K":
+        return ModuleSpec(None, +1, None)
     match = _MODULE_RE.match(text)
     if match is None:
         hint = ""

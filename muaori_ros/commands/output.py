@@ -1,0 +1,99 @@
+"""Files a verb writes and the exit status it ends with: one rule for every `muaori` verb.
+
+A verb checks every output path before it starts its work, so a refusal costs nothing: an
+existing file is not overwritten unless the user passed `--force`, a file is never written
+over one the verb reads (a module library, a log), the folder it goes in must exist, and a
+figure's format must be one matplotlib can write. Each refusal is a MuaoriError: one line
+on stderr and exit status BAD_INPUT.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Iterable
+
+from ..errors import MuaoriError
+
+# Exit statuses, the same in every verb (documented in `muaori --help`).
+DONE = 0           # done as asked
+FAILED = 1         # a fault, or a result that misses what was asked (the reason is printed)
+BAD_INPUT = 2      # the input cannot be used (one line on stderr says why)
+INTERRUPTED = 130  # Ctrl-C (128 + SIGINT), after whatever was recorded is closed cleanly
+
+EXIT_STATUS_HELP = ("exit status: 0 done as asked; 1 a fault, or a result that misses what "
+                    "was asked (the reason is printed); 2 bad input (one line on stderr, "
+                    "checked before any long work); 130 interrupted (Ctrl-C; what was "
+                    "recorded is kept)")
+
+# Figure formats matplotlib's Agg canvas writes (what `savefig` accepts without a GUI).
+PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+class OutputError(MuaoriError):
+    """An output path a verb refuses to write: it exists, its folder does not, or its kind."""
+
+
+def add_force_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--force", action="store_true",
+                        help="overwrite output files that exist already (default: refuse)")
+
+
+def check_output_file(path: str | os.PathLike | None, option: str, *, force: bool = False,
+                      reads: Iterable[str | os.PathLike | None] = (),
+                      formats: tuple[str, ...] | None = None) -> Path | None:
+    """The path a verb may write for `option` (None when not given), or one OutputError line.
+
+    `reads`: files the verb reads, which the output must never replace (not even with
+    --force). `formats`: the file suffixes allowed (without the dot)."""
+    if path is None:
+        return None
+    target = Path(path)
+    if formats is not None:
+        suffix = target.suffix.lower().lstrip(".")
+        if suffix not in formats:
+            raise OutputError(f"{option} {target}: "
+                              + (f"'.{suffix}' is not a format this command writes"
+                                 if suffix else "give the file a format suffix")
+                              + f"; use one of .{', .'.join(formats)}")
+    for source in reads:
+        if source is not None and _same_file(target, Path(source)):
+            raise OutputError(f"{option} {target} is the file this command reads; write the "
+                              f"result to another file")
+    if target.is_dir():
+        raise OutputError(f"{option} {target} is a folder; give a file name")
+    if target.exists() and not force:
+        raise OutputError(f"{option} {target} exists already; pass --force to overwrite it "
+                          f"or choose another name")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{option} {target}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise OutputError(f"{option} {target}: folder {parent} is not writable")
+    return target
+
+
+def check_plot_file(path: str | os.PathLike | None, option: str, *, force: bool = False,
+                    reads: Iterable[str | os.PathLike | None] = ()) -> Path | None:
+    """check_output_file for a figure: also its format is one the plots can write."""
+    return check_output_file(path, option, force=force, reads=reads, formats=PLOT_FORMATS)
+
+
+def check_output_folder(path: str | os.PathLike, option: str, holds: str) -> Path:
+    """A folder a verb fills (it may exist, but not as a file, and must not hold `holds`)."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"{option} {folder} is a file, not a folder")
+    if (folder / holds).exists():
+        raise OutputError(f"{option} {folder} already holds {holds!r}; choose another folder")
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), Path("."))
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        raise OutputError(f"{option} {folder}: cannot create it inside {existing}")
+    return folder
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
