@@ -9,14 +9,18 @@ from ..errors import BagError
 from ..io import messages, topics
 from ..io.bag import read_bag
 from .common import print_json
+from .help import add_verb
+from .output import add_force_argument, check_plot_file
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("plot", help="plot a recorded run (a bag of `muaori run`)",
-                                   description=__doc__)
+    parser = add_verb(subparsers, "plot", help="plot a recorded run (a bag of `muaori run`)",
+                      doc=__doc__, examples=["muaori plot runs/a --out a.pdf"])
     parser.add_argument("run", metavar="RUN", type=Path,
                         help="the run folder `muaori run --out` wrote, or its bag folder")
-    parser.add_argument("--out", metavar="FILE", default=None, help="figure file (default RUN/run.png)")
+    parser.add_argument("--out", metavar="FILE", default=None,
+                        help="figure file, .png, .pdf, .svg, ... (default RUN/run.png)")
+    add_force_argument(parser)
     parser.add_argument("--json", action="store_true", help="a JSON summary of what was plotted")
     parser.set_defaults(func=run)
 
@@ -27,7 +31,8 @@ def read_run(folder: Path) -> dict:
     if not bag.is_dir():
         raise BagError(f"{folder} holds no bag (give the folder of `muaori run --out`)")
     run = {"name": folder.name, "design": "", "pressure_t_s": [], "pressure_kpa": [], "snaps": [],
-           "state_t_s": [], "state_bits": [], "state_labels": [], "tips_mm": [], "targets_mm": []}
+           "state_t_s": [], "state_bits": [], "state_labels": {}, "state_tips_mm": [], "tips_mm": [], "targets_mm": [],
+           "plans": []}
     labels: dict[int, str] = {}
     for record in read_bag(bag):
         t = record.t_ns * 1e-9
@@ -43,7 +48,9 @@ def read_run(folder: Path) -> dict:
             labels[belief.state] = message.label
             run["state_t_s"].append(t)
             run["state_bits"].append(belief.state)
-            if all(math.isfinite(v) for v in belief.tip_mm):
+            finite = all(math.isfinite(v) for v in belief.tip_mm)
+            run["state_tips_mm"].append(belief.tip_mm.tolist() if finite else None)
+            if finite:
                 run["tips_mm"].append(belief.tip_mm.tolist())
         elif record.topic == topics.SIM_SNAP_EVENTS.name:
             snap = messages.read_snap_event(record.decode())
@@ -54,26 +61,57 @@ def read_run(folder: Path) -> dict:
             except messages.MessageError:
                 pass   # a rejected (non-finite) target has nothing to draw
         elif record.topic == topics.PLAN.name:
-            tip = messages.point_mm(record.decode().predicted_tip)
-            if all(math.isfinite(v) for v in tip):
-                run["targets_mm"].append(tip.tolist())
-    n_states = max(labels, default=0) + 1
-    run["state_labels"] = [labels.get(s, str(s)) for s in range(n_states)]
+            message = record.decode()
+            tip = messages.point_mm(message.predicted_tip)
+            run["plans"].append({"t_s": t, "goal_state": message.goal_state,
+                                 "goal_label": message.goal_label,
+                                 "point_goal": math.isfinite(message.predicted_error),
+                                 "tip_mm": tip.tolist() if all(map(math.isfinite, tip)) else None})
+    run["state_labels"] = dict(sorted(labels.items()))   # only the states the run believed
+    run["design"] = run["design"] or _recorded_design(bag)
+    _mark_reached(run)
     return run
 
 
+def _recorded_design(bag: Path) -> str:
+    """The design `muaori run` noted in the bag's metadata (custom_data), or ''."""
+    import yaml
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return str(info.get("custom_data", {}).get("muaori.design", ""))
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return ""   # a cut bag has no metadata.yaml: the figure says the design is unknown
+
+
+def _mark_reached(run: dict) -> None:
+    """For each plan: whether the believed state reached its goal before the next plan, and
+    how close the believed tip came to the tip it aimed for meanwhile."""
+    ends = [p["t_s"] for p in run["plans"][1:]] + [math.inf]
+    for plan, end in zip(run["plans"], ends):
+        window = [k for k, t in enumerate(run["state_t_s"]) if plan["t_s"] <= t < end]
+        plan["reached"] = any(run["state_bits"][k] == plan["goal_state"] for k in window)
+        tips = [run["state_tips_mm"][k] for k in window if run["state_tips_mm"][k] is not None]
+        plan["closest_mm"] = (min(math.dist(tip, plan["tip_mm"]) for tip in tips)
+                              if tips and plan["tip_mm"] is not None else None)
+
+
 def run(args: argparse.Namespace) -> int:
+    if not args.run.is_dir():
+        raise BagError(f"{args.run} is not a folder (give the folder of `muaori run --out`)")
+    out = str(check_plot_file(args.out or args.run / "run.png", "--out", force=args.force))
     data = read_run(args.run)
-    out = args.out or str(args.run / "run.png")
     from ..plots.run import plot_run
     plot_run(data, out)
     summary = {"figure": out, "design": data["design"], "pressure_samples": len(data["pressure_kpa"]),
                "states": len(data["state_bits"]), "snaps": len(data["snaps"]),
-               "targets": len(data["targets_mm"]),
+               "targets": len(data["targets_mm"]), "plans": len(data["plans"]),
+               "plans_reached": sum(p["reached"] for p in data["plans"]),
                "seconds": (data["pressure_t_s"][-1] - data["pressure_t_s"][0]) if data["pressure_t_s"] else 0.0}
     if args.json:
         print_json(summary)
     else:
         print(f"figure written to {out}: {summary['pressure_samples']} pressure samples, "
-              f"{summary['snaps']} snaps, {summary['targets']} targets over {summary['seconds']:.1f} s")
+              f"{summary['snaps']} snaps, {summary['plans']} plans ({summary['plans_reached']} "
+              f"reached their goal state), {summary['targets']} targets received over "
+              f"{summary['seconds']:.1f} s")
     return 0

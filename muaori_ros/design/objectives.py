@@ -13,7 +13,6 @@ An objective scores designs from their configuration tips, in structure-of-array
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 
 import numpy as np

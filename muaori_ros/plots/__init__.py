@@ -11,3 +11,13 @@ def pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def state_tex(label: str) -> str:
+    """A state label as the paper writes it: `s^{01}` rendered as math, s with superscript."""
+    return f"${label}$" if label.startswith("s^{") else label
+
+
+TARGET_STYLE = {"marker": "o", "color": "tab:green", "s": 40}
+PLAN_STYLE = {"marker": "x", "color": "tab:orange", "s": 40}
+SNAP_STYLE = {"+": ("v", "tab:red", "snap out (+)"), "-": ("^", "tab:blue", "snap in (-)")}
