@@ -8,7 +8,9 @@ order or cut off are reported and skipped.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..control.calibration import write_calibrated_library
@@ -17,11 +19,23 @@ from ..errors import MuaoriError
 from ..io.bag import looks_like_bag
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
 from .common import actuator_from_args, check_option, format_table, print_json
+from .help import add_verb
+from .output import add_force_argument, check_output_file, check_plot_file
+
+PUMP_LOG_LOGGER = "muaori_ros.io.pump_log"
+# Kinds of skipped rows as a person reads them (io.pump_log's LogProblem.kind).
+PROBLEM_KINDS = {"malformed": "malformed", "non_finite": "NaN or infinite", "truncated": "cut off",
+                 "duplicate": "duplicated time", "out_of_order": "time out of order"}
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("replay", help="run the state estimator over a logged sweep",
-                                   description=__doc__)
+    parser = add_verb(subparsers, "replay", help="run the state estimator over a logged sweep",
+                      doc=__doc__,
+                      notes="--write-library never replaces the library given to --library "
+                            "(nor any other file read), and an existing file only with --force.",
+                      examples=["muaori replay run.csv --design paper_3unit --plot pv.png",
+                                "muaori replay logs/ --design paper_3unit --write-library "
+                                "my_modules.yaml"])
     parser.add_argument("log", metavar="LOG", nargs="+",
                         help="CSV pump log, a folder of them, or a rosbag2 bag directory "
                              "(/muaori/pressure and /muaori/pump/status); several logs are "
@@ -50,7 +64,9 @@ def register(subparsers) -> None:
     parser.add_argument("--write-library", metavar="FILE",
                         help="write a module library with the fitted thresholds (source: calibrated)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    parser.add_argument("--plot", metavar="FILE", help="pressure against volume, snaps marked")
+    parser.add_argument("--plot", metavar="FILE",
+                        help="pressure against volume, snaps marked (.png, .pdf, .svg, ...)")
+    add_force_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -99,10 +115,9 @@ def report_of(result: ReplayResult) -> dict:
     }
 
 
-def combined_report(results: list[ReplayResult], fitted) -> dict:
+def combined_report(reports: list[dict], fitted) -> dict:
     """One log: its report. Several: the last log's state, every log's events (with the index
     of their log), the thresholds fitted from all of them, and a summary per log."""
-    reports = [report_of(r) for r in results]
     report = dict(reports[-1])
     report["log"] = reports[0]["log"]
     report["events"] = [{**event, "log": i} for i, r in enumerate(reports) for event in r["events"]]
@@ -132,14 +147,29 @@ def log_paths(given: list[str]) -> list[str]:
     return paths
 
 
+@contextmanager
+def _problems_reported_by_us():
+    """The reader logs each skipped row and gap as a warning (what the replay node's log
+    shows); this command reports them in its own output, once, so it quiets that logger
+    (-v shows its messages again)."""
+    logger = logging.getLogger(PUMP_LOG_LOGGER)
+    previous = logger.level
+    if logger.getEffectiveLevel() >= logging.WARNING:
+        logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(previous)
+
+
 def _read(path: str, args: argparse.Namespace):
-    if Path(path).is_dir():
-        pump_log = read_pump_bag(path)
-    else:
-        pump_log = read_pump_log(path, PumpLogColumns(*args.columns, *args.units))
-    print(f"muaori replay: {len(pump_log)} samples from {path}"
-          + (f", {pump_log.skipped_rows} bad rows skipped" if pump_log.skipped_rows else ""),
-          file=sys.stderr)
+    with _problems_reported_by_us():
+        if Path(path).is_dir():
+            pump_log = read_pump_bag(path)
+        else:
+            pump_log = read_pump_log(path, PumpLogColumns(*args.columns, *args.units))
+    # progress only: the rows skipped are listed once, in the report
+    print(f"muaori replay: {len(pump_log)} samples from {path}", file=sys.stderr)
     return pump_log
 
 
@@ -154,34 +184,86 @@ def run(args: argparse.Namespace) -> int:
     check_option("--tube-tau-ms", args.tube_tau_ms, at_least=0.0)
     check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
     check_option("--noise-kpa", args.noise_kpa, at_least=0.0)
-    pump_logs = [_read(path, args) for path in log_paths(args.log)]
+    paths = log_paths(args.log)
+    reads = [*paths, args.library, args.design]
+    check_output_file(args.write_library, "--write-library", force=args.force,
+                      reads=reads + [_default_library(args.library)])
+    check_plot_file(args.plot, "--plot", force=args.force, reads=reads)
+    if args.write_library and args.plot and Path(args.write_library) == Path(args.plot):
+        raise MuaoriError("--write-library and --plot name the same file")
+    pump_logs = [_read(path, args) for path in paths]
     tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
     results, fitted = replay_many(actuator, pump_logs, resistance_kpa_per_ml_min=args.tube_resistance,
                                   tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa)
-    report = combined_report(results, fitted)
+    reports = [report_of(r) for r in results]
+    report = combined_report(reports, fitted)
     if args.write_library:
         path = write_calibrated_library(actuator.library, fitted, args.write_library)
         report["library_written"] = str(path)
     if args.plot:
         from ..plots.replay import plot_replay
-        plot_replay([(log.volume_ml, log.pressure_kpa) for log in pump_logs], report["events"],
-                    args.plot, title=f"{report['design']}: {len(report['events'])} snaps")
+        plot_replay([(Path(log.origin).name, log.volume_ml, log.pressure_kpa) for log in pump_logs],
+                    report["events"], args.plot,
+                    title=f"{report['design']}: {len(report['events'])} snaps in "
+                          f"{_count(len(pump_logs), 'log')}")
     if args.json:
         print_json(report)
         return 0
-    _print_report(report)
+    for k, one in enumerate(reports):
+        if len(reports) > 1:
+            print(f"=== log {k + 1} of {len(reports)}")
+        _print_log_report(one)
+        print()
+    _print_thresholds(report, len(reports))
     return 0
 
 
-def _print_report(report: dict) -> None:
+def _default_library(library: str | None) -> str:
+    """The library read: the one given, or the shipped one (never to be written over)."""
+    from ..paths import default_library_path
+    return library or str(default_library_path())
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+def _line_ranges(lines: list[int]) -> str:
+    """[52, 53, 54, 60] -> '52-54, 60'."""
+    spans: list[list[int]] = []
+    for line in sorted(lines):
+        if spans and line == spans[-1][1] + 1:
+            spans[-1][1] = line
+        else:
+            spans.append([line, line])
+    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans)
+
+
+def problem_summary(problems: list[dict], max_gaps: int = 5) -> list[str]:
+    """Skipped rows once each, as one line per kind with their line numbers; gaps listed."""
+    lines = []
+    for kind, text in PROBLEM_KINDS.items():
+        rows = [p["line"] for p in problems if p["kind"] == kind]
+        if rows:
+            lines.append(f"skipped {_count(len(rows), 'row')} {text}: line"
+                         f"{'s' if len(rows) > 1 else ''} {_line_ranges(rows)}")
+    other = [p for p in problems if p["kind"] not in PROBLEM_KINDS and p["kind"] != "gap"]
+    lines += [p["message"] for p in other]
+    gaps = [p["message"] for p in problems if p["kind"] == "gap"]
+    lines += gaps[:max_gaps]
+    if len(gaps) > max_gaps:
+        lines.append(f"... and {len(gaps) - max_gaps} more gaps")
+    return lines
+
+
+def _print_log_report(report: dict) -> None:
     log = report["log"]
-    print(f"log {log['path']}: {log['samples']} samples, {log['skipped_rows']} bad rows skipped"
-          + (f", {log['before_first_status']} readings before the first pump status left out"
-             if log["before_first_status"] else ""))
-    for problem in log["problems"][:20]:
-        print(f"  {problem['message']}")
-    if len(log["problems"]) > 20:
-        print(f"  ... and {len(log['problems']) - 20} more")
+    print(f"log {log['path']}: {_count(log['samples'], 'sample')}, "
+          f"{_count(log['skipped_rows'], 'bad row')} skipped"
+          + (f", {_count(log['before_first_status'], 'reading')} before the first pump status "
+             f"left out" if log["before_first_status"] else ""))
+    for line in problem_summary(log["problems"]):
+        print(f"  {line}")
     tube = report["tube"]
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
@@ -202,7 +284,12 @@ def _print_report(report: dict) -> None:
         print("\nno snaps detected")
     print(f"\nfinal state {report['final_state']} (p = {report['belief'][report['final_state']]:.3f}"
           f", partial {report['partial_probability']:.3f})")
-    print("\nthresholds seen (kPa)")
+    for fault in report["faults"]:
+        print(f"fault: {fault}")
+
+
+def _print_thresholds(report: dict, n_logs: int) -> None:
+    print("thresholds seen (kPa)" + (f", from all {n_logs} logs" if n_logs > 1 else ""))
     rows = []
     for delta, sides in report["thresholds"].items():
         for side in ("plus_kpa", "minus_kpa"):
@@ -210,7 +297,5 @@ def _print_report(report: dict) -> None:
             rows.append((delta, side[:-4], "-" if t["mean"] is None else f"{t['mean']:.2f}",
                          "-" if t["std"] is None else f"{t['std']:.2f}", t["n"]))
     print(format_table(["Delta mm", "side", "mean", "std", "n"], rows))
-    for fault in report["faults"]:
-        print(f"fault: {fault}")
     if report.get("library_written"):
         print(f"\ncalibrated library written to {report['library_written']}")

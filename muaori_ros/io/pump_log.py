@@ -143,6 +143,10 @@ def _resolve(wanted: str, default: str, header: list[str]) -> str:
 def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
                    source: str = "pump log", gap_factor: float = GAP_FACTOR) -> PumpLog:
     """Parse the text of a CSV pump log; see the module docstring for what is skipped."""
+    head = text[:4096]
+    if "\x00" in head or head.count("\ufffd") > 8:   # read_pump_log decodes with errors="replace"
+        raise LogError(f"{source}: binary data, not a CSV pump log (a text file with a header "
+                       f"such as t_s,volume_ml,pressure_kpa)")
     lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
@@ -153,8 +157,10 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
                    zip((columns.time, columns.volume, columns.pressure), DEFAULT_COLUMNS))
     missing = [c for c in wanted if c not in header]
     if missing:
+        shown = ", ".join(header)
+        shown = shown if shown.isprintable() and len(shown) <= 200 else repr(shown[:80]) + " ..."
         raise LogError(f"{source} line {header_no}: missing column(s) {', '.join(missing)} "
-                       f"(header has {', '.join(header) or 'nothing'})")
+                       f"(header has {shown or 'nothing'})")
     index = [header.index(c) for c in wanted]
     scale = (TIME_UNITS[columns.time_unit.lower()], VOLUME_UNITS[columns.volume_unit.lower()],
              PRESSURE_UNITS[columns.pressure_unit.lower()])

@@ -99,5 +99,6 @@ def _tip_panel(axes, tips: np.ndarray, targets: np.ndarray, plans: np.ndarray) -
     axes.set_xlabel("x (mm)")
     axes.set_ylabel("y (mm)")
     axes.set_zlabel("z (mm)")
+    axes.set_box_aspect(None, zoom=0.85)   # room for the z label inside the figure
     axes.set_title("tip in the base frame")
     axes.legend(loc="upper left", fontsize=8)

@@ -5,9 +5,11 @@ import math
 
 import numpy as np
 
-from . import pyplot
+from . import pyplot, state_tex
 
-KIND_STYLE = {"stable": ("o", "0.3"), "before": ("^", "tab:blue"), "after": ("v", "tab:red")}
+KIND_STYLE = {"stable": ("o", "stable at 0 kPa"), "before": ("^", "just before a snap"),
+              "after": ("v", "just after a snap")}
+ARC_RAD = 0.15
 
 
 def _state_positions(labels: list[str]) -> dict[str, tuple[float, float]]:
@@ -19,46 +21,72 @@ def _state_positions(labels: list[str]) -> dict[str, tuple[float, float]]:
 
 def plot_states(report: dict, path: str) -> None:
     plt = pyplot()
-    fig = plt.figure(figsize=(15, 5))
-    ax_graph = fig.add_subplot(1, 3, 1)
-    positions = _state_positions(report["states"])
-    for label, (x, y) in positions.items():
-        ax_graph.scatter([x], [y], s=900, color="white", edgecolor="black", zorder=3)
-        ax_graph.text(x, y, f"${label}$", ha="center", va="center", zorder=4)
-    for t in report["transitions"]:
-        (x0, y0), (x1, y1) = positions[t["from"]], positions[t["to"]]
-        color = "tab:red" if t["direction"] == "+" else "tab:blue"
-        ax_graph.annotate("", xy=(x1, y1), xytext=(x0, y0),
-                          arrowprops=dict(arrowstyle="->", color=color, shrinkA=16, shrinkB=16,
-                                          connectionstyle="arc3,rad=0.15"))
-        mx, my = (x0 + x1) / 2 + 0.12 * (y1 - y0), (y0 + y1) / 2 - 0.12 * (x1 - x0)
-        ax_graph.text(mx, my, f"{t['threshold_kpa']:+.1f} kPa", color=color, fontsize=8,
-                      ha="center", va="center")
-    ax_graph.set_title(f"state diagram {report['design']}")
-    ax_graph.set_xlim(-1.5, 1.5)
-    ax_graph.set_ylim(-1.5, 1.5)
-    ax_graph.set_aspect("equal")
-    ax_graph.axis("off")
-
+    fig = plt.figure(figsize=(16, 5.5))
+    _diagram_panel(fig.add_subplot(1, 3, 1), report)
+    colors = {label: plt.get_cmap("tab10")(k % 10) for k, label in enumerate(report["states"])}
     ax_space = fig.add_subplot(1, 3, 2)
     ax_tips = fig.add_subplot(1, 3, 3, projection="3d")
-    for kind, (marker, color) in KIND_STYLE.items():
-        rows = [c for c in report["configurations"] if c["kind"] == kind]
-        if not rows:
-            continue
-        ax_space.scatter([c["theta_act_deg"] for c in rows], [c["deployment"] for c in rows],
-                         marker=marker, color=color, label=kind)
-        tips = np.array([c["tip_mm"] for c in rows])
-        ax_tips.scatter(tips[:, 0], tips[:, 1], tips[:, 2], marker=marker, color=color, label=kind)
-    ax_space.set_xlabel(r"$\theta_{act}$ (deg)")
-    ax_space.set_ylabel(r"$||\mathbf{d}||/h$")
+    for c in report["configurations"]:
+        marker = KIND_STYLE[c["kind"]][0]
+        ax_space.scatter([c["theta_act_deg"]], [c["deployment"]], marker=marker,
+                         color=colors[c["state"]], s=40)
+        ax_tips.scatter(*c["tip_mm"], marker=marker, color=colors[c["state"]], s=30)
+    ax_tips.scatter([0], [0], [0], color="black", marker="s", s=30)
+    # one legend entry per state (colour) and per kind of configuration (marker)
+    handles = [plt.Line2D([], [], marker="s", linestyle="none", color=colors[s],
+                          label=f"state {state_tex(s)}") for s in report["states"]]
+    handles += [plt.Line2D([], [], marker=m, linestyle="none", color="0.4", label=text)
+                for kind, (m, text) in KIND_STYLE.items()
+                if any(c["kind"] == kind for c in report["configurations"])]
+    ax_space.legend(handles=handles, fontsize=8, loc="best")
+    ax_space.set_xlabel(r"lean $\theta_{act}$ (deg)")
+    ax_space.set_ylabel(r"deployment $||\mathbf{d}||/h$ (h = module height)")
     ax_space.set_title("configurations")
-    ax_space.legend()
-    ax_tips.scatter([0], [0], [0], color="black", marker="s")
+    ax_space.grid(True, lw=0.3)
+    base = plt.Line2D([], [], marker="s", linestyle="none", color="black",
+                      label="base (origin)")
+    same = plt.Line2D([], [], linestyle="none", label="tips: colours and markers as in "
+                                                      "'configurations'")
+    ax_tips.legend(handles=[base, same], fontsize=8, loc="upper left")
     ax_tips.set_xlabel("x (mm)")
     ax_tips.set_ylabel("y (mm)")
     ax_tips.set_zlabel("z (mm)")
-    ax_tips.set_title("tips d in the base frame")
+    ax_tips.set_box_aspect(None, zoom=0.85)   # room for the z label inside the figure
+    ax_tips.set_title(r"tips $\mathbf{d}$ in the base frame")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _diagram_panel(ax, report: dict) -> None:
+    """States on a circle; each arrow a snap, coloured by the group that snaps and dashed
+    when it snaps in. The legend gives each group's threshold, so no text sits on the
+    arrows (they cross in designs of several groups)."""
+    positions = _state_positions(report["states"])
+    for label, (x, y) in positions.items():
+        ax.scatter([x], [y], s=900, color="white", edgecolor="black", zorder=3)
+        ax.text(x, y, state_tex(label), ha="center", va="center", zorder=4)
+    palette = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:olive"]
+    group_colors: dict[tuple, str] = {}
+    in_legend: set[tuple] = set()
+    for t in report["transitions"]:
+        groups = tuple(t["groups_mm"])
+        color = group_colors.setdefault(groups, palette[len(group_colors) % len(palette)])
+        style = "-" if t["direction"] == "+" else "--"
+        key = (groups, t["direction"], round(t["threshold_kpa"], 1))
+        if key not in in_legend:
+            in_legend.add(key)
+            deltas = ", ".join(f"{d:g}" for d in groups)
+            ax.plot([], [], color=color, linestyle=style,
+                    label=rf"$\Delta$ = {deltas} mm snaps "
+                          f"{'out' if t['direction'] == '+' else 'in'} at "
+                          f"{t['threshold_kpa']:+.1f} kPa")
+        ax.annotate("", xy=positions[t["to"]], xytext=positions[t["from"]],
+                    arrowprops=dict(arrowstyle="->", color=color, linestyle=style, shrinkA=16,
+                                    shrinkB=16, connectionstyle=f"arc3,rad={ARC_RAD}"))
+    ax.legend(loc="upper center", fontsize=8, bbox_to_anchor=(0.5, 0.02), ncol=2)
+    ax.set_title(f"state diagram {report['design']}")
+    ax.set_xlim(-1.3, 1.3)
+    ax.set_ylim(-1.3, 1.3)
+    ax.set_aspect("equal")
+    ax.axis("off")
