@@ -107,7 +107,7 @@ def test_cancelling_the_reach_action_stops_the_pump_and_returns_towards_zero(gra
     assert node(graph, "sequencer").sequencer.fault.kind == "cancelled"
 
 
-def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_path):
+def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_path, capsys):
     target = "3.48, -6.1, 43.19"      # s^{10} at -5 kPa, to the hundredth of a mm
     scene = scene_file(tmp_path, planner={"targets_mm": target})
     report = muaori("run", scene, "--out", tmp_path / "out", "--json", check_json=True, timeout=300)
@@ -121,11 +121,18 @@ def test_muaori_run_reports_targets_snaps_and_faults_of_a_closed_loop_scene(tmp_
     assert report["snaps_expected"] == report["snaps_confirmed"] >= 1
     assert report["faults"] == []
     assert report["topics"]["/muaori/sequencer/status"] > 0 and report["bag"].endswith("bag")
+    # the table for people carries each target's reached state and error
+    from muaori_ros.commands.run import print_report
+    print_report(report)
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("(3.48, -6.10, 43.19) mm"))
+    assert row.split()[4:6] == ["s^{10}", "s^{10}"] and f"{leg['error_mm']:.2f}" in row
     # ... and the run plots: pressure and state against time, tip path with the target
     figure = tmp_path / "run.png"
     summary = muaori("plot", tmp_path / "out", "--out", figure, "--json", check_json=True)
     assert figure.stat().st_size > 10_000
-    assert summary["snaps"] == report["snaps_expected"] and summary["targets"] >= 1
+    assert summary["snaps"] == report["snaps_expected"]
+    assert summary["plans"] == summary["plans_reached"] == 1
     assert summary["pressure_samples"] == report["topics"]["/muaori/pressure"]
 
 

@@ -146,12 +146,24 @@ def test_sigterm_ends_a_run_cleanly_with_a_complete_bag_and_the_pump_stopped(tmp
     process = _start_demo(tmp_path)
     process.send_signal(signal.SIGTERM)
     out, _ = process.communicate(timeout=60)
-    assert process.returncode == 0
+    assert process.returncode == 130   # interrupted, as Ctrl-C: the scene did not finish
     report = json.loads(out)
     assert report["stopped"] == "interrupted" and is_complete(report["bag"])
     status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
               if m.topic == "/muaori/pump/status"]
     assert status[-1].flow_ml_min == 0.0
+
+
+def test_ctrl_c_ends_a_run_with_status_130_and_a_complete_bag(tmp_path):
+    import signal
+    from muaori_ros.io.bag import is_complete
+    process = _start_demo(tmp_path)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    report = json.loads(out)
+    assert report["stopped"] == "interrupted" and is_complete(report["bag"])
+    assert "Traceback" not in err and "the bag is complete" in err
 
 
 def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_path):

@@ -39,12 +39,15 @@ class HelpFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action):
         text = plain(action.help or "")
-        if "default" in text or action.default in (None, False, argparse.SUPPRESS) \
-                or action.option_strings == [] or isinstance(action.default, list) and not action.default:
-            return text
         default = action.default
+        if "default" in text or default is None or default is False \
+                or default == argparse.SUPPRESS or not action.option_strings \
+                or isinstance(default, list) and not default:
+            return text
         if isinstance(default, (tuple, list)):
             default = ",".join(str(v) for v in default)
+        elif isinstance(default, float):
+            default = f"{default:g}"
         return f"{text} (default {default})"
 
 

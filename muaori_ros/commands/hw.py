@@ -18,42 +18,57 @@ from ..drivers.errors import DriverError
 from ..drivers.harvard_protocol import PROTOCOL_CHOICES, PROTOCOL_HELP
 from ..errors import MuaoriError
 from .common import format_table, print_json
+from .help import add_verb
+from .output import DONE, FAILED, add_force_argument, check_output_file
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("hw", help="check the lab hardware", description=__doc__)
+    parser = add_verb(subparsers, "hw", help="check the lab hardware", doc=__doc__,
+                      examples=["muaori hw check --pump /dev/ttyUSB0 --sensor /dev/ttyACM0",
+                                "muaori hw zero --sensor /dev/ttyACM0 --out zero.json"])
     actions = parser.add_subparsers(dest="hw_command", metavar="ACTION", required=True)
-    check = actions.add_parser("check", help="identify the pump and read the sensor",
-                               description=__doc__)
+    check = add_verb(actions, "check", help="identify the pump and read the sensor", doc=__doc__,
+                     notes="Exit status 1 when a device asked for did not answer.",
+                     examples=["muaori hw check --pump /dev/ttyUSB0 --sensor /dev/ttyACM0 "
+                               "--zero zero.json"])
     check.add_argument("--pump", metavar="PORT", help="pump port: path or pyserial URL")
     check.add_argument("--sensor", metavar="PORT", help="sensor bridge port: path or URL")
     check.add_argument("--protocol", choices=PROTOCOL_CHOICES, default="auto",
                        help=PROTOCOL_HELP + "; default auto: detect from the version reply")
     check.add_argument("--baud", type=int, help="pump baud rate (default 9600)")
-    check.add_argument("--sensor-baud", type=int, default=115200, help="bridge baud rate")
-    check.add_argument("--address", type=int, default=0, help="pump daisy-chain address")
+    check.add_argument("--sensor-baud", type=int, default=115200, metavar="BAUD",
+                       help="bridge baud rate")
+    check.add_argument("--address", type=int, default=0, metavar="N",
+                       help="pump daisy-chain address")
     check.add_argument("--address-style", choices=("auto", "none", "digits", "colon"),
                        default="auto", help="address prefix form (manuals disagree)")
     check.add_argument("--condition", choices=("twin", "independent"), default="twin",
                        help="Pump 33 DDS condition")
     check.add_argument("--axis", choices=("a", "b", "ab"), help="axis in the Independent condition")
-    check.add_argument("--timeout", type=float, default=1.0, help="pump reply timeout (s)")
-    check.add_argument("--seconds", type=float, default=1.0, help="how long to read the sensor")
+    check.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                       help="pump reply timeout in seconds")
+    check.add_argument("--seconds", type=float, default=1.0, metavar="S",
+                       help="how long to read the sensor, in seconds")
     check.add_argument("--json", action="store_true", help="one JSON object on stdout")
     check.add_argument("--zero", metavar="FILE",
                        help="apply a stored zero calibration (from `muaori hw zero`)")
     check.set_defaults(func=run)
 
-    zero = actions.add_parser("zero", help="calibrate the sensor's zero to atmosphere and store it",
-                              description="Open the sensor line to atmosphere first. Averages "
-                                          "valid samples into the zero offset and writes it as "
-                                          "JSON for `hw check --zero` and the sensor node.")
+    zero = add_verb(actions, "zero", help="calibrate the sensor's zero to atmosphere and store it",
+                    doc="Open the sensor line to atmosphere first. Averages valid samples into "
+                        "the zero offset and writes it as JSON for `hw check --zero` and the "
+                        "sensor node.",
+                    examples=["muaori hw zero --sensor /dev/ttyACM0 --out zero.json"])
     zero.add_argument("--sensor", metavar="PORT", required=True, help="sensor bridge port")
-    zero.add_argument("--sensor-baud", type=int, default=115200, help="bridge baud rate")
+    zero.add_argument("--sensor-baud", type=int, default=115200, metavar="BAUD",
+                      help="bridge baud rate")
     zero.add_argument("--out", metavar="FILE", required=True, help="where to store the calibration")
-    zero.add_argument("--samples", type=int, default=200, help="samples to average (default 200)")
-    zero.add_argument("--timeout", type=float, default=10.0, help="give up after this many seconds")
-    zero.add_argument("--max-offset-kpa", type=float, default=5.0,
+    add_force_argument(zero)
+    zero.add_argument("--samples", type=int, default=200, metavar="N",
+                      help="samples to average (default 200)")
+    zero.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                      help="give up after this many seconds")
+    zero.add_argument("--max-offset-kpa", type=float, default=5.0, metavar="KPA",
                       help="refuse an offset larger than this (line not at atmosphere?)")
     zero.add_argument("--json", action="store_true", help="one JSON object on stdout")
     zero.set_defaults(func=run_zero)
@@ -109,7 +124,7 @@ def check_sensor(args) -> dict:
     fmt = reader.fmt
     counts = reader.counts
     report = {"port": args.sensor, "ok": reading.valid,
-              "bridge": None if fmt is None else {"format": fmt.format, "bits": fmt.bits,
+              "bridge": None if fmt is None else {"format": fmt.format, "bits": _resolution_bits(fmt),
                                                   "vref_v": fmt.vref_v, "rate_hz": fmt.rate_hz,
                                                   "ratiometric": fmt.ratiometric},
               "samples": statuses, "bytes": counts["bytes"], "lines": counts["lines"],
@@ -120,6 +135,18 @@ def check_sensor(args) -> dict:
     if not reading.valid:
         report["error"] = sensor_diagnosis(report, args.sensor_baud)
     return report
+
+
+def _resolution_bits(fmt) -> int:
+    """Bits of pressure per sample: the ADC's (analog), 14 for a digital ASDX's word (the
+    header's `bits` describes an ADC and means nothing there)."""
+    return fmt.full_scale.bit_length() - 1 if fmt.format == "digital14" else fmt.bits
+
+
+def _bridge_text(bridge: dict) -> str:
+    kind = (f"digital ASDX, {bridge['bits']}-bit words" if bridge["format"] == "digital14"
+            else f"analog, {bridge['bits']}-bit ADC")
+    return f"{kind} at {bridge['rate_hz']:g} Hz"
 
 
 def sensor_diagnosis(report: dict, baud: int) -> str:
@@ -168,13 +195,12 @@ def run(args: argparse.Namespace) -> int:
             else:
                 bridge = part["bridge"]
                 rows.append((name, part["port"], "ok",
-                             f"{bridge['format']} {bridge['bits']}-bit at {bridge['rate_hz']:g} Hz, "
-                             f"{part['pressure_kpa']:.2f} kPa "
+                             f"{_bridge_text(bridge)}, {part['pressure_kpa']:.2f} kPa "
                              f"({'zeroed' if part['zeroed'] else 'not zeroed'}), "
                              f"sd {part['variance_kpa2'] ** 0.5:.3f} kPa, "
                              f"{part['parse_errors']} bad lines"))
         print(format_table(["device", "port", "status", "found"], rows))
-    return 0 if ok else 1
+    return DONE if ok else FAILED
 
 
 def run_zero(args: argparse.Namespace) -> int:
@@ -182,6 +208,7 @@ def run_zero(args: argparse.Namespace) -> int:
 
     if args.samples < 3:
         raise MuaoriError("--samples must be at least 3")
+    check_output_file(args.out, "--out", force=args.force)
     print(f"hw zero: averaging {args.samples} samples on {args.sensor} ...", file=sys.stderr)
     with open_sensor(args.sensor, baudrate=args.sensor_baud) as reader:
         calibration = reader.calibrate_zero(args.samples, args.timeout, args.max_offset_kpa)

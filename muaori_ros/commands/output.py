@@ -23,8 +23,9 @@ INTERRUPTED = 130  # Ctrl-C (128 + SIGINT), after whatever was recorded is close
 
 EXIT_STATUS_HELP = ("exit status: 0 done as asked; 1 a fault, or a result that misses what "
                     "was asked (the reason is printed); 2 bad input (one line on stderr, "
-                    "checked before any long work); 130 interrupted (Ctrl-C; what was "
-                    "recorded is kept)")
+                    "checked before any long work); 130 interrupted before it finished "
+                    "(Ctrl-C or SIGTERM; what was recorded is kept). serve-sim, which runs "
+                    "until stopped, exits 0 when stopped")
 
 # Figure formats matplotlib's Agg canvas writes (what `savefig` accepts without a GUI).
 PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")

@@ -51,7 +51,16 @@ def run(args: argparse.Namespace) -> int:
         else DONE
     if args.json:
         print_json(report)
-        return status
+    else:
+        print_report(report)
+    if status == INTERRUPTED:
+        print("interrupted: every node shut down (the pump stopped) and the bag is complete",
+              file=sys.stderr)
+    return status
+
+
+def print_report(report: dict) -> None:
+    """The run's report for people: time, topics, each target as planned and reached, faults."""
     print(f"scene {report['scene']} ({report['hardware']}): {report['sim_seconds']:.1f} s of "
           f"{'simulated' if report['hardware'] == 'sim' else 'wall'} time in "
           f"{report['wall_seconds']:.1f} s, stopped by {report['stopped']}")
@@ -67,10 +76,6 @@ def run(args: argparse.Namespace) -> int:
                            [(f"{f.get('t_s', 0.0):.2f}", f["node"], f["kind"], f["message"])
                             for f in report["faults"]]))
     print(f"bag: {report['bag']}")
-    if status == INTERRUPTED:
-        print("interrupted: every node shut down (the pump stopped) and the bag is complete",
-              file=sys.stderr)
-    return status
 
 
 def _target_row(target: dict) -> tuple:

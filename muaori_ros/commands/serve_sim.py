@@ -18,13 +18,18 @@ import time
 
 from ..errors import MuaoriError, SceneError
 from .common import actuator_from_args, add_design_arguments, print_json
+from .help import add_verb
 
 log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("serve-sim", help="simulated pump and sensor on serial ports",
-                                   description=__doc__)
+    parser = add_verb(subparsers, "serve-sim", help="simulated pump and sensor on serial ports",
+                      doc=__doc__,
+                      examples=["muaori serve-sim paper_2unit --pump-link /tmp/pump "
+                                "--sensor-link /tmp/sensor",
+                                "muaori serve-sim --scene fault_leak --pump-link /tmp/pump "
+                                "--sensor-link /tmp/sensor"])
     add_design_arguments(parser, optional_because="with --scene (the scene's design)")
     parser.add_argument("--pump-link", metavar="PATH", required=True,
                         help="symlink to create for the pump's port (e.g. /tmp/muaori-pump)")
@@ -35,27 +40,37 @@ def register(subparsers) -> None:
     parser.add_argument("--model", choices=("pump33dds", "elite", "phd_ultra"), default="pump33dds",
                         help="Ultra/Elite pump model (default pump33dds)")
     parser.add_argument("--condition", choices=("twin", "independent"), default="twin",
-                        help="Pump 33 DDS condition: independent takes axes a/b/ab")
-    parser.add_argument("--address", type=int, default=0, help="daisy-chain address (default 0)")
+                        help="Pump 33 DDS condition: independent takes axes a/b/ab "
+                             "(default twin)")
+    parser.add_argument("--address", type=int, default=0, metavar="N",
+                        help="daisy-chain address (default 0)")
     parser.add_argument("--sensor-output", choices=("analog", "digital"), default="analog",
                         help="bridge in front of an analog part (10-bit ADC) or a digital one")
-    parser.add_argument("--adc-bits", type=int, default=10, help="bridge ADC resolution (analog)")
-    parser.add_argument("--noise-kpa", type=float, default=0.05, help="sensor noise, 1 sigma")
-    parser.add_argument("--zero-offset-kpa", type=float, default=0.0, help="sensor zero drift")
-    parser.add_argument("--rate-hz", type=float, default=100.0, help="bridge sample rate")
-    parser.add_argument("--syringe-ml", type=float, default=60.0, help="syringe capacity")
-    parser.add_argument("--fill-ml", type=float, help="water in the syringe at start (default half)")
+    parser.add_argument("--adc-bits", type=int, default=10, metavar="BITS",
+                        help="bridge ADC resolution (analog; default 10)")
+    parser.add_argument("--noise-kpa", type=float, default=0.05, metavar="KPA",
+                        help="sensor noise, 1 sigma (default 0.05)")
+    parser.add_argument("--zero-offset-kpa", type=float, default=0.0, metavar="KPA",
+                        help="sensor zero drift (default 0)")
+    parser.add_argument("--rate-hz", type=float, default=100.0, metavar="HZ",
+                        help="bridge sample rate (default 100)")
+    parser.add_argument("--syringe-ml", type=float, default=60.0, metavar="ML",
+                        help="syringe capacity (default 60)")
+    parser.add_argument("--fill-ml", type=float, metavar="ML",
+                        help="water in the syringe at start (default half)")
     parser.add_argument("--stall-at", metavar="ML", type=float,
-                        help="fault: the pump stalls (occlusion) at this net pumped volume")
+                        help="fault: the pump stalls (occlusion) at this net pumped volume "
+                             "(default: no stall)")
     parser.add_argument("--scene", metavar="SCENE",
                         help="a run scene, by name or YAML file as for `muaori run` (e.g. "
                              "fault_leak): its sim node's plant, fault and sensor parameters and "
                              "its seed replace --syringe-ml, --fill-ml, --stall-at, --sensor-output, "
                              "--adc-bits, --noise-kpa, --zero-offset-kpa and --seed; DESIGN, if "
                              "given, must be the scene's design")
-    parser.add_argument("--time-scale", type=float, default=1.0,
+    parser.add_argument("--time-scale", type=float, default=1.0, metavar="X",
                         help="plant seconds per wall second (default 1: real time)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of thresholds and noise")
+    parser.add_argument("--seed", type=int, default=0, metavar="S",
+                        help="seed of thresholds and noise (default 0)")
     parser.add_argument("--duration", metavar="S", type=float,
                         help="stop after this many seconds (default: until interrupted)")
     parser.add_argument("--json", action="store_true",

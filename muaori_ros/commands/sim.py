@@ -51,7 +51,8 @@ def register(subparsers) -> None:
     parser.add_argument("--leak", metavar="ML_MIN", type=float, default=0.0,
                         help="fault: water lost from the cavity at this rate (default 0)")
     parser.add_argument("--stall-at", metavar="ML", type=float,
-                        help="fault: the pump stalls (occlusion) at this net pumped volume")
+                        help="fault: the pump stalls (occlusion) at this net pumped volume "
+                             "(default: no stall)")
     parser.set_defaults(func=run)
 
 
