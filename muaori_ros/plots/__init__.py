@@ -13,6 +13,15 @@ def pyplot():
     return plt
 
 
+def save(figure, path: str, dpi: int) -> None:
+    """Write a figure and free it (pyplot keeps every open figure otherwise)."""
+    import matplotlib.pyplot as plt
+    try:
+        figure.savefig(path, dpi=dpi)
+    finally:
+        plt.close(figure)
+
+
 def state_tex(label: str) -> str:
     """A state label as the paper writes it: `s^{01}` rendered as math, s with superscript."""
     return f"${label}$" if label.startswith("s^{") else label

@@ -1,7 +1,7 @@
 """The paper's Fig. 3b: the best Psi a search found against the number of modules."""
 from __future__ import annotations
 
-from . import pyplot
+from . import pyplot, save
 
 # What the y axis shows per objective, and the sign that turns Psi into it (theta and
 # deployment are maximised as Psi = -value, and drawn as the value).
@@ -13,6 +13,11 @@ AXIS = {"psi": (r"$\Psi = \frac{1}{M h}\sum_m \min_{\mathrm{config}} ||\mathbf{d
 
 
 def plot_psi_against_n(reports: list[dict], path: str, title: str | None = None) -> None:
+    """Draw the Psi-against-n figure and write it to `path`."""
+    save(psi_figure(reports, title), path, dpi=110)
+
+
+def psi_figure(reports: list[dict], title: str | None = None):
     """One line per search report (as `describe_result` gives), the best n starred."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -30,5 +35,4 @@ def plot_psi_against_n(reports: list[dict], path: str, title: str | None = None)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig

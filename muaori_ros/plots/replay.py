@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import pyplot
+from . import pyplot, save
 
 # Markers sit at the estimated cavity pressure of the snap (sensor minus the flow offset R q),
 # so they may sit a little off the sensor trace while the pump runs.
@@ -13,6 +13,11 @@ LOG_STYLES = ("-", "--", ":", "-.")
 
 
 def plot_replay(traces, events: list[dict], path: str, title: str = "") -> None:
+    """Draw the replay figure and write it to `path`."""
+    save(replay_figure(traces, events, title), path, dpi=120)
+
+
+def replay_figure(traces, events: list[dict], title: str = ""):
     """traces: (log name, pumped volume mL, sensor pressure kPa), one per log; events as in
     `muaori replay --json`. Each group's snaps have their own colour, named in the legend."""
     plt = pyplot()
@@ -40,5 +45,4 @@ def plot_replay(traces, events: list[dict], path: str, title: str = "") -> None:
     ax.grid(True, lw=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig

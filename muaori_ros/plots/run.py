@@ -9,10 +9,15 @@ import math
 
 import numpy as np
 
-from . import PLAN_STYLE, SNAP_STYLE, TARGET_STYLE, pyplot, state_tex
+from . import PLAN_STYLE, SNAP_STYLE, TARGET_STYLE, pyplot, save, state_tex
 
 
 def plot_run(run: dict, path: str) -> None:
+    """Draw the run figure and write it to `path` (PNG, PDF, SVG, ...)."""
+    save(run_figure(run), path, dpi=120)
+
+
+def run_figure(run: dict):
     """`run` as `commands.plot.read_run` gives it; writes a PNG (or any matplotlib format).
     Each plan's goal is marked at the tip it aimed for (x: a target point, +: a named
     state), its legend entry saying whether the believed state reached it."""
@@ -26,7 +31,7 @@ def plot_run(run: dict, path: str) -> None:
     figure = plt.figure(figsize=(12 if has_space else 8, 7 if has_state else 4.5))
     columns = 2 if has_space else 1
     pressure_axes = figure.add_subplot(rows, columns, 1)
-    _pressure_panel(pressure_axes, run, xlabel=not has_state)
+    _pressure_panel(pressure_axes, run)
     if has_state:
         state_axes = figure.add_subplot(rows, columns, 1 + columns, sharex=pressure_axes)
         _state_panel(state_axes, run)
@@ -36,11 +41,10 @@ def plot_run(run: dict, path: str) -> None:
     design = run["design"] or "design not recorded"
     figure.suptitle(f"run {run['name']}: {design}")
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    return figure
 
 
-def _pressure_panel(axes, run: dict, xlabel: bool) -> None:
+def _pressure_panel(axes, run: dict) -> None:
     axes.plot(run["pressure_t_s"], run["pressure_kpa"], lw=0.8, color="0.3",
               label="sensor pressure")
     for direction, (marker, color, label) in SNAP_STYLE.items():
@@ -50,8 +54,7 @@ def _pressure_panel(axes, run: dict, xlabel: bool) -> None:
             axes.plot(t, p, marker, color=color, ms=6, linestyle="none",
                       label=f"{label}, simulated plant")
     axes.set_ylabel("gauge pressure (kPa)")
-    if xlabel:
-        axes.set_xlabel("time (s)")
+    axes.set_xlabel("time (s)")
     axes.set_title("pressure at the sensor, and the snaps that happened")
     axes.grid(True, lw=0.3)
     axes.legend(loc="best", fontsize=8)
@@ -67,6 +70,7 @@ def _state_panel(axes, run: dict) -> None:
     axes.set_ylim(-0.5, len(seen) - 0.5)
     axes.set_xlabel("time (s)")
     axes.set_ylabel("believed state")
+    axes.set_title("state the estimator believed")
     axes.grid(True, lw=0.3)
     axes.legend(loc="best", fontsize=8)
 

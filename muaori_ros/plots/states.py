@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from . import pyplot, state_tex
+from . import pyplot, save, state_tex
 
 KIND_STYLE = {"stable": ("o", "stable at 0 kPa"), "before": ("^", "just before a snap"),
               "after": ("v", "just after a snap")}
@@ -20,6 +20,11 @@ def _state_positions(labels: list[str]) -> dict[str, tuple[float, float]]:
 
 
 def plot_states(report: dict, path: str) -> None:
+    """Draw the states figure of a `muaori states` report and write it to `path`."""
+    save(states_figure(report), path, dpi=110)
+
+
+def states_figure(report: dict):
     plt = pyplot()
     fig = plt.figure(figsize=(16, 5.5))
     _diagram_panel(fig.add_subplot(1, 3, 1), report)
@@ -28,10 +33,12 @@ def plot_states(report: dict, path: str) -> None:
     ax_tips = fig.add_subplot(1, 3, 3, projection="3d")
     for c in report["configurations"]:
         marker = KIND_STYLE[c["kind"]][0]
+        # the legend keys state (colour) and kind (marker) apart: one entry each, below
+        name = f"state {state_tex(c['state'])}, {KIND_STYLE[c['kind']][1]}"
         ax_space.scatter([c["theta_act_deg"]], [c["deployment"]], marker=marker,
-                         color=colors[c["state"]], s=40)
-        ax_tips.scatter(*c["tip_mm"], marker=marker, color=colors[c["state"]], s=30)
-    ax_tips.scatter([0], [0], [0], color="black", marker="s", s=30)
+                         color=colors[c["state"]], s=40, label=name)
+        ax_tips.scatter(*c["tip_mm"], marker=marker, color=colors[c["state"]], s=30, label=name)
+    ax_tips.scatter([0], [0], [0], color="black", marker="s", s=30, label="base (origin)")
     # one legend entry per state (colour) and per kind of configuration (marker)
     handles = [plt.Line2D([], [], marker="s", linestyle="none", color=colors[s],
                           label=f"state {state_tex(s)}") for s in report["states"]]
@@ -54,8 +61,7 @@ def plot_states(report: dict, path: str) -> None:
     ax_tips.set_box_aspect(None, zoom=0.85)   # room for the z label inside the figure
     ax_tips.set_title(r"tips $\mathbf{d}$ in the base frame")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _diagram_panel(ax, report: dict) -> None:
@@ -63,8 +69,10 @@ def _diagram_panel(ax, report: dict) -> None:
     when it snaps in. The legend gives each group's threshold, so no text sits on the
     arrows (they cross in designs of several groups)."""
     positions = _state_positions(report["states"])
+    xs, ys = zip(*positions.values())
+    ax.scatter(xs, ys, s=900, color="white", edgecolor="black", zorder=3,
+               label=r"state: a bit per group of equal $\Delta$, increasing $\Delta$ (1: panel out)")
     for label, (x, y) in positions.items():
-        ax.scatter([x], [y], s=900, color="white", edgecolor="black", zorder=3)
         ax.text(x, y, state_tex(label), ha="center", va="center", zorder=4)
     palette = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:olive"]
     group_colors: dict[tuple, str] = {}
