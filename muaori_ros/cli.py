@@ -14,6 +14,7 @@ import warnings
 
 from . import __version__
 from .commands import COMMANDS
+from .commands.help import ArgumentParser
 from .commands.output import BAD_INPUT, DONE, EXIT_STATUS_HELP, FAILED, INTERRUPTED
 from .errors import MuaoriError
 
@@ -21,7 +22,7 @@ log = logging.getLogger("muaori")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="muaori", description="MuA-Ori multimodal origami actuators: model, design, "
                                    "simulation and control without ROS.",
         epilog=EXIT_STATUS_HELP + ". 'muaori COMMAND --help' shows each command's options, "

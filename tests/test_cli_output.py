@@ -96,6 +96,17 @@ def test_absurd_targets_get_one_short_line_and_no_numpy_warning(args, fragment):
     assert "RuntimeWarning" not in result.stderr and len(result.stderr) < 200
 
 
+@pytest.mark.parametrize("args, fragment", [
+    (("sim", "paper_2unit", "--leak", "1e308"), "--leak must be a finite number >= 0 and <= 1e+06"),
+    (("replay", "x.csv", "--design", "paper_2unit", "--columns", "a,b"), "expected three"),
+    (("sim",), "the following arguments are required: DESIGN"),
+    (("serve-sim", "paper_2unit", "--pump-link", "p", "--sensor-link", "s", "--duration", "nan"),
+     "--duration must be a finite number > 0"),
+])
+def test_usage_errors_and_absurd_numbers_are_one_line_too(args, fragment):
+    _one_line_refusal(muaori(*args, timeout=60), fragment)
+
+
 def test_a_binary_file_given_as_a_log_is_refused_without_echoing_it(tmp_path):
     garbage = tmp_path / "random.csv"
     garbage.write_bytes(bytes(range(256)) * 8)

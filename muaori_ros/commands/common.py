@@ -28,15 +28,16 @@ def actuator_from_args(args: argparse.Namespace) -> Actuator:
 
 
 def check_option(option: str, value: float | None, *, at_least: float | None = None,
-                 above: float | None = None) -> None:
+                 above: float | None = None, at_most: float | None = None) -> None:
     """A numeric option is finite and in range, else one MuaoriError line naming the option as
     the user typed it (`--margin-sigma`, not the model's parameter name). None: not given."""
     if value is None:
         return
     bounds = [f">= {at_least:g}"] if at_least is not None else []
     bounds += [f"> {above:g}"] if above is not None else []
+    bounds += [f"<= {at_most:g}"] if at_most is not None else []
     ok = math.isfinite(value) and (at_least is None or value >= at_least) \
-        and (above is None or value > above)
+        and (above is None or value > above) and (at_most is None or value <= at_most)
     if not ok:
         raise MuaoriError(f"{option} must be a finite number{' ' if bounds else ''}"
                           f"{' and '.join(bounds)}, got {value:g}")

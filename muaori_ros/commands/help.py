@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 import textwrap
 
 from .output import EXIT_STATUS_HELP
@@ -49,6 +50,15 @@ class HelpFormatter(argparse.HelpFormatter):
         elif isinstance(default, float):
             default = f"{default:g}"
         return f"{text} (default {default})"
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser, whose usage errors are one line (exit 2) like every other refusal;
+    the subparsers a verb adds are of the same class."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        sys.exit(2)
 
 
 def add_verb(subparsers, name: str, *, help: str, doc: str, examples: list[str],

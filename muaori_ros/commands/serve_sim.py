@@ -17,7 +17,7 @@ import threading
 import time
 
 from ..errors import MuaoriError, SceneError
-from .common import actuator_from_args, add_design_arguments, print_json
+from .common import actuator_from_args, add_design_arguments, check_option, print_json
 from .help import add_verb
 
 log = logging.getLogger(__name__)
@@ -91,6 +91,7 @@ def build_twins(args: argparse.Namespace):
         raise MuaoriError(f"--address must be 0..99, got {args.address}")
     if not args.time_scale > 0 or not args.rate_hz > 0:
         raise MuaoriError("--time-scale and --rate-hz must be > 0")
+    check_option("--duration", args.duration, above=0.0)
     seed = args.seed
     if args.scene:
         scene = scene_plant(args.scene)

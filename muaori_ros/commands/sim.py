@@ -6,9 +6,12 @@ import csv
 import sys
 
 from ..errors import SimulationError
-from .common import actuator_from_args, add_design_arguments, format_table, print_json
+from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 from .help import add_verb
 from .output import DONE, FAILED, add_force_argument, check_output_file
+
+
+MAX_LEAK_ML_MIN = 1e6
 
 
 def register(subparsers) -> None:
@@ -74,6 +77,9 @@ def simulate(args: argparse.Namespace) -> dict:
     from ..control.planner import structural_limits_kpa
 
     check_output_file(args.csv, "--csv", force=args.force, reads=[args.design, args.library])
+    # far beyond any leak (the cavity empties in milliseconds), and beyond it the solver's
+    # numbers overflow
+    check_option("--leak", args.leak, at_least=0.0, at_most=MAX_LEAK_ML_MIN)
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
     check_cycle(pmax, pmin, args.rate, structural_limits_kpa(actuator))
