@@ -26,12 +26,13 @@ def test_negative_coordinates_need_no_equals_sign():
 
 def test_design_table_and_progress_for_people(tmp_path):
     plot = tmp_path / "psi.png"
-    result = muaori("design", "--target=-9.67,-4.42,47.49", "--n-u", "2", "--n-max", "6",
-                    "--method", "beam", "--beam-width", "2", "--plot", plot)
+    result = muaori("design", "--target=-9.67,-4.42,47.49", "--target=-11.69,-20.73,41.61",
+                    "--n-u", "3", "--n-max", "6", "--method", "beam", "--beam-width", "2",
+                    "--plot", plot)
     assert result.returncode == 0, result.stderr
     assert "warning" not in result.stdout
     assert "beam search, objective psi" in result.stdout and "design" in result.stdout
-    assert "n = 6 (3/3)" in result.stderr                  # progress goes to stderr
+    assert "n = 6 (2/2)" in result.stderr                  # progress goes to stderr
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 10_000
 
 
