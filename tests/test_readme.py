@@ -16,6 +16,8 @@ def test_readme_gives_exactly_two_setup_commands():
 
 
 def test_ci_runs_the_readme_commands():
+    # what is not a command: comments, shell settings, and the timing lines (x=$SECONDS, echo)
     ci = [line for line in (ROOT / ".ci" / "run").read_text().splitlines()
-          if line.strip() and not line.startswith(("#", "set ", "cd "))]
+          if line.strip() and not line.startswith(("#", "set ", "cd ", "echo "))
+          and not re.fullmatch(r"\w+=\$SECONDS", line)]
     assert ci == quick_start_commands()

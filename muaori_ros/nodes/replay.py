@@ -3,7 +3,8 @@
 Reads a rosbag2 bag (ours or one from `ros2 bag record`; every topic whose type the typestore
 knows) or a CSV pump log (pressure -> /muaori/pressure, pumped volume -> /muaori/pump/status).
 `rate` scales time (2 = twice as fast), `start_offset_s` skips the log's first seconds, `loop`
-starts again after the end. Header stamps are set to the replay clock (`restamp`), so
+starts again after the end, `topics` picks some (replay a run's sensor and pump topics into a
+live estimator without its recorded beliefs). Header stamps are set to the replay clock (`restamp`), so
 downstream nodes see a consistent time base.
 """
 from __future__ import annotations
@@ -20,8 +21,10 @@ from ..io.bag import bag_topics, read_bag
 from ..io.pump_log import PumpLogColumns, read_pump_log
 from ..runtime.port import Runtime, Topic
 from ..runtime.qos import COMMANDS
+from .sim_clock import SimClockRuntime
 
 NODE_NAME = "replay"
+CLOCK_PERIOD_S = 0.01      # with publish_clock: the step of the replay's own /clock
 
 
 @dataclass(frozen=True)
@@ -75,13 +78,25 @@ def events_from_bag(path: Path) -> tuple[list[LoggedMessage], list[str]]:
 
 class ReplayNode:
     def __init__(self, rt: Runtime):
-        self.rt = rt
         log_path = rt.parameter("log", "", "rosbag2 bag directory or CSV pump log to replay")
         kind = rt.parameter("format", "auto", "auto (bag if a directory), bag or csv")
         self.rate = rt.parameter("rate", 1.0, "time scale: 2.0 replays twice as fast")
+        publish_clock = rt.parameter(
+            "publish_clock", False, "own the graph's time: /clock runs `rate` times the wall and "
+            "stamps keep the log's spacing (other nodes: use_sim_time)")
+        if publish_clock:
+            if not (math.isfinite(self.rate) and self.rate > 0):
+                raise ParameterError(f"node replay: rate must be > 0, got {self.rate}")
+            # Faster than the wall on a clock of its own: downstream nodes see the log's own
+            # time base (flows and stamps agree), only sooner.
+            rt = SimClockRuntime(rt, CLOCK_PERIOD_S, self.rate)
+            self.rate = 1.0
+        self.rt = rt
         self.loop = rt.parameter("loop", False, "start again after the last message")
         self.offset_s = rt.parameter("start_offset_s", 0.0, "skip this many seconds of the log")
         self.restamp = rt.parameter("restamp", True, "set header stamps to the replay clock")
+        only = rt.parameter("topics", "", "replay only these topics, comma-separated ('' = all), "
+                                          "e.g. '/muaori/pressure, /muaori/pump/status'")
         columns = PumpLogColumns(
             rt.parameter("time_column", "t_s", "CSV column with the time"),
             rt.parameter("volume_column", "volume_ml", "CSV column with the pumped volume"),
@@ -103,6 +118,13 @@ class ReplayNode:
         events, self.notes = events_from_bag(path) if kind == "bag" else events_from_csv(path, columns)
         for note in self.notes:
             rt.logger.warning(note)
+        wanted = {name.strip() for name in only.split(",") if name.strip()}
+        if wanted:
+            missing = wanted - {e.topic.name for e in events}
+            if missing:
+                raise ParameterError(f"node replay: {path} holds no {', '.join(sorted(missing))} "
+                                     "(parameter 'topics')")
+            events = [e for e in events if e.topic.name in wanted]
         events.sort(key=lambda e: e.t_s)
         if events:
             start = events[0].t_s + self.offset_s
