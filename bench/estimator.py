@@ -1,22 +1,27 @@
-"""Snap detection against sensor noise and ADC resolution, beside an off-the-shelf detector.
+"""State estimation on rig-like logs: muaori's replay beside a change-point baseline.
 
-One simulated sweep program (sim_driver.Plant: inflate with a rate change and a pause,
-deflate at two rates, return; three-group design) is read through the ASDX sensor model at
-each noise level and ADC resolution. Two detectors see the same readings:
+Logs come from bench/sweep_generator.py, a generator independent of the project's simulator
+(nonlinear cavity compliance that also changes at a snap, per-unit thresholds +-1.5 kPa
+around the library, tube R q of 0.5-2 kPa at 10 mL/min with a 20-200 ms lag, Gaussian noise,
+ADC quantisation, 20-100 Hz, the pump's volume column rounded to 0.001 mL). One matrix of
+cases (the table of issue 12, plus defects), several seeds each.
 
-- ours: muaori's streaming estimator, tube resistance and time constant estimated from the
-  log itself (as `muaori replay` does), attribution by the belief;
-- baseline: ruptures' kernel change-point detection (Pelt, linear kernel = least-squares
-  mean shifts, penalty 4 sigma^2 log n, minimum segment 12 samples) on the same
-  flow-compensated pressure with its slow trend removed (minus a centred 2-s moving
-  average); a breakpoint counts as a snap when its step opposes the sweep.
+- muaori: `control.replay.replay` on the CSV-shaped log (time, rounded volume, pressure), as
+  `muaori replay` runs it: tube resistance and lag estimated from the log.
+- ruptures: binary segmentation (`Binseg`, l2 cost) of the pressure with the *true* tube
+  offset R q removed (an oracle advantage: it is told the tube) and its slow trend removed
+  (minus a centred 2-s moving average), one sweep at a time; penalty `PENALTY sigma^2 log n`
+  tuned once over the slow-cycle case; a breakpoint counts when its step opposes the sweep.
+  Its events go through the same belief (library thresholds) for the final state.
 
-Scored per run: precision and recall of snap events (matched by direction within 10
-samples), timing error (samples from the first sample after the true snap to the reported
-one), and for ours the decision latency (samples and ms until the streaming detector
-reports the snap) and attribution accuracy.
+Scored per log: precision and recall of unit snaps (a true snap matched by direction within
+`MATCH_S`; an event of m units matches m snaps), timing error (reported minus true time),
+final state (units out per group all right), threshold error (|reported cavity pressure -
+the unit's true threshold| over matched snaps), seconds of computation, and for muaori the
+tube resistance error. Calibration: `--write-library`'s thresholds fitted over all the
+case's logs against the truth (mean of the units' thresholds), beside the shipped library.
 
-Usage: python bench/estimator.py [--quick]   (table, bench/results/estimator.json and .png)
+Usage: python bench/estimator.py [--quick] [--cases a,b] [--json-name NAME]
 Needs the bench extra: pip install 'muaori_ros[bench]' (ruptures).
 """
 from __future__ import annotations
@@ -26,6 +31,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -33,174 +39,326 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from bench.common import RESULTS, print_table, write_results  # noqa: E402
-from muaori_ros.control.estimator import Estimator  # noqa: E402
-from muaori_ros.control.replay import detector_config  # noqa: E402
+from bench.common import print_table, write_results  # noqa: E402
+from bench.sweep_generator import GeneratedLog, Leg, UnitTruth, generate  # noqa: E402
+from muaori_ros.control.belief import Belief  # noqa: E402
+from muaori_ros.control.replay import replay_many  # noqa: E402
 from muaori_ros.io.pump_log import PumpLog, PumpLogRow  # noqa: E402
-from sim_driver.sensor import SensorModel  # noqa: E402
-from tests.sim_traces import THREE_GROUPS, simulate  # noqa: E402
+from muaori_ros.model.actuator import load_actuator  # noqa: E402
 
-MATCH_SAMPLES = 10
-PERIOD_S = 0.01
+MATCH_S = 0.5
+PENALTY = 6.0
+BLOCK_S = 0.1
+MAX_BLOCKS = 4000
+MIN_STEP_KPA = 0.1
+MIN_STEP_SIGMA = 5.0
+THRESHOLD_OFFSET_KPA = 1.5
 
 
-def first_after(t_s: np.ndarray, t: float) -> int:
-    return int(np.searchsorted(t_s, t, side="right"))
+@dataclass(frozen=True)
+class Case:
+    name: str
+    design: str
+    seeds: int
+    noise_kpa: float = 0.05
+    adc_bits: int | None = 10
+    rate_ml_min: float = 10.0
+    rate_changes: bool = False
+    coupled: bool = False          # units of one group let go together (a defect)
+    required: bool = True          # covered by the issue's "what must hold"
+    note: str = ""
 
 
-def score(truth: list[tuple[int, str, int]], found: list[tuple[int, str, int | None]]) -> dict:
-    """truth: (first index after the snap, direction, Delta); found: (index, direction, Delta)."""
-    unused = list(found)
-    lags, attributed = [], 0
-    for index, direction, delta in truth:
-        near = [f for f in unused if f[1] == direction and abs(f[0] - index) <= MATCH_SAMPLES]
+CASES = (
+    Case("slow_cycle", "paper_2unit", 10, note="one slow cycle, 0.05 kPa noise"),
+    Case("noise_0.3", "paper_2unit", 5, noise_kpa=0.3, note="0.3 kPa noise"),
+    Case("rate_changes", "paper_2unit", 5, rate_changes=True, note="10 -> 3 -> 20 mL/min mid-leg"),
+    Case("two_units", "paper_3unit", 5, note="two units per group (paper_3unit)"),
+    Case("stack_12", "[2//1;3//2;4//3;2//4;3//5;4//6;2//1;3//2;4//3;2//4;3//5;4//6]", 5,
+         noise_kpa=0.1, rate_ml_min=30.0, note="12 modules, 3 groups, 0.1-0.7 kPa steps"),
+    Case("adc_8bit", "paper_2unit", 5, adc_bits=8, required=False, note="8-bit ADC (1 kPa per count)"),
+    Case("adc_16bit", "paper_2unit", 5, adc_bits=16, note="16-bit ADC"),
+    Case("coupled_pair", "paper_3unit", 5, coupled=True,
+         note="defect: the two Delta 4 units let go together"),
+)
+
+
+def case_log(case: Case, actuator, seed: int) -> GeneratedLog:
+    """One log of a case: units, tube, sample rate and sweep program drawn from the seed."""
+    rng = np.random.default_rng(1000 + seed)
+    library = actuator.library
+    units = []
+    groups = actuator.module_groups
+    for k, module in enumerate(actuator.design.modules):
+        delta = actuator.diagram.groups[groups[k]].delta_mm
+        thresholds = actuator.diagram.groups[groups[k]]
+        cavity = library.module_type(delta).cavity
+        units.append(UnitTruth(
+            delta, thresholds.p_plus.mean_kpa + rng.uniform(-THRESHOLD_OFFSET_KPA, THRESHOLD_OFFSET_KPA),
+            thresholds.p_minus.mean_kpa + rng.uniform(-THRESHOLD_OFFSET_KPA, THRESHOLD_OFFSET_KPA),
+            cavity.compliance_ml_per_kpa * rng.uniform(0.8, 1.2),
+            cavity.pop_volume_ml * rng.uniform(0.85, 1.15), 60.0, 40.0))
+    if case.coupled:
+        # The first unit of the largest group drags its partner along.
+        delta = max(u.delta_mm for u in units)
+        pair = [k for k, u in enumerate(units) if u.delta_mm == delta][:2]
+        a, b = pair
+        units[b] = UnitTruth(units[b].delta_mm, units[a].plus_kpa + 0.5, units[a].minus_kpa - 0.5,
+                             units[b].compliance_ml_per_kpa, units[b].pop_ml, 60.0, 40.0)
+        units[a] = UnitTruth(**{**units[a].__dict__, "coupled_to": b})
+    top = max(u.plus_kpa for u in units) + 4.0
+    bottom = min(u.minus_kpa for u in units) - 4.0
+    q = case.rate_ml_min
+    if case.rate_changes:
+        legs = [Leg(q, 0.4 * top), Leg(0.3 * q, 0.7 * top), Leg(2.0 * q, top),
+                Leg(-q, 0.4 * bottom), Leg(-0.3 * q, 0.7 * bottom), Leg(-2.0 * q, bottom),
+                Leg(q, 0.0)]
+    else:
+        legs = [Leg(q, top), Leg(-q, bottom), Leg(q, 0.0)]
+    r_q = rng.uniform(0.5, 2.0)   # kPa at 10 mL/min
+    return generate(units, legs, resistance_kpa_per_ml_min=r_q / 10.0,
+                    tau_s=rng.uniform(0.02, 0.2), period_s=1.0 / rng.uniform(20.0, 100.0),
+                    noise_kpa=case.noise_kpa, adc_bits=case.adc_bits, seed=seed)
+
+
+def match(truth, found) -> dict:
+    """truth: SnapTruth list; found: (t, direction, delta, units, pressure_kpa)."""
+    slots = [[f, f[3]] for f in found]      # remaining units each event can explain
+    lags, threshold_errors = [], []
+    matched = 0
+    for snap in truth:
+        near = [s for s in slots if s[1] > 0 and s[0][1] == snap.direction
+                and abs(s[0][0] - snap.t_s) <= MATCH_S]
         if not near:
             continue
-        best = min(near, key=lambda f: abs(f[0] - index))
-        unused.remove(best)
-        lags.append(best[0] - index)
-        attributed += best[2] == delta
-    tp = len(lags)
-    return {"tp": tp, "fp": len(unused), "fn": len(truth) - tp,
-            "precision": tp / len(found) if found else math.nan,
-            "recall": tp / len(truth) if truth else math.nan,
-            "timing_mean_samples": float(np.mean(lags)) if lags else math.nan,
-            "timing_max_abs_samples": float(np.max(np.abs(lags))) if lags else math.nan,
-            "attribution": attributed / tp if tp and found[0][2] is not None else math.nan}
+        best = min(near, key=lambda s: abs(s[0][0] - snap.t_s))
+        best[1] -= 1
+        matched += 1
+        lags.append(best[0][0] - snap.t_s)
+        threshold_errors.append(abs(best[0][4] - snap.threshold_kpa))
+    reported = sum(max(1, f[3]) for f in found)
+    false = sum(s[1] for s in slots)
+    return {"tp": matched, "fp": false, "fn": len(truth) - matched, "reported": reported,
+            "lags": lags, "threshold_errors": threshold_errors}
 
 
-def run_ours(actuator, t, v, p, truth):
-    rows = [PumpLogRow(*r) for r in zip(t.tolist(), v.tolist(), p.tolist()) if math.isfinite(r[2])]
-    log = PumpLog(rows)
+def to_pump_log(log: GeneratedLog) -> PumpLog:
+    rows = [PumpLogRow(*r) for r in zip(log.t_s.tolist(), log.volume_ml.tolist(),
+                                        log.pressure_kpa.tolist())]
+    return PumpLog(rows, origin="generated")
+
+
+def run_ours(actuator, log: GeneratedLog):
+    pump_log = to_pump_log(log)
     start = time.perf_counter()
-    config, tube = detector_config(log)
-    estimator = Estimator(actuator, config)
-    decided = []   # (event index, index at which it was reported)
-    for k, (ti, vi, pi) in enumerate(zip(log.t_s.tolist(), log.volume_ml.tolist(),
-                                          log.pressure_kpa.tolist())):
-        for event in estimator.push(ti, vi, pi):
-            decided.append((event, k))
-    for event in estimator.finish():
-        decided.append((event, len(log) - 1))
+    (result,), fitted = replay_many(actuator, [pump_log])
     wall = time.perf_counter() - start
-    # Indices of the log (finite readings only) back to the trace's sample indices.
-    kept = np.flatnonzero(np.isfinite(p))
-    found = [(int(kept[e.snap.index]), e.snap.direction, e.attribution.delta_mm) for e, _ in decided]
-    result = score(truth, found)
-    delays = []
-    for event, k in decided:
-        index = int(kept[event.snap.index])
-        match = [tr for tr in truth if tr[1] == event.snap.direction and abs(tr[0] - index) <= MATCH_SAMPLES]
-        if match:
-            delays.append(int(kept[k]) - match[0][0])
-    result.update({"latency_mean_samples": float(np.mean(delays)) if delays else math.nan,
-                   "latency_max_samples": float(np.max(delays)) if delays else math.nan,
-                   "wall_s": wall,
-                   "tube_r": config.tube_resistance_kpa_per_ml_min, "tube_tau_s": config.tube_tau_s})
-    result["latency_mean_ms"] = result["latency_mean_samples"] * PERIOD_S * 1e3
-    return result, config
+    est = result.estimator
+    found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm, max(1, e.attribution.units),
+              e.snap.pressure_before_kpa) for e in est.events]
+    counts = est.belief.most_probable_counts()
+    final = {g.delta_mm: c for g, c in zip(est.belief.groups, counts)}
+    r = result.config.tube_resistance_kpa_per_ml_min
+    return found, final, wall, r, result
 
 
-def run_baseline(t, v, p, config, truth):
+def _moving_average(x: np.ndarray, width: int) -> np.ndarray:
+    padded = np.pad(x, width // 2, mode="edge")
+    kernel = np.ones(width) / width
+    return np.convolve(padded, kernel, mode="valid")[:len(x)]
+
+
+def run_ruptures(actuator, log: GeneratedLog):
     import ruptures as rpt
 
     start = time.perf_counter()
-    good = np.isfinite(p)
-    t, v, p = t[good], v[good], p[good]
-    kept = np.flatnonzero(good)
-    flow = np.empty_like(t)
-    flow[1:] = np.diff(v) / np.diff(t) * 60.0
-    flow[0] = flow[1]
-    # The same flow compensation as ours (first-order lag), so the comparison is the detector.
-    alpha = -np.expm1(-np.diff(t, prepend=t[0] - PERIOD_S) / max(config.tube_tau_s, 1e-9))
+    t, v, p = log.t_s, log.volume_ml, log.pressure_kpa
+    # The oracle tube: the true pump flow through the true lag.
+    flow = log.flow_ml_min
     filtered = np.empty_like(flow)
     acc = 0.0
-    for i, (a, q) in enumerate(zip(alpha.tolist(), flow.tolist())):
-        acc += a * (q - acc)
+    dts = np.diff(t, prepend=t[0])
+    for i, (dt, q) in enumerate(zip(dts.tolist(), flow.tolist())):
+        acc += -math.expm1(-dt / log.tau_s) * (q - acc)
         filtered[i] = acc
-    compensated = p - config.tube_resistance_kpa_per_ml_min * filtered
-    width = int(round(2.0 / PERIOD_S)) | 1
-    kernel = np.ones(width) / width
-    padded = np.pad(compensated, width // 2, mode="edge")
-    residual = compensated - np.convolve(padded, kernel, mode="valid")
-    # Standard deviation of the increments, not their MAD: on quantised readings most
-    # increments are 0 and a MAD would claim no noise at all.
-    sigma = max(float(np.std(np.diff(residual))) / math.sqrt(2.0), 1e-6)
-    breakpoints = rpt.KernelCPD(kernel="linear", min_size=12).fit(residual).predict(
-        pen=4.0 * sigma ** 2 * math.log(len(residual)))
+    compensated = p - log.resistance_kpa_per_ml_min * filtered
+    direction = np.sign(flow)
     found = []
-    for b in breakpoints[:-1]:
-        step = residual[b:b + 12].mean() - residual[max(0, b - 12):b].mean()
-        direction = np.sign(flow[min(b, len(flow) - 1)])
-        if direction != 0 and np.sign(step) == -direction:
-            found.append((int(kept[b]), "+" if direction > 0 else "-", None))
-    result = score(truth, found)
-    result.update({"latency_mean_samples": math.nan, "latency_max_samples": math.nan,
-                   "latency_mean_ms": math.nan, "wall_s": time.perf_counter() - start})
-    return result
+    sigma_all = []
+    k = 0
+    segments = []
+    while k < len(t):
+        j = k
+        while j < len(t) and direction[j] == direction[k]:
+            j += 1
+        if direction[k] != 0 and j - k > 40:
+            segments.append((k, j))
+        k = j
+    for a, b in segments:
+        # Blocks of BLOCK_S (coarser on long logs): Binseg on the raw stream would take minutes.
+        block = max(1, int(round(max(BLOCK_S, (b - a) * log.period_s / MAX_BLOCKS) / log.period_s)))
+        n_blocks = (b - a) // block
+        if n_blocks < 20:
+            continue
+        cut = slice(a, a + n_blocks * block)
+        y = compensated[cut].reshape(n_blocks, block).mean(axis=1)
+        x = v[cut].reshape(n_blocks, block).mean(axis=1)
+        tb = t[cut].reshape(n_blocks, block)[:, 0]
+        sigma = max(float(np.std(np.diff(y, 2))) / math.sqrt(6.0), 1e-6,
+                    log.lsb_kpa / math.sqrt(12 * block))
+        n = 4
+        # Piecewise-linear regression of pressure on volume: a snap is a break in the line.
+        signal = np.column_stack([y, x - x.mean(), np.ones_like(x)])
+        breakpoints = rpt.Binseg(model="linear", min_size=n, jump=1).fit(signal).predict(
+            pen=PENALTY * sigma ** 2 * math.log(len(y)))
+        sign = direction[a]
+        bounds = [0] + breakpoints
+        for left, bp, right in zip(bounds[:-2], bounds[1:-1], bounds[2:]):
+            before = np.polyfit(x[left:bp], y[left:bp], 1)
+            after = np.polyfit(x[bp:right], y[bp:right], 1)
+            at = 0.5 * (x[bp - 1] + x[bp])
+            step = np.polyval(after, at) - np.polyval(before, at)
+            if np.sign(step) == -sign and abs(step) >= max(MIN_STEP_KPA, MIN_STEP_SIGMA * sigma):
+                found.append([float(tb[bp]), "+" if sign > 0 else "-", None, 1,
+                              float(np.polyval(before, x[bp - 1]))])
+    belief = Belief.for_actuator(actuator)
+    for event in found:
+        attribution = belief.observe_snap(event[1], event[4])
+        event[2] = attribution.delta_mm
+    counts = belief.most_probable_counts()
+    final = {g.delta_mm: c for g, c in zip(belief.groups, counts)}
+    return [tuple(f) for f in found], final, time.perf_counter() - start
+
+
+@dataclass
+class Tally:
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    reported: int = 0
+    lags: list = field(default_factory=list)
+    threshold_errors: list = field(default_factory=list)
+    final_right: int = 0
+    logs: int = 0
+    logs_perfect: int = 0
+    wall: float = 0.0
+    r_errors: list = field(default_factory=list)
+
+    def add(self, scored: dict, final_right: bool, wall: float) -> None:
+        self.tp += scored["tp"]
+        self.fp += scored["fp"]
+        self.fn += scored["fn"]
+        self.reported += scored["reported"]
+        self.lags += scored["lags"]
+        self.threshold_errors += scored["threshold_errors"]
+        self.final_right += final_right
+        self.logs += 1
+        self.logs_perfect += scored["fp"] == 0 and scored["fn"] == 0 and final_right
+        self.wall += wall
+
+    def row(self) -> dict:
+        precision = self.tp / (self.tp + self.fp) if self.tp + self.fp else math.nan
+        recall = self.tp / (self.tp + self.fn) if self.tp + self.fn else math.nan
+        lags = np.abs(self.lags) if self.lags else np.array([math.nan])
+        errors = np.array(self.threshold_errors) if self.threshold_errors else np.array([math.nan])
+        return {"precision": precision, "recall": recall,
+                "timing_mean_abs_ms": float(np.mean(lags) * 1e3),
+                "timing_max_abs_ms": float(np.max(lags) * 1e3),
+                "final_right": self.final_right, "logs": self.logs,
+                "final": f"{self.final_right} of {self.logs}",
+                "logs_perfect": self.logs_perfect,
+                "threshold_err_mean_kpa": float(np.mean(errors)),
+                "threshold_err_max_kpa": float(np.max(errors)),
+                "seconds": self.wall,
+                "r_err_max_pct": float(np.max(self.r_errors)) if self.r_errors else math.nan}
+
+
+def calibration_errors(actuator, logs, results_fitted) -> dict:
+    """Mean |threshold - truth| per group side: shipped library and calibrated fit."""
+    truth: dict[tuple[int, str], list[float]] = {}
+    for log in logs:
+        for unit in log.units:
+            truth.setdefault((unit.delta_mm, "plus"), []).append(unit.plus_kpa)
+            truth.setdefault((unit.delta_mm, "minus"), []).append(unit.minus_kpa)
+    shipped_err, fitted_err, written = [], [], 0
+    for group in actuator.diagram.groups:
+        for side, threshold in (("plus", group.p_plus), ("minus", group.p_minus)):
+            target = float(np.mean(truth[(group.delta_mm, side)]))
+            shipped_err.append(abs(threshold.mean_kpa - target))
+            estimate = results_fitted[group.delta_mm][side]
+            writes = getattr(estimate, "writable", estimate.n >= 2)
+            value = estimate.mean_kpa if writes and estimate.mean_kpa is not None else threshold.mean_kpa
+            written += bool(writes and estimate.mean_kpa is not None)
+            fitted_err.append(abs(value - target))
+    return {"library_err_kpa": float(np.mean(shipped_err)), "calibrated_err_kpa": float(np.mean(fitted_err)),
+            "calibrated_max_err_kpa": float(np.max(fitted_err)), "sides_written": written,
+            "sides": len(fitted_err)}
+
+
+def final_right(final: dict, log: GeneratedLog) -> bool:
+    return all(final.get(d, 0) == n for d, n in log.final_out.items())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="two noise levels, two ADCs")
-    parser.add_argument("--no-plot", action="store_true")
-    parser.add_argument("--adc", type=int, nargs="*", help="ADC resolutions in bits")
+    parser.add_argument("--quick", action="store_true", help="two seeds per case")
+    parser.add_argument("--cases", help="comma-separated case names (default: all)")
+    parser.add_argument("--json-name", default="estimator", help="bench/results/NAME.json")
+    parser.add_argument("--no-baseline", action="store_true", help="skip ruptures")
     args = parser.parse_args()
-    noises = (0.05, 0.3) if args.quick else (0.05, 0.1, 0.2, 0.4)
-    adcs = tuple(args.adc) if args.adc else (10, 12) if args.quick else (8, 10, 12)
-    trace = simulate(THREE_GROUPS, seed=0, rate=20.0, noise_kpa=0.0, period_s=PERIOD_S)
-    truth = [(first_after(trace.t_s, s.t_s), s.direction, s.delta_mm) for s in trace.snaps]
-    print(f"trace: {trace.t_s[-1]:.0f} s, {len(trace.t_s)} samples, {len(truth)} snaps "
-          f"({THREE_GROUPS}, 20 mL/min with rate changes and a pause)", file=sys.stderr)
-    rows = []
-    for adc in adcs:
-        for noise in noises:
-            sensor = SensorModel(output="analog", adc_bits=adc, noise_kpa=noise, seed=11)
-            reading = sensor.read(np.arange(len(trace.t_s)), trace.t_s, trace.true_sensor_kpa)
-            ours, config = run_ours(trace.actuator, trace.t_s, trace.volume_ml, reading.pressure_kpa, truth)
-            base = run_baseline(trace.t_s, trace.volume_ml, reading.pressure_kpa, config, truth)
-            lsb = (sensor.transfer.span_kpa / 0.8) / (1 << adc)
-            for name, result in (("muaori", ours), ("ruptures", base)):
-                rows.append({"detector": name, "adc_bits": adc, "lsb_kpa": lsb, "noise_kpa": noise,
-                             **result})
-            print(f"adc {adc} bits, noise {noise} kPa: muaori recall {ours['recall']:.2f} "
-                  f"precision {ours['precision']:.2f}; ruptures recall {base['recall']:.2f} "
-                  f"precision {base['precision']:.2f}", file=sys.stderr)
-    print_table(rows, [("detector", ""), ("adc_bits", "d"), ("lsb_kpa", ".3f"), ("noise_kpa", ".2f"),
-                       ("tp", "d"), ("fp", "d"), ("fn", "d"), ("precision", ".2f"), ("recall", ".2f"),
-                       ("timing_mean_samples", ".1f"), ("timing_max_abs_samples", ".0f"),
-                       ("latency_mean_samples", ".1f"), ("latency_mean_ms", ".0f"),
-                       ("attribution", ".2f"), ("wall_s", ".2f")])
-    path = write_results("estimator", rows, {"trace_s": float(trace.t_s[-1]), "snaps": len(truth),
-                                             "design": THREE_GROUPS, "match_samples": MATCH_SAMPLES,
-                                             "period_s": PERIOD_S})
-    print(f"results: {path}")
-    if not args.no_plot:
-        plot(rows, noises, adcs, RESULTS / "estimator.png")
-        print(f"plot: {RESULTS / 'estimator.png'}")
-
-
-def plot(rows, noises, adcs, path) -> None:
-    from muaori_ros.plots import pyplot
-    plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for adc, color in zip(adcs, ("tab:red", "tab:blue", "tab:green")):
-        for name, style in (("muaori", "-o"), ("ruptures", "--s")):
-            chosen = [r for r in rows if r["detector"] == name and r["adc_bits"] == adc]
-            label = f"{name}, {adc}-bit"
-            axes[0].plot(noises, [r["recall"] for r in chosen], style, color=color, label=label)
-            axes[1].plot(noises, [r["precision"] for r in chosen], style, color=color, label=label)
+    chosen = [c for c in CASES if not args.cases or c.name in args.cases.split(",")]
+    rows, per_log = [], []
+    for case in chosen:
+        actuator = load_actuator(case.design)
+        seeds = range(2 if args.quick else case.seeds)
+        ours, base = Tally(), Tally()
+        logs, pump_logs = [], []
+        for seed in seeds:
+            log = case_log(case, actuator, seed)
+            logs.append(log)
+            found, final, wall, r, _ = run_ours(actuator, log)
+            scored = match(log.snaps, found)
+            ours.add(scored, final_right(final, log), wall)
+            ours.r_errors.append(100.0 * abs(r - log.resistance_kpa_per_ml_min) / log.resistance_kpa_per_ml_min)
+            entry = {"case": case.name, "seed": seed, "snaps": len(log.snaps),
+                     "period_s": log.period_s, "tube_r": log.resistance_kpa_per_ml_min,
+                     "tube_tau_s": log.tau_s, "muaori_r": r, "muaori_tp": scored["tp"],
+                     "muaori_fp": scored["fp"], "muaori_fn": scored["fn"],
+                     "muaori_final_right": final_right(final, log)}
+            if not args.no_baseline:
+                bfound, bfinal, bwall = run_ruptures(actuator, log)
+                bscored = match(log.snaps, bfound)
+                base.add(bscored, final_right(bfinal, log), bwall)
+                entry.update({"ruptures_tp": bscored["tp"], "ruptures_fp": bscored["fp"],
+                              "ruptures_fn": bscored["fn"],
+                              "ruptures_final_right": final_right(bfinal, log)})
+            per_log.append(entry)
+            pump_logs.append(to_pump_log(log))
+        _, fitted = replay_many(actuator, pump_logs)
+        calibration = calibration_errors(actuator, logs, fitted)
+        for name, tally in (("muaori", ours), ("ruptures", base)):
+            if name == "ruptures" and args.no_baseline:
+                continue
+            row = {"case": case.name, "detector": name, "required": case.required, **tally.row()}
             if name == "muaori":
-                axes[2].plot(noises, [r["latency_mean_ms"] for r in chosen], style, color=color,
-                             label=label)
-    for ax, title in zip(axes, ("recall", "precision", "decision latency, ms (muaori)")):
-        ax.set_xlabel("sensor noise, kPa (1 sigma)")
-        ax.set_title(title)
-        ax.grid(True, lw=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+                row.update(calibration)
+            rows.append(row)
+        print(f"{case.name}: muaori P {ours.row()['precision']:.2f} R {ours.row()['recall']:.2f} "
+              f"final {ours.final_right}/{ours.logs}; calibration {calibration['calibrated_err_kpa']:.2f} "
+              f"vs library {calibration['library_err_kpa']:.2f} kPa", file=sys.stderr)
+    print_table(rows, [("case", ""), ("detector", ""), ("precision", ".2f"), ("recall", ".2f"),
+                       ("final", ""), ("logs_perfect", "d"), ("timing_mean_abs_ms", ".0f"),
+                       ("timing_max_abs_ms", ".0f"), ("threshold_err_mean_kpa", ".2f"),
+                       ("threshold_err_max_kpa", ".2f"), ("seconds", ".1f")])
+    print()
+    print_table([r for r in rows if r["detector"] == "muaori"],
+                [("case", ""), ("r_err_max_pct", ".0f"), ("library_err_kpa", ".2f"),
+                 ("calibrated_err_kpa", ".2f"), ("calibrated_max_err_kpa", ".2f"),
+                 ("sides_written", "d"), ("sides", "d")])
+    path = write_results(args.json_name, rows, {"per_log": per_log, "match_s": MATCH_S,
+                                                "penalty": PENALTY,
+                                                "cases": [c.__dict__ for c in chosen]})
+    print(f"results: {path}")
 
 
 if __name__ == "__main__":

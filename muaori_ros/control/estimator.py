@@ -61,8 +61,9 @@ class Estimator:
     def predicted_pose(self) -> Pose:
         return self.actuator.pose(self.state, self.pressure_kpa)
 
-    def push(self, t_s: float, volume_ml: float, pressure_kpa: float) -> list[EstimatedSnap]:
-        snaps = self.detector.push(t_s, volume_ml, pressure_kpa)
+    def push(self, t_s: float, volume_ml: float, pressure_kpa: float,
+             flow_ml_min: float | None = None) -> list[EstimatedSnap]:
+        snaps = self.detector.push(t_s, volume_ml, pressure_kpa, flow_ml_min)
         found = [self._attribute(s) for s in snaps]
         direction = self.detector.direction
         if direction != self._sweep_direction:
@@ -105,11 +106,12 @@ class Estimator:
 
 def run_estimator(actuator: Actuator, t_s, volume_ml, pressure_kpa,
                   config: DetectorConfig | None = None, initial_state: int | None = 0,
-                  measurement_kpa: float = 0.5) -> Estimator:
-    """Run an estimator over whole arrays; returns it (events, belief, faults)."""
+                  measurement_kpa: float = 0.5, flow_ml_min=None) -> Estimator:
+    """Run an estimator over whole arrays (pump rate per sample optional); returns it."""
     estimator = Estimator(actuator, config, initial_state, measurement_kpa)
-    for t, v, p in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
-                       np.asarray(pressure_kpa, float).tolist()):
-        estimator.push(t, v, p)
+    flows = [None] * len(t_s) if flow_ml_min is None else np.asarray(flow_ml_min, float).tolist()
+    for t, v, p, q in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
+                          np.asarray(pressure_kpa, float).tolist(), flows):
+        estimator.push(t, v, p, q)
     estimator.finish()
     return estimator

@@ -1,14 +1,18 @@
-"""Offline replay of a pump log: tube estimate, detector settings, estimator, calibration.
+"""Offline replay of a pump log: pump rate, tube estimate, detector settings, estimator,
+calibration.
 
-What `muaori replay` and the calibration tests run. The tube resistance is taken as given or
-estimated from the log's rate changes; the guard after each snap covers a few tube time
+What `muaori replay` and the calibration tests run. The pump's rate at each sample is the
+log's own where it has one (a bag's pump status) or reconstructed from the volume column
+(tubing.reconstructed_flow_ml_min: pumps round it, so per-sample differences are useless);
+the detector compensates the tube's offset with it. The tube resistance is taken as given
+or estimated from the log's rate changes; the guard after each snap covers a few tube time
 constants at the log's sample period.
 """
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -17,7 +21,7 @@ from ..model.actuator import Actuator
 from .calibration import ThresholdEstimate, calibrate
 from .estimator import Estimator, run_estimator
 from .snap_detector import DetectorConfig, estimate_lsb
-from .tubing import TubeEstimate, estimate_tube_resistance
+from .tubing import TubeEstimate, estimate_tube_resistance, reconstructed_flow_ml_min
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +33,15 @@ class ReplayResult:
     config: DetectorConfig
     tube: TubeEstimate | None
     thresholds: dict[int, dict[str, ThresholdEstimate]]
+    flow_source: str = "volume"
+
+
+def pump_flow(pump_log: PumpLog) -> tuple[np.ndarray, str]:
+    """The pump's rate at each sample and where it came from ("pump status" or "volume")."""
+    flow = pump_log.flow_ml_min
+    if flow is not None:
+        return flow, "pump status"
+    return reconstructed_flow_ml_min(pump_log.t_s, pump_log.volume_ml), "volume"
 
 
 def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
@@ -37,7 +50,11 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
     """Detector settings for a log; estimates R (and tau) from its rate changes when not given."""
     tube = None
     if resistance_kpa_per_ml_min is None or tube_tau_s is None:
-        tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa)
+        flow, source = pump_flow(pump_log)
+        tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
+                                        flow_ml_min_given=flow)
+        if tube is not None:
+            tube = replace(tube, flow_source=source)
     if tube_tau_s is None:
         tube_tau_s = tube.tau_s if tube else 0.0
     if resistance_kpa_per_ml_min is None:
@@ -60,10 +77,11 @@ def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: flo
            noise_kpa: float | None = None) -> ReplayResult:
     """Run the estimator over a log and fit thresholds from what it saw."""
     config, tube = detector_config(pump_log, resistance_kpa_per_ml_min, tube_tau_s, noise_kpa)
+    flow, source = pump_flow(pump_log)
     estimator = run_estimator(actuator, pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
-                              config, initial_state)
+                              config, initial_state, flow_ml_min=flow)
     fitted, _ = calibrate(actuator, [(estimator.evidence, initial_state)])
-    return ReplayResult(pump_log, estimator, config, tube, fitted)
+    return ReplayResult(pump_log, estimator, config, tube, fitted, source)
 
 
 def replay_many(actuator: Actuator, pump_logs: list[PumpLog], **options):

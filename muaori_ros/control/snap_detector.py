@@ -160,11 +160,15 @@ class SnapDetector:
         """Latest pressure with the tube's flow offset removed (cavity estimate)."""
         return self._compensated
 
-    def push(self, t_s: float, volume_ml: float, pressure_kpa: float) -> list[Snap]:
+    def push(self, t_s: float, volume_ml: float, pressure_kpa: float,
+             flow_ml_min: float | None = None) -> list[Snap]:
         """Add one sample; returns the snaps it confirms (usually none).
 
-        A sample with a non-finite value (a saturated or dropped reading) is counted in
-        `skipped` and ignored: it carries no pressure."""
+        `flow_ml_min` is the pump's rate over the interval up to this sample where it is
+        known (a pump status, or a rate reconstructed from a rounded volume column); without
+        it the flow is the volume difference over the interval. A sample with a non-finite
+        value (a saturated or dropped reading) is counted in `skipped` and ignored: it
+        carries no pressure."""
         self._index += 1   # counts every sample offered, so indices match the input stream
         if not (math.isfinite(t_s) and math.isfinite(volume_ml) and math.isfinite(pressure_kpa)):
             self.skipped += 1
@@ -179,7 +183,10 @@ class SnapDetector:
         if not dt > 0:
             raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
         self._previous = (t_s, volume_ml)
-        flow = units.flow_ml_min(volume_ml - v0, dt)
+        if flow_ml_min is not None and math.isfinite(flow_ml_min):
+            flow = flow_ml_min
+        else:
+            flow = units.flow_ml_min(volume_ml - v0, dt)
         if cfg.tube_tau_s > 0:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow - self._flow_filtered)
         else:
@@ -477,11 +484,13 @@ def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:
     return quantum if np.mean(on_grid) > 0.99 else 0.0
 
 
-def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None) -> list[Snap]:
-    """Run the streaming detector over whole arrays."""
+def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None,
+                 flow_ml_min=None) -> list[Snap]:
+    """Run the streaming detector over whole arrays (flows per sample optional)."""
     detector = SnapDetector(config)
     found: list[Snap] = []
-    for t, v, p in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
-                       np.asarray(pressure_kpa, float).tolist()):
-        found += detector.push(t, v, p)
+    flows = [None] * len(t_s) if flow_ml_min is None else np.asarray(flow_ml_min, float).tolist()
+    for t, v, p, q in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
+                          np.asarray(pressure_kpa, float).tolist(), flows):
+        found += detector.push(t, v, p, q)
     return found + detector.finish()

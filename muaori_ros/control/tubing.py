@@ -1,17 +1,34 @@
-"""Tube resistance from a log: the pressure step at the sensor when the pump rate changes.
+"""Tube resistance and lag from a log: the pump's rate, and the pressure step when it changes.
 
 The sensor on the pump side reads `p1 = pa + R q` (NUMERICS.md): when the pump rate steps by
-`dq`, the reading steps by `R dq` while the cavity pressure stays continuous. Each rate change
-in a log is one measurement of R; the median over them ignores the odd change that coincides
-with a snap. The snap detector and the calibration need R to remove the flow-dependent offset.
+`dq` (a start, a stop, a reversal or a rate change), the reading steps by `R dq` while the
+cavity pressure stays continuous, and relaxes to it with the tube's time constant.
+
+The rate must be known first. A bag carries it (pump status and command topics). A CSV log
+has only the pump's volume column, which pumps round (to 0.001 mL, say): at 10 mL/min and
+50 Hz the per-sample flow then alternates between 9 and 12 mL/min, and any test on
+per-sample flow sees a rate change at every sample. So the rate is reconstructed: a pump
+runs at piecewise-constant rates, and a run of samples is one rate as long as some line
+passes within the rounding of every volume in it (the feasible rates narrow as the run
+grows; when none is left, the rate changed). Each run's rate is the least-squares slope over
+the run, exact to `resolution / duration`.
+
+Each rate change is then one measurement of R: lines in time fitted to the pressure on each
+side (after a guard for the tube's relaxation), extrapolated to the change. A single start
+or stop is enough; several give a median and a spread. The estimate carries its standard
+error so the report can say how sure it is.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import units
+
+# Extra slack on the volume rounding: a pump's counter may lag its motor by a count.
+ROUNDING_SLACK = 1.5
 
 
 @dataclass(frozen=True)
@@ -20,13 +37,35 @@ class TubeEstimate:
     n_changes: int
     spread_kpa_per_ml_min: float
     tau_s: float = 0.0          # tube time constant from the relaxation after each change
+    standard_error_kpa_per_ml_min: float = math.nan   # of the resistance
+    flow_source: str = "volume"  # where the pump rate came from: "volume" or "pump status"
+
+    @property
+    def relative_error(self) -> float:
+        """Standard error over the estimate (inf when the estimate is 0)."""
+        r = self.resistance_kpa_per_ml_min
+        return self.standard_error_kpa_per_ml_min / r if r > 0 else math.inf
 
 
-def _line_at(t: np.ndarray, p: np.ndarray, t0: float) -> float:
-    if len(t) < 2 or np.ptp(t) == 0:
-        return float(np.mean(p))
-    slope, intercept = np.polyfit(t - t0, p, 1)
-    return float(intercept)
+def volume_resolution(volume_ml) -> float:
+    """The step a volume column is rounded to (0 when it is not on a grid).
+
+    Pumps report decimal volumes (0.001 mL, 0.01 uL): the coarsest decimal grid, 1, 2 or 5
+    times a power of ten, that holds every value. Consecutive differences alone would not
+    do: at a steady rate they may all be 7 and 8 counts, never one."""
+    v = np.asarray(volume_ml, float)
+    v = v[np.isfinite(v)]
+    if len(v) < 2 or np.ptp(v) == 0:
+        return 0.0
+    for exponent in range(0, -10, -1):
+        for mantissa in (5.0, 2.0, 1.0):
+            quantum = mantissa * 10.0 ** exponent
+            multiples = v / quantum
+            if np.all(np.abs(multiples - np.round(multiples)) < 1e-6):
+                if quantum < np.ptp(v):
+                    return quantum
+                break
+    return 0.0
 
 
 def flow_ml_min(t_s: np.ndarray, volume_ml: np.ndarray) -> np.ndarray:
@@ -38,65 +77,177 @@ def flow_ml_min(t_s: np.ndarray, volume_ml: np.ndarray) -> np.ndarray:
     return flow
 
 
-def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, window: int = 40, guard: int = 20,
-                             min_change_ml_min: float = 1.0) -> TubeEstimate | None:
-    """Median of (pressure step / flow step) over the log's rate changes; None if there are none.
+def pump_rate_runs(t_s, volume_ml, resolution_ml: float | None = None) -> list[tuple[int, int]]:
+    """(first, last) sample index of each run at one pump rate; see the module docstring."""
+    t = np.asarray(t_s, float)
+    v = np.asarray(volume_ml, float)
+    if resolution_ml is None:
+        resolution_ml = volume_resolution(v)
+    slack = ROUNDING_SLACK * resolution_ml + 1e-9 * max(1.0, float(np.max(np.abs(v))) if len(v) else 1.0)
+    runs = []
+    start, n = 0, len(t)
+    lo, hi = -math.inf, math.inf
+    k = 1
+    while k < n:
+        dt = t[k] - t[start]
+        dv = v[k] - v[start]
+        lo_k, hi_k = (dv - slack) / dt, (dv + slack) / dt
+        new_lo, new_hi = max(lo, lo_k), min(hi, hi_k)
+        if new_lo > new_hi:
+            runs.append((start, k - 1))
+            start = k - 1
+            lo, hi = -math.inf, math.inf
+            continue      # the same sample again, against the new anchor
+        lo, hi = new_lo, new_hi
+        k += 1
+    runs.append((start, n - 1))
+    return runs
 
-    A rate change is a sample where the flow moves by more than `min_change_ml_min` and stays
-    there for `window + guard` samples; the pressure on each side is a straight line in time
-    over `window` samples (after `guard` samples of tube relaxation), extrapolated to the change.
-    """
+
+def reconstructed_flow_ml_min(t_s, volume_ml, resolution_ml: float | None = None) -> np.ndarray:
+    """Pump rate (mL/min) over each sample interval, from a rounded volume column.
+
+    Sample k gets the rate of the interval (t[k-1], t[k]]; an interval in which the rate
+    changed gets the mean of the two runs' lines over it (they meet somewhere inside)."""
+    t = np.asarray(t_s, float)
+    v = np.asarray(volume_ml, float)
+    n = len(t)
+    flow = np.zeros(n)
+    if n < 2:
+        return flow
+    if resolution_ml is None:
+        resolution_ml = volume_resolution(v)
+    runs = pump_rate_runs(t, v, resolution_ml)
+    lines = []
+    for first, last in runs:
+        tt, vv = t[first:last + 1], v[first:last + 1]
+        if last - first >= 2:
+            slope, intercept = np.polyfit(tt - tt[0], vv, 1)
+        else:
+            slope = (vv[-1] - vv[0]) / (tt[-1] - tt[0]) if last > first else 0.0
+            intercept = vv[0]
+        # A pump at rest: the line is flat within the rounding.
+        if abs(slope) * (tt[-1] - tt[0]) <= ROUNDING_SLACK * resolution_ml and np.ptp(vv) <= resolution_ml:
+            slope, intercept = 0.0, float(np.mean(vv))
+        lines.append((float(slope), float(intercept), float(tt[0])))
+        flow[first + 1:last + 1] = units.flow_ml_min(slope, 1.0)
+    # Where two runs meet the boundary sample belongs to both: use the next run's rate for the
+    # interval after it (set above) and the mean of the lines over the interval before the
+    # meeting point, which is where the change most likely fell.
+    for (first, _), line, previous in zip(runs[1:], lines[1:], lines[:-1]):
+        k = first
+        if k < 1:
+            continue
+        slope_b, intercept_b, t0_b = line
+        slope_a, intercept_a, t0_a = previous
+        va = intercept_a + slope_a * (t[k - 1] - t0_a)
+        vb = intercept_b + slope_b * (t[k] - t0_b)
+        flow[k] = units.flow_ml_min(vb - va, t[k] - t[k - 1])
+    flow[0] = flow[1]
+    return flow
+
+
+def _line_at(t: np.ndarray, p: np.ndarray, t0: float) -> tuple[float, float]:
+    """(value at t0, its standard error) of a straight line fitted in time."""
+    if len(t) < 3 or np.ptp(t) == 0:
+        return float(np.mean(p)), float(np.std(p) / math.sqrt(max(1, len(p))))
+    x = t - t0
+    coeffs, residuals, *_ = np.polyfit(x, p, 1, full=True)
+    dof = max(1, len(x) - 2)
+    s2 = float(residuals[0]) / dof if len(residuals) else 0.0
+    xm = float(np.mean(x))
+    sxx = float(np.sum((x - xm) ** 2))
+    se = math.sqrt(s2 * (1.0 / len(x) + xm ** 2 / sxx)) if sxx > 0 else math.sqrt(s2)
+    return float(coeffs[1]), se
+
+
+def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=None,
+                             min_change_ml_min: float = 1.0, window_s: float = 1.5,
+                             guard_s: float = 0.8) -> TubeEstimate | None:
+    """R from each pump rate change (median), with its spread and standard error; None if the
+    log has no rate change with settled pressure on both sides.
+
+    The flow is `flow_ml_min_given` (a bag's pump status) or reconstructed from the volume
+    column. The pressure on each side is a straight line in time over `window_s` (at least 5
+    samples) after `guard_s` (at least 3 samples) of relaxation."""
     t = np.asarray(t_s, float)
     p = np.asarray(pressure_kpa, float)
-    flow = flow_ml_min(t, volume_ml)
-    ratios, taus = [], []
     n = len(t)
-    k = window + 1
-    while k < n - window - guard - 1:
-        change = flow[k] - flow[k - 1]
-        if abs(change) < min_change_ml_min:
-            k += 1
+    if n < 8:
+        return None
+    source = "pump status" if flow_ml_min_given is not None else "volume"
+    flow = np.asarray(flow_ml_min_given, float) if flow_ml_min_given is not None \
+        else reconstructed_flow_ml_min(t, volume_ml)
+    period = float(np.median(np.diff(t)))
+    if not period > 0:
+        return None
+    window = max(5, int(round(window_s / period)))
+    guard = max(3, int(round(guard_s / period)))
+    # Rate changes: where the settled flow on each side differs.
+    changes = np.flatnonzero(np.abs(np.diff(flow)) >= min_change_ml_min) + 1
+    ratios, errors, taus = [], [], []
+    last_used = -1
+    i = 0
+    while i < len(changes):
+        k = int(changes[i])
+        # A change smeared over one interval (the meeting interval) has two steps: take both.
+        j = i
+        while j + 1 < len(changes) and changes[j + 1] - changes[j] <= 1:
+            j += 1
+        k_end = int(changes[j])
+        i = j + 1
+        before = slice(max(last_used + 1, k - window), k)
+        after = slice(k_end + guard, k_end + guard + window)
+        if before.stop - before.start < 5 or after.stop > n:
             continue
-        before_flow = flow[k - window:k]
-        # The backward difference smears a change over one sample: take the settled flow.
-        after_flow = flow[k + guard:k + guard + window]
-        if np.ptp(before_flow) > 0.05 * abs(change) or np.ptp(after_flow) > 0.05 * abs(change):
-            k += 1
+        next_change = changes[i] if i < len(changes) else n
+        if after.stop > next_change:
             continue
-        dq = float(np.mean(after_flow) - np.mean(before_flow))
+        q_before, q_after = flow[before], flow[after]
+        if np.ptp(q_before) > 0.05 * abs(q_after.mean() - q_before.mean()) + 1e-9 or \
+                np.ptp(q_after) > 0.05 * abs(q_after.mean() - q_before.mean()) + 1e-9:
+            continue
+        dq = float(np.mean(q_after) - np.mean(q_before))
         if abs(dq) < min_change_ml_min:
-            k += 1
             continue
-        t0 = t[k - 1]
-        p_before = _line_at(t[k - window:k], p[k - window:k], t0)
-        p_after = _line_at(t[k + guard:k + guard + window], p[k + guard:k + guard + window], t0)
+        t0 = 0.5 * (t[k - 1] + t[k_end])
+        p_before, se_before = _line_at(t[before], p[before], t0)
+        p_after, se_after = _line_at(t[after], p[after], t0)
         ratios.append((p_after - p_before) / dq)
-        taus.extend(_relaxation_times(t, p, k, guard, window, p_before, p_after))
-        k += guard + window
+        errors.append(math.hypot(se_before, se_after) / abs(dq))
+        taus.extend(_relaxation_times(t, p, k, k_end, guard, after, p_before, p_after))
+        last_used = k_end
     if not ratios:
         return None
     ratios = np.array(ratios)
     median = float(np.median(ratios))
-    spread = float(1.4826 * np.median(np.abs(ratios - median)))
+    spread = float(1.4826 * np.median(np.abs(ratios - median))) if len(ratios) > 1 else float(errors[0])
+    if len(ratios) >= 3:
+        standard_error = max(1.2533 * spread / math.sqrt(len(ratios)),
+                             float(np.median(errors)) / math.sqrt(len(ratios)))
+    else:
+        standard_error = max(float(np.std(ratios)) / math.sqrt(len(ratios)),
+                             float(np.sqrt(np.mean(np.square(errors)) / len(ratios))))
     return TubeEstimate(max(median, 0.0), len(ratios), spread,
-                        float(np.median(taus)) if taus else 0.0)
+                        float(np.median(taus)) if taus else 0.0, standard_error, source)
 
 
-def _relaxation_times(t, p, k, guard, window, p_before, p_after) -> list[float]:
+def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[float]:
     """First-order time constants implied by the samples between a change and the settled line.
 
-    The change happened somewhere in (t[k-1], t[k]]: take the middle. Only samples that are
-    clearly between the two levels (5..95 % of the way) say anything about the time constant."""
+    The change happened somewhere in (t[k-1], t[k_end]]: take the middle. Only samples that are
+    clearly between the two levels (10..90 % of the way) say anything about the time constant."""
     step = p_after - p_before
     if step == 0:
         return []
-    after = slice(k + guard, k + guard + window)
     slope, intercept = np.polyfit(t[after] - t[k - 1], p[after], 1)
-    t0 = 0.5 * (t[k - 1] + t[k])
+    t0 = 0.5 * (t[k - 1] + t[k_end])
     taus = []
-    for j in range(k, k + guard):
+    for j in range(k_end, k_end + guard):
         settled = intercept + slope * (t[j] - t[k - 1])
         remaining = (settled - p[j]) / step
-        if 0.05 < remaining < 0.95:
+        if remaining < 0.1:
+            break     # relaxed: what follows is noise about the settled line
+        if remaining < 0.9 and t[j] > t0:
             taus.append((t[j] - t0) / -np.log(remaining))
     return taus

@@ -65,6 +65,7 @@ class PumpLogRow:
     t_s: float
     volume_ml: float
     pressure_kpa: float
+    flow_ml_min: float = math.nan   # the pump's rate, where the log says it (a bag's status)
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,8 @@ class PumpLog:
 
     @cached_property
     def _arrays(self) -> np.ndarray:
-        return np.array([(r.t_s, r.volume_ml, r.pressure_kpa) for r in self.rows],
-                        dtype=float).reshape(-1, 3)
+        return np.array([(r.t_s, r.volume_ml, r.pressure_kpa, r.flow_ml_min) for r in self.rows],
+                        dtype=float).reshape(-1, 4)
 
     @property
     def t_s(self) -> np.ndarray:
@@ -111,6 +112,12 @@ class PumpLog:
     @property
     def pressure_kpa(self) -> np.ndarray:
         return self._arrays[:, 2]
+
+    @property
+    def flow_ml_min(self) -> np.ndarray | None:
+        """The pump's rate at each sample where the log carries it (bags), else None."""
+        flow = self._arrays[:, 3]
+        return flow if len(flow) and np.all(np.isfinite(flow)) else None
 
     @property
     def skipped_rows(self) -> int:
@@ -247,6 +254,17 @@ def pumped_volume_at(status, t_s: float) -> float:
         * (t_s - status.t_s)
 
 
+def interval_flow_ml_min(t0_s: float | None, t1_s: float, flow_before_ml_min: float,
+                         flow_ml_min: float, switch_s: float) -> float:
+    """Mean pump rate (mL/min) over (t0, t1] when the rate went from `flow_before` to `flow`
+    at `switch_s`: what a live reader knows from the statuses, the same rule as
+    PumpVolumeTrack.mean_flow_ml_min without the stops it learns only from a recording."""
+    if t0_s is None or not t1_s > t0_s:
+        return flow_ml_min
+    switch = min(max(switch_s, t0_s), t1_s)
+    return (flow_before_ml_min * (switch - t0_s) + flow_ml_min * (t1_s - switch)) / (t1_s - t0_s)
+
+
 def settle_stale_volumes(statuses: list, stop_times_s=()) -> list:
     """Statuses (time order), each one that starts a run anchored to the status after it.
 
@@ -292,22 +310,46 @@ class PumpVolumeTrack:
 
     def volume_ml(self, t_s: float) -> float:
         """Net pumped volume (mL) at `t_s` (not before the first status)."""
+        return self.volume_and_flow(t_s)[0]
+
+    def volume_and_flow(self, t_s: float) -> tuple[float, float]:
+        """Net pumped volume (mL) at `t_s` and the pump's rate then (mL/min): the status's
+        running rate, 0 once a stop or the next status's stopped volume ended the run."""
         k = int(np.searchsorted(self._t, t_s, side="right")) - 1
         status = self.statuses[k]
         flow = running_flow_ml_min(status)
         if flow == 0.0:
-            return status.pumped_volume_ml
+            return status.pumped_volume_ml, 0.0
         # A stop commanded after this status ends the run at the stop.
         s = int(np.searchsorted(self._stops, status.t_s, side="right"))
-        end = min(t_s, float(self._stops[s])) if s < len(self._stops) else t_s
+        end = t_s
+        if s < len(self._stops) and self._stops[s] <= t_s:
+            end, flow = float(self._stops[s]), 0.0
         volume = pumped_volume_at(status, end)
         if k + 1 < len(self.statuses):
             following = self.statuses[k + 1]
             if following.state not in PUMP_MOVING_STATES:
                 # The next status found the pump stopped: the run went no further than that.
                 limit = following.pumped_volume_ml
-                volume = min(volume, limit) if flow > 0 else max(volume, limit)
-        return volume
+                if (volume - limit) * running_flow_ml_min(status) >= 0:
+                    volume, flow = limit, 0.0
+        return volume, flow
+
+    def mean_flow_ml_min(self, t0_s: float, t1_s: float) -> float:
+        """The pump's mean rate over (t0, t1] (mL/min): what the sensor's sample at t1 saw
+        pumped since the one before. The rate is piecewise constant between statuses and
+        stops, so it is summed over those pieces; a rate change inside the interval counts
+        for the part of the interval after it."""
+        if not t1_s > t0_s:
+            return self.volume_and_flow(t1_s)[1]
+        inside = np.concatenate([self._t[(self._t > t0_s) & (self._t < t1_s)],
+                                 self._stops[(self._stops > t0_s) & (self._stops < t1_s)]])
+        edges = np.concatenate([[t0_s], np.sort(inside), [t1_s]])
+        total = 0.0
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b > a:
+                total += (b - a) * self.volume_and_flow(0.5 * (a + b))[1]
+        return total / (t1_s - t0_s)
 
 
 def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
@@ -363,6 +405,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     if not statuses:
         raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
     track = PumpVolumeTrack(statuses, stop_times)
+    previous_t = None
     for number, t, p in sorted(pressures, key=lambda item: item[1]):
         if t < track.start_s:
             result.before_first_status += 1
@@ -373,7 +416,10 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
             skip(number, "duplicate" if t == result.rows[-1].t_s else "out_of_order",
                  f"time {t:g} s does not increase")
             continue
-        result.rows.append(PumpLogRow(t, track.volume_ml(t), p))
+        volume = track.volume_ml(t)
+        flow = track.mean_flow_ml_min(t if previous_t is None else previous_t, t)
+        previous_t = t
+        result.rows.append(PumpLogRow(t, volume, p, flow))
     if not result.rows:
         raise LogError(f"bag {source}: no usable pressure reading on {pressure_topic}")
     result.report_gaps()

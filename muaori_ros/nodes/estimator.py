@@ -2,19 +2,21 @@
 
 Subscribes to /muaori/pressure (GaugePressure) and /muaori/pump/status (PumpStatus), runs the
 streaming estimator of `muaori_ros.control.estimator` on each valid reading (the pumped volume
-carried forward from the latest status by its flow), publishes every detected snap on
+carried forward from the latest status by its flow, the tube compensated with the pump's
+stated rate over the interval since the previous reading), publishes every detected snap on
 /muaori/snap_events and the belief with the predicted tip on /muaori/state: at each snap and
 every `state_period_s`. Readings that are not valid (saturated, stale) are counted and skipped.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from ..control.estimator import EstimatedSnap, Estimator
 from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
 from ..io import messages, topics
-from ..io.pump_log import pumped_volume_at
+from ..io.pump_log import interval_flow_ml_min, pumped_volume_at, running_flow_ml_min
 from .model_parameters import actuator_from_parameters
 from ..runtime.port import Runtime
 
@@ -55,6 +57,11 @@ class EstimatorNode:
         self.snap_publisher = rt.publisher(topics.SNAP_EVENTS)
         self.state_publisher = rt.publisher(topics.STATE)
         self._status: messages.PumpStatus | None = None
+        # The rate over the interval between two readings is what the detector compensates
+        # the tube with: the rate before the current run, when the run began, and when the
+        # previous reading was taken.
+        self._run = (0.0, -math.inf)
+        self._previous_reading_s: float | None = None
         self.invalid_readings = 0
         self.volume_ml = math.nan
         self.fault = ""
@@ -63,7 +70,19 @@ class EstimatorNode:
         rt.timer(self.state_period_s, self._publish_state)
 
     def _on_status(self, message) -> None:
-        self._status = messages.read_pump_status(message)
+        status = messages.read_pump_status(message)
+        previous = self._status
+        if previous is not None and (status.state, status.flow_ml_min) != \
+                (previous.state, previous.flow_ml_min):
+            self._run = (running_flow_ml_min(previous), status.t_s)
+            if running_flow_ml_min(status) != 0.0 and status.t_s >= previous.t_s:
+                # A status sent on a command carries the volume of the pump's last poll,
+                # read before the old run's last stretch (io.pump_log.settle_stale_volumes,
+                # which a recording can anchor on the next status): live, the old run
+                # carried forward to this status is the better volume.
+                status = dataclasses.replace(
+                    status, pumped_volume_ml=pumped_volume_at(previous, status.t_s))
+        self._status = status
 
     def _on_pressure(self, message) -> None:
         reading = messages.read_gauge_pressure(message)
@@ -76,11 +95,14 @@ class EstimatorNode:
         if status is None:
             return  # no pumped volume yet: nothing to put the pressure against
         self.volume_ml = pumped_volume_at(status, reading.t_s)
+        flow = interval_flow_ml_min(self._previous_reading_s, reading.t_s, self._run[0],
+                                    running_flow_ml_min(status), self._run[1])
         try:
-            events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa)
+            events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa, flow)
         except ValueError as exc:   # time going backwards: a restamped or reordered stream
             self.rt.logger.warning(f"pressure at {reading.t_s:.6f} s skipped: {exc}")
             return
+        self._previous_reading_s = reading.t_s
         for event in events:
             self._publish_snap(event)
         if events:
