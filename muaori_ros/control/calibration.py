@@ -7,9 +7,12 @@ may be rough estimates, so the fit iterates: attribute with the current threshol
 mean and spread per group and direction, attribute again, until the attribution stops
 changing. The detector runs once; only the belief is replayed.
 
-The output library is the input one with the fitted thresholds replaced and tagged
-`calibrated`, with `n` observations; groups or directions with fewer than two
-observations keep their previous numbers (one snap gives no spread).
+The pressures are the detector's flow-compensated ones (the sensor's reading less `R q`), so
+the thresholds are the cavity's, not offset by the tube. The output library is the input
+one with only what the fit is sure of replaced and tagged `calibrated`, with `n`
+observations and the spread: at least MIN_SNAPS observations and a standard error of the
+mean within MAX_STANDARD_ERROR_KPA; anything else keeps the library's numbers (the report
+still shows what was seen).
 """
 from __future__ import annotations
 
@@ -31,6 +34,9 @@ from .belief import Belief, GroupInfo
 from .snap_detector import Snap
 
 MAX_ITERATIONS = 6
+# What a calibrated threshold must rest on before it replaces the library's.
+MIN_SNAPS = 3
+MAX_STANDARD_ERROR_KPA = 0.5
 # Spread used for attribution is never taken below this: two lucky observations must not
 # make a group's threshold so sharp that its next unit looks impossible.
 MIN_ATTRIBUTION_SPREAD_KPA = 0.3
@@ -42,8 +48,19 @@ class ThresholdEstimate:
     std_kpa: float | None
     n: int
 
+    @property
+    def standard_error_kpa(self) -> float | None:
+        return None if self.std_kpa is None else self.std_kpa / math.sqrt(self.n)
+
+    @property
+    def writable(self) -> bool:
+        """Sure enough to replace the library's threshold (see the module docstring)."""
+        return (self.n >= MIN_SNAPS and self.std_kpa is not None and math.isfinite(self.std_kpa)
+                and self.standard_error_kpa <= MAX_STANDARD_ERROR_KPA)
+
     def as_dict(self) -> dict:
-        return {"mean": self.mean_kpa, "std": self.std_kpa, "n": self.n}
+        return {"mean": self.mean_kpa, "std": self.std_kpa, "n": self.n,
+                "standard_error": self.standard_error_kpa, "written": self.writable}
 
 
 def _estimate(values: list[float]) -> ThresholdEstimate:
@@ -118,7 +135,8 @@ def calibrate(actuator: Actuator, runs, measurement_kpa: float = 0.5):
 
 
 def calibrated_library_data(library: ModuleLibrary, fitted: dict[int, dict[str, ThresholdEstimate]]) -> dict:
-    """The library's YAML tree with fitted thresholds (n >= 2) replaced, tagged `calibrated`."""
+    """The library's YAML tree with the fitted thresholds it is sure of replaced, tagged
+    `calibrated`."""
     path = library.path if library.path is not None else default_library_path()
     # Re-read the file rather than dump the parsed library: the copy keeps every key as written.
     data = read_yaml(path, LibraryError, "library")
@@ -128,7 +146,7 @@ def calibrated_library_data(library: ModuleLibrary, fitted: dict[int, dict[str, 
     for delta, sides in fitted.items():
         thresholds = types[str(delta)]["thresholds_kpa"]
         for side, estimate in sides.items():
-            if estimate.n >= 2 and estimate.std_kpa is not None and math.isfinite(estimate.std_kpa):
+            if estimate.writable:
                 thresholds[side] = {"mean": round(estimate.mean_kpa, 3),
                                     "spread": round(estimate.std_kpa, 3),
                                     "n": estimate.n, "source": "calibrated"}

@@ -48,6 +48,11 @@ from .. import units
 _TRIM_KEEP = 0.98
 _TRIM_RMS = 0.9349
 _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6) sigma
+# Smallest step, in ADC counts, taken for a snap. Measured on 8-bit logs: a staircase
+# crossing fits as a step of 0.8-1.2 counts at z ~ 7 where the noise is far below a count.
+LSB_STEP_FRACTION = 1.5
+# ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
+STAIRCASE_NOISE_LSB = 0.4
 
 
 @dataclass(frozen=True)
@@ -252,6 +257,16 @@ class SnapDetector:
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
 
+    def _min_step_kpa(self) -> float:
+        """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
+        count) form a staircase, not white noise: where the line crosses a count the windows
+        differ by about a count. There a step must also exceed LSB_STEP_FRACTION counts."""
+        lsb = self.config.lsb_kpa
+        sigma = self.noise_kpa
+        if lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb:
+            return max(self.config.min_step_kpa, LSB_STEP_FRACTION * lsb)
+        return self.config.min_step_kpa
+
     def _position(self, k: int) -> _Sample:
         return self._sweep[k - self._offset]
 
@@ -289,7 +304,7 @@ class SnapDetector:
         fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
-            abs(fit["step"]) >= self.config.min_step_kpa
+            abs(fit["step"]) >= self._min_step_kpa()
         if passes:
             if self._run is None:
                 self._run = {"start": candidate, "best": candidate, "fit": fit}
