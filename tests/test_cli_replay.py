@@ -50,7 +50,8 @@ def test_json_has_the_documented_fields(clean_report, trace):
     for sides in clean_report["thresholds"].values():
         assert set(sides) == {"plus_kpa", "minus_kpa"}
         for side in sides.values():
-            assert set(side) == {"mean", "std", "n"} and side["n"] == 1 and side["std"] is None
+            assert set(side) == {"mean", "std", "n", "standard_error", "written"}
+            assert side["n"] == 1 and side["std"] is None and side["written"] is False
     assert clean_report["log"]["skipped_rows"] == 0 and clean_report["faults"] == []
 
 
@@ -150,9 +151,12 @@ def test_two_logs_are_calibrated_together_into_a_library(trace, clean_log, tmp_p
         spread = library.module_type(int(delta)).p_plus.spread_kpa
         assert abs(sides["plus_kpa"]["mean"] - plus) < spread
         assert abs(sides["minus_kpa"]["mean"] - minus) < spread
+    # Two snaps per threshold are not enough to replace the library's (at least three): the
+    # report says so, and the library written keeps the shipped numbers.
+    assert not any(side["written"] for sides in report["thresholds"].values() for side in sides.values())
     calibrated = muaori("states", DESIGN, "--library", out, "--json", check_json=True)
-    assert calibrated["thresholds_kpa"][0]["plus"] == pytest.approx(report["thresholds"]["2"]["plus_kpa"]["mean"], abs=1e-3)
-    assert "source: calibrated" in out.read_text() and "n: 2" in out.read_text()
+    assert calibrated["thresholds_kpa"][0]["plus"] == pytest.approx(library.module_type(2).p_plus.mean_kpa)
+    assert "source: calibrated" not in out.read_text()
 
 
 def test_a_folder_of_csv_logs_replays_as_its_csv_files(clean_log, clean_report):

@@ -135,3 +135,12 @@ def test_in_a_simulated_scene_the_estimator_reports_what_the_plant_did(tmp_path)
         assert seen.pressure_kpa == pytest.approx(real.pressure_kpa, abs=0.3)
     labels = [s.label for s in states]
     assert "s^{1}" in labels and labels[-1] == "s^{0}" and not any(s.fault for s in states)
+    # Offline, the same bag gives the same snaps, with R estimated from the pump statuses
+    # (not given) within 20 % of the simulated tube's 0.1069 kPa per mL/min.
+    replayed = muaori("replay", report["bag"], "--design", "[2//3;2//5]", "--json", check_json=True)
+    assert replayed["tube"]["resistance_source"] == "estimated"
+    assert replayed["tube"]["flow_source"] == "pump status"
+    assert replayed["tube"]["resistance_kpa_per_ml_min"] == pytest.approx(0.1069, rel=0.2)
+    assert [(e["direction"], e["group_delta_mm"]) for e in replayed["events"]] == \
+        [(s.direction, s.delta_mm) for s in found]
+    assert np.allclose([e["t_s"] for e in replayed["events"]], [s.t_s for s in found], atol=0.051)

@@ -69,12 +69,19 @@ def report_of(result: ReplayResult) -> dict:
     log = result.log
     config = result.config
     tube = {"resistance_kpa_per_ml_min": config.tube_resistance_kpa_per_ml_min,
-            "tau_s": config.tube_tau_s, "guard_samples": config.guard}
+            "tau_s": config.tube_tau_s, "guard_samples": config.guard,
+            "flow_source": result.flow_source, "resistance_source": "given"}
     if result.tube is not None:
         tube.update({"estimated_from_rate_changes": result.tube.n_changes,
                      "estimated_resistance_kpa_per_ml_min": result.tube.resistance_kpa_per_ml_min,
                      "estimated_spread_kpa_per_ml_min": result.tube.spread_kpa_per_ml_min,
+                     "estimated_standard_error_kpa_per_ml_min":
+                         result.tube.standard_error_kpa_per_ml_min,
                      "estimated_tau_s": result.tube.tau_s})
+        if config.tube_resistance_kpa_per_ml_min == result.tube.resistance_kpa_per_ml_min:
+            tube["resistance_source"] = "estimated"
+    elif config.tube_resistance_kpa_per_ml_min == 0.0:
+        tube["resistance_source"] = "none (assumed 0)"
     counts = estimator.belief.most_probable_counts()
     return {
         "log": {"path": log.origin, "samples": len(log), "skipped_rows": log.skipped_rows,
@@ -185,8 +192,10 @@ def _print_report(report: dict) -> None:
     tube = report["tube"]
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
-          + (f" (estimated from {tube['estimated_from_rate_changes']} rate changes)"
-             if "estimated_from_rate_changes" in tube else "")
+          + (f" (estimated from {tube['estimated_from_rate_changes']} pump starts, stops or rate "
+             f"changes, +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
+             f"the {'pump status' if tube['flow_source'] == 'pump status' else 'volume column'})"
+             if tube["resistance_source"] == "estimated" else f" ({tube['resistance_source']})")
           + f"; noise {report['noise_kpa'] or float('nan'):.3f} kPa")
     if report["events"]:
         print("\nsnaps")

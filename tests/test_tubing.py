@@ -1,0 +1,47 @@
+"""Pump rate from a rounded volume column, and tube resistance from a single start."""
+import numpy as np
+import pytest
+
+from muaori_ros.control.tubing import (estimate_tube_resistance, reconstructed_flow_ml_min,
+                                       volume_resolution)
+
+
+def rounded_program(period_s=0.02, resolution=0.001):
+    """Rest 3 s, 10 mL/min, 3 mL/min, 20 mL/min, reversal at -10, stop: (t, true rate, volume)."""
+    t = np.arange(0.0, 60.0, period_s)
+    edges = [(3.0, 10.0), (15.0, 3.0), (27.0, 20.0), (39.0, -10.0), (55.0, 0.0)]
+    rate = np.zeros_like(t)
+    for start, q in edges:
+        rate[t > start] = q
+    volume = np.concatenate([[0.0], np.cumsum(rate[1:] * np.diff(t) / 60.0)])
+    return t, rate, np.round(volume / resolution) * resolution
+
+
+def test_a_volume_column_rounded_to_a_microlitre_gives_back_the_pump_rates():
+    t, rate, volume = rounded_program()
+    assert volume_resolution(volume) == pytest.approx(0.001)
+    per_sample = np.diff(volume) / np.diff(t) * 60.0
+    assert np.ptp(per_sample[(t[1:] > 5) & (t[1:] < 14)]) > 2.0   # 9 and 12 mL/min alternate
+    flow = reconstructed_flow_ml_min(t, volume)
+    change = np.flatnonzero(np.diff(rate)) + 1
+    steady = np.ones(len(t), bool)
+    for k in change:     # a change is placed to within an interval of where it was
+        steady[k - 2:k + 3] = False
+    assert np.max(np.abs(flow - rate)[steady]) < 0.05
+    assert np.sum(np.abs(flow - rate) > 0.5) <= 10     # one or two samples at each change
+
+
+def test_one_pump_start_is_enough_to_estimate_the_tube_resistance():
+    t, rate, volume = rounded_program()
+    t, rate, volume = t[t < 12], rate[t < 12], volume[t < 12]
+    rng = np.random.default_rng(3)
+    cavity = 0.4 * np.concatenate([[0.0], np.cumsum(rate[1:] * np.diff(t) / 60.0)])
+    tau = 0.05
+    lagged = np.zeros_like(rate)
+    for k in range(1, len(t)):
+        lagged[k] = lagged[k - 1] + (1 - np.exp(-(t[k] - t[k - 1]) / tau)) * (rate[k] - lagged[k - 1])
+    pressure = cavity + 0.12 * lagged + rng.normal(0, 0.05, len(t))
+    tube = estimate_tube_resistance(t, volume, pressure)
+    assert tube.n_changes == 1 and tube.flow_source == "volume"
+    assert tube.resistance_kpa_per_ml_min == pytest.approx(0.12, rel=0.1)
+    assert 0 < tube.standard_error_kpa_per_ml_min < 0.02
