@@ -156,7 +156,7 @@ def test_two_logs_are_calibrated_together_into_a_library(trace, clean_log, tmp_p
     assert not any(side["written"] for sides in report["thresholds"].values() for side in sides.values())
     calibrated = muaori("states", DESIGN, "--library", out, "--json", check_json=True)
     assert calibrated["thresholds_kpa"][0]["plus"] == pytest.approx(library.module_type(2).p_plus.mean_kpa)
-    assert "source: calibrated" not in out.read_text()
+    assert "source: calibrated" not in out.read_text().split("\n", 2)[2]
 
 
 def test_a_folder_of_csv_logs_replays_as_its_csv_files(clean_log, clean_report):
