@@ -29,9 +29,6 @@ from .. import units
 
 # Extra slack on the volume rounding: a pump's counter may lag its motor by a count.
 ROUNDING_SLACK = 1.5
-# The time constant is read off a change only where its step is this many times the scatter
-# of the readings about the settled line.
-RELAXATION_MIN_STEP_SD = 8.0
 
 
 @dataclass(frozen=True)
@@ -244,11 +241,6 @@ def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[f
     if step == 0:
         return []
     slope, intercept = np.polyfit(t[after] - t[k - 1], p[after], 1)
-    scatter = float(np.std(p[after] - (intercept + slope * (t[after] - t[k - 1]))))
-    if abs(step) < RELAXATION_MIN_STEP_SD * scatter:
-        # A step of a few counts on a coarse ADC: single readings between the levels say
-        # nothing about the time constant (they gave 0.5 s for 0.17 s on 8-bit logs).
-        return []
     t0 = 0.5 * (t[k - 1] + t[k_end])
     taus = []
     for j in range(k_end, k_end + guard):
