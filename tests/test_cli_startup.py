@@ -19,7 +19,8 @@ try:
 except SystemExit:
     pass
 heavy = sorted({{name.split('.')[0] for name in sys.modules}} & {{'scipy', 'rosbags', 'matplotlib', 'serial'}})
-verbs = sorted(name for name in sys.modules if name.startswith('muaori_ros.commands.'))
+verbs = sorted(name for name in sys.modules if name.startswith('muaori_ros.commands.')
+               and name.rsplit('.', 1)[1] not in ('help', 'output'))   # the shared help and exit rule
 print(json.dumps({{'heavy': heavy, 'verbs': verbs}}), file=sys.stderr)
 """
 

@@ -48,6 +48,11 @@ from .. import units
 _TRIM_KEEP = 0.98
 _TRIM_RMS = 0.9349
 _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6) sigma
+# Smallest step, in ADC counts, taken for a snap. Measured on 8-bit logs: a staircase
+# crossing fits as a step of 0.8-1.2 counts at z ~ 7 where the noise is far below a count.
+LSB_STEP_FRACTION = 1.5
+# ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
+STAIRCASE_NOISE_LSB = 0.4
 
 
 @dataclass(frozen=True)
@@ -160,11 +165,15 @@ class SnapDetector:
         """Latest pressure with the tube's flow offset removed (cavity estimate)."""
         return self._compensated
 
-    def push(self, t_s: float, volume_ml: float, pressure_kpa: float) -> list[Snap]:
+    def push(self, t_s: float, volume_ml: float, pressure_kpa: float,
+             flow_ml_min: float | None = None) -> list[Snap]:
         """Add one sample; returns the snaps it confirms (usually none).
 
-        A sample with a non-finite value (a saturated or dropped reading) is counted in
-        `skipped` and ignored: it carries no pressure."""
+        `flow_ml_min` is the pump's rate over the interval up to this sample where it is
+        known (a pump status, or a rate reconstructed from a rounded volume column); without
+        it the flow is the volume difference over the interval. A sample with a non-finite
+        value (a saturated or dropped reading) is counted in `skipped` and ignored: it
+        carries no pressure."""
         self._index += 1   # counts every sample offered, so indices match the input stream
         if not (math.isfinite(t_s) and math.isfinite(volume_ml) and math.isfinite(pressure_kpa)):
             self.skipped += 1
@@ -179,7 +188,10 @@ class SnapDetector:
         if not dt > 0:
             raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
         self._previous = (t_s, volume_ml)
-        flow = units.flow_ml_min(volume_ml - v0, dt)
+        if flow_ml_min is not None and math.isfinite(flow_ml_min):
+            flow = flow_ml_min
+        else:
+            flow = units.flow_ml_min(volume_ml - v0, dt)
         if cfg.tube_tau_s > 0:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow - self._flow_filtered)
         else:
@@ -245,6 +257,16 @@ class SnapDetector:
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
 
+    def _min_step_kpa(self) -> float:
+        """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
+        count) form a staircase, not white noise: where the line crosses a count the windows
+        differ by about a count. There a step must also exceed LSB_STEP_FRACTION counts."""
+        lsb = self.config.lsb_kpa
+        sigma = self.noise_kpa
+        if lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb:
+            return max(self.config.min_step_kpa, LSB_STEP_FRACTION * lsb)
+        return self.config.min_step_kpa
+
     def _position(self, k: int) -> _Sample:
         return self._sweep[k - self._offset]
 
@@ -282,7 +304,7 @@ class SnapDetector:
         fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
-            abs(fit["step"]) >= self.config.min_step_kpa
+            abs(fit["step"]) >= self._min_step_kpa()
         if passes:
             if self._run is None:
                 self._run = {"start": candidate, "best": candidate, "fit": fit}
@@ -477,11 +499,13 @@ def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:
     return quantum if np.mean(on_grid) > 0.99 else 0.0
 
 
-def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None) -> list[Snap]:
-    """Run the streaming detector over whole arrays."""
+def detect_snaps(t_s, volume_ml, pressure_kpa, config: DetectorConfig | None = None,
+                 flow_ml_min=None) -> list[Snap]:
+    """Run the streaming detector over whole arrays (flows per sample optional)."""
     detector = SnapDetector(config)
     found: list[Snap] = []
-    for t, v, p in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
-                       np.asarray(pressure_kpa, float).tolist()):
-        found += detector.push(t, v, p)
+    flows = [None] * len(t_s) if flow_ml_min is None else np.asarray(flow_ml_min, float).tolist()
+    for t, v, p, q in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
+                          np.asarray(pressure_kpa, float).tolist(), flows):
+        found += detector.push(t, v, p, q)
     return found + detector.finish()

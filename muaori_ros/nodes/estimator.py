@@ -2,17 +2,18 @@
 
 Subscribes to /muaori/pressure (GaugePressure) and /muaori/pump/status (PumpStatus), runs the
 streaming estimator of `muaori_ros.control.estimator` on each valid reading (the pumped volume
-carried forward from the last status stamped at or before it, by its flow), publishes every
-detected snap on /muaori/snap_events and the belief with the predicted tip on /muaori/state: at
-each snap and every `state_period_s`. Readings that are not valid (saturated, stale) are
-counted and skipped.
+carried forward from the last status stamped at or before it, by its flow; the tube
+compensated with the pump's stated rate over the interval since the previous reading),
+publishes every detected snap on /muaori/snap_events and the belief with the predicted tip on
+/muaori/state: at each snap and every `state_period_s`. Readings that are not valid (saturated,
+stale) are counted and skipped.
 
 The two topics come from different devices (or processes), so a reading can arrive before the
 status of a rate change that happened before it. Readings therefore wait, in stamp order, until
 a status stamped at or after them has arrived (the pump sends one at every command and every
-poll), at most STATUS_WAIT_S of data time. The belief's stamp is the data time it is up to (the
-newest reading taken), not the clock: a consumer (the sequencer) can tell a late belief from
-one that has seen no snap.
+poll, each stating the volume at its own stamp), at most STATUS_WAIT_S of data time. The
+belief's stamp is the data time it is up to (the newest reading taken), not the clock: a
+consumer (the sequencer) can tell a late belief from one that has seen no snap.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from ..control.estimator import EstimatedSnap, Estimator
 from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
 from ..io import messages, topics
-from ..io.pump_log import pumped_volume_at
+from ..io.pump_log import interval_flow_ml_min, pumped_volume_at, running_flow_ml_min
 from .model_parameters import actuator_from_parameters
 from ..runtime.port import Runtime
 
@@ -67,7 +68,10 @@ class EstimatorNode:
         self.design_text = str(self.actuator.design)
         self.snap_publisher = rt.publisher(topics.SNAP_EVENTS)
         self.state_publisher = rt.publisher(topics.STATE)
-        self._statuses: deque[messages.PumpStatus] = deque(maxlen=STATUS_HISTORY)
+        # Each status with the run it belongs to: (status, rate before the run, run start time).
+        # The rate over the interval between two readings is what the detector compensates the
+        # tube with.
+        self._statuses: deque[tuple[messages.PumpStatus, float, float]] = deque(maxlen=STATUS_HISTORY)
         self._waiting: deque[messages.PressureReading] = deque()
         self._data_t: float | None = None
         self.invalid_readings = 0
@@ -79,9 +83,15 @@ class EstimatorNode:
 
     def _on_status(self, message) -> None:
         status = messages.read_pump_status(message)
-        if self._statuses and status.t_s < self._statuses[-1].t_s:
-            return   # an old status, re-delivered (latched) or reordered: the history has newer
-        self._statuses.append(status)
+        if self._statuses:
+            previous, before, start = self._statuses[-1]
+            if status.t_s < previous.t_s:
+                return   # an old status, re-delivered (latched) or reordered: the history has newer
+            if (status.state, status.flow_ml_min) != (previous.state, previous.flow_ml_min):
+                before, start = running_flow_ml_min(previous), status.t_s
+        else:
+            before, start = 0.0, -math.inf
+        self._statuses.append((status, before, start))
         self._take_waiting()
 
     def _on_pressure(self, message) -> None:
@@ -94,10 +104,10 @@ class EstimatorNode:
         self._waiting.append(reading)
         self._take_waiting()
 
-    def _status_before(self, t_s: float) -> messages.PumpStatus | None:
-        for status in reversed(self._statuses):
-            if status.t_s <= t_s:
-                return status
+    def _status_before(self, t_s: float) -> tuple[messages.PumpStatus, float, float] | None:
+        for entry in reversed(self._statuses):
+            if entry[0].t_s <= t_s:
+                return entry
         return None
 
     def _take_waiting(self) -> None:
@@ -106,26 +116,29 @@ class EstimatorNode:
         newest = self._waiting[-1].t_s if self._waiting else None
         while self._waiting:
             reading = self._waiting[0]
-            covered = bool(self._statuses) and self._statuses[-1].t_s >= reading.t_s
+            covered = bool(self._statuses) and self._statuses[-1][0].t_s >= reading.t_s
             if not covered and newest - reading.t_s <= STATUS_WAIT_S:
                 break
             self._waiting.popleft()
-            status = self._status_before(reading.t_s)
-            if status is None:
+            entry = self._status_before(reading.t_s)
+            if entry is None:
                 continue   # before the first pump status: nothing to put the pressure against
-            published |= self._take(reading, status)
+            published |= self._take(reading, *entry)
         if published:
             self._publish_state()
 
-    def _take(self, reading: messages.PressureReading, status: messages.PumpStatus) -> bool:
+    def _take(self, reading: messages.PressureReading, status: messages.PumpStatus,
+              flow_before_run: float, run_start_s: float) -> bool:
         """One reading into the estimator; True if it found snaps (published)."""
         if self._data_t is not None and reading.t_s <= self._data_t:
             self.rt.logger.warning(f"pressure at {reading.t_s:.6f} s skipped: not after "
                                    f"{self._data_t:.6f} s (a restamped or reordered stream)")
             return False
         self.volume_ml = pumped_volume_at(status, reading.t_s)
+        flow = interval_flow_ml_min(self._data_t, reading.t_s, flow_before_run,
+                                    running_flow_ml_min(status), run_start_s)
         try:
-            events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa)
+            events = self.estimator.push(reading.t_s, self.volume_ml, reading.pressure_kpa, flow)
         except ValueError as exc:   # time going backwards: a restamped or reordered stream
             self.rt.logger.warning(f"pressure at {reading.t_s:.6f} s skipped: {exc}")
             return False
