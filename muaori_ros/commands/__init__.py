@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "run a scene (the whole stack in one process)"),
     "replay": ("replay", "run the state estimator over a logged sweep"),
     "plan": ("plan", "plan the pressure path to a target point or state"),
-    "plot": ("plot", "plot a recorded run (a bag of `muaori run`)"),
+    "plot": ("plot", "plot a recorded run (a bag of 'muaori run')"),
     "ros": ("ros", "ROS 2 environment: build muaori_msgs (setup)"),
 }
 
