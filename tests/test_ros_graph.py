@@ -93,18 +93,24 @@ def test_each_state_of_the_paper_2unit_tour_is_reached_from_a_published_point(gr
         assert "stale" not in text and "missing_snap" not in text and "safety stop" not in text, text[-2000:]
 
 
-def test_the_reach_action_gives_feedback_and_the_estimators_belief_as_result(graph):
-    ros_graph, observer, actuator = graph
-    from action_msgs.msg import GoalStatus
+def send_reach_goal(observer, target_state):
+    """A ReachTarget goal from the observer node, accepted; its handle and the feedback list."""
     from muaori_msgs.action import ReachTarget
     from rclpy.action import ActionClient
     client = ActionClient(observer.node, ReachTarget, "/muaori/reach_target")
     assert client.wait_for_server(timeout_sec=30)
     feedback = []
-    sent = client.send_goal_async(ReachTarget.Goal(target_state="10"),
+    sent = client.send_goal_async(ReachTarget.Goal(target_state=target_state),
                                   feedback_callback=lambda f: feedback.append(f.feedback))
     handle = wait_for(lambda: sent.done() and sent.result(), 60)
     assert handle and handle.accepted
+    return handle, feedback
+
+
+def test_the_reach_action_gives_feedback_and_the_estimators_belief_as_result(graph):
+    ros_graph, observer, actuator = graph
+    from action_msgs.msg import GoalStatus
+    handle, feedback = send_reach_goal(observer, "10")
     result = handle.get_result_async()
     assert wait_for(result.done, 60 + 300 / TIME_SCALE * 3), node_log(ros_graph, "sequencer")[-3000:]
     outcome = result.result()
@@ -119,15 +125,7 @@ def test_the_reach_action_gives_feedback_and_the_estimators_belief_as_result(gra
 def test_a_cancelled_goal_stops_the_pump_and_ends_safe(graph):
     ros_graph, observer, actuator = graph
     from action_msgs.msg import GoalStatus
-    from muaori_msgs.action import ReachTarget
-    from rclpy.action import ActionClient
-    client = ActionClient(observer.node, ReachTarget, "/muaori/reach_target")
-    assert client.wait_for_server(timeout_sec=30)
-    feedback = []
-    sent = client.send_goal_async(ReachTarget.Goal(target_state="01"),
-                                  feedback_callback=lambda f: feedback.append(f.feedback))
-    handle = wait_for(lambda: sent.done() and sent.result(), 60)
-    assert handle and handle.accepted
+    handle, feedback = send_reach_goal(observer, "01")
     assert wait_for(lambda: any(f.phase == "approach" for f in feedback), 60)
     wait_for(lambda: False, 1.0)     # mid-sweep: a second of wall time later
     commands_before = len(observer.seen.commands)
