@@ -132,9 +132,9 @@ message.header.frame_id = sys.argv[1]
 message.point.x, message.point.y, message.point.z = (float(v) for v in sys.argv[2:5])
 publisher.publish(message)
 publisher.wait_for_all_acked(Duration(seconds=5))   # stay until delivered, as `ros2 topic pub --once`
-print(publisher.get_subscription_count())
-node.destroy_node()
-rclpy.shutdown()
+print(publisher.get_subscription_count(), flush=True)
+import os
+os._exit(0)   # delivered: the DDS teardown of a throwaway process has nothing left to do
 """
 
 
@@ -143,7 +143,7 @@ def publish_target(xyz_m, frame_id: str = "muaori_base") -> int:
     `ros2 topic pub --once` does); returns how many subscribers it reached."""
     result = subprocess.run([sys.executable, "-c", PUBLISH_TARGET, frame_id, *map(repr, map(float, xyz_m))],
                             capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == 0, (result.returncode, result.stdout, result.stderr)
     return int(result.stdout.strip().splitlines()[-1])
 
 

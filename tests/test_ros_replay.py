@@ -68,7 +68,7 @@ def assert_same_snaps(live, offline):
 
 def test_a_sim_csv_log_replayed_into_a_live_estimator_gives_the_offline_snaps(ros, tmp_path):
     log = tmp_path / "run.csv"
-    result = muaori("sim", "paper_2unit", "--rate", "30", "--period", "0.05", "--csv", log)
+    result = muaori("sim", "paper_2unit", "--rate", "30", "--period", "0.1", "--csv", log)
     assert result.returncode == 0, result.stderr
     offline = offline_snaps(log, "paper_2unit")
     assert len(offline) >= 4

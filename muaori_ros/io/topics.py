@@ -16,7 +16,7 @@ PRESSURE_ABSOLUTE = Topic("/muaori/pressure/absolute", m.FLUID_PRESSURE, SENSOR_
 PUMP_COMMAND = Topic("/muaori/pump/command", m.PUMP_COMMAND, COMMANDS)
 # Latched, and deep: the estimator puts each sample against the status stamped before it,
 # so the statuses of quick rate changes must all arrive.
-PUMP_STATUS = Topic("/muaori/pump/status", m.PUMP_STATUS, Qos("reliable", "transient_local", 50))
+PUMP_STATUS = Topic("/muaori/pump/status", m.PUMP_STATUS, Qos("reliable", "transient_local", 200))
 SNAP_EVENTS = Topic("/muaori/snap_events", m.SNAP_EVENT, EVENTS)
 SIM_SNAP_EVENTS = Topic("/muaori/sim/snap_events", m.SNAP_EVENT, EVENTS)
 STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)

@@ -153,12 +153,13 @@ class PlannerNode:
             return messages.plan_response(False, str(exc))
         return messages.plan_response(True, "", self._path_message(plan))
 
-    def _publish(self, plan) -> None:
+    def _publish(self, plan) -> int:
+        """Publish a plan; returns its stamp (ns), by which the sequencer's status names it."""
         message = self._path_message(plan)
-        self._sent_plan_ns = messages.stamp_ns(message.header.stamp)
         self.plan_publisher.publish(message)
         self.rt.logger.info(f"plan to {self.diagram.label(plan.goal_state)}: "
                             f"{len(plan.waypoints)} waypoint(s), {plan.predicted_seconds:.1f} s")
+        return messages.stamp_ns(message.header.stamp)
 
     # -- tours ---------------------------------------------------------------------------------
     def _on_tour_tick(self) -> None:
@@ -192,7 +193,9 @@ class PlannerNode:
                           "predicted_seconds": plan.predicted_seconds,
                           "snaps_expected": plan.snaps_expected,
                           "started_s": self.rt.now_s()})
-        self._publish(plan)
+        # only the tour's own legs: a target sent meanwhile (refused by a busy sequencer,
+        # or run between legs) must not be taken for the leg the tour waits on
+        self._sent_plan_ns = self._publish(plan)
 
     def _on_sequencer(self, message) -> None:
         status = messages.read_diagnostic_status(message)
