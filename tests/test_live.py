@@ -294,11 +294,13 @@ def test_muaori_run_demo_live_serves_the_demo_and_then_takes_a_viewers_target(tm
         client = ProtocolClient(url)
         client.subscribe(topics.PLAN.name, topics.SEQUENCER_STATUS.name)
 
-        def tour_done():   # the sequencer is done with the tour's second path
-            plans = client.received(topics.PLAN.name)
-            if len(plans) < 2:
+        def tour_done():   # the sequencer is done with the tour's second path (to s^{01})
+            # /muaori/plan is latched one deep: a client that joins late sees only the last plan
+            plans = [messages.deserialize(p.payload, topics.PLAN.type) for p in client.received(topics.PLAN.name)]
+            last = [p for p in plans if p.goal_label == "s^{01}"]
+            if not last:
                 return False
-            second = str(messages.stamp_ns(messages.deserialize(plans[1].payload, topics.PLAN.type).header.stamp))
+            second = str(messages.stamp_ns(last[-1].header.stamp))
             for m in client.received(topics.SEQUENCER_STATUS.name):
                 if b"done" in m.payload:   # decode only the few that can say so
                     values = messages.read_diagnostic_status(
