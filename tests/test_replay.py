@@ -35,7 +35,9 @@ def test_a_csv_log_replays_at_its_original_times(csv_log):
     recorder, replay = run_replay({"log": str(csv_log)}, 10.0)
     assert recorder.pressures == [(0.0, 0.0), (1.0, 1.0), (2.5, 2.0), (4.0, 3.0)]
     assert [s.pumped_volume_ml for s in recorder.status] == pytest.approx([0, 0.5, 1.0, 1.0])
-    assert recorder.status[1].state == "infusing" and recorder.status[1].flow_ml_min == pytest.approx(30.0)
+    # each status states the rate from its row to the next, as a pump's status does
+    assert [(s.state, s.flow_ml_min) for s in recorder.status] == \
+        [("infusing", pytest.approx(30.0)), ("infusing", pytest.approx(20.0)), ("idle", 0.0), ("idle", 0.0)]
     assert replay.finished and any("line 6" in note for note in replay.notes)
 
 

@@ -38,16 +38,18 @@ def events_from_csv(path: Path, columns: PumpLogColumns) -> tuple[list[LoggedMes
     log = read_pump_log(path, columns)
     notes = [f"{path} line {n}: {why} (skipped)" for n, why in log.skipped]
     events: list[LoggedMessage] = []
-    previous = None
-    for row in log.rows:
-        flow = 0.0 if previous is None else \
-            units.flow_ml_min(row.volume_ml - previous.volume_ml, row.t_s - previous.t_s)
+    rows = log.rows
+    flow = 0.0
+    for i, row in enumerate(rows):
+        # A pump status states the rate from its stamp on (what the pump was told to do next),
+        # so each row's status carries the rate to the next row, not the one that led to it.
+        if i + 1 < len(rows) and rows[i + 1].t_s > row.t_s:
+            flow = units.flow_ml_min(rows[i + 1].volume_ml - row.volume_ml, rows[i + 1].t_s - row.t_s)
         state = "infusing" if flow > 0 else "withdrawing" if flow < 0 else "idle"
         events.append(LoggedMessage(row.t_s, topics.PRESSURE,
                                     messages.gauge_pressure(row.t_s, row.pressure_kpa)))
         events.append(LoggedMessage(row.t_s, topics.PUMP_STATUS,
                                     messages.pump_status(row.t_s, state, flow, row.volume_ml)))
-        previous = row
     return events, notes
 
 
