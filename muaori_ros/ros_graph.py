@@ -107,19 +107,6 @@ class RosGraph:
     def running(self) -> list[str]:
         return [n.name for n in self.nodes if n.process is not None and n.process.poll() is None]
 
-    def send_signal(self, name: str, signum: int) -> None:
-        process = self.node(name).process
-        if process is not None and process.poll() is None:
-            process.send_signal(signum)
-
-    def wait(self, name: str, timeout_s: float) -> int | None:
-        node = self.node(name)
-        try:
-            node.exit_code = node.process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            return None
-        return node.exit_code
-
     def stop(self, signum: int = signal.SIGINT, timeout_s: float = 20.0) -> dict[str, int]:
         """One signal to every running node, then wait; what is still running is killed."""
         for node in self.nodes:

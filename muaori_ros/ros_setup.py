@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -124,7 +125,6 @@ def _run(command: list[str], cwd: Path, env: dict[str, str], log_path: Path) -> 
 def build_interfaces(force: bool = False, jobs: int | None = None,
                      say: Callable[[str], None] = lambda text: None) -> SetupReport:
     """Build and install muaori_msgs into this environment if it is missing or out of date."""
-    import time
     mode = environment_mode()
     prefix = Path(sys.prefix)
     if mode == "system":
