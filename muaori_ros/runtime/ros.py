@@ -15,10 +15,11 @@ a multi-threaded executor in a thread of its own. Shell callbacks from both run 
 `use_sim_time` is rclpy's own parameter: the node clock follows /clock when it is set.
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
-before our shutdown callbacks could publish a pump stop). Ctrl-C (and SIGTERM, which
-`ros2 launch` sends after SIGINT) arrive as KeyboardInterrupt; `run_node` then runs the shell's
-shutdown callbacks while the context is still valid, aborts every goal still open, and only
-then shuts the executor down (with a timeout), destroys the node and the context.
+before our shutdown callbacks could publish a pump stop). Ctrl-C and SIGTERM (which
+`ros2 launch` sends after SIGINT) only note that a stop is asked for; the spin loop sees it
+within SPIN_WAIT_S, and `run_node` then runs the shell's shutdown callbacks while the context
+is still valid, aborts every goal still open, and only then shuts the executor down (with a
+timeout), destroys the node and the context.
 """
 from __future__ import annotations
 
@@ -338,11 +339,13 @@ class RosRuntime:
 
 
 class _StopSignals:
-    """SIGINT and SIGTERM stop the node once: the first raises KeyboardInterrupt in the spin
-    loop, every later one (Ctrl-C under `ros2 launch` reaches a node twice: from the
-    terminal's process group and from launch itself, which then escalates to SIGTERM) only
-    notes that a stop is under way, so the shutdown that is already running is never cut
-    short by a KeyboardInterrupt inside rclpy."""
+    """SIGINT and SIGTERM ask the node to stop; the spin loop sees it within SPIN_WAIT_S.
+
+    No exception is raised from the handler: a KeyboardInterrupt raised wherever the main thread
+    happens to be (inside an rclpy task, say) leaves rclpy's executor in a broken state. Every
+    later signal (Ctrl-C under `ros2 launch` reaches a node twice: from the terminal's process
+    group and from launch itself, which then escalates to SIGTERM) is only counted, so the
+    shutdown already running is never cut short."""
 
     def __init__(self):
         self.received = 0
@@ -354,8 +357,6 @@ class _StopSignals:
     def _handle(self, signum, frame) -> None:
         del signum, frame
         self.received += 1
-        if self.received == 1:
-            raise KeyboardInterrupt
 
 
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
@@ -364,7 +365,8 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
     which is logged as one line."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    _StopSignals().install()
+    stop = _StopSignals()
+    stop.install()
     node = Node(node_name)
     runtime = RosRuntime(node)
     executor = SingleThreadedExecutor()
@@ -373,8 +375,8 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         shell(runtime)
         executor.add_node(node)
         # spin() in short waits: with rclpy's signal handler off nothing else wakes a wait
-        # blocked in rcl, and Python raises KeyboardInterrupt only once the wait returns.
-        while rclpy.ok():
+        # blocked in rcl; a stop signal is seen once the wait returns.
+        while rclpy.ok() and not stop.received:
             executor.spin_once(timeout_sec=SPIN_WAIT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
