@@ -17,6 +17,8 @@ records the digest, and an unchanged digest with an importable package builds no
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -136,13 +138,40 @@ def build_interfaces(force: bool = False, jobs: int | None = None,
             "`source install/setup.bash`)")
     msg_defs = shipped_dir("msg_defs", "package.xml")
     digest = interface_digest(msg_defs)
+    if not force and _is_current(prefix, digest):
+        return SetupReport("wheels", "up to date", str(prefix), digest)
+    with _build_lock():
+        # another process (a second shell, a parallel test worker) may have built it meanwhile
+        if not force and _is_current(prefix, digest):
+            return SetupReport("wheels", "up to date", str(prefix), digest)
+        return _build(msg_defs, digest, prefix, jobs, say)
+
+
+def _is_current(prefix: Path, digest: str) -> bool:
     stamp = _stamp_path(prefix)
-    if not force and stamp.exists() and importable():
+    if not stamp.exists():
+        return False
+    try:
+        recorded = json.loads(stamp.read_text()).get("digest")
+    except (OSError, ValueError):
+        return False   # an unreadable stamp: build again
+    return recorded == digest and importable()
+
+
+@contextlib.contextmanager
+def _build_lock():
+    """One build at a time per user: a second caller waits, then finds the build done."""
+    cache_dir().mkdir(parents=True, exist_ok=True)
+    with (cache_dir() / f"{PACKAGE}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            if json.loads(stamp.read_text()).get("digest") == digest:
-                return SetupReport("wheels", "up to date", str(prefix), digest)
-        except (OSError, ValueError):
-            pass   # an unreadable stamp: build again
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _build(msg_defs: Path, digest: str, prefix: Path, jobs: int | None,
+           say: Callable[[str], None]) -> SetupReport:
     start = time.monotonic()
     build = cache_dir() / f"{PACKAGE}-build-{digest[:16]}"
     if build.exists():
@@ -165,6 +194,7 @@ def build_interfaces(force: bool = False, jobs: int | None = None,
     if not importable():
         raise MuaoriError(f"{PACKAGE} was built and installed into {prefix} but does not import; "
                           f"see {log_path}")
+    stamp = _stamp_path(prefix)
     stamp.parent.mkdir(parents=True, exist_ok=True)
     stamp.write_text(json.dumps({"digest": digest, "msg_defs": str(msg_defs)}) + "\n")
     return SetupReport("wheels", "built", str(prefix), digest, time.monotonic() - start)

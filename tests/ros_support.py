@@ -6,6 +6,7 @@ not a skip: the ROS half must be tested wherever it can be.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 import subprocess
@@ -35,8 +36,18 @@ def require_ros() -> None:
 
 
 def isolate_domain() -> int:
-    """A ROS domain of this test session's own, discovery on this machine only."""
-    domain = 10 + os.getpid() % 80
+    """A ROS domain of this test session's own, discovery on this machine only.
+
+    Under pytest-xdist the workers of one session share a run id and differ in their index, so
+    each worker gets its own domain; a second session on the machine most likely another.
+    """
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw"):
+        run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID", "")
+        base = int(hashlib.sha256(run_id.encode()).hexdigest(), 16) % 80
+        domain = 10 + (base + int(worker[2:])) % 80
+    else:
+        domain = 10 + os.getpid() % 80
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return domain

@@ -23,6 +23,7 @@ from sim_driver.pty_link import PtyServer  # noqa: E402
 from sim_driver.pump_twin import UltraPumpTwin  # noqa: E402
 from tests.twin_rig import make_plant  # noqa: E402
 
+pytestmark = pytest.mark.slow   # timed serial reads: tens of seconds of wall clock
 QUIET_S = 0.4
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from tests.ros_support import BusyLoad, Observer, isolate_domain, publish_target, require_ros, wait_for
 
+pytestmark = pytest.mark.slow   # a real ROS 2 graph: minutes of wall clock
 TIME_SCALE = 10.0
 STATE_LABELS = {"00": 0, "10": 1, "01": 2, "11": 3}
 

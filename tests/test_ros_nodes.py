@@ -7,6 +7,8 @@ import pytest
 
 from tests.ros_support import Observer, isolate_domain, require_ros, wait_for
 
+pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall clock
+
 NODES = ("sim", "estimator", "planner", "sequencer")
 STOPS = {"SIGINT": (signal.SIGINT,), "SIGINT twice": (signal.SIGINT, signal.SIGINT),
          "SIGTERM": (signal.SIGTERM,)}

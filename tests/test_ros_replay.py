@@ -11,6 +11,8 @@ import pytest
 from tests.cli import muaori
 from tests.ros_support import Observer, isolate_domain, require_ros, wait_for
 
+pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall clock
+
 DETECTOR = {"tube_resistance_kpa_per_ml_min": 0.1069, "tube_tau_s": 0.0, "noise_kpa": 0.05}
 OFFLINE = ["--tube-resistance", "0.1069", "--tube-tau-ms", "0", "--noise-kpa", "0.05"]
 
