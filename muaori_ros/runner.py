@@ -81,11 +81,12 @@ class LiveOptions:
 
 
 def build_graph(scene: Scene, recorder: BagRecorder | None = None,
-                twins: Twins | None = None, live: LiveOptions | None = None) -> LocalGraph:
+                twins: Twins | None = None, live: LiveOptions | None = None,
+                delivery: str = "copy") -> LocalGraph:
     nodes = ((live.node(scene),) if live else ()) + scene.nodes
     graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
                        parameters={node.name: node.parameters for node in nodes},
-                       clock=live.clock(scene) if live else None)
+                       clock=live.clock(scene) if live else None, delivery=delivery)
     try:
         for node in nodes:
             shell = node.kind.load()
@@ -164,7 +165,7 @@ class Progress:
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[Progress], None] | None = None,
               measure_nodes: bool = False, live: LiveOptions | None = None,
-              announce: Callable[[str], None] | None = None) -> dict:
+              announce: Callable[[str], None] | None = None, delivery: str = "copy") -> dict:
     """Run the scene; `progress` is called after every slice of the run (about one second
     of its clock, never more than a twentieth of it), and once at the end.
 
@@ -173,7 +174,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     (`startup_seconds`), as a CLI's start does. With `measure_nodes` the report also has
     `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py). With `live`
     the graph is served to viewers and runs paced to the wall; it keeps going after the `until`
-    node finishes (the viewer may send more targets) until its length or Ctrl-C."""
+    node finishes (the viewer may send more targets) until its length or Ctrl-C. `delivery`
+    is the local graph's (LocalGraph): "cdr" is the reference the default is tested against."""
     duration = scene.duration_s if duration_s is None else duration_s
     startup = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -190,7 +192,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
     with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
-            graph = build_graph(scene, recorder, twins, live)
+            graph = build_graph(scene, recorder, twins, live, delivery)
             if measure_nodes:
                 graph.measure_nodes()
             if live and announce:

@@ -231,3 +231,16 @@ def test_a_run_ended_by_a_safety_stop_reports_it_and_exits_1(tmp_path):
     status = [msgs.read_pump_status(m.decode()) for m in read_bag(report["bag"])
               if m.topic == "/muaori/pump/status"]
     assert "safety_stop" in {s.state for s in status} and status[-1].flow_ml_min == 0.0
+
+
+def test_copies_delivered_without_bytes_give_the_bag_that_cdr_delivery_gives(tmp_path):
+    """The local graph's fast delivery (muaori_ros.io.cdr_copy) against deserialising the CDR
+    bytes for every subscriber: the whole closed loop, every message in the bag, byte for byte."""
+    def run(delivery):
+        report = run_scene(load_scene("demo"), tmp_path / delivery, duration_s=150.0,
+                           delivery=delivery)
+        return [(m.topic, m.t_ns, m.data) for m in read_bag(report["bag"])], report
+    copied, report = run("copy")
+    reference, _ = run("cdr")
+    assert report["snaps_confirmed"] >= 1 and len(copied) > 5000
+    assert copied == reference

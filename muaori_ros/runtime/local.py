@@ -6,10 +6,19 @@ callback -- timer, delivery, service, action -- is an event, so a run is a pure 
 its inputs: the same scene gives the same messages in the same order at the same times.
 
 Published messages are serialised to CDR once (which checks them against the typestore),
-recorded, and delivered to each subscription as its own deserialised copy, after the
-publishing callback returns. QoS follows ROS's request-vs-offer rule: an incompatible pair is
+recorded, and delivered to each subscription as its own copy, after the publishing callback
+returns. The copy is the one a CDR round trip gives (`muaori_ros.io.cdr_copy`: the same
+fields, types and float32 rounding, built without a second pass over the bytes);
+`LocalGraph(delivery="cdr")` deserialises the bytes for every subscriber instead, the
+reference the fast path is tested against (tests/test_runtime_local.py compares whole
+scene bags). QoS follows ROS's request-vs-offer rule: an incompatible pair is
 not connected and a warning is logged; a transient-local subscription receives the last
 `depth` messages of transient-local publishers when it joins.
+
+Events due at the current instant (deliveries, service calls, feedback: whatever a callback
+schedules for now) wait in a first-in-first-out line beside the time-ordered heap; the next
+event is the earlier of the two heads by (time, sequence number), so the order is exactly
+the heap's, at a fraction of its cost.
 """
 from __future__ import annotations
 
@@ -25,6 +34,7 @@ from typing import Any, Callable, Mapping
 from .. import units
 from ..errors import MessageError, ParameterError
 from ..io import messages
+from ..io.cdr_copy import copier
 from .params import checked_value, node_parameters
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
@@ -74,6 +84,9 @@ class _Subscription:
     topic: Topic
     callback: Callable[[Any], None]
     raw: bool = False         # the callback takes the CDR bytes, not a message
+
+
+DELIVERIES = ("copy", "cdr")
 
 
 @dataclass
@@ -226,7 +239,11 @@ class LocalGraph:
 
     def __init__(self, *, wall_clock: bool = False, start_s: float = 0.0,
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
-                 recorder: Any = None, clock: SimClock | WallClock | None = None):
+                 recorder: Any = None, clock: SimClock | WallClock | None = None,
+                 delivery: str = "copy"):
+        if delivery not in DELIVERIES:
+            raise ParameterError(f"delivery must be one of {', '.join(DELIVERIES)}, got {delivery!r}")
+        self.delivery = delivery
         self.clock = clock or (WallClock() if wall_clock else SimClock(start_s))
         self.parameters = dict(parameters or {})
         self.recorder = recorder
@@ -236,8 +253,11 @@ class LocalGraph:
         # when a benchmark asks for it with `measure_nodes()`; None costs nothing.
         self.node_seconds: Counter[str] | None = None
         self._queue: list[tuple[int, int, str, Callable[[], None]]] = []
+        self._now_line: deque[tuple[int, int, str, Callable[[], None]]] = deque()
         self._seq = itertools.count()
         self._subscriptions: dict[str, list[_Subscription]] = {}
+        # (topic name, publisher's QoS, type) -> [(subscription, why it gets nothing or None)]
+        self._routes: dict[tuple[str, Qos, str], list[tuple[_Subscription, str | None]]] = {}
         self._offered: dict[str, list[tuple[str, Qos, str]]] = {}  # topic -> (node, qos, type)
         self._latched: dict[tuple[str, str], _Latched] = {}
         self._services: dict[str, tuple[ServiceSpec, Callable[[Any], Any]]] = {}
@@ -267,7 +287,11 @@ class LocalGraph:
     # -- scheduling -------------------------------------------------------------------------
     def schedule(self, t_ns: int, callback: Callable[[], None], node: str = "") -> None:
         """Run callback at t_ns (not before now), on behalf of `node` ("" = the graph)."""
-        heapq.heappush(self._queue, (max(t_ns, self.now_ns), next(self._seq), node, callback))
+        now = self.clock.now_ns
+        if t_ns <= now:
+            self._now_line.append((now, next(self._seq), node, callback))
+        else:
+            heapq.heappush(self._queue, (t_ns, next(self._seq), node, callback))
 
     def measure_nodes(self) -> None:
         """From now on, add the CPU time of every callback to `node_seconds[node]`."""
@@ -278,13 +302,24 @@ class LocalGraph:
         """Run every event due at or before t_end_s; the clock ends at t_end_s. Returns events run."""
         end_ns = units.seconds_to_ns(t_end_s)
         done = 0
-        queue, clock, pop = self._queue, self.clock, heapq.heappop
-        while queue and queue[0][0] <= end_ns and not self._shut_down:
-            t_ns, _, node, callback = pop(queue)
-            if clock.wall:
-                self._wait(t_ns)
+        queue, line, clock, pop, take = self._queue, self._now_line, self.clock, heapq.heappop, \
+            self._now_line.popleft
+        waited = None      # the instant already waited for: later events at it need no wait
+        while not self._shut_down:
+            # The next event by (time, sequence): the line's head (due now) unless the heap
+            # holds one due at the same instant that was scheduled before it.
+            if line and (not queue or line[0] < queue[0]) and line[0][0] <= end_ns:
+                t_ns, _, node, callback = take()
+            elif queue and queue[0][0] <= end_ns:
+                t_ns, _, node, callback = pop(queue)
             else:
-                clock.wait_until(t_ns)
+                break
+            if t_ns != waited:
+                if clock.wall:
+                    self._wait(t_ns)
+                else:
+                    clock.wait_until(t_ns)
+                waited = t_ns
             if self.node_seconds is None:
                 callback()
             else:
@@ -325,6 +360,7 @@ class LocalGraph:
                     log.error("node %s: shutdown callback failed: %s", name, exc)
                     errors.append(exc)
         self._queue.clear()
+        self._now_line.clear()
         if errors:
             raise errors[0]
 
@@ -342,6 +378,7 @@ class LocalGraph:
     def subscribe(self, subscription: _Subscription) -> None:
         topic = subscription.topic
         self._subscriptions.setdefault(topic.name, []).append(subscription)
+        self._routes = {}   # worked out again at the next publish on each topic
         if topic.qos.durability != "transient_local":
             return
         for (name, node), latched in self._latched.items():
@@ -361,29 +398,47 @@ class LocalGraph:
             self._bus_seconds += spent
             self.node_seconds["bus (CDR, bag)"] += spent
 
+    def _route(self, topic: Topic) -> list[tuple[_Subscription, str | None]]:
+        """The subscriptions of a publisher's topic, each with why it gets nothing (or None)."""
+        key = (topic.name, topic.qos, topic.type)
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = [(subscription, subscription.topic.qos.accepts(topic.qos))
+                                         for subscription in self._subscriptions.get(topic.name, [])]
+        return route
+
     def _publish(self, node: str, topic: Topic, message: Any) -> None:
-        if messages.type_name(message) != topic.type:
-            raise MessageError(f"node {node}: topic {topic.name} carries {topic.type}, "
+        typename = topic.type
+        if getattr(message, "__msgtype__", None) != typename:
+            raise MessageError(f"node {node}: topic {topic.name} carries {typename}, "
                                f"got {messages.type_name(message)}")
-        data = messages.serialize(message, topic.type)
+        data = messages.serialize(message, typename)
+        now = self.clock.now_ns
         self.counts[topic.name] += 1
         if self.recorder is not None:
-            self.recorder.write(topic, self.now_ns, data)
+            self.recorder.write(topic, now, data)
         if topic.qos.durability == "transient_local":
             latched = self._latched.setdefault((topic.name, node), _Latched(topic.qos))
             latched.history.append(data)
             while len(latched.history) > topic.qos.depth:
                 latched.history.popleft()
-        for subscription in self._subscriptions.get(topic.name, []):
-            why = subscription.topic.qos.accepts(topic.qos)
+        for subscription, why in self._route(topic):
             if why is not None:
                 log.warning("topic %s: node %s gets nothing from node %s: %s", topic.name,
                             subscription.node, node, why)
                 continue
-            if subscription.topic.type != topic.type:
+            if subscription.topic.type != typename:
                 raise MessageError(f"topic {topic.name}: node {subscription.node} subscribes with "
-                                   f"{subscription.topic.type}, {node} publishes {topic.type}")
-            self._deliver(subscription, data)
+                                   f"{subscription.topic.type}, {node} publishes {typename}")
+            if subscription.raw or self.delivery == "cdr":
+                self._deliver(subscription, data)
+            else:
+                self._deliver_copy(subscription, copier(typename)(message))
+
+    def _deliver_copy(self, subscription: _Subscription, copy: Any) -> None:
+        callback = subscription.callback
+        self._now_line.append((self.clock.now_ns, next(self._seq), subscription.node,
+                               lambda: callback(copy)))
 
     def _deliver(self, subscription: _Subscription, data: bytes) -> None:
         if subscription.raw:
@@ -395,9 +450,13 @@ class LocalGraph:
                       subscription.node)
 
     def copy(self, message: Any) -> Any:
-        """A deserialised copy: what crosses a process boundary in ROS crosses CDR here too."""
+        """A deserialised copy: what crosses a process boundary in ROS crosses CDR here too
+        (serialised, which checks it; with the "copy" delivery built without the bytes)."""
         typename = messages.type_name(message)
-        return messages.deserialize(messages.serialize(message, typename), typename)
+        data = messages.serialize(message, typename)
+        if self.delivery == "cdr":
+            return messages.deserialize(data, typename)
+        return copier(typename)(message)
 
     # -- services and actions ---------------------------------------------------------------
     def add_service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
