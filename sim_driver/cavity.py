@@ -99,6 +99,7 @@ class CavityStack:
         self._tanh_scalar = tuple((float(w), *map(float, key)) for key, w in distinct.items())
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
+        self._last_elastic = self._last_compliance = (math.nan, math.nan)   # (p, value)
 
     @staticmethod
     def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
@@ -134,6 +135,12 @@ class CavityStack:
         return total
 
     def _elastic_scalar(self, p: float) -> float:
+        # The solvers ask again at the pressure they just asked at (a Newton step's start is
+        # the last step's end) about once in three calls: the last answer is kept. (+0.0
+        # and -0.0 compare equal and give the same sum here and below.)
+        last_p, last_value = self._last_elastic
+        if p == last_p:
+            return last_value
         total = 0.0
         for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
             scale = scale_plus if p >= 0.0 else scale_minus
@@ -142,15 +149,20 @@ class CavityStack:
             total += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
         if self.piecewise_linear is not None:
             total += self.piecewise_linear.at(p)
+        self._last_elastic = (p, total)
         return total
 
     def _compliance_scalar(self, p: float) -> float:
+        last_p, last_value = self._last_compliance
+        if p == last_p:
+            return last_value
         total = 0.0
         for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
             e = math.exp(-2.0 * abs(p / (scale_plus if p >= 0.0 else scale_minus)))
             total += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
         if self.piecewise_linear is not None:
             total += self.piecewise_linear.slope_at(p)
+        self._last_compliance = (p, total)
         return total
 
     def popped_ml(self, branches) -> float:

@@ -98,6 +98,7 @@ class Plant:
         self._structural_fault: FaultEvent | None = None
         self.structural_limits_kpa = structural_limits_kpa(actuator)
         self._broken = np.zeros(n, dtype=bool)
+        self._snappable: tuple | None = None   # _units() and its levels, until a unit changes
         self._initial_fluid_ml = self.fluid_volume_ml
         self.snaps: list[SnapEvent] = []
         self.faults: list[FaultEvent] = []
@@ -358,27 +359,40 @@ class Plant:
         if self._structural_fault is not None:
             return 0.0
         faults = self.parameters.faults
-        return (faults.leak_ml_min + faults.break_leak_ml_min * float(np.sum(self._broken))) / 60.0
+        return (faults.leak_ml_min + faults.break_leak_ml_min * float(self._snappable_units()[3])) / 60.0
 
     def _eligible(self) -> np.ndarray:
         return self.bistable & ~self._broken
 
+    def _snappable_units(self) -> tuple[list, float, float, int]:
+        """(`_units()`, the lowest p+ of those in, the highest p- of those out, broken units),
+        kept until a unit snaps or breaks (`_unit_changed`): the plant asks at every segment."""
+        if self._snappable is None:
+            units = [(j, b, plus, minus) for j, (b, plus, minus, ok) in enumerate(zip(
+                self._branches.tolist(), self._p_plus_list, self._p_minus_list,
+                self._eligible().tolist())) if ok]
+            up, down = math.inf, -math.inf
+            for _, branch, plus, minus in units:
+                if branch == 0:
+                    up = min(up, plus)
+                else:
+                    down = max(down, minus)
+            self._snappable = (units, up, down, int(np.sum(self._broken)))
+        return self._snappable
+
+    def _unit_changed(self) -> None:
+        self._snappable = None
+
     def _units(self):
         """(unit, branch, p+, p-) of every unit that can snap now (bistable, not broken).
 
-        Plain Python over n <= a few dozen units: the plant asks at every segment, and
-        numpy's per-call overhead on arrays this small is most of the cost."""
-        return [(j, b, plus, minus) for j, (b, plus, minus, ok) in enumerate(zip(
-            self._branches.tolist(), self._p_plus_list, self._p_minus_list,
-            self._eligible().tolist())) if ok]
+        Plain Python over n <= a few dozen units, and kept between changes: the plant
+        asks at every segment, and numpy's per-call overhead on arrays this small is most
+        of the cost."""
+        return self._snappable_units()[0]
 
     def _levels(self, until: float | None) -> Levels:
-        cavity_up, cavity_down = math.inf, -math.inf
-        for _, branch, plus, minus in self._units():
-            if branch == 0:
-                cavity_up = min(cavity_up, plus)
-            else:
-                cavity_down = max(cavity_down, minus)
+        _, cavity_up, cavity_down, _ = self._snappable_units()
         faults = self.parameters.faults
         if faults.break_unit is not None and not self._broken[faults.break_unit]:
             cavity_up = min(cavity_up, faults.break_pressure_kpa)
@@ -450,13 +464,16 @@ class Plant:
         k = faults.break_unit
         if k is not None and not self._broken[k] and self._pa >= faults.break_pressure_kpa:
             self._broken[k] = True
+            self._unit_changed()
             self.faults.append(FaultEvent(self._t, "break", f"unit {k} broke at "
                                                             f"{self._pa:.2f} kPa"))
             log.info("t = %.6g s: unit %d broke", self._t, k)
         events = []
         for _ in range(2 * self.n_units + 2):
             pa = self._pa
-            units = self._units()
+            units, lowest_out, highest_in, _ = self._snappable_units()
+            if highest_in < pa < lowest_out:
+                return events       # no unit's threshold reached (the common case)
             out = [(plus, j) for j, branch, plus, _ in units if branch == 0 and pa >= plus]
             inward = [(-minus, j) for j, branch, _, minus in units if branch == 1 and pa <= minus]
             if out:
@@ -471,6 +488,7 @@ class Plant:
             self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow,
                                                               self._leak_rate())
             self._branches[unit] ^= 1
+            self._unit_changed()
             self.stats["resets"] += 1
             margin = self.parameters.snap_margin_kpa
             if (direction == "+" and not self._pa > self.p_minus[unit] + margin) or \

@@ -82,6 +82,8 @@ def _layout(typename: str) -> tuple[type, frozenset, tuple[tuple[str, Any, bool]
 def make(typename: str, **fields: Any) -> Any:
     """A message of `typename` with every field not given at its rosidl default."""
     cls, names, layout = _layout(typename)
+    if len(fields) == len(names) and names.issuperset(fields):
+        return cls(**fields)            # every field given (the builders below, mostly)
     if not names.issuperset(fields):
         unknown = set(fields) - names
         raise MessageError(f"{typename} has no field(s) {', '.join(sorted(unknown))}")
@@ -341,7 +343,7 @@ def actuator_state(t_s: float, diagram: Any, design_text: str, belief: Iterable[
                    fault_reason: str = "") -> Any:
     """ActuatorState for a belief over the diagram's states (most probable state labelled)."""
     belief = np.asarray(list(belief), dtype=np.float64)
-    if belief.shape != (diagram.n_states,) or not np.all(np.isfinite(belief)) or np.any(belief < 0):
+    if belief.shape != (diagram.n_states,) or not all(0.0 <= b < math.inf for b in belief.tolist()):
         raise MessageError(f"belief must be {diagram.n_states} finite probabilities >= 0")
     total = belief.sum()
     if total <= 0:

@@ -95,22 +95,33 @@ class Actuator:
         return tables
 
     @cached_property
-    def _module_layout(self) -> list[tuple[int, int, int | None]]:
-        """(group or -1, chirality, face) of every module."""
-        return [(int(g), m.chirality, m.face) for g, m in zip(self.module_groups, self.design)]
+    def _distinct_modules(self) -> tuple[list[tuple[int, int, int | None, dict]], list[int]]:
+        """The modules that move alike -- same type, chirality and side, so the same group
+        and branch in every state -- once each: ((group or -1, chirality, face, key table)
+        per distinct module, the distinct index of every module bottom first)."""
+        distinct, index, seen = [], [], {}
+        for group, module, table in zip(self.module_groups, self.design, self._key_tables):
+            key = (module.delta_mm, module.chirality, module.face)
+            if key not in seen:
+                seen[key] = len(distinct)
+                distinct.append((int(group), module.chirality, module.face, table))
+            index.append(seen[key])
+        return distinct, index
 
     def _module_transforms(self, state: int, pressure_kpa: float) -> list:
         # The scalar path on floats (the same interpolation as module_keys): the estimator
-        # and the markers call it at every state they publish.
+        # and the markers call it at every state they publish. Each distinct module is
+        # evaluated once (a 12-module stack of four kinds: four transforms, not twelve).
         self.diagram.check_state(state)
         p = float(pressure_kpa)
+        distinct, index = self._distinct_modules
         transforms = []
-        for (group, chirality, face), table in zip(self._module_layout, self._key_tables):
+        for group, chirality, face, table in distinct:
             xp, (u_zs, thetas, phis) = table[(state >> group) & 1 if group >= 0 else 0]
             u_z, theta, phi = interp_scalar(p, xp, u_zs), interp_scalar(p, xp, thetas), \
                 interp_scalar(p, xp, phis)
             transforms.append(module_transform_floats(self.geometry, u_z, theta, phi, chirality, face))
-        return transforms
+        return [transforms[k] for k in index]
 
     def pose(self, state: int, pressure_kpa: float) -> Pose:
         """Scalar forward kinematics: one (state, pressure)."""
