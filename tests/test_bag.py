@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
 from muaori_ros.errors import BagError
 from muaori_ros.io import messages as m, topics
@@ -51,6 +51,31 @@ def test_a_recorded_bag_reads_back_with_plain_rosbags_every_message_decoding(tmp
             seen[connection.topic] = t_ns
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts == {"/muaori/pressure": 200, "/muaori/pump/status": 20} == dict(graph.counts)
+
+
+def test_the_recorder_writes_the_file_rosbags_own_writer_writes(tmp_path):
+    """The recorder packs mcap message records itself and keeps rosbags' bookkeeping
+    (bag.py): the same bytes, as rosbags' writer with one chunk for the whole run, and the
+    same metadata.yaml, its time span included."""
+    ours_path, theirs_path = tmp_path / "ours" / "run", tmp_path / "theirs" / "run"
+    ours_path.parent.mkdir(), theirs_path.parent.mkdir()
+    record(ours_path, flush_messages=10**9, flush_s=1e9)
+    with Reader(ours_path) as reader:
+        connections = [(c.topic, c.msgtype, c.ext.offered_qos_profiles) for c in reader.connections]
+        recorded = [(c.topic, t_ns, bytes(data)) for c, t_ns, data in reader.messages()]
+    with Writer(theirs_path, version=Writer.VERSION_LATEST,
+                storage_plugin=StoragePlugin.MCAP) as writer:
+        added = {topic: writer.add_connection(topic, msgtype, typestore=m.typestore(),
+                                              offered_qos_profiles=qos)
+                 for topic, msgtype, qos in connections}
+        for topic, t_ns, data in recorded:
+            writer.write(added[topic], t_ns, data)
+    ours, theirs = ((path / "run.mcap").read_bytes() for path in (ours_path, theirs_path))
+    assert len(recorded) == 220 and ours == theirs
+    span = yaml.safe_load((ours_path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert span["starting_time"]["nanoseconds_since_epoch"] == 10_000_000          # the first sample
+    assert span["duration"]["nanoseconds"] == 1_990_000_000
+    assert (ours_path / "metadata.yaml").read_text() == (theirs_path / "metadata.yaml").read_text()
 
 
 def test_the_bag_records_each_topics_offered_qos_in_metadata(tmp_path):

@@ -41,6 +41,12 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x02, 0x0F
 
 
+# An mcap Message record: opcode, record length, then channel id, sequence, log and publish
+# time before the data (the length counts those 22 bytes and the data).
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = 22
+_CHUNK_BYTES = 2**20      # rosbags closes a chunk past this size
+
 FLUSH_MESSAGES = 256     # at most this many messages pending (lost by a SIGKILL)
 FLUSH_S = 0.1            # ... and none pending longer than this (wall s) when the next one comes
 
@@ -61,7 +67,21 @@ class _FlushingMcapWriter(McapWriter):
         self._oldest_pending = 0.0
 
     def write(self, connection, timestamp: int, data) -> None:
-        super().write(connection, timestamp, data)
+        # rosbags' McapWriter.write with the message record packed at once (its per-field
+        # writes into a fresh BytesIO were most of the recording cost); the bytes are the
+        # same, which tests/test_bag.py checks against rosbags' own writer.
+        self.message_start_time = min(timestamp, self.message_start_time)
+        self.message_end_time = max(timestamp, self.message_end_time)
+        self.channel_stats[connection.id] += 1
+        chunk = self.chunk
+        chunk.message_start_time = min(timestamp, chunk.message_start_time)
+        chunk.message_end_time = max(timestamp, chunk.message_end_time)
+        chunk.msgs[connection.id].append((timestamp, chunk.bio.tell()))
+        chunk.bio.write(_MESSAGE_RECORD.pack(OP_MESSAGE, _MESSAGE_FIELDS + len(data), connection.id,
+                                             0, timestamp, timestamp))
+        chunk.bio.write(data)
+        if chunk.bio.tell() > _CHUNK_BYTES:
+            self.close_chunk()
         if not self.pending:
             self._oldest_pending = time.monotonic()
         self.pending += 1
@@ -148,9 +168,15 @@ class BagRecorder:
             connection = self._connections[topic.name]
         # Straight to the storage writer: rosbags' Writer.write only checks that the
         # connection is one of its own (a list scan of dataclass comparisons per message,
-        # most of its cost) -- ours always is -- and counts it for metadata.yaml, as here.
+        # most of its cost) -- ours always is -- and keeps the counts and the time span
+        # metadata.yaml states (its starting_time and duration), as here.
         self._storage.write(connection, t_ns, data)
-        self._writer.counts[connection.id] += 1
+        writer = self._writer
+        writer.counts[connection.id] += 1
+        if t_ns < writer.min_timestamp:
+            writer.min_timestamp = t_ns
+        if t_ns > writer.max_timestamp:
+            writer.max_timestamp = t_ns
         self.counts[topic.name] += 1
 
     def close(self) -> None:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -17,12 +17,26 @@ from .state_diagram import StateDiagram
 
 @dataclass(frozen=True)
 class Pose:
-    """Tip of the actuator in the base frame, with the paper's two summary numbers."""
+    """Tip of the actuator in the base frame, with the paper's two summary numbers (worked
+    out when asked: most callers -- the estimator ten times a second -- want the tip only)."""
 
     tip_mm: np.ndarray
     rotation: np.ndarray
-    deployment: float      # ||d|| / h
-    theta_act_deg: float
+    height_mm: float = field(repr=False)
+
+    @cached_property
+    def _metrics(self) -> tuple[float, float]:
+        deployment, theta_act = tip_metrics(self.tip_mm, self.height_mm)
+        return float(deployment), float(theta_act)
+
+    @property
+    def deployment(self) -> float:
+        """||d|| / h"""
+        return self._metrics[0]
+
+    @property
+    def theta_act_deg(self) -> float:
+        return self._metrics[1]
 
 
 def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.ndarray:
@@ -126,9 +140,7 @@ class Actuator:
     def pose(self, state: int, pressure_kpa: float) -> Pose:
         """Scalar forward kinematics: one (state, pressure)."""
         rotation, tip = chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1]
-        tip = np.array(tip)
-        deployment, theta_act = tip_metrics(tip, self.geometry.height_mm)
-        return Pose(tip, np.array(rotation), float(deployment), float(theta_act))
+        return Pose(np.array(tip), np.array(rotation), self.geometry.height_mm)
 
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
