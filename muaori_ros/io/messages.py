@@ -18,6 +18,7 @@ from rosbags.interfaces import Nodetype
 
 from .. import units
 from ..errors import MessageError
+from .marker_cdr import serialize_marker_array
 from .typestore import typestore
 
 GAUGE_PRESSURE = "muaori_msgs/msg/GaugePressure"
@@ -107,9 +108,17 @@ def serialize(message: Any, typename: str | None = None) -> bytes:
     """CDR bytes (with encapsulation header) exactly as a ROS publisher sends them."""
     typename = typename or type_name(message)
     try:
-        return bytes(typestore().serialize_cdr(message, typename))
+        if typename == MARKER_ARRAY:    # a long tip path: its points packed at once
+            data = serialize_marker_array(message, _serialize)
+            if data is not None:
+                return data
+        return _serialize(message, typename)
     except (TypeError, ValueError, AttributeError, KeyError, OverflowError, IndexError) as exc:
         raise MessageError(f"cannot serialise {typename}: {exc}") from exc
+
+
+def _serialize(message: Any, typename: str) -> bytes:
+    return bytes(typestore().serialize_cdr(message, typename))
 
 
 def deserialize(data: bytes | memoryview, typename: str) -> Any:
@@ -528,7 +537,8 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
     it built once (`point_m`), instead of converting every point again each time."""
     segments = []
     for outline in cap_outlines_mm:
-        for a, b in zip(outline, np.roll(outline, -1, axis=0)):
+        corners = np.asarray(outline, dtype=float).tolist()   # floats: point_m's input as before
+        for a, b in zip(corners, corners[1:] + corners[:1]):   # each side, the last closing it
             segments += [a, b]
     path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", () if tip_path_points is not None
                    else list(tip_path_mm), 0.0008, (0.9, 0.6, 0.1, 0.8))
