@@ -9,6 +9,12 @@
    keep busy, the wall ratio measures the machine, the CPU ratio the code. The scenes' outcomes are listed too, so a speed-up that changed them shows.
 3. The CLI's start: `muaori --help` and `muaori states paper_2unit` against a bare
    `python3 -c "import numpy"`, best of several runs each, in the same run.
+4. With `--against REF` (a git revision, e.g. main): every stack scene as `muaori run SCENE
+   --json` in a subprocess, this tree and REF's (exported with `git archive`) taking turns,
+   best of `--repeats`: simulated seconds per wall second -- the issue's measure -- and per CPU
+   second for both, their ratio, and whether the two runs' outcomes (stop reason, targets,
+   snaps, faults) and bags (every message, byte for byte) are the same. The machine's load
+   average is printed with it: other jobs on a shared machine slow the wall ratio, not the CPU one.
 
 Each scene's design, targets, order, syringe and flow come from its file in config/scenes/
 (the planner's parameters there); the loop is the sequencer against the simulator's Plant
@@ -18,11 +24,14 @@ predicted seconds and predicted error, which an open-loop pump program would tru
 
     python3 bench/closed_loop.py [--scenes paper_2unit,paper_3unit] [--period 0.1]
                                  [--stack-scenes demo,sweep] [--skip-plan] [--cli-repeats 5]
+                                 [--against main [--repeats 2]]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -139,6 +148,53 @@ def stack_run(name: str) -> tuple[dict, list[dict]]:
     return row, split
 
 
+OUTCOME_KEYS = ("stopped", "targets", "snaps_expected", "snaps_confirmed", "faults", "topics",
+                "sim_seconds")
+
+
+def muaori_run(tree: Path, scene: str, out: Path) -> dict:
+    """`muaori run SCENE --json` with the code of `tree`, as a user runs it."""
+    done = subprocess.run([sys.executable, "-m", "muaori_ros.cli", "run", scene, "--out", str(out),
+                           "--json"], cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
+                          capture_output=True, text=True)
+    if not done.stdout.strip():
+        raise RuntimeError(f"muaori run {scene} ({tree}) printed no report: {done.stderr[-500:]}")
+    return json.loads(done.stdout)
+
+
+def bag_messages(path: str) -> list[tuple[str, int, bytes]]:
+    from muaori_ros.io.bag import read_bag
+    return [(m.topic, m.t_ns, m.data) for m in read_bag(path)]
+
+
+def against(ref: str, scenes: list[str], repeats: int) -> list[dict]:
+    """Every scene with this tree and with `ref`'s, in turns (part 4 of the docstring)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        base = Path(folder) / "base"
+        base.mkdir()
+        archive = subprocess.run(["git", "archive", ref], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(base)], input=archive.stdout, check=True)
+        for name in scenes:
+            print(f"against {ref}: {name} ...", file=sys.stderr, flush=True)
+            best, reports = {}, {}
+            for k in range(repeats):
+                for label, tree in (("ref", base), ("this", ROOT)):
+                    report = muaori_run(tree, name, Path(folder) / f"{name}-{label}-{k}")
+                    ratio = (report["sim_seconds"] / report["wall_seconds"],
+                             report["sim_seconds"] / report["cpu_seconds"])
+                    best[label] = max(best.get(label, (0.0, 0.0)), ratio)
+                    reports[label] = report
+            same_outcome = all(reports["ref"].get(key) == reports["this"].get(key) for key in OUTCOME_KEYS)
+            same_bag = bag_messages(reports["ref"]["bag"]) == bag_messages(reports["this"]["bag"])
+            rows.append({"scene": name, "ref_sim_per_wall": best["ref"][0], "sim_per_wall": best["this"][0],
+                         "ref_sim_per_cpu": best["ref"][1], "sim_per_cpu": best["this"][1],
+                         "cpu_speedup": best["this"][1] / best["ref"][1],
+                         "at_least_300x": best["this"][0] >= 300.0,
+                         "same_outcome": same_outcome, "same_bag": same_bag})
+    return rows
+
+
 def cli_start_times(repeats: int) -> list[dict]:
     """Best wall time of each command over `repeats` runs, and its ratio to bare numpy."""
     commands = {"python3 -c 'import numpy'": [sys.executable, "-c", "import numpy"],
@@ -165,7 +221,26 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-plan", action="store_true",
                         help="skip part 1 (closed loop on the bare plant, planning latency)")
     parser.add_argument("--cli-repeats", type=int, default=5)
+    parser.add_argument("--against", metavar="REF", default="",
+                        help="also run every stack scene as `muaori run --json` with git revision "
+                             "REF's code, in turns with this tree's (part 4)")
+    parser.add_argument("--repeats", type=int, default=2, help="with --against: runs per tree, best kept")
     args = parser.parse_args(argv)
+    if args.against:
+        scenes = list(filter(None, args.stack_scenes.split(",")))
+        load = os.getloadavg()
+        rows = against(args.against, scenes, args.repeats)
+        load_after = os.getloadavg()
+        print(f"muaori run --json, this tree against {args.against} (best of {args.repeats}; load average "
+              f"{load[0]:.1f} before, {load_after[0]:.1f} after, {os.cpu_count()} CPUs)")
+        print_table(rows, [("scene", ""), ("ref_sim_per_wall", ".0f"), ("sim_per_wall", ".0f"),
+                           ("ref_sim_per_cpu", ".0f"), ("sim_per_cpu", ".0f"), ("cpu_speedup", ".2f"),
+                           ("at_least_300x", ""), ("same_outcome", ""), ("same_bag", "")])
+        path = write_results("closed_loop_against", rows, {"against": args.against, "repeats": args.repeats,
+                                                           "load_average": [load, load_after]})
+        print(f"\nwritten {path}")
+        if args.skip_plan and not args.cli_repeats:
+            return 0
     stack, split = [], []
     for name in filter(None, args.stack_scenes.split(",")):
         print(f"whole stack: {name} ...", file=sys.stderr, flush=True)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .errors import SceneError
+from .io import messages, topics
 from .io.bag import BagRecorder
 from .runtime.local import LocalGraph
 from .scene import Scene, SceneNode
@@ -170,7 +171,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     of its clock, never more than a twentieth of it), and once at the end.
 
     `wall_seconds` in the report is the run's own wall time, from building the graph to the
-    bag closed; importing the node modules and opening the bag come before it
+    bag closed; importing the node modules, building the message types with their generated
+    code (`messages.prepare`, once per process) and opening the bag come before it
     (`startup_seconds`), as a CLI's start does. With `measure_nodes` the report also has
     `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py). With `live`
     the graph is served to viewers and runs paced to the wall; it keeps going after the `until`
@@ -182,6 +184,9 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     bag_path = (out_dir / "bag").absolute()
     for node in scene.nodes:
         node.kind.load()          # imports only (scipy and friends): not the run's time
+    # The message types and their generated (de)serialisers: built once per process, like
+    # the imports; part of the start, not of the run.
+    messages.prepare(topic.type for topic in topics.TOPICS)
     twins = make_twins(scene) if scene.hardware == "twins" else None
     recorder = BagRecorder(bag_path, {"muaori.scene": scene.name, "muaori.design": scene.design,
                                       "muaori.hardware": scene.hardware})

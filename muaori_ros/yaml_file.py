@@ -15,6 +15,10 @@ import yaml
 
 from .errors import MuaoriError
 
+# PyYAML's safe loader on libyaml when it was built with it (ten times faster on the module
+# library, which every node of a run reads), else the pure-Python one: the same documents.
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def yaml_error_text(exc: yaml.YAMLError) -> str:
     """'line N: problem' (or the error's first line when PyYAML marks no position)."""
@@ -40,7 +44,7 @@ def read_yaml(path: str | Path, error: type[MuaoriError], what: str) -> Any:
     except UnicodeDecodeError as exc:
         raise error(f"{what} {path}: not a text file ({exc.reason} at byte {exc.start})") from exc
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise error(f"{what} {path}: not valid YAML: {yaml_error_text(exc)}") from exc
 

@@ -97,6 +97,16 @@ def make(typename: str, **fields: Any) -> Any:
     return cls(**values)
 
 
+def prepare(typenames: Iterable[str]) -> None:
+    """Build the typestore and the code rosbags and cdr_copy generate for these types now
+    (once per process, as imports are), not at their first message."""
+    from .cdr_copy import copier
+    store = typestore()
+    for typename in typenames:
+        store.get_msgdef(typename)
+        copier(typename)
+
+
 def type_name(message: Any) -> str:
     try:
         return message.__msgtype__

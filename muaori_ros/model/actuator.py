@@ -50,22 +50,31 @@ def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.n
 
 def interp_scalar(x: float, xp: list[float], fp: list[float]) -> float:
     """`np.interp(x, xp, fp)` for one float, the same arithmetic without the array round trip."""
+    return interp_columns(x, xp, (fp,))[0]
+
+
+def interp_columns(x: float, xp: list[float], columns) -> list[float]:
+    """`interp_scalar(x, xp, fp)` for every fp in `columns`, the knot found once."""
     if x != x:
-        return x
+        return [x for _ in columns]
     if x >= xp[-1]:
-        return fp[-1]
+        return [fp[-1] for fp in columns]
     if x < xp[0]:
-        return fp[0]
+        return [fp[0] for fp in columns]
     j = bisect_right(xp, x) - 1
     if xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    value = slope * (x - xp[j]) + fp[j]
-    if value != value:   # inf slope times 0: numpy's fall-backs
-        value = slope * (x - xp[j + 1]) + fp[j + 1]
-        if value != value and fp[j] == fp[j + 1]:
-            value = fp[j]
-    return value
+        return [fp[j] for fp in columns]
+    step, offset = xp[j + 1] - xp[j], x - xp[j]
+    values = []
+    for fp in columns:
+        slope = (fp[j + 1] - fp[j]) / step
+        value = slope * offset + fp[j]
+        if value != value:   # inf slope times 0: numpy's fall-backs
+            value = slope * (x - xp[j + 1]) + fp[j + 1]
+            if value != value and fp[j] == fp[j + 1]:
+                value = fp[j]
+        values.append(value)
+    return values
 
 
 class Actuator:
@@ -131,9 +140,8 @@ class Actuator:
         distinct, index = self._distinct_modules
         transforms = []
         for group, chirality, face, table in distinct:
-            xp, (u_zs, thetas, phis) = table[(state >> group) & 1 if group >= 0 else 0]
-            u_z, theta, phi = interp_scalar(p, xp, u_zs), interp_scalar(p, xp, thetas), \
-                interp_scalar(p, xp, phis)
+            xp, columns = table[(state >> group) & 1 if group >= 0 else 0]
+            u_z, theta, phi = interp_columns(p, xp, columns)
             transforms.append(module_transform_floats(self.geometry, u_z, theta, phi, chirality, face))
         return [transforms[k] for k in index]
 

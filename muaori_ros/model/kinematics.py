@@ -90,15 +90,20 @@ def _hinge(face: int, apothem_mm: float):
 
 
 def chain_frames_floats(transforms) -> list:
-    """Compose `module_transform_floats` results bottom to top: every top frame in the base."""
-    rotation = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    position = (0.0, 0.0, 0.0)
+    """Compose `module_transform_floats` results bottom to top: every top frame in the base.
+
+    `_apply` and `_matmul` written out (the same products and sums in the same order):
+    the estimator composes a 12-module chain ten times a second."""
+    a, b, c, d, e, f, g, h, i = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px = py = pz = 0.0
     frames = []
-    for local_rotation, local_translation in transforms:
-        dx, dy, dz = _apply(rotation, local_translation)
-        position = (position[0] + dx, position[1] + dy, position[2] + dz)
-        rotation = _matmul(rotation, local_rotation)
-        frames.append((rotation, position))
+    for ((p, q, r), (s, t, u), (v, w, x)), (tx, ty, tz) in transforms:
+        px, py, pz = (px + (a * tx + b * ty + c * tz), py + (d * tx + e * ty + f * tz),
+                      pz + (g * tx + h * ty + i * tz))
+        a, b, c, d, e, f, g, h, i = (a * p + b * s + c * v, a * q + b * t + c * w, a * r + b * u + c * x,
+                                     d * p + e * s + f * v, d * q + e * t + f * w, d * r + e * u + f * x,
+                                     g * p + h * s + i * v, g * q + h * t + i * w, g * r + h * u + i * x)
+        frames.append((((a, b, c), (d, e, f), (g, h, i)), (px, py, pz)))
     return frames
 
 
