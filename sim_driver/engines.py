@@ -22,7 +22,7 @@ from scipy.optimize import brentq
 
 from muaori_ros.errors import SimulationError
 
-from .cavity import CavityStack
+from .cavity import CavityStack, _solve_increasing_scalar
 
 PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
 LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
@@ -94,10 +94,23 @@ class QuasiStaticEngine:
 
     def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
         """`solve` for one elastic volume, on floats (the plant's per-sample path)."""
-        c1r = self.c1 * self.r
+        c1, cavity = self.c1, self.cavity
+        c1r = c1 * self.r
+        if cavity.is_piecewise_linear:
+            for _ in range(50):
+                drop = c1r * self.tube_flow(pa, flow, leak)
+                new = cavity.pressure_for(x - drop, c1, pa)
+                if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
+                    return new
+                pa = new
+            return pa
+        # tanh curves: tube_flow and pressure_for's scalar Newton called directly (the same
+        # expressions and iterations; this loop runs three times a sample)
+        compliance, elastic = cavity._compliance_scalar, cavity._elastic_scalar
         for _ in range(50):
-            drop = c1r * self.tube_flow(pa, flow, leak)
-            new = self.cavity.pressure_for(x - drop, self.c1, pa)
+            ca = compliance(pa)
+            drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
+            new = _solve_increasing_scalar(elastic, compliance, c1, x - drop, pa)
             if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
                 return new
             pa = new

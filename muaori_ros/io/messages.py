@@ -361,7 +361,7 @@ def actuator_state(t_s: float, diagram: Any, design_text: str, belief: Iterable[
                    pressure_kpa: float, pumped_volume_ml: float, tip_mm: Sequence[float],
                    fault_reason: str = "") -> Any:
     """ActuatorState for a belief over the diagram's states (most probable state labelled)."""
-    belief = np.asarray(list(belief), dtype=np.float64)
+    belief = np.asarray(belief if isinstance(belief, np.ndarray) else list(belief), dtype=np.float64)
     if belief.shape != (diagram.n_states,) or not all(0.0 <= b < math.inf for b in belief.tolist()):
         raise MessageError(f"belief must be {diagram.n_states} finite probabilities >= 0")
     total = belief.sum()

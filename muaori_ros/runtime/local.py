@@ -188,11 +188,11 @@ class LocalRuntime:
         self.shutdown_callbacks: list[Callable[[], None]] = []
 
     def now_s(self) -> float:
-        return units.ns_to_seconds(self._graph.now_ns)
+        return self._graph.clock.now_ns / units.NS_PER_S     # units.ns_to_seconds, inlined
 
     def monotonic_s(self) -> float:
         """The graph clock: in one process on one clock, nothing arrives late."""
-        return self.now_s()
+        return self._graph.clock.now_ns / units.NS_PER_S
 
     def parameter(self, name: str, default: Any, description: str) -> Any:
         if name in self.declared:
