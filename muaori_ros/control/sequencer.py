@@ -110,6 +110,11 @@ class LegResult:
     pressure_kpa: float
 
 
+# The method that runs each phase of the machine, by name (looked up at every tick).
+_PHASE_HANDLERS = {"approach": "_approach", "settle": "_settle", "confirm": "_confirm",
+                   "safe_stop": "_safe_stop", "safe_return": "_safe_return"}
+
+
 @dataclass(frozen=True)
 class Progress:
     phase: str
@@ -285,9 +290,7 @@ class Sequencer:
             return self._command(0.0)
         if self._pressure is None and self.phase in ACTIVE_PHASES:
             return self._command(0.0)   # no sample yet: wait (the stale check bounds the wait)
-        handler = {"approach": self._approach, "settle": self._settle, "confirm": self._confirm,
-                   "safe_stop": self._safe_stop, "safe_return": self._safe_return}[self.phase]
-        return self._command(handler())
+        return self._command(getattr(self, _PHASE_HANDLERS[self.phase])())
 
     def _command(self, flow: float) -> float:
         flow = float(flow)

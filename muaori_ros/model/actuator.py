@@ -152,8 +152,12 @@ class Actuator:
 
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
-        frames = chain_frames_floats(self._module_transforms(state, pressure_kpa))
-        return [(np.eye(3), np.zeros(3))] + [(np.array(r), np.array(p)) for r, p in frames]
+        return cap_frames_as_arrays(self.cap_frames_floats(state, pressure_kpa))
+
+    def cap_frames_floats(self, state: int, pressure_kpa: float) -> list:
+        """`cap_frames` above the base cap, as float tuples (the markers look at the tip
+        first and draw only when it moved)."""
+        return chain_frames_floats(self._module_transforms(state, pressure_kpa))
 
     def poses(self, states, pressures_kpa) -> tuple[np.ndarray, np.ndarray]:
         """Batched forward kinematics over many (state, pressure): (R (m,3,3), tips (m,3))."""
@@ -180,6 +184,11 @@ class Actuator:
         branches = self.module_branches(state)
         return sum(t.cavity.volume_ml(pressure_kpa, bool(b))
                    for t, b in zip(self.module_types, branches))
+
+
+def cap_frames_as_arrays(frames) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`Actuator.cap_frames` from its `cap_frames_floats`: arrays, the base cap first."""
+    return [(np.eye(3), np.zeros(3))] + [(np.array(r), np.array(p)) for r, p in frames]
 
 
 def load_actuator(design: str, library: str | None = None) -> Actuator:

@@ -18,6 +18,7 @@ from collections import deque
 import numpy as np
 
 from .model_parameters import actuator_from_parameters
+from ..model.actuator import cap_frames_as_arrays
 from ..errors import MessageError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
@@ -72,12 +73,14 @@ class MarkersNode:
         belief = self.belief
         if belief is None or not math.isfinite(belief.pressure_kpa):
             return
-        frames = self.actuator.cap_frames(belief.state, belief.pressure_kpa)
-        tip = frames[-1][1]
+        floats = self.actuator.cap_frames_floats(belief.state, belief.pressure_kpa)
+        tip = floats[-1][1] if floats else (0.0, 0.0, 0.0)
         if self._drawn is not None and len(self.targets) == self._drawn[1] and \
                 math.dist(tip, self._drawn[0]) < self.min_step_mm:
             return   # nothing a viewer would see has changed; the latched drawing stands
         self._drawn = (tuple(tip), len(self.targets))
+        frames = cap_frames_as_arrays(floats)
+        tip = frames[-1][1]
         outlines = [position + self.outline @ rotation.T for rotation, position in frames]
         self.path.append(messages.point_m(tip))
         self.publisher.publish(messages.actuator_markers(
