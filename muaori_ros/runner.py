@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .errors import SceneError
+from .io import messages, topics
 from .io.bag import BagRecorder
 from .runtime.local import LocalGraph
 from .scene import Scene, SceneNode
@@ -81,11 +82,12 @@ class LiveOptions:
 
 
 def build_graph(scene: Scene, recorder: BagRecorder | None = None,
-                twins: Twins | None = None, live: LiveOptions | None = None) -> LocalGraph:
+                twins: Twins | None = None, live: LiveOptions | None = None,
+                delivery: str = "copy") -> LocalGraph:
     nodes = ((live.node(scene),) if live else ()) + scene.nodes
     graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
                        parameters={node.name: node.parameters for node in nodes},
-                       clock=live.clock(scene) if live else None)
+                       clock=live.clock(scene) if live else None, delivery=delivery)
     try:
         for node in nodes:
             shell = node.kind.load()
@@ -164,22 +166,27 @@ class Progress:
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[Progress], None] | None = None,
               measure_nodes: bool = False, live: LiveOptions | None = None,
-              announce: Callable[[str], None] | None = None) -> dict:
+              announce: Callable[[str], None] | None = None, delivery: str = "copy") -> dict:
     """Run the scene; `progress` is called after every slice of the run (about one second
     of its clock, never more than a twentieth of it), and once at the end.
 
     `wall_seconds` in the report is the run's own wall time, from building the graph to the
-    bag closed; importing the node modules and opening the bag come before it
+    bag closed; importing the node modules, building the message types with their generated
+    code (`messages.prepare`, once per process) and opening the bag come before it
     (`startup_seconds`), as a CLI's start does. With `measure_nodes` the report also has
     `node_cpu_seconds`: CPU time per node and for the bus (bench/closed_loop.py). With `live`
     the graph is served to viewers and runs paced to the wall; it keeps going after the `until`
-    node finishes (the viewer may send more targets) until its length or Ctrl-C."""
+    node finishes (the viewer may send more targets) until its length or Ctrl-C. `delivery`
+    is the local graph's (LocalGraph): "cdr" is the reference the default is tested against."""
     duration = scene.duration_s if duration_s is None else duration_s
     startup = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
     bag_path = (out_dir / "bag").absolute()
     for node in scene.nodes:
         node.kind.load()          # imports only (scipy and friends): not the run's time
+    # The message types and their generated (de)serialisers: built once per process, like
+    # the imports; part of the start, not of the run.
+    messages.prepare(topic.type for topic in topics.TOPICS)
     twins = make_twins(scene) if scene.hardware == "twins" else None
     recorder = BagRecorder(bag_path, {"muaori.scene": scene.name, "muaori.design": scene.design,
                                       "muaori.hardware": scene.hardware})
@@ -190,7 +197,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     clock = [lambda: 0.0]   # the run time the fault log stamps (the graph may not exist yet)
     with _collect_node_faults(lambda: clock[0]()) as logged:
         try:
-            graph = build_graph(scene, recorder, twins, live)
+            graph = build_graph(scene, recorder, twins, live, delivery)
             if measure_nodes:
                 graph.measure_nodes()
             if live and announce:

@@ -18,6 +18,7 @@ from rosbags.interfaces import Nodetype
 
 from .. import units
 from ..errors import MessageError
+from .marker_cdr import serialize_marker_array
 from .typestore import typestore
 
 GAUGE_PRESSURE = "muaori_msgs/msg/GaugePressure"
@@ -82,6 +83,8 @@ def _layout(typename: str) -> tuple[type, frozenset, tuple[tuple[str, Any, bool]
 def make(typename: str, **fields: Any) -> Any:
     """A message of `typename` with every field not given at its rosidl default."""
     cls, names, layout = _layout(typename)
+    if len(fields) == len(names) and names.issuperset(fields):
+        return cls(**fields)            # every field given (the builders below, mostly)
     if not names.issuperset(fields):
         unknown = set(fields) - names
         raise MessageError(f"{typename} has no field(s) {', '.join(sorted(unknown))}")
@@ -92,6 +95,16 @@ def make(typename: str, **fields: Any) -> Any:
         else:
             values[name] = default() if factory else default
     return cls(**values)
+
+
+def prepare(typenames: Iterable[str]) -> None:
+    """Build the typestore and the code rosbags and cdr_copy generate for these types now
+    (once per process, as imports are), not at their first message."""
+    from .cdr_copy import copier
+    store = typestore()
+    for typename in typenames:
+        store.get_msgdef(typename)
+        copier(typename)
 
 
 def type_name(message: Any) -> str:
@@ -105,9 +118,17 @@ def serialize(message: Any, typename: str | None = None) -> bytes:
     """CDR bytes (with encapsulation header) exactly as a ROS publisher sends them."""
     typename = typename or type_name(message)
     try:
-        return bytes(typestore().serialize_cdr(message, typename))
+        if typename == MARKER_ARRAY:    # a long tip path: its points packed at once
+            data = serialize_marker_array(message, _serialize)
+            if data is not None:
+                return data
+        return _serialize(message, typename)
     except (TypeError, ValueError, AttributeError, KeyError, OverflowError, IndexError) as exc:
         raise MessageError(f"cannot serialise {typename}: {exc}") from exc
+
+
+def _serialize(message: Any, typename: str) -> bytes:
+    return bytes(typestore().serialize_cdr(message, typename))
 
 
 def deserialize(data: bytes | memoryview, typename: str) -> Any:
@@ -340,8 +361,8 @@ def actuator_state(t_s: float, diagram: Any, design_text: str, belief: Iterable[
                    pressure_kpa: float, pumped_volume_ml: float, tip_mm: Sequence[float],
                    fault_reason: str = "") -> Any:
     """ActuatorState for a belief over the diagram's states (most probable state labelled)."""
-    belief = np.asarray(list(belief), dtype=np.float64)
-    if belief.shape != (diagram.n_states,) or not np.all(np.isfinite(belief)) or np.any(belief < 0):
+    belief = np.asarray(belief if isinstance(belief, np.ndarray) else list(belief), dtype=np.float64)
+    if belief.shape != (diagram.n_states,) or not all(0.0 <= b < math.inf for b in belief.tolist()):
         raise MessageError(f"belief must be {diagram.n_states} finite probabilities >= 0")
     total = belief.sum()
     if total <= 0:
@@ -526,7 +547,8 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
     it built once (`point_m`), instead of converting every point again each time."""
     segments = []
     for outline in cap_outlines_mm:
-        for a, b in zip(outline, np.roll(outline, -1, axis=0)):
+        corners = np.asarray(outline, dtype=float).tolist()   # floats: point_m's input as before
+        for a, b in zip(corners, corners[1:] + corners[:1]):   # each side, the last closing it
             segments += [a, b]
     path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", () if tip_path_points is not None
                    else list(tip_path_mm), 0.0008, (0.9, 0.6, 0.1, 0.8))

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -17,12 +17,26 @@ from .state_diagram import StateDiagram
 
 @dataclass(frozen=True)
 class Pose:
-    """Tip of the actuator in the base frame, with the paper's two summary numbers."""
+    """Tip of the actuator in the base frame, with the paper's two summary numbers (worked
+    out when asked: most callers -- the estimator ten times a second -- want the tip only)."""
 
     tip_mm: np.ndarray
     rotation: np.ndarray
-    deployment: float      # ||d|| / h
-    theta_act_deg: float
+    height_mm: float = field(repr=False)
+
+    @cached_property
+    def _metrics(self) -> tuple[float, float]:
+        deployment, theta_act = tip_metrics(self.tip_mm, self.height_mm)
+        return float(deployment), float(theta_act)
+
+    @property
+    def deployment(self) -> float:
+        """||d|| / h"""
+        return self._metrics[0]
+
+    @property
+    def theta_act_deg(self) -> float:
+        return self._metrics[1]
 
 
 def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.ndarray:
@@ -36,22 +50,31 @@ def interpolate_keys(module_type: ModuleType, branch: int, pressure_kpa) -> np.n
 
 def interp_scalar(x: float, xp: list[float], fp: list[float]) -> float:
     """`np.interp(x, xp, fp)` for one float, the same arithmetic without the array round trip."""
+    return interp_columns(x, xp, (fp,))[0]
+
+
+def interp_columns(x: float, xp: list[float], columns) -> list[float]:
+    """`interp_scalar(x, xp, fp)` for every fp in `columns`, the knot found once."""
     if x != x:
-        return x
+        return [x for _ in columns]
     if x >= xp[-1]:
-        return fp[-1]
+        return [fp[-1] for fp in columns]
     if x < xp[0]:
-        return fp[0]
+        return [fp[0] for fp in columns]
     j = bisect_right(xp, x) - 1
     if xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    value = slope * (x - xp[j]) + fp[j]
-    if value != value:   # inf slope times 0: numpy's fall-backs
-        value = slope * (x - xp[j + 1]) + fp[j + 1]
-        if value != value and fp[j] == fp[j + 1]:
-            value = fp[j]
-    return value
+        return [fp[j] for fp in columns]
+    step, offset = xp[j + 1] - xp[j], x - xp[j]
+    values = []
+    for fp in columns:
+        slope = (fp[j + 1] - fp[j]) / step
+        value = slope * offset + fp[j]
+        if value != value:   # inf slope times 0: numpy's fall-backs
+            value = slope * (x - xp[j + 1]) + fp[j + 1]
+            if value != value and fp[j] == fp[j + 1]:
+                value = fp[j]
+        values.append(value)
+    return values
 
 
 class Actuator:
@@ -95,34 +118,46 @@ class Actuator:
         return tables
 
     @cached_property
-    def _module_layout(self) -> list[tuple[int, int, int | None]]:
-        """(group or -1, chirality, face) of every module."""
-        return [(int(g), m.chirality, m.face) for g, m in zip(self.module_groups, self.design)]
+    def _distinct_modules(self) -> tuple[list[tuple[int, int, int | None, dict]], list[int]]:
+        """The modules that move alike -- same type, chirality and side, so the same group
+        and branch in every state -- once each: ((group or -1, chirality, face, key table)
+        per distinct module, the distinct index of every module bottom first)."""
+        distinct, index, seen = [], [], {}
+        for group, module, table in zip(self.module_groups, self.design, self._key_tables):
+            key = (module.delta_mm, module.chirality, module.face)
+            if key not in seen:
+                seen[key] = len(distinct)
+                distinct.append((int(group), module.chirality, module.face, table))
+            index.append(seen[key])
+        return distinct, index
 
     def _module_transforms(self, state: int, pressure_kpa: float) -> list:
         # The scalar path on floats (the same interpolation as module_keys): the estimator
-        # and the markers call it at every state they publish.
+        # and the markers call it at every state they publish. Each distinct module is
+        # evaluated once (a 12-module stack of four kinds: four transforms, not twelve).
         self.diagram.check_state(state)
         p = float(pressure_kpa)
+        distinct, index = self._distinct_modules
         transforms = []
-        for (group, chirality, face), table in zip(self._module_layout, self._key_tables):
-            xp, (u_zs, thetas, phis) = table[(state >> group) & 1 if group >= 0 else 0]
-            u_z, theta, phi = interp_scalar(p, xp, u_zs), interp_scalar(p, xp, thetas), \
-                interp_scalar(p, xp, phis)
+        for group, chirality, face, table in distinct:
+            xp, columns = table[(state >> group) & 1 if group >= 0 else 0]
+            u_z, theta, phi = interp_columns(p, xp, columns)
             transforms.append(module_transform_floats(self.geometry, u_z, theta, phi, chirality, face))
-        return transforms
+        return [transforms[k] for k in index]
 
     def pose(self, state: int, pressure_kpa: float) -> Pose:
         """Scalar forward kinematics: one (state, pressure)."""
         rotation, tip = chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1]
-        tip = np.array(tip)
-        deployment, theta_act = tip_metrics(tip, self.geometry.height_mm)
-        return Pose(tip, np.array(rotation), float(deployment), float(theta_act))
+        return Pose(np.array(tip), np.array(rotation), self.geometry.height_mm)
 
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
-        frames = chain_frames_floats(self._module_transforms(state, pressure_kpa))
-        return [(np.eye(3), np.zeros(3))] + [(np.array(r), np.array(p)) for r, p in frames]
+        return cap_frames_as_arrays(self.cap_frames_floats(state, pressure_kpa))
+
+    def cap_frames_floats(self, state: int, pressure_kpa: float) -> list:
+        """`cap_frames` above the base cap, as float tuples (the markers look at the tip
+        first and draw only when it moved)."""
+        return chain_frames_floats(self._module_transforms(state, pressure_kpa))
 
     def poses(self, states, pressures_kpa) -> tuple[np.ndarray, np.ndarray]:
         """Batched forward kinematics over many (state, pressure): (R (m,3,3), tips (m,3))."""
@@ -149,6 +184,11 @@ class Actuator:
         branches = self.module_branches(state)
         return sum(t.cavity.volume_ml(pressure_kpa, bool(b))
                    for t, b in zip(self.module_types, branches))
+
+
+def cap_frames_as_arrays(frames) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`Actuator.cap_frames` from its `cap_frames_floats`: arrays, the base cap first."""
+    return [(np.eye(3), np.zeros(3))] + [(np.array(r), np.array(p)) for r, p in frames]
 
 
 def load_actuator(design: str, library: str | None = None) -> Actuator:
