@@ -76,6 +76,16 @@ class DetectorConfig:
     # unit snaps above threshold; 0.3 made the last of those z = 5.6 < k_sigma.
     flow_change_tolerance: float = 0.1
     min_noise_history: int = 32      # second differences needed before the noise is trusted
+    # The long scale: the same step test with `long_window` samples after the boundary and
+    # up to `long_history` before it (the line in volume fitted there), for steps too small
+    # for `window` (a unit in a long stack, an inward snap in 0.3 kPa noise). 0 turns it off.
+    long_window: int = 128
+    long_window_s: float = 3.0       # ... and at most this long (slow logs: not past the next snap)
+    long_history: int = 384
+    long_history_s: float = 6.0      # ... and at most this long (the curve bends over longer)
+    long_slope_history: int = 1024   # samples the long scale's slope is fitted over,
+    long_slope_history_s: float = 12.0   # at most this long: the slope drifts as the cavity stiffens
+    long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
@@ -122,11 +132,15 @@ class SnapDetector:
     def __init__(self, config: DetectorConfig | None = None):
         self.config = config or DetectorConfig()
         self._sweep: list[_Sample] = []
-        self._v: list[float] = []       # the sweep's volumes, compensated pressures and
-        self._p: list[float] = []       # lagged flows, as plain lists for quick slicing
-        self._q: list[float] = []
+        # Prefix sums over the kept part of the sweep of (v, p, q, vv, vp, qq, qp, qv), v, p
+        # and q taken from a reference (the first kept sample) so the sums stay small: any
+        # window's means and (co)variances then cost O(1) whatever its length.
+        self._sums: list[tuple] = [(0.0,) * 8]
+        self._ref = (0.0, 0.0, 0.0)
         self._slope_start = 0           # sweep position where the slope history may begin
-        self._slope_cache: tuple | None = None
+        # Centred (Sxx, Sxy) of the sweep's previous segment (between its last two snaps):
+        # the long scale pools its slope with the current one (one slope, an intercept each).
+        self._previous_segment = (0.0, 0.0)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -137,6 +151,7 @@ class SnapDetector:
         self._previous: tuple[float, float] | None = None
         self._flow_filtered = 0.0
         self._index = -1
+        self._period = 0.0            # running mean of the sample interval (s)
         self._settling = 0
         self.skipped = 0
         self._moving = 0
@@ -144,8 +159,8 @@ class SnapDetector:
         self._d2: deque[float] = deque(maxlen=1024)
         self._sigma: float | None = None
         self._since_sigma = 0
-        self._run: dict | None = None
-        self._next_candidate = 0      # sweep position of the first boundary still to test
+        self._runs: list[dict | None] = [None, None]   # a run in progress per scale
+        self._next = [0, 0]           # per scale: sweep position of the first boundary to test
 
     # -- public -----------------------------------------------------------------------------
     @property
@@ -188,6 +203,7 @@ class SnapDetector:
         if not dt > 0:
             raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
         self._previous = (t_s, volume_ml)
+        self._period = dt if self._period == 0.0 else self._period + 0.01 * (dt - self._period)
         if flow_ml_min is not None and math.isfinite(flow_ml_min):
             flow = flow_ml_min
         else:
@@ -224,10 +240,10 @@ class SnapDetector:
     # -- internals --------------------------------------------------------------------------
     def _append(self, sample: _Sample) -> None:
         sweep = self._sweep
+        if not sweep:
+            self._ref = (sample.v, sample.p, sample.flow_filtered)
         sweep.append(sample)
-        self._v.append(sample.v)
-        self._p.append(sample.p)
-        self._q.append(sample.flow_filtered)
+        self._add_sums(sample)
         if self._offset + len(sweep) - 1 >= self._slope_start:
             self._block.append((sample.v, sample.p))
             if len(self._block) == 16:
@@ -241,12 +257,32 @@ class SnapDetector:
             if self._sigma is None or self._since_sigma >= 32:
                 self._update_sigma()
         # Keep what a run in progress and the windows need.
-        keep = self.config.slope_window + 2 * self.config.window + 2 * self.config.guard + 8
-        if self._run is None and len(sweep) > 2 * keep:
+        cfg = self.config
+        keep = max(cfg.slope_window, cfg.long_slope_history) \
+            + 2 * max(cfg.window, cfg.long_window) + 2 * cfg.guard + 8
+        if self._runs[0] is None and self._runs[1] is None and len(sweep) > 2 * keep:
             drop = len(sweep) - keep
-            for buffer in (sweep, self._v, self._p, self._q):
-                del buffer[:drop]
+            del sweep[:drop]
             self._offset += drop
+            # Re-reference the sums on the first kept sample (they would grow without bound).
+            first = sweep[0]
+            self._ref = (first.v, first.p, first.flow_filtered)
+            self._sums = [(0.0,) * 8]
+            for kept in sweep:
+                self._add_sums(kept)
+
+    def _add_sums(self, sample: _Sample) -> None:
+        v0, p0, q0 = self._ref
+        v, p, q = sample.v - v0, sample.p - p0, sample.flow_filtered - q0
+        s = self._sums[-1]
+        self._sums.append((s[0] + v, s[1] + p, s[2] + q, s[3] + v * v, s[4] + v * p,
+                           s[5] + q * q, s[6] + q * p, s[7] + q * v))
+
+    def _window(self, k0: int, k1: int) -> tuple:
+        """Sums of (v, p, q, vv, vp, qq, qp, qv) over sweep positions [k0, k1), referenced."""
+        a, b = self._sums[k0 - self._offset], self._sums[k1 - self._offset]
+        return (b[0] - a[0], b[1] - a[1], b[2] - a[2], b[3] - a[3], b[4] - a[4],
+                b[5] - a[5], b[6] - a[6], b[7] - a[7])
 
     def _update_sigma(self) -> None:
         self._since_sigma = 0
@@ -257,104 +293,169 @@ class SnapDetector:
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
 
-    def _min_step_kpa(self) -> float:
+    def _min_step_kpa(self, scale: int = 0) -> float:
         """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
         count) form a staircase, not white noise: where the line crosses a count the windows
         differ by about a count. There a step must also exceed LSB_STEP_FRACTION counts."""
         lsb = self.config.lsb_kpa
         sigma = self.noise_kpa
+        floor = self.config.min_step_kpa if scale == 0 else self.config.long_min_step_kpa
         if lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb:
-            return max(self.config.min_step_kpa, LSB_STEP_FRACTION * lsb)
-        return self.config.min_step_kpa
+            return max(floor, LSB_STEP_FRACTION * lsb)
+        return floor
 
     def _position(self, k: int) -> _Sample:
         return self._sweep[k - self._offset]
 
+    def _scale_windows(self, scale: int) -> tuple[int, int]:
+        """(samples after the boundary, most samples before it) of a scale."""
+        cfg = self.config
+        if scale == 0:
+            return cfg.window, cfg.window
+        after = cfg.long_window
+        if self._period > 0:
+            after = min(after, max(2 * cfg.window, int(cfg.long_window_s / self._period)))
+        before = cfg.long_history
+        if self._period > 0:
+            before = min(before, max(2 * cfg.window, int(cfg.long_history_s / self._period)))
+        return after, before
+
+    def _long_scale_needed(self) -> bool:
+        """The long scale is for steps the short one cannot tell from noise: where k_sigma
+        short-window standard deviations lie below min_step_kpa, the short scale already sees
+        every step it may report, and long windows would only add their model error (the
+        curve's bend, a sequencer's ramps) to a noiseless stream."""
+        sigma = self.noise_kpa
+        if sigma is None:
+            return False
+        w = self.config.window
+        return self.config.k_sigma * sigma * math.sqrt(2.0 / w) > self._min_step_kpa(0)
+
+    def _long_slope_samples(self) -> int:
+        cfg = self.config
+        if self._period > 0:
+            return min(cfg.long_slope_history, max(2 * cfg.window, int(cfg.long_slope_history_s / self._period)))
+        return cfg.long_slope_history
+
     def _test_latest(self) -> list[Snap]:
-        w, g = self.config.window, self.config.guard
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
         end = self._offset + len(self._sweep)       # one past the last sweep position
+        found: list[Snap] = []
         candidate = end - w - g
-        if candidate - w < self._offset or candidate < self._next_candidate:
-            return []
-        return self._consider(candidate, candidate + g, end)
+        if candidate - w >= self._offset and candidate >= self._next[0]:
+            found += self._consider(0, candidate, candidate + g, end)
+        if cfg.long_window > w and self._long_scale_needed():
+            candidate = end - self._scale_windows(1)[0] - g
+            if candidate - 2 * w >= self._offset and candidate >= self._next[1]:
+                found += self._consider(1, candidate, candidate + g, end)
+        return found
 
     def _end_sweep(self) -> list[Snap]:
         """Test the tail of a sweep with shortened after-windows, then start afresh."""
         found: list[Snap] = []
-        w, g = self.config.window, self.config.guard
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
         end = self._offset + len(self._sweep)
         min_after = max(3, w // 2)
-        first = max(end - w - g + 1, self._next_candidate, self._offset + w)
-        for candidate in range(first, end - g - min_after + 1):
-            if candidate < self._next_candidate:  # an event was just emitted
-                continue
-            found += self._consider(candidate, candidate + g, end)
-        if self._run is not None:
-            found.append(self._emit())
-        self._sweep, self._offset, self._run = [], 0, None
-        self._v, self._p, self._q, self._slope_start = [], [], [], 0
-        self._slope_cache = None
+        scales = (0, 1) if cfg.long_window > w and self._long_scale_needed() else (0,)
+        for scale in scales:
+            after, _ = self._scale_windows(scale)
+            before = w if scale == 0 else 2 * w
+            first = max(end - after - g + 1, self._next[scale], self._offset + before)
+            for candidate in range(first, end - g - min_after + 1):
+                if candidate < self._next[scale]:  # an event was just emitted
+                    continue
+                found += self._consider(scale, candidate, candidate + g, end)
+            if self._runs[scale] is not None:
+                found.append(self._emit(scale))
+        self._sweep, self._offset, self._runs = [], 0, [None, None]
+        self._sums, self._slope_start = [(0.0,) * 8], 0
+        self._previous_segment = (0.0, 0.0)
         self._blocks.clear()
         self._block = []
-        self._next_candidate = 0
+        self._next = [0, 0]
         return found
 
-    def _consider(self, candidate: int, after_start: int, end: int) -> list[Snap]:
-        w = self.config.window
-        fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
+    def _consider(self, scale: int, candidate: int, after_start: int, end: int) -> list[Snap]:
+        after, longest_before = self._scale_windows(scale)
+        if scale == 0:
+            fit = self._step_fit(candidate - after, candidate, after_start,
+                                 min(after_start + after, end))
+        else:
+            # The line before the boundary, fitted over everything since the last snap settled
+            # (up to `long_history`), predicted into the after-window.
+            start = max(self._offset, self._slope_start)
+            b0 = max(start, candidate - longest_before)
+            if candidate - b0 < 2 * self.config.window:
+                return []
+            h0 = max(start, candidate - self._long_slope_samples())
+            fit = self._step_fit(b0, candidate, after_start, min(after_start + after, end), h0,
+                                 self._previous_segment)
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
-            abs(fit["step"]) >= self._min_step_kpa()
+            abs(fit["step"]) >= self._min_step_kpa(scale)
+        run = self._runs[scale]
         if passes:
-            if self._run is None:
-                self._run = {"start": candidate, "best": candidate, "fit": fit}
-            elif fit["signed_z"] > self._run["fit"]["signed_z"]:
-                self._run["best"], self._run["fit"] = candidate, fit
+            if run is None:
+                self._runs[scale] = run = {"start": candidate, "best": candidate, "fit": fit}
+            elif fit["signed_z"] > run["fit"]["signed_z"]:
+                run["best"], run["fit"] = candidate, fit
             # A run cannot be longer than the windows explain; end it rather than grow forever.
-            if candidate - self._run["start"] > 2 * w + self.config.guard:
-                found.append(self._emit())
-        elif self._run is not None:
-            found.append(self._emit())
+            if candidate - run["start"] > 2 * after + self.config.guard:
+                found.append(self._emit(scale))
+        elif run is not None and (scale == 0 or candidate - run["best"] > self.config.guard + after // 4):
+            # The long scale holds a run past a dip below the threshold: a step only partly
+            # inside its after-window passes early, and the full step lies further on.
+            found.append(self._emit(scale))
         return found
 
-    def _step_fit(self, b0: int, b1: int, a0: int, a1: int,
-                  history: tuple[float, float] | None = None) -> dict | None:
+    def _step_fit(self, b0: int, b1: int, a0: int, a1: int, h0: int | None = None,
+                  pooled: tuple[float, float] = (0.0, 0.0)) -> dict | None:
         """Step between sweep positions [b0, b1) and [a0, a1) on a common slope.
 
-        The slope comes from the longer history before the boundary (`slope_window`
-        samples since the last snap settled): over a few samples the pressure barely moves
-        with volume, so a slope fitted to the short windows alone would be mostly noise."""
+        The slope comes from the longer history [h0, b1) before the boundary (by default
+        `slope_window` samples since the last snap settled): over a few samples the pressure
+        barely moves with volume, so a slope fitted to the short windows alone would be
+        mostly noise. `pooled` adds the centred sums of an earlier segment to the slope's
+        (the long scale's: the line's slope barely changes from one unit's snap to the next,
+        and far from the boundary it pins the slope that the step is extrapolated with).
+        Every sum comes from the prefix sums: O(1) whatever the lengths."""
         sigma = self.noise_kpa
         if sigma is None or a1 - a0 < 2:
             return None
         cfg = self.config
-        o = self._offset
-        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
-        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
-        n1, n2 = len(vb), len(va)
-        mv1, mp1, mv2, mp2 = sum(vb) / n1, sum(pb) / n1, sum(va) / n2, sum(pa) / n2
-        h0 = max(o, self._slope_start, b1 - cfg.slope_window)
-        if history is not None:
-            sxx, sxy = history
-        elif b1 - h0 >= 2 * cfg.window:
-            sxx, sxy = self._history_fit(h0, b1)
+        n1, n2 = b1 - b0, a1 - a0
+        sb, sa = self._window(b0, b1), self._window(a0, a1)
+        mv1, mp1, mq1 = sb[0] / n1, sb[1] / n1, sb[2] / n1
+        mv2, mp2, mq2 = sa[0] / n2, sa[1] / n2, sa[2] / n2
+        if h0 is None:
+            h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
+        if b1 - h0 >= 2 * cfg.window:
+            sh = sb if h0 == b0 else self._window(h0, b1)
+            nh = b1 - h0
+            sxx = sh[3] - sh[0] * sh[0] / nh + pooled[0]
+            sxy = sh[4] - sh[0] * sh[1] / nh + pooled[1]
         else:  # not enough history since the last snap: pool the two windows
-            sxx = sum((x - mv1) ** 2 for x in vb) + sum((x - mv2) ** 2 for x in va)
-            sxy = (sum((x - mv1) * (y - mp1) for x, y in zip(vb, pb))
-                   + sum((x - mv2) * (y - mp2) for x, y in zip(va, pa)))
+            sxx = (sb[3] - n1 * mv1 * mv1) + (sa[3] - n2 * mv2 * mv2)
+            sxy = (sb[4] - n1 * mv1 * mp1) + (sa[4] - n2 * mv2 * mp2)
         if sxx <= 0:
             return None
         slope = sxy / sxx
-        step = float((mp2 - mp1) - slope * (mv2 - mv1))
+        step = (mp2 - mp1) - slope * (mv2 - mv1)
         variance = 1.0 / n1 + 1.0 / n2
-        residual = self._residual_resistance_fit(b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma)
-        if residual is not None:
-            step, variance = residual
+        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
+        if prior_sd > 0:
+            residual = self._residual_resistance_fit(sb, sa, n1, n2, slope, step, sigma, prior_sd)
+            if residual is not None:
+                step, variance = residual
         sd = sigma * math.sqrt(variance + (mv2 - mv1) ** 2 / sxx)
+        v0, p0, _ = self._ref
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
-                "intercept_before": float(mp1 - slope * mv1)}
+                "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
 
-    def _residual_resistance_fit(self, b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma):
+    @staticmethod
+    def _residual_resistance_fit(sb, sa, n1, n2, slope, step0, sigma, prior_sd):
         """(step, variance of the step / sigma^2) with a residual resistance fitted alongside.
 
         Compensation removes `R q_f` with the configured R; what an R that is a little off
@@ -364,60 +465,41 @@ class SnapDetector:
         near its set-point) r is pinned by the jitter and a snap stands out from it; at a
         single rate change on the boundary r and the step share the evidence, and the step's
         variance grows by about (tolerance R dq / sigma)^2 -- a rate change alone is not a
-        snap. None when there is nothing to fit (R = 0, or the flow never changes)."""
-        cfg = self.config
-        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
-        if not prior_sd > 0:
-            return None
-        o = self._offset
-        qb, qa = self._q[b0 - o:b1 - o], self._q[a0 - o:a1 - o]
-        n1, n2 = len(qb), len(qa)
-        mq1, mq2 = sum(qb) / n1, sum(qa) / n2
+        snap. None when there is nothing to fit (the flow never changes)."""
+        mq1, mq2 = sb[2] / n1, sa[2] / n2
         # Within each window, centred: the intercepts take the window means, so the flow
         # term only sees the deviations plus the difference of the window means.
-        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
-        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
-        sqq = sqy = 0.0
-        for qs, vs, ps, mq, mv, mp in ((qb, vb, pb, mq1, mv1, mp1), (qa, va, pa, mq2, mv2, mp2)):
-            for q, x, y in zip(qs, vs, ps):
-                d = q - mq
-                sqq += d * d
-                sqy += d * ((y - mp) - slope * (x - mv))
-        if sqq == 0.0 and mq1 == mq2:
+        sqq = (sb[5] - n1 * mq1 * mq1) + (sa[5] - n2 * mq2 * mq2)
+        sqy = ((sb[6] - mq1 * sb[1]) - slope * (sb[7] - mq1 * sb[0])
+               + (sa[6] - mq2 * sa[1]) - slope * (sa[7] - mq2 * sa[0]))
+        dq = mq2 - mq1
+        if sqq <= 1e-12 * (n1 + n2) and abs(dq) <= 1e-9:
             return None
+        sqq = max(sqq, 0.0)
         # Model per sample: y = a + s H + r q, solved for (a, s) in closed form per window:
         # the window means give a and a + s once r is known, and r's normal equation
         # combines the within-window covariance, the prior and the mean difference.
-        dq = mq2 - mq1
-        step0 = float((mp2 - mp1) - slope * (mv2 - mv1))
         h = 1.0 / (1.0 / n1 + 1.0 / n2)        # information of the step from the two means
-        precision_r = sqq / sigma ** 2 + 1.0 / prior_sd ** 2
-        # Joint Gaussian over (s, r): information matrix [[h, h dq], [h dq, h dq^2 + P]] / sigma^2
-        # with P = precision_r sigma^2; eliminate r for the step's marginal.
-        info_ss, info_sr = h / sigma ** 2, h * dq / sigma ** 2
-        info_rr = h * dq ** 2 / sigma ** 2 + precision_r
-        b_s, b_r = h * step0 / sigma ** 2, (h * dq * step0 + sqy) / sigma ** 2
-        det = info_ss * info_rr - info_sr ** 2
-        step = (info_rr * b_s - info_sr * b_r) / det
-        return float(step), float(info_rr / det / sigma ** 2)   # var(step) = (I^-1)_ss
+        # Joint Gaussian over (s, r), information matrix (times sigma^2)
+        # [[h, h dq], [h dq, h dq^2 + sqq + sigma^2 / prior^2]]; eliminate r for the step.
+        info_rr = h * dq * dq + sqq + sigma * sigma / (prior_sd * prior_sd)
+        info_sr = h * dq
+        b_s, b_r = h * step0, h * dq * step0 + sqy
+        det = h * info_rr - info_sr * info_sr
+        return (info_rr * b_s - info_sr * b_r) / det, info_rr / det   # var(step) / sigma^2
 
-    def _history_fit(self, h0: int, h1: int) -> tuple[float, float]:
-        """(Sxx, Sxy) of the slope history [h0, h1); refitted every few samples only, since
-        the curve's slope changes far slower than the samples come."""
-        cached = self._slope_cache
-        if cached is not None and 0 <= h1 - cached[1] < 8 and cached[0] >= self._slope_start:
-            return cached[2], cached[3]
-        o = self._offset
-        vh = np.asarray(self._v[h0 - o:h1 - o])
-        ph = np.asarray(self._p[h0 - o:h1 - o])
-        dv = vh - vh.sum() / len(vh)
-        sxx = float(dv @ dv)
-        sxy = float(dv @ (ph - ph.sum() / len(ph)))
-        self._slope_cache = (h0, h1, sxx, sxy)
-        return sxx, sxy
+    def _line_slope(self, h0: int, h1: int) -> float | None:
+        """dp/dV of a straight line fitted over sweep positions [h0, h1)."""
+        n = h1 - h0
+        if n < 2:
+            return None
+        s = self._window(h0, h1)
+        sxx = s[3] - s[0] * s[0] / n
+        return (s[4] - s[0] * s[1] / n) / sxx if sxx > 0 else None
 
-    def _emit(self) -> Snap:
-        run, self._run = self._run, None
+    def _emit(self, scale: int) -> Snap:
+        run = self._runs[scale]
+        self._runs[scale] = None
         fit, best = run["fit"], run["best"]
         w, g = self.config.window, self.config.guard
         sigma = self.noise_kpa or 0.0
@@ -427,12 +509,9 @@ class SnapDetector:
         last = self._offset + len(self._sweep)
         first = max(best - g, self._offset + w, self._slope_start + w)
         h0 = max(self._offset, self._slope_start, first - self.config.slope_window)
-        if first - h0 >= 2 * w:
-            sxx, sxy = self._history_fit(h0, first)
-            slope = sxy / sxx if sxx > 0 else fit["slope"]
-        else:
+        slope = self._line_slope(h0, first) if first - h0 >= 2 * w else None
+        if slope is None:
             slope = fit["slope"]
-        self._slope_cache = None
         snap_at, best_score = best, -math.inf
         tau = self.config.tube_tau_s
         for k in range(first, min(best + g, last - w - g) + 1):
@@ -453,9 +532,20 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
-        self._next_candidate = snap_at + g + w
+        # Each scale's next boundary leaves its before-window clear of this snap; a run of
+        # the other scale that began before that saw this snap and is dropped.
+        segment_start = max(self._offset, self._slope_start)
+        if snap_at - segment_start >= 2 * w:
+            sums = self._window(segment_start, snap_at)
+            n = snap_at - segment_start
+            self._previous_segment = (sums[3] - sums[0] * sums[0] / n, sums[4] - sums[0] * sums[1] / n)
+        else:
+            self._previous_segment = (0.0, 0.0)
         self._slope_start = snap_at + g
-        self._slope_cache = None
+        self._next = [snap_at + g + w, snap_at + g + 2 * w]
+        for other, pending in enumerate(self._runs):
+            if pending is not None and pending["start"] < self._next[other]:
+                self._runs[other] = None
         chord = self._chord_slope(sample.v, before)
         self._blocks.clear()
         self._block = []
