@@ -156,3 +156,31 @@ def test_any_stream_gives_events_that_oppose_their_sweep(steps, quantised):
         assert (snap.step_kpa < 0) == (snap.direction == "+")
         assert snap.z > detector.config.k_sigma and abs(snap.step_kpa) >= detector.config.min_step_kpa
         assert math.isfinite(snap.pressure_before_kpa) and math.isfinite(snap.volume_ml)
+
+
+def small_step_sweep(seed, step_kpa, noise_kpa=0.1, period_s=0.015, flow_ml_min=30.0, slope=0.2):
+    """A deflation sweep of a long stack: pressure a line in volume (dp/dV = `slope`), one
+    inward snap (a rise of `step_kpa`) half-way, Gaussian noise; volumes rounded to 1 uL."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 40.0, period_s)
+    v = -flow_ml_min / 60.0 * t
+    p = -10.0 + slope * v + np.where(t >= 20.0, step_kpa, 0.0) + rng.normal(0.0, noise_kpa, len(t))
+    return t, np.round(v, 3), p
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_a_step_below_the_short_windows_reach_is_found_by_the_long_scale(seed):
+    # 0.15 kPa in 0.1 kPa noise: z ~ 2.6 over 12-sample windows, ~ 11 over the long ones.
+    t, v, p = small_step_sweep(seed, 0.15)
+    short_only = detect_snaps(t, v, p, DetectorConfig(long_window=0))
+    assert short_only == []
+    events = detect_snaps(t, v, p, DetectorConfig())
+    assert [e.direction for e in events] == ["-"]
+    assert abs(events[0].t_s - 20.0) < 0.3
+    assert events[0].step_kpa == pytest.approx(0.15, abs=0.05)
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23, 24])
+def test_the_long_scale_adds_no_event_to_noise_alone(seed):
+    t, v, p = small_step_sweep(seed, 0.0, noise_kpa=0.3)
+    assert detect_snaps(t, v, p, DetectorConfig()) == []
