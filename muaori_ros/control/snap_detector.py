@@ -37,6 +37,7 @@ a new sweep.
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from dataclasses import dataclass
 
@@ -76,16 +77,18 @@ class DetectorConfig:
     # unit snaps above threshold; 0.3 made the last of those z = 5.6 < k_sigma.
     flow_change_tolerance: float = 0.1
     min_noise_history: int = 32      # second differences needed before the noise is trusted
-    # The long scale: the same step test with `long_window` samples after the boundary and
-    # up to `long_history` before it (the line in volume fitted there), for steps too small
-    # for `window` (a unit in a long stack, an inward snap in 0.3 kPa noise). 0 turns it off.
+    # The long scale, for steps too small for `window` (a unit in a long stack, an inward
+    # snap in 0.3 kPa noise): one curve (line plus bend) in volume through up to
+    # `long_history` samples before the boundary and `long_window` after it, an intercept
+    # each side. 0 turns it off.
     long_window: int = 128
     long_window_s: float = 3.0       # ... and at most this long (slow logs: not past the next snap)
-    long_history: int = 384
-    long_history_s: float = 6.0      # ... and at most this long (the curve bends over longer)
-    long_slope_history: int = 1024   # samples the long scale's slope is fitted over,
-    long_slope_history_s: float = 12.0   # at most this long: the slope drifts as the cavity stiffens
+    long_history: int = 1024
+    long_history_s: float = 12.0     # ... and at most this long
     long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
+    long_stride: int = 4             # the long scale tests every this many boundaries (its
+                                     # z moves slowly along the sweep; the snap is then placed
+                                     # to the sample by the template, as for the short scale)
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
@@ -135,12 +138,9 @@ class SnapDetector:
         # Prefix sums over the kept part of the sweep of (v, p, q, vv, vp, qq, qp, qv), v, p
         # and q taken from a reference (the first kept sample) so the sums stay small: any
         # window's means and (co)variances then cost O(1) whatever its length.
-        self._sums: list[tuple] = [(0.0,) * 8]
+        self._sums: list[tuple] = [(0.0,) * 12]
         self._ref = (0.0, 0.0, 0.0)
         self._slope_start = 0           # sweep position where the slope history may begin
-        # Centred (Sxx, Sxy) of the sweep's previous segment (between its last two snaps):
-        # the long scale pools its slope with the current one (one slope, an intercept each).
-        self._previous_segment = (0.0, 0.0)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -258,7 +258,7 @@ class SnapDetector:
                 self._update_sigma()
         # Keep what a run in progress and the windows need.
         cfg = self.config
-        keep = max(cfg.slope_window, cfg.long_slope_history) \
+        keep = max(cfg.slope_window, cfg.long_history) \
             + 2 * max(cfg.window, cfg.long_window) + 2 * cfg.guard + 8
         if self._runs[0] is None and self._runs[1] is None and len(sweep) > 2 * keep:
             drop = len(sweep) - keep
@@ -267,7 +267,7 @@ class SnapDetector:
             # Re-reference the sums on the first kept sample (they would grow without bound).
             first = sweep[0]
             self._ref = (first.v, first.p, first.flow_filtered)
-            self._sums = [(0.0,) * 8]
+            self._sums = [(0.0,) * 12]
             for kept in sweep:
                 self._add_sums(kept)
 
@@ -275,14 +275,15 @@ class SnapDetector:
         v0, p0, q0 = self._ref
         v, p, q = sample.v - v0, sample.p - p0, sample.flow_filtered - q0
         s = self._sums[-1]
-        self._sums.append((s[0] + v, s[1] + p, s[2] + q, s[3] + v * v, s[4] + v * p,
-                           s[5] + q * q, s[6] + q * p, s[7] + q * v))
+        vv = v * v
+        self._sums.append((s[0] + v, s[1] + p, s[2] + q, s[3] + vv, s[4] + v * p,
+                           s[5] + q * q, s[6] + q * p, s[7] + q * v,
+                           s[8] + vv * v, s[9] + vv * vv, s[10] + vv * p, s[11] + vv * q))
 
     def _window(self, k0: int, k1: int) -> tuple:
-        """Sums of (v, p, q, vv, vp, qq, qp, qv) over sweep positions [k0, k1), referenced."""
-        a, b = self._sums[k0 - self._offset], self._sums[k1 - self._offset]
-        return (b[0] - a[0], b[1] - a[1], b[2] - a[2], b[3] - a[3], b[4] - a[4],
-                b[5] - a[5], b[6] - a[6], b[7] - a[7])
+        """Sums of (v, p, q, vv, vp, qq, qp, qv, vvv, vvvv, vvp, vvq) over sweep positions
+        [k0, k1), referenced."""
+        return tuple(map(operator.sub, self._sums[k1 - self._offset], self._sums[k0 - self._offset]))
 
     def _update_sigma(self) -> None:
         self._since_sigma = 0
@@ -308,16 +309,15 @@ class SnapDetector:
         return self._sweep[k - self._offset]
 
     def _scale_windows(self, scale: int) -> tuple[int, int]:
-        """(samples after the boundary, most samples before it) of a scale."""
+        """(most samples after the boundary, most samples before it) of a scale: the long
+        scale's capped in seconds as well as in samples."""
         cfg = self.config
         if scale == 0:
             return cfg.window, cfg.window
-        after = cfg.long_window
+        after, before = cfg.long_window, cfg.long_history
         if self._period > 0:
             after = min(after, max(2 * cfg.window, int(cfg.long_window_s / self._period)))
-        before = cfg.long_history
-        if self._period > 0:
-            before = min(before, max(2 * cfg.window, int(cfg.long_history_s / self._period)))
+            before = min(before, max(4 * cfg.window, int(cfg.long_history_s / self._period)))
         return after, before
 
     def _long_scale_needed(self) -> bool:
@@ -331,12 +331,6 @@ class SnapDetector:
         w = self.config.window
         return self.config.k_sigma * sigma * math.sqrt(2.0 / w) > self._min_step_kpa(0)
 
-    def _long_slope_samples(self) -> int:
-        cfg = self.config
-        if self._period > 0:
-            return min(cfg.long_slope_history, max(2 * cfg.window, int(cfg.long_slope_history_s / self._period)))
-        return cfg.long_slope_history
-
     def _test_latest(self) -> list[Snap]:
         cfg = self.config
         w, g = cfg.window, cfg.guard
@@ -346,9 +340,11 @@ class SnapDetector:
         if candidate - w >= self._offset and candidate >= self._next[0]:
             found += self._consider(0, candidate, candidate + g, end)
         if cfg.long_window > w and self._long_scale_needed():
-            candidate = end - self._scale_windows(1)[0] - g
-            if candidate - 2 * w >= self._offset and candidate >= self._next[1]:
-                found += self._consider(1, candidate, candidate + g, end)
+            after = self._scale_windows(1)[0]
+            candidate = end - after - g
+            if candidate % cfg.long_stride == 0 and candidate - 4 * w >= self._offset \
+                    and candidate >= self._next[1]:
+                found += self._consider(1, candidate, candidate + g, end, after)
         return found
 
     def _end_sweep(self) -> list[Snap]:
@@ -361,37 +357,37 @@ class SnapDetector:
         scales = (0, 1) if cfg.long_window > w and self._long_scale_needed() else (0,)
         for scale in scales:
             after, _ = self._scale_windows(scale)
-            before = w if scale == 0 else 2 * w
+            before = w if scale == 0 else 4 * w
             first = max(end - after - g + 1, self._next[scale], self._offset + before)
             for candidate in range(first, end - g - min_after + 1):
                 if candidate < self._next[scale]:  # an event was just emitted
+                    continue
+                if scale == 1 and candidate % cfg.long_stride:
                     continue
                 found += self._consider(scale, candidate, candidate + g, end)
             if self._runs[scale] is not None:
                 found.append(self._emit(scale))
         self._sweep, self._offset, self._runs = [], 0, [None, None]
-        self._sums, self._slope_start = [(0.0,) * 8], 0
-        self._previous_segment = (0.0, 0.0)
+        self._sums, self._slope_start = [(0.0,) * 12], 0
         self._blocks.clear()
         self._block = []
         self._next = [0, 0]
         return found
 
-    def _consider(self, scale: int, candidate: int, after_start: int, end: int) -> list[Snap]:
-        after, longest_before = self._scale_windows(scale)
+    def _consider(self, scale: int, candidate: int, after_start: int, end: int,
+                  after: int | None = None) -> list[Snap]:
+        if after is None:
+            after = self._scale_windows(scale)[0]
         if scale == 0:
             fit = self._step_fit(candidate - after, candidate, after_start,
                                  min(after_start + after, end))
         else:
-            # The line before the boundary, fitted over everything since the last snap settled
-            # (up to `long_history`), predicted into the after-window.
+            # Everything since the last snap settled, up to `long_history`, before the boundary.
             start = max(self._offset, self._slope_start)
-            b0 = max(start, candidate - longest_before)
-            if candidate - b0 < 2 * self.config.window:
+            b0 = max(start, candidate - self._scale_windows(1)[1])
+            if candidate - b0 < 4 * self.config.window:
                 return []
-            h0 = max(start, candidate - self._long_slope_samples())
-            fit = self._step_fit(b0, candidate, after_start, min(after_start + after, end), h0,
-                                 self._previous_segment)
+            fit = self._bent_step_fit(b0, candidate, after_start, min(after_start + after, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
             abs(fit["step"]) >= self._min_step_kpa(scale)
@@ -410,17 +406,13 @@ class SnapDetector:
             found.append(self._emit(scale))
         return found
 
-    def _step_fit(self, b0: int, b1: int, a0: int, a1: int, h0: int | None = None,
-                  pooled: tuple[float, float] = (0.0, 0.0)) -> dict | None:
+    def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
         """Step between sweep positions [b0, b1) and [a0, a1) on a common slope.
 
         The slope comes from the longer history [h0, b1) before the boundary (by default
         `slope_window` samples since the last snap settled): over a few samples the pressure
         barely moves with volume, so a slope fitted to the short windows alone would be
-        mostly noise. `pooled` adds the centred sums of an earlier segment to the slope's
-        (the long scale's: the line's slope barely changes from one unit's snap to the next,
-        and far from the boundary it pins the slope that the step is extrapolated with).
-        Every sum comes from the prefix sums: O(1) whatever the lengths."""
+        mostly noise. Every sum comes from the prefix sums: O(1) whatever the lengths."""
         sigma = self.noise_kpa
         if sigma is None or a1 - a0 < 2:
             return None
@@ -429,13 +421,12 @@ class SnapDetector:
         sb, sa = self._window(b0, b1), self._window(a0, a1)
         mv1, mp1, mq1 = sb[0] / n1, sb[1] / n1, sb[2] / n1
         mv2, mp2, mq2 = sa[0] / n2, sa[1] / n2, sa[2] / n2
-        if h0 is None:
-            h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
+        h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
         if b1 - h0 >= 2 * cfg.window:
             sh = sb if h0 == b0 else self._window(h0, b1)
             nh = b1 - h0
-            sxx = sh[3] - sh[0] * sh[0] / nh + pooled[0]
-            sxy = sh[4] - sh[0] * sh[1] / nh + pooled[1]
+            sxx = sh[3] - sh[0] * sh[0] / nh
+            sxy = sh[4] - sh[0] * sh[1] / nh
         else:  # not enough history since the last snap: pool the two windows
             sxx = (sb[3] - n1 * mv1 * mv1) + (sa[3] - n2 * mv2 * mv2)
             sxy = (sb[4] - n1 * mv1 * mp1) + (sa[4] - n2 * mv2 * mp2)
@@ -453,6 +444,86 @@ class SnapDetector:
         v0, p0, _ = self._ref
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
                 "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
+
+    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+        """The long scale's step: one curve p = a + s x + k x^2 (x the volume from the
+        boundary) through [b0, b1) and [a0, a1), an intercept each side, plus the residual
+        resistance r q (prior as in `_residual_resistance_fit`); the step is the difference of
+        the intercepts, its variance from the inverse normal matrix. The curvature term keeps
+        the cavity's stiffening (a bend over a long history) from passing for a step."""
+        sigma = self.noise_kpa
+        if sigma is None or a1 - a0 < 2:
+            return None
+        cfg = self.config
+        sb, sa = self._window(b0, b1), self._window(a0, a1)
+        n1, n2 = b1 - b0, a1 - a0
+        c = 0.5 * (self._position(b1 - 1).v + self._position(a0).v) - self._ref[0]
+
+        def moments(w, n):   # sums of x, x^2, x^3, x^4, p, x p, x^2 p, q, x q, x^2 q, q q, q p
+            sv, sp, sq, svv, svp, sqq, sqp, sqv, s3, s4, svvp, svvq = w
+            x1 = sv - n * c
+            x2 = svv - 2 * c * sv + n * c * c
+            x3 = s3 - 3 * c * svv + 3 * c * c * sv - n * c ** 3
+            x4 = s4 - 4 * c * s3 + 6 * c * c * svv - 4 * c ** 3 * sv + n * c ** 4
+            xp = svp - c * sp
+            x2p = svvp - 2 * c * svp + c * c * sp
+            xq = sqv - c * sq
+            x2q = svvq - 2 * c * sqv + c * c * sq
+            return x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp
+
+        # Intercepts eliminated: within-window centred sums of (x, z = x^2, q) against each
+        # other and p; the slope, curvature and residual resistance solve a 3x3 system, and
+        # the step is the difference of window means less what they explain.
+        cxx = cxz = czz = cxp = czp = cxq = czq = cqq = cqp = 0.0
+        means = []
+        for w, n in ((sb, n1), (sa, n2)):
+            x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp = moments(w, n)
+            cxx += x2 - x1 * x1 / n
+            cxz += x3 - x1 * x2 / n
+            czz += x4 - x2 * x2 / n
+            cxp += xp - x1 * sp / n
+            czp += x2p - x2 * sp / n
+            cxq += xq - x1 * sq / n
+            czq += x2q - x2 * sq / n
+            cqq += sqq - sq * sq / n
+            cqp += sqp - sq * sp / n
+            means.append((x1 / n, x2 / n, sq / n, sp / n))
+        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means
+        dx, dz, dq = mx2 - mx1, mz2 - mz1, mq2 - mq1
+        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
+        with_r = prior_sd > 0 and (cqq > 1e-12 * (n1 + n2) or abs(dq) > 1e-9)
+        if with_r:
+            # [[cxx, cxz, cxq], [cxz, czz, czq], [cxq, czq, crr]] by its adjugate.
+            crr = max(cqq, 0.0) + (sigma / prior_sd) ** 2
+            i11 = czz * crr - czq * czq
+            i12 = cxq * czq - cxz * crr
+            i13 = cxz * czq - czz * cxq
+            i22 = cxx * crr - cxq * cxq
+            i23 = cxz * cxq - cxx * czq
+            i33 = cxx * czz - cxz * cxz
+            det = cxx * i11 + cxz * i12 + cxq * i13
+            if not det > 0:
+                return None
+            slope = (i11 * cxp + i12 * czp + i13 * cqp) / det
+            bend = (i12 * cxp + i22 * czp + i23 * cqp) / det
+            r = (i13 * cxp + i23 * czp + i33 * cqp) / det
+            quad = (i11 * dx * dx + i22 * dz * dz + i33 * dq * dq
+                    + 2.0 * (i12 * dx * dz + i13 * dx * dq + i23 * dz * dq)) / det
+        else:
+            det = cxx * czz - cxz * cxz
+            if not det > 0:
+                return None
+            slope = (czz * cxp - cxz * czp) / det
+            bend = (cxx * czp - cxz * cxp) / det
+            r = 0.0
+            quad = (czz * dx * dx - 2.0 * cxz * dx * dz + cxx * dz * dz) / det
+        step = (mp2 - mp1) - slope * dx - bend * dz - r * dq
+        sd = sigma * math.sqrt(1.0 / n1 + 1.0 / n2 + max(quad, 0.0))
+        v0, p0, _ = self._ref
+        # The curve's value at the boundary from the before side, as a line there.
+        at_boundary = mp1 - slope * mx1 - bend * mz1 - r * mq1
+        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
+                "intercept_before": at_boundary + p0 - slope * (c + v0)}
 
     @staticmethod
     def _residual_resistance_fit(sb, sa, n1, n2, slope, step0, sigma, prior_sd):
@@ -534,15 +605,8 @@ class SnapDetector:
         before = fit["intercept_before"] + fit["slope"] * sample.v
         # Each scale's next boundary leaves its before-window clear of this snap; a run of
         # the other scale that began before that saw this snap and is dropped.
-        segment_start = max(self._offset, self._slope_start)
-        if snap_at - segment_start >= 2 * w:
-            sums = self._window(segment_start, snap_at)
-            n = snap_at - segment_start
-            self._previous_segment = (sums[3] - sums[0] * sums[0] / n, sums[4] - sums[0] * sums[1] / n)
-        else:
-            self._previous_segment = (0.0, 0.0)
         self._slope_start = snap_at + g
-        self._next = [snap_at + g + w, snap_at + g + 2 * w]
+        self._next = [snap_at + g + w, snap_at + g + 4 * w]
         for other, pending in enumerate(self._runs):
             if pending is not None and pending["start"] < self._next[other]:
                 self._runs[other] = None
