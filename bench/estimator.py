@@ -154,7 +154,8 @@ def run_ours(actuator, log: GeneratedLog):
     (result,), fitted = replay_many(actuator, [pump_log])
     wall = time.perf_counter() - start
     est = result.estimator
-    found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm, max(1, e.attribution.units),
+    found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm,
+              max(1, e.units_in_hindsight if e.units_in_hindsight is not None else e.attribution.units),
               e.snap.pressure_before_kpa) for e in est.events]
     counts = est.belief.most_probable_counts()
     final = {g.delta_mm: c for g, c in zip(est.belief.groups, counts)}

@@ -105,3 +105,28 @@ def test_belief_stays_a_probability_distribution(library, sequence):
         assert np.all(belief.probability >= 0) and belief.probability.sum() == pytest.approx(1.0)
         states, partial = belief.state_probabilities()
         assert states.sum() + partial == pytest.approx(1.0)
+
+
+def test_a_pair_read_as_one_is_two_in_hindsight_when_no_second_snap_follows(library):
+    # [4\\2;3//6;4\\2], both Delta 4 units out. One inward event of 1.4 pop volumes: by its
+    # size one unit is likelier; the sweep then goes 4 kPa past the group's threshold with no
+    # other snap of it, which only two units in that event explain.
+    belief = belief_for("[4\\\\2;3//6;4\\\\2]", library)
+    belief.observe_snap("+", 26.1, popped_volume_ml=1.6)
+    belief.observe_snap("+", 34.0, popped_volume_ml=4.4)
+    belief.observe_sweep_extreme("+", 38.0)
+    belief.observe_snap("-", -21.2, popped_volume_ml=1.6)
+    online = belief.observe_snap("-", -28.9, popped_volume_ml=1.4 * 2.2)
+    assert online.delta_mm == 4 and online.units == 1
+    belief.observe_sweep_extreme("-", -33.0)
+    hindsight = belief.units_in_hindsight()
+    assert [(belief.groups[g].delta_mm, u) for g, u, _ in hindsight] == [(3, 1), (4, 2), (3, 1), (4, 2)]
+    assert hindsight[3][2] > 0.9
+
+
+def test_hindsight_keeps_single_events_single(library):
+    belief = belief_for("[4\\\\2;3//6;4\\\\2]", library)
+    for direction, pressure, volume in (("+", 26.1, 1.6), ("+", 34.0, 2.2), ("+", 35.5, 2.2)):
+        belief.observe_snap(direction, pressure, popped_volume_ml=volume)
+    belief.observe_sweep_extreme("+", 39.0)
+    assert [u for _, u, _ in belief.units_in_hindsight()] == [1, 1, 1]

@@ -16,6 +16,12 @@ with mass, or one no group explains, is a fault: reported, belief unchanged.
 A sweep that reached pressure P without a snap of group i is evidence too: each unit still
 in had its threshold above P, probability `1 - Phi((P - mu)/s)`. Applied as a ratio over the
 highest pressure already accounted for, so repeated sweeps to the same pressure count once.
+
+Hindsight: every update is kept as a transition over count vectors, so once a log is over a
+backward pass gives each event's number of units given everything after it too
+(`units_in_hindsight`). Two units that let go in one sample look, by their popped volume,
+only somewhat more like two than one; that the sweep then went far past the group's
+threshold without another snap of it settles it.
 """
 from __future__ import annotations
 
@@ -74,6 +80,10 @@ class Belief:
     probability: np.ndarray = field(init=False)
     faults: list[str] = field(default_factory=list, init=False)
     _accounted: dict = field(default_factory=dict, init=False)
+    # Per update since the last reset: ("snap", [(row, target, weight, group, units)...],
+    # false-alarm weight) or ("extreme", likelihood per row); and the probability it started from.
+    _updates: list = field(default_factory=list, init=False)
+    _start: np.ndarray | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         ranges = [range(g.n_units + 1) for g in self.groups]
@@ -102,6 +112,8 @@ class Belief:
         else:
             self.probability[full[state]] = 1.0
         self._accounted.clear()
+        self._updates = []
+        self._start = self.probability.copy()
 
     def _full_state_index(self) -> dict[int, int]:
         index = {}
@@ -152,6 +164,7 @@ class Belief:
         total_fa = 0.0
         index = {tuple(c): row for row, c in enumerate(self.counts)}
         live = np.flatnonzero(self.probability > 0)
+        transitions = []
         possible = False
         for row in live:
             prior = self.probability[row]
@@ -173,7 +186,9 @@ class Belief:
                         weight *= math.exp(-0.5 * ((popped_volume_ml - expected) / spread) ** 2)
                     target = counts.copy()
                     target[i] += m if direction == "+" else -m
-                    new[index[tuple(target)]] += weight
+                    target_row = index[tuple(target)]
+                    new[target_row] += weight
+                    transitions.append((row, target_row, weight / prior, i, m))
                     group_mass[i] += weight
                     unit_mass[(i, m)] = unit_mass.get((i, m), 0.0) + weight
         if not possible:
@@ -181,6 +196,7 @@ class Belief:
                      f"{pressure_kpa:.2f} kPa but every group is already "
                      f"{'out' if direction == '+' else 'in'}")
             self.faults.append(fault)
+            self._updates.append(("snap", [], 1.0))   # explained by nothing: a false alarm
             return Attribution(direction, None, None, 0, 0.0, {}, 1.0, fault)
         total = float(new.sum())
         group_probabilities = {g.delta_mm: float(group_mass[i] / total) for i, g in enumerate(self.groups)}
@@ -200,6 +216,7 @@ class Belief:
                      f"{mean:.1f} +- {sd:.1f} kPa)")
             self.faults.append(fault)
         self.probability = new / total
+        self._updates.append(("snap", transitions, false_alarm))
         for key in [k for k in self._accounted if k[0] == best]:
             del self._accounted[key]
         return Attribution(direction, best, self.groups[best].delta_mm, units,
@@ -233,3 +250,53 @@ class Belief:
         updated = self.probability * likelihood
         if updated.sum() > 0:
             self.probability = updated / updated.sum()
+            self._updates.append(("extreme", likelihood))
+
+    def units_in_hindsight(self) -> list[tuple[int | None, int, float]]:
+        """For each snap update since the last reset, in order: (group index, units, their
+        probability) given all the evidence, before and after it (forward-backward over the
+        recorded transitions). Group None: most probably a false alarm."""
+        forward = []
+        alpha = self._start.copy()
+        for update in self._updates:
+            forward.append(alpha)
+            alpha = self._propagate(alpha, update)
+        beta = np.ones(len(self.counts))
+        result = []
+        for alpha, update in zip(reversed(forward), reversed(self._updates)):
+            if update[0] == "snap":
+                _, transitions, false_alarm = update
+                mass: dict[tuple[int | None, int], float] = {
+                    (None, 0): float(alpha @ beta) * false_alarm}
+                for row, target, weight, group, units in transitions:
+                    key = (group, units)
+                    mass[key] = mass.get(key, 0.0) + alpha[row] * weight * beta[target]
+                total = sum(mass.values())
+                by_group: dict[int | None, float] = {}
+                for (group, _), value in mass.items():
+                    by_group[group] = by_group.get(group, 0.0) + value
+                group = max(by_group, key=by_group.get)
+                units = max((u for g, u in mass if g == group), key=lambda u: mass[(group, u)])
+                result.append((group, units, mass[(group, units)] / total if total > 0 else 0.0))
+                previous = np.full(len(beta), false_alarm) * beta
+                for row, target, weight, _, _ in transitions:
+                    previous[row] += weight * beta[target]
+                beta = previous
+            else:
+                beta = update[1] * beta
+            scale = float(np.max(beta))
+            if scale > 0:
+                beta = beta / scale
+        return result[::-1]
+
+    @staticmethod
+    def _propagate(alpha: np.ndarray, update) -> np.ndarray:
+        if update[0] == "extreme":
+            out = alpha * update[1]
+        else:
+            _, transitions, false_alarm = update
+            out = alpha * false_alarm
+            for row, target, weight, _, _ in transitions:
+                out[target] += alpha[row] * weight
+        total = float(out.sum())
+        return out / total if total > 0 else out

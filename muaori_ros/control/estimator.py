@@ -8,7 +8,7 @@ the measured (flow-compensated) pressure.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,6 +23,10 @@ class EstimatedSnap:
     attribution: Attribution
     state_after: int            # most probable actuator state after the event
     state_probability: float    # its probability (low when the evidence leaves it open)
+    # Units in the event given the whole log (set when the log ends; None live): a pair that
+    # let go in one sample, read as one by its size alone, is two once no second snap of
+    # the group follows where its threshold said one must.
+    units_in_hindsight: int | None = None
 
     def as_dict(self, diagram) -> dict:
         """The replay/JSON form of an event."""
@@ -34,7 +38,8 @@ class EstimatedSnap:
                 "group_probability": a.probability, "confidence": s.confidence,
                 "popped_volume_ml": s.popped_volume_ml, "step_kpa": s.step_kpa,
                 "state_after": diagram.label(self.state_after),
-                "state_probability": self.state_probability, "fault": a.fault}
+                "state_probability": self.state_probability, "fault": a.fault,
+                "units_in_hindsight": self.units_in_hindsight}
 
 
 class Estimator:
@@ -84,6 +89,12 @@ class Estimator:
     def finish(self) -> list[EstimatedSnap]:
         found = [self._attribute(s) for s in self.detector.finish()]
         self._end_sweep()
+        hindsight = self.belief.units_in_hindsight()
+        if len(hindsight) == len(self.events):
+            self.events = [replace(e, units_in_hindsight=units if group == e.attribution.group else
+                                   e.attribution.units)
+                           for e, (group, units, _) in zip(self.events, hindsight)]
+            found = self.events[len(self.events) - len(found):] if found else []
         return found
 
     def _end_sweep(self) -> None:
