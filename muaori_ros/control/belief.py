@@ -42,6 +42,8 @@ FALSE_ALARM_DENSITY = 1.0 / 200.0   # per kPa, over the sensor's +-100 kPa
 # Floor on "no snap seen" likelihoods: a missed detection must not zero out the truth.
 MISS_FLOOR = 1e-3
 POP_VOLUME_REL_ERROR = 0.3
+# Updates kept for hindsight; older ones are folded into the start (a live node runs for days).
+HINDSIGHT_UPDATES = 4096
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,7 @@ class Belief:
                      f"{pressure_kpa:.2f} kPa but every group is already "
                      f"{'out' if direction == '+' else 'in'}")
             self.faults.append(fault)
-            self._updates.append(("snap", [], 1.0))   # explained by nothing: a false alarm
+            self._record(("snap", [], 1.0))   # explained by nothing: a false alarm
             return Attribution(direction, None, None, 0, 0.0, {}, 1.0, fault)
         total = float(new.sum())
         group_probabilities = {g.delta_mm: float(group_mass[i] / total) for i, g in enumerate(self.groups)}
@@ -216,7 +218,7 @@ class Belief:
                      f"{mean:.1f} +- {sd:.1f} kPa)")
             self.faults.append(fault)
         self.probability = new / total
-        self._updates.append(("snap", transitions, false_alarm))
+        self._record(("snap", transitions, false_alarm))
         for key in [k for k in self._accounted if k[0] == best]:
             del self._accounted[key]
         return Attribution(direction, best, self.groups[best].delta_mm, units,
@@ -250,12 +252,18 @@ class Belief:
         updated = self.probability * likelihood
         if updated.sum() > 0:
             self.probability = updated / updated.sum()
-            self._updates.append(("extreme", likelihood))
+            self._record(("extreme", likelihood))
+
+    def _record(self, update) -> None:
+        self._updates.append(update)
+        if len(self._updates) > HINDSIGHT_UPDATES:
+            self._start = self._propagate(self._start, self._updates.pop(0))
 
     def units_in_hindsight(self) -> list[tuple[int | None, int, float]]:
-        """For each snap update since the last reset, in order: (group index, units, their
-        probability) given all the evidence, before and after it (forward-backward over the
-        recorded transitions). Group None: most probably a false alarm."""
+        """For each snap update kept (since the last reset, the last HINDSIGHT_UPDATES
+        updates at most), in order: (group index, units, their probability) given all the
+        evidence, before and after it (forward-backward over the recorded transitions).
+        Group None: most probably a false alarm."""
         forward = []
         alpha = self._start.copy()
         for update in self._updates:

@@ -89,13 +89,15 @@ class Estimator:
     def finish(self) -> list[EstimatedSnap]:
         found = [self._attribute(s) for s in self.detector.finish()]
         self._end_sweep()
+        # One hindsight entry per event, for the latest events the belief still holds.
         hindsight = self.belief.units_in_hindsight()
-        if len(hindsight) == len(self.events):
-            self.events = [replace(e, units_in_hindsight=units if group == e.attribution.group else
-                                   e.attribution.units)
-                           for e, (group, units, _) in zip(self.events, hindsight)]
-            found = self.events[len(self.events) - len(found):] if found else []
-        return found
+        first = len(self.events) - len(hindsight)
+        for k, (group, units, _) in enumerate(hindsight):
+            event = self.events[first + k]
+            self.events[first + k] = replace(
+                event,
+                units_in_hindsight=units if group == event.attribution.group else event.attribution.units)
+        return self.events[len(self.events) - len(found):] if found else []
 
     def _end_sweep(self) -> None:
         if self._sweep_direction != 0 and self._extreme is not None:
