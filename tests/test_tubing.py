@@ -45,3 +45,32 @@ def test_one_pump_start_is_enough_to_estimate_the_tube_resistance():
     assert tube.n_changes == 1 and tube.flow_source == "volume"
     assert tube.resistance_kpa_per_ml_min == pytest.approx(0.12, rel=0.1)
     assert 0 < tube.standard_error_kpa_per_ml_min < 0.02
+
+
+def _lagged_log(tau, lsb, noise=0.05, seed=4):
+    """The rounded program through a tube of R = 0.12 kPa/(mL/min) and lag `tau`, read on a
+    grid of `lsb` kPa (0: unquantised)."""
+    t, rate, volume = rounded_program()
+    rng = np.random.default_rng(seed)
+    cavity = 0.4 * np.concatenate([[0.0], np.cumsum(rate[1:] * np.diff(t) / 60.0)])
+    lagged = np.zeros_like(rate)
+    for k in range(1, len(t)):
+        lagged[k] = lagged[k - 1] + (1 - np.exp(-(t[k] - t[k - 1]) / tau)) * (rate[k] - lagged[k - 1])
+    pressure = cavity + 0.12 * lagged + rng.normal(0, noise, len(t))
+    if lsb > 0:
+        pressure = np.round(pressure / lsb) * lsb
+    return t, volume, pressure
+
+
+def test_the_lag_is_read_where_the_readings_resolve_the_relaxation():
+    t, volume, pressure = _lagged_log(0.15, 0.0)
+    tube = estimate_tube_resistance(t, volume, pressure)
+    assert tube.tau_s == pytest.approx(0.15, rel=0.3)
+
+
+def test_on_a_coarse_adc_the_lag_is_not_read_off_a_count_or_two():
+    # 1.2 kPa counts against R dq of 0.8-3.6 kPa: each relaxation spans one to three counts.
+    t, volume, pressure = _lagged_log(0.15, 1.2)
+    tube = estimate_tube_resistance(t, volume, pressure, lsb_kpa=1.2)
+    assert tube.tau_s == 0.0
+    assert tube.resistance_kpa_per_ml_min == pytest.approx(0.12, rel=0.3)

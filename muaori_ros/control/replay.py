@@ -49,10 +49,11 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
                     k_sigma: float = 6.0) -> tuple[DetectorConfig, TubeEstimate | None]:
     """Detector settings for a log; estimates R (and tau) from its rate changes when not given."""
     tube = None
+    lsb = estimate_lsb(pump_log.pressure_kpa)
     if resistance_kpa_per_ml_min is None or tube_tau_s is None:
         flow, source = pump_flow(pump_log)
         tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
-                                        flow_ml_min_given=flow)
+                                        flow_ml_min_given=flow, lsb_kpa=lsb)
         if tube is not None:
             tube = replace(tube, flow_source=source)
     if tube_tau_s is None:
@@ -68,7 +69,7 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
     config = DetectorConfig(guard=guard, k_sigma=k_sigma,
                             tube_resistance_kpa_per_ml_min=resistance_kpa_per_ml_min,
                             tube_tau_s=tube_tau_s, noise_kpa=noise_kpa,
-                            lsb_kpa=estimate_lsb(pump_log.pressure_kpa))
+                            lsb_kpa=lsb)
     return config, tube
 
 

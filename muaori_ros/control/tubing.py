@@ -29,6 +29,8 @@ from .. import units
 
 # Extra slack on the volume rounding: a pump's counter may lag its motor by a count.
 ROUNDING_SLACK = 1.5
+# A time constant is read off a rate change only where its step spans this many ADC counts.
+TAU_MIN_STEP_LSB = 4.0
 
 
 @dataclass(frozen=True)
@@ -163,13 +165,16 @@ def _line_at(t: np.ndarray, p: np.ndarray, t0: float) -> tuple[float, float]:
 
 def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=None,
                              min_change_ml_min: float = 1.0, window_s: float = 1.5,
-                             guard_s: float = 0.8) -> TubeEstimate | None:
+                             guard_s: float = 0.8, lsb_kpa: float = 0.0) -> TubeEstimate | None:
     """R from each pump rate change (median), with its spread and standard error; None if the
     log has no rate change with settled pressure on both sides.
 
     The flow is `flow_ml_min_given` (a bag's pump status) or reconstructed from the volume
     column. The pressure on each side is a straight line in time over `window_s` (at least 5
-    samples) after `guard_s` (at least 3 samples) of relaxation."""
+    samples) after `guard_s` (at least 3 samples) of relaxation. The lag is read only off
+    changes whose pressure step spans at least TAU_MIN_STEP_LSB steps of the readings' grid
+    (`lsb_kpa`): on a coarse ADC the samples between the two levels are a count or two, and
+    the time constant they imply is noise (an 8-bit log read 0.53 s for 0.17 s)."""
     t = np.asarray(t_s, float)
     p = np.asarray(pressure_kpa, float)
     n = len(t)
@@ -215,7 +220,8 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
         p_after, se_after = _line_at(t[after], p[after], t0)
         ratios.append((p_after - p_before) / dq)
         errors.append(math.hypot(se_before, se_after) / abs(dq))
-        taus.extend(_relaxation_times(t, p, k, k_end, guard, after, p_before, p_after))
+        if abs(p_after - p_before) >= TAU_MIN_STEP_LSB * lsb_kpa:
+            taus.extend(_relaxation_times(t, p, k, k_end, guard, after, p_before, p_after))
         last_used = k_end
     if not ratios:
         return None
