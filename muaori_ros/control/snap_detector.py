@@ -21,6 +21,14 @@ increasing function of volume. So the detector works in the pressure-volume plan
   follows from the noise level and the volume spread of the windows (ordinary least
   squares, with the residual resistance). A snap is a run of boundaries whose step, signed
   against the sweep, exceeds `k_sigma` standard deviations and `min_step_kpa`.
+- Long scale. Where the noise hides steps from the short windows (k_sigma of their standard
+  deviations above `min_step_kpa`: a unit of a 12-module stack, 0.1-0.3 kPa; an inward snap
+  in 0.3 kPa noise), the same test runs on long windows: up to `long_history` samples since
+  the last snap before the boundary and `long_window` after it (both capped in seconds), one
+  curve in volume through both -- a line and its bend, since over many seconds the cavity's
+  stiffening bends the curve and a line would take the bend for a step -- with an intercept
+  each side and the residual resistance. Every window sum comes from prefix sums, so a test
+  costs the same at any length; the long scale tests every `long_stride`-th boundary.
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
 - Timing. The snap is placed where a template (a step relaxing with the tube time constant,
@@ -31,7 +39,7 @@ increasing function of volume. So the detector works in the pressure-volume plan
 
 It is streaming (`push` one sample, get the snaps confirmed by it), so the estimator node and
 offline replay run the same code; the decision comes about `1.5 window + guard` samples after
-the snap. A stop inside a sweep is skipped over (the volume does not move); a reversal starts
+the snap (up to `long_window + guard` more on the long scale). A stop inside a sweep is skipped over (the volume does not move); a reversal starts
 a new sweep.
 """
 from __future__ import annotations
