@@ -94,7 +94,7 @@ class DetectorConfig:
     long_history: int = 1024
     long_history_s: float = 12.0     # ... and at most this long
     long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
-    long_stride: int = 4             # the long scale tests every this many boundaries (its
+    long_stride: int = 6             # the long scale tests every this many boundaries (its
                                      # z moves slowly along the sweep; the snap is then placed
                                      # to the sample by the template, as for the short scale)
 
@@ -160,6 +160,10 @@ class SnapDetector:
         self._flow_filtered = 0.0
         self._index = -1
         self._period = 0.0            # running mean of the sample interval (s)
+        # The long scale's (on, after, before), refreshed every 32 samples (noise and period
+        # move slowly), and the input index it is next due at.
+        self._long = (False, 0, 0)
+        self._long_due = 0
         self._settling = 0
         self.skipped = 0
         self._moving = 0
@@ -268,7 +272,7 @@ class SnapDetector:
         cfg = self.config
         keep = max(cfg.slope_window, cfg.long_history) \
             + 2 * max(cfg.window, cfg.long_window) + 2 * cfg.guard + 8
-        if self._runs[0] is None and self._runs[1] is None and len(sweep) > 2 * keep:
+        if self._runs[0] is None and self._runs[1] is None and len(sweep) > 4 * keep:
             drop = len(sweep) - keep
             del sweep[:drop]
             self._offset += drop
@@ -322,11 +326,16 @@ class SnapDetector:
         cfg = self.config
         if scale == 0:
             return cfg.window, cfg.window
+        return self._long[1], self._long[2]
+
+    def _refresh_long(self) -> None:
+        cfg = self.config
         after, before = cfg.long_window, cfg.long_history
         if self._period > 0:
             after = min(after, max(2 * cfg.window, int(cfg.long_window_s / self._period)))
             before = min(before, max(4 * cfg.window, int(cfg.long_history_s / self._period)))
-        return after, before
+        self._long = (cfg.long_window > cfg.window and self._long_scale_needed(), after, before)
+        self._long_due = self._index + 32
 
     def _long_scale_needed(self) -> bool:
         """The long scale is for steps the short one cannot tell from noise: where k_sigma
@@ -347,8 +356,10 @@ class SnapDetector:
         candidate = end - w - g
         if candidate - w >= self._offset and candidate >= self._next[0]:
             found += self._consider(0, candidate, candidate + g, end)
-        if cfg.long_window > w and self._long_scale_needed():
-            after = self._scale_windows(1)[0]
+        if self._index >= self._long_due:
+            self._refresh_long()
+        if self._long[0]:
+            after = self._long[1]
             candidate = end - after - g
             if candidate % cfg.long_stride == 0 and candidate - 4 * w >= self._offset \
                     and candidate >= self._next[1]:
@@ -362,7 +373,8 @@ class SnapDetector:
         w, g = cfg.window, cfg.guard
         end = self._offset + len(self._sweep)
         min_after = max(3, w // 2)
-        scales = (0, 1) if cfg.long_window > w and self._long_scale_needed() else (0,)
+        self._refresh_long()
+        scales = (0, 1) if self._long[0] else (0,)
         for scale in scales:
             after, _ = self._scale_windows(scale)
             before = w if scale == 0 else 4 * w
@@ -586,14 +598,15 @@ class SnapDetector:
         # constant, on the history's slope) explains the samples around the run best. A
         # threshold on single residuals, or a plain step split, would be late by the lag.
         last = self._offset + len(self._sweep)
-        first = max(best - g, self._offset + w, self._slope_start + w)
+        reach = g if scale == 0 else max(g, self.config.long_stride)   # the long scale's best
+        first = max(best - reach, self._offset + w, self._slope_start + w)   # is one of every stride
         h0 = max(self._offset, self._slope_start, first - self.config.slope_window)
         slope = self._line_slope(h0, first) if first - h0 >= 2 * w else None
         if slope is None:
             slope = fit["slope"]
         snap_at, best_score = best, -math.inf
         tau = self.config.tube_tau_s
-        for k in range(first, min(best + g, last - w - g) + 1):
+        for k in range(first, min(best + reach, last - w - g) + 1):
             points = [self._position(j) for j in range(k - w, k + w + g)]
             t_snap = 0.5 * (points[w - 1].t + points[w].t)
             y = np.array([q.p - slope * q.v for q in points])
