@@ -21,6 +21,14 @@ increasing function of volume. So the detector works in the pressure-volume plan
   follows from the noise level and the volume spread of the windows (ordinary least
   squares, with the residual resistance). A snap is a run of boundaries whose step, signed
   against the sweep, exceeds `k_sigma` standard deviations and `min_step_kpa`.
+- Long scale. Where the noise hides steps from the short windows (k_sigma of their standard
+  deviations above `min_step_kpa`: a unit of a 12-module stack, 0.1-0.3 kPa; an inward snap
+  in 0.3 kPa noise), the same test runs on long windows: up to `long_history` samples since
+  the last snap before the boundary and `long_window` after it (both capped in seconds), one
+  curve in volume through both -- a line and its bend, since over many seconds the cavity's
+  stiffening bends the curve and a line would take the bend for a step -- with an intercept
+  each side and the residual resistance. Every window sum comes from prefix sums, so a test
+  costs the same at any length; the long scale tests every `long_stride`-th boundary.
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
 - Timing. The snap is placed where a template (a step relaxing with the tube time constant,
@@ -31,12 +39,13 @@ increasing function of volume. So the detector works in the pressure-volume plan
 
 It is streaming (`push` one sample, get the snaps confirmed by it), so the estimator node and
 offline replay run the same code; the decision comes about `1.5 window + guard` samples after
-the snap. A stop inside a sweep is skipped over (the volume does not move); a reversal starts
+the snap (up to `long_window + guard` more on the long scale). A stop inside a sweep is skipped over (the volume does not move); a reversal starts
 a new sweep.
 """
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from dataclasses import dataclass
 
@@ -76,6 +85,18 @@ class DetectorConfig:
     # unit snaps above threshold; 0.3 made the last of those z = 5.6 < k_sigma.
     flow_change_tolerance: float = 0.1
     min_noise_history: int = 32      # second differences needed before the noise is trusted
+    # The long scale, for steps too small for `window` (a unit in a long stack, an inward
+    # snap in 0.3 kPa noise): one curve (line plus bend) in volume through up to
+    # `long_history` samples before the boundary and `long_window` after it, an intercept
+    # each side. 0 turns it off.
+    long_window: int = 128
+    long_window_s: float = 3.0       # ... and at most this long (slow logs: not past the next snap)
+    long_history: int = 1024
+    long_history_s: float = 12.0     # ... and at most this long
+    long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
+    long_stride: int = 6             # the long scale tests every this many boundaries (its
+                                     # z moves slowly along the sweep; the snap is then placed
+                                     # to the sample by the template, as for the short scale)
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
@@ -122,11 +143,12 @@ class SnapDetector:
     def __init__(self, config: DetectorConfig | None = None):
         self.config = config or DetectorConfig()
         self._sweep: list[_Sample] = []
-        self._v: list[float] = []       # the sweep's volumes, compensated pressures and
-        self._p: list[float] = []       # lagged flows, as plain lists for quick slicing
-        self._q: list[float] = []
+        # Prefix sums over the kept part of the sweep of (v, p, q, vv, vp, qq, qp, qv), v, p
+        # and q taken from a reference (the first kept sample) so the sums stay small: any
+        # window's means and (co)variances then cost O(1) whatever its length.
+        self._sums: list[tuple] = [(0.0,) * 12]
+        self._ref = (0.0, 0.0, 0.0)
         self._slope_start = 0           # sweep position where the slope history may begin
-        self._slope_cache: tuple | None = None
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -137,6 +159,11 @@ class SnapDetector:
         self._previous: tuple[float, float] | None = None
         self._flow_filtered = 0.0
         self._index = -1
+        self._period = 0.0            # running mean of the sample interval (s)
+        # The long scale's (on, after, before), refreshed every 32 samples (noise and period
+        # move slowly), and the input index it is next due at.
+        self._long = (False, 0, 0)
+        self._long_due = 0
         self._settling = 0
         self.skipped = 0
         self._moving = 0
@@ -144,8 +171,8 @@ class SnapDetector:
         self._d2: deque[float] = deque(maxlen=1024)
         self._sigma: float | None = None
         self._since_sigma = 0
-        self._run: dict | None = None
-        self._next_candidate = 0      # sweep position of the first boundary still to test
+        self._runs: list[dict | None] = [None, None]   # a run in progress per scale
+        self._next = [0, 0]           # per scale: sweep position of the first boundary to test
 
     # -- public -----------------------------------------------------------------------------
     @property
@@ -188,6 +215,7 @@ class SnapDetector:
         if not dt > 0:
             raise ValueError(f"sample {self._index}: time must increase (got {t0} then {t_s})")
         self._previous = (t_s, volume_ml)
+        self._period = dt if self._period == 0.0 else self._period + 0.01 * (dt - self._period)
         if flow_ml_min is not None and math.isfinite(flow_ml_min):
             flow = flow_ml_min
         else:
@@ -224,10 +252,10 @@ class SnapDetector:
     # -- internals --------------------------------------------------------------------------
     def _append(self, sample: _Sample) -> None:
         sweep = self._sweep
+        if not sweep:
+            self._ref = (sample.v, sample.p, sample.flow_filtered)
         sweep.append(sample)
-        self._v.append(sample.v)
-        self._p.append(sample.p)
-        self._q.append(sample.flow_filtered)
+        self._add_sums(sample)
         if self._offset + len(sweep) - 1 >= self._slope_start:
             self._block.append((sample.v, sample.p))
             if len(self._block) == 16:
@@ -241,12 +269,33 @@ class SnapDetector:
             if self._sigma is None or self._since_sigma >= 32:
                 self._update_sigma()
         # Keep what a run in progress and the windows need.
-        keep = self.config.slope_window + 2 * self.config.window + 2 * self.config.guard + 8
-        if self._run is None and len(sweep) > 2 * keep:
+        cfg = self.config
+        keep = max(cfg.slope_window, cfg.long_history) \
+            + 2 * max(cfg.window, cfg.long_window) + 2 * cfg.guard + 8
+        if self._runs[0] is None and self._runs[1] is None and len(sweep) > 4 * keep:
             drop = len(sweep) - keep
-            for buffer in (sweep, self._v, self._p, self._q):
-                del buffer[:drop]
+            del sweep[:drop]
             self._offset += drop
+            # Re-reference the sums on the first kept sample (they would grow without bound).
+            first = sweep[0]
+            self._ref = (first.v, first.p, first.flow_filtered)
+            self._sums = [(0.0,) * 12]
+            for kept in sweep:
+                self._add_sums(kept)
+
+    def _add_sums(self, sample: _Sample) -> None:
+        v0, p0, q0 = self._ref
+        v, p, q = sample.v - v0, sample.p - p0, sample.flow_filtered - q0
+        s = self._sums[-1]
+        vv = v * v
+        self._sums.append((s[0] + v, s[1] + p, s[2] + q, s[3] + vv, s[4] + v * p,
+                           s[5] + q * q, s[6] + q * p, s[7] + q * v,
+                           s[8] + vv * v, s[9] + vv * vv, s[10] + vv * p, s[11] + vv * q))
+
+    def _window(self, k0: int, k1: int) -> tuple:
+        """Sums of (v, p, q, vv, vp, qq, qp, qv, vvv, vvvv, vvp, vvq) over sweep positions
+        [k0, k1), referenced."""
+        return tuple(map(operator.sub, self._sums[k1 - self._offset], self._sums[k0 - self._offset]))
 
     def _update_sigma(self) -> None:
         self._since_sigma = 0
@@ -257,104 +306,247 @@ class SnapDetector:
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
 
-    def _min_step_kpa(self) -> float:
+    def _min_step_kpa(self, scale: int = 0) -> float:
         """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
         count) form a staircase, not white noise: where the line crosses a count the windows
         differ by about a count. There a step must also exceed LSB_STEP_FRACTION counts."""
         lsb = self.config.lsb_kpa
         sigma = self.noise_kpa
+        floor = self.config.min_step_kpa if scale == 0 else self.config.long_min_step_kpa
         if lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb:
-            return max(self.config.min_step_kpa, LSB_STEP_FRACTION * lsb)
-        return self.config.min_step_kpa
+            return max(floor, LSB_STEP_FRACTION * lsb)
+        return floor
 
     def _position(self, k: int) -> _Sample:
         return self._sweep[k - self._offset]
 
+    def _scale_windows(self, scale: int) -> tuple[int, int]:
+        """(most samples after the boundary, most samples before it) of a scale: the long
+        scale's capped in seconds as well as in samples."""
+        cfg = self.config
+        if scale == 0:
+            return cfg.window, cfg.window
+        return self._long[1], self._long[2]
+
+    def _refresh_long(self) -> None:
+        cfg = self.config
+        after, before = cfg.long_window, cfg.long_history
+        if self._period > 0:
+            after = min(after, max(2 * cfg.window, int(cfg.long_window_s / self._period)))
+            before = min(before, max(4 * cfg.window, int(cfg.long_history_s / self._period)))
+        self._long = (cfg.long_window > cfg.window and self._long_scale_needed(), after, before)
+        self._long_due = self._index + 32
+
+    def _long_scale_needed(self) -> bool:
+        """The long scale is for steps the short one cannot tell from noise: where k_sigma
+        short-window standard deviations lie below min_step_kpa, the short scale already sees
+        every step it may report, and long windows would only add their model error (the
+        curve's bend, a sequencer's ramps) to a noiseless stream."""
+        sigma = self.noise_kpa
+        if sigma is None:
+            return False
+        w = self.config.window
+        return self.config.k_sigma * sigma * math.sqrt(2.0 / w) > self._min_step_kpa(0)
+
     def _test_latest(self) -> list[Snap]:
-        w, g = self.config.window, self.config.guard
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
         end = self._offset + len(self._sweep)       # one past the last sweep position
+        found: list[Snap] = []
         candidate = end - w - g
-        if candidate - w < self._offset or candidate < self._next_candidate:
-            return []
-        return self._consider(candidate, candidate + g, end)
+        if candidate - w >= self._offset and candidate >= self._next[0]:
+            found += self._consider(0, candidate, candidate + g, end)
+        if self._index >= self._long_due:
+            self._refresh_long()
+        if self._long[0]:
+            after = self._long[1]
+            candidate = end - after - g
+            if candidate % cfg.long_stride == 0 and candidate - 4 * w >= self._offset \
+                    and candidate >= self._next[1]:
+                found += self._consider(1, candidate, candidate + g, end, after)
+        return found
 
     def _end_sweep(self) -> list[Snap]:
         """Test the tail of a sweep with shortened after-windows, then start afresh."""
         found: list[Snap] = []
-        w, g = self.config.window, self.config.guard
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
         end = self._offset + len(self._sweep)
         min_after = max(3, w // 2)
-        first = max(end - w - g + 1, self._next_candidate, self._offset + w)
-        for candidate in range(first, end - g - min_after + 1):
-            if candidate < self._next_candidate:  # an event was just emitted
-                continue
-            found += self._consider(candidate, candidate + g, end)
-        if self._run is not None:
-            found.append(self._emit())
-        self._sweep, self._offset, self._run = [], 0, None
-        self._v, self._p, self._q, self._slope_start = [], [], [], 0
-        self._slope_cache = None
+        self._refresh_long()
+        scales = (0, 1) if self._long[0] else (0,)
+        for scale in scales:
+            after, _ = self._scale_windows(scale)
+            before = w if scale == 0 else 4 * w
+            first = max(end - after - g + 1, self._next[scale], self._offset + before)
+            for candidate in range(first, end - g - min_after + 1):
+                if candidate < self._next[scale]:  # an event was just emitted
+                    continue
+                if scale == 1 and candidate % cfg.long_stride:
+                    continue
+                found += self._consider(scale, candidate, candidate + g, end)
+            if self._runs[scale] is not None:
+                found.append(self._emit(scale))
+        self._sweep, self._offset, self._runs = [], 0, [None, None]
+        self._sums, self._slope_start = [(0.0,) * 12], 0
         self._blocks.clear()
         self._block = []
-        self._next_candidate = 0
+        self._next = [0, 0]
         return found
 
-    def _consider(self, candidate: int, after_start: int, end: int) -> list[Snap]:
-        w = self.config.window
-        fit = self._step_fit(candidate - w, candidate, after_start, min(after_start + w, end))
+    def _consider(self, scale: int, candidate: int, after_start: int, end: int,
+                  after: int | None = None) -> list[Snap]:
+        if after is None:
+            after = self._scale_windows(scale)[0]
+        if scale == 0:
+            fit = self._step_fit(candidate - after, candidate, after_start,
+                                 min(after_start + after, end))
+        else:
+            # Everything since the last snap settled, up to `long_history`, before the boundary.
+            start = max(self._offset, self._slope_start)
+            b0 = max(start, candidate - self._scale_windows(1)[1])
+            if candidate - b0 < 4 * self.config.window:
+                return []
+            fit = self._bent_step_fit(b0, candidate, after_start, min(after_start + after, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
-            abs(fit["step"]) >= self._min_step_kpa()
+            abs(fit["step"]) >= self._min_step_kpa(scale)
+        run = self._runs[scale]
         if passes:
-            if self._run is None:
-                self._run = {"start": candidate, "best": candidate, "fit": fit}
-            elif fit["signed_z"] > self._run["fit"]["signed_z"]:
-                self._run["best"], self._run["fit"] = candidate, fit
+            if run is None:
+                self._runs[scale] = run = {"start": candidate, "best": candidate, "fit": fit}
+            elif fit["signed_z"] > run["fit"]["signed_z"]:
+                run["best"], run["fit"] = candidate, fit
             # A run cannot be longer than the windows explain; end it rather than grow forever.
-            if candidate - self._run["start"] > 2 * w + self.config.guard:
-                found.append(self._emit())
-        elif self._run is not None:
-            found.append(self._emit())
+            if candidate - run["start"] > 2 * after + self.config.guard:
+                found.append(self._emit(scale))
+        elif run is not None and (scale == 0 or candidate - run["best"] > self.config.guard + after // 4):
+            # The long scale holds a run past a dip below the threshold: a step only partly
+            # inside its after-window passes early, and the full step lies further on.
+            found.append(self._emit(scale))
         return found
 
-    def _step_fit(self, b0: int, b1: int, a0: int, a1: int,
-                  history: tuple[float, float] | None = None) -> dict | None:
+    def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
         """Step between sweep positions [b0, b1) and [a0, a1) on a common slope.
 
-        The slope comes from the longer history before the boundary (`slope_window`
-        samples since the last snap settled): over a few samples the pressure barely moves
-        with volume, so a slope fitted to the short windows alone would be mostly noise."""
+        The slope comes from the longer history [h0, b1) before the boundary (by default
+        `slope_window` samples since the last snap settled): over a few samples the pressure
+        barely moves with volume, so a slope fitted to the short windows alone would be
+        mostly noise. Every sum comes from the prefix sums: O(1) whatever the lengths."""
         sigma = self.noise_kpa
         if sigma is None or a1 - a0 < 2:
             return None
         cfg = self.config
-        o = self._offset
-        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
-        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
-        n1, n2 = len(vb), len(va)
-        mv1, mp1, mv2, mp2 = sum(vb) / n1, sum(pb) / n1, sum(va) / n2, sum(pa) / n2
-        h0 = max(o, self._slope_start, b1 - cfg.slope_window)
-        if history is not None:
-            sxx, sxy = history
-        elif b1 - h0 >= 2 * cfg.window:
-            sxx, sxy = self._history_fit(h0, b1)
+        n1, n2 = b1 - b0, a1 - a0
+        sb, sa = self._window(b0, b1), self._window(a0, a1)
+        mv1, mp1, mq1 = sb[0] / n1, sb[1] / n1, sb[2] / n1
+        mv2, mp2, mq2 = sa[0] / n2, sa[1] / n2, sa[2] / n2
+        h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
+        if b1 - h0 >= 2 * cfg.window:
+            sh = sb if h0 == b0 else self._window(h0, b1)
+            nh = b1 - h0
+            sxx = sh[3] - sh[0] * sh[0] / nh
+            sxy = sh[4] - sh[0] * sh[1] / nh
         else:  # not enough history since the last snap: pool the two windows
-            sxx = sum((x - mv1) ** 2 for x in vb) + sum((x - mv2) ** 2 for x in va)
-            sxy = (sum((x - mv1) * (y - mp1) for x, y in zip(vb, pb))
-                   + sum((x - mv2) * (y - mp2) for x, y in zip(va, pa)))
+            sxx = (sb[3] - n1 * mv1 * mv1) + (sa[3] - n2 * mv2 * mv2)
+            sxy = (sb[4] - n1 * mv1 * mp1) + (sa[4] - n2 * mv2 * mp2)
         if sxx <= 0:
             return None
         slope = sxy / sxx
-        step = float((mp2 - mp1) - slope * (mv2 - mv1))
+        step = (mp2 - mp1) - slope * (mv2 - mv1)
         variance = 1.0 / n1 + 1.0 / n2
-        residual = self._residual_resistance_fit(b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma)
-        if residual is not None:
-            step, variance = residual
+        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
+        if prior_sd > 0:
+            residual = self._residual_resistance_fit(sb, sa, n1, n2, slope, step, sigma, prior_sd)
+            if residual is not None:
+                step, variance = residual
         sd = sigma * math.sqrt(variance + (mv2 - mv1) ** 2 / sxx)
+        v0, p0, _ = self._ref
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
-                "intercept_before": float(mp1 - slope * mv1)}
+                "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
 
-    def _residual_resistance_fit(self, b0, b1, a0, a1, slope, mv1, mp1, mv2, mp2, sigma):
+    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+        """The long scale's step: one curve p = a + s x + k x^2 (x the volume from the
+        boundary) through [b0, b1) and [a0, a1), an intercept each side, plus the residual
+        resistance r q (prior as in `_residual_resistance_fit`); the step is the difference of
+        the intercepts, its variance from the inverse normal matrix. The curvature term keeps
+        the cavity's stiffening (a bend over a long history) from passing for a step."""
+        sigma = self.noise_kpa
+        if sigma is None or a1 - a0 < 2:
+            return None
+        cfg = self.config
+        sb, sa = self._window(b0, b1), self._window(a0, a1)
+        n1, n2 = b1 - b0, a1 - a0
+        c = 0.5 * (self._position(b1 - 1).v + self._position(a0).v) - self._ref[0]
+
+        def moments(w, n):   # sums of x, x^2, x^3, x^4, p, x p, x^2 p, q, x q, x^2 q, q q, q p
+            sv, sp, sq, svv, svp, sqq, sqp, sqv, s3, s4, svvp, svvq = w
+            x1 = sv - n * c
+            x2 = svv - 2 * c * sv + n * c * c
+            x3 = s3 - 3 * c * svv + 3 * c * c * sv - n * c ** 3
+            x4 = s4 - 4 * c * s3 + 6 * c * c * svv - 4 * c ** 3 * sv + n * c ** 4
+            xp = svp - c * sp
+            x2p = svvp - 2 * c * svp + c * c * sp
+            xq = sqv - c * sq
+            x2q = svvq - 2 * c * sqv + c * c * sq
+            return x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp
+
+        # Intercepts eliminated: within-window centred sums of (x, z = x^2, q) against each
+        # other and p; the slope, curvature and residual resistance solve a 3x3 system, and
+        # the step is the difference of window means less what they explain.
+        cxx = cxz = czz = cxp = czp = cxq = czq = cqq = cqp = 0.0
+        means = []
+        for w, n in ((sb, n1), (sa, n2)):
+            x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp = moments(w, n)
+            cxx += x2 - x1 * x1 / n
+            cxz += x3 - x1 * x2 / n
+            czz += x4 - x2 * x2 / n
+            cxp += xp - x1 * sp / n
+            czp += x2p - x2 * sp / n
+            cxq += xq - x1 * sq / n
+            czq += x2q - x2 * sq / n
+            cqq += sqq - sq * sq / n
+            cqp += sqp - sq * sp / n
+            means.append((x1 / n, x2 / n, sq / n, sp / n))
+        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means
+        dx, dz, dq = mx2 - mx1, mz2 - mz1, mq2 - mq1
+        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
+        with_r = prior_sd > 0 and (cqq > 1e-12 * (n1 + n2) or abs(dq) > 1e-9)
+        if with_r:
+            # [[cxx, cxz, cxq], [cxz, czz, czq], [cxq, czq, crr]] by its adjugate.
+            crr = max(cqq, 0.0) + (sigma / prior_sd) ** 2
+            i11 = czz * crr - czq * czq
+            i12 = cxq * czq - cxz * crr
+            i13 = cxz * czq - czz * cxq
+            i22 = cxx * crr - cxq * cxq
+            i23 = cxz * cxq - cxx * czq
+            i33 = cxx * czz - cxz * cxz
+            det = cxx * i11 + cxz * i12 + cxq * i13
+            if not det > 0:
+                return None
+            slope = (i11 * cxp + i12 * czp + i13 * cqp) / det
+            bend = (i12 * cxp + i22 * czp + i23 * cqp) / det
+            r = (i13 * cxp + i23 * czp + i33 * cqp) / det
+            quad = (i11 * dx * dx + i22 * dz * dz + i33 * dq * dq
+                    + 2.0 * (i12 * dx * dz + i13 * dx * dq + i23 * dz * dq)) / det
+        else:
+            det = cxx * czz - cxz * cxz
+            if not det > 0:
+                return None
+            slope = (czz * cxp - cxz * czp) / det
+            bend = (cxx * czp - cxz * cxp) / det
+            r = 0.0
+            quad = (czz * dx * dx - 2.0 * cxz * dx * dz + cxx * dz * dz) / det
+        step = (mp2 - mp1) - slope * dx - bend * dz - r * dq
+        sd = sigma * math.sqrt(1.0 / n1 + 1.0 / n2 + max(quad, 0.0))
+        v0, p0, _ = self._ref
+        # The curve's value at the boundary from the before side, as a line there.
+        at_boundary = mp1 - slope * mx1 - bend * mz1 - r * mq1
+        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
+                "intercept_before": at_boundary + p0 - slope * (c + v0)}
+
+    @staticmethod
+    def _residual_resistance_fit(sb, sa, n1, n2, slope, step0, sigma, prior_sd):
         """(step, variance of the step / sigma^2) with a residual resistance fitted alongside.
 
         Compensation removes `R q_f` with the configured R; what an R that is a little off
@@ -364,60 +556,41 @@ class SnapDetector:
         near its set-point) r is pinned by the jitter and a snap stands out from it; at a
         single rate change on the boundary r and the step share the evidence, and the step's
         variance grows by about (tolerance R dq / sigma)^2 -- a rate change alone is not a
-        snap. None when there is nothing to fit (R = 0, or the flow never changes)."""
-        cfg = self.config
-        prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
-        if not prior_sd > 0:
-            return None
-        o = self._offset
-        qb, qa = self._q[b0 - o:b1 - o], self._q[a0 - o:a1 - o]
-        n1, n2 = len(qb), len(qa)
-        mq1, mq2 = sum(qb) / n1, sum(qa) / n2
+        snap. None when there is nothing to fit (the flow never changes)."""
+        mq1, mq2 = sb[2] / n1, sa[2] / n2
         # Within each window, centred: the intercepts take the window means, so the flow
         # term only sees the deviations plus the difference of the window means.
-        vb, pb = self._v[b0 - o:b1 - o], self._p[b0 - o:b1 - o]
-        va, pa = self._v[a0 - o:a1 - o], self._p[a0 - o:a1 - o]
-        sqq = sqy = 0.0
-        for qs, vs, ps, mq, mv, mp in ((qb, vb, pb, mq1, mv1, mp1), (qa, va, pa, mq2, mv2, mp2)):
-            for q, x, y in zip(qs, vs, ps):
-                d = q - mq
-                sqq += d * d
-                sqy += d * ((y - mp) - slope * (x - mv))
-        if sqq == 0.0 and mq1 == mq2:
+        sqq = (sb[5] - n1 * mq1 * mq1) + (sa[5] - n2 * mq2 * mq2)
+        sqy = ((sb[6] - mq1 * sb[1]) - slope * (sb[7] - mq1 * sb[0])
+               + (sa[6] - mq2 * sa[1]) - slope * (sa[7] - mq2 * sa[0]))
+        dq = mq2 - mq1
+        if sqq <= 1e-12 * (n1 + n2) and abs(dq) <= 1e-9:
             return None
+        sqq = max(sqq, 0.0)
         # Model per sample: y = a + s H + r q, solved for (a, s) in closed form per window:
         # the window means give a and a + s once r is known, and r's normal equation
         # combines the within-window covariance, the prior and the mean difference.
-        dq = mq2 - mq1
-        step0 = float((mp2 - mp1) - slope * (mv2 - mv1))
         h = 1.0 / (1.0 / n1 + 1.0 / n2)        # information of the step from the two means
-        precision_r = sqq / sigma ** 2 + 1.0 / prior_sd ** 2
-        # Joint Gaussian over (s, r): information matrix [[h, h dq], [h dq, h dq^2 + P]] / sigma^2
-        # with P = precision_r sigma^2; eliminate r for the step's marginal.
-        info_ss, info_sr = h / sigma ** 2, h * dq / sigma ** 2
-        info_rr = h * dq ** 2 / sigma ** 2 + precision_r
-        b_s, b_r = h * step0 / sigma ** 2, (h * dq * step0 + sqy) / sigma ** 2
-        det = info_ss * info_rr - info_sr ** 2
-        step = (info_rr * b_s - info_sr * b_r) / det
-        return float(step), float(info_rr / det / sigma ** 2)   # var(step) = (I^-1)_ss
+        # Joint Gaussian over (s, r), information matrix (times sigma^2)
+        # [[h, h dq], [h dq, h dq^2 + sqq + sigma^2 / prior^2]]; eliminate r for the step.
+        info_rr = h * dq * dq + sqq + sigma * sigma / (prior_sd * prior_sd)
+        info_sr = h * dq
+        b_s, b_r = h * step0, h * dq * step0 + sqy
+        det = h * info_rr - info_sr * info_sr
+        return (info_rr * b_s - info_sr * b_r) / det, info_rr / det   # var(step) / sigma^2
 
-    def _history_fit(self, h0: int, h1: int) -> tuple[float, float]:
-        """(Sxx, Sxy) of the slope history [h0, h1); refitted every few samples only, since
-        the curve's slope changes far slower than the samples come."""
-        cached = self._slope_cache
-        if cached is not None and 0 <= h1 - cached[1] < 8 and cached[0] >= self._slope_start:
-            return cached[2], cached[3]
-        o = self._offset
-        vh = np.asarray(self._v[h0 - o:h1 - o])
-        ph = np.asarray(self._p[h0 - o:h1 - o])
-        dv = vh - vh.sum() / len(vh)
-        sxx = float(dv @ dv)
-        sxy = float(dv @ (ph - ph.sum() / len(ph)))
-        self._slope_cache = (h0, h1, sxx, sxy)
-        return sxx, sxy
+    def _line_slope(self, h0: int, h1: int) -> float | None:
+        """dp/dV of a straight line fitted over sweep positions [h0, h1)."""
+        n = h1 - h0
+        if n < 2:
+            return None
+        s = self._window(h0, h1)
+        sxx = s[3] - s[0] * s[0] / n
+        return (s[4] - s[0] * s[1] / n) / sxx if sxx > 0 else None
 
-    def _emit(self) -> Snap:
-        run, self._run = self._run, None
+    def _emit(self, scale: int) -> Snap:
+        run = self._runs[scale]
+        self._runs[scale] = None
         fit, best = run["fit"], run["best"]
         w, g = self.config.window, self.config.guard
         sigma = self.noise_kpa or 0.0
@@ -425,17 +598,15 @@ class SnapDetector:
         # constant, on the history's slope) explains the samples around the run best. A
         # threshold on single residuals, or a plain step split, would be late by the lag.
         last = self._offset + len(self._sweep)
-        first = max(best - g, self._offset + w, self._slope_start + w)
+        reach = g if scale == 0 else max(g, self.config.long_stride)   # the long scale's best
+        first = max(best - reach, self._offset + w, self._slope_start + w)   # is one of every stride
         h0 = max(self._offset, self._slope_start, first - self.config.slope_window)
-        if first - h0 >= 2 * w:
-            sxx, sxy = self._history_fit(h0, first)
-            slope = sxy / sxx if sxx > 0 else fit["slope"]
-        else:
+        slope = self._line_slope(h0, first) if first - h0 >= 2 * w else None
+        if slope is None:
             slope = fit["slope"]
-        self._slope_cache = None
         snap_at, best_score = best, -math.inf
         tau = self.config.tube_tau_s
-        for k in range(first, min(best + g, last - w - g) + 1):
+        for k in range(first, min(best + reach, last - w - g) + 1):
             points = [self._position(j) for j in range(k - w, k + w + g)]
             t_snap = 0.5 * (points[w - 1].t + points[w].t)
             y = np.array([q.p - slope * q.v for q in points])
@@ -453,9 +624,13 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
-        self._next_candidate = snap_at + g + w
+        # Each scale's next boundary leaves its before-window clear of this snap; a run of
+        # the other scale that began before that saw this snap and is dropped.
         self._slope_start = snap_at + g
-        self._slope_cache = None
+        self._next = [snap_at + g + w, snap_at + g + 4 * w]
+        for other, pending in enumerate(self._runs):
+            if pending is not None and pending["start"] < self._next[other]:
+                self._runs[other] = None
         chord = self._chord_slope(sample.v, before)
         self._blocks.clear()
         self._block = []
