@@ -1,8 +1,8 @@
 """A real client of the Foxglove WebSocket protocol for the live tests, on `websockets`.
 
 It speaks the protocol's messages itself (JSON control messages, binary data frames), as a
-viewer does, so the tests check the server from the outside. foxglove-sdk offers the
-protocol under the subprotocol name `foxglove.sdk.v1`.
+viewer does, so the tests check the server from the outside, under the spec's subprotocol
+name `foxglove.websocket.v1` unless told another (the server takes `foxglove.sdk.v1` too).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 
 from websockets.sync.client import connect
 
-SUBPROTOCOL = "foxglove.sdk.v1"
+SUBPROTOCOL = "foxglove.websocket.v1"
 OP_MESSAGE_DATA, OP_TIME, OP_SERVICE_RESPONSE = 1, 2, 3
 OP_CLIENT_MESSAGE, OP_SERVICE_REQUEST = 1, 2
 
@@ -37,9 +37,10 @@ class ProtocolClient:
     statuses: list[dict] = field(default_factory=list)
     times: list[int] = field(default_factory=list)
     server_info: dict | None = None
+    subprotocols: tuple[str, ...] = (SUBPROTOCOL,)
 
     def __post_init__(self):
-        self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None,
+        self.ws = connect(self.url, subprotocols=list(self.subprotocols), max_size=None,
                           open_timeout=10).__enter__()
         self._subscriptions: dict[int, str] = {}
         self._wanted: set[str] = set()

@@ -30,6 +30,8 @@ from tests.conftest import ROOT  # noqa: E402
 from tests.live_client import ProtocolClient, bag_schemas, stalled_subscriber  # noqa: E402
 
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
+# every topic of the stack, the graph's time, and the target states viewers send
+ADVERTISED = {t.name for t in topics.TOPICS} | {"/clock", "/muaori/target_state"}
 
 
 class LiveRun:
@@ -98,7 +100,7 @@ def test_a_watched_run_serves_every_topic_with_the_bags_schema_and_bytes_and_lea
     assert bag_messages(bag) == bag_messages(plain_demo_60)
     assert {t.name: t.count for t in bag_topics(bag)} == {t.name: t.count for t in bag_topics(plain_demo_60)}
     # advertise: every topic of the stack (so every topic of the bag), each with the bag's schema
-    assert set(client.channels) == {t.name for t in topics.TOPICS} | {"/clock"}
+    assert set(client.channels) == ADVERTISED
     for topic, (typename, definition) in bag_schemas(bag).items():
         channel = client.channels[topic]
         assert (channel["schemaName"], channel["schemaEncoding"], channel["encoding"]) == \
@@ -148,12 +150,17 @@ def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
 def test_a_target_state_from_a_client_is_planned_by_the_planner_and_sent_to_the_sequencer(tmp_path):
     run = LiveRun(load_scene(tourless_demo(tmp_path, 60.0)), tmp_path, duration_s=60.0, speed=20.0)
     client = ProtocolClient(run.url)
-    client.subscribe(topics.STATE.name)
+    client.subscribe(topics.STATE.name, "/muaori/target_state")
     assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
+    # the channel's schema is what a viewer builds the message from
+    assert client.channels["/muaori/target_state"]["schemaName"] == schemas.STRING
     client.advertise(2, "/muaori/target_state", schemas.STRING)
     client.publish(2, messages.serialize(messages.make(schemas.STRING, data="s^{01}"), schemas.STRING))
+    assert client.wait(lambda: client.received("/muaori/target_state"))
     report = run.report()
     client.close()
+    [sent] = client.received("/muaori/target_state")   # the label the graph took, for the viewers
+    assert messages.deserialize(sent.payload, schemas.STRING).data == "s^{01}"
     plans = [m.decode() for m in read_bag(tmp_path / "bag") if m.topic == topics.PLAN.name]
     assert [p.goal_label for p in plans] == ["s^{01}"]
     # from rest (s^{00}): out past p+_4 (both groups snap), back in past p-_2
@@ -219,7 +226,7 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
     run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=10.0)
     watcher = ProtocolClient(run.url)
     watcher.subscribe(topics.PRESSURE.name)
-    assert watcher.wait(lambda: set(watcher.channels) == {t.name for t in topics.TOPICS} | {"/clock"})
+    assert watcher.wait(lambda: set(watcher.channels) == ADVERTISED)
     stalled = stalled_subscriber(run.url, [c["id"] for c in watcher.channels.values()])
     hostile = ProtocolClient(run.url)
     for text in HOSTILE_JSON:
@@ -269,14 +276,44 @@ def test_the_server_listens_only_on_the_address_it_was_given(tmp_path):
     run.report()
 
 
-def test_muaori_run_demo_live_serves_the_demo_and_then_takes_a_viewers_target(tmp_path):
-    """The command as a user runs it: the demo's own tour, then a target from the viewer."""
+@pytest.fixture(scope="module")
+def plain_demo(tmp_path_factory) -> tuple[Path, dict]:
+    """`muaori run demo` as it runs without --live: to the end of its tour."""
+    out = tmp_path_factory.mktemp("plain_demo")
+    report = run_scene(load_scene("demo"), out)
+    assert report["stopped"] == "planner finished"
+    return out / "bag", report
+
+
+def plan_done(client: ProtocolClient, wanted) -> bool:
+    """The sequencer is done with the last plan a client saw that `wanted(plan)` picks."""
+    # /muaori/plan is latched one deep: a client that joins late sees only the last plan
+    plans = [messages.deserialize(p.payload, topics.PLAN.type) for p in client.received(topics.PLAN.name)]
+    picked = [p for p in plans if wanted(p)]
+    if not picked:
+        return False
+    plan_ns = str(messages.stamp_ns(picked[-1].header.stamp))
+    for m in client.received(topics.SEQUENCER_STATUS.name):
+        if b"done" in m.payload:   # decode only the few that can say so
+            values = messages.read_diagnostic_status(
+                messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type)).values
+            if values.get("phase") == "done" and values.get("plan_ns") == plan_ns:
+                return True
+    return False
+
+
+def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_the_plain_runs_bag(
+        tmp_path, plain_demo):
+    """The command as a user runs it: the demo's own tour watched, then a target from the
+    viewer, reached; until the viewer sent it, the bag is message for message the bag of
+    `muaori run demo` (which ends with the tour)."""
     import json
+    import signal
     import subprocess
     import sys
     process = subprocess.Popen(
         [sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--live", "127.0.0.1:0", "--speed", "50",
-         "--duration", "800", "--out", str(tmp_path), "--json"],
+         "--out", str(tmp_path), "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = None
@@ -293,31 +330,31 @@ def test_muaori_run_demo_live_serves_the_demo_and_then_takes_a_viewers_target(tm
         viewer.close()
         client = ProtocolClient(url)
         client.subscribe(topics.PLAN.name, topics.SEQUENCER_STATUS.name)
-
-        def tour_done():   # the sequencer is done with the tour's second path (to s^{01})
-            # /muaori/plan is latched one deep: a client that joins late sees only the last plan
-            plans = [messages.deserialize(p.payload, topics.PLAN.type) for p in client.received(topics.PLAN.name)]
-            last = [p for p in plans if p.goal_label == "s^{01}"]
-            if not last:
-                return False
-            second = str(messages.stamp_ns(last[-1].header.stamp))
-            for m in client.received(topics.SEQUENCER_STATUS.name):
-                if b"done" in m.payload:   # decode only the few that can say so
-                    values = messages.read_diagnostic_status(
-                        messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type)).values
-                    if values.get("phase") == "done" and values.get("plan_ns") == second:
-                        return True
-            return False
-        assert client.wait(tour_done, timeout=300)
+        # the tour's second path (to s^{01}) done
+        assert client.wait(lambda: plan_done(client, lambda p: p.goal_label == "s^{01}"), timeout=300)
         client.advertise(1, topics.TARGET.name, topics.TARGET.type)
         client.publish(1, point_target(DEMO_TARGET_MM))
-        out, _ = process.communicate(timeout=600)
+        # the viewer's path (back to s^{10}), planned after the tour's last, done: then Ctrl-C
+        tour_end_ns = max(messages.stamp_ns(messages.deserialize(p.payload, topics.PLAN.type).header.stamp)
+                          for p in client.received(topics.PLAN.name))
+        assert client.wait(lambda: plan_done(client, lambda p: p.goal_label == "s^{10}" and
+                                             messages.stamp_ns(p.header.stamp) > tour_end_ns), timeout=300)
+        process.send_signal(signal.SIGINT)
+        out, _ = process.communicate(timeout=120)
         client.close()
     finally:
         if process.poll() is None:
             process.kill()
     report = json.loads(out)
-    assert process.returncode == 0 and report["stopped"] == "duration"
-    assert [p["phase"] for p in report["paths"]] == ["done", "done", "done"]
-    last_state = [m for m in read_bag(tmp_path / "bag") if m.topic == topics.STATE.name][-1].decode()
+    assert process.returncode == 130 and report["stopped"] == "interrupted"
+    assert [p.get("phase") for p in report["paths"]] == ["done", "done", "done"], report["paths"]
+    bag = list(read_bag(tmp_path / "bag"))
+    last_state = [m for m in bag if m.topic == topics.STATE.name][-1].decode()
     assert np.linalg.norm(messages.read_actuator_state(last_state).tip_mm - np.array(DEMO_TARGET_MM)) < 1.0
+    # the plain run's bag, up to its end (before its shutdown) or the viewer's target
+    plain_bag, plain_report = plain_demo
+    [viewer_target] = [m.t_ns for m in bag if m.topic == topics.TARGET.name]
+    cut_ns = min(viewer_target, round(plain_report["sim_seconds"] * 1e9))
+    live_part = [(m.topic, m.t_ns, m.data) for m in bag if m.t_ns < cut_ns]
+    plain_part = [(m.topic, m.t_ns, m.data) for m in read_bag(plain_bag) if m.t_ns < cut_ns]
+    assert len(plain_part) > 1000 and live_part == plain_part

@@ -1,17 +1,20 @@
 """The Foxglove WebSocket server of live mode, on foxglove-sdk (an optional dependency).
 
-foxglove-sdk speaks the protocol under its current subprotocol name `foxglove.sdk.v1`
-(the same messages as `foxglove.websocket.v1`, which it no longer offers). Each stack topic
-is a channel with encoding `cdr` and a `ros2msg` schema, all of them made before the server
-starts listening: a channel added while a client is connected can reach the client's
-subscription before the server knows it (the SDK then answers "Unknown channel ID"), so
-none is. `log` hands the server the published bytes unchanged. The server's own threads
-run the listener and the service handlers; they only talk to the ClientGate, never to the
-graph. Refusals go back to the clients as status messages, at most one per reason per
-`STATUS_INTERVAL_S` so that a hostile client cannot flood the others, sent by a thread of
-our own: nothing calls back into the SDK from inside one of its callbacks (a call there
-would hold the GIL while the SDK may be waiting for it elsewhere, stalling every thread of
-the process, the control loop's too).
+The SDK's server listens on a loopback port of its own behind the front door
+(`front_door`), which listens where the user asked and takes both names of the protocol,
+`foxglove.websocket.v1` and `foxglove.sdk.v1`. Each stack topic is a channel with encoding
+`cdr` and a `ros2msg` schema, all of them made before the server starts listening: a channel
+added while a client is connected can reach the client's subscription before the server knows
+it (the SDK then answers "Unknown channel ID"), so none is. `/muaori/target_state`, which only
+viewers publish, has a channel too: a viewer learns a topic's message definition from the
+channels it is offered (Foxglove and Lichtblick build a published message from it), and the
+channel carries each target state the graph took from a viewer. `log` hands the server the
+published bytes unchanged. The server's own threads run the listener and the service
+handlers; they only talk to the ClientGate, never to the graph. Refusals go back to the
+clients as status messages, at most one per reason per `STATUS_INTERVAL_S` so that a hostile
+client cannot flood the others, sent by a thread of our own: nothing calls back into the SDK
+from inside one of its callbacks (a call there would hold the GIL while the SDK may be waiting
+for it elsewhere, stalling every thread of the process, the control loop's too).
 """
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ from ..io import topics
 from ..runtime.port import Topic
 from . import schemas
 from .address import format_address
-from .gate import (CLIENT_ENCODING, RESET_SERVICE, STOP_SERVICE, ClientGate, Refused)
+from .front_door import BACKEND_HOST, FrontDoor
+from .gate import (CLIENT_ENCODING, RESET_SERVICE, STOP_SERVICE, TARGET_STATE_TOPIC, ClientGate, Refused)
 
 log = logging.getLogger("muaori.live")
 
@@ -82,6 +86,8 @@ class LiveServer:
         self._channels: dict[str, Any] = {}
         for topic in served:
             self._channel(topic.name, topic.type)
+        if TARGET_STATE_TOPIC not in self._channels:
+            self._channel(TARGET_STATE_TOPIC, schemas.STRING)
         self.clock_channel = None
         if sim_time:   # the graph's /clock channel when it is served, else one of our own
             self.clock_channel = self._channels.get("/clock") or self._channel("/clock", schemas.CLOCK)
@@ -94,12 +100,18 @@ class LiveServer:
             capabilities.append(websocket.Capability.Time)
         try:
             self._server = foxglove.start_server(
-                name=name, host=host, port=port, context=self._context,
+                name=name, host=BACKEND_HOST, port=0, context=self._context,
                 server_listener=_Listener(gate, self.report), capabilities=capabilities,
                 supported_encodings=[CLIENT_ENCODING], services=self._services())
         except (RuntimeError, OSError, ValueError, TypeError, OverflowError) as exc:
+            raise ParameterError(f"live: cannot start the server on {BACKEND_HOST}: {exc}") from None
+        try:
+            self._door = FrontDoor(host, port, self._server.port)
+        except (OSError, OverflowError, UnicodeError) as exc:
+            self._server.stop()
             raise ParameterError(f"live: cannot listen on {format_address(host, port)}: {exc}") from None
-        self.host, self.port = host, self._server.port
+        self.host, self.port = host, self._door.port
+        self.backend_port = self._server.port
         self._status_levels = {"info": foxglove.StatusLevel.Info, "warning": foxglove.StatusLevel.Warning,
                                "error": foxglove.StatusLevel.Error}
         self._reporter = threading.Thread(target=self._send_statuses, name="live-status", daemon=True)
@@ -117,7 +129,10 @@ class LiveServer:
 
     def log(self, topic: Topic, data: bytes, t_ns: int) -> None:
         """One published message of a served topic, as bytes, at graph time t_ns."""
-        channel = self._channels[topic.name]
+        self.log_bytes(topic.name, data, t_ns)
+
+    def log_bytes(self, name: str, data: bytes, t_ns: int) -> None:
+        channel = self._channels[name]
         if channel.has_sinks():   # a subscribed client; a bare log costs the loop ~20x more
             channel.log(data, log_time=t_ns)
 
@@ -202,4 +217,5 @@ class LiveServer:
             except queue.Full:   # the last reports are not worth waiting for at shutdown
                 self._statuses.get_nowait()
         self._reporter.join(timeout=5)
+        self._door.close()
         self._server.stop()

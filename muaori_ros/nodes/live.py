@@ -10,7 +10,8 @@ the graph by a timer of this node, so it reaches the other nodes as any ROS mess
 - a target point is published on `/muaori/target` for the planner, which checks it as it
   checks every target (frame, finite, reachable) and plans it;
 - a target state is asked of the planner's `/muaori/plan_path`, and the path it returns is
-  published on `/muaori/plan` for the sequencer, as the planner itself does for a point;
+  published on `/muaori/plan` for the sequencer, as the planner itself does for a point (the
+  label goes out on the server's `/muaori/target_state` channel, for the viewers);
 - a `/muaori/plan_path` call goes to the planner and its answer back to the viewer;
 - a stop publishes a pump `halt`: the pump node stops and latches a safety stop (the
   sequencer, seeing it, stops its path) until a reset, which `/muaori/reset_pump` sends.
@@ -26,7 +27,8 @@ from .. import units
 from ..errors import ParameterError
 from ..io import messages, topics
 from ..live.address import DEFAULT_HOST, DEFAULT_PORT, format_address
-from ..live.gate import ClientGate, GateSettings, Refused, Request
+from ..live import schemas
+from ..live.gate import TARGET_STATE_TOPIC, ClientGate, GateSettings, Refused, Request
 from ..runtime.port import Runtime, Topic
 
 NODE_NAME = "live"
@@ -97,6 +99,10 @@ class LiveNode:
             self._publisher(topics.TARGET).publish(request.message)
             self.rt.logger.info(f"viewer target from client {request.client} sent to the planner")
         elif request.kind == "target_state":
+            # viewers see the target states sent (the topic is a viewer's, not the graph's)
+            self.server.log_bytes(TARGET_STATE_TOPIC, messages.serialize(
+                messages.make(schemas.STRING, data=request.message), schemas.STRING),
+                units.seconds_to_ns(now))
             self.rt.call_service(topics.PLAN_SERVICE, messages.plan_request(target_state=request.message),
                                  partial(self._on_state_plan, request),
                                  lambda reason: self.server.report(f"target state {request.message!r}: {reason}"))
