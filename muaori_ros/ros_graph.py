@@ -60,6 +60,8 @@ class RosGraph:
     time_scale: float | None = None
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     only: tuple[str, ...] | None = None          # start just these nodes of the scene
+    # nodes beside the scene's, started as they are: (name, kind, parameters), e.g. `live`
+    extra_nodes: tuple[tuple[str, str, dict[str, Any]], ...] = ()
     env: dict[str, str] | None = None
     nodes: list[NodeProcess] = field(default_factory=list)
 
@@ -70,9 +72,8 @@ class RosGraph:
             raise SceneError(f"scene {scene.name}: the serial twins exist only under `muaori run`")
         self.folder.mkdir(parents=True, exist_ok=True)
         planned = []
-        for name, kind, parameters in scene_nodes(scene):
-            if self.only is not None and name not in self.only:
-                continue
+        chosen = [n for n in scene_nodes(scene) if self.only is None or n[0] in self.only]
+        for name, kind, parameters in chosen + list(self.extra_nodes):
             parameters = {**parameters, **self.overrides.get(name, {})}
             if self.time_scale is not None:
                 if kind == "sim":
