@@ -3,9 +3,9 @@
 The demo scene runs paced to the wall (as `muaori run demo --live` runs it) in four ways,
 each for the same simulated span: the baseline (paced clock, no live node), the live node
 with no client, the live node with a client subscribed to every topic, and the same with a
-hostile client beside it (bad JSON, refused channels, oversized and cut payloads, targets
-too soon, connections opened and dropped, and a subscriber to everything that never reads,
-for the whole run). The clients run in processes
+hostile client beside it (bad JSON, a wrong schema, a channel not for clients, an unknown
+channel, oversized and cut payloads, connections opened and dropped, handshakes without the
+protocol's name, and a subscriber to everything that never reads, for the whole run). The clients run in processes
 of their own, as a viewer does. For every sequencer tick the
 benchmark records how late it ran against its due wall time and how long its callback took
 (the sequencer class's tick is wrapped for the measurement); for the whole run the CPU
@@ -42,7 +42,7 @@ from muaori_ros.nodes.sequencer import SequencerNode  # noqa: E402
 from muaori_ros.runner import LiveOptions, build_graph  # noqa: E402
 from muaori_ros.runtime.paced_clock import PacedSimClock  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
-from tests.live_client import ProtocolClient, stalled_subscriber  # noqa: E402
+from tests.live_client import ProtocolClient, raw_handshake, stalled_subscriber  # noqa: E402
 
 CONFIGS = ("baseline", "live, no client", "live, watching client", "live, watching + hostile client")
 TICKS: list[tuple[int, int]] = []      # (lateness ns, duration ns) of each sequencer tick
@@ -62,7 +62,9 @@ def hostile(client: ProtocolClient, url: str, until: float) -> int:
     stalled = stalled_subscriber(url, [c["id"] for c in client.channels.values()])
     client.advertise(1, topics.TARGET.name, schemas.STRING)
     client.advertise(2, "/muaori/target_state", schemas.STRING)
-    bad = [("json", "not json {"), ("json", '{"op": "advertise", "channels": "x"}'),
+    client.advertise(3, topics.PUMP_COMMAND.name, topics.PUMP_COMMAND.type)
+    halt = messages.serialize(messages.pump_command(0.0, "halt"))
+    bad = [("data", (3, halt)), ("json", "not json {"), ("json", '{"op": "advertise", "channels": "x"}'),
            ("data", (1, b"\x00\x01\x00\x00abcd")), ("data", (2, b"\x00\x01\x00\x00" + bytes(100_000))),
            ("data", (2, b"\x00\x01")), ("data", (99, b"x"))]
     sent = 0
@@ -73,8 +75,9 @@ def hostile(client: ProtocolClient, url: str, until: float) -> int:
             else:
                 client.publish(*item)
             sent += 1
-        ProtocolClient(url).close()
-        sent += 1
+        ProtocolClient(url).close()                                  # come and go
+        raw_handshake(url, ["Sec-WebSocket-Protocol: chat"])[1].close()   # refused at the door
+        sent += 2
         time.sleep(0.01)
     stalled.close()
     return sent

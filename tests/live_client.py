@@ -167,6 +167,27 @@ def bag_schemas(bag: Path) -> dict[str, tuple[str, str]]:
         return {c.topic: (c.msgtype, c.msgdef.data) for c in reader.connections}
 
 
+def raw_handshake(url: str, protocol_lines: list[str]):
+    """A WebSocket upgrade request by hand, with the given Sec-WebSocket-Protocol lines:
+    (the reply's bytes up to the end of its head and whatever came with it, the socket)."""
+    import base64
+    import os
+    import socket
+    host, port = url.removeprefix("ws://").rsplit(":", 1)
+    sock = socket.create_connection((host, int(port)), timeout=30)
+    key = base64.b64encode(os.urandom(16)).decode()
+    request = ["GET / HTTP/1.1", f"Host: {host}:{port}", "Upgrade: websocket", "Connection: Upgrade",
+               f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13", *protocol_lines, "", ""]
+    sock.sendall("\r\n".join(request).encode())
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        chunk = sock.recv(4096)
+        if not chunk:
+            break
+        reply += chunk
+    return reply, sock
+
+
 def stalled_subscriber(url: str, channel_ids: list[int]):
     """A client that subscribes to the channels and then never reads a byte (a raw socket
     with a small receive buffer): the server must drop what it cannot send, not wait."""

@@ -4,8 +4,6 @@ offer (the spec's `foxglove.websocket.v1`: older Lichtblick and Foxglove Studio;
 `foxglove.sdk.v1`: PlotJuggler; both: the current Foxglove app and Lichtblick)."""
 from __future__ import annotations
 
-import base64
-import os
 import socket
 
 import pytest
@@ -18,7 +16,7 @@ from muaori_ros.live.front_door import (MAX_HEAD_BYTES, offered_subprotocols,  #
                                         with_subprotocol)
 from muaori_ros.live.gate import ClientGate  # noqa: E402
 from muaori_ros.live.server import LiveServer  # noqa: E402
-from tests.live_client import ProtocolClient  # noqa: E402
+from tests.live_client import ProtocolClient, raw_handshake  # noqa: E402
 
 
 @pytest.fixture
@@ -31,20 +29,8 @@ def server():
         live.stop()
 
 
-def handshake(port: int, protocol_lines: list[str]) -> tuple[bytes, socket.socket]:
-    """A raw upgrade request with the given Sec-WebSocket-Protocol lines; the reply's head."""
-    sock = socket.create_connection(("127.0.0.1", port), timeout=30)
-    key = base64.b64encode(os.urandom(16)).decode()
-    request = [f"GET / HTTP/1.1", f"Host: 127.0.0.1:{port}", "Upgrade: websocket", "Connection: Upgrade",
-               f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13", *protocol_lines, "", ""]
-    sock.sendall("\r\n".join(request).encode())
-    reply = b""
-    while b"\r\n\r\n" not in reply:
-        chunk = sock.recv(4096)
-        if not chunk:
-            break
-        reply += chunk
-    return reply, sock
+def handshake(port: int, protocol_lines: list[str]):
+    return raw_handshake(f"ws://127.0.0.1:{port}", protocol_lines)
 
 
 @pytest.mark.parametrize("offered, chosen", [
