@@ -1,20 +1,23 @@
 """Live mode against the control loop: does serving a viewer slow the sequencer?
 
-The demo scene runs paced to the wall (as `muaori run demo --live` runs it) in four ways,
+The demo scene runs paced to the wall (as `muaori run demo --live` runs it) in five ways,
 each for the same simulated span: the baseline (paced clock, no live node), the live node
-with no client, the live node with a client subscribed to every topic, and the same with a
+with no client, the live node with a client subscribed to every topic (through the front
+door that takes both protocol names, as every viewer connects; and once straight at the
+SDK's own loopback port, which shows what the door costs), and the same with a
 hostile client beside it (bad JSON, a wrong schema, a channel not for clients, an unknown
 channel, oversized and cut payloads, connections opened and dropped, handshakes without the
-protocol's name, and a subscriber to everything that never reads, for the whole run). The clients run in processes
-of their own, as a viewer does. For every sequencer tick the
-benchmark records how late it ran against its due wall time and how long its callback took
-(the sequencer class's tick is wrapped for the measurement); for the whole run the CPU
-time of the graph's own thread (the control loop: every node's callbacks, the live node's
-included) and of the whole process (the server's threads too). Each live run's bag is compared with the baseline's. A second part
+protocol's name, and a subscriber to everything that never reads, for the whole run). The
+clients run in processes of their own, as a viewer does. For every sequencer tick the
+benchmark records how late it ran against its due wall time (and counts the ticks later than
+a whole period) and how long its callback took (the sequencer class's tick is wrapped for
+the measurement); for the whole run the CPU time of the graph's own thread (the control
+loop: every node's callbacks, the live node's included) and of the whole process (the
+server's threads too). Each live run's bag is compared with the baseline's. A second part
 measures, at 1x, how long a client that connects as the server starts waits for its first
 message on /muaori/pressure, /muaori/state and /muaori/markers.
 
-The machine is shared (other jobs run beside it), so the four ways take turns, round after
+The machine is shared (other jobs run beside it), so the ways take turns, round after
 round, and each row pools its rounds; the load average is printed with the table.
 
     python3 bench/live.py [--speed 5] [--sim-seconds 60] [--rounds 3]
@@ -44,7 +47,10 @@ from muaori_ros.runtime.paced_clock import PacedSimClock  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
 from tests.live_client import ProtocolClient, raw_handshake, stalled_subscriber  # noqa: E402
 
-CONFIGS = ("baseline", "live, no client", "live, watching client", "live, watching + hostile client")
+CONFIGS = ("baseline", "live, no client", "live, watching client", "live, watching client at the SDK's port",
+           "live, watching + hostile client")
+PERIOD_MS = 50.0                      # the sequencer's default period_s, which the demo keeps
+SDK_SUBPROTOCOL = "foxglove.sdk.v1"   # what the SDK's own port takes (no front door there)
 TICKS: list[tuple[int, int]] = []      # (lateness ns, duration ns) of each sequencer tick
 _original_tick = SequencerNode._on_tick
 
@@ -84,14 +90,15 @@ def hostile(client: ProtocolClient, url: str, until: float) -> int:
 
 
 def client_main(url: str, mode: str, seconds: float) -> int:
-    """A viewer in a process of its own: `watch` subscribes to everything, `hostile` attacks."""
+    """A viewer in a process of its own: `watch` subscribes to everything (`watch-sdk`: at the
+    SDK's own port, under its subprotocol name), `hostile` attacks."""
     import json
-    client = ProtocolClient(url)
+    client = ProtocolClient(url, subprotocols=(SDK_SUBPROTOCOL,)) if mode == "watch-sdk" else ProtocolClient(url)
     sent = 0
     client.wait(lambda: client.channels and client.services)
     print("ready", flush=True)
     sys.stdin.readline()            # the run starts
-    if mode == "watch":
+    if mode.startswith("watch"):
         client.subscribe(*(t.name for t in topics.TOPICS), "/clock")
         client.wait(lambda: False, timeout=seconds)
     else:
@@ -128,7 +135,11 @@ def run(config: str, speed: float, sim_seconds: float, out: Path) -> dict:
     if "client" in config and "no client" not in config:
         url = f"ws://{graph.nodes['live'][0].address}"
         seconds = sim_seconds / speed
-        processes.append(start_client(url, "watch", seconds + 2))
+        if "SDK's port" in config:   # the front door's cost: the same client, past it
+            sdk_url = f"ws://127.0.0.1:{graph.nodes['live'][0].server.backend_port}"
+            processes.append(start_client(sdk_url, "watch-sdk", seconds + 2))
+        else:
+            processes.append(start_client(url, "watch", seconds + 2))
         if "hostile" in config:
             processes.append(start_client(url, "hostile", seconds))
         for process in processes:
@@ -150,7 +161,8 @@ def pooled(config: str, runs: list[dict], ticks: list[tuple[int, int]], baseline
     took = np.array([t[1] for t in ticks]) / 1e3
     return {"config": config, "runs": len(runs), "ticks": len(ticks),
             "late_p50_ms": float(np.median(late)), "late_p99_ms": float(np.percentile(late, 99)),
-            "late_max_ms": float(late.max()), "tick_p50_us": float(np.median(took)),
+            "late_max_ms": float(late.max()), "late_over_period": int((late > PERIOD_MS).sum()),
+            "tick_p50_us": float(np.median(took)),
             "tick_p99_us": float(np.percentile(took, 99)),
             "cpu_s": float(np.mean([r["cpu_s"] for r in runs])),
             "loop_cpu_s": float(np.mean([r["loop_cpu_s"] for r in runs])),
@@ -214,10 +226,10 @@ def main(argv=None) -> int:
     baseline_bag = runs[CONFIGS[0]][0]["bag"]
     rows = [pooled(c, runs[c], ticks[c], baseline_bag) for c in CONFIGS]
     print(f"demo scene, {args.sim_seconds:g} s simulated at {args.speed:g}x the wall, {args.rounds} "
-          f"round(s); sequencer period 0.05 s; {os.cpu_count()} cores; load average at start "
+          f"round(s); sequencer period {PERIOD_MS / 1000:g} s; {os.cpu_count()} cores; load average at start "
           f"{load[0]:.1f}")
     print_table(rows, [("config", ""), ("runs", "d"), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"),
-                       ("late_max_ms", ".1f"), ("tick_p50_us", ".0f"), ("tick_p99_us", ".0f"),
+                       ("late_max_ms", ".1f"), ("late_over_period", "d"), ("tick_p50_us", ".0f"), ("tick_p99_us", ".0f"),
                        ("loop_cpu_s", ".2f"), ("cpu_s", ".2f"), ("wall_s", ".1f"), ("received", "d"), ("hostile_sent", "d"),
                        ("bag_same", "")])
     first = first_messages()

@@ -27,7 +27,7 @@ from muaori_ros.live import schemas  # noqa: E402
 from muaori_ros.runner import LiveOptions, run_scene  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
-from tests.live_client import ProtocolClient, bag_schemas, stalled_subscriber  # noqa: E402
+from tests.live_client import ProtocolClient, bag_schemas, raw_handshake, stalled_subscriber  # noqa: E402
 
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
 # every topic of the stack, the graph's time, and the target states viewers send
@@ -217,7 +217,7 @@ def test_the_stop_service_halts_the_pump_mid_path_and_holds_until_a_reset(tmp_pa
 
 
 # besides these: a client that subscribes to everything and never reads, 20 that come and go,
-# and one that sends a frame over the server's size limit
+# a handshake without the protocol's name, and one that sends a frame over the size limit
 HOSTILE_JSON = ["not json {", "[]", '{"op": "subscribe"}', '{"op": "advertise", "channels": "x"}',
                 '{"op": "no_such_op"}', '{"op": "unsubscribe", "subscriptionIds": [99]}']
 
@@ -245,6 +245,9 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
     assert hostile.wait(lambda: len(hostile.statuses) >= 8)
     for _ in range(20):                                                       # come and go
         ProtocolClient(run.url).close()
+    reply, sock = raw_handshake(run.url, ["Sec-WebSocket-Protocol: chat"])    # not the protocol
+    sock.close()
+    assert reply.startswith(b"HTTP/1.1 400")
     giant = ProtocolClient(run.url)
     try:
         giant.send_raw(b"\x01" + b"\x00" * (20 << 20))                        # over the frame limit
