@@ -315,8 +315,8 @@ def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_t
     import subprocess
     import sys
     process = subprocess.Popen(
-        [sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--live", "127.0.0.1:0", "--speed", "50",
-         "--out", str(tmp_path), "--json"],
+        [sys.executable, "-m", "muaori_ros.cli", "run", "demo", "--live", "127.0.0.1:0", "--speed", "100",
+         "--duration", "5000", "--out", str(tmp_path), "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = None
