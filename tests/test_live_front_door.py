@@ -5,6 +5,7 @@ offer (the spec's `foxglove.websocket.v1`: older Lichtblick and Foxglove Studio;
 from __future__ import annotations
 
 import socket
+import time
 
 import pytest
 
@@ -12,11 +13,13 @@ pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip insta
 pytest.importorskip("websockets", reason="websockets is not installed")
 
 from muaori_ros.io import topics  # noqa: E402
+from muaori_ros.live import front_door  # noqa: E402
 from muaori_ros.live.front_door import (MAX_HEAD_BYTES, offered_subprotocols,  # noqa: E402
                                         with_subprotocol)
 from muaori_ros.live.gate import ClientGate  # noqa: E402
 from muaori_ros.live.server import LiveServer  # noqa: E402
-from tests.live_client import ProtocolClient, raw_handshake  # noqa: E402
+from tests.live_client import ProtocolClient, raw_handshake, stalled_subscriber  # noqa: E402
+from tests.ros_support import wait_for  # noqa: E402
 
 
 @pytest.fixture
@@ -72,6 +75,25 @@ def test_an_oversized_request_head_is_refused_and_the_server_goes_on(server):
                                           "Sec-WebSocket-Protocol: foxglove.sdk.v1"])
     sock.close()
     assert reply.startswith(b"HTTP/1.1 431")
+    client = ProtocolClient(f"ws://127.0.0.1:{server.port}")
+    assert client.wait(lambda: client.server_info is not None, 30)
+    client.close()
+
+
+def test_a_viewer_that_reads_nothing_is_dropped_and_the_server_goes_on(server, monkeypatch):
+    monkeypatch.setattr(front_door, "STALLED_S", 1.0)
+    watcher = ProtocolClient(f"ws://127.0.0.1:{server.port}")
+    assert watcher.wait(lambda: topics.MARKERS.name in watcher.channels, 30)
+    stalled = stalled_subscriber(f"ws://127.0.0.1:{server.port}", [watcher.channels[topics.MARKERS.name]["id"]])
+    watcher.close()
+    assert wait_for(lambda: server._door.clients == 1, 30)
+    chunk = bytes(64 * 1024)
+    deadline = time.monotonic() + 60      # data for it until the door gives up on it
+    while server._door.clients and time.monotonic() < deadline:
+        server.log_bytes(topics.MARKERS.name, chunk, 0)
+        time.sleep(0.01)
+    assert server._door.clients == 0
+    stalled.close()
     client = ProtocolClient(f"ws://127.0.0.1:{server.port}")
     assert client.wait(lambda: client.server_info is not None, 30)
     client.close()

@@ -14,14 +14,17 @@ A request that offers neither name gets a 400 saying which to use, as the SDK wo
 
 Each connection costs two relay threads that spend their time blocked in socket calls (the
 GIL released); a client that stops reading blocks only its own relay, and the SDK, finding
-that client's socket full, drops its messages as it does for a slow viewer. At most
+that client's socket full, drops its messages as it does for a slow viewer; a client that
+has read nothing for `STALLED_S` while data waits for it is dropped. At most
 `MAX_CONNECTIONS` clients at once; a request head larger than `MAX_HEAD_BYTES` or slower than
-`HEAD_TIMEOUT_S` is dropped.
+`HEAD_TIMEOUT_S` is refused. Refusals are the client's to read (the reply says why) and are
+logged at info level only, so a flood of them fills no log.
 """
 from __future__ import annotations
 
 import logging
 import socket
+import struct
 import threading
 
 log = logging.getLogger("muaori.live")
@@ -33,6 +36,7 @@ BACKEND_HOST = "127.0.0.1"
 MAX_HEAD_BYTES = 16 * 1024
 HEAD_TIMEOUT_S = 10.0
 MAX_CONNECTIONS = 32
+STALLED_S = 30.0
 CHUNK = 64 * 1024
 HEADER = "sec-websocket-protocol"
 
@@ -121,6 +125,12 @@ class FrontDoor:
         self._thread = threading.Thread(target=self._accept, name="live-door", daemon=True)
         self._thread.start()
 
+    @property
+    def clients(self) -> int:
+        """Connections open now (in their handshake or relayed)."""
+        with self._lock:
+            return self._clients
+
     def _accept(self) -> None:
         while True:
             try:
@@ -140,7 +150,7 @@ class FrontDoor:
 
     def _refuse(self, client: socket.socket, error: HandshakeError) -> None:
         self.refused += 1
-        log.warning(f"live: a connection refused at the handshake: {error}")
+        log.info(f"live: a connection refused at the handshake: {error}")
         try:
             client.sendall(refusal(error))
         except OSError:
@@ -167,6 +177,9 @@ class FrontDoor:
             client.sendall(answer + rest)
             client.settimeout(None)
             backend.settimeout(None)
+            # a send to a client that reads nothing fails after STALLED_S (the relay then ends)
+            client.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO,
+                              struct.pack("ll", int(STALLED_S), 0))
             relay = threading.Thread(target=self._relay, args=(backend, client), name="live-relay", daemon=True)
             relay.start()
             self._relay(client, backend)
