@@ -18,7 +18,8 @@ measures, at 1x, how long a client that connects as the server starts waits for 
 message on /muaori/pressure, /muaori/state and /muaori/markers.
 
 The machine is shared (other jobs run beside it), so the ways take turns, round after
-round, and each row pools its rounds; the load average is printed with the table.
+round, and each row pools its rounds (`round_p99_ms`: the median round's p99, which a burst
+of other work in one round does not move); the load average is printed with the table.
 
     python3 bench/live.py [--speed 5] [--sim-seconds 60] [--rounds 3]
 """
@@ -161,6 +162,8 @@ def pooled(config: str, runs: list[dict], ticks: list[tuple[int, int]], baseline
     took = np.array([t[1] for t in ticks]) / 1e3
     return {"config": config, "runs": len(runs), "ticks": len(ticks),
             "late_p50_ms": float(np.median(late)), "late_p99_ms": float(np.percentile(late, 99)),
+            # a burst of the machine's other work spoils one round's tail, not the median round's
+            "round_p99_ms": float(np.median([r["late_p99_ms"] for r in runs])),
             "late_max_ms": float(late.max()), "late_over_period": int((late > PERIOD_MS).sum()),
             "tick_p50_us": float(np.median(took)),
             "tick_p99_us": float(np.percentile(took, 99)),
@@ -222,13 +225,14 @@ def main(argv=None) -> int:
                 out.mkdir()
                 TICKS.clear()
                 runs[config].append(run(config, args.speed, args.sim_seconds, out))
+                runs[config][-1]["late_p99_ms"] = float(np.percentile([t[0] for t in TICKS], 99)) / 1e6
                 ticks[config] += TICKS
     baseline_bag = runs[CONFIGS[0]][0]["bag"]
     rows = [pooled(c, runs[c], ticks[c], baseline_bag) for c in CONFIGS]
     print(f"demo scene, {args.sim_seconds:g} s simulated at {args.speed:g}x the wall, {args.rounds} "
           f"round(s); sequencer period {PERIOD_MS / 1000:g} s; {os.cpu_count()} cores; load average at start "
           f"{load[0]:.1f}")
-    print_table(rows, [("config", ""), ("runs", "d"), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"),
+    print_table(rows, [("config", ""), ("runs", "d"), ("ticks", "d"), ("late_p50_ms", ".2f"), ("late_p99_ms", ".2f"), ("round_p99_ms", ".2f"),
                        ("late_max_ms", ".1f"), ("late_over_period", "d"), ("tick_p50_us", ".0f"), ("tick_p99_us", ".0f"),
                        ("loop_cpu_s", ".2f"), ("cpu_s", ".2f"), ("wall_s", ".1f"), ("received", "d"), ("hostile_sent", "d"),
                        ("bag_same", "")])
