@@ -305,6 +305,7 @@ def plan_done(client: ProtocolClient, wanted) -> bool:
     return False
 
 
+@pytest.mark.slow   # the demo's whole tour twice, once paced to the wall
 def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_the_plain_runs_bag(
         tmp_path, plain_demo):
     """The command as a user runs it: the demo's own tour watched, then a target from the

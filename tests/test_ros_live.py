@@ -18,6 +18,7 @@ from tests.ros_support import isolate_domain, require_ros, wait_for
 pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install foxglove-sdk)")
 pytest.importorskip("websockets", reason="websockets is not installed")
 
+pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall clock
 TIME_SCALE = 10.0
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
 WATCHED = ("/muaori/pressure", "/muaori/state", "/muaori/markers", "/muaori/pump/status")
