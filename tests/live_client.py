@@ -1,8 +1,8 @@
 """A real client of the Foxglove WebSocket protocol for the live tests, on `websockets`.
 
 It speaks the protocol's messages itself (JSON control messages, binary data frames), as a
-viewer does, so the tests check the server from the outside. foxglove-sdk offers the
-protocol under the subprotocol name `foxglove.sdk.v1`.
+viewer does, so the tests check the server from the outside, under the spec's subprotocol
+name `foxglove.websocket.v1` unless told another (the server takes `foxglove.sdk.v1` too).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 
 from websockets.sync.client import connect
 
-SUBPROTOCOL = "foxglove.sdk.v1"
+SUBPROTOCOL = "foxglove.websocket.v1"
 OP_MESSAGE_DATA, OP_TIME, OP_SERVICE_RESPONSE = 1, 2, 3
 OP_CLIENT_MESSAGE, OP_SERVICE_REQUEST = 1, 2
 
@@ -37,9 +37,10 @@ class ProtocolClient:
     statuses: list[dict] = field(default_factory=list)
     times: list[int] = field(default_factory=list)
     server_info: dict | None = None
+    subprotocols: tuple[str, ...] = (SUBPROTOCOL,)
 
     def __post_init__(self):
-        self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None,
+        self.ws = connect(self.url, subprotocols=list(self.subprotocols), max_size=None,
                           open_timeout=10).__enter__()
         self._subscriptions: dict[int, str] = {}
         self._wanted: set[str] = set()
@@ -164,6 +165,27 @@ def bag_schemas(bag: Path) -> dict[str, tuple[str, str]]:
     from rosbags.rosbag2 import Reader
     with Reader(bag) as reader:
         return {c.topic: (c.msgtype, c.msgdef.data) for c in reader.connections}
+
+
+def raw_handshake(url: str, protocol_lines: list[str]):
+    """A WebSocket upgrade request by hand, with the given Sec-WebSocket-Protocol lines:
+    (the reply's bytes up to the end of its head and whatever came with it, the socket)."""
+    import base64
+    import os
+    import socket
+    host, port = url.removeprefix("ws://").rsplit(":", 1)
+    sock = socket.create_connection((host, int(port)), timeout=30)
+    key = base64.b64encode(os.urandom(16)).decode()
+    request = ["GET / HTTP/1.1", f"Host: {host}:{port}", "Upgrade: websocket", "Connection: Upgrade",
+               f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13", *protocol_lines, "", ""]
+    sock.sendall("\r\n".join(request).encode())
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        chunk = sock.recv(4096)
+        if not chunk:
+            break
+        reply += chunk
+    return reply, sock
 
 
 def stalled_subscriber(url: str, channel_ids: list[int]):
