@@ -220,7 +220,7 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
 @pytest.mark.slow
 def test_a_run_ended_by_a_safety_stop_reports_it_and_exits_1(tmp_path):
     scene = yaml.safe_load((ROOT / "config" / "scenes" / "twins.yaml").read_text())
-    scene["nodes"]["pump"]["parameters"]["max_pressure_kpa"] = 8.0   # the sweep goes to 25 kPa
+    scene["nodes"]["pump"]["parameters"]["max_pressure_kpa"] = 8.0   # the sweep goes to 22 kPa
     path = tmp_path / "scene.yaml"
     path.write_text(yaml.safe_dump(scene))
     result = muaori("run", path, "--out", tmp_path / "o", "--json", timeout=120)

@@ -6,7 +6,7 @@ description: pump and pressure_sensor nodes on the serial twins, one sweep of th
 design: paper_2unit
 seed: 1
 hardware: twins
-twin_time_scale: 20.0
+twin_time_scale: 10.0
 duration_s: 40
 until: sweep
 nodes:
@@ -17,7 +17,7 @@ nodes:
       timeout_s: 0.25
       settle_s: 0.005
       # Pump I/O blocks the in-process graph for tens of ms per poll: leave the watchdog
-      # room for it (on the twin 1 s of wall time is 20 s of plant time).
+      # room for it (on the twin 1 s of wall time is 10 s of plant time).
       stale_pressure_s: 1.0
   pressure_sensor:
     parameter_files: [params/pressure_sensor.yaml]
@@ -25,6 +25,6 @@ nodes:
     # The twins' plant has the default 60 mL syringe, half full: sweep the Delta = 2 mm
     # group only (p+ 17.5, p- -14 kPa), which needs well under 30 mL either way.
     parameters:
-      max_kpa: 25.0
-      min_kpa: -20.0
+      max_kpa: 22.0
+      min_kpa: -18.0
       rate_ml_min: 20.0
