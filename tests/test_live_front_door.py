@@ -113,3 +113,22 @@ def test_a_subprotocol_header_is_replaced_and_nothing_else_changes():
     assert rewritten == (b"GET / HTTP/1.1\r\nHost: h\r\nSec-WebSocket-Key: k\r\n"
                          b"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n")
     assert offered_subprotocols(head) == ["a", "foxglove.websocket.v1"]
+
+
+def test_idle_sockets_that_never_handshake_cannot_lock_a_viewer_out(server, monkeypatch):
+    """More silent connections than the door relays, well within the handshake's time limit:
+    the oldest in their handshake are dropped for newer ones, so a viewer (the operator
+    reaching for the pump stop) still gets in."""
+    monkeypatch.setattr(front_door, "HEAD_TIMEOUT_S", 300.0)
+    idle = [socket.create_connection(("127.0.0.1", server.port), timeout=30)
+            for _ in range(front_door.MAX_CONNECTIONS + front_door.MAX_PENDING + 8)]
+    try:
+        assert wait_for(lambda: server._door.clients <= front_door.MAX_PENDING, 30)
+        assert idle[0].recv(1) == b""          # the oldest were dropped by the door
+        viewer = ProtocolClient(f"ws://127.0.0.1:{server.port}")
+        assert viewer.wait(lambda: viewer.server_info is not None, 30)
+        assert viewer.wait(lambda: topics.MARKERS.name in viewer.channels, 30)
+        viewer.close()
+    finally:
+        for sock in idle:
+            sock.close()

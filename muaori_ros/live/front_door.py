@@ -16,8 +16,10 @@ Each connection costs two relay threads that spend their time blocked in socket 
 GIL released); a client that stops reading blocks only its own relay, and the SDK, finding
 that client's socket full, drops its messages as it does for a slow viewer; a client that
 has read nothing for `STALLED_S` while data waits for it is dropped. At most
-`MAX_CONNECTIONS` clients at once; a request head larger than `MAX_HEAD_BYTES` or slower than
-`HEAD_TIMEOUT_S` is refused. Refusals are the client's to read (the reply says why) and are
+`MAX_CONNECTIONS` viewers are relayed at once; a request head larger than `MAX_HEAD_BYTES` or
+slower than `HEAD_TIMEOUT_S` is refused. Connections still in their handshake are held apart,
+at most `MAX_PENDING` of them, the oldest dropped when another arrives: idle sockets that
+never send a request cannot fill the door and keep the operator from the pump stop. Refusals are the client's to read (the reply says why) and are
 logged at info level only, so a flood of them fills no log.
 """
 from __future__ import annotations
@@ -26,6 +28,7 @@ import logging
 import socket
 import struct
 import threading
+import time
 
 log = logging.getLogger("muaori.live")
 
@@ -36,6 +39,7 @@ BACKEND_HOST = "127.0.0.1"
 MAX_HEAD_BYTES = 16 * 1024
 HEAD_TIMEOUT_S = 10.0
 MAX_CONNECTIONS = 32
+MAX_PENDING = 8
 STALLED_S = 30.0
 CHUNK = 64 * 1024
 HEADER = "sec-websocket-protocol"
@@ -119,7 +123,8 @@ class FrontDoor:
         self.port = self._listener.getsockname()[1]
         self._lock = threading.Lock()
         self._open: set[socket.socket] = set()   # clients and their backend connections
-        self._clients = 0
+        self._pending: dict[socket.socket, float] = {}   # in their handshake: accepted at (monotonic)
+        self._clients = 0                                 # relayed
         self._closed = False
         self.refused = 0
         self._thread = threading.Thread(target=self._accept, name="live-door", daemon=True)
@@ -129,7 +134,7 @@ class FrontDoor:
     def clients(self) -> int:
         """Connections open now (in their handshake or relayed)."""
         with self._lock:
-            return self._clients
+            return self._clients + len(self._pending)
 
     def _accept(self) -> None:
         while True:
@@ -138,14 +143,23 @@ class FrontDoor:
             except OSError:
                 return   # closed
             with self._lock:
-                full = self._clients >= MAX_CONNECTIONS or self._closed
-                if not full:
-                    self._clients += 1
+                closed = self._closed
+                evicted = None
+                if not closed:
+                    self._pending[client] = time.monotonic()
                     self._open.add(client)
-            if full:
-                self._refuse(client, HandshakeError("503 Service Unavailable",
-                                                    f"at most {MAX_CONNECTIONS} viewers at once"))
+                    if len(self._pending) > MAX_PENDING:
+                        evicted = min(self._pending, key=self._pending.__getitem__)
+                        del self._pending[evicted]
+            if closed:
+                self._refuse(client, HandshakeError("503 Service Unavailable", "the run is ending"))
                 continue
+            if evicted is not None:
+                log.info("live: the oldest connection still in its handshake dropped for a new one")
+                try:
+                    evicted.shutdown(socket.SHUT_RDWR)   # its thread then ends and closes it
+                except OSError:
+                    pass
             threading.Thread(target=self._serve, args=(client,), name="live-relay", daemon=True).start()
 
     def _refuse(self, client: socket.socket, error: HandshakeError) -> None:
@@ -159,11 +173,20 @@ class FrontDoor:
 
     def _serve(self, client: socket.socket) -> None:
         backend = None
+        relayed = False
         try:
             client.settimeout(HEAD_TIMEOUT_S)
             try:
                 head, rest = read_head(client)
                 chosen = choose_subprotocol(offered_subprotocols(head))
+                with self._lock:
+                    if self._pending.pop(client, None) is None:
+                        raise OSError("dropped in its handshake")
+                    relayed = self._clients < MAX_CONNECTIONS
+                    self._clients += relayed
+                if not relayed:
+                    raise HandshakeError("503 Service Unavailable",
+                                         f"at most {MAX_CONNECTIONS} viewers at once")
             except HandshakeError as error:
                 self._refuse(client, error)
                 return
@@ -191,7 +214,8 @@ class FrontDoor:
                 if sock is not None:
                     self._drop(sock)
             with self._lock:
-                self._clients -= 1
+                self._pending.pop(client, None)
+                self._clients -= relayed
 
     def _relay(self, source: socket.socket, sink: socket.socket) -> None:
         """Bytes from source to sink until either side ends; then both ends are shut."""
