@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import shutil
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -163,6 +164,19 @@ class Progress:
     until: tuple[float, float, str] | None = None
 
 
+def _discard_empty_run(recorder: BagRecorder, bag_path: Path, made_dir: Path | None) -> None:
+    """Take back the bag (and the run folder) this run created, if not one message went in:
+    a run that could not start leaves nothing that blocks the same --out next time."""
+    if recorder.counts and any(recorder.counts.values()):
+        return
+    shutil.rmtree(bag_path, ignore_errors=True)
+    if made_dir is not None:
+        try:
+            made_dir.rmdir()        # only if empty
+        except OSError:
+            pass
+
+
 def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[Progress], None] | None = None,
               measure_nodes: bool = False, live: LiveOptions | None = None,
@@ -180,6 +194,7 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
     is the local graph's (LocalGraph): "cdr" is the reference the default is tested against."""
     duration = scene.duration_s if duration_s is None else duration_s
     startup = time.monotonic()
+    made_out_dir = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     bag_path = (out_dir / "bag").absolute()
     for node in scene.nodes:
@@ -225,6 +240,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
                     graph.shutdown()
             finally:
                 recorder.close()
+                if graph is None:   # nothing started (a live port taken, a bad node parameter)
+                    _discard_empty_run(recorder, bag_path, out_dir if made_out_dir else None)
     report = {"scene": scene.name, "hardware": scene.hardware, "bag": str(bag_path),
               "topics": dict(sorted(recorder.counts.items())), "sim_seconds": sim_seconds,
               "wall_seconds": time.monotonic() - wall_start, "startup_seconds": startup,

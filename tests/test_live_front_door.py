@@ -132,3 +132,18 @@ def test_idle_sockets_that_never_handshake_cannot_lock_a_viewer_out(server, monk
     finally:
         for sock in idle:
             sock.close()
+
+
+def test_a_viewer_that_subscribes_late_gets_a_latched_topics_last_message(server):
+    """ROS hands a late subscriber of a transient_local topic its last message (an idle
+    actuator's markers are drawn once and then not again); the server does the same."""
+    server.log_bytes(topics.MARKERS.name, b"drawing 1", 1)
+    server.log_bytes(topics.MARKERS.name, b"drawing 2", 2)
+    server.log_bytes(topics.PRESSURE.name, b"sample", 3)      # not latched: not sent again
+    viewer = ProtocolClient(f"ws://127.0.0.1:{server.port}")
+    viewer.subscribe(topics.MARKERS.name, topics.PRESSURE.name)
+    assert viewer.wait(lambda: viewer.received(topics.MARKERS.name), 30)
+    time.sleep(0.2)
+    assert [m.payload for m in viewer.received(topics.MARKERS.name)] == [b"drawing 2"]
+    assert viewer.received(topics.PRESSURE.name) == []
+    viewer.close()

@@ -221,14 +221,21 @@ def test_a_port_already_taken_is_reported_in_one_line(tmp_path):
         port = taken.getsockname()[1]
         result = muaori("run", "demo", "--live", f"127.0.0.1:{port}", "--duration", "5",
                         "--out", tmp_path / "out")
-    assert result.returncode == 2
-    assert f"cannot listen on 127.0.0.1:{port}" in result.stderr and "Traceback" not in result.stderr
+        assert result.returncode == 2
+        assert f"cannot listen on 127.0.0.1:{port}" in result.stderr and "Traceback" not in result.stderr
+        assert not (tmp_path / "out").exists()     # no empty bag left to block the same --out
+        kept = tmp_path / "kept"
+        kept.mkdir()
+        (kept / "notes.txt").write_text("the user's")
+        result = muaori("run", "demo", "--live", f"127.0.0.1:{port}", "--duration", "5", "--out", kept)
+        assert result.returncode == 2
+        assert sorted(p.name for p in kept.iterdir()) == ["notes.txt"]   # their folder and file stay
 
 
 def test_without_foxglove_sdk_live_mode_says_how_to_install_it(monkeypatch):
     from muaori_ros.live.server import import_sdk
     monkeypatch.setitem(__import__("sys").modules, "foxglove", None)   # as if not installed
-    with pytest.raises(ParameterError, match=r"pip install 'muaori_ros\[live\]'"):
+    with pytest.raises(ParameterError, match=r"pip install -e '\.\[live\]'"):
         import_sdk()
 
 

@@ -9,7 +9,9 @@ it (the SDK then answers "Unknown channel ID"), so none is. `/muaori/target_stat
 viewers publish, has a channel too: a viewer learns a topic's message definition from the
 channels it is offered (Foxglove and Lichtblick build a published message from it), and the
 channel carries each target state the graph took from a viewer. `log` hands the server the
-published bytes unchanged. The server's own threads run the listener and the service
+published bytes unchanged; a latched topic's last message is sent again when a client
+subscribes, as ROS gives a late subscriber of a transient_local topic (an idle actuator's
+markers are not drawn again until it moves). The server's own threads run the listener and the service
 handlers; they only talk to the ClientGate, never to the graph. Refusals go back to the
 clients as status messages, at most one per reason per `STATUS_INTERVAL_S` so that a hostile
 client cannot flood the others, sent by a thread of our own: nothing calls back into the SDK
@@ -37,7 +39,7 @@ log = logging.getLogger("muaori.live")
 STATUS_INTERVAL_S = 1.0
 TIME_INTERVAL_S = 0.05  # wall seconds between the server's time messages
 STATUS_QUEUE = 100      # status messages waiting to be sent; more are dropped (and logged)
-SDK_HINT = "live mode needs foxglove-sdk: pip install 'muaori_ros[live]' (or foxglove-sdk)"
+SDK_HINT = "live mode needs foxglove-sdk: python3 -m pip install -e '.[live]' in the checkout (or foxglove-sdk)"
 
 
 def import_sdk() -> Any:
@@ -52,8 +54,8 @@ def import_sdk() -> Any:
 class _Listener:
     """foxglove's ServerListener protocol: client channels and their data, to the gate."""
 
-    def __init__(self, gate: ClientGate, report):
-        self._gate, self._report = gate, report
+    def __init__(self, gate: ClientGate, report, on_subscribe):
+        self._gate, self._report, self._on_subscribe = gate, report, on_subscribe
 
     def on_client_advertise(self, client, channel) -> None:
         why = self._gate.advertise(client.id, channel.id, channel.topic, channel.encoding,
@@ -69,8 +71,10 @@ class _Listener:
         if why:
             self._report(why)
 
-    # The protocol's other callbacks (subscriptions, parameters, graph) need nothing from us.
-    def on_subscribe(self, client, channel) -> None: ...
+    def on_subscribe(self, client, channel) -> None:
+        self._on_subscribe(channel.topic)
+
+    # The protocol's other callbacks (parameters, graph) need nothing from us.
     def on_unsubscribe(self, client, channel) -> None: ...
 
 
@@ -84,6 +88,10 @@ class LiveServer:
         self._gate = gate
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
+        # A latched topic's last message, sent again when a client subscribes (ROS gives a
+        # late subscriber of a transient_local topic the last message; the protocol does not).
+        self._latched = {topic.name for topic in served if topic.qos.durability == "transient_local"}
+        self._last: dict[str, tuple[bytes, int]] = {}
         for topic in served:
             self._channel(topic.name, topic.type)
         if TARGET_STATE_TOPIC not in self._channels:
@@ -101,7 +109,7 @@ class LiveServer:
         try:
             self._server = foxglove.start_server(
                 name=name, host=BACKEND_HOST, port=0, context=self._context,
-                server_listener=_Listener(gate, self.report), capabilities=capabilities,
+                server_listener=_Listener(gate, self.report, self._replay_latched), capabilities=capabilities,
                 supported_encodings=[CLIENT_ENCODING], services=self._services())
         except (RuntimeError, OSError, ValueError, TypeError, OverflowError) as exc:
             raise ParameterError(f"live: cannot start the server on {BACKEND_HOST}: {exc}") from None
@@ -133,8 +141,21 @@ class LiveServer:
 
     def log_bytes(self, name: str, data: bytes, t_ns: int) -> None:
         channel = self._channels[name]
+        if name in self._latched:
+            self._last[name] = (data, t_ns)
         if channel.has_sinks():   # a subscribed client; a bare log costs the loop ~20x more
             channel.log(data, log_time=t_ns)
+
+    def _replay_latched(self, name: str) -> None:
+        """A client subscribed to `name`: its last message (if latched) again, from our thread.
+        The channel's other subscribers get it once more too: the same drawing, state or plan."""
+        if name in self._latched:
+            self._enqueue(lambda: self._resend(name))
+
+    def _resend(self, name: str) -> None:
+        last = self._last.get(name)
+        if last is not None:
+            self._channels[name].log(last[0], log_time=last[1])
 
     def tick_time(self, t_ns: int) -> None:
         """The graph's time, for a viewer on simulated time (/clock and the protocol's time),
@@ -196,18 +217,21 @@ class LiveServer:
             if len(self._last_status) > 1000:   # reasons carry client numbers: keep it bounded
                 self._last_status = {message: now}
         log.warning(f"live: {message}")
+        self._enqueue(lambda: self._server.publish_status(message, self._status_levels[level]))
+
+    def _enqueue(self, send) -> None:
         try:
-            self._statuses.put_nowait((message, level))
+            self._statuses.put_nowait(send)
         except queue.Full:
-            log.warning("live: too many status messages waiting; this one is dropped")
+            log.warning("live: too many messages waiting for the viewers; this one is dropped")
 
     def _send_statuses(self) -> None:
+        """Our own thread's calls into the SDK: status messages and latched messages again."""
         while True:
-            item = self._statuses.get()
-            if item is None:
+            send = self._statuses.get()
+            if send is None:
                 return
-            message, level = item
-            self._server.publish_status(message, self._status_levels[level])
+            send()
 
     def stop(self) -> None:
         while True:
