@@ -27,6 +27,7 @@ from muaori_ros.live import schemas  # noqa: E402
 from muaori_ros.runner import LiveOptions, run_scene  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
+from tests.ros_support import wait_for  # noqa: E402
 from tests.live_client import ProtocolClient, bag_schemas, raw_handshake, stalled_subscriber  # noqa: E402
 
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
@@ -145,6 +146,43 @@ def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
     last_state = [m for m in read_bag(tmp_path / "bag") if m.topic == topics.STATE.name][-1].decode()
     tip = messages.read_actuator_state(last_state).tip_mm
     assert np.linalg.norm(tip - np.array(DEMO_TARGET_MM)) < 1.0
+
+
+def test_a_viewer_hears_why_its_target_is_refused_and_a_refused_target_goes_nowhere(tmp_path):
+    """The planner's reasons (out of reach, another frame) and a running path come back to the
+    viewer as status messages; only the target that was taken reaches /muaori/target."""
+    run = LiveRun(load_scene(tourless_demo(tmp_path, 400.0)), tmp_path, duration_s=400.0, speed=40.0)
+    client = ProtocolClient(run.url)
+    client.subscribe(topics.STATE.name, topics.SEQUENCER_STATUS.name)
+    client.advertise(1, topics.TARGET.name, topics.TARGET.type)
+    assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
+
+    def status_saying(*words):
+        return lambda: any(all(w in s["message"] for w in words) for s in client.statuses)
+
+    def next_target_allowed():   # the gate takes one target per control_interval_s (0.5 s)
+        wait_for(lambda: False, 0.6)
+
+    client.publish(1, point_target((1000.0, 1000.0, 1000.0)))
+    assert client.wait(status_saying("rejected by the planner", "out of reach"), 60), client.statuses
+    next_target_allowed()
+    client.publish(1, point_target(DEMO_TARGET_MM, frame="map"))
+    assert client.wait(status_saying("rejected by the planner", "frame 'map'"), 60), client.statuses
+    next_target_allowed()
+    client.publish(1, point_target(DEMO_TARGET_MM))
+
+    def running():
+        return any(b"approach" in m.payload for m in client.received(topics.SEQUENCER_STATUS.name))
+    assert client.wait(running, 60)
+    next_target_allowed()
+    client.publish(1, point_target(DEMO_TARGET_MM))
+    assert client.wait(status_saying("refused", "running a path"), 60), client.statuses
+    report = run.report()
+    client.close()
+    [path] = report["paths"]
+    assert path["phase"] == "done"
+    targets = [m.decode() for m in read_bag(tmp_path / "bag") if m.topic == topics.TARGET.name]
+    assert len(targets) == 1 and targets[0].header.frame_id == "muaori_base"
 
 
 def test_a_target_state_from_a_client_is_planned_by_the_planner_and_sent_to_the_sequencer(tmp_path):

@@ -7,8 +7,12 @@ bytes unchanged, stamped with the node's clock; with `sim_clock` the node also p
 server time, so a viewer follows simulated time. What a viewer sends (muaori_ros.live.gate) is taken into
 the graph by a timer of this node, so it reaches the other nodes as any ROS message would:
 
-- a target point is published on `/muaori/target` for the planner, which checks it as it
-  checks every target (frame, finite, reachable) and plans it;
+- a target point is first put to the planner's `/muaori/plan_path` (the planner's own check:
+  frame, finite, reachable, and a plan from the current belief); refused, the viewer gets the
+  planner's reason as a status message; taken, it is published on `/muaori/target` for the
+  planner, which plans it as every target;
+- a target (point or state) while the sequencer runs a path is refused with that reason
+  (the sequencer would refuse the path; the viewer would not hear why);
 - a target state is asked of the planner's `/muaori/plan_path`, and the path it returns is
   published on `/muaori/plan` for the sequencer, as the planner itself does for a point (the
   label goes out on the server's `/muaori/target_state` channel, for the viewers);
@@ -60,8 +64,10 @@ class LiveNode:
             for topic in (topics.TARGET, topics.PLAN, topics.PUMP_COMMAND):
                 self._publisher(topic)
         self.forwarded = 0
+        self.sequencer_phase = ""
         for topic in topics.TOPICS:
             rt.raw_subscription(topic, partial(self._forward, topic))
+        rt.subscription(topics.SEQUENCER_STATUS, self._on_sequencer_status)
         rt.timer(period_s, self._on_tick)
         rt.on_shutdown(self._on_shutdown)
         rt.logger.info(f"live view on ws://{self.address} (Foxglove WebSocket)")
@@ -71,7 +77,18 @@ class LiveNode:
         self.server.log(topic, data, units.seconds_to_ns(self.rt.now_s()))
         self.forwarded += 1
 
+    def _on_sequencer_status(self, message) -> None:
+        self.sequencer_phase = messages.read_diagnostic_status(message).values.get("phase", "")
+
     # -- viewer to graph -----------------------------------------------------------------------
+    def _path_running(self, request: Request) -> bool:
+        """True (and the viewer told why) while the sequencer runs a path."""
+        if self.sequencer_phase in ("", "idle", "done", "safe"):
+            return False
+        self.server.report(f"viewer {request.kind} refused: the sequencer is running a path "
+                           f"(phase {self.sequencer_phase}); wait for it to end, or stop the pump")
+        return True
+
     def _publisher(self, topic: Topic):
         if topic.name not in self._publishers:
             self._publishers[topic.name] = self.rt.publisher(topic)
@@ -96,9 +113,14 @@ class LiveNode:
             self.rt.logger.warning(f"viewer {request.kind}: pump {mode} sent")
             self._answer(request, f"pump {mode} sent at t = {now:.2f} s")
         elif request.kind == "target":
-            self._publisher(topics.TARGET).publish(request.message)
-            self.rt.logger.info(f"viewer target from client {request.client} sent to the planner")
+            if self._path_running(request):
+                return
+            self.rt.call_service(topics.PLAN_SERVICE, messages.plan_request(target=request.message),
+                                 partial(self._on_target_checked, request),
+                                 lambda reason: self.server.report(f"viewer target not checked: {reason}"))
         elif request.kind == "target_state":
+            if self._path_running(request):
+                return
             # viewers see the target states sent (the topic is a viewer's, not the graph's)
             self.server.log_bytes(TARGET_STATE_TOPIC, messages.serialize(
                 messages.make(schemas.STRING, data=request.message), schemas.STRING),
@@ -110,6 +132,13 @@ class LiveNode:
             self.rt.call_service(topics.PLAN_SERVICE, request.message,
                                  lambda response: self._answer(request, messages.serialize(response)),
                                  lambda reason: self._answer(request, error=reason))
+
+    def _on_target_checked(self, request: Request, response) -> None:
+        if not response.success:
+            self.server.report(f"viewer target rejected by the planner: {response.message}")
+            return
+        self._publisher(topics.TARGET).publish(request.message)
+        self.rt.logger.info(f"viewer target from client {request.client} sent to the planner")
 
     def _on_state_plan(self, request: Request, response) -> None:
         if not response.success:
