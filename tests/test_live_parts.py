@@ -38,6 +38,14 @@ def test_bad_live_addresses_are_refused_with_the_form_to_use(text):
         parse_address(text)
 
 
+@pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("127.0.0.5", True), ("::1", True),
+                                             ("localhost", True), ("0.0.0.0", False), ("::", False),
+                                             ("192.0.2.7", False), ("lab-pc.example", False)])
+def test_only_loopback_hosts_count_as_this_machine_only(host, loopback):
+    from muaori_ros.live.address import is_loopback
+    assert is_loopback(host) is loopback
+
+
 def test_the_paced_clock_keeps_simulated_time_and_waits_for_the_wall():
     wall = FakeWall()
     clock = PacedSimClock(speed=4.0, source=wall)

@@ -1,6 +1,8 @@
 """Where the live server listens: `HOST:PORT`, `[IPv6]:PORT`, `HOST` or `PORT`."""
 from __future__ import annotations
 
+import ipaddress
+
 from ..errors import ParameterError
 
 DEFAULT_HOST = "127.0.0.1"   # loopback: nothing off this machine reaches it unless asked
@@ -39,3 +41,13 @@ def parse_address(text: str | None) -> tuple[str, int]:
 
 def format_address(host: str, port: int) -> str:
     return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+def is_loopback(host: str) -> bool:
+    """True for a loopback address or `localhost`: only this machine can connect."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False   # a host name: it may resolve beyond this machine

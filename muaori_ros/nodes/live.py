@@ -30,7 +30,7 @@ from functools import partial
 from .. import units
 from ..errors import ParameterError
 from ..io import messages, topics
-from ..live.address import DEFAULT_HOST, DEFAULT_PORT, format_address
+from ..live.address import DEFAULT_HOST, DEFAULT_PORT, format_address, is_loopback
 from ..live import schemas
 from ..live.gate import TARGET_STATE_TOPIC, ClientGate, GateSettings, Refused, Request
 from ..runtime.port import Runtime, Topic
@@ -71,6 +71,11 @@ class LiveNode:
         rt.timer(period_s, self._on_tick)
         rt.on_shutdown(self._on_shutdown)
         rt.logger.info(f"live view on ws://{self.address} (Foxglove WebSocket)")
+        if not is_loopback(host):
+            rt.logger.warning(f"live: listening on {self.address}, beyond this machine: the protocol has "
+                              "no authentication, anyone who reaches this port can send targets to the "
+                              "actuator" + (" (connect to this machine's own address)"
+                                            if host in ("0.0.0.0", "::") else ""))
 
     # -- graph to viewer -----------------------------------------------------------------------
     def _forward(self, topic: Topic, data: bytes) -> None:
@@ -121,10 +126,6 @@ class LiveNode:
         elif request.kind == "target_state":
             if self._path_running(request):
                 return
-            # viewers see the target states sent (the topic is a viewer's, not the graph's)
-            self.server.log_bytes(TARGET_STATE_TOPIC, messages.serialize(
-                messages.make(schemas.STRING, data=request.message), schemas.STRING),
-                units.seconds_to_ns(now))
             self.rt.call_service(topics.PLAN_SERVICE, messages.plan_request(target_state=request.message),
                                  partial(self._on_state_plan, request),
                                  lambda reason: self.server.report(f"target state {request.message!r}: {reason}"))
@@ -144,7 +145,11 @@ class LiveNode:
         if not response.success:
             self.server.report(f"target state {request.message!r} rejected: {response.message}")
             return
-        self._publisher(topics.PLAN).publish(messages.restamped(response.path, self.rt.now_s()))
+        now = self.rt.now_s()
+        self._publisher(topics.PLAN).publish(messages.restamped(response.path, now))
+        # viewers see the target states the graph took (the topic is a viewer's, not the graph's)
+        self.server.log_bytes(TARGET_STATE_TOPIC, messages.serialize(
+            messages.make(schemas.STRING, data=request.message), schemas.STRING), units.seconds_to_ns(now))
         self.rt.logger.info(f"viewer target state {request.message!r}: path sent to the sequencer")
 
     @staticmethod
