@@ -223,7 +223,13 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
             with _sigterm_as_interrupt():
                 try:
                     until = graph.nodes[scene.until][0] if scene.until else None
-                    where = getattr(until, "progress", lambda: None)
+                    tour_progress = getattr(until, "progress", lambda: None)
+
+                    def where():
+                        # a live run goes on after the tour (viewer targets) until its length
+                        if live and getattr(until, "finished", False):
+                            return None
+                        return tour_progress()
                     while graph.now_s() - start < duration - 1e-9:
                         graph.run_until(min(start + duration, graph.now_s() + step))
                         if progress:

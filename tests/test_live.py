@@ -364,7 +364,8 @@ def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_t
                 url = line.split(" on ", 1)[1].split(" ")[0]
                 break
         assert url, "no live server announced"
-        threading.Thread(target=process.stderr.read, daemon=True).start()   # keep the pipe drained
+        progress = []    # the pipe kept drained; the progress lines kept
+        threading.Thread(target=lambda: progress.extend(process.stderr), daemon=True).start()
         viewer = ProtocolClient(url)
         viewer.subscribe(topics.PRESSURE.name, topics.STATE.name, topics.MARKERS.name)
         assert viewer.wait(lambda: all(viewer.received(t) for t in
@@ -390,6 +391,8 @@ def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_t
     report = json.loads(out)
     assert process.returncode == 130 and report["stopped"] == "interrupted"
     assert [p.get("phase") for p in report["paths"]] == ["done", "done", "done"], report["paths"]
+    # after the tour, progress counts towards the run's length (what ends a live run)
+    assert any(line.rstrip().endswith("/ 5000 s") for line in progress), progress[-5:]
     bag = list(read_bag(tmp_path / "bag"))
     last_state = [m for m in bag if m.topic == topics.STATE.name][-1].decode()
     assert np.linalg.norm(messages.read_actuator_state(last_state).tip_mm - np.array(DEMO_TARGET_MM)) < 1.0

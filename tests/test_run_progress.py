@@ -50,3 +50,25 @@ def test_the_sweep_plans_the_volume_of_its_turns_on_the_model():
     small = planned_volume_ml(actuator, [0.0, 5.0, 0.0])
     assert small == pytest.approx(2 * (float(actuator.cavity_volume_ml(0, 5.0))
                                        - float(actuator.cavity_volume_ml(0, 0.0))))
+
+
+def test_the_report_lists_every_path_when_targets_came_beyond_the_tour(capsys):
+    """A live run's viewer target (or a ROS target) runs a path the tour did not plan: the
+    report's table of paths shows it beside the tour's, finished or not."""
+    from muaori_ros.commands.run import print_report
+    target = {"target_mm": [3.48, -6.1, 43.19], "planned_state": "s^{10}", "reached_state": "s^{10}",
+              "reached_tip_mm": [3.4, -6.0, 43.3], "error_mm": 0.3, "seconds": 147.0}
+    report = {"scene": "demo", "hardware": "sim", "sim_seconds": 1000.0, "wall_seconds": 10.0,
+              "stopped": "duration", "topics": {"/muaori/plan": 2}, "targets": [target], "faults": [],
+              "bag": "runs/x/bag",
+              "paths": [{"started_s": 1.0, "waypoints": 2, "phase": "done", "snaps_expected": 1,
+                         "snaps_confirmed": 1, "fault": None},
+                        {"started_s": 715.1, "waypoints": 3, "snaps_expected": 2}]}
+    print_report(report)
+    out = capsys.readouterr().out
+    assert "path started (s)" in out
+    assert [line.split() for line in out.splitlines() if line.startswith(("1.0 ", "715.1 "))] == \
+        [["1.0", "2", "done", "1/1", "-"], ["715.1", "3", "not", "ended", "0/2", "-"]]
+    report["paths"] = report["paths"][:1]
+    print_report(report)
+    assert "path started (s)" not in capsys.readouterr().out   # the tour's own paths only

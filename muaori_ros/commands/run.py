@@ -113,11 +113,23 @@ def print_report(report: dict) -> None:
                            [_target_row(t) for t in report["targets"]]))
         print("error: the believed tip to the target point (for a state goal, to the tip the "
               "planner predicted)\n")
+    paths = report.get("paths") or []
+    if len(paths) > len(report.get("targets") or []):   # targets from a viewer or from ROS too
+        print(format_table(["path started (s)", "waypoints", "ended", "snaps", "fault"],
+                           [_path_row(p) for p in paths]))
+        print("every path the sequencer ran: the scene's and those of targets sent to the graph\n")
     if report["faults"]:
         print(format_table(["t (s)", "node", "fault", "message"],
                            [(f"{f.get('t_s', 0.0):.2f}", f["node"], f["kind"], f["message"])
                             for f in report["faults"]]))
     print(f"bag: {report['bag']}")
+
+
+def _path_row(path: dict) -> tuple:
+    fault = path.get("fault")
+    return (f"{path.get('started_s', 0.0):.1f}", path.get("waypoints", "-"), path.get("phase", "not ended"),
+            f"{path.get('snaps_confirmed', 0)}/{path.get('snaps_expected', '-')}",
+            fault["kind"] if fault else "-")
 
 
 def _target_row(target: dict) -> tuple:
