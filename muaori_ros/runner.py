@@ -167,7 +167,7 @@ class Progress:
 def _discard_empty_run(recorder: BagRecorder, bag_path: Path, made_dir: Path | None) -> None:
     """Take back the bag (and the run folder) this run created, if not one message went in:
     a run that could not start leaves nothing that blocks the same --out next time."""
-    if recorder.counts and any(recorder.counts.values()):
+    if any(recorder.counts.values()):
         return
     shutil.rmtree(bag_path, ignore_errors=True)
     if made_dir is not None:

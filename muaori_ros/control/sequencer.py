@@ -34,6 +34,7 @@ from .planner import Plan, Waypoint
 log = logging.getLogger(__name__)
 
 PHASES = ("idle", "approach", "settle", "confirm", "safe_stop", "safe_return", "done", "safe")
+FINISHED_PHASES = ("done", "safe")   # a path ended: reached, or stopped in the safe state
 ACTIVE_PHASES = ("approach", "settle", "confirm")
 # A rate change of at least this fraction of the full rate is large enough to measure the
 # tube's resistance from the pressure step it causes; the last few such steps are kept.
@@ -228,14 +229,14 @@ class Sequencer:
             self._pump_fault = fault
 
     def cancel(self, reason: str = "cancelled by the user") -> None:
-        if self.phase in ("done", "safe"):
+        if self.phase in FINISHED_PHASES:
             return
         self._pending_fault = ("cancelled", reason)
 
     # -- outputs ---------------------------------------------------------------------------------
     @property
     def finished(self) -> bool:
-        return self.phase in ("done", "safe")
+        return self.phase in FINISHED_PHASES
 
     def progress(self) -> Progress:
         run = self._run

@@ -28,6 +28,7 @@ import math
 from functools import partial
 
 from .. import units
+from ..control.sequencer import FINISHED_PHASES
 from ..errors import ParameterError
 from ..io import messages, topics
 from ..live.address import DEFAULT_HOST, DEFAULT_PORT, format_address, is_loopback
@@ -88,7 +89,7 @@ class LiveNode:
     # -- viewer to graph -----------------------------------------------------------------------
     def _path_running(self, request: Request) -> bool:
         """True (and the viewer told why) while the sequencer runs a path."""
-        if self.sequencer_phase in ("", "idle", "done", "safe"):
+        if self.sequencer_phase in ("", "idle") + FINISHED_PHASES:
             return False
         self.server.report(f"viewer {request.kind} refused: the sequencer is running a path "
                            f"(phase {self.sequencer_phase}); wait for it to end, or stop the pump")
@@ -134,16 +135,20 @@ class LiveNode:
                                  lambda response: self._answer(request, messages.serialize(response)),
                                  lambda reason: self._answer(request, error=reason))
 
-    def _on_target_checked(self, request: Request, response) -> None:
+    def _planned(self, what: str, response) -> bool:
+        """The planner's answer to a viewer's request; a refusal goes to the viewers."""
         if not response.success:
-            self.server.report(f"viewer target rejected by the planner: {response.message}")
+            self.server.report(f"{what} rejected by the planner: {response.message}")
+        return response.success
+
+    def _on_target_checked(self, request: Request, response) -> None:
+        if not self._planned("viewer target", response):
             return
         self._publisher(topics.TARGET).publish(request.message)
         self.rt.logger.info(f"viewer target from client {request.client} sent to the planner")
 
     def _on_state_plan(self, request: Request, response) -> None:
-        if not response.success:
-            self.server.report(f"target state {request.message!r} rejected: {response.message}")
+        if not self._planned(f"target state {request.message!r}", response):
             return
         now = self.rt.now_s()
         self._publisher(topics.PLAN).publish(messages.restamped(response.path, now))

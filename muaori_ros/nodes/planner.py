@@ -19,6 +19,7 @@ import math
 from .model_parameters import actuator_from_parameters
 from ..commands.plan import parse_point
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
+from ..control.sequencer import FINISHED_PHASES
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
@@ -202,7 +203,7 @@ class PlannerNode:
         if self.tour_state != "running" or status.values.get("plan_ns") != str(self._sent_plan_ns):
             return
         phase = status.values.get("phase")
-        if phase not in ("done", "safe"):
+        if phase not in FINISHED_PHASES:
             return
         record = self.legs[-1]
         record["seconds"] = self.rt.now_s() - record["started_s"]
