@@ -9,6 +9,7 @@ a node needs a new one rather than filling fields by hand elsewhere.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Iterable, Sequence
@@ -18,7 +19,7 @@ from rosbags.interfaces import Nodetype
 
 from .. import units
 from ..errors import MessageError
-from .marker_cdr import serialize_marker_array
+from .cdr_serialize import serialize_cdr
 from .typestore import typestore
 
 GAUGE_PRESSURE = "muaori_msgs/msg/GaugePressure"
@@ -98,12 +99,14 @@ def make(typename: str, **fields: Any) -> Any:
 
 
 def prepare(typenames: Iterable[str]) -> None:
-    """Build the typestore and the code rosbags and cdr_copy generate for these types now
+    """Build the typestore and the code rosbags, cdr_serialize and cdr_copy generate for these types now
     (once per process, as imports are), not at their first message."""
     from .cdr_copy import copier
+    from .cdr_serialize import serializer
     store = typestore()
     for typename in typenames:
         store.get_msgdef(typename)
+        serializer(typename)
         copier(typename)
 
 
@@ -115,20 +118,14 @@ def type_name(message: Any) -> str:
 
 
 def serialize(message: Any, typename: str | None = None) -> bytes:
-    """CDR bytes (with encapsulation header) exactly as a ROS publisher sends them."""
+    """CDR bytes (with encapsulation header) exactly as a ROS publisher sends them (and as
+    rosbags writes them: `cdr_serialize`, held to it type by type)."""
     typename = typename or type_name(message)
     try:
-        if typename == MARKER_ARRAY:    # a long tip path: its points packed at once
-            data = serialize_marker_array(message, _serialize)
-            if data is not None:
-                return data
-        return _serialize(message, typename)
-    except (TypeError, ValueError, AttributeError, KeyError, OverflowError, IndexError) as exc:
+        return serialize_cdr(message, typename)
+    except (TypeError, ValueError, AttributeError, KeyError, OverflowError, IndexError,
+            struct.error) as exc:
         raise MessageError(f"cannot serialise {typename}: {exc}") from exc
-
-
-def _serialize(message: Any, typename: str) -> bytes:
-    return bytes(typestore().serialize_cdr(message, typename))
 
 
 def deserialize(data: bytes | memoryview, typename: str) -> Any:
