@@ -523,14 +523,21 @@ MARKER = "visualization_msgs/msg/Marker"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
 
-def _marker(t_s: float, frame_id: str, ns: str, kind: str, points_mm, scale_m: float,
+def _marker(t_s: float, frame_id: str, ns: str, kind: str, points: list, scale_m: float,
             rgba: tuple[float, float, float, float]) -> Any:
     return make(MARKER, header=header(t_s, frame_id), ns=ns, id=0,
                 type=constant(MARKER, kind), action=constant(MARKER, "ADD"),
                 pose=make("geometry_msgs/msg/Pose", orientation=make("geometry_msgs/msg/Quaternion", w=1.0)),
                 scale=make("geometry_msgs/msg/Vector3", x=scale_m, y=scale_m, z=scale_m),
                 color=make("std_msgs/msg/ColorRGBA", r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
-                points=[point_m(p) for p in points_mm])
+                points=points)
+
+
+def points_m(xyz_mm) -> list:
+    """Point messages (m) of an (n, 3) array of points in mm (`point_m` of each, at once)."""
+    point = _layout("geometry_msgs/msg/Point")[0]
+    metres = (np.asarray(xyz_mm, dtype=float).reshape(-1, 3) * units.M_PER_MM).tolist()
+    return [point(x=x, y=y, z=z) for x, y, z in metres]
 
 
 def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.ndarray],
@@ -538,22 +545,22 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
                      tip_path_mm: Sequence[Sequence[float]] = (), *,
                      tip_path_points: Sequence[Any] | None = None) -> Any:
     """MarkerArray: cap outlines (closed polygons, one LINE_LIST), the tip, the targets and the
-    tip's path, all in metres in `frame_id`.
+    tip's path, all in metres in `frame_id`. `cap_outlines_mm`: each cap's corners, (k, 3)
+    arrays or one (caps, k, 3) array.
 
     A caller that republishes a long path can give it as `tip_path_points`, Point messages
     it built once (`point_m`), instead of converting every point again each time."""
     segments = []
     for outline in cap_outlines_mm:
-        corners = np.asarray(outline, dtype=float).tolist()   # floats: point_m's input as before
+        corners = points_m(outline)    # a corner ends one side and starts the next: one message
         for a, b in zip(corners, corners[1:] + corners[:1]):   # each side, the last closing it
             segments += [a, b]
-    path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", () if tip_path_points is not None
-                   else list(tip_path_mm), 0.0008, (0.9, 0.6, 0.1, 0.8))
-    if tip_path_points is not None:
-        path.points = list(tip_path_points)
+    path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_points)
+                   if tip_path_points is not None else [point_m(p) for p in tip_path_mm],
+                   0.0008, (0.9, 0.6, 0.1, 0.8))
     markers = [_marker(t_s, frame_id, "caps", "LINE_LIST", segments, 0.001, (0.2, 0.5, 0.9, 1.0)),
-               _marker(t_s, frame_id, "tip", "SPHERE_LIST", [tip_mm], 0.004, (0.9, 0.3, 0.1, 1.0)),
-               _marker(t_s, frame_id, "targets", "SPHERE_LIST", list(targets_mm), 0.005,
+               _marker(t_s, frame_id, "tip", "SPHERE_LIST", [point_m(tip_mm)], 0.004, (0.9, 0.3, 0.1, 1.0)),
+               _marker(t_s, frame_id, "targets", "SPHERE_LIST", [point_m(t) for t in targets_mm], 0.005,
                        (0.1, 0.8, 0.2, 0.8)),
                path]
     return make(MARKER_ARRAY, markers=markers)

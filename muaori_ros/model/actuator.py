@@ -150,6 +150,10 @@ class Actuator:
         rotation, tip = chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1]
         return Pose(np.array(tip), np.array(rotation), self.geometry.height_mm)
 
+    def tip_floats(self, state: int, pressure_kpa: float) -> tuple[float, float, float]:
+        """`pose(...).tip_mm` as a float tuple (the estimator's state message needs no more)."""
+        return chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1][1]
+
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""
         return cap_frames_as_arrays(self.cap_frames_floats(state, pressure_kpa))

@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
+import numpy as np
+
 from ..control.estimator import EstimatedSnap, Estimator
 from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
@@ -161,11 +163,13 @@ class EstimatorNode:
 
     def _publish_state(self) -> None:
         estimator = self.estimator
-        pose = estimator.predicted_pose()
+        # the belief over states once: its most probable state is the one the tip is drawn for
+        # (Estimator.state and predicted_pose, without projecting the belief twice)
+        probabilities = estimator.belief.projected_state_probabilities()
+        tip = self.actuator.tip_floats(int(np.argmax(probabilities)), estimator.pressure_kpa)
         self.state_publisher.publish(messages.actuator_state(
             self._data_t if self._data_t is not None else self.rt.now_s(), self.actuator.diagram, self.design_text,
-            estimator.belief.projected_state_probabilities(), estimator.pressure_kpa,
-            self.volume_ml, pose.tip_mm, fault_reason=self.fault))
+            probabilities, estimator.pressure_kpa, self.volume_ml, tip, fault_reason=self.fault))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,14 +17,15 @@ from collections import deque
 
 import numpy as np
 
+from .latest import Latest
 from .model_parameters import actuator_from_parameters
-from ..model.actuator import cap_frames_as_arrays
 from ..errors import MessageError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
 from .planner import DEFAULT_FRAME
 
 NODE_NAME = "markers"
+_IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 class MarkersNode:
@@ -43,7 +44,7 @@ class MarkersNode:
         # side 1's outward normal is +x, so the hexagon's corners sit at 30 + 60 k degrees
         angles = np.radians(30.0 + 60.0 * np.arange(6))
         self.outline = np.stack([edge * np.cos(angles), edge * np.sin(angles), np.zeros(6)], axis=1)
-        self.belief = None
+        self._belief = Latest(messages.read_actuator_state)   # read when drawn
         self.targets: list[tuple[float, float, float]] = []
         self.path: deque = deque(maxlen=int(length))   # Point messages, built once each
         self._drawn: tuple | None = None                 # (tip, number of targets) last published
@@ -54,7 +55,7 @@ class MarkersNode:
         rt.timer(period_s, self._publish)
 
     def _on_state(self, message) -> None:
-        self.belief = messages.read_actuator_state(message)
+        self._belief.take(message)
 
     def _on_target(self, message) -> None:
         try:
@@ -70,7 +71,7 @@ class MarkersNode:
             self.targets.append(tuple(tip))
 
     def _publish(self) -> None:
-        belief = self.belief
+        belief = self._belief.value
         if belief is None or not math.isfinite(belief.pressure_kpa):
             return
         floats = self.actuator.cap_frames_floats(belief.state, belief.pressure_kpa)
@@ -79,9 +80,10 @@ class MarkersNode:
                 math.dist(tip, self._drawn[0]) < self.min_step_mm:
             return   # nothing a viewer would see has changed; the latched drawing stands
         self._drawn = (tuple(tip), len(self.targets))
-        frames = cap_frames_as_arrays(floats)
-        tip = frames[-1][1]
-        outlines = [position + self.outline @ rotation.T for rotation, position in frames]
+        # every cap's outline at once: the base cap, then each module's top (R, centroid)
+        rotations = np.array([_IDENTITY] + [rotation for rotation, _ in floats])
+        positions = np.array([(0.0, 0.0, 0.0)] + [position for _, position in floats])
+        outlines = positions[:, None, :] + self.outline @ rotations.transpose(0, 2, 1)
         self.path.append(messages.point_m(tip))
         self.publisher.publish(messages.actuator_markers(
             self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=self.path))

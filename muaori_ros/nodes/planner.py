@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+from .latest import Latest
 from .model_parameters import actuator_from_parameters
 from ..commands.plan import parse_point
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
@@ -62,8 +63,8 @@ class PlannerNode:
             raise ParameterError(f"node planner: {exc}") from exc
         self.diagram = self.actuator.diagram
         self.design_text = str(self.actuator.design)
-        self.belief: messages.BeliefReading | None = None
-        self.syringe_remaining_ml = math.nan
+        self._belief = Latest(messages.read_actuator_state)
+        self._pump_status = Latest(messages.read_pump_status)
         self.plan_publisher = rt.publisher(topics.PLAN)
         rt.subscription(topics.STATE, self._on_state)
         rt.subscription(topics.PUMP_STATUS, self._on_pump)
@@ -85,10 +86,21 @@ class PlannerNode:
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_state(self, message) -> None:
-        self.belief = messages.read_actuator_state(message)
+        self._belief.take(message)
 
     def _on_pump(self, message) -> None:
-        self.syringe_remaining_ml = messages.read_pump_status(message).syringe_remaining_ml
+        self._pump_status.take(message)
+
+    @property
+    def belief(self) -> messages.BeliefReading | None:
+        """The estimator's newest belief (None before its first)."""
+        return self._belief.value
+
+    @property
+    def syringe_remaining_ml(self) -> float:
+        """What the pump's newest status says is left in the syringe (NaN before one came)."""
+        status = self._pump_status.value
+        return math.nan if status is None else status.syringe_remaining_ml
 
     def _syringe(self) -> Syringe:
         remaining = self.syringe_remaining_ml
