@@ -70,22 +70,28 @@ class _FlushingMcapWriter(McapWriter):
         # rosbags' McapWriter.write with the message record packed at once (its per-field
         # writes into a fresh BytesIO were most of the recording cost); the bytes are the
         # same, which tests/test_bag.py checks against rosbags' own writer.
-        self.message_start_time = min(timestamp, self.message_start_time)
-        self.message_end_time = max(timestamp, self.message_end_time)
+        if timestamp < self.message_start_time:
+            self.message_start_time = timestamp
+        if timestamp > self.message_end_time:
+            self.message_end_time = timestamp
         self.channel_stats[connection.id] += 1
         chunk = self.chunk
-        chunk.message_start_time = min(timestamp, chunk.message_start_time)
-        chunk.message_end_time = max(timestamp, chunk.message_end_time)
-        chunk.msgs[connection.id].append((timestamp, chunk.bio.tell()))
-        chunk.bio.write(_MESSAGE_RECORD.pack(OP_MESSAGE, _MESSAGE_FIELDS + len(data), connection.id,
-                                             0, timestamp, timestamp))
-        chunk.bio.write(data)
-        if chunk.bio.tell() > _CHUNK_BYTES:
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        bio = chunk.bio
+        offset = bio.tell()
+        chunk.msgs[connection.id].append((timestamp, offset))
+        bio.write(_MESSAGE_RECORD.pack(OP_MESSAGE, _MESSAGE_FIELDS + len(data), connection.id,
+                                       0, timestamp, timestamp) + data)
+        if offset + _MESSAGE_FIELDS + 9 + len(data) > _CHUNK_BYTES:
             self.close_chunk()
+        now = time.monotonic()
         if not self.pending:
-            self._oldest_pending = time.monotonic()
+            self._oldest_pending = now
         self.pending += 1
-        if self.pending >= self.flush_messages or time.monotonic() - self._oldest_pending >= self.flush_s:
+        if self.pending >= self.flush_messages or now - self._oldest_pending >= self.flush_s:
             self.flush()
 
     def flush(self) -> None:

@@ -29,6 +29,7 @@ import math
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Callable, Mapping
 
 from .. import units
@@ -398,13 +399,17 @@ class LocalGraph:
             self._bus_seconds += spent
             self.node_seconds["bus (CDR, bag)"] += spent
 
-    def _route(self, topic: Topic) -> list[tuple[_Subscription, str | None]]:
-        """The subscriptions of a publisher's topic, each with why it gets nothing (or None)."""
+    def _route(self, topic: Topic) -> list[tuple[_Subscription, str | None, Callable[[Any], Any] | None]]:
+        """The subscriptions of a publisher's topic, each with why it gets nothing (or None)
+        and how it gets its own message (a copier, or None for the CDR bytes), worked out
+        once per topic, QoS and type until a subscription comes or goes."""
         key = (topic.name, topic.qos, topic.type)
         route = self._routes.get(key)
         if route is None:
-            route = self._routes[key] = [(subscription, subscription.topic.qos.accepts(topic.qos))
-                                         for subscription in self._subscriptions.get(topic.name, [])]
+            route = self._routes[key] = [
+                (subscription, subscription.topic.qos.accepts(topic.qos),
+                 None if subscription.raw or self.delivery == "cdr" else copier(topic.type))
+                for subscription in self._subscriptions.get(topic.name, [])]
         return route
 
     def _publish(self, node: str, topic: Topic, message: Any) -> None:
@@ -422,7 +427,8 @@ class LocalGraph:
             latched.history.append(data)
             while len(latched.history) > topic.qos.depth:
                 latched.history.popleft()
-        for subscription, why in self._route(topic):
+        line, seq = self._now_line, self._seq
+        for subscription, why, copy in self._route(topic):
             if why is not None:
                 log.warning("topic %s: node %s gets nothing from node %s: %s", topic.name,
                             subscription.node, node, why)
@@ -430,15 +436,10 @@ class LocalGraph:
             if subscription.topic.type != typename:
                 raise MessageError(f"topic {topic.name}: node {subscription.node} subscribes with "
                                    f"{subscription.topic.type}, {node} publishes {typename}")
-            if subscription.raw or self.delivery == "cdr":
+            if copy is None:
                 self._deliver(subscription, data)
-            else:
-                self._deliver_copy(subscription, copier(typename)(message))
-
-    def _deliver_copy(self, subscription: _Subscription, copy: Any) -> None:
-        callback = subscription.callback
-        self._now_line.append((self.clock.now_ns, next(self._seq), subscription.node,
-                               lambda: callback(copy)))
+            else:   # the subscriber's own copy, due now
+                line.append((now, next(seq), subscription.node, partial(subscription.callback, copy(message))))
 
     def _deliver(self, subscription: _Subscription, data: bytes) -> None:
         if subscription.raw:
