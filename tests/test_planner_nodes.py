@@ -157,9 +157,10 @@ def test_muaori_run_of_a_fault_scene_ends_safe_with_the_fault_named(tmp_path):
     assert commands[0].mode == "flow" and commands[-1].mode == "stop"
 
 
-def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path):
+@pytest.mark.parametrize("path_step_mm", [0.0, 1.0])
+def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path, path_step_mm):
     scene = yaml.safe_load(scene_file(tmp_path).read_text())
-    scene["nodes"]["markers"] = {}
+    scene["nodes"]["markers"] = {"parameters": {"path_step_mm": path_step_mm}}
     path = tmp_path / "markers.yaml"
     path.write_text(yaml.safe_dump(scene))
     graph = build_graph(load_scene(path))
@@ -179,7 +180,21 @@ def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path):
     assert 0.03 < tip[2] < 0.06                                 # metres: the 48 mm stack, inflated
     targets = [(p.x, p.y, p.z) for p in by_ns["targets"].points]
     assert (0.00348, -0.0061, 0.04319) == pytest.approx(targets[0])
-    assert len(by_ns["tip_path"].points) >= 10
+    # the path ends at the tip; its kept points are path_step_mm apart or more (0: every tip)
+    path = [np.array([p.x, p.y, p.z]) for p in by_ns["tip_path"].points]
+    assert np.array_equal(path[-1], tip)
+    gaps_mm = [1e3 * np.linalg.norm(b - a) for a, b in zip(path[:-2], path[1:-1])]
+    assert all(gap >= path_step_mm for gap in gaps_mm)
+    tips_drawn = len(captured)
+    if path_step_mm == 0.0:
+        assert len(path) == tips_drawn >= 10                     # every tip drawn is on it
+    else:
+        assert 3 <= len(path) < tips_drawn
+        # each drawn tip is within a step of the path's kept points (the line looks the same)
+        for message in captured:
+            drawn = next(m for m in message.markers if m.ns == "tip").points[0]
+            drawn = np.array([drawn.x, drawn.y, drawn.z])
+            assert min(1e3 * np.linalg.norm(drawn - q) for q in path) < path_step_mm + 1e-9
 
 
 def test_the_demo_scene_reaches_its_point_and_its_state_in_closed_loop(tmp_path):

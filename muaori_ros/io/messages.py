@@ -19,6 +19,7 @@ from rosbags.interfaces import Nodetype
 
 from .. import units
 from ..errors import MessageError
+from .cdr_copy import cdr_copy
 from .cdr_serialize import serialize_cdr
 from .typestore import typestore
 
@@ -523,14 +524,23 @@ MARKER = "visualization_msgs/msg/Marker"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
 
+@lru_cache(maxsize=None)
+def _marker_template() -> Any:
+    """A Marker at its defaults (texture, mesh, lifetime...): copied for each marker drawn,
+    which is quicker than building its dozen nested defaults again."""
+    return make(MARKER, pose=make("geometry_msgs/msg/Pose",
+                                  orientation=make("geometry_msgs/msg/Quaternion", w=1.0)),
+                action=constant(MARKER, "ADD"))
+
+
 def _marker(t_s: float, frame_id: str, ns: str, kind: str, points: list, scale_m: float,
             rgba: tuple[float, float, float, float]) -> Any:
-    return make(MARKER, header=header(t_s, frame_id), ns=ns, id=0,
-                type=constant(MARKER, kind), action=constant(MARKER, "ADD"),
-                pose=make("geometry_msgs/msg/Pose", orientation=make("geometry_msgs/msg/Quaternion", w=1.0)),
-                scale=make("geometry_msgs/msg/Vector3", x=scale_m, y=scale_m, z=scale_m),
-                color=make("std_msgs/msg/ColorRGBA", r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
-                points=points)
+    marker = cdr_copy(_marker_template(), MARKER)
+    marker.header, marker.ns, marker.type = header(t_s, frame_id), ns, constant(MARKER, kind)
+    marker.scale = make("geometry_msgs/msg/Vector3", x=scale_m, y=scale_m, z=scale_m)
+    marker.color = make("std_msgs/msg/ColorRGBA", r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+    marker.points = points
+    return marker
 
 
 def points_m(xyz_mm) -> list:

@@ -8,7 +8,11 @@ tips; the targets are the points sent on `/muaori/target` and the goal tip of ev
 Every `period_s` of the node's clock (2 Hz by default: what a person watching RViz follows)
 the node publishes, but only when the drawing changed: the tip moved by `min_step_mm` or
 more, or a target came. The topic is latched, so a viewer that joins late gets the last
-drawing. Each tip of the path becomes a message point once, when it is added.
+drawing. The path keeps a tip when it is `path_step_mm` (1 mm) or more from the last one
+kept, and always ends at the tip drawn: on a stack a fifth of a metre tall the line looks
+the same as one through every tip, and a long run's path is a few hundred points, not
+`path_length` (each message carries the whole path). Each kept tip becomes a message point
+once, when it is added.
 """
 from __future__ import annotations
 
@@ -36,17 +40,21 @@ class MarkersNode:
         period_s = rt.parameter("period_s", 0.5, "publishing period (s)")
         length = rt.parameter("path_length", 2000, "tips kept for the tip path")
         self.min_step_mm = rt.parameter("min_step_mm", 0.1, "tip movement that is drawn again (mm)")
+        self.path_step_mm = rt.parameter("path_step_mm", 1.0, "spacing of the tip path's kept "
+                                                              "points (mm; 0 = every tip drawn)")
         if not (math.isfinite(period_s) and period_s > 0 and length >= 2):
             raise ParameterError("node markers: period_s must be > 0 and path_length >= 2")
-        if not (math.isfinite(self.min_step_mm) and self.min_step_mm >= 0):
-            raise ParameterError("node markers: min_step_mm must be a finite number >= 0")
+        for name in ("min_step_mm", "path_step_mm"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ParameterError(f"node markers: {name} must be a finite number >= 0")
         edge = self.actuator.library.edge_mm
         # side 1's outward normal is +x, so the hexagon's corners sit at 30 + 60 k degrees
         angles = np.radians(30.0 + 60.0 * np.arange(6))
         self.outline = np.stack([edge * np.cos(angles), edge * np.sin(angles), np.zeros(6)], axis=1)
         self._belief = Latest(messages.read_actuator_state)   # read when drawn
         self.targets: list[tuple[float, float, float]] = []
-        self.path: deque = deque(maxlen=int(length))   # Point messages, built once each
+        self.path: deque = deque(maxlen=int(length))   # kept tips as Point messages, built once each
+        self._kept: tuple | None = None                  # the last kept tip (mm)
         self._drawn: tuple | None = None                 # (tip, number of targets) last published
         self.publisher = rt.publisher(topics.MARKERS)
         rt.subscription(topics.STATE, self._on_state)
@@ -84,9 +92,18 @@ class MarkersNode:
         rotations = np.array([_IDENTITY] + [rotation for rotation, _ in floats])
         positions = np.array([(0.0, 0.0, 0.0)] + [position for _, position in floats])
         outlines = positions[:, None, :] + self.outline @ rotations.transpose(0, 2, 1)
-        self.path.append(messages.point_m(tip))
+        path = self._path_to(tip)
         self.publisher.publish(messages.actuator_markers(
-            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=self.path))
+            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=path))
+
+    def _path_to(self, tip) -> list:
+        """The kept path, the tip kept if it is far enough from the last kept one, ending at the tip."""
+        point = messages.point_m(tip)
+        if self._kept is None or math.dist(tip, self._kept) >= self.path_step_mm:
+            self.path.append(point)
+            self._kept = tuple(tip)
+            return list(self.path)
+        return [*self.path, point]
 
 
 def main(args: list[str] | None = None) -> int:
