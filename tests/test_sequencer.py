@@ -101,6 +101,28 @@ def test_a_late_snap_is_retried_with_bounded_overshoot_then_met(two_unit):
     assert max(result.trace["cavity_kpa"]) < 19.1 + SETTINGS.overshoot_step_kpa + 0.5
 
 
+def test_the_status_key_follows_the_progress_at_every_tick(two_unit, monkeypatch):
+    """The node reports a status when `status_key()` changes instead of building `progress()`
+    at every tick: the key must be the progress's (phase, waypoint, snaps confirmed) always."""
+    seen = []
+    tick = Sequencer.tick
+
+    def checked_tick(self, *args, **kwargs):
+        flow = tick(self, *args, **kwargs)
+        progress = self.progress()
+        seen.append((self.status_key(), (progress.phase, progress.waypoint, progress.snaps_confirmed)))
+        return flow
+
+    monkeypatch.setattr(Sequencer, "tick", checked_tick)
+    # two waypoints, a late snap on the way (retries, confirmed groups mid-waypoint)
+    plant = plant_for(two_unit, thresholds_kpa=((19.7, -14.0), (35.0, -28.5)))
+    plan = plan_for(two_unit, plant, [StateGoal(1), StateGoal(2)])
+    result = run(two_unit, plant, plan, believed_state=Estimator(two_unit))
+    assert result.progress.phase == "done", result.events
+    assert all(key == expected for key, expected in seen)
+    assert len({key for key, _ in seen}) >= 5         # phases, waypoints and snaps all moved
+
+
 def test_a_unit_that_never_snaps_ends_in_the_safe_state_after_the_overshoot(two_unit):
     plant = plant_for(two_unit, thresholds_kpa=((17.5, -14.0), (46.0, -28.5)))
     plan = plan_for(two_unit, plant, [StateGoal(3)])

@@ -249,6 +249,13 @@ class Sequencer:
                         confirmed, tuple(self.legs_done), self.fault,
                         self._now - self._t0 if self._t0 is not None else 0.0)
 
+    def status_key(self) -> tuple[str, int, int]:
+        """(phase, waypoint, snaps confirmed) of `progress()`: what a status report changes
+        with, without building the whole progress at every tick."""
+        run = self._run
+        return (self.phase, self.index,
+                self.snaps_confirmed + (len(run.confirmed_groups) if run is not None else 0))
+
     def drain_events(self) -> list[str]:
         events, self.events = self.events, []
         return events

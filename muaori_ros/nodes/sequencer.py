@@ -213,13 +213,16 @@ class SequencerNode:
             if event.startswith("fault"):
                 self.rt.logger.info(f"sequencer: {self.pressure_messages} pressure messages so far; "
                                     f"clock {now:.3f} s, monotonic {self.rt.monotonic_s():.3f} s")
-        progress = sequencer.progress()
-        if self.goal is not None and self.goal.active and not sequencer.finished:
-            current = self._last.get("state", (0, None))[1]
-            self.goal.publish_feedback(messages.reach_feedback(
-                progress.waypoint, progress.n_waypoints, current if current is not None else 0,
-                progress.pressure_kpa if progress.pressure_kpa is not None else math.nan, progress.phase))
-        self._publish_status(progress)
+        feedback = self.goal is not None and self.goal.active and not sequencer.finished
+        if feedback or (self.plan_ns, *sequencer.status_key()) != self._last_status:
+            progress = sequencer.progress()
+            if feedback:
+                current = self._last.get("state", (0, None))[1]
+                self.goal.publish_feedback(messages.reach_feedback(
+                    progress.waypoint, progress.n_waypoints, current if current is not None else 0,
+                    progress.pressure_kpa if progress.pressure_kpa is not None else math.nan,
+                    progress.phase))
+            self._publish_status(progress)
         if sequencer.finished and not was_finished:
             self.runs[-1].update(self._run_summary(sequencer))
             if self.goal is not None:
