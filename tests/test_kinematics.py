@@ -56,6 +56,18 @@ def test_batched_and_scalar_paths_agree(library, design, data):
         np.testing.assert_allclose(r, pose.rotation, atol=1e-12, rtol=0)
 
 
+@settings(max_examples=40, deadline=None)
+@given(design=designs(1, 12), data=st.data())
+def test_the_tip_alone_is_the_poses_tip_bit_for_bit(library, design, data):
+    # the estimator's state message draws the tip with tip_floats; the markers every cap
+    actuator = Actuator(design, library)
+    state = data.draw(st.integers(0, actuator.diagram.n_states - 1))
+    p = data.draw(pressures)
+    tip = actuator.tip_floats(state, p)
+    assert np.array_equal(np.array(tip), actuator.pose(state, p).tip_mm)
+    assert tip == actuator.cap_frames_floats(state, p)[-1][1]
+
+
 @settings(max_examples=30, deadline=None)
 @given(design=designs(1, 6))
 def test_design_space_tables_match_the_scalar_path(library, design):

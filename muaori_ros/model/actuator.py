@@ -9,8 +9,8 @@ import numpy as np
 
 from ..paths import config_dir
 from .design import Design, load_design
-from .kinematics import (Geometry, chain_frames_floats, compose_chains, face_angle_rad,
-                         module_transform_floats, module_transforms, tip_metrics)
+from .kinematics import (Geometry, chain_frames_floats, chain_tip_floats, compose_chains,
+                         face_angle_rad, module_transform_floats, module_transforms, tip_metrics)
 from .library import ModuleLibrary, ModuleType, load_library
 from .state_diagram import StateDiagram
 
@@ -152,7 +152,7 @@ class Actuator:
 
     def tip_floats(self, state: int, pressure_kpa: float) -> tuple[float, float, float]:
         """`pose(...).tip_mm` as a float tuple (the estimator's state message needs no more)."""
-        return chain_frames_floats(self._module_transforms(state, pressure_kpa))[-1][1]
+        return chain_tip_floats(self._module_transforms(state, pressure_kpa))
 
     def cap_frames(self, state: int, pressure_kpa: float) -> list[tuple[np.ndarray, np.ndarray]]:
         """(R, centroid mm) of every cap in the base frame, the base cap first (for drawing)."""

@@ -90,21 +90,33 @@ def _hinge(face: int, apothem_mm: float):
 
 
 def chain_frames_floats(transforms) -> list:
-    """Compose `module_transform_floats` results bottom to top: every top frame in the base.
+    """Compose `module_transform_floats` results bottom to top: every top frame in the base."""
+    frames: list = []
+    _compose_floats(transforms, frames)
+    return frames
+
+
+def chain_tip_floats(transforms) -> tuple[float, float, float]:
+    """The top frame's origin: `chain_frames_floats(...)[-1][1]`, without the frames."""
+    return _compose_floats(transforms, None)
+
+
+def _compose_floats(transforms, frames: list | None) -> tuple[float, float, float]:
+    """The chain's composition, each frame appended to `frames` (if given); the last origin.
 
     `_apply` and `_matmul` written out (the same products and sums in the same order):
     the estimator composes a 12-module chain ten times a second."""
     a, b, c, d, e, f, g, h, i = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     px = py = pz = 0.0
-    frames = []
     for ((p, q, r), (s, t, u), (v, w, x)), (tx, ty, tz) in transforms:
         px, py, pz = (px + (a * tx + b * ty + c * tz), py + (d * tx + e * ty + f * tz),
                       pz + (g * tx + h * ty + i * tz))
         a, b, c, d, e, f, g, h, i = (a * p + b * s + c * v, a * q + b * t + c * w, a * r + b * u + c * x,
                                      d * p + e * s + f * v, d * q + e * t + f * w, d * r + e * u + f * x,
                                      g * p + h * s + i * v, g * q + h * t + i * w, g * r + h * u + i * x)
-        frames.append((((a, b, c), (d, e, f), (g, h, i)), (px, py, pz)))
-    return frames
+        if frames is not None:
+            frames.append((((a, b, c), (d, e, f), (g, h, i)), (px, py, pz)))
+    return px, py, pz
 
 
 def module_transforms(geometry: Geometry, u_z_mm, theta_deg, phi_deg, chirality,

@@ -77,8 +77,8 @@ class PlannerNode:
         self.tour_state = "none" if not self.tour_goals else "waiting"
         self._sent_plan_ns: int | None = None
         self._start_s = rt.now_s() + self.start_delay_s
-        if self.tour_goals:
-            rt.timer(0.1, self._on_tour_tick)
+        # waits for the first belief (and the start delay), then plans the tour once
+        self._tour_timer = rt.timer(0.1, self._on_tour_tick) if self.tour_goals else None
 
     @property
     def finished(self) -> bool:
@@ -178,6 +178,7 @@ class PlannerNode:
     def _on_tour_tick(self) -> None:
         if self.tour_state != "waiting" or self.rt.now_s() < self._start_s or self.belief is None:
             return
+        self._tour_timer.cancel()      # one try: planned, or rejected with the reason
         try:
             start_state, start_kpa = self._start()
             self.tour = self.planner.plan(self.tour_goals, start_state, start_kpa, self._syringe(),
