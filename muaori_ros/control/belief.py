@@ -28,6 +28,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.special import ndtr
@@ -139,9 +140,14 @@ class Belief:
     def projected_state_probabilities(self) -> np.ndarray:
         """Probability of each of the 2^g states, a group caught half-way counted where most
         of its units are (more than half out = out). Sums to 1; what the state topic carries."""
+        return np.bincount(self._state_of_row, weights=self.probability,
+                           minlength=1 << len(self.groups))
+
+    @cached_property
+    def _state_of_row(self) -> np.ndarray:
+        """The state each row of `counts` projects to (the counts never change)."""
         n = np.array([g.n_units for g in self.groups])
-        bits = (2 * self.counts > n).astype(int) @ (1 << np.arange(len(self.groups)))
-        return np.bincount(bits, weights=self.probability, minlength=1 << len(self.groups))
+        return (2 * self.counts > n).astype(int) @ (1 << np.arange(len(self.groups)))
 
     def most_probable_state(self) -> int:
         return int(np.argmax(self.projected_state_probabilities()))
