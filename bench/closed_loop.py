@@ -12,9 +12,10 @@
 4. With `--against REF` (a git revision, e.g. main): every stack scene as `muaori run SCENE
    --json` in a subprocess, this tree and REF's (exported with `git archive`) taking turns,
    best of `--repeats`: simulated seconds per wall second -- the issue's measure -- and per CPU
-   second for both, their ratio, and whether the two runs' outcomes (stop reason, targets,
-   snaps, faults) and bags (every message, byte for byte) are the same. The machine's load
-   average is printed with it: other jobs on a shared machine slow the wall ratio, not the CPU one.
+   second for both, their ratio, whether the two runs' outcomes (stop reason, targets, snaps,
+   faults) are the same, and which topics of the two bags differ (every message, byte for
+   byte). The machine's load average is printed with it: other jobs on a shared machine slow
+   the wall ratio, not the CPU one.
 
 Each scene's design, targets, order, syringe and flow come from its file in config/scenes/
 (the planner's parameters there); the loop is the sequencer against the simulator's Plant
@@ -162,9 +163,20 @@ def muaori_run(tree: Path, scene: str, out: Path) -> dict:
     return json.loads(done.stdout)
 
 
-def bag_messages(path: str) -> list[tuple[str, int, bytes]]:
+def bag_messages(path: str) -> dict[str, list[tuple[int, bytes]]]:
+    """Every message of a bag by topic: (time, CDR bytes), in order."""
     from muaori_ros.io.bag import read_bag
-    return [(m.topic, m.t_ns, m.data) for m in read_bag(path)]
+    topics: dict[str, list[tuple[int, bytes]]] = {}
+    for m in read_bag(path):
+        topics.setdefault(m.topic, []).append((m.t_ns, m.data))
+    return topics
+
+
+def bag_difference(ref_bag: str, this_bag: str) -> str:
+    """"same" if the two bags hold the same messages byte for byte, else the topics that differ."""
+    ref, this = bag_messages(ref_bag), bag_messages(this_bag)
+    differ = sorted(name for name in set(ref) | set(this) if ref.get(name) != this.get(name))
+    return "same" if not differ else "differ: " + " ".join(differ)
 
 
 def against(ref: str, scenes: list[str], repeats: int) -> list[dict]:
@@ -186,12 +198,12 @@ def against(ref: str, scenes: list[str], repeats: int) -> list[dict]:
                     best[label] = max(best.get(label, (0.0, 0.0)), ratio)
                     reports[label] = report
             same_outcome = all(reports["ref"].get(key) == reports["this"].get(key) for key in OUTCOME_KEYS)
-            same_bag = bag_messages(reports["ref"]["bag"]) == bag_messages(reports["this"]["bag"])
+            bag = bag_difference(reports["ref"]["bag"], reports["this"]["bag"])
             rows.append({"scene": name, "ref_sim_per_wall": best["ref"][0], "sim_per_wall": best["this"][0],
                          "ref_sim_per_cpu": best["ref"][1], "sim_per_cpu": best["this"][1],
                          "cpu_speedup": best["this"][1] / best["ref"][1],
                          "at_least_300x": best["this"][0] >= 300.0,
-                         "same_outcome": same_outcome, "same_bag": same_bag})
+                         "same_outcome": same_outcome, "bag": bag})
     return rows
 
 
@@ -235,7 +247,7 @@ def main(argv=None) -> int:
               f"{load[0]:.1f} before, {load_after[0]:.1f} after, {os.cpu_count()} CPUs)")
         print_table(rows, [("scene", ""), ("ref_sim_per_wall", ".0f"), ("sim_per_wall", ".0f"),
                            ("ref_sim_per_cpu", ".0f"), ("sim_per_cpu", ".0f"), ("cpu_speedup", ".2f"),
-                           ("at_least_300x", ""), ("same_outcome", ""), ("same_bag", "")])
+                           ("at_least_300x", ""), ("same_outcome", ""), ("bag", "")])
         path = write_results("closed_loop_against", rows, {"against": args.against, "repeats": args.repeats,
                                                            "load_average": [load, load_after]})
         print(f"\nwritten {path}")
