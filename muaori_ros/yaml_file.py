@@ -36,13 +36,22 @@ def read_yaml(path: str | Path, error: type[MuaoriError], what: str) -> Any:
 
     `what` names the kind of file in the message ("library", "scene", "parameter file").
     """
+    return parse_yaml_text(read_text(path, error, what), path, error, what)
+
+
+def read_text(path: str | Path, error: type[MuaoriError], what: str) -> str:
+    """The text of `path`; an unreadable file raises `error` in one line (as `read_yaml`)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        return path.read_text()
     except OSError as exc:
         raise error(f"{what} {path}: cannot read it ({exc.strerror or exc})") from exc
     except UnicodeDecodeError as exc:
         raise error(f"{what} {path}: not a text file ({exc.reason} at byte {exc.start})") from exc
+
+
+def parse_yaml_text(text: str, path: str | Path, error: type[MuaoriError], what: str) -> Any:
+    """The document in `text`, read from `path`; bad YAML raises `error` in one line."""
     try:
         return yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from ..errors import LibraryError
 from ..paths import default_library_path
-from ..yaml_file import read_yaml, unknown_key_message
+from ..yaml_file import parse_yaml_text, read_text, unknown_key_message
 from .hydraulics import CURVE_FORMS, CavityCurve
 
 SOURCES = ("paper", "estimate", "measured", "calibrated")
@@ -279,6 +280,14 @@ def parse_library(data: Any, origin: str = "<memory>") -> ModuleLibrary:
 
 
 def load_library(path: str | Path | None = None) -> ModuleLibrary:
-    """Load and validate a module library file (default: the shipped `config/modules.yaml`)."""
+    """Load and validate a module library file (default: the shipped `config/modules.yaml`).
+
+    The same text from the same path gives the same library again, not parsed anew: every
+    node of a `muaori run` loads it (the file is read each time, so an edit is seen)."""
     path = Path(path) if path is not None else default_library_path()
-    return parse_library(read_yaml(path, LibraryError, "library"), str(path))
+    return _parse_library_text(str(path), read_text(path, LibraryError, "library"))
+
+
+@lru_cache(maxsize=16)
+def _parse_library_text(path: str, text: str) -> ModuleLibrary:
+    return parse_library(parse_yaml_text(text, path, LibraryError, "library"), path)
