@@ -203,3 +203,33 @@ def test_the_demo_scene_reaches_its_point_and_its_state_in_closed_loop(tmp_path)
     assert [t["reached_state"] for t in report["targets"]] == ["s^{10}", "s^{01}"]
     assert report["snaps_expected"] == report["snaps_confirmed"] == 3 and report["faults"] == []
     assert report["targets"][0]["error_mm"] < 0.5
+
+
+def test_an_unknown_syringe_is_warned_of_once_for_a_whole_tour(caplog):
+    # no pump status at all (a pump that does not report its syringe): the tour and each of
+    # its legs are planned with a half-full syringe, and the user hears of it once
+    from muaori_ros.model.actuator import load_actuator
+    from muaori_ros.nodes.planner import PlannerNode
+    from muaori_ros.runtime.local import LocalGraph
+    actuator = load_actuator("paper_2unit")
+    tips = [actuator.pose(state, 0.0).tip_mm for state in (1, 2)]
+    graph = LocalGraph(parameters={"planner": {"design": "paper_2unit", "start_delay_s": 0.0,
+                                               "targets_mm": "; ".join(", ".join(f"{v:.3f}" for v in tip)
+                                                                       for tip in tips)}})
+    graph.add_node(PlannerNode, "planner")
+
+    class Estimator:
+        def __init__(self, rt):
+            state = rt.publisher(topics.STATE)
+            rt.timer(0.1, lambda: state.publish(messages.actuator_state(
+                rt.now_s(), actuator.diagram, str(actuator.design), [1.0, 0.0, 0.0, 0.0], 0.0,
+                0.0, actuator.pose(0, 0.0).tip_mm)))
+
+    graph.add_node(Estimator, "estimator")
+    with caplog.at_level("WARNING", logger="muaori.node.planner"):
+        graph.run_until(1.0)
+    planner = graph.nodes["planner"][0]
+    graph.shutdown()
+    assert planner.tour_state == "running" and len(planner.legs) == 1
+    warnings = [r for r in caplog.records if "syringe content unknown" in r.getMessage()]
+    assert len(warnings) == 1

@@ -65,6 +65,7 @@ class PlannerNode:
         self.design_text = str(self.actuator.design)
         self._belief = Latest(messages.read_actuator_state)
         self._pump_status = Latest(messages.read_pump_status)
+        self._warned_syringe = False
         self.plan_publisher = rt.publisher(topics.PLAN)
         rt.subscription(topics.STATE, self._on_state)
         rt.subscription(topics.PUMP_STATUS, self._on_pump)
@@ -106,7 +107,9 @@ class PlannerNode:
         remaining = self.syringe_remaining_ml
         if not math.isfinite(remaining):
             remaining = self.syringe_ml / 2.0   # unknown: assume the usual half-full start
-            self.rt.logger.warning("syringe content unknown: planning with a half-full syringe")
+            if not self._warned_syringe:        # once: a tour plans, then plans each leg
+                self.rt.logger.warning("syringe content unknown: planning with a half-full syringe")
+                self._warned_syringe = True
         return Syringe(self.syringe_ml, min(max(remaining, 0.0), self.syringe_ml))
 
     def _start(self) -> tuple[int, float]:
