@@ -99,7 +99,7 @@ class CavityStack:
         self._tanh_scalar = tuple((float(w), *map(float, key)) for key, w in distinct.items())
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
-        self._last_elastic = self._last_compliance = (math.nan, math.nan)   # (p, value)
+        self._last_point = (math.nan, (math.nan, math.nan))   # (p, scalar_point(p))
 
     @staticmethod
     def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
@@ -112,7 +112,7 @@ class CavityStack:
     def elastic_ml(self, p_kpa):
         """Sum over units of the elastic volume change from rest (branch independent)."""
         if isinstance(p_kpa, float):
-            return self._elastic_scalar(p_kpa)
+            return self.scalar_point(p_kpa)[0]
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -124,7 +124,7 @@ class CavityStack:
     def compliance(self, p_kpa):
         """d(cavity volume)/dp (mL/kPa) of the whole stack."""
         if isinstance(p_kpa, float):
-            return self._compliance_scalar(p_kpa)
+            return self.scalar_point(p_kpa)[1]
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -134,36 +134,32 @@ class CavityStack:
             total = total + slopes[self.piecewise_linear.piece_of(p)]
         return total
 
-    def _elastic_scalar(self, p: float) -> float:
-        # The solvers ask again at the pressure they just asked at (a Newton step's start is
-        # the last step's end) about once in three calls: the last answer is kept. (+0.0
-        # and -0.0 compare equal and give the same sum here and below.)
-        last_p, last_value = self._last_elastic
-        if p == last_p:
-            return last_value
-        total = 0.0
+    def scalar_point(self, p: float) -> tuple[float, float]:
+        """(elastic volume, compliance) at one float: the scalar path, both in one pass.
+
+        The solvers want both wherever they ask (a Newton step takes the residual and the
+        slope at the same pressure; the drop in the tube takes the compliance where the
+        next solve starts) and the two share the pressure's scaling, so they come together.
+        They ask again at the pressure they just asked at (a Newton step's start is the
+        last step's end, a segment's start is the last one's end) about once in two calls:
+        the last answer is kept. (+0.0 and -0.0 compare equal and give the same sums.)"""
+        last = self._last_point
+        if p == last[0]:
+            return last[1]
+        elastic = compliance = 0.0
         for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
             scale = scale_plus if p >= 0.0 else scale_minus
             x = p / scale
             inside = min(max(x, -FLOOR_RATIO), FLOOR_RATIO)
-            total += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
+            elastic += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
+            e = math.exp(-2.0 * abs(x))
+            compliance += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
         if self.piecewise_linear is not None:
-            total += self.piecewise_linear.at(p)
-        self._last_elastic = (p, total)
-        return total
-
-    def _compliance_scalar(self, p: float) -> float:
-        last_p, last_value = self._last_compliance
-        if p == last_p:
-            return last_value
-        total = 0.0
-        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
-            e = math.exp(-2.0 * abs(p / (scale_plus if p >= 0.0 else scale_minus)))
-            total += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
-        if self.piecewise_linear is not None:
-            total += self.piecewise_linear.slope_at(p)
-        self._last_compliance = (p, total)
-        return total
+            elastic += self.piecewise_linear.at(p)
+            compliance += self.piecewise_linear.slope_at(p)
+        point = (elastic, compliance)
+        self._last_point = (p, point)
+        return point
 
     def popped_ml(self, branches) -> float:
         return float(np.dot(self.pop_volumes_ml, branches))
@@ -179,8 +175,8 @@ class CavityStack:
         for one float target) otherwise."""
         scalar = isinstance(target_ml, float)
         if scalar and not self.is_piecewise_linear:
-            return _solve_increasing_scalar(self._elastic_scalar, self._compliance_scalar,
-                                            node_compliance, target_ml, float(guess_kpa))
+            return _solve_increasing_scalar(self.scalar_point, node_compliance, target_ml,
+                                            float(guess_kpa))
         target = np.asarray(target_ml, dtype=float)
         if self.is_piecewise_linear:
             line = self.piecewise_linear
@@ -219,19 +215,20 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 
-def _solve_increasing_scalar(elastic, compliance, node_compliance, target, guess,
-                             tol_kpa=1e-12, max_iter=200):
-    """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target."""
+def _solve_increasing_scalar(point, node_compliance, target, guess, tol_kpa=1e-12, max_iter=200):
+    """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target, with
+    `point(p)` = (elastic(p), its slope) (`CavityStack.scalar_point`)."""
     p, low, high = guess, -math.inf, math.inf
     for _ in range(max_iter):
-        residual = node_compliance * p + elastic(p) - target
+        elastic, compliance = point(p)
+        residual = node_compliance * p + elastic - target
         if residual == 0.0:
             return p
         if residual < 0.0:
             low = p
         else:
             high = p
-        candidate = p - residual / (node_compliance + compliance(p))
+        candidate = p - residual / (node_compliance + compliance)
         if candidate <= low or candidate >= high or not math.isfinite(candidate):
             if math.isfinite(low) and math.isfinite(high):
                 candidate = 0.5 * (low + high)

@@ -93,24 +93,16 @@ class QuasiStaticEngine:
         return pa
 
     def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
-        """`solve` for one elastic volume, on floats (the plant's per-sample path)."""
+        """`solve` for one elastic volume, on floats (the plant's per-sample path): the same
+        expressions as `tube_flow` and `pressure_for`, with the cavity's (elastic,
+        compliance) asked once per pressure (`CavityStack.scalar_point`)."""
         c1, cavity = self.c1, self.cavity
-        c1r = c1 * self.r
-        if cavity.is_piecewise_linear:
-            for _ in range(50):
-                drop = c1r * self.tube_flow(pa, flow, leak)
-                new = cavity.pressure_for(x - drop, c1, pa)
-                if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
-                    return new
-                pa = new
-            return pa
-        # tanh curves: tube_flow and pressure_for's scalar Newton called directly (the same
-        # expressions and iterations; this loop runs three times a sample)
-        compliance, elastic = cavity._compliance_scalar, cavity._elastic_scalar
+        c1r, point, linear = c1 * self.r, cavity.scalar_point, cavity.is_piecewise_linear
         for _ in range(50):
-            ca = compliance(pa)
+            ca = point(pa)[1]
             drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
-            new = _solve_increasing_scalar(elastic, compliance, c1, x - drop, pa)
+            new = (cavity.pressure_for(x - drop, c1, pa) if linear
+                   else _solve_increasing_scalar(point, c1, x - drop, pa))
             if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
                 return new
             pa = new

@@ -98,7 +98,10 @@ class Plant:
         self._structural_fault: FaultEvent | None = None
         self.structural_limits_kpa = structural_limits_kpa(actuator)
         self._broken = np.zeros(n, dtype=bool)
-        self._snappable: tuple | None = None   # _units() and its levels, until a unit changes
+        self._snappable: _Snappable | None = None   # what the discrete state implies, until it changes
+        self._levels_memo: tuple | None = None      # (until, Levels), until the flow or a unit changes
+        fill = params.initial_fill_ml
+        self._syringe_ends_ml = (fill, fill - params.syringe_capacity_ml)   # pumped at empty, full
         self._initial_fluid_ml = self.fluid_volume_ml
         self.snaps: list[SnapEvent] = []
         self.faults: list[FaultEvent] = []
@@ -263,6 +266,7 @@ class Plant:
 
     def _apply_flow(self, flow: float) -> None:
         self._flow = flow
+        self._levels_memo = None
         if not self.engine.dynamic:  # the resistive drop R Q follows the flow at once
             self._p1, self._pa = self.engine.project(self._p1, self._pa, flow,
                                                      self._leak_rate())
@@ -314,9 +318,15 @@ class Plant:
         self.stopped_at_level = False
         budget = 100 * (self.n_units + 2) + 1000
         while True:
-            new_snaps.extend(self._resolve_instant())
-            self._check_structural_limits()
-            self._check_stall()
+            # Inside the quiet band no break, snap or structural limit is due: the checks
+            # below would all return at once (the common case: once before and once after
+            # every segment).
+            snappable = self._snappable or self._snappable_units()
+            if not snappable.quiet_low < self._pa < snappable.quiet_high:
+                new_snaps.extend(self._resolve_instant())
+                self._check_structural_limits()
+            if self._flow != 0.0:
+                self._check_stall()
             if until_stalled and self.stalled:
                 break
             if until_sensor_kpa is not None and self._level_reached(until_sensor_kpa):
@@ -351,22 +361,20 @@ class Plant:
             self._t, "structural", f"cavity at {self._pa:.2f} kPa reached the structural "
                                    f"{side} {limit:g} kPa of the modules")
         self.faults.append(self._structural_fault)
+        self._unit_changed()
         self._stalled = True
         self._apply_flow(0.0)
         log.info("t = %.6g s: %s", self._t, self._structural_fault.detail)
 
     def _leak_rate(self) -> float:
-        if self._structural_fault is not None:
-            return 0.0
-        faults = self.parameters.faults
-        return (faults.leak_ml_min + faults.break_leak_ml_min * float(self._snappable_units()[3])) / 60.0
+        return (self._snappable or self._snappable_units()).leak_rate
 
     def _eligible(self) -> np.ndarray:
         return self.bistable & ~self._broken
 
-    def _snappable_units(self) -> tuple[list, float, float, int]:
-        """(`_units()`, the lowest p+ of those in, the highest p- of those out, broken units),
-        kept until a unit snaps or breaks (`_unit_changed`): the plant asks at every segment."""
+    def _snappable_units(self) -> _Snappable:
+        """What the discrete state (branches, broken units, the structural latch) implies,
+        kept until it changes (`_unit_changed`): the plant asks at every segment."""
         if self._snappable is None:
             units = [(j, b, plus, minus) for j, (b, plus, minus, ok) in enumerate(zip(
                 self._branches.tolist(), self._p_plus_list, self._p_minus_list,
@@ -377,11 +385,24 @@ class Plant:
                     up = min(up, plus)
                 else:
                     down = max(down, minus)
-            self._snappable = (units, up, down, int(np.sum(self._broken)))
+            faults = self.parameters.faults
+            broken = int(np.sum(self._broken))
+            latched = self._structural_fault is not None
+            leak = 0.0 if latched else (faults.leak_ml_min
+                                        + faults.break_leak_ml_min * float(broken)) / 60.0
+            quiet_low, quiet_high = down, up
+            if faults.break_unit is not None and not self._broken[faults.break_unit]:
+                quiet_high = min(quiet_high, faults.break_pressure_kpa)
+            if not latched:
+                quiet_low = max(quiet_low, self.structural_limits_kpa[0])
+                quiet_high = min(quiet_high, self.structural_limits_kpa[1])
+            self._snappable = _Snappable(units, up, down, broken, leak, quiet_low, quiet_high)
         return self._snappable
 
     def _unit_changed(self) -> None:
+        """A unit snapped or broke, or the structural latch closed: what depends on it goes."""
         self._snappable = None
+        self._levels_memo = None
 
     def _units(self):
         """(unit, branch, p+, p-) of every unit that can snap now (bistable, not broken).
@@ -389,10 +410,15 @@ class Plant:
         Plain Python over n <= a few dozen units, and kept between changes: the plant
         asks at every segment, and numpy's per-call overhead on arrays this small is most
         of the cost."""
-        return self._snappable_units()[0]
+        return self._snappable_units().units
 
     def _levels(self, until: float | None) -> Levels:
-        _, cavity_up, cavity_down, _ = self._snappable_units()
+        """The segment's levels, kept while the flow, the units and `until` stay."""
+        memo = self._levels_memo
+        if memo is not None and memo[0] == until:
+            return memo[1]
+        snappable = self._snappable_units()
+        cavity_up, cavity_down = snappable.lowest_out, snappable.highest_in
         faults = self.parameters.faults
         if faults.break_unit is not None and not self._broken[faults.break_unit]:
             cavity_up = min(cavity_up, faults.break_pressure_kpa)
@@ -414,35 +440,40 @@ class Plant:
                 pump_down = max(pump_down, until)
             else:
                 cavity_down = max(cavity_down, until)
-        return Levels(cavity_up, cavity_down, pump_up, pump_down)
+        levels = Levels(cavity_up, cavity_down, pump_up, pump_down)
+        self._levels_memo = (until, levels)
+        return levels
 
     def _volume_limit_time(self) -> float:
         """Time from now when a volume limit (syringe end, occlusion) is reached."""
-        flow, params = self._flow, self.parameters
+        flow = self._flow
         if flow == 0.0:
             return math.inf
-        limits = [params.initial_fill_ml if flow > 0 else params.initial_fill_ml
-                  - params.syringe_capacity_ml]
-        stall_at = params.faults.stall_at_pumped_ml
-        if stall_at is not None and (stall_at - self._pumped) * flow > 0:
-            limits.append(stall_at)
-        return min((v - self._pumped) / flow for v in limits)
+        pumped = self._pumped
+        dt = ((self._syringe_ends_ml[0] if flow > 0 else self._syringe_ends_ml[1]) - pumped) / flow
+        stall_at = self.parameters.faults.stall_at_pumped_ml
+        if stall_at is not None and (stall_at - pumped) * flow > 0:
+            dt = min(dt, (stall_at - pumped) / flow)
+        return dt
 
     def _run_segment(self, t_end_s: float, until: float | None) -> None:
         t0 = self._t
         dt_volume = self._volume_limit_time()
         t1 = min(t_end_s, t0 + dt_volume)
         volume_limited = t0 + dt_volume <= t_end_s
-        segment = self.engine.segment(t0, t1, self._p1, self._pa, self._flow, self._leak_rate(),
+        leak = self._leak_rate()
+        segment = self.engine.segment(t0, t1, self._p1, self._pa, self._flow, leak,
                                       self._levels(until))
-        self.stats["segments"] += 1
-        self.stats["steps"] += segment.steps
-        self.stats["rhs_evaluations"] += segment.rhs_evaluations
+        stats = self.stats
+        stats["segments"] += 1
+        if segment.steps:
+            stats["steps"] += segment.steps
+            stats["rhs_evaluations"] += segment.rhs_evaluations
         if self._recorder is not None:
             self._recorder.record(self, t0, segment)
         dt = segment.t_end - t0
         self._pumped += self._flow * dt
-        self._leaked += self._leak_rate() * dt
+        self._leaked += leak * dt
         if volume_limited and segment.hit is None:  # land exactly on the limit
             self._pumped = self._pumped_limit_value()
         self._t, self._p1, self._pa = segment.t_end, segment.p1, segment.pa
@@ -471,7 +502,8 @@ class Plant:
         events = []
         for _ in range(2 * self.n_units + 2):
             pa = self._pa
-            units, lowest_out, highest_in, _ = self._snappable_units()
+            snappable = self._snappable_units()
+            units, lowest_out, highest_in = snappable.units, snappable.lowest_out, snappable.highest_in
             if highest_in < pa < lowest_out:
                 return events       # no unit's threshold reached (the common case)
             out = [(plus, j) for j, branch, plus, _ in units if branch == 0 and pa >= plus]
@@ -522,6 +554,20 @@ class Plant:
         if self._recorder is None:
             raise SimulationError("nothing recorded: call start_recording() first")
         return self._recorder.arrays()
+
+
+class _Snappable:
+    """What the plant's discrete state implies: the units that can snap, the lowest p+ of
+    those in and the highest p- of those out, the broken units' count, the leak rate, and
+    the quiet band of cavity pressure inside which no break, snap or structural limit is
+    due (so the checks of an instant can be skipped)."""
+
+    __slots__ = ("units", "lowest_out", "highest_in", "broken", "leak_rate", "quiet_low",
+                 "quiet_high")
+
+    def __init__(self, units, lowest_out, highest_in, broken, leak_rate, quiet_low, quiet_high):
+        self.units, self.lowest_out, self.highest_in, self.broken = units, lowest_out, highest_in, broken
+        self.leak_rate, self.quiet_low, self.quiet_high = leak_rate, quiet_low, quiet_high
 
 
 class _Recorder:
