@@ -215,12 +215,14 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 
-def _solve_increasing_scalar(point, node_compliance, target, guess, tol_kpa=1e-12, max_iter=200):
+def _solve_increasing_scalar(point, node_compliance, target, guess, at_guess=None, tol_kpa=1e-12,
+                             max_iter=200):
     """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target, with
-    `point(p)` = (elastic(p), its slope) (`CavityStack.scalar_point`)."""
+    `point(p)` = (elastic(p), its slope) (`CavityStack.scalar_point`); `at_guess` is
+    point(guess) when the caller has it."""
     p, low, high = guess, -math.inf, math.inf
+    elastic, compliance = point(p) if at_guess is None else at_guess
     for _ in range(max_iter):
-        elastic, compliance = point(p)
         residual = node_compliance * p + elastic - target
         if residual == 0.0:
             return p
@@ -239,6 +241,7 @@ def _solve_increasing_scalar(point, node_compliance, target, guess, tol_kpa=1e-1
         if abs(candidate - p) <= tol_kpa * (1 + abs(p)):
             return candidate
         p = candidate
+        elastic, compliance = point(p)
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 

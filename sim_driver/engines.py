@@ -71,6 +71,7 @@ class QuasiStaticEngine:
         self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
         self._levels_seen: dict[tuple, tuple[float, float]] = {}
         self._manifold_point: tuple | None = None   # (p1, pa, flow, leak) the last segment ended on
+        self._reachable: tuple = (None, math.nan, math.nan, ())   # (levels, flow, leak, levels reachable)
 
     def tube_flow(self, pa, flow, leak):
         ca = self.cavity.compliance(pa)
@@ -98,14 +99,16 @@ class QuasiStaticEngine:
         compliance) asked once per pressure (`CavityStack.scalar_point`)."""
         c1, cavity = self.c1, self.cavity
         c1r, point, linear = c1 * self.r, cavity.scalar_point, cavity.is_piecewise_linear
+        at_pa = point(pa)
         for _ in range(50):
-            ca = point(pa)[1]
+            ca = at_pa[1]
             drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
             new = (cavity.pressure_for(x - drop, c1, pa) if linear
-                   else _solve_increasing_scalar(point, c1, x - drop, pa))
+                   else _solve_increasing_scalar(point, c1, x - drop, pa, at_pa))
             if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
                 return new
             pa = new
+            at_pa = point(pa)
         return pa
 
     def pump_pressure(self, pa, flow, leak):
@@ -155,25 +158,26 @@ class QuasiStaticEngine:
         if (p1, pa, flow, leak) != self._manifold_point:
             p1, pa = self.project(p1, pa, flow, leak)
         rate = flow - leak
-        x0 = self.elastic_volume(p1, pa)
-        candidates = []
+        c1, point = self.c1, self.cavity.scalar_point
+        x0 = c1 * p1 + float(point(pa)[0]) if isinstance(pa, float) else self.elastic_volume(p1, pa)
+        hit = None
         if rate != 0.0:
-            for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
-                                ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
-                if not math.isfinite(level):
-                    continue
-                level, volume = self._level_volume(name.startswith("pump"), level, flow, leak)
-                rising = name.endswith("_up")
-                if (rate > 0) == rising and (level > pa) == rising:
-                    t_hit = t0 + (volume - x0) / rate
-                    candidates.append((t_hit, name, level))
-        hit = min(candidates) if candidates else None
+            # the earliest level reached: (time, name, cavity pressure), ties by name
+            for name, level, volume, rising in self._reachable_levels(levels, flow, leak):
+                if (level > pa) == rising:
+                    candidate = (t0 + (volume - x0) / rate, name, level)
+                    if hit is None or candidate < hit:
+                        hit = candidate
         if hit is not None and hit[0] <= t1:
             t_end, name, pa_end = hit
         else:
             t_end, name = t1, None
-            pa_end = float(self.solve(x0 + rate * (t1 - t0), flow, leak, pa))
-        p1_end = float(self.pump_pressure(pa_end, flow, leak))
+            pa_end = float(self._solve_scalar(x0 + rate * (t1 - t0), flow, leak, pa))
+        if isinstance(pa_end, float):   # pump_pressure, on floats
+            ca = point(pa_end)[1]
+            p1_end = float(pa_end + self.r * ((ca * flow + c1 * leak) / (c1 + ca)))
+        else:
+            p1_end = float(self.pump_pressure(pa_end, flow, leak))
         self._manifold_point = (p1_end, pa_end, flow, leak)
         if name is not None and name.startswith("pump"):
             p1_end = levels.pump_up if name == "pump_up" else levels.pump_down
@@ -185,6 +189,23 @@ class QuasiStaticEngine:
             return self.pump_pressure(pa_t, flow, leak), pa_t
 
         return Segment(t_end, p1_end, pa_end, name, dense)
+
+    def _reachable_levels(self, levels: Levels, flow: float, leak: float) -> tuple:
+        """(name, cavity pressure, elastic volume there, rising) of each finite level the
+        net flow moves towards, kept while the levels, flow and leak stay (every segment
+        of a phase asks)."""
+        if levels is self._reachable[0] and flow == self._reachable[1] and leak == self._reachable[2]:
+            return self._reachable[3]
+        rising_flow = flow - leak > 0
+        reachable = []
+        for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
+                            ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
+            rising = name.endswith("_up")
+            if math.isfinite(level) and rising_flow == rising:
+                reachable.append((name, *self._level_volume(name.startswith("pump"), level, flow,
+                                                            leak), rising))
+        self._reachable = (levels, flow, leak, tuple(reachable))
+        return self._reachable[3]
 
 
 class ExactEngine:

@@ -101,7 +101,7 @@ class Plant:
         self._snappable: _Snappable | None = None   # what the discrete state implies, until it changes
         self._levels_memo: tuple | None = None      # (until, Levels), until the flow or a unit changes
         fill = params.initial_fill_ml
-        self._syringe_ends_ml = (fill, fill - params.syringe_capacity_ml)   # pumped at empty, full
+        self._syringe_ends_ml = (fill, fill - params.syringe_capacity_ml)   # pumped when empty, full
         self._initial_fluid_ml = self.fluid_volume_ml
         self.snaps: list[SnapEvent] = []
         self.faults: list[FaultEvent] = []
@@ -177,7 +177,7 @@ class Plant:
     @property
     def syringe_remaining_ml(self) -> float:
         """Water left in the syringe to infuse."""
-        return self.parameters.initial_fill_ml - self._pumped
+        return self._syringe_ends_ml[0] - self._pumped
 
     @property
     def leaked_volume_ml(self) -> float:
@@ -283,10 +283,11 @@ class Plant:
             return False
         params, faults = self.parameters, self.parameters.faults
         infusing = self._flow > 0
+        remaining = self._syringe_ends_ml[0] - self._pumped     # syringe_remaining_ml
         reason = None
-        if infusing and self.syringe_remaining_ml <= 0.0:
+        if infusing and remaining <= 0.0:
             reason = "syringe empty"
-        elif not infusing and self.syringe_remaining_ml >= params.syringe_capacity_ml:
+        elif not infusing and remaining >= params.syringe_capacity_ml:
             reason = "syringe full"
         elif faults.stall_at_pumped_ml is not None and (
                 (infusing and 0 <= faults.stall_at_pumped_ml <= self._pumped)
