@@ -95,11 +95,15 @@ class CavityStack:
             distinct[key] = distinct.get(key, 0) + 1
         self._tanh = CavityCurve.stack([CavityCurve(0.0, *key) for key in distinct]) if tanh else None
         self._tanh_weights = np.array(list(distinct.values()), dtype=float)
-        # (weight, C0, p_c+, p_c-) per distinct tanh curve: the scalar path's coefficients
-        self._tanh_scalar = tuple((float(w), *map(float, key)) for key, w in distinct.items())
+        # (weight, C0, p_c+, p_c-, C0 p_c+, C0 p_c-) per distinct tanh curve: the scalar
+        # path's coefficients (C0 p_c is the first product of CavityCurve's expression)
+        self._tanh_scalar = tuple((float(w), float(c0), float(plus), float(minus),
+                                   float(c0) * float(plus), float(c0) * float(minus))
+                                  for (c0, plus, minus), w in distinct.items())
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
-        self._last_point = (math.nan, (math.nan, math.nan))   # (p, scalar_point(p))
+        nothing = (math.nan, math.nan)
+        self._kept_points = (math.nan, nothing, math.nan, nothing)   # (p, scalar_point(p)) twice
 
     @staticmethod
     def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
@@ -140,25 +144,38 @@ class CavityStack:
         The solvers want both wherever they ask (a Newton step takes the residual and the
         slope at the same pressure; the drop in the tube takes the compliance where the
         next solve starts) and the two share the pressure's scaling, so they come together.
-        They ask again at the pressure they just asked at (a Newton step's start is the
-        last step's end, a segment's start is the last one's end) about once in two calls:
-        the last answer is kept. (+0.0 and -0.0 compare equal and give the same sums.)"""
-        last = self._last_point
-        if p == last[0]:
-            return last[1]
+        They ask again at a pressure they asked at just before (a Newton step's start is
+        the last step's end, a segment's start is the last one's end, a solve's end is one
+        of its last two steps) about every other call: the last two answers are kept.
+        The expressions are `CavityCurve`'s, on floats (+0.0 and -0.0 compare equal and
+        give the same sums; min/max written as comparisons, the same for NaN too)."""
+        kept = self._kept_points
+        if p == kept[0]:
+            return kept[1]
+        if p == kept[2]:
+            return kept[3]
         elastic = compliance = 0.0
-        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
-            scale = scale_plus if p >= 0.0 else scale_minus
-            x = p / scale
-            inside = min(max(x, -FLOOR_RATIO), FLOOR_RATIO)
-            elastic += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
-            e = math.exp(-2.0 * abs(x))
-            compliance += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
+        ratio, floor, tanh, exp = FLOOR_RATIO, FLOOR_COMPLIANCE_FRACTION, math.tanh, math.exp
+        for weight, c0, scale_plus, scale_minus, c0_scale_plus, c0_scale_minus in self._tanh_scalar:
+            if p >= 0.0:
+                x, c0_scale = p / scale_plus, c0_scale_plus
+            else:
+                x, c0_scale = p / scale_minus, c0_scale_minus
+            # inside = min(max(x, -ratio), ratio): the tanh part, the floor's line beyond
+            inside = -ratio if -ratio > x else x
+            if ratio < inside:
+                inside = ratio
+            elastic += c0_scale * (tanh(inside) + floor * (x - inside)) * weight
+            e = exp(-2.0 * abs(x))
+            slope = 4.0 * e / (1.0 + e) ** 2     # sech^2, not below the floor
+            if floor > slope:
+                slope = floor
+            compliance += c0 * slope * weight
         if self.piecewise_linear is not None:
             elastic += self.piecewise_linear.at(p)
             compliance += self.piecewise_linear.slope_at(p)
         point = (elastic, compliance)
-        self._last_point = (p, point)
+        self._kept_points = (p, point, kept[0], kept[1])
         return point
 
     def popped_ml(self, branches) -> float:

@@ -72,6 +72,7 @@ class QuasiStaticEngine:
         self._levels_seen: dict[tuple, tuple[float, float]] = {}
         self._manifold_point: tuple | None = None   # (p1, pa, flow, leak) the last segment ended on
         self._reachable: tuple = (None, math.nan, math.nan, ())   # (levels, flow, leak, levels reachable)
+        self._last_solve: tuple = (math.nan,) * 5                 # (x, flow, leak, guess, pa)
 
     def tube_flow(self, pa, flow, leak):
         ca = self.cavity.compliance(pa)
@@ -96,19 +97,29 @@ class QuasiStaticEngine:
     def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
         """`solve` for one elastic volume, on floats (the plant's per-sample path): the same
         expressions as `tube_flow` and `pressure_for`, with the cavity's (elastic,
-        compliance) asked once per pressure (`CavityStack.scalar_point`)."""
+        compliance) asked once per pressure (`CavityStack.scalar_point`).
+
+        A pure function of its arguments: the last answer is kept, for the samples of a
+        stopped pump, which ask the same again (inputs of 0 are not matched, so a -0.0
+        never takes a +0.0's answer)."""
+        last = self._last_solve
+        if x == last[0] and pa == last[3] and flow == last[1] and leak == last[2] \
+                and x != 0.0 and pa != 0.0:
+            return last[4]
         c1, cavity = self.c1, self.cavity
         c1r, point, linear = c1 * self.r, cavity.scalar_point, cavity.is_piecewise_linear
-        at_pa = point(pa)
+        guess, at_pa = pa, point(pa)
         for _ in range(50):
             ca = at_pa[1]
             drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
             new = (cavity.pressure_for(x - drop, c1, pa) if linear
                    else _solve_increasing_scalar(point, c1, x - drop, pa, at_pa))
             if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
-                return new
+                pa = new
+                break
             pa = new
             at_pa = point(pa)
+        self._last_solve = (x, flow, leak, guess, pa)
         return pa
 
     def pump_pressure(self, pa, flow, leak):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -127,26 +127,46 @@ class SensorModel:
         if index < 0:
             raise SimulationError("sensor sample index must be >= 0")
         p = float(true_pressure_kpa)
-        noise = float(_noise_block(self.seed, index // _NOISE_BLOCK)[index % _NOISE_BLOCK])
+        noise = _noise_values(self.seed, index // _NOISE_BLOCK)[index % _NOISE_BLOCK]
         measured = p + self.zero_offset_kpa + self.noise_kpa * noise
-        stuck = any(start <= t_s <= end for start, end in self.faults.stuck_high_s)
-        dropped = not math.isfinite(p) or any(start <= t_s <= end for start, end in self.faults.dropouts_s)
-        tr = self.transfer
+        faults = self.faults
+        stuck = _inside(t_s, faults.stuck_high_s)
+        dropped = not math.isfinite(p) or _inside(t_s, faults.dropouts_s)
+        pmin, span = self._range_kpa
         level = measured if math.isfinite(measured) else 0.0
         if self.output == "digital":
-            counts = COUNTS_MIN + (COUNTS_MAX - COUNTS_MIN) * (level - tr.pmin_kpa) / tr.span_kpa
+            counts = COUNTS_MIN + (COUNTS_MAX - COUNTS_MIN) * (level - pmin) / span
             raw = COUNTS_MAX if stuck else float(round(min(max(counts, COUNTS_MIN), COUNTS_MAX)))
             saturated = raw <= COUNTS_MIN or raw >= COUNTS_MAX
-            decoded = (raw - COUNTS_MIN) * tr.span_kpa / (COUNTS_MAX - COUNTS_MIN) + tr.pmin_kpa
+            decoded = (raw - COUNTS_MIN) * span / (COUNTS_MAX - COUNTS_MIN) + pmin
         else:
             full = 1 << int(self.adc_bits)
-            fraction = 0.8 * (level - tr.pmin_kpa) / tr.span_kpa + 0.1
+            fraction = 0.8 * (level - pmin) / span + 0.1
             fraction = BAND[1] if stuck else min(max(fraction, BAND[0]), BAND[1])
             code = min(max(float(round(fraction * full)), 0.0), full - 1.0)
             saturated = code / full <= BAND[0] or code / full >= BAND[1]
-            decoded = (code / full - 0.1) / 0.8 * tr.span_kpa + tr.pmin_kpa
+            decoded = (code / full - 0.1) / 0.8 * span + pmin
         saturated = saturated and not dropped
         return (math.nan if saturated or dropped else decoded), saturated, dropped
+
+    @cached_property
+    def _range_kpa(self) -> tuple[float, float]:
+        """(pmin, span) of the transfer, asked once per sample."""
+        return self.transfer.pmin_kpa, self.transfer.span_kpa
+
+
+def _inside(t_s: float, windows) -> bool:
+    """t_s in one of the (start, end) windows (the scalar `_in_windows`)."""
+    for start, end in windows:
+        if start <= t_s <= end:
+            return True
+    return False
+
+
+@lru_cache(maxsize=8)
+def _noise_values(seed: int, block: int) -> list[float]:
+    """`_noise_block` as floats: one sample's draw without numpy's scalar boxing."""
+    return _noise_block(seed, block).tolist()
 
 
 @lru_cache(maxsize=8)
