@@ -184,11 +184,14 @@ class PumpNode:
         self.take_pressure(reading.status, reading.pressure_kpa)
 
     def take_pressure(self, status: str, pressure_kpa: float) -> None:
-        self.guard.on_pressure(self.rt.now_s(), status, pressure_kpa)
-        self.check()
+        now = self.rt.now_s()
+        self.guard.on_pressure(now, status, pressure_kpa)
+        self.check(now)
 
-    def check(self) -> None:
-        why = self.guard.violation(self.rt.now_s(), self.flow_ml_min)
+    def check(self, now_s: float | None = None) -> None:
+        """Trip if running now breaks a limit (`now_s`: the caller's clock reading, if it
+        has one: every pressure reading and poll asks)."""
+        why = self.guard.violation(self.rt.now_s() if now_s is None else now_s, self.flow_ml_min)
         if why:
             self.trip(why)
 

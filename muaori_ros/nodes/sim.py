@@ -52,8 +52,9 @@ class PlantBackend:
         return now_s - self.start_s
 
     def sync(self, now_s: float) -> None:
-        if self.plant_time(now_s) > self.plant.t_s:
-            self.plant.advance(self.plant_time(now_s))
+        t = self.plant_time(now_s)
+        if t > self.plant.t_s:
+            self.plant.advance(t)
 
     def apply_flow(self, flow_ml_min: float, now_s: float) -> None:
         self.sync(now_s)
@@ -136,6 +137,7 @@ class SimNode:
         self.snap_pub = rt.publisher(topics.SIM_SNAP_EVENTS)
         self.pump = PumpNode(rt, backend=self.backend, own_sensor=True)
         self.samples = 0
+        self.variance_kpa2 = self.sensor.noise_kpa ** 2
         self.snaps_published = 0
         self.faults_reported = 0
         rt.timer(self.period_s, self.on_sample)
@@ -143,27 +145,36 @@ class SimNode:
 
     def on_sample(self) -> None:
         now = self.rt.now_s()
+        plant = self.plant
         self.backend.sync(now)
-        for snap in self.plant.snaps[self.snaps_published:]:
-            self.snap_pub.publish(messages.snap_event_from_plant(
-                snap, group=self.groups.get(snap.delta_mm, -1), t_offset_s=self.backend.start_s))
-        self.snaps_published = len(self.plant.snaps)
-        for fault in self.plant.faults[self.faults_reported:]:
-            report = self.rt.logger.error if fault.kind == "structural" else self.rt.logger.warning
-            report(f"plant fault at t = {fault.t_s:.2f} s: {fault.kind} ({fault.detail})")
-        self.faults_reported = len(self.plant.faults)
-        pressure, saturated, dropped = self.sensor.read_one(self.samples, self.plant.t_s,
-                                                            self.plant.sensor_pressure_kpa)
+        if len(plant.snaps) > self.snaps_published:
+            self._publish_snaps()
+        if len(plant.faults) > self.faults_reported:
+            self._report_faults()
+        true_kpa = plant.sensor_pressure_kpa
+        pressure, saturated, dropped = self.sensor.read_one(self.samples, plant.t_s, true_kpa)
         self.samples += 1
         if not (saturated or dropped):
             status, kpa = "valid", pressure
         elif saturated:
-            status = "saturated_high" if self.plant.sensor_pressure_kpa > 0 else "saturated_low"
+            status = "saturated_high" if true_kpa > 0 else "saturated_low"
             kpa = math.nan
         else:
             return  # a dropout: nothing arrives, as from a silent sensor
-        self.pressure_pub.publish(messages.gauge_pressure(now, kpa, self.sensor.noise_kpa ** 2, status))
+        self.pressure_pub.publish(messages.gauge_pressure(now, kpa, self.variance_kpa2, status))
         self.pump.take_pressure(status, kpa)
+
+    def _publish_snaps(self) -> None:
+        for snap in self.plant.snaps[self.snaps_published:]:
+            self.snap_pub.publish(messages.snap_event_from_plant(
+                snap, group=self.groups.get(snap.delta_mm, -1), t_offset_s=self.backend.start_s))
+        self.snaps_published = len(self.plant.snaps)
+
+    def _report_faults(self) -> None:
+        for fault in self.plant.faults[self.faults_reported:]:
+            report = self.rt.logger.error if fault.kind == "structural" else self.rt.logger.warning
+            report(f"plant fault at t = {fault.t_s:.2f} s: {fault.kind} ({fault.detail})")
+        self.faults_reported = len(self.plant.faults)
 
 
 def main(args: list[str] | None = None) -> int:
