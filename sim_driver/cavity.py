@@ -25,6 +25,8 @@ import numpy as np
 from muaori_ros.errors import SimulationError
 from muaori_ros.model.hydraulics import FLOOR_COMPLIANCE_FRACTION, FLOOR_RATIO, CavityCurve
 
+from .scalar_solve import solve_increasing
+
 
 @dataclass(frozen=True)
 class PiecewiseLinear:
@@ -192,8 +194,7 @@ class CavityStack:
         for one float target) otherwise."""
         scalar = isinstance(target_ml, float)
         if scalar and not self.is_piecewise_linear:
-            return _solve_increasing_scalar(self.scalar_point, node_compliance, target_ml,
-                                            float(guess_kpa))
+            return solve_increasing(self.scalar_point, node_compliance, target_ml, float(guess_kpa))
         target = np.asarray(target_ml, dtype=float)
         if self.is_piecewise_linear:
             line = self.piecewise_linear
@@ -229,36 +230,6 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
         p = np.where(residual == 0, p, candidate)
         if np.all(done):
             return p
-    raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
-
-
-def _solve_increasing_scalar(point, node_compliance, target, guess, at_guess=None, tol_kpa=1e-12,
-                             max_iter=200):
-    """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target, with
-    `point(p)` = (elastic(p), its slope) (`CavityStack.scalar_point`); `at_guess` is
-    point(guess) when the caller has it."""
-    p, low, high = guess, -math.inf, math.inf
-    elastic, compliance = point(p) if at_guess is None else at_guess
-    for _ in range(max_iter):
-        residual = node_compliance * p + elastic - target
-        if residual == 0.0:
-            return p
-        if residual < 0.0:
-            low = p
-        else:
-            high = p
-        candidate = p - residual / (node_compliance + compliance)
-        if candidate <= low or candidate >= high or not math.isfinite(candidate):
-            if math.isfinite(low) and math.isfinite(high):
-                candidate = 0.5 * (low + high)
-            elif math.isfinite(low):
-                candidate = 2 * abs(low) + 1
-            else:
-                candidate = -2 * abs(high) - 1
-        if abs(candidate - p) <= tol_kpa * (1 + abs(p)):
-            return candidate
-        p = candidate
-        elastic, compliance = point(p)
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 

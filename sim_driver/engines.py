@@ -22,7 +22,8 @@ from scipy.optimize import brentq
 
 from muaori_ros.errors import SimulationError
 
-from .cavity import CavityStack, _solve_increasing_scalar
+from .cavity import CavityStack
+from .scalar_solve import solve_with_drop
 
 PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
 LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
@@ -94,10 +95,12 @@ class QuasiStaticEngine:
             pa = new
         return pa
 
-    def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
+    def _solve_scalar(self, x: float, flow: float, leak: float, pa: float,
+                      at_pa: tuple[float, float] | None = None) -> float:
         """`solve` for one elastic volume, on floats (the plant's per-sample path): the same
-        expressions as `tube_flow` and `pressure_for`, with the cavity's (elastic,
-        compliance) asked once per pressure (`CavityStack.scalar_point`).
+        expressions as `tube_flow` and `pressure_for` (scalar_solve.solve_with_drop), with
+        the cavity's (elastic, compliance) asked once per pressure; `at_pa` is the
+        cavity's point at `pa` when the caller has it.
 
         A pure function of its arguments: the last answer is kept, for the samples of a
         stopped pump, which ask the same again (inputs of 0 are not matched, so a -0.0
@@ -107,18 +110,18 @@ class QuasiStaticEngine:
                 and x != 0.0 and pa != 0.0:
             return last[4]
         c1, cavity = self.c1, self.cavity
-        c1r, point, linear = c1 * self.r, cavity.scalar_point, cavity.is_piecewise_linear
-        guess, at_pa = pa, point(pa)
-        for _ in range(50):
-            ca = at_pa[1]
-            drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
-            new = (cavity.pressure_for(x - drop, c1, pa) if linear
-                   else _solve_increasing_scalar(point, c1, x - drop, pa, at_pa))
-            if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
+        if cavity.is_piecewise_linear:   # the closed form inside the same fixed point
+            guess, c1r = pa, c1 * self.r
+            for _ in range(50):
+                ca = cavity.scalar_point(pa)[1]
+                new = cavity.pressure_for(x - c1r * ((ca * flow + c1 * leak) / (c1 + ca)), c1, pa)
+                if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
+                    pa = new
+                    break
                 pa = new
-                break
-            pa = new
-            at_pa = point(pa)
+        else:
+            guess = pa
+            pa = solve_with_drop(cavity.scalar_point, c1, c1 * self.r, flow, leak, x, pa, at_pa)
         self._last_solve = (x, flow, leak, guess, pa)
         return pa
 
@@ -170,7 +173,8 @@ class QuasiStaticEngine:
             p1, pa = self.project(p1, pa, flow, leak)
         rate = flow - leak
         c1, point = self.c1, self.cavity.scalar_point
-        x0 = c1 * p1 + float(point(pa)[0]) if isinstance(pa, float) else self.elastic_volume(p1, pa)
+        at_pa = point(pa) if isinstance(pa, float) else None
+        x0 = c1 * p1 + float(at_pa[0]) if at_pa is not None else self.elastic_volume(p1, pa)
         hit = None
         if rate != 0.0:
             # the earliest level reached: (time, name, cavity pressure), ties by name
@@ -183,7 +187,7 @@ class QuasiStaticEngine:
             t_end, name, pa_end = hit
         else:
             t_end, name = t1, None
-            pa_end = float(self._solve_scalar(x0 + rate * (t1 - t0), flow, leak, pa))
+            pa_end = float(self._solve_scalar(x0 + rate * (t1 - t0), flow, leak, pa, at_pa))
         if isinstance(pa_end, float):   # pump_pressure, on floats
             ca = point(pa_end)[1]
             p1_end = float(pa_end + self.r * ((ca * flow + c1 * leak) / (c1 + ca)))
