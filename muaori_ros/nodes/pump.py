@@ -121,8 +121,12 @@ class PumpNode:
         if not own_sensor:
             rt.subscription(topics.PRESSURE, self.on_pressure)
         rt.timer(status_period_s, self.on_poll)
-        # The watchdog runs faster than the staleness it detects.
-        rt.timer(min(status_period_s, self.limits.stale_pressure_s / 4), self.on_watchdog)
+        # The watchdog runs faster than the staleness it detects. At the poll's own period
+        # the poll is the watchdog: it checks at the same ticks, after its reading, so a
+        # second timer would only repeat that check (the defaults: both every 0.1 s).
+        watchdog_period_s = min(status_period_s, self.limits.stale_pressure_s / 4)
+        if watchdog_period_s < status_period_s:
+            rt.timer(watchdog_period_s, self.on_watchdog)
         rt.on_shutdown(self.shutdown)
 
     # -- actions -----------------------------------------------------------------------------
