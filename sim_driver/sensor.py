@@ -127,7 +127,12 @@ class SensorModel:
         if index < 0:
             raise SimulationError("sensor sample index must be >= 0")
         p = float(true_pressure_kpa)
-        noise = _noise_values(self.seed, index // _NOISE_BLOCK)[index % _NOISE_BLOCK]
+        block, values = self._noise_block_kept
+        if index // _NOISE_BLOCK != block:
+            block = index // _NOISE_BLOCK
+            values = _noise_block(self.seed, block).tolist()
+            self._noise_block_kept[:] = block, values
+        noise = values[index % _NOISE_BLOCK]
         measured = p + self.zero_offset_kpa + self.noise_kpa * noise
         faults = self.faults
         stuck = _inside(t_s, faults.stuck_high_s)
@@ -154,6 +159,12 @@ class SensorModel:
         """(pmin, span) of the transfer, asked once per sample."""
         return self.transfer.pmin_kpa, self.transfer.span_kpa
 
+    @cached_property
+    def _noise_block_kept(self) -> list:
+        """[block, its draws as floats] of the last sample read: a sample's draw without
+        numpy's scalar boxing (the draws are `_noise_block`'s)."""
+        return [-1, []]
+
 
 def _inside(t_s: float, windows) -> bool:
     """t_s in one of the (start, end) windows (the scalar `_in_windows`)."""
@@ -161,12 +172,6 @@ def _inside(t_s: float, windows) -> bool:
         if start <= t_s <= end:
             return True
     return False
-
-
-@lru_cache(maxsize=8)
-def _noise_values(seed: int, block: int) -> list[float]:
-    """`_noise_block` as floats: one sample's draw without numpy's scalar boxing."""
-    return _noise_block(seed, block).tolist()
 
 
 @lru_cache(maxsize=8)

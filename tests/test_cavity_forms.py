@@ -74,3 +74,31 @@ def test_piecewise_linear_library_keeps_everything_but_the_form(library):
         assert linear.types[key].p_plus == module_type.p_plus
         assert linear.types[key].cavity.form == "piecewise_linear"
         assert linear.types[key].cavity.rest_volume_ml == module_type.cavity.rest_volume_ml
+
+
+MIXED = [TANH, CavityCurve(30.0, 0.3, 50.0, 30.0, 1.0), TANH, LINEAR]   # two tanh kinds and a line
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(st.floats(-400.0, 400.0), st.sampled_from([0.0, -0.0, 1e-300, -1e-300])),
+       st.sampled_from([[TANH], [TANH] * 3, MIXED]))
+def test_the_scalar_point_is_the_vectorised_curve_to_a_few_ulp(p, curves):
+    """One float takes the scalar path (the plant's); arrays the library's numpy expressions."""
+    stack = CavityStack(curves)
+    elastic, compliance = stack.scalar_point(p)
+    assert isinstance(elastic, float) and isinstance(compliance, float)
+    assert elastic == pytest.approx(float(stack.elastic_ml(np.array([p]))[0]), rel=1e-13, abs=1e-300)
+    assert compliance == pytest.approx(float(stack.compliance(np.array([p]))[0]), rel=1e-13)
+    assert (stack.elastic_ml(p), stack.compliance(p)) == (elastic, compliance)
+
+
+def test_the_scalar_point_keeps_answers_without_mixing_them_up():
+    stack, fresh = CavityStack(MIXED), lambda p: CavityStack(MIXED).scalar_point(p)
+    for p in (3.0, 7.5, 3.0, -2.0, 7.5, 7.5, -2.0, 3.0, 0.0, -0.0, 0.0, 55.0):
+        assert stack.scalar_point(p) == fresh(p)
+
+
+def test_the_scalar_point_of_nan_is_nan_as_numpys():
+    elastic, compliance = CavityStack([TANH]).scalar_point(float("nan"))
+    assert np.isnan(elastic) and np.isnan(compliance)
+    assert np.isnan(CavityStack([TANH]).elastic_ml(np.array([np.nan]))[0])

@@ -104,3 +104,13 @@ def test_a_leak_to_the_structural_limit_is_a_latched_fault_the_node_reports(capl
     assert operator.status[-1].state == "stalled"
     reports = [r for r in caplog.records if "structural" in r.getMessage()]
     assert len(reports) == 1 and reports[0].levelname == "ERROR"
+
+
+def test_a_watchdog_faster_than_the_poll_keeps_its_own_timer():
+    # stale after 0.2 s: the watchdog checks every 0.05 s, not only at the 0.5 s polls
+    graph, sim, operator = graph_with(sensor_dropouts="2-5", stale_pressure_s=0.2, status_period_s=0.5)
+    graph.run_until(1.0)
+    operator.send("flow", 5.0)
+    graph.run_until(4.0)
+    stop = next(s.t_s for s in operator.status if s.state == "safety_stop")
+    assert 2.15 <= stop <= 2.3   # last sample before 2 s, plus 0.2 s, plus one watchdog tick

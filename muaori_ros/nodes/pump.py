@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from ..drivers.errors import DriverError, PumpStalled
 from ..drivers.harvard_pump import PumpLimits, open_pump
@@ -27,8 +26,9 @@ NODE_NAME = "pump"
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class PumpReadout:
+class PumpReadout(NamedTuple):
+    """One poll of the pump (immutable; a tuple: the sim node makes one per poll)."""
+
     pumped_volume_ml: float
     stalled: bool
     syringe_remaining_ml: float = math.nan
