@@ -25,6 +25,8 @@ import numpy as np
 from muaori_ros.errors import SimulationError
 from muaori_ros.model.hydraulics import FLOOR_COMPLIANCE_FRACTION, FLOOR_RATIO, CavityCurve
 
+from .scalar_solve import solve_increasing
+
 
 @dataclass(frozen=True)
 class PiecewiseLinear:
@@ -95,11 +97,15 @@ class CavityStack:
             distinct[key] = distinct.get(key, 0) + 1
         self._tanh = CavityCurve.stack([CavityCurve(0.0, *key) for key in distinct]) if tanh else None
         self._tanh_weights = np.array(list(distinct.values()), dtype=float)
-        # (weight, C0, p_c+, p_c-) per distinct tanh curve: the scalar path's coefficients
-        self._tanh_scalar = tuple((float(w), *map(float, key)) for key, w in distinct.items())
+        # (weight, C0, p_c+, p_c-, C0 p_c+, C0 p_c-) per distinct tanh curve: the scalar
+        # path's coefficients (C0 p_c is the first product of CavityCurve's expression)
+        self._tanh_scalar = tuple((float(w), float(c0), float(plus), float(minus),
+                                   float(c0) * float(plus), float(c0) * float(minus))
+                                  for (c0, plus, minus), w in distinct.items())
         self.piecewise_linear = self._linear_sum(linear) if linear else None
         self.is_piecewise_linear = not tanh
-        self._last_elastic = self._last_compliance = (math.nan, math.nan)   # (p, value)
+        nothing = (math.nan, math.nan)
+        self._kept_points = (math.nan, nothing, math.nan, nothing)   # (p, scalar_point(p)) twice
 
     @staticmethod
     def _linear_sum(curves: Sequence[CavityCurve]) -> PiecewiseLinear:
@@ -112,7 +118,7 @@ class CavityStack:
     def elastic_ml(self, p_kpa):
         """Sum over units of the elastic volume change from rest (branch independent)."""
         if isinstance(p_kpa, float):
-            return self._elastic_scalar(p_kpa)
+            return self.scalar_point(p_kpa)[0]
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -124,7 +130,7 @@ class CavityStack:
     def compliance(self, p_kpa):
         """d(cavity volume)/dp (mL/kPa) of the whole stack."""
         if isinstance(p_kpa, float):
-            return self._compliance_scalar(p_kpa)
+            return self.scalar_point(p_kpa)[1]
         p = np.asarray(p_kpa, dtype=float)
         total = np.zeros_like(p)
         if self._tanh is not None:
@@ -134,36 +140,45 @@ class CavityStack:
             total = total + slopes[self.piecewise_linear.piece_of(p)]
         return total
 
-    def _elastic_scalar(self, p: float) -> float:
-        # The solvers ask again at the pressure they just asked at (a Newton step's start is
-        # the last step's end) about once in three calls: the last answer is kept. (+0.0
-        # and -0.0 compare equal and give the same sum here and below.)
-        last_p, last_value = self._last_elastic
-        if p == last_p:
-            return last_value
-        total = 0.0
-        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
-            scale = scale_plus if p >= 0.0 else scale_minus
-            x = p / scale
-            inside = min(max(x, -FLOOR_RATIO), FLOOR_RATIO)
-            total += c0 * scale * (math.tanh(inside) + FLOOR_COMPLIANCE_FRACTION * (x - inside)) * weight
-        if self.piecewise_linear is not None:
-            total += self.piecewise_linear.at(p)
-        self._last_elastic = (p, total)
-        return total
+    def scalar_point(self, p: float) -> tuple[float, float]:
+        """(elastic volume, compliance) at one float: the scalar path, both in one pass.
 
-    def _compliance_scalar(self, p: float) -> float:
-        last_p, last_value = self._last_compliance
-        if p == last_p:
-            return last_value
-        total = 0.0
-        for weight, c0, scale_plus, scale_minus in self._tanh_scalar:
-            e = math.exp(-2.0 * abs(p / (scale_plus if p >= 0.0 else scale_minus)))
-            total += c0 * max(4.0 * e / (1.0 + e) ** 2, FLOOR_COMPLIANCE_FRACTION) * weight
+        The solvers want both wherever they ask (a Newton step takes the residual and the
+        slope at the same pressure; the drop in the tube takes the compliance where the
+        next solve starts) and the two share the pressure's scaling, so they come together.
+        They ask again at a pressure they asked at just before (a Newton step's start is
+        the last step's end, a segment's start is the last one's end, a solve's end is one
+        of its last two steps) about every other call: the last two answers are kept.
+        The expressions are `CavityCurve`'s, on floats (+0.0 and -0.0 compare equal and
+        give the same sums; min/max written as comparisons, the same for NaN too)."""
+        kept = self._kept_points
+        if p == kept[0]:
+            return kept[1]
+        if p == kept[2]:
+            return kept[3]
+        elastic = compliance = 0.0
+        ratio, floor, tanh, exp = FLOOR_RATIO, FLOOR_COMPLIANCE_FRACTION, math.tanh, math.exp
+        for weight, c0, scale_plus, scale_minus, c0_scale_plus, c0_scale_minus in self._tanh_scalar:
+            if p >= 0.0:
+                x, c0_scale = p / scale_plus, c0_scale_plus
+            else:
+                x, c0_scale = p / scale_minus, c0_scale_minus
+            # inside = min(max(x, -ratio), ratio): the tanh part, the floor's line beyond
+            inside = -ratio if -ratio > x else x
+            if ratio < inside:
+                inside = ratio
+            elastic += c0_scale * (tanh(inside) + floor * (x - inside)) * weight
+            e = exp(-2.0 * abs(x))
+            slope = 4.0 * e / (1.0 + e) ** 2     # sech^2, not below the floor
+            if floor > slope:
+                slope = floor
+            compliance += c0 * slope * weight
         if self.piecewise_linear is not None:
-            total += self.piecewise_linear.slope_at(p)
-        self._last_compliance = (p, total)
-        return total
+            elastic += self.piecewise_linear.at(p)
+            compliance += self.piecewise_linear.slope_at(p)
+        point = (elastic, compliance)
+        self._kept_points = (p, point, kept[0], kept[1])
+        return point
 
     def popped_ml(self, branches) -> float:
         return float(np.dot(self.pop_volumes_ml, branches))
@@ -179,8 +194,7 @@ class CavityStack:
         for one float target) otherwise."""
         scalar = isinstance(target_ml, float)
         if scalar and not self.is_piecewise_linear:
-            return _solve_increasing_scalar(self._elastic_scalar, self._compliance_scalar,
-                                            node_compliance, target_ml, float(guess_kpa))
+            return solve_increasing(self.scalar_point, node_compliance, target_ml, float(guess_kpa))
         target = np.asarray(target_ml, dtype=float)
         if self.is_piecewise_linear:
             line = self.piecewise_linear
@@ -216,32 +230,6 @@ def _solve_increasing(function, derivative, target, guess, tol_kpa=1e-12, max_it
         p = np.where(residual == 0, p, candidate)
         if np.all(done):
             return p
-    raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
-
-
-def _solve_increasing_scalar(elastic, compliance, node_compliance, target, guess,
-                             tol_kpa=1e-12, max_iter=200):
-    """`_solve_increasing` for one float: node_compliance * p + elastic(p) = target."""
-    p, low, high = guess, -math.inf, math.inf
-    for _ in range(max_iter):
-        residual = node_compliance * p + elastic(p) - target
-        if residual == 0.0:
-            return p
-        if residual < 0.0:
-            low = p
-        else:
-            high = p
-        candidate = p - residual / (node_compliance + compliance(p))
-        if candidate <= low or candidate >= high or not math.isfinite(candidate):
-            if math.isfinite(low) and math.isfinite(high):
-                candidate = 0.5 * (low + high)
-            elif math.isfinite(low):
-                candidate = 2 * abs(low) + 1
-            else:
-                candidate = -2 * abs(high) - 1
-        if abs(candidate - p) <= tol_kpa * (1 + abs(p)):
-            return candidate
-        p = candidate
     raise SimulationError("cavity pressure did not converge (volume beyond the cavity's range?)")
 
 

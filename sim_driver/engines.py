@@ -22,7 +22,8 @@ from scipy.optimize import brentq
 
 from muaori_ros.errors import SimulationError
 
-from .cavity import CavityStack, _solve_increasing_scalar
+from .cavity import CavityStack
+from .scalar_solve import solve_with_drop
 
 PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
 LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
@@ -71,6 +72,8 @@ class QuasiStaticEngine:
         self.cavity, self.r, self.c1 = cavity, resistance, node_compliance
         self._levels_seen: dict[tuple, tuple[float, float]] = {}
         self._manifold_point: tuple | None = None   # (p1, pa, flow, leak) the last segment ended on
+        self._reachable: tuple = (None, math.nan, math.nan, ())   # (levels, flow, leak, levels reachable)
+        self._last_solve: tuple = (math.nan,) * 5                 # (x, flow, leak, guess, pa)
 
     def tube_flow(self, pa, flow, leak):
         ca = self.cavity.compliance(pa)
@@ -92,28 +95,34 @@ class QuasiStaticEngine:
             pa = new
         return pa
 
-    def _solve_scalar(self, x: float, flow: float, leak: float, pa: float) -> float:
-        """`solve` for one elastic volume, on floats (the plant's per-sample path)."""
+    def _solve_scalar(self, x: float, flow: float, leak: float, pa: float,
+                      at_pa: tuple[float, float] | None = None) -> float:
+        """`solve` for one elastic volume, on floats (the plant's per-sample path): the same
+        expressions as `tube_flow` and `pressure_for` (scalar_solve.solve_with_drop), with
+        the cavity's (elastic, compliance) asked once per pressure; `at_pa` is the
+        cavity's point at `pa` when the caller has it.
+
+        A pure function of its arguments: the last answer is kept, for the samples of a
+        stopped pump, which ask the same again (inputs of 0 are not matched, so a -0.0
+        never takes a +0.0's answer)."""
+        last = self._last_solve
+        if x == last[0] and pa == last[3] and flow == last[1] and leak == last[2] \
+                and x != 0.0 and pa != 0.0:
+            return last[4]
         c1, cavity = self.c1, self.cavity
-        c1r = c1 * self.r
-        if cavity.is_piecewise_linear:
+        if cavity.is_piecewise_linear:   # the closed form inside the same fixed point
+            guess, c1r = pa, c1 * self.r
             for _ in range(50):
-                drop = c1r * self.tube_flow(pa, flow, leak)
-                new = cavity.pressure_for(x - drop, c1, pa)
+                ca = cavity.scalar_point(pa)[1]
+                new = cavity.pressure_for(x - c1r * ((ca * flow + c1 * leak) / (c1 + ca)), c1, pa)
                 if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
-                    return new
+                    pa = new
+                    break
                 pa = new
-            return pa
-        # tanh curves: tube_flow and pressure_for's scalar Newton called directly (the same
-        # expressions and iterations; this loop runs three times a sample)
-        compliance, elastic = cavity._compliance_scalar, cavity._elastic_scalar
-        for _ in range(50):
-            ca = compliance(pa)
-            drop = c1r * ((ca * flow + c1 * leak) / (c1 + ca))
-            new = _solve_increasing_scalar(elastic, compliance, c1, x - drop, pa)
-            if abs(new - pa) <= 1e-13 * (1.0 + abs(pa)):
-                return new
-            pa = new
+        else:
+            guess = pa
+            pa = solve_with_drop(cavity.scalar_point, c1, c1 * self.r, flow, leak, x, pa, at_pa)
+        self._last_solve = (x, flow, leak, guess, pa)
         return pa
 
     def pump_pressure(self, pa, flow, leak):
@@ -163,25 +172,27 @@ class QuasiStaticEngine:
         if (p1, pa, flow, leak) != self._manifold_point:
             p1, pa = self.project(p1, pa, flow, leak)
         rate = flow - leak
-        x0 = self.elastic_volume(p1, pa)
-        candidates = []
+        c1, point = self.c1, self.cavity.scalar_point
+        at_pa = point(pa) if isinstance(pa, float) else None
+        x0 = c1 * p1 + float(at_pa[0]) if at_pa is not None else self.elastic_volume(p1, pa)
+        hit = None
         if rate != 0.0:
-            for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
-                                ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
-                if not math.isfinite(level):
-                    continue
-                level, volume = self._level_volume(name.startswith("pump"), level, flow, leak)
-                rising = name.endswith("_up")
-                if (rate > 0) == rising and (level > pa) == rising:
-                    t_hit = t0 + (volume - x0) / rate
-                    candidates.append((t_hit, name, level))
-        hit = min(candidates) if candidates else None
+            # the earliest level reached: (time, name, cavity pressure), ties by name
+            for name, level, volume, rising in self._reachable_levels(levels, flow, leak):
+                if (level > pa) == rising:
+                    candidate = (t0 + (volume - x0) / rate, name, level)
+                    if hit is None or candidate < hit:
+                        hit = candidate
         if hit is not None and hit[0] <= t1:
             t_end, name, pa_end = hit
         else:
             t_end, name = t1, None
-            pa_end = float(self.solve(x0 + rate * (t1 - t0), flow, leak, pa))
-        p1_end = float(self.pump_pressure(pa_end, flow, leak))
+            pa_end = float(self._solve_scalar(x0 + rate * (t1 - t0), flow, leak, pa, at_pa))
+        if isinstance(pa_end, float):   # pump_pressure, on floats
+            ca = point(pa_end)[1]
+            p1_end = float(pa_end + self.r * ((ca * flow + c1 * leak) / (c1 + ca)))
+        else:
+            p1_end = float(self.pump_pressure(pa_end, flow, leak))
         self._manifold_point = (p1_end, pa_end, flow, leak)
         if name is not None and name.startswith("pump"):
             p1_end = levels.pump_up if name == "pump_up" else levels.pump_down
@@ -193,6 +204,23 @@ class QuasiStaticEngine:
             return self.pump_pressure(pa_t, flow, leak), pa_t
 
         return Segment(t_end, p1_end, pa_end, name, dense)
+
+    def _reachable_levels(self, levels: Levels, flow: float, leak: float) -> tuple:
+        """(name, cavity pressure, elastic volume there, rising) of each finite level the
+        net flow moves towards, kept while the levels, flow and leak stay (every segment
+        of a phase asks)."""
+        if levels is self._reachable[0] and flow == self._reachable[1] and leak == self._reachable[2]:
+            return self._reachable[3]
+        rising_flow = flow - leak > 0
+        reachable = []
+        for name, level in (("cavity_up", levels.cavity_up), ("cavity_down", levels.cavity_down),
+                            ("pump_up", levels.pump_up), ("pump_down", levels.pump_down)):
+            rising = name.endswith("_up")
+            if math.isfinite(level) and rising_flow == rising:
+                reachable.append((name, *self._level_volume(name.startswith("pump"), level, flow,
+                                                            leak), rising))
+        self._reachable = (levels, flow, leak, tuple(reachable))
+        return self._reachable[3]
 
 
 class ExactEngine:

@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from ..drivers.errors import DriverError, PumpStalled
 from ..drivers.harvard_pump import PumpLimits, open_pump
@@ -27,8 +26,9 @@ NODE_NAME = "pump"
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class PumpReadout:
+class PumpReadout(NamedTuple):
+    """One poll of the pump (immutable; a tuple: the sim node makes one per poll)."""
+
     pumped_volume_ml: float
     stalled: bool
     syringe_remaining_ml: float = math.nan
@@ -121,8 +121,12 @@ class PumpNode:
         if not own_sensor:
             rt.subscription(topics.PRESSURE, self.on_pressure)
         rt.timer(status_period_s, self.on_poll)
-        # The watchdog runs faster than the staleness it detects.
-        rt.timer(min(status_period_s, self.limits.stale_pressure_s / 4), self.on_watchdog)
+        # The watchdog runs faster than the staleness it detects. At the poll's own period
+        # the poll is the watchdog: it checks at the same ticks, after its reading, so a
+        # second timer would only repeat that check (the defaults: both every 0.1 s).
+        watchdog_period_s = min(status_period_s, self.limits.stale_pressure_s / 4)
+        if watchdog_period_s < status_period_s:
+            rt.timer(watchdog_period_s, self.on_watchdog)
         rt.on_shutdown(self.shutdown)
 
     # -- actions -----------------------------------------------------------------------------
@@ -184,11 +188,14 @@ class PumpNode:
         self.take_pressure(reading.status, reading.pressure_kpa)
 
     def take_pressure(self, status: str, pressure_kpa: float) -> None:
-        self.guard.on_pressure(self.rt.now_s(), status, pressure_kpa)
-        self.check()
+        now = self.rt.now_s()
+        self.guard.on_pressure(now, status, pressure_kpa)
+        self.check(now)
 
-    def check(self) -> None:
-        why = self.guard.violation(self.rt.now_s(), self.flow_ml_min)
+    def check(self, now_s: float | None = None) -> None:
+        """Trip if running now breaks a limit (`now_s`: the caller's clock reading, if it
+        has one: every pressure reading and poll asks)."""
+        why = self.guard.violation(self.rt.now_s() if now_s is None else now_s, self.flow_ml_min)
         if why:
             self.trip(why)
 
