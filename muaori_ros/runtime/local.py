@@ -112,8 +112,13 @@ class LocalTimer:
         # Ticks at start + k * period exactly: no drift however long the run. Ticks already
         # past (a wall-clock run whose callbacks ran late) are skipped, not fired in a burst,
         # as rcl's timers do.
-        self._ticks = max(self._ticks + 1, -(-(self._graph.now_ns - self._start_ns) // self._period_ns))
-        self._graph.schedule(self._start_ns + self._ticks * self._period_ns, self._fire, self._node)
+        self._ticks += 1
+        due = self._start_ns + self._ticks * self._period_ns
+        now = self._graph.now_ns
+        if due < now:      # late: the first tick not yet past
+            self._ticks = -(-(now - self._start_ns) // self._period_ns)
+            due = self._start_ns + self._ticks * self._period_ns
+        self._graph.schedule(due, self._fire, self._node)
 
     def _fire(self) -> None:
         if self.cancelled:
