@@ -560,9 +560,14 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
 
     A caller that republishes a long path can give it as `tip_path_points`, Point messages
     it built once (`point_m`), instead of converting every point again each time."""
+    if isinstance(cap_outlines_mm, np.ndarray) and cap_outlines_mm.ndim == 3:   # all at once
+        every = points_m(cap_outlines_mm)
+        k = cap_outlines_mm.shape[1]
+        caps = [every[i:i + k] for i in range(0, len(every), k)]
+    else:
+        caps = [points_m(outline) for outline in cap_outlines_mm]
     segments = []
-    for outline in cap_outlines_mm:
-        corners = points_m(outline)    # a corner ends one side and starts the next: one message
+    for corners in caps:        # a corner ends one side and starts the next: one message
         for a, b in zip(corners, corners[1:] + corners[:1]):   # each side, the last closing it
             segments += [a, b]
     path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_points)
