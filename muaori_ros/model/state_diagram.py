@@ -86,7 +86,13 @@ class StateDiagram:
     # -- labels: bits in order of increasing Delta, as the paper writes s^{01} -------------
     def label(self, state: int) -> str:
         self.check_state(state)
-        return "s^{" + "".join(str((state >> i) & 1) for i in range(len(self.groups))) + "}"
+        return self._labels[state]
+
+    @cached_property
+    def _labels(self) -> tuple[str, ...]:
+        """Every state's label, once (a state message carries one ten times a second)."""
+        return tuple("s^{" + "".join(str((state >> i) & 1) for i in range(len(self.groups))) + "}"
+                     for state in range(self.n_states))
 
     def parse_state(self, text: str) -> int:
         """A state from its label `s^{01}` or its bits `01` (group order: increasing Delta)."""
