@@ -21,7 +21,8 @@ the unit's true threshold| over matched snaps), seconds of computation, and for 
 tube resistance error. Calibration: `--write-library`'s thresholds fitted over all the
 case's logs against the truth (mean of the units' thresholds), beside the shipped library.
 
-Usage: python bench/estimator.py [--quick] [--cases a,b] [--json-name NAME]
+Usage: python bench/estimator.py [--quick] [--cases a,b] [--seed-offset N] [--json-name NAME]
+(`--seed-offset 50` draws logs from seeds 50.. instead of 0..: logs nothing was tuned on.)
 Needs the bench extra: pip install 'muaori_ros[bench]' (ruptures).
 """
 from __future__ import annotations
@@ -306,12 +307,16 @@ def main() -> None:
     parser.add_argument("--cases", help="comma-separated case names (default: all)")
     parser.add_argument("--json-name", default="estimator", help="bench/results/NAME.json")
     parser.add_argument("--no-baseline", action="store_true", help="skip ruptures")
+    parser.add_argument("--seed-offset", type=int, default=0,
+                        help="first seed of each case (default 0; e.g. 50 for logs the "
+                             "estimator was never tuned on)")
     args = parser.parse_args()
     chosen = [c for c in CASES if not args.cases or c.name in args.cases.split(",")]
     rows, per_log = [], []
     for case in chosen:
         actuator = load_actuator(case.design)
-        seeds = range(2 if args.quick else case.seeds)
+        count = 2 if args.quick else case.seeds
+        seeds = range(args.seed_offset, args.seed_offset + count)
         ours, base = Tally(), Tally()
         logs, pump_logs = [], []
         for seed in seeds:
@@ -358,6 +363,7 @@ def main() -> None:
                  ("sides_written", "d"), ("sides", "d")])
     path = write_results(args.json_name, rows, {"per_log": per_log, "match_s": MATCH_S,
                                                 "penalty": PENALTY,
+                                                "seed_offset": args.seed_offset,
                                                 "cases": [c.__dict__ for c in chosen]})
     print(f"results: {path}")
 

@@ -44,6 +44,7 @@ a new sweep.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import operator
 from collections import deque
@@ -91,8 +92,10 @@ class DetectorConfig:
     # each side. 0 turns it off.
     long_window: int = 128
     long_window_s: float = 3.0       # ... and at most this long (slow logs: not past the next snap)
-    long_history: int = 1024
-    long_history_s: float = 12.0     # ... and at most this long
+    long_history: int = 4096
+    long_history_s: float = 60.0     # ... and at most this long
+    long_history_kpa: float = 3.0    # ... and over at most this much pressure (the bend holds)
+    long_segment_step_kpa: float = 1.0   # the curve runs on past snaps up to this step only
     long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
     long_stride: int = 6             # the long scale tests every this many boundaries (its
                                      # z moves slowly along the sweep; the snap is then placed
@@ -149,6 +152,10 @@ class SnapDetector:
         self._sums: list[tuple] = [(0.0,) * 12]
         self._ref = (0.0, 0.0, 0.0)
         self._slope_start = 0           # sweep position where the slope history may begin
+        # (start, end) sweep positions of the sweep's earlier segments (between its snaps,
+        # the settling after each left out): the long scale's curve runs through them too,
+        # an intercept each, so the slope and bend rest on more than the current segment.
+        self._segments: deque[tuple[int, int]] = deque(maxlen=16)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -276,6 +283,8 @@ class SnapDetector:
             drop = len(sweep) - keep
             del sweep[:drop]
             self._offset += drop
+            while self._segments and self._segments[0][1] - self._offset < 2:
+                self._segments.popleft()
             # Re-reference the sums on the first kept sample (they would grow without bound).
             first = sweep[0]
             self._ref = (first.v, first.p, first.flow_filtered)
@@ -389,6 +398,7 @@ class SnapDetector:
                 found.append(self._emit(scale))
         self._sweep, self._offset, self._runs = [], 0, [None, None]
         self._sums, self._slope_start = [(0.0,) * 12], 0
+        self._segments.clear()
         self._blocks.clear()
         self._block = []
         self._next = [0, 0]
@@ -402,17 +412,22 @@ class SnapDetector:
             fit = self._step_fit(candidate - after, candidate, after_start,
                                  min(after_start + after, end))
         else:
-            # Everything since the last snap settled, up to `long_history`, before the boundary.
-            start = max(self._offset, self._slope_start)
-            b0 = max(start, candidate - self._scale_windows(1)[1])
-            if candidate - b0 < 4 * self.config.window:
+            fit = self._long_fit(candidate, min(after_start + after, end))
+            if fit is None:
                 return []
-            fit = self._bent_step_fit(b0, candidate, after_start, min(after_start + after, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
             abs(fit["step"]) >= self._min_step_kpa(scale)
         run = self._runs[scale]
         if passes:
+            second = self._second_step(run, candidate, min(after_start + after, end)) \
+                if scale == 1 and run is not None else None
+            if second is not None:
+                # Two steps in one run (two units of a group letting go seconds apart): the
+                # first is emitted, the second starts the next run.
+                found.append(self._emit(scale))
+                self._runs[scale] = {"start": candidate, "best": candidate, "fit": second}
+                return found
             if run is None:
                 self._runs[scale] = run = {"start": candidate, "best": candidate, "fit": fit}
             elif fit["signed_z"] > run["fit"]["signed_z"]:
@@ -465,12 +480,106 @@ class SnapDetector:
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
                 "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
 
-    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+    def _long_fit(self, candidate: int, a1: int) -> dict | None:
+        """The long scale's fit at a boundary, its after-window ending at `a1`: the curve
+        through everything since the last snap settled and the sweep's earlier segments, up
+        to `long_history` samples (capped in seconds) and `long_history_kpa` of pressure
+        before the boundary. None where the current segment is still too short."""
+        history = self._long_history(candidate)
+        if history is None:
+            return None
+        return self._bent_step_fit(history[0], candidate, candidate + self.config.guard, a1,
+                                   history[1])
+
+    def _second_step(self, run: dict, candidate: int, a1: int) -> dict | None:
+        """The long scale's fit at `candidate` as if the run had been emitted where it
+        lies (its segment closed, the before-window begun after it), where that passes on
+        its own: a second step, not the first seen through moving windows. None otherwise,
+        or while the boundary is too close to the run's step to tell."""
+        cfg = self.config
+        if candidate - run["best"] <= cfg.guard + 4 * cfg.window:
+            return None
+        if run.get("located_for") != run["best"]:
+            run["located"], run["located_for"] = self._locate_long(run["best"]), run["best"]
+        located = run["located"]
+        if candidate - (located + cfg.guard) < 4 * cfg.window:
+            return None
+        saved = self._slope_start
+        self._segments.append((saved, located - 1))
+        self._slope_start = located + cfg.guard
+        try:
+            fit = self._long_fit(candidate, a1)
+        finally:
+            self._segments.pop()
+            self._slope_start = saved
+        if fit is not None and fit["signed_z"] > cfg.k_sigma and abs(fit["step"]) >= self._min_step_kpa(1):
+            return fit
+        return None
+
+    def _long_history(self, candidate: int) -> tuple[int, list[tuple[int, int]]] | None:
+        """(start of the current segment's before-window, earlier segments) of the long
+        scale at a boundary; None where the current segment is still too short."""
+        start = max(self._offset, self._slope_start)
+        history = self._scale_windows(1)[1]
+        floor = max(self._offset, candidate - history, self._pressure_floor(candidate))
+        b0 = max(start, floor)
+        if candidate - b0 < 4 * self.config.window:
+            return None
+        return b0, self._earlier_segments(history - (candidate - b0), floor)
+
+    def _locate_long(self, best: int) -> int:
+        """Where a long-scale step lies: the boundary that explains one fixed stretch of data
+        best (the largest z with the before-window's start and the after-window's end held).
+        The run's own best is not it: its windows move with the boundary, and a step only
+        a few samples inside a long before-window hardly shows, so the z of moving windows
+        stays high for a long way past the step and its noisy maximum falls late."""
+        history = self._long_history(best)
+        if history is None:
+            return best
+        b0, earlier = history
+        w, g = self.config.window, self.config.guard
+        after = self._scale_windows(1)[0]
+        a1 = min(best + g + after, self._offset + len(self._sweep))
+        located, located_z = best, -math.inf
+        for k in range(max(b0 + 4 * w, best - after // 2), min(best + after // 4, a1 - g - w) + 1):
+            fit = self._bent_step_fit(b0, k, k + g, a1, earlier)
+            if fit is not None and fit["signed_z"] > located_z:
+                located, located_z = k, fit["signed_z"]
+        return located
+
+    def _pressure_floor(self, candidate: int) -> int:
+        """First sweep position within `long_history_kpa` of the boundary's pressure: a
+        quadratic in volume follows the cavity's stiffening to about 1e-3 kPa over 3 kPa, not
+        over tens."""
+        span = self.config.long_history_kpa
+        d = self._direction
+        top = d * self._position(candidate).p - span
+        k = bisect.bisect_left(self._sweep, top, 0, candidate - self._offset, key=lambda q: d * q.p)
+        return k + self._offset
+
+    def _earlier_segments(self, budget: int, floor: int) -> list[tuple[int, int]]:
+        """The sweep's earlier segments, latest first, clipped to `budget` samples in all and
+        to start at `floor` or later."""
+        out = []
+        for h0, h1 in reversed(self._segments):
+            if budget < 2 * self.config.window or h1 - floor < self.config.window:
+                break
+            h0 = max(h0, floor, h1 - budget)
+            if h1 - h0 >= self.config.window:
+                out.append((h0, h1))
+                budget -= h1 - h0
+        return out
+
+    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int,
+                       earlier: list[tuple[int, int]] = ()) -> dict | None:
         """The long scale's step: one curve p = a + s x + k x^2 (x the volume from the
         boundary) through [b0, b1) and [a0, a1), an intercept each side, plus the residual
         resistance r q (prior as in `_residual_resistance_fit`); the step is the difference of
         the intercepts, its variance from the inverse normal matrix. The curvature term keeps
-        the cavity's stiffening (a bend over a long history) from passing for a step."""
+        the cavity's stiffening (a bend over a long history) from passing for a step. The
+        curve also runs through the `earlier` segments of the sweep (before its last snaps),
+        each with an intercept of its own: they pin the slope and bend, which a segment of a
+        few seconds between two snaps of a long stack cannot."""
         sigma = self.noise_kpa
         if sigma is None or a1 - a0 < 2:
             return None
@@ -496,7 +605,8 @@ class SnapDetector:
         # the step is the difference of window means less what they explain.
         cxx = cxz = czz = cxp = czp = cxq = czq = cqq = cqp = 0.0
         means = []
-        for w, n in ((sb, n1), (sa, n2)):
+        windows = [(sb, n1), (sa, n2)] + [(self._window(h0, h1), h1 - h0) for h0, h1 in earlier]
+        for w, n in windows:
             x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp = moments(w, n)
             cxx += x2 - x1 * x1 / n
             cxz += x3 - x1 * x2 / n
@@ -508,7 +618,7 @@ class SnapDetector:
             cqq += sqq - sq * sq / n
             cqp += sqp - sq * sp / n
             means.append((x1 / n, x2 / n, sq / n, sp / n))
-        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means
+        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means[:2]
         dx, dz, dq = mx2 - mx1, mz2 - mz1, mq2 - mq1
         prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
         with_r = prior_sd > 0 and (cqq > 1e-12 * (n1 + n2) or abs(dq) > 1e-9)
@@ -606,6 +716,10 @@ class SnapDetector:
             slope = fit["slope"]
         snap_at, best_score = best, -math.inf
         tau = self.config.tube_tau_s
+        if scale == 1:
+            # A step too small for the short windows is too small for the template too.
+            snap_at = run["located"] if run.get("located_for") == best else self._locate_long(best)
+            first = last
         for k in range(first, min(best + reach, last - w - g) + 1):
             points = [self._position(j) for j in range(k - w, k + w + g)]
             t_snap = 0.5 * (points[w - 1].t + points[w].t)
@@ -624,6 +738,13 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
+        # The segment this snap ends, less a sample it may have been placed late by. Past a
+        # large step the curve is not the one before it (the cavity is stiffer at the higher
+        # pressure, its popped branch more compliant): the earlier segments are let go.
+        if abs(fit["step"]) > self.config.long_segment_step_kpa:
+            self._segments.clear()
+        elif snap_at - 1 - self._slope_start >= w:
+            self._segments.append((self._slope_start, snap_at - 1))
         # Each scale's next boundary leaves its before-window clear of this snap; a run of
         # the other scale that began before that saw this snap and is dropped.
         self._slope_start = snap_at + g
