@@ -17,8 +17,23 @@ cases (the table of issue 12, plus defects), several seeds each.
 Scored per log: precision and recall of unit snaps (a true snap matched by direction within
 `MATCH_S`; an event of m units matches m snaps), timing error (reported minus true time),
 final state (units out per group all right), threshold error (|reported cavity pressure -
-the unit's true threshold| over matched snaps), seconds of computation, and for muaori the
-tube resistance error. Calibration: `--write-library`'s thresholds fitted over all the
+the cavity pressure at which the unit let go| over matched snaps), seconds of computation,
+and for muaori the tube resistance error.
+
+Untimed snaps: on a coarse ADC a snap under one count that crosses no count boundary leaves
+no mark in time, only a dwell between two count crossings longer than the others
+(control/staircase.py). muaori reports it as a snap somewhere in that dwell (seconds long),
+which the belief needs for the final state. Such events are kept out of precision, recall
+and timing (their time is not known to MATCH_S) and scored apart: `untimed` = how many of
+them have a true snap of their direction inside their interval (not matched by a timed
+event), of how many reported. The snaps they stand for still count as missed in recall.
+
+Threshold error, and the coupled pair: a unit dragged along by its partner (coupled_pair,
+built 0.5 kPa away) lets go at the partner's threshold; its own was never reached, and no
+estimator can report it from that snap. So `threshold_err_*` scores each snap against the
+pressure at which the unit let go (for every other unit: its own threshold), and
+`own_threshold_err_max_kpa` keeps the old score against each unit's own threshold, which for
+the coupled pair carries the 0.5 kPa that the log cannot show (0.54 kPa before this change). Calibration: `--write-library`'s thresholds fitted over all the
 case's logs against the truth (mean of the units' thresholds), beside the shipped library.
 
 Usage: python bench/estimator.py [--quick] [--cases a,b] [--seed-offset N] [--json-name NAME]
@@ -122,10 +137,13 @@ def case_log(case: Case, actuator, seed: int) -> GeneratedLog:
                     noise_kpa=case.noise_kpa, adc_bits=case.adc_bits, seed=seed)
 
 
-def match(truth, found) -> dict:
-    """truth: SnapTruth list; found: (t, direction, delta, units, pressure_kpa)."""
+def match(truth, found, untimed=()) -> dict:
+    """truth: SnapTruth list; found: (t, direction, delta, units, pressure_kpa); untimed:
+    (earliest t, t, direction) of snaps reported without a time (scored apart: see the
+    module docstring)."""
     slots = [[f, f[3]] for f in found]      # remaining units each event can explain
-    lags, threshold_errors = [], []
+    lags, threshold_errors, own_threshold_errors = [], [], []
+    snap_matched = set()
     matched = 0
     for snap in truth:
         near = [s for s in slots if s[1] > 0 and s[0][1] == snap.direction
@@ -135,12 +153,22 @@ def match(truth, found) -> dict:
         best = min(near, key=lambda s: abs(s[0][0] - snap.t_s))
         best[1] -= 1
         matched += 1
+        snap_matched.add(id(snap))
         lags.append(best[0][0] - snap.t_s)
-        threshold_errors.append(abs(best[0][4] - snap.threshold_kpa))
+        threshold_errors.append(abs(best[0][4] - snap.let_go_kpa))
+        own_threshold_errors.append(abs(best[0][4] - snap.threshold_kpa))
     reported = sum(max(1, f[3]) for f in found)
     false = sum(s[1] for s in slots)
-    return {"tp": matched, "fp": false, "fn": len(truth) - matched, "reported": reported,
-            "lags": lags, "threshold_errors": threshold_errors}
+    untimed_tp = 0
+    for earliest, latest, direction in untimed:
+        left = [s for s in truth if id(s) not in snap_matched and s.direction == direction
+                and earliest - MATCH_S <= s.t_s <= latest + MATCH_S]
+        if left:
+            snap_matched.add(id(left[0]))
+            untimed_tp += 1
+    return {"untimed_tp": untimed_tp, "untimed": len(untimed), "tp": matched, "fp": false, "fn": len(truth) - matched, "reported": reported,
+            "lags": lags, "threshold_errors": threshold_errors,
+            "own_threshold_errors": own_threshold_errors}
 
 
 def to_pump_log(log: GeneratedLog) -> PumpLog:
@@ -157,11 +185,13 @@ def run_ours(actuator, log: GeneratedLog):
     est = result.estimator
     found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm,
               max(1, e.units_in_hindsight if e.units_in_hindsight is not None else e.attribution.units),
-              e.snap.pressure_before_kpa) for e in est.events]
+              e.snap.pressure_before_kpa) for e in est.events if e.snap.earliest_t_s is None]
+    untimed = [(e.snap.earliest_t_s, e.snap.t_s, e.snap.direction) for e in est.events
+               if e.snap.earliest_t_s is not None]
     counts = est.belief.most_probable_counts()
     final = {g.delta_mm: c for g, c in zip(est.belief.groups, counts)}
     r = result.config.tube_resistance_kpa_per_ml_min
-    return found, final, wall, r, result
+    return found, untimed, final, wall, r, result
 
 
 def _moving_average(x: np.ndarray, width: int) -> np.ndarray:
@@ -240,19 +270,25 @@ class Tally:
     reported: int = 0
     lags: list = field(default_factory=list)
     threshold_errors: list = field(default_factory=list)
+    own_threshold_errors: list = field(default_factory=list)
     final_right: int = 0
     logs: int = 0
     logs_perfect: int = 0
     wall: float = 0.0
+    untimed_tp: int = 0
+    untimed: int = 0
     r_errors: list = field(default_factory=list)
 
     def add(self, scored: dict, final_right: bool, wall: float) -> None:
         self.tp += scored["tp"]
+        self.untimed_tp += scored.get("untimed_tp", 0)
+        self.untimed += scored.get("untimed", 0)
         self.fp += scored["fp"]
         self.fn += scored["fn"]
         self.reported += scored["reported"]
         self.lags += scored["lags"]
         self.threshold_errors += scored["threshold_errors"]
+        self.own_threshold_errors += scored["own_threshold_errors"]
         self.final_right += final_right
         self.logs += 1
         self.logs_perfect += scored["fp"] == 0 and scored["fn"] == 0 and final_right
@@ -263,14 +299,18 @@ class Tally:
         recall = self.tp / (self.tp + self.fn) if self.tp + self.fn else math.nan
         lags = np.abs(self.lags) if self.lags else np.array([math.nan])
         errors = np.array(self.threshold_errors) if self.threshold_errors else np.array([math.nan])
+        own = np.array(self.own_threshold_errors) if self.own_threshold_errors else np.array([math.nan])
         return {"precision": precision, "recall": recall,
                 "timing_mean_abs_ms": float(np.mean(lags) * 1e3),
                 "timing_max_abs_ms": float(np.max(lags) * 1e3),
                 "final_right": self.final_right, "logs": self.logs,
                 "final": f"{self.final_right} of {self.logs}",
+                "untimed_matched": self.untimed_tp, "untimed_reported": self.untimed,
+                "untimed": f"{self.untimed_tp} of {self.untimed}" if self.untimed else "-",
                 "logs_perfect": self.logs_perfect,
                 "threshold_err_mean_kpa": float(np.mean(errors)),
                 "threshold_err_max_kpa": float(np.max(errors)),
+                "own_threshold_err_max_kpa": float(np.max(own)),
                 "seconds": self.wall,
                 "r_err_max_pct": float(np.max(self.r_errors)) if self.r_errors else math.nan}
 
@@ -322,8 +362,8 @@ def main() -> None:
         for seed in seeds:
             log = case_log(case, actuator, seed)
             logs.append(log)
-            found, final, wall, r, _ = run_ours(actuator, log)
-            scored = match(log.snaps, found)
+            found, untimed, final, wall, r, _ = run_ours(actuator, log)
+            scored = match(log.snaps, found, untimed)
             ours.add(scored, final_right(final, log), wall)
             ours.r_errors.append(100.0 * abs(r - log.resistance_kpa_per_ml_min) / log.resistance_kpa_per_ml_min)
             entry = {"case": case.name, "seed": seed, "snaps": len(log.snaps),
@@ -353,9 +393,10 @@ def main() -> None:
               f"final {ours.final_right}/{ours.logs}; calibration {calibration['calibrated_err_kpa']:.2f} "
               f"vs library {calibration['library_err_kpa']:.2f} kPa", file=sys.stderr)
     print_table(rows, [("case", ""), ("detector", ""), ("precision", ".2f"), ("recall", ".2f"),
-                       ("final", ""), ("logs_perfect", "d"), ("timing_mean_abs_ms", ".0f"),
+                       ("final", ""), ("untimed", ""), ("logs_perfect", "d"), ("timing_mean_abs_ms", ".0f"),
                        ("timing_max_abs_ms", ".0f"), ("threshold_err_mean_kpa", ".2f"),
-                       ("threshold_err_max_kpa", ".2f"), ("seconds", ".1f")])
+                       ("threshold_err_max_kpa", ".2f"), ("own_threshold_err_max_kpa", ".2f"),
+                       ("seconds", ".1f")])
     print()
     print_table([r for r in rows if r["detector"] == "muaori"],
                 [("case", ""), ("r_err_max_pct", ".0f"), ("library_err_kpa", ".2f"),

@@ -20,8 +20,9 @@ model it was tuned with. What it puts in a log:
 - sensor: Gaussian noise, then an ASDX-like transfer (10..90 % of the ADC's range over
   +-103.4 kPa) quantised to `adc_bits`.
 
-Truth kept per snap: time, direction, group, unit and the cavity pressure at which it let
-go (the unit's threshold), plus each unit's final state.
+Truth kept per snap: time, direction, group, unit, the unit's own threshold and the cavity
+pressure at which it let go (the same, except for a unit dragged along by a coupled partner,
+which lets go at the partner's), plus each unit's final state.
 """
 from __future__ import annotations
 
@@ -53,7 +54,10 @@ class SnapTruth:
     direction: str
     delta_mm: int
     unit: int
-    threshold_kpa: float
+    threshold_kpa: float           # the unit's own threshold
+    # The cavity pressure at which it let go: its threshold, or for a unit dragged along by
+    # a coupled partner (a defect) the partner's, its own never having been reached.
+    let_go_kpa: float
 
 
 @dataclass
@@ -165,7 +169,8 @@ def generate(units: list[UnitTruth], legs: list[Leg], *, resistance_kpa_per_ml_m
             for j in let_go:
                 cavity.out[j] = not cavity.out[j]
                 snaps.append(SnapTruth(t, direction, units[j].delta_mm, j,
-                                       units[j].plus_kpa if direction == "+" else units[j].minus_kpa))
+                                       units[j].plus_kpa if direction == "+" else units[j].minus_kpa,
+                                       p_before))
             # Cavity volume kept, its pressure jumps; the sensor's stays continuous.
             pa = cavity.pressure(vc, p_before)
             if R > 0:

@@ -39,7 +39,7 @@ class EstimatedSnap:
                 "popped_volume_ml": s.popped_volume_ml, "step_kpa": s.step_kpa,
                 "state_after": diagram.label(self.state_after),
                 "state_probability": self.state_probability, "fault": a.fault,
-                "units_in_hindsight": self.units_in_hindsight}
+                "units_in_hindsight": self.units_in_hindsight, "earliest_t_s": s.earliest_t_s}
 
 
 class Estimator:

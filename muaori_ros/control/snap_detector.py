@@ -53,6 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 from .. import units
+from .staircase import StaircaseTracker
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
 _TRIM_KEEP = 0.98
@@ -122,6 +123,9 @@ class Snap:
     confidence: float           # Phi(z - k_sigma): 0.5 at the threshold, -> 1 above
     slope_kpa_per_ml: float     # dp/dV around the snap
     flow_ml_min: float
+    # A snap whose time the readings do not show (on a coarse ADC, one that crossed no count:
+    # staircase.py) happened somewhere from this time to t_s; None for every other snap.
+    earliest_t_s: float | None = None
 
     @property
     def popped_volume_ml(self) -> float:
@@ -156,6 +160,7 @@ class SnapDetector:
         # the settling after each left out): the long scale's curve runs through them too,
         # an intercept each, so the slope and bend rest on more than the current segment.
         self._segments: deque[tuple[int, int]] = deque(maxlen=16)
+        self._staircase: StaircaseTracker | None = None   # on a coarse ADC (staircase.py)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -249,6 +254,7 @@ class SnapDetector:
         sample = _Sample(self._index, t_s, volume_ml, compensated, pressure_kpa, flow,
                          self._flow_filtered)
         self._append(sample)
+        found += self._test_staircase(sample)
         found += self._test_latest()
         return found
 
@@ -399,6 +405,7 @@ class SnapDetector:
         self._sweep, self._offset, self._runs = [], 0, [None, None]
         self._sums, self._slope_start = [(0.0,) * 12], 0
         self._segments.clear()
+        self._staircase = None
         self._blocks.clear()
         self._block = []
         self._next = [0, 0]
@@ -738,23 +745,8 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
-        # The segment this snap ends, less a sample it may have been placed late by. Past a
-        # large step the curve is not the one before it (the cavity is stiffer at the higher
-        # pressure, its popped branch more compliant): the earlier segments are let go.
-        if abs(fit["step"]) > self.config.long_segment_step_kpa:
-            self._segments.clear()
-        elif snap_at - 1 - self._slope_start >= w:
-            self._segments.append((self._slope_start, snap_at - 1))
-        # Each scale's next boundary leaves its before-window clear of this snap; a run of
-        # the other scale that began before that saw this snap and is dropped.
-        self._slope_start = snap_at + g
-        self._next = [snap_at + g + w, snap_at + g + 4 * w]
-        for other, pending in enumerate(self._runs):
-            if pending is not None and pending["start"] < self._next[other]:
-                self._runs[other] = None
         chord = self._chord_slope(sample.v, before)
-        self._blocks.clear()
-        self._block = []
+        self._after_snap(snap_at, fit["step"])
         z = fit["signed_z"]
         return Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
                     direction="+" if self._direction > 0 else "-",
@@ -763,6 +755,62 @@ class SnapDetector:
                     confidence=float(ndtr(z - self.config.k_sigma)),
                     slope_kpa_per_ml=chord if chord is not None else fit["slope"],
                     flow_ml_min=previous.flow)
+
+    def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
+        """What a snap at sweep position `snap_at` (the first sample after it) changes."""
+        w, g = self.config.window, self.config.guard
+        # The segment this snap ends, less a sample it may have been placed late by. Past a
+        # large step the curve is not the one before it (the cavity is stiffer at the higher
+        # pressure, its popped branch more compliant): the earlier segments are let go.
+        if abs(step_kpa) > self.config.long_segment_step_kpa:
+            self._segments.clear()
+        elif snap_at - 1 - self._slope_start >= w:
+            self._segments.append((self._slope_start, snap_at - 1))
+        # Each scale's next boundary leaves its before-window clear of this snap; a run of
+        # a scale that began before that saw this snap and is dropped.
+        self._slope_start = snap_at + g
+        self._next = [snap_at + g + w, snap_at + g + 4 * w]
+        for other, pending in enumerate(self._runs):
+            if pending is not None and pending["start"] < self._next[other]:
+                self._runs[other] = None
+        self._blocks.clear()
+        self._block = []
+        if self._staircase is not None and restart_staircase:
+            self._staircase.restart()
+
+    def _staircase_regime(self) -> bool:
+        """Readings on a grid far coarser than their noise (see _min_step_kpa)."""
+        lsb, sigma = self.config.lsb_kpa, self.noise_kpa
+        return lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb
+
+    def _test_staircase(self, sample: _Sample) -> list[Snap]:
+        """A count crossed against the sweep away from the flicker zones (staircase.py)."""
+        if not self._staircase_regime():
+            self._staircase = None
+            return []
+        if self._staircase is None or self._staircase.direction != self._direction:
+            self._staircase = StaircaseTracker(self.config.lsb_kpa, self._direction)
+        position = self._offset + len(self._sweep) - 1
+        found = self._staircase.push(position, sample.v, sample.raw)
+        if found is None or found.position < self._next[0] or found.pressure_kpa is None:
+            return []
+        if found.untimed_from is not None and found.untimed_from < self._slope_start:
+            return []      # the dwell began before the last snap settled: nothing to tell
+        snap_at = found.position
+        sample = self._position(snap_at)
+        previous = self._position(snap_at - 1)
+        # The staircase's pressure is the sensor's: less the tube's offset, the cavity's.
+        before = found.pressure_kpa - (previous.raw - previous.p)
+        step = -self._direction * found.step_kpa
+        earliest = None if found.untimed_from is None else self._position(found.untimed_from).t
+        self._after_snap(snap_at, step, restart_staircase=found.untimed_from is None)
+        return [Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
+                     direction="+" if self._direction > 0 else "-",
+                     pressure_before_kpa=before, pressure_after_kpa=before + step,
+                     sensor_pressure_kpa=previous.raw, step_kpa=step, z=found.z,
+                     confidence=float(ndtr(found.z - self.config.k_sigma)),
+                     slope_kpa_per_ml=found.slope_kpa_per_ml, flow_ml_min=previous.flow,
+                     earliest_t_s=earliest)]
 
     def _chord_slope(self, volume: float, pressure: float) -> float | None:
         """dp/dV from the block that lies about `chord_ml` back along the sweep, if any."""
