@@ -89,6 +89,7 @@ def report_of(result: ReplayResult) -> dict:
             "flow_source": result.flow_source, "resistance_source": "given"}
     if result.tube is not None:
         tube.update({"estimated_from_rate_changes": result.tube.n_changes,
+                     "estimated_by": result.tube.method,
                      "estimated_resistance_kpa_per_ml_min": result.tube.resistance_kpa_per_ml_min,
                      "estimated_spread_kpa_per_ml_min": result.tube.spread_kpa_per_ml_min,
                      "estimated_standard_error_kpa_per_ml_min":
@@ -274,8 +275,10 @@ def _print_log_report(report: dict) -> None:
     tube = report["tube"]
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
-          + (f" (estimated from {tube['estimated_from_rate_changes']} pump starts, stops or rate "
-             f"changes, +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
+          + (f" (estimated from {tube['estimated_from_rate_changes']} "
+             + ("pump starts, stops or rate changes" if tube.get("estimated_by") != "reversals"
+                else "pump reversals (count crossings either side)")
+             + f", +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
              f"the {'pump status' if tube['flow_source'] == 'pump status' else 'volume column'})"
              if tube["resistance_source"] == "estimated" else f" ({tube['resistance_source']})")
           + f"; noise {report['noise_kpa'] or float('nan'):.3f} kPa")

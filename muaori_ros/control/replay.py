@@ -5,7 +5,7 @@ What `muaori replay` and the calibration tests run. The pump's rate at each samp
 log's own where it has one (a bag's pump status) or reconstructed from the volume column
 (tubing.reconstructed_flow_ml_min: pumps round it, so per-sample differences are useless);
 the detector compensates the tube's offset with it. The tube resistance is taken as given
-or estimated from the log's rate changes; the guard after each snap covers a few tube time
+or estimated from the log's rate changes (on a coarse ADC, from its reversals); the guard after each snap covers a few tube time
 constants at the log's sample period.
 """
 from __future__ import annotations
@@ -21,7 +21,8 @@ from ..model.actuator import Actuator
 from .calibration import ThresholdEstimate, calibrate
 from .estimator import Estimator, run_estimator
 from .snap_detector import DetectorConfig, estimate_lsb
-from .tubing import TubeEstimate, estimate_tube_resistance, reconstructed_flow_ml_min
+from .tubing import (TAU_MIN_STEP_LSB, TubeEstimate, estimate_tube_resistance,
+                     reconstructed_flow_ml_min, resistance_from_reversals)
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,7 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
         flow, source = pump_flow(pump_log)
         tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
                                         flow_ml_min_given=flow, lsb_kpa=lsb)
+        tube = _coarse_adc_resistance(pump_log, flow, lsb, tube)
         if tube is not None:
             tube = replace(tube, flow_source=source)
     if tube_tau_s is None:
@@ -71,6 +73,24 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
                             tube_tau_s=tube_tau_s, noise_kpa=noise_kpa,
                             lsb_kpa=lsb)
     return config, tube
+
+
+def _coarse_adc_resistance(pump_log: PumpLog, flow, lsb: float,
+                           tube: TubeEstimate | None) -> TubeEstimate | None:
+    """On a coarse ADC, where the rate changes' steps span few counts, R from the reversals
+    (tubing.resistance_from_reversals) if they give one; the lag stays the rate changes'."""
+    if lsb <= 0:
+        return tube
+    if tube is not None:
+        changes = np.abs(np.diff(flow))
+        step = tube.resistance_kpa_per_ml_min * float(np.max(changes)) if len(changes) else 0.0
+        if step >= TAU_MIN_STEP_LSB * lsb:
+            return tube
+    reversals = resistance_from_reversals(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
+                                          flow, lsb)
+    if reversals is None:
+        return tube
+    return replace(reversals, tau_s=tube.tau_s if tube is not None else 0.0)
 
 
 def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,

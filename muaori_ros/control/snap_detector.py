@@ -64,6 +64,10 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 LSB_STEP_FRACTION = 1.5
 # ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
 STAIRCASE_NOISE_LSB = 0.4
+# After a pump start, reversal or rate change the staircase is only followed for this long
+# (or five tube time constants): the tube's offset settling crosses counts fast (five of the
+# slowest time constants measured on a rig-like tube, 0.2 s).
+STAIRCASE_SETTLE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -161,6 +165,7 @@ class SnapDetector:
         # an intercept each, so the slope and bend rest on more than the current segment.
         self._segments: deque[tuple[int, int]] = deque(maxlen=16)
         self._staircase: StaircaseTracker | None = None   # on a coarse ADC (staircase.py)
+        self._staircase_flow = 0.0     # the pump rate the staircase was read at
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -745,6 +750,11 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
+        staircase = self._staircase.pressure_before(snap_at, sample.v) \
+            if self._staircase is not None else None
+        if staircase is not None:
+            # On a coarse ADC the windows' means sit on its counts; the staircase is finer.
+            before = staircase - (previous.raw - previous.p)
         chord = self._chord_slope(sample.v, before)
         self._after_snap(snap_at, fit["step"])
         z = fit["signed_z"]
@@ -788,10 +798,18 @@ class SnapDetector:
         if not self._staircase_regime():
             self._staircase = None
             return []
+        settle = max(STAIRCASE_SETTLE_S, 5.0 * self.config.tube_tau_s)
         if self._staircase is None or self._staircase.direction != self._direction:
             self._staircase = StaircaseTracker(self.config.lsb_kpa, self._direction)
+            self._staircase.restart(quiet_until_s=sample.t + settle)
+            self._staircase_flow = sample.flow
+        elif abs(sample.flow - self._staircase_flow) > max(0.05 * abs(self._staircase_flow),
+                                                           self.config.min_flow_ml_min):
+            # A rate change moves the raw readings by R dq: start the staircase again.
+            self._staircase_flow = sample.flow
+            self._staircase.restart(quiet_until_s=sample.t + settle)
         position = self._offset + len(self._sweep) - 1
-        found = self._staircase.push(position, sample.v, sample.raw)
+        found = self._staircase.push(position, sample.t, sample.v, sample.raw)
         if found is None or found.position < self._next[0] or found.pressure_kpa is None:
             return []
         if found.untimed_from is not None and found.untimed_from < self._slope_start:

@@ -24,6 +24,7 @@ snap's threshold comes from it rather than from a reading rounded to a count.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from statistics import median
@@ -94,6 +95,8 @@ class StaircaseTracker:
         self._dwells: deque[float] = deque(maxlen=6)     # volume between crossings (signed)
         self._widths: deque[float] = deque(maxlen=4)     # flicker zones' extent in volume
         self._against: list[tuple[int, int, float]] = []   # readings since the first against
+        self._quiet_until = -math.inf                    # readings only followed till then
+        self._grid_offset = 0.0
 
     def _count(self, pressure_kpa: float) -> int:
         return round(pressure_kpa / self.lsb)
@@ -101,28 +104,44 @@ class StaircaseTracker:
     @property
     def dwell_ml(self) -> float | None:
         """Volume per count (its sign the sweep's), from the latest crossings; None until
-        they agree."""
+        they agree, and while the flicker zones are too wide to tell a snap from them."""
+        dwell = self._agreed_dwell()
+        if dwell is None or not self._widths or max(self._widths) > MAX_ZONE_DWELL * abs(dwell):
+            return None
+        return dwell
+
+    def _agreed_dwell(self) -> float | None:
         if len(self._dwells) < MIN_CROSSINGS:
             return None
         latest = [abs(d) for d in list(self._dwells)[-MIN_CROSSINGS:]]
         if max(latest) > DWELL_AGREEMENT * min(latest) or min(latest) == 0:
             return None
-        if not self._widths or max(self._widths) > MAX_ZONE_DWELL * min(latest):
-            return None
         return median(list(self._dwells)[-MIN_CROSSINGS:])
 
-    def pressure_at(self, volume_ml: float) -> float | None:
-        """The staircase's pressure at a volume of this segment (raw sensor scale)."""
-        dwell = self.dwell_ml
+    def pressure_at(self, volume_ml: float, for_detection: bool = True) -> float | None:
+        """The staircase's pressure at a volume of this segment (raw sensor scale). Reading
+        a pressure needs only dwells that agree; wide zones blur the crossings' volumes by
+        far less than a count."""
+        dwell = self.dwell_ml if for_detection else self._agreed_dwell()
         if dwell is None or self._crossing is None or dwell * self.direction <= 0:
             return None
         return self._crossing.boundary_kpa + self.lsb * self.direction * \
             (volume_ml - self._crossing.centre_ml) / dwell
 
-    def push(self, position: int, volume_ml: float, pressure_kpa: float) -> StaircaseSnap | None:
+    def pressure_before(self, position: int, volume_ml: float) -> float | None:
+        """The staircase's pressure at a snap found otherwise (first sample after it at
+        `position`), where the crossing it is read from came before the snap."""
+        if self._crossing is None or self._crossing.position >= position:
+            return None
+        return self.pressure_at(volume_ml, for_detection=False)
+
+    def push(self, position: int, t_s: float, volume_ml: float,
+             pressure_kpa: float) -> StaircaseSnap | None:
         d = self.direction
         count = self._count(pressure_kpa)
-        if self._level is None:
+        # The converter's grid need not hold 0: its offset, for the boundaries' pressures.
+        self._grid_offset = pressure_kpa - count * self.lsb
+        if self._level is None or t_s < self._quiet_until:
             self._level = count
             return None
         level = self._level
@@ -178,16 +197,19 @@ class StaircaseTracker:
             rest = self._against[1:]
             self._against = []
             for p, c, v in rest:
-                self.push(p, v, (c * self.lsb))
+                self.push(p, math.inf, v, c * self.lsb + self._grid_offset)
         return None
 
-    def restart(self, level: int | None = None) -> None:
+    def restart(self, level: int | None = None, quiet_until_s: float = -math.inf) -> None:
         """After a snap: the staircase starts again at `level` (dp/dV carries over: the
-        dwell, not the crossing the pressure was measured from)."""
+        dwell, not the crossing the pressure was measured from). After a pump start,
+        reversal or rate change the sensor's tube offset moves by R dq while the cavity's
+        pressure does not; until `quiet_until_s` the readings are followed, not read."""
         self._level = level
         self._crossing = None
         self._last_centre = None
         self._against = []
+        self._quiet_until = quiet_until_s
 
     def _in_zone(self, volume_ml: float, crossing: _Crossing) -> bool:
         """Is a reading back at the old count a flicker: within reach of the zone's start?"""
@@ -215,7 +237,7 @@ class StaircaseTracker:
             elif self._last_centre is not None:
                 self._dwells.append(previous.centre_ml - self._last_centre)
             self._last_centre = None if untimed is not None else previous.centre_ml
-        boundary = (self._level + 0.5 * self.direction) * self.lsb
+        boundary = (self._level + 0.5 * self.direction) * self.lsb + self._grid_offset
         self._crossing = _Crossing(boundary, volume_ml, volume_ml, position)
         self._level = count
         return untimed

@@ -17,6 +17,10 @@ Each rate change is then one measurement of R: lines in time fitted to the press
 side (after a guard for the tube's relaxation), extrapolated to the change. A single start
 or stop is enough; several give a median and a spread. The estimate carries its standard
 error so the report can say how sure it is.
+
+On a coarse ADC (a step R dq of a count or two) those lines are off by a good part of a
+count; there R comes from the pump's reversals instead: the volumes at which the same count
+boundary is crossed on either side of a turn (resistance_from_reversals).
 """
 from __future__ import annotations
 
@@ -41,6 +45,9 @@ class TubeEstimate:
     tau_s: float = 0.0          # tube time constant from the relaxation after each change
     standard_error_kpa_per_ml_min: float = math.nan   # of the resistance
     flow_source: str = "volume"  # where the pump rate came from: "volume" or "pump status"
+    # What R was read from: "rate changes" (the pressure step at each) or "reversals" (where
+    # a coarse ADC's counts are crossed either side of each: resistance_from_reversals).
+    method: str = "rate changes"
 
     @property
     def relative_error(self) -> float:
@@ -257,3 +264,133 @@ def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[f
         if remaining < 0.9 and t[j] > t0:
             taus.append((t[j] - t0) / -np.log(remaining))
     return taus
+
+
+# Reversals used by the staircase estimate are read this long after the pump turned (five of
+# the slowest tube time constants we expect), and over at most this many counts each side.
+REVERSAL_SETTLE_S = 1.0
+REVERSAL_COUNTS = 4
+
+
+def resistance_from_reversals(t_s, volume_ml, pressure_kpa, flow_ml_min, lsb_kpa: float,
+                              settle_s: float = REVERSAL_SETTLE_S) -> TubeEstimate | None:
+    """R from where a coarse ADC's counts are crossed on either side of each pump reversal.
+
+    On a grid of counts far coarser than the noise (an 8-bit converter: 1 kPa a count) the
+    pressure step at a rate change is a count or two, and lines fitted to it are off by a
+    good part of a count. But the volume at which the reading crosses from one count to the
+    next is known to the volume column's grain. Around a reversal (rate q_a, then q_b) the
+    cavity follows one curve (no snap lies there: a sweep turns past the last threshold), so
+    the same sensor reading b = p_a + R q is crossed at two volumes whose cavity pressures
+    differ by R (q_a - q_b): dp/dV (a count over the volume between crossings) times the
+    volume between the two crossings. The counts nearest the turn on the way back, once the
+    tube has settled, give one value each; the median over all reversals is the estimate,
+    its standard error from their spread. None without a reversal that shows it."""
+    t = np.asarray(t_s, float)
+    v = np.asarray(volume_ml, float)
+    p = np.asarray(pressure_kpa, float)
+    q = np.asarray(flow_ml_min, float)
+    if lsb_kpa <= 0 or len(t) < 8:
+        return None
+    counts = np.round(p / lsb_kpa).astype(int)
+    moving = np.sign(np.where(np.abs(q) < 0.05, 0.0, q))
+    values = []
+    pumping = np.flatnonzero(moving != 0)
+    # A reversal: the pump's last sample one way and its next the other (a pause between
+    # them, where the flow is 0, is no matter: the cavity holds its volume).
+    for last, first in zip(pumping[:-1], pumping[1:]):
+        if moving[last] == moving[first]:
+            continue
+        # The samples next to the turn carry the interval the rate changed in: skipped.
+        before = _steady_side(q, moving, int(last) - 1, -1)
+        after = _steady_side(q, moving, int(first) + 1, +1, t, t[first] + settle_s)
+        if before is not None and after is not None:
+            value = _reversal_resistance(t, v, counts, q, lsb_kpa, before, after)
+            if value is not None:
+                values.append(value)
+    if not values:
+        return None
+    values = np.array(values)
+    median = float(np.median(values))
+    spread = float(1.4826 * np.median(np.abs(values - median))) if len(values) > 1 else 0.0
+    # One reversal's value rests on a few counts: its error is about the crossings' grain.
+    standard_error = max(spread / math.sqrt(len(values)), 0.02 * median)
+    return TubeEstimate(max(median, 0.0), len(values), spread, 0.0, standard_error,
+                        method="reversals")
+
+
+def _steady_side(q, moving, k, step, t=None, not_before_s=None) -> tuple[int, int] | None:
+    """(first, last) indices of the samples at one steady rate from k outwards (step -1:
+    backwards), the first of them after `not_before_s` when given."""
+    n = len(q)
+    j = k
+    while 0 <= j + step < n and moving[j + step] == moving[k] and abs(q[j + step] - q[k]) <= 0.02 * abs(q[k]):
+        j += step
+    first, last = (j, k) if step < 0 else (k, j)
+    if t is not None and not_before_s is not None:
+        while first <= last and t[first] < not_before_s:
+            first += 1
+    return (first, last) if last - first >= 8 else None
+
+
+def _crossings(v, counts, first, last) -> dict[int, float]:
+    """Median volume at which each boundary (between counts c and c+1, keyed c) is crossed
+    between indices first and last; only single-count moves."""
+    found: dict[int, list[float]] = {}
+    for i in range(first, last):
+        a, b = counts[i], counts[i + 1]
+        if abs(a - b) == 1:
+            found.setdefault(min(a, b), []).append(0.5 * (v[i] + v[i + 1]))
+    return {c: float(np.median(x)) for c, x in found.items()}
+
+
+def _reversal_resistance(t, v, counts, q, lsb, before, after) -> float | None:
+    """R from one reversal: side b's crossings read against side a's staircase.
+
+    Side a's crossings are its sensor curve s_a(V) = p(V) + R q_a at the boundaries; at the
+    volume where side b crossed boundary b, s_a interpolated there less b is R (q_a - q_b).
+    The values of the counts nearest the turn (one where the turn spans little more than a
+    count) must agree (a snap on side a between them would not let them): else None."""
+    side_a = _crossings(v, counts, *before)
+    side_b = _crossings(v, counts, *after)
+    qa, qb = float(np.median(q[before[0]:before[1] + 1])), float(np.median(q[after[0]:after[1] + 1]))
+    if len(side_a) < 2 or not side_b or qa == qb:
+        return None
+    direction_b = 1 if qb > 0 else -1
+    # Side a's curve: boundary pressure against crossing volume, in volume order.
+    curve = sorted((volume, (c + 0.5) * lsb) for c, volume in side_a.items())
+    volumes = np.array([c[0] for c in curve])
+    pressures = np.array([c[1] for c in curve])
+    if np.any(np.diff(pressures) <= 0):
+        # Not one rising staircase (a snap, noise across counts): keep the part next to the
+        # turn (side a's last volumes when it was filling, its first when emptying).
+        rising = np.diff(pressures) > 0
+        if qa > 0:
+            start = len(curve) - 1
+            while start > 0 and rising[start - 1]:
+                start -= 1
+            volumes, pressures = volumes[start:], pressures[start:]
+        else:
+            end = 0
+            while end < len(rising) and rising[end]:
+                end += 1
+            volumes, pressures = volumes[:end + 1], pressures[:end + 1]
+    if len(volumes) < 2:
+        return None
+    # The counts nearest the turn on the way back, in the order they are crossed after it,
+    # where side a's curve reaches.
+    nearest = sorted(side_b, key=lambda c: direction_b * c)
+    values = []
+    for c in nearest:
+        volume = side_b[c]
+        if volumes[0] <= volume <= volumes[-1]:
+            values.append((float(np.interp(volume, volumes, pressures)) - (c + 0.5) * lsb) / (qa - qb))
+        if len(values) == REVERSAL_COUNTS:
+            break
+    if not values:
+        return None
+    values = np.array(values)
+    middle = float(np.median(values))
+    if not middle > 0 or np.ptp(values) > 0.25 * middle:
+        return None
+    return middle
