@@ -184,3 +184,46 @@ def test_a_step_below_the_short_windows_reach_is_found_by_the_long_scale(seed):
 def test_the_long_scale_adds_no_event_to_noise_alone(seed):
     t, v, p = small_step_sweep(seed, 0.0, noise_kpa=0.3)
     assert detect_snaps(t, v, p, DetectorConfig()) == []
+
+
+def steps_sweep(seed, steps, noise_kpa=0.12, period_s=0.015, flow_ml_min=30.0, slope=0.18,
+                duration_s=60.0):
+    """A deflation of a long stack (dp/dV `slope`) with an inward snap, a rise of `size`, at
+    each (t, size) of `steps`; Gaussian noise; volumes rounded to 1 uL."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, period_s)
+    v = -flow_ml_min / 60.0 * t
+    p = -10.0 + slope * v + rng.normal(0.0, noise_kpa, len(t))
+    for at, size in steps:
+        p = p + np.where(t >= at, size, 0.0)
+    return t, np.round(v, 3), p
+
+
+FOUR_SMALL_STEPS = [(20.0, 0.13), (27.0, 0.13), (34.0, 0.13), (41.0, 0.13)]
+
+
+@pytest.mark.parametrize("seed", [41, 42, 43, 44])
+def test_small_steps_seconds_apart_are_each_found_through_the_earlier_segments(seed):
+    # 0.13 kPa in 0.12 kPa noise, 7 s apart: after the first, each segment alone is too short
+    # to pin the curve's slope and bend; the segments before it, an intercept each, do.
+    t, v, p = steps_sweep(seed, FOUR_SMALL_STEPS)
+    events = detect_snaps(t, v, p, DetectorConfig())
+    assert [e.direction for e in events] == ["-"] * 4
+    for event, (at, _) in zip(events, FOUR_SMALL_STEPS):
+        assert abs(event.t_s - at) < 0.3
+
+
+@pytest.mark.parametrize("seed", [41, 42, 43])
+def test_without_the_earlier_segments_the_later_small_steps_are_lost(seed):
+    t, v, p = steps_sweep(seed, FOUR_SMALL_STEPS)
+    assert len(detect_snaps(t, v, p, DetectorConfig(long_segment_step_kpa=0.0))) < 4
+
+
+@pytest.mark.parametrize("seed", [35, 36, 37])
+def test_two_steps_seconds_apart_are_two_events(seed):
+    # The second (0.25 kPa) is seen by the short windows while the long scale still holds
+    # the first: the first goes out first instead of being dropped.
+    t, v, p = steps_sweep(seed, [(20.0, 0.25), (22.7, 0.25)])
+    events = detect_snaps(t, v, p, DetectorConfig())
+    assert len(events) == 2
+    assert abs(events[0].t_s - 20.0) < 0.3 and abs(events[1].t_s - 22.7) < 0.3

@@ -166,6 +166,8 @@ class SnapDetector:
         self._segments: deque[tuple[int, int]] = deque(maxlen=16)
         self._staircase: StaircaseTracker | None = None   # on a coarse ADC (staircase.py)
         self._staircase_flow = 0.0     # the pump rate the staircase was read at
+        self._in_staircase = False     # the staircase regime, as of the latest noise level
+        self._floor: tuple[int, int] | None = None   # (refresh it was found at, pressure floor)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -325,6 +327,7 @@ class SnapDetector:
         kept = values[: max(1, int(len(values) * _TRIM_KEEP))]
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
+        self._in_staircase = self._staircase_regime()
 
     def _min_step_kpa(self, scale: int = 0) -> float:
         """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
@@ -406,11 +409,12 @@ class SnapDetector:
                     continue
                 found += self._consider(scale, candidate, candidate + g, end)
             if self._runs[scale] is not None:
-                found.append(self._emit(scale))
+                found += self._emit_run(scale)
         self._sweep, self._offset, self._runs = [], 0, [None, None]
         self._sums, self._slope_start = [(0.0,) * 12], 0
         self._segments.clear()
         self._staircase = None
+        self._floor = None
         self._blocks.clear()
         self._block = []
         self._next = [0, 0]
@@ -437,7 +441,7 @@ class SnapDetector:
             if second is not None:
                 # Two steps in one run (two units of a group letting go seconds apart): the
                 # first is emitted, the second starts the next run.
-                found.append(self._emit(scale))
+                found += self._emit_run(scale)
                 self._runs[scale] = {"start": candidate, "best": candidate, "fit": second}
                 return found
             if run is None:
@@ -446,11 +450,11 @@ class SnapDetector:
                 run["best"], run["fit"] = candidate, fit
             # A run cannot be longer than the windows explain; end it rather than grow forever.
             if candidate - run["start"] > 2 * after + self.config.guard:
-                found.append(self._emit(scale))
+                found += self._emit_run(scale)
         elif run is not None and (scale == 0 or candidate - run["best"] > self.config.guard + after // 4):
             # The long scale holds a run past a dip below the threshold: a step only partly
             # inside its after-window passes early, and the full step lies further on.
-            found.append(self._emit(scale))
+            found += self._emit_run(scale)
         return found
 
     def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
@@ -563,10 +567,14 @@ class SnapDetector:
         """First sweep position within `long_history_kpa` of the boundary's pressure: a
         quadratic in volume follows the cavity's stiffening to about 1e-3 kPa over 3 kPa, not
         over tens."""
+        # It moves slowly along a sweep: found afresh each time the long scale is refreshed.
+        if self._floor is not None and self._floor[0] == self._long_due:
+            return self._floor[1]
         span = self.config.long_history_kpa
         d = self._direction
         top = d * self._position(candidate).p - span
         k = bisect.bisect_left(self._sweep, top, 0, candidate - self._offset, key=lambda q: d * q.p)
+        self._floor = (self._long_due, k + self._offset)
         return k + self._offset
 
     def _earlier_segments(self, budget: int, floor: int) -> list[tuple[int, int]]:
@@ -710,6 +718,26 @@ class SnapDetector:
         sxx = s[3] - s[0] * s[0] / n
         return (s[4] - s[0] * s[1] / n) / sxx if sxx > 0 else None
 
+    def _emit_run(self, scale: int) -> list[Snap]:
+        """Emit a scale's run, and first a run of the long scale that holds an earlier step:
+        emitting this one would drop it (its windows saw this step), though its own step lies
+        clear before this one's -- two units of a stack letting go seconds apart, the second
+        large enough for the short windows. It goes out if it still passes with its
+        after-window cut before this run began."""
+        out: list[Snap] = []
+        run, earlier = self._runs[scale], self._runs[1]
+        cfg = self.config
+        if scale == 0 and earlier is not None \
+                and earlier["best"] + cfg.guard + 4 * cfg.window < run["start"]:
+            fit = self._long_fit(earlier["best"], run["start"])
+            if fit is not None and fit["signed_z"] > cfg.k_sigma \
+                    and abs(fit["step"]) >= self._min_step_kpa(1):
+                earlier["fit"] = fit
+                out.append(self._emit(1))
+                self._runs[0] = run
+        out.append(self._emit(scale))
+        return out
+
     def _emit(self, scale: int) -> Snap:
         run = self._runs[scale]
         self._runs[scale] = None
@@ -795,7 +823,7 @@ class SnapDetector:
 
     def _test_staircase(self, sample: _Sample) -> list[Snap]:
         """A count crossed against the sweep away from the flicker zones (staircase.py)."""
-        if not self._staircase_regime():
+        if not self._in_staircase:
             self._staircase = None
             return []
         settle = max(STAIRCASE_SETTLE_S, 5.0 * self.config.tube_tau_s)
@@ -803,8 +831,9 @@ class SnapDetector:
             self._staircase = StaircaseTracker(self.config.lsb_kpa, self._direction)
             self._staircase.restart(quiet_until_s=sample.t + settle)
             self._staircase_flow = sample.flow
-        elif abs(sample.flow - self._staircase_flow) > max(0.05 * abs(self._staircase_flow),
-                                                           self.config.min_flow_ml_min):
+        elif sample.flow != self._staircase_flow and \
+                abs(sample.flow - self._staircase_flow) > max(0.05 * abs(self._staircase_flow),
+                                                              self.config.min_flow_ml_min):
             # A rate change moves the raw readings by R dq: start the staircase again.
             self._staircase_flow = sample.flow
             self._staircase.restart(quiet_until_s=sample.t + settle)

@@ -97,6 +97,9 @@ class StaircaseTracker:
         self._against: list[tuple[int, int, float]] = []   # readings since the first against
         self._quiet_until = -math.inf                    # readings only followed till then
         self._grid_offset = 0.0
+        self._last_reading = math.nan
+        self._holding_level = False     # the latest reading was at the level, none held against
+        self._dwell: tuple[float | None, float | None] = (None, None)   # see _learn
 
     def _count(self, pressure_kpa: float) -> int:
         return round(pressure_kpa / self.lsb)
@@ -105,12 +108,21 @@ class StaircaseTracker:
     def dwell_ml(self) -> float | None:
         """Volume per count (its sign the sweep's), from the latest crossings; None until
         they agree, and while the flicker zones are too wide to tell a snap from them."""
-        dwell = self._agreed_dwell()
-        if dwell is None or not self._widths or max(self._widths) > MAX_ZONE_DWELL * abs(dwell):
-            return None
-        return dwell
+        return self._dwell[1]
 
     def _agreed_dwell(self) -> float | None:
+        return self._dwell[0]
+
+    def _learn(self) -> None:
+        """(agreed dwell, dwell fit for detection) from the latest dwells and zones: they
+        change only at a crossing, and are read at most readings."""
+        dwell = self._dwell_from_crossings()
+        usable = dwell
+        if dwell is None or not self._widths or max(self._widths) > MAX_ZONE_DWELL * abs(dwell):
+            usable = None
+        self._dwell = (dwell, usable)
+
+    def _dwell_from_crossings(self) -> float | None:
         if len(self._dwells) < MIN_CROSSINGS:
             return None
         latest = [abs(d) for d in list(self._dwells)[-MIN_CROSSINGS:]]
@@ -137,8 +149,12 @@ class StaircaseTracker:
 
     def push(self, position: int, t_s: float, volume_ml: float,
              pressure_kpa: float) -> StaircaseSnap | None:
+        if pressure_kpa == self._last_reading and self._holding_level:
+            return None      # most readings: the count held, nothing to learn
         d = self.direction
         count = self._count(pressure_kpa)
+        self._last_reading = pressure_kpa
+        self._holding_level = False
         # The converter's grid need not hold 0: its offset, for the boundaries' pressures.
         self._grid_offset = pressure_kpa - count * self.lsb
         if self._level is None or t_s < self._quiet_until:
@@ -158,6 +174,7 @@ class StaircaseTracker:
         if count == level:
             if crossing is not None:
                 crossing.back_run = None
+            self._holding_level = True
             return None
         # Against the sweep.
         if crossing is not None and count == level - d:
@@ -210,6 +227,7 @@ class StaircaseTracker:
         self._last_centre = None
         self._against = []
         self._quiet_until = quiet_until_s
+        self._holding_level = False
 
     def _in_zone(self, volume_ml: float, crossing: _Crossing) -> bool:
         """Is a reading back at the old count a flicker: within reach of the zone's start?"""
@@ -237,6 +255,7 @@ class StaircaseTracker:
             elif self._last_centre is not None:
                 self._dwells.append(previous.centre_ml - self._last_centre)
             self._last_centre = None if untimed is not None else previous.centre_ml
+        self._learn()
         boundary = (self._level + 0.5 * self.direction) * self.lsb + self._grid_offset
         self._crossing = _Crossing(boundary, volume_ml, volume_ml, position)
         self._level = count
