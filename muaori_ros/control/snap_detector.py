@@ -23,12 +23,24 @@ increasing function of volume. So the detector works in the pressure-volume plan
   against the sweep, exceeds `k_sigma` standard deviations and `min_step_kpa`.
 - Long scale. Where the noise hides steps from the short windows (k_sigma of their standard
   deviations above `min_step_kpa`: a unit of a 12-module stack, 0.1-0.3 kPa; an inward snap
-  in 0.3 kPa noise), the same test runs on long windows: up to `long_history` samples since
-  the last snap before the boundary and `long_window` after it (both capped in seconds), one
-  curve in volume through both -- a line and its bend, since over many seconds the cavity's
-  stiffening bends the curve and a line would take the bend for a step -- with an intercept
-  each side and the residual resistance. Every window sum comes from prefix sums, so a test
-  costs the same at any length; the long scale tests every `long_stride`-th boundary.
+  in 0.3 kPa noise), the same test runs on long windows: everything since the last snap
+  before the boundary, back to `long_history_kpa` of pressure (capped in samples and
+  seconds), and `long_window` after it (capped in seconds), one curve in volume through
+  both -- a line and its bend, since over many seconds the cavity's stiffening bends the
+  curve and a line would take the bend for a step -- with an intercept each side and the
+  residual resistance. The curve also runs through the sweep's earlier segments (between
+  its earlier snaps, an intercept each; not past a step of `long_segment_step_kpa`, beyond
+  which the curve is another): a segment of a few seconds between two units of a stack
+  cannot pin a slope and a bend on its own. Every window sum comes from prefix sums, so a
+  test costs the same at any length; the long scale tests every `long_stride`-th boundary.
+  Its step is placed where it explains one fixed stretch of data best (the z of moving
+  windows stays high well past a step and peaks late); a run that holds a second step on
+  its own, the first emitted, is split; and a long run holding an earlier step goes out
+  before a short-scale snap that would otherwise drop it.
+- Coarse ADC (staircase.py). Where the noise is far below a count the readings are a
+  staircase; a count crossed against the sweep away from the flicker zones, and held, is a
+  snap, its pressure read off the staircase; a snap that crosses no count is reported from
+  the dwell it lengthened, with `earliest_t_s` (its time known only to that dwell).
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
 - Timing. The snap is placed where a template (a step relaxing with the tube time constant,
@@ -555,7 +567,7 @@ class SnapDetector:
         b0, earlier = history
         w, g = self.config.window, self.config.guard
         after = self._scale_windows(1)[0]
-        a1 = min(best + g + after, self._offset + len(self._sweep))
+        a1 = min(best + g + after // 2, self._offset + len(self._sweep))
         located, located_z = best, -math.inf
         for k in range(max(b0 + 4 * w, best - after // 2), min(best + after // 4, a1 - g - w) + 1):
             fit = self._bent_step_fit(b0, k, k + g, a1, earlier)
