@@ -114,13 +114,17 @@ class StaircaseTracker:
         return self._dwell[0]
 
     def _learn(self) -> None:
-        """(agreed dwell, dwell fit for detection) from the latest dwells and zones: they
-        change only at a crossing, and are read at most readings."""
+        """(dwell to read pressures by, dwell fit for detection) from the latest dwells and
+        zones: they change only at a crossing, and are read at most readings. Detection asks
+        that no recent zone be wide; reading a pressure, that the zones are narrow as a rule
+        (one wide zone blurs one crossing's volume by far less than a count)."""
         dwell = self._dwell_from_crossings()
-        usable = dwell
-        if dwell is None or not self._widths or max(self._widths) > MAX_ZONE_DWELL * abs(dwell):
-            usable = None
-        self._dwell = (dwell, usable)
+        if dwell is None or not self._widths:
+            self._dwell = (None, None)
+            return
+        limit = MAX_ZONE_DWELL * abs(dwell)
+        self._dwell = (dwell if median(self._widths) <= limit else None,
+                       dwell if max(self._widths) <= limit else None)
 
     def _dwell_from_crossings(self) -> float | None:
         if len(self._dwells) < MIN_CROSSINGS:
@@ -131,9 +135,8 @@ class StaircaseTracker:
         return median(list(self._dwells)[-MIN_CROSSINGS:])
 
     def pressure_at(self, volume_ml: float, for_detection: bool = True) -> float | None:
-        """The staircase's pressure at a volume of this segment (raw sensor scale). Reading
-        a pressure needs only dwells that agree; wide zones blur the crossings' volumes by
-        far less than a count."""
+        """The staircase's pressure at a volume of this segment (raw sensor scale); None
+        where the staircase cannot be read (see _learn)."""
         dwell = self.dwell_ml if for_detection else self._agreed_dwell()
         if dwell is None or self._crossing is None or dwell * self.direction <= 0:
             return None
