@@ -23,12 +23,24 @@ increasing function of volume. So the detector works in the pressure-volume plan
   against the sweep, exceeds `k_sigma` standard deviations and `min_step_kpa`.
 - Long scale. Where the noise hides steps from the short windows (k_sigma of their standard
   deviations above `min_step_kpa`: a unit of a 12-module stack, 0.1-0.3 kPa; an inward snap
-  in 0.3 kPa noise), the same test runs on long windows: up to `long_history` samples since
-  the last snap before the boundary and `long_window` after it (both capped in seconds), one
-  curve in volume through both -- a line and its bend, since over many seconds the cavity's
-  stiffening bends the curve and a line would take the bend for a step -- with an intercept
-  each side and the residual resistance. Every window sum comes from prefix sums, so a test
-  costs the same at any length; the long scale tests every `long_stride`-th boundary.
+  in 0.3 kPa noise), the same test runs on long windows: everything since the last snap
+  before the boundary, back to `long_history_kpa` of pressure (capped in samples and
+  seconds), and `long_window` after it (capped in seconds), one curve in volume through
+  both -- a line and its bend, since over many seconds the cavity's stiffening bends the
+  curve and a line would take the bend for a step -- with an intercept each side and the
+  residual resistance. The curve also runs through the sweep's earlier segments (between
+  its earlier snaps, an intercept each; not past a step of `long_segment_step_kpa`, beyond
+  which the curve is another): a segment of a few seconds between two units of a stack
+  cannot pin a slope and a bend on its own. Every window sum comes from prefix sums, so a
+  test costs the same at any length; the long scale tests every `long_stride`-th boundary.
+  Its step is placed where it explains one fixed stretch of data best (the z of moving
+  windows stays high well past a step and peaks late); a run that holds a second step on
+  its own, the first emitted, is split; and a long run holding an earlier step goes out
+  before a short-scale snap that would otherwise drop it.
+- Coarse ADC (staircase.py). Where the noise is far below a count the readings are a
+  staircase; a count crossed against the sweep away from the flicker zones, and held, is a
+  snap, its pressure read off the staircase; a snap that crosses no count is reported from
+  the dwell it lengthened, with `earliest_t_s` (its time known only to that dwell).
 - Noise level. Estimated online from second differences (which cancel the local slope),
   trimmed so snaps do not inflate it, floored at the quantisation noise `lsb / sqrt(12)`.
 - Timing. The snap is placed where a template (a step relaxing with the tube time constant,
@@ -44,6 +56,7 @@ a new sweep.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import operator
 from collections import deque
@@ -52,6 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 from .. import units
+from .staircase import StaircaseTracker
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
 _TRIM_KEEP = 0.98
@@ -62,6 +76,10 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 LSB_STEP_FRACTION = 1.5
 # ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
 STAIRCASE_NOISE_LSB = 0.4
+# After a pump start, reversal or rate change the staircase is only followed for this long
+# (or five tube time constants): the tube's offset settling crosses counts fast (five of the
+# slowest time constants measured on a rig-like tube, 0.2 s).
+STAIRCASE_SETTLE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -91,8 +109,10 @@ class DetectorConfig:
     # each side. 0 turns it off.
     long_window: int = 128
     long_window_s: float = 3.0       # ... and at most this long (slow logs: not past the next snap)
-    long_history: int = 1024
-    long_history_s: float = 12.0     # ... and at most this long
+    long_history: int = 4096
+    long_history_s: float = 60.0     # ... and at most this long
+    long_history_kpa: float = 3.0    # ... and over at most this much pressure (the bend holds)
+    long_segment_step_kpa: float = 1.0   # the curve runs on past snaps up to this step only
     long_min_step_kpa: float = 0.05  # min_step_kpa of the long scale (its windows average more)
     long_stride: int = 6             # the long scale tests every this many boundaries (its
                                      # z moves slowly along the sweep; the snap is then placed
@@ -119,6 +139,9 @@ class Snap:
     confidence: float           # Phi(z - k_sigma): 0.5 at the threshold, -> 1 above
     slope_kpa_per_ml: float     # dp/dV around the snap
     flow_ml_min: float
+    # A snap whose time the readings do not show (on a coarse ADC, one that crossed no count:
+    # staircase.py) happened somewhere from this time to t_s; None for every other snap.
+    earliest_t_s: float | None = None
 
     @property
     def popped_volume_ml(self) -> float:
@@ -149,6 +172,14 @@ class SnapDetector:
         self._sums: list[tuple] = [(0.0,) * 12]
         self._ref = (0.0, 0.0, 0.0)
         self._slope_start = 0           # sweep position where the slope history may begin
+        # (start, end) sweep positions of the sweep's earlier segments (between its snaps,
+        # the settling after each left out): the long scale's curve runs through them too,
+        # an intercept each, so the slope and bend rest on more than the current segment.
+        self._segments: deque[tuple[int, int]] = deque(maxlen=16)
+        self._staircase: StaircaseTracker | None = None   # on a coarse ADC (staircase.py)
+        self._staircase_flow = 0.0     # the pump rate the staircase was read at
+        self._in_staircase = False     # the staircase regime, as of the latest noise level
+        self._floor: tuple[int, int] | None = None   # (refresh it was found at, pressure floor)
         # Block means of (volume, pressure) since the sweep began or the last snap settled:
         # a chord over about a millilitre gives dp/dV for the popped volume far better than
         # a fit over the few samples around a snap.
@@ -242,6 +273,7 @@ class SnapDetector:
         sample = _Sample(self._index, t_s, volume_ml, compensated, pressure_kpa, flow,
                          self._flow_filtered)
         self._append(sample)
+        found += self._test_staircase(sample)
         found += self._test_latest()
         return found
 
@@ -276,6 +308,8 @@ class SnapDetector:
             drop = len(sweep) - keep
             del sweep[:drop]
             self._offset += drop
+            while self._segments and self._segments[0][1] - self._offset < 2:
+                self._segments.popleft()
             # Re-reference the sums on the first kept sample (they would grow without bound).
             first = sweep[0]
             self._ref = (first.v, first.p, first.flow_filtered)
@@ -305,6 +339,7 @@ class SnapDetector:
         kept = values[: max(1, int(len(values) * _TRIM_KEEP))]
         sigma = math.sqrt(float(np.mean(kept ** 2))) / _TRIM_RMS / _D2_SCALE
         self._sigma = max(sigma, self.config.lsb_kpa / math.sqrt(12.0))
+        self._in_staircase = self._staircase_regime()
 
     def _min_step_kpa(self, scale: int = 0) -> float:
         """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
@@ -386,9 +421,12 @@ class SnapDetector:
                     continue
                 found += self._consider(scale, candidate, candidate + g, end)
             if self._runs[scale] is not None:
-                found.append(self._emit(scale))
+                found += self._emit_run(scale)
         self._sweep, self._offset, self._runs = [], 0, [None, None]
         self._sums, self._slope_start = [(0.0,) * 12], 0
+        self._segments.clear()
+        self._staircase = None
+        self._floor = None
         self._blocks.clear()
         self._block = []
         self._next = [0, 0]
@@ -402,28 +440,33 @@ class SnapDetector:
             fit = self._step_fit(candidate - after, candidate, after_start,
                                  min(after_start + after, end))
         else:
-            # Everything since the last snap settled, up to `long_history`, before the boundary.
-            start = max(self._offset, self._slope_start)
-            b0 = max(start, candidate - self._scale_windows(1)[1])
-            if candidate - b0 < 4 * self.config.window:
+            fit = self._long_fit(candidate, min(after_start + after, end))
+            if fit is None:
                 return []
-            fit = self._bent_step_fit(b0, candidate, after_start, min(after_start + after, end))
         found: list[Snap] = []
         passes = fit is not None and fit["signed_z"] > self.config.k_sigma and \
             abs(fit["step"]) >= self._min_step_kpa(scale)
         run = self._runs[scale]
         if passes:
+            second = self._second_step(run, candidate, min(after_start + after, end)) \
+                if scale == 1 and run is not None else None
+            if second is not None:
+                # Two steps in one run (two units of a group letting go seconds apart): the
+                # first is emitted, the second starts the next run.
+                found += self._emit_run(scale)
+                self._runs[scale] = {"start": candidate, "best": candidate, "fit": second}
+                return found
             if run is None:
                 self._runs[scale] = run = {"start": candidate, "best": candidate, "fit": fit}
             elif fit["signed_z"] > run["fit"]["signed_z"]:
                 run["best"], run["fit"] = candidate, fit
             # A run cannot be longer than the windows explain; end it rather than grow forever.
             if candidate - run["start"] > 2 * after + self.config.guard:
-                found.append(self._emit(scale))
+                found += self._emit_run(scale)
         elif run is not None and (scale == 0 or candidate - run["best"] > self.config.guard + after // 4):
             # The long scale holds a run past a dip below the threshold: a step only partly
             # inside its after-window passes early, and the full step lies further on.
-            found.append(self._emit(scale))
+            found += self._emit_run(scale)
         return found
 
     def _step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
@@ -465,12 +508,110 @@ class SnapDetector:
         return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
                 "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
 
-    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int) -> dict | None:
+    def _long_fit(self, candidate: int, a1: int) -> dict | None:
+        """The long scale's fit at a boundary, its after-window ending at `a1`: the curve
+        through everything since the last snap settled and the sweep's earlier segments, up
+        to `long_history` samples (capped in seconds) and `long_history_kpa` of pressure
+        before the boundary. None where the current segment is still too short."""
+        history = self._long_history(candidate)
+        if history is None:
+            return None
+        return self._bent_step_fit(history[0], candidate, candidate + self.config.guard, a1,
+                                   history[1])
+
+    def _second_step(self, run: dict, candidate: int, a1: int) -> dict | None:
+        """The long scale's fit at `candidate` as if the run had been emitted where it
+        lies (its segment closed, the before-window begun after it), where that passes on
+        its own: a second step, not the first seen through moving windows. None otherwise,
+        or while the boundary is too close to the run's step to tell."""
+        cfg = self.config
+        if candidate - run["best"] <= cfg.guard + 4 * cfg.window:
+            return None
+        if run.get("located_for") != run["best"]:
+            run["located"], run["located_for"] = self._locate_long(run["best"]), run["best"]
+        located = run["located"]
+        if candidate - (located + cfg.guard) < 4 * cfg.window:
+            return None
+        saved = self._slope_start
+        self._segments.append((saved, located - 1))
+        self._slope_start = located + cfg.guard
+        try:
+            fit = self._long_fit(candidate, a1)
+        finally:
+            self._segments.pop()
+            self._slope_start = saved
+        if fit is not None and fit["signed_z"] > cfg.k_sigma and abs(fit["step"]) >= self._min_step_kpa(1):
+            return fit
+        return None
+
+    def _long_history(self, candidate: int) -> tuple[int, list[tuple[int, int]]] | None:
+        """(start of the current segment's before-window, earlier segments) of the long
+        scale at a boundary; None where the current segment is still too short."""
+        start = max(self._offset, self._slope_start)
+        history = self._scale_windows(1)[1]
+        floor = max(self._offset, candidate - history, self._pressure_floor(candidate))
+        b0 = max(start, floor)
+        if candidate - b0 < 4 * self.config.window:
+            return None
+        return b0, self._earlier_segments(history - (candidate - b0), floor)
+
+    def _locate_long(self, best: int) -> int:
+        """Where a long-scale step lies: the boundary that explains one fixed stretch of data
+        best (the largest z with the before-window's start and the after-window's end held).
+        The run's own best is not it: its windows move with the boundary, and a step only
+        a few samples inside a long before-window hardly shows, so the z of moving windows
+        stays high for a long way past the step and its noisy maximum falls late."""
+        history = self._long_history(best)
+        if history is None:
+            return best
+        b0, earlier = history
+        w, g = self.config.window, self.config.guard
+        after = self._scale_windows(1)[0]
+        a1 = min(best + g + after // 2, self._offset + len(self._sweep))
+        located, located_z = best, -math.inf
+        for k in range(max(b0 + 4 * w, best - after // 2), min(best + after // 4, a1 - g - w) + 1):
+            fit = self._bent_step_fit(b0, k, k + g, a1, earlier)
+            if fit is not None and fit["signed_z"] > located_z:
+                located, located_z = k, fit["signed_z"]
+        return located
+
+    def _pressure_floor(self, candidate: int) -> int:
+        """First sweep position within `long_history_kpa` of the boundary's pressure: a
+        quadratic in volume follows the cavity's stiffening to about 1e-3 kPa over 3 kPa, not
+        over tens."""
+        # It moves slowly along a sweep: found afresh each time the long scale is refreshed.
+        if self._floor is not None and self._floor[0] == self._long_due:
+            return self._floor[1]
+        span = self.config.long_history_kpa
+        d = self._direction
+        top = d * self._position(candidate).p - span
+        k = bisect.bisect_left(self._sweep, top, 0, candidate - self._offset, key=lambda q: d * q.p)
+        self._floor = (self._long_due, k + self._offset)
+        return k + self._offset
+
+    def _earlier_segments(self, budget: int, floor: int) -> list[tuple[int, int]]:
+        """The sweep's earlier segments, latest first, clipped to `budget` samples in all and
+        to start at `floor` or later."""
+        out = []
+        for h0, h1 in reversed(self._segments):
+            if budget < 2 * self.config.window or h1 - floor < self.config.window:
+                break
+            h0 = max(h0, floor, h1 - budget)
+            if h1 - h0 >= self.config.window:
+                out.append((h0, h1))
+                budget -= h1 - h0
+        return out
+
+    def _bent_step_fit(self, b0: int, b1: int, a0: int, a1: int,
+                       earlier: list[tuple[int, int]] = ()) -> dict | None:
         """The long scale's step: one curve p = a + s x + k x^2 (x the volume from the
         boundary) through [b0, b1) and [a0, a1), an intercept each side, plus the residual
         resistance r q (prior as in `_residual_resistance_fit`); the step is the difference of
         the intercepts, its variance from the inverse normal matrix. The curvature term keeps
-        the cavity's stiffening (a bend over a long history) from passing for a step."""
+        the cavity's stiffening (a bend over a long history) from passing for a step. The
+        curve also runs through the `earlier` segments of the sweep (before its last snaps),
+        each with an intercept of its own: they pin the slope and bend, which a segment of a
+        few seconds between two snaps of a long stack cannot."""
         sigma = self.noise_kpa
         if sigma is None or a1 - a0 < 2:
             return None
@@ -496,7 +637,8 @@ class SnapDetector:
         # the step is the difference of window means less what they explain.
         cxx = cxz = czz = cxp = czp = cxq = czq = cqq = cqp = 0.0
         means = []
-        for w, n in ((sb, n1), (sa, n2)):
+        windows = [(sb, n1), (sa, n2)] + [(self._window(h0, h1), h1 - h0) for h0, h1 in earlier]
+        for w, n in windows:
             x1, x2, x3, x4, sp, xp, x2p, sq, xq, x2q, sqq, sqp = moments(w, n)
             cxx += x2 - x1 * x1 / n
             cxz += x3 - x1 * x2 / n
@@ -508,7 +650,7 @@ class SnapDetector:
             cqq += sqq - sq * sq / n
             cqp += sqp - sq * sp / n
             means.append((x1 / n, x2 / n, sq / n, sp / n))
-        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means
+        (mx1, mz1, mq1, mp1), (mx2, mz2, mq2, mp2) = means[:2]
         dx, dz, dq = mx2 - mx1, mz2 - mz1, mq2 - mq1
         prior_sd = cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min
         with_r = prior_sd > 0 and (cqq > 1e-12 * (n1 + n2) or abs(dq) > 1e-9)
@@ -588,6 +730,26 @@ class SnapDetector:
         sxx = s[3] - s[0] * s[0] / n
         return (s[4] - s[0] * s[1] / n) / sxx if sxx > 0 else None
 
+    def _emit_run(self, scale: int) -> list[Snap]:
+        """Emit a scale's run, and first a run of the long scale that holds an earlier step:
+        emitting this one would drop it (its windows saw this step), though its own step lies
+        clear before this one's -- two units of a stack letting go seconds apart, the second
+        large enough for the short windows. It goes out if it still passes with its
+        after-window cut before this run began."""
+        out: list[Snap] = []
+        run, earlier = self._runs[scale], self._runs[1]
+        cfg = self.config
+        if scale == 0 and earlier is not None \
+                and earlier["best"] + cfg.guard + 4 * cfg.window < run["start"]:
+            fit = self._long_fit(earlier["best"], run["start"])
+            if fit is not None and fit["signed_z"] > cfg.k_sigma \
+                    and abs(fit["step"]) >= self._min_step_kpa(1):
+                earlier["fit"] = fit
+                out.append(self._emit(1))
+                self._runs[0] = run
+        out.append(self._emit(scale))
+        return out
+
     def _emit(self, scale: int) -> Snap:
         run = self._runs[scale]
         self._runs[scale] = None
@@ -606,6 +768,10 @@ class SnapDetector:
             slope = fit["slope"]
         snap_at, best_score = best, -math.inf
         tau = self.config.tube_tau_s
+        if scale == 1:
+            # A step too small for the short windows is too small for the template too.
+            snap_at = run["located"] if run.get("located_for") == best else self._locate_long(best)
+            first = last
         for k in range(first, min(best + reach, last - w - g) + 1):
             points = [self._position(j) for j in range(k - w, k + w + g)]
             t_snap = 0.5 * (points[w - 1].t + points[w].t)
@@ -624,16 +790,13 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
-        # Each scale's next boundary leaves its before-window clear of this snap; a run of
-        # the other scale that began before that saw this snap and is dropped.
-        self._slope_start = snap_at + g
-        self._next = [snap_at + g + w, snap_at + g + 4 * w]
-        for other, pending in enumerate(self._runs):
-            if pending is not None and pending["start"] < self._next[other]:
-                self._runs[other] = None
+        staircase = self._staircase.pressure_before(snap_at, sample.v) \
+            if self._staircase is not None else None
+        if staircase is not None:
+            # On a coarse ADC the windows' means sit on its counts; the staircase is finer.
+            before = staircase - (previous.raw - previous.p)
         chord = self._chord_slope(sample.v, before)
-        self._blocks.clear()
-        self._block = []
+        self._after_snap(snap_at, fit["step"])
         z = fit["signed_z"]
         return Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
                     direction="+" if self._direction > 0 else "-",
@@ -642,6 +805,71 @@ class SnapDetector:
                     confidence=float(ndtr(z - self.config.k_sigma)),
                     slope_kpa_per_ml=chord if chord is not None else fit["slope"],
                     flow_ml_min=previous.flow)
+
+    def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
+        """What a snap at sweep position `snap_at` (the first sample after it) changes."""
+        w, g = self.config.window, self.config.guard
+        # The segment this snap ends, less a sample it may have been placed late by. Past a
+        # large step the curve is not the one before it (the cavity is stiffer at the higher
+        # pressure, its popped branch more compliant): the earlier segments are let go.
+        if abs(step_kpa) > self.config.long_segment_step_kpa:
+            self._segments.clear()
+        elif snap_at - 1 - self._slope_start >= w:
+            self._segments.append((self._slope_start, snap_at - 1))
+        # Each scale's next boundary leaves its before-window clear of this snap; a run of
+        # a scale that began before that saw this snap and is dropped.
+        self._slope_start = snap_at + g
+        self._next = [snap_at + g + w, snap_at + g + 4 * w]
+        for other, pending in enumerate(self._runs):
+            if pending is not None and pending["start"] < self._next[other]:
+                self._runs[other] = None
+        self._blocks.clear()
+        self._block = []
+        if self._staircase is not None and restart_staircase:
+            self._staircase.restart()
+
+    def _staircase_regime(self) -> bool:
+        """Readings on a grid far coarser than their noise (see _min_step_kpa)."""
+        lsb, sigma = self.config.lsb_kpa, self.noise_kpa
+        return lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb
+
+    def _test_staircase(self, sample: _Sample) -> list[Snap]:
+        """A count crossed against the sweep away from the flicker zones (staircase.py)."""
+        if not self._in_staircase:
+            self._staircase = None
+            return []
+        settle = max(STAIRCASE_SETTLE_S, 5.0 * self.config.tube_tau_s)
+        if self._staircase is None or self._staircase.direction != self._direction:
+            self._staircase = StaircaseTracker(self.config.lsb_kpa, self._direction)
+            self._staircase.restart(quiet_until_s=sample.t + settle)
+            self._staircase_flow = sample.flow
+        elif sample.flow != self._staircase_flow and \
+                abs(sample.flow - self._staircase_flow) > max(0.05 * abs(self._staircase_flow),
+                                                              self.config.min_flow_ml_min):
+            # A rate change moves the raw readings by R dq: start the staircase again.
+            self._staircase_flow = sample.flow
+            self._staircase.restart(quiet_until_s=sample.t + settle)
+        position = self._offset + len(self._sweep) - 1
+        found = self._staircase.push(position, sample.t, sample.v, sample.raw)
+        if found is None or found.position < self._next[0] or found.pressure_kpa is None:
+            return []
+        if found.untimed_from is not None and found.untimed_from < self._slope_start:
+            return []      # the dwell began before the last snap settled: nothing to tell
+        snap_at = found.position
+        sample = self._position(snap_at)
+        previous = self._position(snap_at - 1)
+        # The staircase's pressure is the sensor's: less the tube's offset, the cavity's.
+        before = found.pressure_kpa - (previous.raw - previous.p)
+        step = -self._direction * found.step_kpa
+        earliest = None if found.untimed_from is None else self._position(found.untimed_from).t
+        self._after_snap(snap_at, step, restart_staircase=found.untimed_from is None)
+        return [Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
+                     direction="+" if self._direction > 0 else "-",
+                     pressure_before_kpa=before, pressure_after_kpa=before + step,
+                     sensor_pressure_kpa=previous.raw, step_kpa=step, z=found.z,
+                     confidence=float(ndtr(found.z - self.config.k_sigma)),
+                     slope_kpa_per_ml=found.slope_kpa_per_ml, flow_ml_min=previous.flow,
+                     earliest_t_s=earliest)]
 
     def _chord_slope(self, volume: float, pressure: float) -> float | None:
         """dp/dV from the block that lies about `chord_ml` back along the sweep, if any."""
