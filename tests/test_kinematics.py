@@ -128,3 +128,17 @@ def test_the_scalar_interpolation_is_numpys_to_the_bit():
         expected = np.interp(x, xp, fp)
         got = interp_scalar(float(x), xp.tolist(), fp.tolist())
         assert got == expected or (np.isnan(got) and np.isnan(expected))
+
+
+def test_the_cavity_volume_kept_for_a_pressure_is_the_one_worked_out(library):
+    # planning asks the same (state, pressure) many times: the kept answer must be the sum
+    actuator = Actuator(parse_design("[2//1;3//3;4//5;3\\\\2]"), library)
+    pressures = np.linspace(-25.0, 40.0, 27)
+    for state in actuator.diagram.states:
+        batch = actuator.cavity_volume_ml(state, pressures)
+        for p, expected in zip(pressures, batch):
+            first = actuator.cavity_volume_ml(state, float(p))
+            again = actuator.cavity_volume_ml(state, np.float64(p))   # a numpy scalar: the same key
+            assert first == again == actuator._sum_cavity_volumes(state, float(p))
+            assert first == pytest.approx(expected, rel=1e-12)
+    assert len(actuator._cavity_volumes) == actuator.diagram.n_states * len(pressures)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -13,6 +14,8 @@ from .kinematics import (Geometry, chain_frames_floats, chain_tip_floats, compos
                          face_angle_rad, module_transform_floats, module_transforms, tip_metrics)
 from .library import ModuleLibrary, ModuleType, load_library
 from .state_diagram import StateDiagram
+
+CAVITY_VOLUMES_KEPT = 4096   # (state, pressure) answers an actuator keeps (then starts again)
 
 
 @dataclass(frozen=True)
@@ -184,10 +187,29 @@ class Actuator:
         return compose_chains(rotations, translations)
 
     def cavity_volume_ml(self, state: int, pressure_kpa) -> np.ndarray:
-        """Total cavity volume of the stack (mL) at a gauge pressure on state's branches."""
+        """Total cavity volume of the stack (mL) at a gauge pressure on state's branches.
+
+        One pressure (not an array) is answered from the answers kept for this actuator when
+        it was asked before: planning a tour asks the same few (state, pressure) pairs over
+        and over (a 12-module tour: 1500 questions, 22 of them different)."""
+        if np.ndim(pressure_kpa) == 0:
+            key = (int(state), float(pressure_kpa))
+            kept = self._cavity_volumes.get(key)
+            if kept is None:
+                if len(self._cavity_volumes) >= CAVITY_VOLUMES_KEPT:
+                    self._cavity_volumes.clear()
+                kept = self._cavity_volumes[key] = self._sum_cavity_volumes(state, pressure_kpa)
+            return kept
+        return self._sum_cavity_volumes(state, pressure_kpa)
+
+    def _sum_cavity_volumes(self, state: int, pressure_kpa) -> np.ndarray:
         branches = self.module_branches(state)
         return sum(t.cavity.volume_ml(pressure_kpa, bool(b))
                    for t, b in zip(self.module_types, branches))
+
+    @cached_property
+    def _cavity_volumes(self) -> dict[tuple[int, float], Any]:
+        return {}
 
 
 def cap_frames_as_arrays(frames) -> list[tuple[np.ndarray, np.ndarray]]:
