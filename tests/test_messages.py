@@ -137,3 +137,17 @@ def test_arbitrary_bytes_never_crash_the_decoder(data):
         m.deserialize(data, m.PUMP_COMMAND)
     except MessageError:
         pass
+
+
+def test_markers_drawn_again_in_place_are_the_markers_drawn_afresh():
+    rng = np.random.default_rng(3)
+    first, second = rng.normal(size=(5, 6, 3)) * 10, rng.normal(size=(5, 6, 3)) * 10
+    path = [m.point_m(p) for p in rng.normal(size=(40, 3)) * 30]
+    kept = m.actuator_markers(1.0, "muaori_base", first, (1.0, 2.0, 3.0), [(0.0, 0.0, 40.0)],
+                              tip_path_points=path[:30])
+    again = m.redraw_actuator_markers(kept, 2.5, "muaori_base", second, (4.0, 5.0, 6.0),
+                                      [(0.0, 0.0, 40.0), (1.0, 1.0, 41.0)], tip_path_points=path)
+    fresh = m.actuator_markers(2.5, "muaori_base", second, (4.0, 5.0, 6.0),
+                               [(0.0, 0.0, 40.0), (1.0, 1.0, 41.0)], tip_path_points=path)
+    assert again is kept and m.serialize(again) == m.serialize(fresh)
+    assert [marker.ns for marker in again.markers] == ["caps", "tip", "targets", "tip_path"]

@@ -550,6 +550,13 @@ def points_m(xyz_mm) -> list:
     return [point(x=x, y=y, z=z) for x, y, z in metres]
 
 
+# The markers of `actuator_markers`, in order: (namespace, type, scale m, colour).
+ACTUATOR_MARKERS = (("caps", "LINE_LIST", 0.001, (0.2, 0.5, 0.9, 1.0)),
+                    ("tip", "SPHERE_LIST", 0.004, (0.9, 0.3, 0.1, 1.0)),
+                    ("targets", "SPHERE_LIST", 0.005, (0.1, 0.8, 0.2, 0.8)),
+                    ("tip_path", "LINE_STRIP", 0.0008, (0.9, 0.6, 0.1, 0.8)))
+
+
 def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.ndarray],
                      tip_mm: Sequence[float], targets_mm: Sequence[Sequence[float]],
                      tip_path_mm: Sequence[Sequence[float]] = (), *,
@@ -560,6 +567,26 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
 
     A caller that republishes a long path can give it as `tip_path_points`, Point messages
     it built once (`point_m`), instead of converting every point again each time."""
+    points = _actuator_marker_points(cap_outlines_mm, tip_mm, targets_mm, tip_path_mm, tip_path_points)
+    return make(MARKER_ARRAY, markers=[_marker(t_s, frame_id, ns, kind, drawn, scale, rgba)
+                                       for (ns, kind, scale, rgba), drawn in zip(ACTUATOR_MARKERS, points)])
+
+
+def redraw_actuator_markers(message: Any, t_s: float, frame_id: str, cap_outlines_mm,
+                            tip_mm: Sequence[float], targets_mm: Sequence[Sequence[float]], *,
+                            tip_path_points: Sequence[Any]) -> Any:
+    """`message` (an `actuator_markers` MarkerArray) drawn again in place: new stamps and
+    points, the rest as it was. For a publisher that keeps its drawing (the markers node):
+    publishing serialises and copies at once, so the next drawing may reuse the objects."""
+    points = _actuator_marker_points(cap_outlines_mm, tip_mm, targets_mm, (), tip_path_points)
+    for marker, drawn in zip(message.markers, points):
+        marker.header, marker.points = header(t_s, frame_id), drawn
+    return message
+
+
+def _actuator_marker_points(cap_outlines_mm, tip_mm, targets_mm, tip_path_mm,
+                            tip_path_points) -> tuple[list, list, list, list]:
+    """The point lists of the four markers of ACTUATOR_MARKERS."""
     if isinstance(cap_outlines_mm, np.ndarray) and cap_outlines_mm.ndim == 3:   # all at once
         every = points_m(cap_outlines_mm)
         k = cap_outlines_mm.shape[1]
@@ -570,12 +597,5 @@ def actuator_markers(t_s: float, frame_id: str, cap_outlines_mm: Sequence[np.nda
     for corners in caps:        # a corner ends one side and starts the next: one message
         for a, b in zip(corners, corners[1:] + corners[:1]):   # each side, the last closing it
             segments += [a, b]
-    path = _marker(t_s, frame_id, "tip_path", "LINE_STRIP", list(tip_path_points)
-                   if tip_path_points is not None else [point_m(p) for p in tip_path_mm],
-                   0.0008, (0.9, 0.6, 0.1, 0.8))
-    markers = [_marker(t_s, frame_id, "caps", "LINE_LIST", segments, 0.001, (0.2, 0.5, 0.9, 1.0)),
-               _marker(t_s, frame_id, "tip", "SPHERE_LIST", [point_m(tip_mm)], 0.004, (0.9, 0.3, 0.1, 1.0)),
-               _marker(t_s, frame_id, "targets", "SPHERE_LIST", [point_m(t) for t in targets_mm], 0.005,
-                       (0.1, 0.8, 0.2, 0.8)),
-               path]
-    return make(MARKER_ARRAY, markers=markers)
+    path = list(tip_path_points) if tip_path_points is not None else [point_m(p) for p in tip_path_mm]
+    return segments, [point_m(tip_mm)], [point_m(t) for t in targets_mm], path

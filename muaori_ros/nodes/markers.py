@@ -55,6 +55,7 @@ class MarkersNode:
         self.targets: list[tuple[float, float, float]] = []
         self.path: deque = deque(maxlen=int(length))   # kept tips as Point messages, built once each
         self._kept: tuple | None = None                  # the last kept tip (mm)
+        self._drawing = None                             # the MarkerArray, drawn again each time
         self._drawn: tuple | None = None                 # (tip, number of targets) last published
         self.publisher = rt.publisher(topics.MARKERS)
         rt.subscription(topics.STATE, self._on_state)
@@ -93,8 +94,13 @@ class MarkersNode:
         positions = np.array([(0.0, 0.0, 0.0)] + [position for _, position in floats])
         outlines = positions[:, None, :] + self.outline @ rotations.transpose(0, 2, 1)
         path = self._path_to(tip)
-        self.publisher.publish(messages.actuator_markers(
-            self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=path))
+        if self._drawing is None:
+            self._drawing = messages.actuator_markers(
+                self.rt.now_s(), self.frame_id, outlines, tip, self.targets, tip_path_points=path)
+        else:   # the same markers drawn again (publishing copies them at once)
+            messages.redraw_actuator_markers(self._drawing, self.rt.now_s(), self.frame_id,
+                                             outlines, tip, self.targets, tip_path_points=path)
+        self.publisher.publish(self._drawing)
 
     def _path_to(self, tip) -> list:
         """The kept path, the tip kept if it is far enough from the last kept one, ending at the tip."""
