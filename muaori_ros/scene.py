@@ -60,9 +60,13 @@ def scene_path(spec: str | Path) -> Path:
         return path
     shipped = config_dir() / "scenes" / f"{spec}.yaml"
     if not shipped.is_file():
-        names = sorted(p.stem for p in (config_dir() / "scenes").glob("*.yaml"))
-        raise SceneError(f"no scene {spec!r}: give a YAML file or one of {', '.join(names)}")
+        raise SceneError(f"no scene {spec!r}: give a YAML file or one of {', '.join(shipped_scenes())}")
     return shipped
+
+
+def shipped_scenes() -> list[str]:
+    """The names of the scenes shipped in config/scenes/."""
+    return sorted(p.stem for p in (config_dir() / "scenes").glob("*.yaml"))
 
 
 def _resolve(value: str, base: Path) -> str:

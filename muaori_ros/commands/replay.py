@@ -276,8 +276,10 @@ def _print_log_report(report: dict) -> None:
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
           + (f" (estimated from {tube['estimated_from_rate_changes']} "
-             + ("pump starts, stops or rate changes" if tube.get("estimated_by") != "reversals"
-                else "pump reversals (count crossings either side)")
+             + (("pump start, stop or rate change" if tube["estimated_from_rate_changes"] == 1
+                 else "pump starts, stops or rate changes") if tube.get("estimated_by") != "reversals"
+                else ("pump reversal" if tube["estimated_from_rate_changes"] == 1
+                      else "pump reversals") + " (count crossings either side)")
              + f", +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
              f"the {'pump status' if tube['flow_source'] == 'pump status' else 'volume column'})"
              if tube["resistance_source"] == "estimated" else f" ({tube['resistance_source']})")

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..runner import LiveOptions, run_scene
-from ..scene import load_scene
+from ..scene import load_scene, shipped_scenes
 from ..errors import MuaoriError
 from ..live.address import parse_address
 from .common import check_option, format_table, print_json
@@ -27,7 +27,8 @@ def register(subparsers) -> None:
                             "node's shutdown, the bag complete.",
                       examples=["muaori run demo --out runs/a"])
     parser.add_argument("scene", metavar="SCENE",
-                        help="scene YAML file or the name of a shipped scene (e.g. demo)")
+                        help="scene YAML file or the name of a shipped scene: "
+                             + ", ".join(shipped_scenes()))
     parser.add_argument("--out", metavar="DIR", type=Path, default=None,
                         help="output folder for the bag (default runs/<scene>-<UTC time>)")
     parser.add_argument("--duration", metavar="S", type=float, default=None,
