@@ -200,6 +200,10 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
         scene = yaml.safe_load((ROOT / "config" / "scenes" / "serve_sim.yaml").read_text())
         scene["nodes"]["pump"]["parameters"]["port"] = str(pump_link)
         scene["nodes"]["pressure_sensor"]["parameters"]["port"] = str(sensor_link)
+        # A loaded machine can hold the simulator's reply up to the pump's 1 s read timeout,
+        # and in the one process of `muaori run` that read holds the sensor's reads too: a
+        # stale limit of 1 s then trips on load alone (the limit is tested on its own).
+        scene["nodes"]["pump"]["parameters"]["stale_pressure_s"] = 3.0
         # Ends when the sweep is done (it turns on the pressures the driver reads), not after
         # a wall-clock budget a loaded machine may not meet; duration_s is only a backstop.
         scene["duration_s"] = 600
