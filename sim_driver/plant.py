@@ -397,21 +397,13 @@ class Plant:
             if not latched:
                 quiet_low = max(quiet_low, self.structural_limits_kpa[0])
                 quiet_high = min(quiet_high, self.structural_limits_kpa[1])
-            self._snappable = _Snappable(units, up, down, broken, leak, quiet_low, quiet_high)
+            self._snappable = _Snappable(units, up, down, leak, quiet_low, quiet_high)
         return self._snappable
 
     def _unit_changed(self) -> None:
         """A unit snapped or broke, or the structural latch closed: what depends on it goes."""
         self._snappable = None
         self._levels_memo = None
-
-    def _units(self):
-        """(unit, branch, p+, p-) of every unit that can snap now (bistable, not broken).
-
-        Plain Python over n <= a few dozen units, and kept between changes: the plant
-        asks at every segment, and numpy's per-call overhead on arrays this small is most
-        of the cost."""
-        return self._snappable_units().units
 
     def _levels(self, until: float | None) -> Levels:
         """The segment's levels, kept while the flow, the units and `until` stay."""
@@ -482,10 +474,8 @@ class Plant:
             raise SimulationError(f"non-finite pressure at t = {self._t} s ({self.engine.name})")
 
     def _pumped_limit_value(self) -> float:
-        params, flow = self.parameters, self._flow
-        candidates = [params.initial_fill_ml if flow > 0
-                      else params.initial_fill_ml - params.syringe_capacity_ml]
-        stall_at = params.faults.stall_at_pumped_ml
+        candidates = [self._syringe_ends_ml[0] if self._flow > 0 else self._syringe_ends_ml[1]]
+        stall_at = self.parameters.faults.stall_at_pumped_ml
         if stall_at is not None:
             candidates.append(stall_at)
         return min(candidates, key=lambda v: abs(v - self._pumped))
@@ -559,15 +549,14 @@ class Plant:
 
 class _Snappable:
     """What the plant's discrete state implies: the units that can snap, the lowest p+ of
-    those in and the highest p- of those out, the broken units' count, the leak rate, and
+    those in and the highest p- of those out, the leak rate, and
     the quiet band of cavity pressure inside which no break, snap or structural limit is
     due (so the checks of an instant can be skipped)."""
 
-    __slots__ = ("units", "lowest_out", "highest_in", "broken", "leak_rate", "quiet_low",
-                 "quiet_high")
+    __slots__ = ("units", "lowest_out", "highest_in", "leak_rate", "quiet_low", "quiet_high")
 
-    def __init__(self, units, lowest_out, highest_in, broken, leak_rate, quiet_low, quiet_high):
-        self.units, self.lowest_out, self.highest_in, self.broken = units, lowest_out, highest_in, broken
+    def __init__(self, units, lowest_out, highest_in, leak_rate, quiet_low, quiet_high):
+        self.units, self.lowest_out, self.highest_in = units, lowest_out, highest_in
         self.leak_rate, self.quiet_low, self.quiet_high = leak_rate, quiet_low, quiet_high
 
 

@@ -23,11 +23,9 @@ NEWTON_ITERATIONS = 200
 DROP_PASSES = 50
 
 
-def solve_increasing(point, node_compliance: float, target: float, guess: float,
-                     at_guess: tuple[float, float] | None = None) -> float:
-    """p with node_compliance * p + elastic(p) = target; `at_guess` is point(guess) when
-    the caller has it."""
-    return _solve(point, node_compliance, None, target, guess, at_guess)
+def solve_increasing(point, node_compliance: float, target: float, guess: float) -> float:
+    """p with node_compliance * p + elastic(p) = target."""
+    return _solve(point, node_compliance, None, target, guess, None)
 
 
 def solve_with_drop(point, node_compliance: float, drop_factor: float, flow: float, leak: float,

@@ -262,8 +262,9 @@ class LocalGraph:
         self._now_line: deque[tuple[int, int, str, Callable[[], None]]] = deque()
         self._seq = itertools.count()
         self._subscriptions: dict[str, list[_Subscription]] = {}
-        # (topic name, publisher's QoS, type) -> [(subscription, why it gets nothing or None)]
-        self._routes: dict[tuple[str, Qos, str], list[tuple[_Subscription, str | None]]] = {}
+        # (topic name, publisher's QoS, type) -> [(subscription, why it gets nothing or None,
+        # its copier or None for the bytes)]: see _route
+        self._routes: dict[tuple[str, Qos, str], list[tuple[_Subscription, str | None, Any]]] = {}
         self._offered: dict[str, list[tuple[str, Qos, str]]] = {}  # topic -> (node, qos, type)
         self._latched: dict[tuple[str, str], _Latched] = {}
         self._services: dict[str, tuple[ServiceSpec, Callable[[Any], Any]]] = {}
