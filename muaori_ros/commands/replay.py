@@ -273,13 +273,15 @@ def _print_log_report(report: dict) -> None:
     for line in problem_summary(log["problems"]):
         print(f"  {line}")
     tube = report["tube"]
+    used = tube.get("estimated_from_rate_changes", 0)
+    if tube.get("estimated_by") == "reversals":
+        basis = f"{used} {'pump reversal' if used == 1 else 'pump reversals'} (count crossings either side)"
+    else:
+        basis = f"{used} " + ("pump start, stop or rate change" if used == 1
+                              else "pump starts, stops or rate changes")
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
-          + (f" (estimated from {tube['estimated_from_rate_changes']} "
-             + (("pump start, stop or rate change" if tube["estimated_from_rate_changes"] == 1
-                 else "pump starts, stops or rate changes") if tube.get("estimated_by") != "reversals"
-                else ("pump reversal" if tube["estimated_from_rate_changes"] == 1
-                      else "pump reversals") + " (count crossings either side)")
+          + (f" (estimated from {basis}"
              + f", +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
              f"the {'pump status' if tube['flow_source'] == 'pump status' else 'volume column'})"
              if tube["resistance_source"] == "estimated" else f" ({tube['resistance_source']})")

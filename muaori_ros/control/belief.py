@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -85,7 +86,7 @@ class Belief:
     _accounted: dict = field(default_factory=dict, init=False)
     # Per update since the last reset: ("snap", [(row, target, weight, group, units)...],
     # false-alarm weight) or ("extreme", likelihood per row); and the probability it started from.
-    _updates: list = field(default_factory=list, init=False)
+    _updates: deque = field(default_factory=deque, init=False)
     _start: np.ndarray | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
@@ -115,7 +116,7 @@ class Belief:
         else:
             self.probability[full[state]] = 1.0
         self._accounted.clear()
-        self._updates = []
+        self._updates = deque()
         self._start = self.probability.copy()
 
     def _full_state_index(self) -> dict[int, int]:
@@ -144,6 +145,11 @@ class Belief:
                            minlength=1 << len(self.groups))
 
     @cached_property
+    def _row_of_counts(self) -> dict[tuple, int]:
+        """The row of each count vector (the counts never change)."""
+        return {tuple(c): row for row, c in enumerate(self.counts)}
+
+    @cached_property
     def _state_of_row(self) -> np.ndarray:
         """The state each row of `counts` projects to (the counts never change)."""
         n = np.array([g.n_units for g in self.groups])
@@ -170,7 +176,7 @@ class Belief:
         unit_mass: dict[tuple[int, int], float] = {}
         false_alarm = FALSE_ALARM_PRIOR * FALSE_ALARM_DENSITY
         total_fa = 0.0
-        index = {tuple(c): row for row, c in enumerate(self.counts)}
+        index = self._row_of_counts
         live = np.flatnonzero(self.probability > 0)
         transitions = []
         possible = False
@@ -263,7 +269,7 @@ class Belief:
     def _record(self, update) -> None:
         self._updates.append(update)
         if len(self._updates) > HINDSIGHT_UPDATES:
-            self._start = self._propagate(self._start, self._updates.pop(0))
+            self._start = self._propagate(self._start, self._updates.popleft())
 
     def units_in_hindsight(self) -> list[tuple[int | None, int, float]]:
         """For each snap update kept (since the last reset, the last HINDSIGHT_UPDATES

@@ -66,6 +66,7 @@ import numpy as np
 from scipy.special import ndtr
 from .. import units
 from .staircase import StaircaseTracker
+from .tubing import TUBE_SETTLE_S
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
 _TRIM_KEEP = 0.98
@@ -76,10 +77,8 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 LSB_STEP_FRACTION = 1.5
 # ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
 STAIRCASE_NOISE_LSB = 0.4
-# After a pump start, reversal or rate change the staircase is only followed for this long
-# (or five tube time constants): the tube's offset settling crosses counts fast (five of the
-# slowest time constants measured on a rig-like tube, 0.2 s).
-STAIRCASE_SETTLE_S = 1.0
+# After a pump start, reversal or rate change the staircase is only followed for
+# TUBE_SETTLE_S (or five tube time constants): the tube's offset settling crosses counts fast.
 
 
 @dataclass(frozen=True)
@@ -345,11 +344,9 @@ class SnapDetector:
         """Readings on a coarse grid with noise far below a count (an 8-bit ADC: 1 kPa a
         count) form a staircase, not white noise: where the line crosses a count the windows
         differ by about a count. There a step must also exceed LSB_STEP_FRACTION counts."""
-        lsb = self.config.lsb_kpa
-        sigma = self.noise_kpa
         floor = self.config.min_step_kpa if scale == 0 else self.config.long_min_step_kpa
-        if lsb > 0 and sigma is not None and sigma < STAIRCASE_NOISE_LSB * lsb:
-            return max(floor, LSB_STEP_FRACTION * lsb)
+        if self._staircase_regime():
+            return max(floor, LSB_STEP_FRACTION * self.config.lsb_kpa)
         return floor
 
     def _position(self, k: int) -> _Sample:
@@ -482,8 +479,8 @@ class SnapDetector:
         cfg = self.config
         n1, n2 = b1 - b0, a1 - a0
         sb, sa = self._window(b0, b1), self._window(a0, a1)
-        mv1, mp1, mq1 = sb[0] / n1, sb[1] / n1, sb[2] / n1
-        mv2, mp2, mq2 = sa[0] / n2, sa[1] / n2, sa[2] / n2
+        mv1, mp1 = sb[0] / n1, sb[1] / n1
+        mv2, mp2 = sa[0] / n2, sa[1] / n2
         h0 = max(self._offset, self._slope_start, b1 - cfg.slope_window)
         if b1 - h0 >= 2 * cfg.window:
             sh = sb if h0 == b0 else self._window(h0, b1)
@@ -838,7 +835,7 @@ class SnapDetector:
         if not self._in_staircase:
             self._staircase = None
             return []
-        settle = max(STAIRCASE_SETTLE_S, 5.0 * self.config.tube_tau_s)
+        settle = max(TUBE_SETTLE_S, 5.0 * self.config.tube_tau_s)
         if self._staircase is None or self._staircase.direction != self._direction:
             self._staircase = StaircaseTracker(self.config.lsb_kpa, self._direction)
             self._staircase.restart(quiet_until_s=sample.t + settle)

@@ -234,7 +234,7 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
         return None
     ratios = np.array(ratios)
     median = float(np.median(ratios))
-    spread = float(1.4826 * np.median(np.abs(ratios - median))) if len(ratios) > 1 else float(errors[0])
+    spread = _robust_spread(ratios, median) if len(ratios) > 1 else float(errors[0])
     if len(ratios) >= 3:
         standard_error = max(1.2533 * spread / math.sqrt(len(ratios)),
                              float(np.median(errors)) / math.sqrt(len(ratios)))
@@ -266,14 +266,16 @@ def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[f
     return taus
 
 
-# Reversals used by the staircase estimate are read this long after the pump turned (five of
-# the slowest tube time constants we expect), and over at most this many counts each side.
-REVERSAL_SETTLE_S = 1.0
+# The tube's offset has settled this long after the pump started, turned or changed rate
+# (five of the slowest tube time constants measured on a rig-like tube, 0.2 s): reversals
+# used by the staircase estimate are read after it, over at most REVERSAL_COUNTS counts each
+# side, and the snap detector follows a staircase only after it.
+TUBE_SETTLE_S = 1.0
 REVERSAL_COUNTS = 4
 
 
 def resistance_from_reversals(t_s, volume_ml, pressure_kpa, flow_ml_min, lsb_kpa: float,
-                              settle_s: float = REVERSAL_SETTLE_S) -> TubeEstimate | None:
+                              settle_s: float = TUBE_SETTLE_S) -> TubeEstimate | None:
     """R from where a coarse ADC's counts are crossed on either side of each pump reversal.
 
     On a grid of counts far coarser than the noise (an 8-bit converter: 1 kPa a count) the
@@ -312,7 +314,7 @@ def resistance_from_reversals(t_s, volume_ml, pressure_kpa, flow_ml_min, lsb_kpa
         return None
     values = np.array(values)
     median = float(np.median(values))
-    spread = float(1.4826 * np.median(np.abs(values - median))) if len(values) > 1 else 0.0
+    spread = _robust_spread(values, median) if len(values) > 1 else 0.0
     # One reversal's value rests on a few counts: its error is about the crossings' grain.
     standard_error = max(spread / math.sqrt(len(values)), 0.02 * median)
     return TubeEstimate(max(median, 0.0), len(values), spread, 0.0, standard_error,
@@ -394,3 +396,8 @@ def _reversal_resistance(t, v, counts, q, lsb, before, after) -> float | None:
     if not middle > 0 or np.ptp(values) > 0.25 * middle:
         return None
     return middle
+
+
+def _robust_spread(values: np.ndarray, median: float) -> float:
+    """The median absolute deviation, scaled to a normal's standard deviation."""
+    return float(1.4826 * np.median(np.abs(values - median)))
