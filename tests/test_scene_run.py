@@ -191,7 +191,7 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
     pump_link, sensor_link = tmp_path / "pump", tmp_path / "sensor"
     server = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "serve-sim", "paper_2unit",
                                "--pump-link", str(pump_link), "--sensor-link", str(sensor_link),
-                               "--time-scale", "20", "--duration", "900"],
+                               "--time-scale", "10", "--duration", "900"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 20
@@ -200,6 +200,8 @@ def test_a_serial_scene_drives_serve_sim_devices_over_real_pseudo_terminals(tmp_
         scene = yaml.safe_load((ROOT / "config" / "scenes" / "serve_sim.yaml").read_text())
         scene["nodes"]["pump"]["parameters"]["port"] = str(pump_link)
         scene["nodes"]["pressure_sensor"]["parameters"]["port"] = str(sensor_link)
+        # The simulator runs at 10x: at 20x a second of a starved process was 20 s of pumping,
+        # enough to carry the sweep past the pump's 25 mL limit before it could turn.
         # A loaded machine can hold the simulator's reply up to the pump's 1 s read timeout,
         # and in the one process of `muaori run` that read holds the sensor's reads too: a
         # stale limit of 1 s then trips on load alone (the limit is tested on its own).
