@@ -90,21 +90,63 @@ def test_repeating_a_sweep_to_the_same_pressure_is_not_counted_twice(library):
 
 
 events = st.lists(st.tuples(st.sampled_from(["+", "-", "x+", "x-"]), st.floats(-60, 60),
-                            st.one_of(st.just(math.nan), st.floats(0.1, 5))), max_size=25)
+                            st.one_of(st.just(math.nan), st.floats(0.1, 5)),
+                            st.one_of(st.none(), st.lists(st.floats(0.0, 1.0), min_size=3,
+                                                          max_size=3))), max_size=25)
 
 
 @settings(max_examples=150, deadline=None)
 @given(events)
 def test_belief_stays_a_probability_distribution(library, sequence):
     belief = belief_for("[2//1;3//2;2//3;4//4]", library)
-    for kind, pressure, volume in sequence:
+    snaps = 0
+    for kind, pressure, volume, miss in sequence:
         if kind.startswith("x"):
-            belief.observe_sweep_extreme(kind[1], pressure)
+            belief.observe_sweep_extreme(kind[1], pressure, miss)
         else:
             belief.observe_snap(kind, pressure, volume)
+            snaps += 1
         assert np.all(belief.probability >= 0) and belief.probability.sum() == pytest.approx(1.0)
         states, partial = belief.state_probabilities()
         assert states.sum() + partial == pytest.approx(1.0)
+    assert len(belief.units_in_hindsight()) == snaps
+
+
+TWELVE = "[2//1;3//2;4//3;2//4;3//5;4//6;2//1;3//2;4//3;2//4;3//5;4//6]"
+
+
+def test_units_far_past_their_threshold_snapped_unseen_where_a_snap_can_be_missed(library):
+    # A 12-module stack, every unit out; a deflation far past every inward threshold shows
+    # no snap. Where the detector can miss a unit's step (a fifth of the time), the units
+    # went in unseen; where it cannot, they are still out and a sweep is no evidence.
+    belief = belief_for(TWELVE, library)
+    belief.reset(0b111)
+    belief.observe_sweep_extreme("-", -45.0, [0.2, 0.2, 0.2])
+    assert belief.most_probable_counts() == (0, 0, 0)
+    assert belief.projected_state_probabilities()[0] > 0.99
+    sure = belief_for(TWELVE, library)
+    sure.reset(0b111)
+    sure.observe_sweep_extreme("-", -45.0, [0.0, 0.0, 0.0])
+    assert sure.most_probable_counts() == (4, 4, 4)
+
+
+def test_a_sweep_short_of_a_threshold_moves_no_unit_unseen(library):
+    belief = belief_for(TWELVE, library)
+    belief.reset(0b111)
+    belief.observe_sweep_extreme("-", -10.0, [0.5, 0.5, 0.5])   # the Delta 2 units go at -14
+    assert belief.most_probable_counts() == (4, 4, 4)
+
+
+def test_detected_snaps_and_an_unseen_one_share_the_group(library):
+    # Three of the Delta 2 units seen going in, the sweep then far past their threshold: the
+    # fourth went in unseen, and the three events stay one unit each in hindsight.
+    belief = belief_for(TWELVE, library)
+    belief.reset(0b001)
+    for pressure in (-13.2, -13.9, -14.6):
+        belief.observe_snap("-", pressure, popped_volume_ml=1.0)
+    belief.observe_sweep_extreme("-", -19.0, [0.3, 0.0, 0.0])
+    assert belief.most_probable_counts() == (0, 0, 0)
+    assert [u for _, u, _ in belief.units_in_hindsight()] == [1, 1, 1]
 
 
 def test_a_pair_read_as_one_is_two_in_hindsight_when_no_second_snap_follows(library):

@@ -227,3 +227,17 @@ def test_two_steps_seconds_apart_are_two_events(seed):
     events = detect_snaps(t, v, p, DetectorConfig())
     assert len(events) == 2
     assert abs(events[0].t_s - 20.0) < 0.3 and abs(events[1].t_s - 22.7) < 0.3
+
+
+# Two units of a long stack 2 s apart (0.16 then 0.13 kPa in 0.13 kPa noise): seen through
+# the long scale's moving windows, one step between them; seeds where that happens.
+@pytest.mark.parametrize("seed", [53, 55, 57, 59, 61])
+def test_two_small_steps_two_seconds_apart_are_split_into_two_events(seed):
+    t, v, p = steps_sweep(seed, [(20.0, 0.16), (22.0, 0.13)], noise_kpa=0.13, slope=0.15)
+    merged = detect_snaps(t, v, p, DetectorConfig(pair_margin_sigma=None))
+    assert len(merged) == 1
+    events = detect_snaps(t, v, p, DetectorConfig())
+    assert [e.direction for e in events] == ["-", "-"]
+    assert abs(events[0].t_s - 20.0) < 0.3 and abs(events[1].t_s - 22.0) < 0.3
+    assert events[0].step_kpa == pytest.approx(0.16, abs=0.05)
+    assert events[1].step_kpa == pytest.approx(0.13, abs=0.05)

@@ -16,6 +16,11 @@ with mass, or one no group explains, is a fault: reported, belief unchanged.
 A sweep that reached pressure P without a snap of group i is evidence too: each unit still
 in had its threshold above P, probability `1 - Phi((P - mu)/s)`. Applied as a ratio over the
 highest pressure already accounted for, so repeated sweeps to the same pressure count once.
+Or the unit did snap and the detector missed it: where the caller gives a group's miss
+probability (a step too small for the noise: a unit of a long stack sampled slowly), each
+unit still in moves out unseen with weight `Phi((P - mu)/s) miss`, so a sweep far past a
+threshold ends with the unit out though no event showed it. For a step the detector cannot
+miss (miss 0) the belief keeps the unit in: a unit that never snaps is a fault, not a miss.
 
 Hindsight: every update is kept as a transition over count vectors, so once a log is over a
 backward pass gives each event's number of units given everything after it too
@@ -85,7 +90,8 @@ class Belief:
     faults: list[str] = field(default_factory=list, init=False)
     _accounted: dict = field(default_factory=dict, init=False)
     # Per update since the last reset: ("snap", [(row, target, weight, group, units)...],
-    # false-alarm weight) or ("extreme", likelihood per row); and the probability it started from.
+    # false-alarm weight), ("unseen", [(row, target, weight, group, units)...], weight of
+    # staying per row) or ("extreme", likelihood per row); and the probability it started from.
     _updates: deque = field(default_factory=deque, init=False)
     _start: np.ndarray | None = field(default=None, init=False)
 
@@ -237,10 +243,16 @@ class Belief:
                            group_probabilities[self.groups[best].delta_mm], group_probabilities,
                            fa_probability, fault)
 
-    def observe_sweep_extreme(self, direction: str, pressure_kpa: float) -> None:
-        """A sweep ("+" rising, "-" falling) reached `pressure_kpa` with no further snap."""
+    def observe_sweep_extreme(self, direction: str, pressure_kpa: float,
+                              miss_probability=None) -> None:
+        """A sweep ("+" rising, "-" falling) reached `pressure_kpa` with no further snap.
+
+        `miss_probability` (one per group, or None: all 0) is the chance that the detector
+        missed a snap of the group: with it, units past their threshold may have snapped
+        unseen (see the module docstring)."""
         likelihood = np.ones(len(self.counts))
         n_units = np.array([g.n_units for g in self.groups])
+        unseen = []
         for i in range(len(self.groups)):
             mean, sd = self._threshold(i, direction)
             key = (i, direction)
@@ -259,12 +271,47 @@ class Belief:
             if denominator <= 0.0:
                 continue
             ratio = survive(pressure_kpa) / denominator
-            likelihood *= np.maximum(ratio ** remaining, MISS_FLOOR ** np.minimum(remaining, 1))
+            miss = 0.0 if miss_probability is None else float(miss_probability[i])
+            if miss > 0.0:
+                # Each unit on its own: stayed (floored, as below) or snapped unseen.
+                ratio = max(ratio, MISS_FLOOR)
+                unseen.append((i, ratio, (1.0 - ratio) * min(miss, 1.0), remaining, direction))
+            else:
+                likelihood *= np.maximum(ratio ** remaining, MISS_FLOOR ** np.minimum(remaining, 1))
             self._accounted[key] = pressure_kpa
         updated = self.probability * likelihood
         if updated.sum() > 0:
             self.probability = updated / updated.sum()
             self._record(("extreme", likelihood))
+        for args in unseen:
+            self._snap_unseen(*args)
+
+    def _snap_unseen(self, i: int, ratio: float, per_unit: float, remaining: np.ndarray,
+                     direction: str) -> None:
+        """Group i's units still to snap, each not yet at its threshold (`ratio`) or past it
+        and missed (`per_unit`): j of them snapped with C(remaining, j) per_unit^j
+        ratio^(remaining - j), none with ratio^remaining."""
+        index = self._row_of_counts
+        transitions = []
+        stay = ratio ** remaining.astype(float)
+        new = self.probability * stay
+        for row in np.flatnonzero(self.probability > 0):
+            left = int(remaining[row])
+            if left == 0:
+                continue
+            for j in range(1, left + 1):
+                weight = math.comb(left, j) * per_unit ** j * ratio ** (left - j)
+                if weight <= 0.0:
+                    continue
+                target = self.counts[row].copy()
+                target[i] += j if direction == "+" else -j
+                target_row = index[tuple(target)]
+                new[target_row] += self.probability[row] * weight
+                transitions.append((row, target_row, weight, i, j))
+        total = float(new.sum())
+        if total > 0:
+            self.probability = new / total
+            self._record(("unseen", transitions, stay))
 
     def _record(self, update) -> None:
         self._updates.append(update)
@@ -302,6 +349,12 @@ class Belief:
                 for row, target, weight, _, _ in transitions:
                     previous[row] += weight * beta[target]
                 beta = previous
+            elif update[0] == "unseen":
+                _, transitions, stay = update
+                previous = stay * beta
+                for row, target, weight, _, _ in transitions:
+                    previous[row] += weight * beta[target]
+                beta = previous
             else:
                 beta = update[1] * beta
             scale = float(np.max(beta))
@@ -314,8 +367,8 @@ class Belief:
         if update[0] == "extreme":
             out = alpha * update[1]
         else:
-            _, transitions, false_alarm = update
-            out = alpha * false_alarm
+            _, transitions, stay = update     # a snap's stay is its false-alarm weight
+            out = alpha * stay
             for row, target, weight, _, _ in transitions:
                 out[target] += alpha[row] * weight
         total = float(out.sum())

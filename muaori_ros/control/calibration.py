@@ -76,7 +76,7 @@ def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, i
     """Replay the belief over each run's ordered items; returns (snap, group, units) per run.
 
     A run is (items, initial_state) where items are ("snap", Snap) and ("extreme", direction,
-    pressure) in time order, as the estimator met them."""
+    pressure, miss probability per group or None) in time order, as the estimator met them."""
     results = []
     for items, initial_state in runs:
         belief = Belief(groups, measurement_kpa=measurement_kpa)
@@ -88,7 +88,7 @@ def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, i
                 a = belief.observe_snap(snap.direction, snap.pressure_before_kpa, snap.popped_volume_ml)
                 attributed.append((snap, a.group if a.fault is None else None, a.units))
             else:
-                belief.observe_sweep_extreme(item[1], item[2])
+                belief.observe_sweep_extreme(item[1], item[2], item[3] if len(item) > 3 else None)
         results.append(attributed)
     return results
 

@@ -2,19 +2,27 @@
 
 It is what the `estimator` node runs live and what `muaori replay` runs over a log: detected
 snaps are attributed by the belief, sweeps that end without a snap feed the belief their
-extreme pressure, and the predicted tip is the forward model of the most probable state at
+extreme pressure (with, per group, the chance that the detector missed one of its snaps: a
+step the noise hides), and the predicted tip is the forward model of the most probable state at
 the measured (flow-compensated) pressure.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.special import ndtr
 
 from ..model.actuator import Actuator, Pose
-from .belief import Attribution, Belief
+from .belief import POP_VOLUME_REL_ERROR, Attribution, Belief
 from .snap_detector import DetectorConfig, Snap, SnapDetector
+
+# A group's dp/dV for its miss probability is measured within this much of its threshold.
+MISS_BAND_KPA = 1.0
+# Points of a sweep's (volume, pressure) track kept (one per window: hours at 100 Hz).
+MAX_TRACK = 100_000
 
 
 @dataclass(frozen=True)
@@ -56,6 +64,9 @@ class Estimator:
         self._recent = deque(maxlen=self.detector.config.window)
         self._recent_sum = 0.0
         self._extreme: float | None = None
+        # (volume, smoothed pressure) once a window along the current sweep: its dp/dV.
+        self._track: list[tuple[float, float]] = []
+        self._since_track = 0
         self._sweep_direction = 0
         self.pressure_kpa = 0.0     # latest compensated pressure, smoothed over a window
 
@@ -84,6 +95,10 @@ class Estimator:
             if direction != 0 and len(self._recent) == self._recent.maxlen:
                 if self._extreme is None or (self.pressure_kpa - self._extreme) * direction > 0:
                     self._extreme = self.pressure_kpa
+                self._since_track += 1
+                if self._since_track >= self._recent.maxlen and len(self._track) < MAX_TRACK:
+                    self._since_track = 0
+                    self._track.append((volume_ml, self.pressure_kpa))
         return found
 
     def finish(self) -> list[EstimatedSnap]:
@@ -102,9 +117,47 @@ class Estimator:
     def _end_sweep(self) -> None:
         if self._sweep_direction != 0 and self._extreme is not None:
             direction = "+" if self._sweep_direction > 0 else "-"
-            self.belief.observe_sweep_extreme(direction, self._extreme)
-            self.evidence.append(("extreme", direction, self._extreme))
+            miss = self._miss_probabilities(direction)
+            self.belief.observe_sweep_extreme(direction, self._extreme, miss)
+            self.evidence.append(("extreme", direction, self._extreme, miss))
         self._extreme = None
+        self._track = []
+        self._since_track = 0
+
+    def _miss_probabilities(self, direction: str) -> list[float] | None:
+        """Per group, the chance that the detector missed a snap of it on this sweep: its
+        step, the library's popped volume times dp/dV around the group's threshold, against
+        what the detector's widest windows tell from noise: the chance that its z falls
+        short of k_sigma.
+        About 0 for any stack of a few units; large for a unit of a long stack sampled
+        slowly. dp/dV is the sweep's own, measured within MISS_BAND_KPA of the threshold
+        between its snaps (the rig's stack and tubing, not the library's); where the sweep has too little
+        there, the model's compliance in the most probable state. None before the noise is
+        known."""
+        sd = self.detector.step_sd_kpa()
+        if sd is None or sd <= 0:
+            return None
+        k_sigma = self.detector.config.k_sigma
+        track = np.array(self._track) if len(self._track) >= 3 else np.empty((0, 2))
+        sign = 1 if direction == "+" else -1
+        # A point of the track averages a window: a drop of 4 of its sigmas is a snap.
+        drop = 4.0 * self.detector.noise_kpa / math.sqrt(self._recent.maxlen)
+        miss = []
+        for group in self.belief.groups:
+            threshold = group.plus_mean_kpa if direction == "+" else group.minus_mean_kpa
+            slope = _band_slope(track, threshold, MISS_BAND_KPA, sign, drop)
+            if slope is None:
+                state = self.belief.most_probable_state()
+                compliance = float(self.actuator.cavity_volume_ml(state, threshold + 0.5)
+                                   - self.actuator.cavity_volume_ml(state, threshold - 0.5))
+                slope = 1.0 / compliance if compliance > 0 else math.inf
+            z = group.pop_volume_ml * slope / sd
+            # The step is known to a factor (the popped volume to POP_VOLUME_REL_ERROR, and a
+            # snap changes the compliance too): log-normal about its estimate, plus the
+            # fitted z's own spread of 1.
+            spread = math.sqrt(POP_VOLUME_REL_ERROR ** 2 + 1.0 / z ** 2) if z > 0 else 1.0
+            miss.append(float(ndtr(math.log(k_sigma / z) / spread)) if z > 0 else 1.0)
+        return miss
 
     def _attribute(self, snap: Snap) -> EstimatedSnap:
         self.evidence.append(("snap", snap))
@@ -128,3 +181,27 @@ def run_estimator(actuator: Actuator, t_s, volume_ml, pressure_kpa,
         estimator.push(t, v, p, q)
     estimator.finish()
     return estimator
+
+
+def _band_slope(track: np.ndarray, centre_kpa: float, half_width_kpa: float,
+                direction: int, drop_kpa: float) -> float | None:
+    """dp/dV of the (volume, pressure) track within half_width of centre: one slope through
+    its runs, an intercept each, a run ending where the pressure moves against the sweep by
+    more than drop_kpa (a snap: the curve on either side of it is not one line)."""
+    if len(track) < 3:
+        return None
+    against = np.diff(track[:, 1]) * direction < -drop_kpa
+    run = np.concatenate([[0], np.cumsum(against)])
+    near = np.abs(track[:, 1] - centre_kpa) <= half_width_kpa
+    sxx = sxy = 0.0
+    for r in np.unique(run[near]):
+        points = track[near & (run == r)]
+        if len(points) < 3:
+            continue
+        dx = points[:, 0] - points[:, 0].mean()
+        sxx += float(dx @ dx)
+        sxy += float(dx @ (points[:, 1] - points[:, 1].mean()))
+    if sxx <= 0:
+        return None
+    slope = sxy / sxx
+    return slope if slope > 0 else None

@@ -66,6 +66,7 @@ import numpy as np
 from scipy.special import ndtr
 from .. import units
 from .staircase import StaircaseTracker
+from .step_pair import best_pair
 from .tubing import TUBE_SETTLE_S
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
@@ -116,6 +117,11 @@ class DetectorConfig:
     long_stride: int = 6             # the long scale tests every this many boundaries (its
                                      # z moves slowly along the sweep; the snap is then placed
                                      # to the sample by the template, as for the short scale)
+    # Two steps seconds apart in one long-scale run (step_pair.py): each must pass k_sigma by
+    # this much, the second being the best of a scan over every position. Measured on the
+    # estimator bench's 12-module stack: 0 split one unit's step in two (an unseen seed);
+    # 0.5 none; 1.0 left a pair 2 s apart (z 9.7 and 6.6) one event. None: no pairs.
+    pair_margin_sigma: float | None = 0.5
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
@@ -211,6 +217,16 @@ class SnapDetector:
         if self.config.noise_kpa is not None:
             return max(self.config.noise_kpa, self.config.lsb_kpa / math.sqrt(12.0))
         return self._sigma
+
+    def step_sd_kpa(self) -> float | None:
+        """Standard deviation of a step fitted on the detector's widest windows as they stand
+        (the long scale's after-window each side where it runs): what a snap must exceed
+        k_sigma times to be reported. None before the noise is known."""
+        sigma = self.noise_kpa
+        if sigma is None:
+            return None
+        on, after, _ = self._long
+        return sigma * math.sqrt(2.0 / (after if on else self.config.window))
 
     @property
     def direction(self) -> int:
@@ -742,12 +758,14 @@ class SnapDetector:
             if fit is not None and fit["signed_z"] > cfg.k_sigma \
                     and abs(fit["step"]) >= self._min_step_kpa(1):
                 earlier["fit"] = fit
-                out.append(self._emit(1))
+                out += self._emit(1)
                 self._runs[0] = run
-        out.append(self._emit(scale))
+        out += self._emit(scale)
         return out
 
-    def _emit(self, scale: int) -> Snap:
+    def _emit(self, scale: int) -> list[Snap]:
+        """The run's snap; on the long scale two, where the stretch around it holds two
+        steps seconds apart (step_pair.py)."""
         run = self._runs[scale]
         self._runs[scale] = None
         fit, best = run["fit"], run["best"]
@@ -781,6 +799,50 @@ class SnapDetector:
             score = -self._direction * covariance * abs(covariance) / float(du @ du)
             if score > best_score:
                 snap_at, best_score = k, score
+        if scale == 1 and self.config.pair_margin_sigma is not None:
+            pair = self._step_pair(snap_at)
+            if pair is not None:
+                return [self._snap(c, {**fit, "step": f.step, "sd": f.sd, "signed_z": f.signed_z},
+                                   slope) for c, f in pair]
+        return [self._snap(snap_at, fit, slope)]
+
+    def _step_pair(self, snap_at: int) -> list[tuple[int, object]] | None:
+        """Two steps, at sweep positions, where the data since the current segment began (up
+        to the newest sample) hold a second step beside the long scale's, each passing the
+        long scale's test with the other fitted alongside; else None."""
+        cfg = self.config
+        history = self._long_history(snap_at)
+        if history is None:
+            return None
+        w, g = cfg.window, cfg.guard
+        b0, earlier = history
+        end = min(self._offset + len(self._sweep), snap_at + g + self._long[1])
+        points, starts = [], []
+        for h0, h1 in list(reversed(earlier)) + [(b0, end)]:
+            starts.append(len(points))
+            points += self._sweep[h0 - self._offset:h1 - self._offset]
+        lead = starts[-1]        # the stretch's first sample in `points`
+        separation = 4 * w
+        pair = best_pair([q.v for q in points], [q.p for q in points],
+                         [q.flow_filtered for q in points], period_s=self._period,
+                         tau_s=cfg.tube_tau_s, sigma=self.noise_kpa, direction=self._direction,
+                         prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+                         first=lead + 4 * w, last=lead + end - b0 - g - w,
+                         min_separation=separation, start=lead + snap_at - b0, segments=starts)
+        if pair is None:
+            return None
+        floor = self._min_step_kpa(1)
+        if any(f.signed_z <= cfg.k_sigma + cfg.pair_margin_sigma or abs(f.step) < floor for f in pair) \
+                or pair[1].position - pair[0].position <= separation + 1:
+            # Pressed against the closest the pair may be: what the first step's own shape
+            # leaves (a lag a little off), not a second unit.
+            return None
+        return [(b0 + f.position - lead, f) for f in pair]
+
+    def _snap(self, snap_at: int, fit: dict, slope: float) -> Snap:
+        """The Snap at sweep position `snap_at` (the first sample after it), and what it
+        changes (_after_snap)."""
+        w = self.config.window
         before_points = [self._position(j) for j in range(snap_at - w, snap_at)]
         intercept = sum(q.p - slope * q.v for q in before_points) / w
         fit = {**fit, "intercept_before": intercept, "slope": slope}
