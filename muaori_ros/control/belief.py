@@ -165,6 +165,10 @@ class Belief:
         return int(np.argmax(self.projected_state_probabilities()))
 
     # -- evidence ---------------------------------------------------------------------------
+    def threshold(self, i: int, direction: str) -> tuple[float, float]:
+        """(mean, sigma) of group i's threshold in a direction, the measurement's error in."""
+        return self._threshold(i, direction)
+
     def _threshold(self, i: int, direction: str) -> tuple[float, float]:
         g = self.groups[i]
         if direction == "+":
@@ -272,7 +276,9 @@ class Belief:
                 continue
             ratio = survive(pressure_kpa) / denominator
             miss = 0.0 if miss_probability is None else float(miss_probability[i])
-            if miss > 0.0:
+            # A miss less likely than the floor (which stands for whatever else went wrong)
+            # is no explanation: the unit stays, as for a step the detector cannot miss.
+            if miss > MISS_FLOOR:
                 # Each unit on its own: stayed (floored, as below) or snapped unseen.
                 ratio = max(ratio, MISS_FLOOR)
                 unseen.append((i, ratio, (1.0 - ratio) * min(miss, 1.0), remaining, direction))

@@ -21,6 +21,13 @@ from .snap_detector import DetectorConfig, Snap, SnapDetector
 
 # A group's dp/dV for its miss probability is measured within this much of its threshold.
 MISS_BAND_KPA = 1.0
+# A sweep this many threshold sigmas past a group with units still to snap is searched
+# again over the group's threshold range, this many sigmas each side ...
+EXPECTED_SIGMA = 3.0
+# ... for steps of this z. Above the detector's k_sigma (6): a step that only a fit over the
+# whole range shows must also be placed in time. Measured on the estimator bench: z 8-9
+# steps placed within 0.05 s; z 5.0 and 6.4 (12-module stack, 31 Hz) 0.7 and 1.9 s off.
+EXPECTED_K_SIGMA = 7.0
 # Points of a sweep's (volume, pressure) track kept (one per window: hours at 100 Hz).
 MAX_TRACK = 100_000
 
@@ -68,6 +75,7 @@ class Estimator:
         self._track: list[tuple[float, float]] = []
         self._since_track = 0
         self._sweep_direction = 0
+        self._searched = 0          # the detector's finished sweep last searched
         self.pressure_kpa = 0.0     # latest compensated pressure, smoothed over a window
 
     @property
@@ -83,7 +91,7 @@ class Estimator:
         found = [self._attribute(s) for s in snaps]
         direction = self.detector.direction
         if direction != self._sweep_direction:
-            self._end_sweep()
+            found += self._end_sweep()
             self._sweep_direction = direction
         compensated = self.detector.compensated_kpa
         if compensated is not None:
@@ -103,7 +111,7 @@ class Estimator:
 
     def finish(self) -> list[EstimatedSnap]:
         found = [self._attribute(s) for s in self.detector.finish()]
-        self._end_sweep()
+        found += self._end_sweep()
         # One hindsight entry per event, for the latest events the belief still holds.
         hindsight = self.belief.units_in_hindsight()
         first = len(self.events) - len(hindsight)
@@ -114,15 +122,43 @@ class Estimator:
                 units_in_hindsight=units if group == event.attribution.group else event.attribution.units)
         return self.events[len(self.events) - len(found):] if found else []
 
-    def _end_sweep(self) -> None:
+    def _end_sweep(self) -> list[EstimatedSnap]:
+        found: list[EstimatedSnap] = []
         if self._sweep_direction != 0 and self._extreme is not None:
             direction = "+" if self._sweep_direction > 0 else "-"
+            found = [self._attribute(s) for s in self._expected_snaps(direction)]
             miss = self._miss_probabilities(direction)
             self.belief.observe_sweep_extreme(direction, self._extreme, miss)
             self.evidence.append(("extreme", direction, self._extreme, miss))
         self._extreme = None
         self._track = []
         self._since_track = 0
+        return found
+
+    def _expected_snaps(self, direction: str) -> list[Snap]:
+        """Snaps the sweep that just ended must hold and no event showed: for each group with
+        units still to snap in the most probable counts, where the sweep went EXPECTED_SIGMA
+        past its threshold, the detector looks through the sweep's pressures within
+        EXPECTED_SIGMA of the threshold for that many steps, fitted over that whole range at
+        once with the reported snaps held (the moving windows see a few seconds of it), at
+        EXPECTED_K_SIGMA. The units the search does not find are left to the belief's
+        unseen snaps (observe_sweep_extreme's miss probability)."""
+        detector = self.detector
+        if detector.finished_sweeps == self._searched or self._extreme is None:
+            return []
+        self._searched = detector.finished_sweeps
+        sign = 1 if direction == "+" else -1
+        counts = self.belief.most_probable_counts()
+        found: list[Snap] = []
+        for i, group in enumerate(self.belief.groups):
+            remaining = group.n_units - counts[i] if direction == "+" else counts[i]
+            mean, sd = self.belief.threshold(i, direction)
+            if remaining <= 0 or (self._extreme - mean) * sign < EXPECTED_SIGMA * sd:
+                continue
+            found += detector.search_finished_sweep(mean - EXPECTED_SIGMA * sd,
+                                                    mean + EXPECTED_SIGMA * sd, remaining,
+                                                    EXPECTED_K_SIGMA)
+        return sorted(found, key=lambda s: s.t_s)
 
     def _miss_probabilities(self, direction: str) -> list[float] | None:
         """Per group, the chance that the detector missed a snap of it on this sweep: its

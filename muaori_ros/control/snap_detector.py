@@ -66,7 +66,7 @@ import numpy as np
 from scipy.special import ndtr
 from .. import units
 from .staircase import StaircaseTracker
-from .step_pair import best_pair
+from .step_scan import best_pair, best_steps
 from .tubing import TUBE_SETTLE_S
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
@@ -80,6 +80,10 @@ LSB_STEP_FRACTION = 1.5
 STAIRCASE_NOISE_LSB = 0.4
 # After a pump start, reversal or rate change the staircase is only followed for
 # TUBE_SETTLE_S (or five tube time constants): the tube's offset settling crosses counts fast.
+
+
+# Windows of samples before a snap that give its pressure (the threshold estimate).
+BEFORE_WINDOWS = 4
 
 
 @dataclass(frozen=True)
@@ -117,7 +121,7 @@ class DetectorConfig:
     long_stride: int = 6             # the long scale tests every this many boundaries (its
                                      # z moves slowly along the sweep; the snap is then placed
                                      # to the sample by the template, as for the short scale)
-    # Two steps seconds apart in one long-scale run (step_pair.py): each must pass k_sigma by
+    # Two steps seconds apart in one long-scale run (step_scan.py): each must pass k_sigma by
     # this much, the second being the best of a scan over every position. Measured on the
     # estimator bench's 12-module stack: 0 split one unit's step in two (an unseen seed);
     # 0.5 none; 1.0 left a pair 2 s apart (z 9.7 and 6.6) one event. None: no pairs.
@@ -152,6 +156,15 @@ class Snap:
     def popped_volume_ml(self) -> float:
         """Volume the snap added (or removed) at constant pressure: |step| / (dp/dV)."""
         return abs(self.step_kpa) / self.slope_kpa_per_ml if self.slope_kpa_per_ml > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class _FinishedSweep:
+    samples: list            # its kept samples (_Sample)
+    offset: int              # sweep position of samples[0]
+    snaps: list[int]         # sweep positions of the snaps reported on it
+    direction: int
+    number: int              # sweeps finished so far, this one included
 
 
 @dataclass
@@ -208,6 +221,10 @@ class SnapDetector:
         self._sigma: float | None = None
         self._since_sigma = 0
         self._runs: list[dict | None] = [None, None]   # a run in progress per scale
+        # Sweep positions of the snaps emitted on this sweep, and the last sweep finished
+        # (what `search_finished_sweep` looks through).
+        self._sweep_snaps: list[int] = []
+        self._finished = _FinishedSweep([], 0, [], 0, 0)
         self._next = [0, 0]           # per scale: sweep position of the first boundary to test
 
     # -- public -----------------------------------------------------------------------------
@@ -217,6 +234,61 @@ class SnapDetector:
         if self.config.noise_kpa is not None:
             return max(self.config.noise_kpa, self.config.lsb_kpa / math.sqrt(12.0))
         return self._sigma
+
+    @property
+    def finished_sweeps(self) -> int:
+        """How many sweeps have ended (the number of the one `search_finished_sweep` reads)."""
+        return self._finished.number
+
+    def search_finished_sweep(self, low_kpa: float, high_kpa: float, count: int,
+                              k_sigma: float) -> list[Snap]:
+        """Snaps of the last finished sweep that it did not report: up to `count` steps
+        against the sweep where its (compensated) pressure lay within [low_kpa, high_kpa],
+        each passing `k_sigma` and the long scale's smallest step with the reported snaps
+        and each other fitted alongside (step_scan.best_steps): for a caller that knows
+        snaps must be there (the belief: units past their threshold). In time order."""
+        sweep = self._finished
+        sigma = self.noise_kpa
+        if count <= 0 or sigma is None or not sweep.samples:
+            return []
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
+        pressures = np.fromiter((q.p for q in sweep.samples), float, len(sweep.samples))
+        inside = np.flatnonzero((pressures >= low_kpa) & (pressures <= high_kpa))
+        if len(inside) < 8 * w:
+            return []
+        lo, hi = int(inside[0]), int(inside[-1]) + 1
+        points = sweep.samples[lo:hi]
+        held = [k - sweep.offset - lo for k in sweep.snaps if 0 <= k - sweep.offset - lo < hi - lo]
+        fits = best_steps([q.v for q in points], pressures[lo:hi], [q.flow_filtered for q in points],
+                          period_s=self._period, tau_s=cfg.tube_tau_s, sigma=sigma,
+                          direction=sweep.direction,
+                          prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+                          held=held, count=count, first=4 * w, last=hi - lo - g - w,
+                          min_separation=4 * w)
+        found = []
+        for fit in fits:
+            if fit.signed_z > k_sigma and abs(fit.step) >= self._min_step_kpa(1):
+                found.append(self._finished_snap(points, fit, k_sigma, sweep.direction))
+        return found
+
+    def _finished_snap(self, points: list[_Sample], fit, k_sigma: float, direction: int) -> Snap:
+        """A Snap at `fit.position` of a finished sweep's samples: the pressure before it from
+        a line through the samples before (4 windows of them)."""
+        w = self.config.window
+        c = fit.position
+        before = points[max(0, c - 4 * w):c]
+        v = np.array([q.v for q in before])
+        p = np.array([q.p for q in before])
+        slope = float(np.polyfit(v, p, 1)[0]) if len(before) >= 2 * w and np.ptp(v) > 0 else 0.0
+        sample, previous = points[c], points[c - 1]
+        pressure = float(p[-w:].mean() + slope * (sample.v - v[-w:].mean()))
+        return Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
+                    direction="+" if direction > 0 else "-",
+                    pressure_before_kpa=pressure, pressure_after_kpa=pressure + fit.step,
+                    sensor_pressure_kpa=previous.raw, step_kpa=fit.step, z=fit.signed_z,
+                    confidence=float(ndtr(fit.signed_z - k_sigma)),
+                    slope_kpa_per_ml=slope if slope > 0 else math.nan, flow_ml_min=previous.flow)
 
     def step_sd_kpa(self) -> float | None:
         """Standard deviation of a step fitted on the detector's widest windows as they stand
@@ -435,6 +507,10 @@ class SnapDetector:
                 found += self._consider(scale, candidate, candidate + g, end)
             if self._runs[scale] is not None:
                 found += self._emit_run(scale)
+        if self._sweep:
+            self._finished = _FinishedSweep(self._sweep, self._offset, self._sweep_snaps,
+                                            self._direction, self._finished.number + 1)
+        self._sweep_snaps = []
         self._sweep, self._offset, self._runs = [], 0, [None, None]
         self._sums, self._slope_start = [(0.0,) * 12], 0
         self._segments.clear()
@@ -765,7 +841,7 @@ class SnapDetector:
 
     def _emit(self, scale: int) -> list[Snap]:
         """The run's snap; on the long scale two, where the stretch around it holds two
-        steps seconds apart (step_pair.py)."""
+        steps seconds apart (step_scan.py)."""
         run = self._runs[scale]
         self._runs[scale] = None
         fit, best = run["fit"], run["best"]
@@ -843,8 +919,14 @@ class SnapDetector:
         """The Snap at sweep position `snap_at` (the first sample after it), and what it
         changes (_after_snap)."""
         w = self.config.window
-        before_points = [self._position(j) for j in range(snap_at - w, snap_at)]
-        intercept = sum(q.p - slope * q.v for q in before_points) / w
+        # The pressure before the snap: the line through up to BEFORE_WINDOWS windows of
+        # samples before it, back to where the last snap settled (at 0.3 kPa noise one
+        # window's mean alone is 0.09 kPa off). Not on a staircase (a coarse ADC), where
+        # the mean of readings on one count is off by up to half a count however many.
+        windows = 1 if self._in_staircase else BEFORE_WINDOWS
+        first = min(snap_at - w, max(snap_at - windows * w, self._slope_start, self._offset))
+        before_points = [self._position(j) for j in range(first, snap_at)]
+        intercept = sum(q.p - slope * q.v for q in before_points) / len(before_points)
         fit = {**fit, "intercept_before": intercept, "slope": slope}
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
@@ -868,6 +950,7 @@ class SnapDetector:
     def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
         """What a snap at sweep position `snap_at` (the first sample after it) changes."""
         w, g = self.config.window, self.config.guard
+        self._sweep_snaps.append(snap_at)
         # The segment this snap ends, less a sample it may have been placed late by. Past a
         # large step the curve is not the one before it (the cavity is stiffer at the higher
         # pressure, its popped branch more compliant): the earlier segments are let go.

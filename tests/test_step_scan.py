@@ -1,10 +1,10 @@
-"""The pair fit of step_pair.py on streams with known steps."""
+"""The pair fit of step_scan.py on streams with known steps."""
 import math
 
 import numpy as np
 import pytest
 
-from muaori_ros.control.step_pair import best_pair
+from muaori_ros.control.step_scan import best_pair
 
 PERIOD_S, TAU_S, NOISE = 0.02, 0.1, 0.1
 

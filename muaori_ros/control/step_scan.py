@@ -1,0 +1,182 @@
+"""Steps scanned over a whole stretch of a sweep: a pair seconds apart, or the snaps a sweep
+should hold and the detector did not report.
+
+The stretch is fitted with one curve in volume, a residual resistance on the flow (with its
+prior), and steps that relax with the tube's time constant (the sensor sees a snap through
+the tube's lag).
+
+- `best_pair`: two units of a long stack whose thresholds lie close let go a few seconds
+  apart (the first drops the pressure, the sweep climbs back, the second goes). Seen through
+  the long scale's moving windows the pair is one step of about their sum, placed between
+  them. Does a second step explain what the first leaves? The best position of a second
+  step with the first held, then the first again with the second held.
+- `best_steps`: the best `count` further steps, one at a time, with the snaps already known
+  held: what the estimator asks of a finished sweep where the belief says units must have
+  snapped and no event showed them (estimator.py).
+
+Every candidate position of a step is scored at once: adding one column to a least-squares
+fit changes its residual by `(u'e)^2 / (u'u - u'A M^-1 A'u)`, and for a relaxing step `u`
+starting at sample c all the sums over samples after c come from reverse cumulative sums
+and one first-order recursion (scipy.signal.lfilter), so a scan over n positions costs
+O(n) whatever the stretch's length.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+
+@dataclass(frozen=True)
+class StepFit:
+    position: int       # index of the first sample after the step
+    step: float         # kPa, after - before
+    sd: float           # its standard deviation
+    signed_z: float     # step / sd, signed against the sweep (positive: a snap)
+
+
+def best_pair(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
+              direction: int, prior_sd: float, first: int, last: int,
+              min_separation: int, start: int, segments: list[int] = ()
+              ) -> tuple[StepFit, StepFit] | None:
+    """The best two steps in [first, last) of the stretch (arrays of one sweep's samples:
+    volume mL, flow-compensated pressure kPa, filtered flow mL/min), starting from a step at
+    `start`; None where the stretch is too short. `prior_sd` is the residual resistance's
+    prior (0: no flow term). The arrays may begin with earlier segments of the sweep (between
+    its earlier snaps), `segments` giving where each of them and then the stretch begins:
+    the curve runs through them, an intercept each, which pins its slope and bend; positions
+    are indices into the arrays. The steps come back in order, each scored with the other
+    held."""
+    n = len(pressure)
+    if n < 8 or last - first < 2 * min_separation:
+        return None
+    base, ridge = _curve(volume, flow, start, segments, 2, sigma, prior_sd)
+    y = np.asarray(pressure, float)
+    a = _lag_factor(period_s, tau_s)
+    c1 = start
+    c2 = None
+    for _ in range(2):
+        held = _relaxing_step(n, c1, a)
+        c2, fit2 = _scan(base, ridge, y, held, a, sigma, direction, first, last,
+                         exclude=(c1 - min_separation, c1 + min_separation))
+        if fit2 is None:
+            return None
+        c1, fit1 = _scan(base, ridge, y, _relaxing_step(n, c2, a), a, sigma, direction, first,
+                         last, exclude=(c2 - min_separation, c2 + min_separation))
+        if fit1 is None:
+            return None
+    fit2 = _scan(base, ridge, y, _relaxing_step(n, c1, a), a, sigma, direction, c2, c2 + 1,
+                 exclude=(0, -1))[1]
+    if fit2 is None:
+        return None
+    return (fit1, fit2) if fit1.position < fit2.position else (fit2, fit1)
+
+
+def best_steps(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
+               direction: int, prior_sd: float, held: list[int], count: int, first: int,
+               last: int, min_separation: int) -> list[StepFit]:
+    """Up to `count` steps in [first, last) of the stretch (arrays as for best_pair), each the
+    best against the sweep with the steps at `held` (known snaps) and those found before it
+    fitted alongside, at least `min_separation` samples from all of them. The curve is a
+    cubic in volume: the stretch may span a group's whole threshold range. Each comes back
+    scored with every other step held; the caller decides which pass."""
+    n = len(pressure)
+    if n < 8 or last - first < min_separation:
+        return []
+    base, ridge = _curve(volume, flow, n // 2, (), 3, sigma, prior_sd)
+    y = np.asarray(pressure, float)
+    a = _lag_factor(period_s, tau_s)
+    known = list(held)
+    found: list[int] = []
+    for _ in range(count):
+        steps = known + found
+        position, fit = _scan(base, ridge, y, [_relaxing_step(n, c, a) for c in steps], a,
+                              sigma, direction, first, last,
+                              [(c - min_separation, c + min_separation) for c in steps] or [(0, -1)])
+        if fit is None:
+            break
+        found.append(position)
+    fits = []
+    for k, position in enumerate(found):
+        others = known + found[:k] + found[k + 1:]
+        fits.append(_scan(base, ridge, y, [_relaxing_step(n, c, a) for c in others], a, sigma,
+                          direction, position, position + 1, [(0, -1)])[1])
+    return sorted((f for f in fits if f is not None), key=lambda f: f.position)
+
+
+def _curve(volume, flow, centre: int, segments, degree: int, sigma: float, prior_sd: float):
+    """Columns of the curve (an intercept per segment, powers of the volume from `centre` up
+    to `degree`, the flow where it varies) and their ridge terms (the flow's prior)."""
+    v = np.asarray(volume, float)
+    n = len(v)
+    span = float(np.ptp(v)) or 1.0
+    x = (v - v[centre]) / span
+    bounds = list(segments) + [n] if segments else [0, n]
+    columns = []
+    for k0, k1 in zip(bounds[:-1], bounds[1:]):
+        own = np.zeros(n)
+        own[k0:k1] = 1.0
+        columns.append(own)
+    columns += [x ** k for k in range(1, degree + 1)]
+    ridge = [0.0] * len(columns)
+    q = np.asarray(flow, float)
+    if prior_sd > 0 and np.ptp(q) > 0:
+        columns.append(q - q.mean())
+        ridge.append((sigma / prior_sd) ** 2)
+    return np.column_stack(columns), ridge
+
+
+def _lag_factor(period_s: float, tau_s: float) -> float:
+    """The tube's lag per sample, exp(-period / tau); 0 for no lag."""
+    return math.exp(-period_s / tau_s) if tau_s > 0 and period_s > 0 else 0.0
+
+
+def _relaxing_step(n: int, c: int, a: float) -> np.ndarray:
+    """A unit step at sample c seen through the tube's lag: 1 - a^(k + 1/2), k samples on."""
+    u = np.zeros(n)
+    k = np.arange(n - c, dtype=float)
+    u[c:] = 1.0 - a ** (k + 0.5) if a > 0 else 1.0
+    return u
+
+
+def _scan(base, ridge, y, held, a, sigma, direction, first, last, exclude):
+    """(position, StepFit) of the best step in [first, last) outside `exclude` (an open
+    interval, or a list of them), with the base columns and `held` (a step already in the
+    model, or a list of them) fitted alongside."""
+    held = [held] if isinstance(held, np.ndarray) else list(held)
+    A = np.column_stack([base] + held)
+    M = A.T @ A + np.diag(ridge + [0.0] * len(held))
+    try:
+        beta = np.linalg.solve(M, A.T @ y)
+        m_inv = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return None, None
+    e = y - A @ beta
+    stacked = np.column_stack([e, A])
+    tail = np.cumsum(stacked[::-1], axis=0)[::-1]
+    if a > 0:
+        lagged = lfilter([1.0], [1.0, -a], stacked[::-1], axis=0)[::-1]
+        ut = tail - math.sqrt(a) * lagged
+    else:
+        ut = tail
+    m = len(y) - np.arange(len(y), dtype=float)   # samples from c to the end
+    b = math.sqrt(a)
+    if a > 0:
+        uu = m - 2.0 * b * (1.0 - a ** m) / (1.0 - a) + a * (1.0 - a ** (2.0 * m)) / (1.0 - a * a)
+    else:
+        uu = m
+    ue, au = ut[:, 0], ut[:, 1:]
+    den = uu - np.einsum("ij,jk,ik->i", au, m_inv, au)
+    candidates = np.arange(len(y))
+    allowed = (candidates >= first) & (candidates < last) & (den > 1e-9)
+    for lo, hi in [exclude] if np.ndim(exclude[0]) == 0 else exclude:
+        allowed &= ~((candidates > lo) & (candidates < hi))
+    if not np.any(allowed):
+        return None, None
+    step = np.where(allowed, ue / np.where(allowed, den, 1.0), 0.0)
+    sd = sigma / np.sqrt(np.where(allowed, den, 1.0))
+    z = np.where(allowed, -direction * step / sd, -np.inf)
+    best = int(np.argmax(z))
+    return best, StepFit(best, float(step[best]), float(sd[best]), float(z[best]))
