@@ -28,6 +28,12 @@ and timing (their time is not known to MATCH_S) and scored apart: `untimed` = ho
 them have a true snap of their direction inside their interval (not matched by a timed
 event), of how many reported. The snaps they stand for still count as missed in recall.
 
+What the logs allow: `oracle_hidden` counts the true snaps whose oracle z (step_scan.steps_at
+told every true snap's time, the true tube offset removed, the sweep's samples within
+ORACLE_KPA of the snap's pressure and ORACLE_S of its time) is below
+K_SIGMA, the detector's bar: no detector tells those from noise at its odds of a false
+event. `recall_visible` is the recall over the others.
+
 Threshold error, and the coupled pair: a unit dragged along by its partner (coupled_pair,
 built 0.5 kPa away) lets go at the partner's threshold; its own was never reached, and no
 estimator can report it from that snap. So `threshold_err_*` scores each snap against the
@@ -59,10 +65,14 @@ from bench.common import print_table, write_results  # noqa: E402
 from bench.sweep_generator import GeneratedLog, Leg, UnitTruth, generate  # noqa: E402
 from muaori_ros.control.belief import Belief  # noqa: E402
 from muaori_ros.control.replay import replay_many  # noqa: E402
+from muaori_ros.control.step_scan import steps_at  # noqa: E402
 from muaori_ros.io.pump_log import PumpLog, PumpLogRow  # noqa: E402
 from muaori_ros.model.actuator import load_actuator  # noqa: E402
 
 MATCH_S = 0.5
+ORACLE_S = 30.0         # an oracle z's stretch: at most this long either side of the snap
+ORACLE_KPA = 3.0        # ... and within this much of its pressure (where a cubic holds)
+K_SIGMA = 6.0          # the detector's bar (DetectorConfig.k_sigma)
 PENALTY = 6.0
 BLOCK_S = 0.1
 MAX_BLOCKS = 4000
@@ -167,8 +177,52 @@ def match(truth, found, untimed=()) -> dict:
             snap_matched.add(id(left[0]))
             untimed_tp += 1
     return {"untimed_tp": untimed_tp, "untimed": len(untimed), "tp": matched, "fp": false, "fn": len(truth) - matched, "reported": reported,
+            "matched": snap_matched,
             "lags": lags, "threshold_errors": threshold_errors,
             "own_threshold_errors": own_threshold_errors}
+
+
+def oracle_z(log: GeneratedLog, k_sigma: float) -> list[float]:
+    """Per true snap, the z that a fit told every snap's time makes of it: the pressure less
+    the true tube offset, ORACLE_S of samples either side within its sweep, every other true
+    snap in that stretch held (step_scan.steps_at). Below k_sigma no detector can tell the
+    step from noise at the detector's odds of a false event."""
+    t, v = log.t_s, log.volume_ml
+    flow = log.flow_ml_min
+    compensated = log.pressure_kpa - log.resistance_kpa_per_ml_min * _lagged_flow(log)
+    sigma = math.hypot(log.info.get("noise_kpa", 0.0), log.lsb_kpa / math.sqrt(12.0))
+    positions = [int(np.searchsorted(t, s.t_s)) for s in log.snaps]
+    out = []
+    for snap, at in zip(log.snaps, positions):
+        direction = 1 if snap.direction == "+" else -1
+        lo, hi = at, at
+        span = int(ORACLE_S / log.period_s)
+        level = compensated[at - 1]
+
+        def within(k):
+            return np.sign(flow[k]) == direction and abs(compensated[k] - level) <= ORACLE_KPA
+
+        while lo > 0 and at - lo < span and within(lo - 1):
+            lo -= 1
+        while hi < len(t) and hi - at < span and within(hi):
+            hi += 1
+        held = sorted({p - lo for p in positions if lo < p < hi and p != at})
+        fit = steps_at(v[lo:hi], compensated[lo:hi], flow[lo:hi], period_s=log.period_s,
+                       tau_s=log.tau_s, sigma=sigma, direction=direction, prior_sd=0.0,
+                       positions=[at - lo] + held)[0]
+        out.append(fit.signed_z if fit is not None else math.nan)
+    return out
+
+
+def _lagged_flow(log: GeneratedLog) -> np.ndarray:
+    """The true pump flow through the true tube lag: what the sensor's offset follows."""
+    filtered = np.empty_like(log.flow_ml_min)
+    acc = 0.0
+    dts = np.diff(log.t_s, prepend=log.t_s[0])
+    for i, (dt, q) in enumerate(zip(dts.tolist(), log.flow_ml_min.tolist())):
+        acc += -math.expm1(-dt / log.tau_s) * (q - acc)
+        filtered[i] = acc
+    return filtered
 
 
 def to_pump_log(log: GeneratedLog) -> PumpLog:
@@ -207,13 +261,7 @@ def run_ruptures(actuator, log: GeneratedLog):
     t, v, p = log.t_s, log.volume_ml, log.pressure_kpa
     # The oracle tube: the true pump flow through the true lag.
     flow = log.flow_ml_min
-    filtered = np.empty_like(flow)
-    acc = 0.0
-    dts = np.diff(t, prepend=t[0])
-    for i, (dt, q) in enumerate(zip(dts.tolist(), flow.tolist())):
-        acc += -math.expm1(-dt / log.tau_s) * (q - acc)
-        filtered[i] = acc
-    compensated = p - log.resistance_kpa_per_ml_min * filtered
+    compensated = p - log.resistance_kpa_per_ml_min * _lagged_flow(log)
     direction = np.sign(flow)
     found = []
     sigma_all = []
@@ -278,6 +326,17 @@ class Tally:
     untimed_tp: int = 0
     untimed: int = 0
     r_errors: list = field(default_factory=list)
+    hidden: int = 0            # true snaps of oracle z below K_SIGMA
+    visible: int = 0
+    visible_found: int = 0
+
+    def add_oracle(self, truth, scored: dict, z: list[float]) -> None:
+        for snap, snap_z in zip(truth, z):
+            if not snap_z >= K_SIGMA:
+                self.hidden += 1
+            else:
+                self.visible += 1
+                self.visible_found += id(snap) in scored["matched"]
 
     def add(self, scored: dict, final_right: bool, wall: float) -> None:
         self.tp += scored["tp"]
@@ -312,6 +371,8 @@ class Tally:
                 "threshold_err_max_kpa": float(np.max(errors)),
                 "own_threshold_err_max_kpa": float(np.max(own)),
                 "seconds": self.wall,
+                "oracle_hidden": self.hidden,
+                "recall_visible": self.visible_found / self.visible if self.visible else math.nan,
                 "r_err_max_pct": float(np.max(self.r_errors)) if self.r_errors else math.nan}
 
 
@@ -365,16 +426,20 @@ def main() -> None:
             found, untimed, final, wall, r, _ = run_ours(actuator, log)
             scored = match(log.snaps, found, untimed)
             ours.add(scored, final_right(final, log), wall)
+            z = oracle_z(log, K_SIGMA)
+            ours.add_oracle(log.snaps, scored, z)
             ours.r_errors.append(100.0 * abs(r - log.resistance_kpa_per_ml_min) / log.resistance_kpa_per_ml_min)
             entry = {"case": case.name, "seed": seed, "snaps": len(log.snaps),
                      "period_s": log.period_s, "tube_r": log.resistance_kpa_per_ml_min,
                      "tube_tau_s": log.tau_s, "muaori_r": r, "muaori_tp": scored["tp"],
                      "muaori_fp": scored["fp"], "muaori_fn": scored["fn"],
-                     "muaori_final_right": final_right(final, log)}
+                     "muaori_final_right": final_right(final, log),
+                     "oracle_z": [round(x, 2) for x in z]}
             if not args.no_baseline:
                 bfound, bfinal, bwall = run_ruptures(actuator, log)
                 bscored = match(log.snaps, bfound)
                 base.add(bscored, final_right(bfinal, log), bwall)
+                base.add_oracle(log.snaps, bscored, z)
                 entry.update({"ruptures_tp": bscored["tp"], "ruptures_fp": bscored["fp"],
                               "ruptures_fn": bscored["fn"],
                               "ruptures_final_right": final_right(bfinal, log)})
@@ -396,7 +461,7 @@ def main() -> None:
                        ("final", ""), ("untimed", ""), ("logs_perfect", "d"), ("timing_mean_abs_ms", ".0f"),
                        ("timing_max_abs_ms", ".0f"), ("threshold_err_mean_kpa", ".2f"),
                        ("threshold_err_max_kpa", ".2f"), ("own_threshold_err_max_kpa", ".2f"),
-                       ("seconds", ".1f")])
+                       ("oracle_hidden", "d"), ("recall_visible", ".2f"), ("seconds", ".1f")])
     print()
     print_table([r for r in rows if r["detector"] == "muaori"],
                 [("case", ""), ("r_err_max_pct", ".0f"), ("library_err_kpa", ".2f"),

@@ -225,7 +225,7 @@ def generate(units: list[UnitTruth], legs: list[Leg], *, resistance_kpa_per_ml_m
     for u, out in zip(units, cavity.out):
         final_out[u.delta_mm] = final_out.get(u.delta_mm, 0) + int(out)
     return GeneratedLog(t_arr, volume, reading, np.array(flows), snaps, units, final_out,
-                        R, tau_s, lsb, period_s)
+                        R, tau_s, lsb, period_s, {"noise_kpa": noise_kpa})
 
 
 def _first_crossing(cavity: _Cavity, p0: float, p1: float) -> tuple[int, float] | None:

@@ -241,3 +241,23 @@ def test_two_small_steps_two_seconds_apart_are_split_into_two_events(seed):
     assert abs(events[0].t_s - 20.0) < 0.3 and abs(events[1].t_s - 22.0) < 0.3
     assert events[0].step_kpa == pytest.approx(0.16, abs=0.05)
     assert events[1].step_kpa == pytest.approx(0.13, abs=0.05)
+
+
+def test_popped_volumes_in_a_long_stack_come_from_a_slope_that_is_not_noise(monkeypatch):
+    # Three units of 1 mL, 4 s apart, where dp/dV is 0.15 kPa/mL in 0.12 kPa noise: a chord
+    # of the millilitre before each snap rises 0.15 kPa and gave 0.4-3.7 mL; the long fit's
+    # slope gives each within 20 %.
+    import muaori_ros.control.snap_detector as detector_module
+
+    def volumes():
+        out = []
+        for seed in range(90, 100):
+            t, v, p = steps_sweep(seed, [(20.0, 0.15), (24.0, 0.15), (28.0, 0.15)],
+                                  noise_kpa=0.12, slope=0.15, duration_s=45)
+            out += [e.popped_volume_ml for e in detect_snaps(t, v, p, DetectorConfig())]
+        return np.array(out)
+
+    kept = volumes()
+    assert len(kept) == 30 and np.all(np.abs(kept - 1.0) < 0.2)
+    monkeypatch.setattr(detector_module, "CHORD_MIN_SIGMAS", 0.0)
+    assert np.max(np.abs(volumes() - 1.0)) > 1.0

@@ -84,6 +84,9 @@ STAIRCASE_NOISE_LSB = 0.4
 
 # Windows of samples before a snap that give its pressure (the threshold estimate).
 BEFORE_WINDOWS = 4
+# A chord slope (the popped volume's dp/dV) must rise this many sigmas of a block's mean (16
+# samples); below, the fit's own slope is used (the long scale's is pinned by many seconds).
+CHORD_MIN_SIGMAS = 10.0
 
 
 @dataclass(frozen=True)
@@ -927,6 +930,7 @@ class SnapDetector:
         first = min(snap_at - w, max(snap_at - windows * w, self._slope_start, self._offset))
         before_points = [self._position(j) for j in range(first, snap_at)]
         intercept = sum(q.p - slope * q.v for q in before_points) / len(before_points)
+        fitted_slope = fit["slope"]
         fit = {**fit, "intercept_before": intercept, "slope": slope}
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
@@ -944,7 +948,7 @@ class SnapDetector:
                     pressure_before_kpa=before, pressure_after_kpa=before + fit["step"],
                     sensor_pressure_kpa=previous.raw, step_kpa=fit["step"], z=z,
                     confidence=float(ndtr(z - self.config.k_sigma)),
-                    slope_kpa_per_ml=chord if chord is not None else fit["slope"],
+                    slope_kpa_per_ml=chord if chord is not None else fitted_slope,
                     flow_ml_min=previous.flow)
 
     def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
@@ -1014,14 +1018,20 @@ class SnapDetector:
                      earliest_t_s=earliest)]
 
     def _chord_slope(self, volume: float, pressure: float) -> float | None:
-        """dp/dV from the block that lies about `chord_ml` back along the sweep, if any."""
+        """dp/dV from the block that lies about `chord_ml` back along the sweep, if any, and
+        if the pressure rose over it by CHORD_MIN_SIGMAS block-mean sigmas: in a long stack
+        (0.15 kPa/mL, snaps a few millilitres apart) a chord gains a tenth of a kPa in
+        0.1 kPa noise, and a popped volume from it is anything from 0 to 20 mL."""
         span = self.config.chord_ml
         best = None
         for v, p in self._blocks:
             distance = (volume - v) * self._direction
             if distance >= 0.2 * span and (best is None or abs(distance - span) < abs(best[0] - span)):
-                best = (distance, (pressure - p) / (volume - v))
-        return best[1] if best is not None and best[1] > 0 else None
+                best = (distance, (pressure - p) / (volume - v), abs(pressure - p))
+        if best is None or not best[1] > 0:
+            return None
+        sigma = self.noise_kpa or 0.0
+        return best[1] if best[2] >= CHORD_MIN_SIGMAS * sigma / 4.0 else None
 
 
 def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:

@@ -98,12 +98,28 @@ def best_steps(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: 
         if fit is None:
             break
         found.append(position)
-    fits = []
-    for k, position in enumerate(found):
-        others = known + found[:k] + found[k + 1:]
-        fits.append(_scan(base, ridge, y, [_relaxing_step(n, c, a) for c in others], a, sigma,
-                          direction, position, position + 1, [(0, -1)])[1])
+    fits = [_fit_at(base, ridge, y, a, sigma, direction, position,
+                    known + found[:k] + found[k + 1:]) for k, position in enumerate(found)]
     return sorted((f for f in fits if f is not None), key=lambda f: f.position)
+
+
+def steps_at(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
+             direction: int, prior_sd: float, positions: list[int]) -> list[StepFit | None]:
+    """Each step at `positions` scored with all the others fitted alongside, on the cubic
+    curve of best_steps: how well the stretch shows steps whose places are known (the
+    estimator bench's oracle: what a detector told every snap's time could make of each)."""
+    n = len(pressure)
+    base, ridge = _curve(volume, flow, n // 2, (), 3, sigma, prior_sd)
+    y = np.asarray(pressure, float)
+    a = _lag_factor(period_s, tau_s)
+    return [_fit_at(base, ridge, y, a, sigma, direction, c, positions[:k] + positions[k + 1:])
+            for k, c in enumerate(positions)]
+
+
+def _fit_at(base, ridge, y, a, sigma, direction, position, others) -> StepFit | None:
+    n = len(y)
+    return _scan(base, ridge, y, [_relaxing_step(n, c, a) for c in others], a, sigma,
+                 direction, position, position + 1, [(0, -1)])[1]
 
 
 def _curve(volume, flow, centre: int, segments, degree: int, sigma: float, prior_sd: float):
