@@ -60,3 +60,15 @@ def test_an_earlier_segment_pins_the_curve_and_positions_index_the_whole_arrays(
 def test_a_stretch_too_short_for_two_steps_gives_none():
     v, p = stream([(20, -0.3)], 1, n=60)
     assert fit(v, p, start=20) is None
+
+
+@pytest.mark.parametrize("a", [0.05, 0.5, 0.9, 0.999, 0.99999])
+def test_the_blocked_tail_sums_are_the_recursion(a):
+    from muaori_ros.control.step_scan import _decayed_tail_sums
+    values = np.random.default_rng(3).normal(size=(3000, 2))
+    expected = np.zeros_like(values)
+    carry = np.zeros(2)
+    for c in range(len(values) - 1, -1, -1):
+        carry = values[c] + a * carry
+        expected[c] = carry
+    assert np.allclose(_decayed_tail_sums(values, a), expected, rtol=1e-12, atol=1e-12)

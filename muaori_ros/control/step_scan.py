@@ -17,8 +17,8 @@ the tube's lag).
 Every candidate position of a step is scored at once: adding one column to a least-squares
 fit changes its residual by `(u'e)^2 / (u'u - u'A M^-1 A'u)`, and for a relaxing step `u`
 starting at sample c all the sums over samples after c come from reverse cumulative sums
-and one first-order recursion (scipy.signal.lfilter), so a scan over n positions costs
-O(n) whatever the stretch's length.
+and one first-order recursion (`_decayed_tail_sums`, in blocks of numpy sums), so a scan
+over n positions costs O(n) whatever the stretch's length.
 """
 from __future__ import annotations
 
@@ -26,7 +26,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
+
+# Smallest weight a^k within one block of _decayed_tail_sums (far from underflow).
+_BLOCK_WEIGHT_FLOOR = 1e-100
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,26 @@ def _lag_factor(period_s: float, tau_s: float) -> float:
     return math.exp(-period_s / tau_s) if tau_s > 0 and period_s > 0 else 0.0
 
 
+def _decayed_tail_sums(values: np.ndarray, a: float) -> np.ndarray:
+    """g[c] = sum over j >= c of a^(j - c) values[j] (rows), for 0 < a < 1: the recursion
+    g[c] = values[c] + a g[c + 1], as reverse cumulative sums of values weighted by a^(j - s)
+    within blocks short enough that no weight underflows, carried from block to block."""
+    n = len(values)
+    out = np.empty_like(values, dtype=float)
+    block = max(1, int(math.log(_BLOCK_WEIGHT_FLOOR) / math.log(a))) if a < 1 else n
+    carry = np.zeros(values.shape[1:])
+    for end in range(n, 0, -block):
+        start = max(0, end - block)
+        weights = a ** np.arange(end - start, dtype=float)
+        shape = (-1,) + (1,) * (values.ndim - 1)
+        weighted = values[start:end] * weights.reshape(shape)
+        sums = np.cumsum(weighted[::-1], axis=0)[::-1] / weights.reshape(shape)
+        # ... plus what lies past the block, a^(end - c) times the carry at `end`.
+        out[start:end] = sums + carry * (a ** (end - start - np.arange(end - start))).reshape(shape)
+        carry = out[start]
+    return out
+
+
 def _relaxing_step(n: int, c: int, a: float) -> np.ndarray:
     """A unit step at sample c seen through the tube's lag: 1 - a^(k + 1/2), k samples on."""
     u = np.zeros(n)
@@ -173,8 +195,7 @@ def _scan(base, ridge, y, held, a, sigma, direction, first, last, exclude):
     stacked = np.column_stack([e, A])
     tail = np.cumsum(stacked[::-1], axis=0)[::-1]
     if a > 0:
-        lagged = lfilter([1.0], [1.0, -a], stacked[::-1], axis=0)[::-1]
-        ut = tail - math.sqrt(a) * lagged
+        ut = tail - math.sqrt(a) * _decayed_tail_sums(stacked, a)
     else:
         ut = tail
     m = len(y) - np.arange(len(y), dtype=float)   # samples from c to the end
