@@ -22,6 +22,7 @@ pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall cl
 TIME_SCALE = 10.0
 DEMO_TARGET_MM = (3.48, -6.1, 43.19)     # the demo's point (s^{10} under a light vacuum)
 WATCHED = ("/muaori/pressure", "/muaori/state", "/muaori/markers", "/muaori/pump/status")
+STALE_S = 10.0   # simulated seconds: 1 s of wall at TIME_SCALE
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +31,14 @@ def graph(tmp_path_factory):
     isolate_domain()
     from muaori_ros.ros_graph import RosGraph
     folder = tmp_path_factory.mktemp("ros_live")
+    # At 10x the wall a 0.5 s stale-pressure limit is 50 ms of wall clock: a loaded 2-core
+    # machine held the sim's readings that long and the sequencer stopped safely (a CI run).
+    # This test is about the live view; the limits are tested on their own (test_sequencer,
+    # test_pump_guard).
     ros_graph = RosGraph("demo", folder, time_scale=TIME_SCALE,
-                         overrides={"planner": {"targets_mm": "", "target_states": ""}},
+                         overrides={"planner": {"targets_mm": "", "target_states": ""},
+                                    "sequencer": {"stale_after_s": STALE_S},
+                                    "sim": {"stale_pressure_s": STALE_S}},
                          only=("sim", "estimator", "planner", "sequencer", "markers"),
                          extra_nodes=(("live", "live", {"host": "127.0.0.1", "port": 0}),)).start()
     try:
