@@ -143,3 +143,19 @@ def test_every_verb_help_shows_defaults_an_example_and_the_exit_statuses():
     check = muaori("hw", "check", "--help").stdout
     assert "(default 115200)" in check and "(default 0)" in check and "(default 1)" in check
     assert "where the sensor reads" in muaori("sim", "--help").stdout
+
+
+def test_replay_never_writes_into_the_bag_it_reads(tmp_path):
+    # A bag is a folder: its metadata.yaml and its recording are what replay reads.
+    assert muaori("run", "sweep", "--out", tmp_path / "run").returncode == 0
+    bag = tmp_path / "run" / "bag"
+    inside = sorted(p for p in bag.iterdir() if p.is_file())
+    before = {p: _digest(p) for p in inside}
+    for target in inside:
+        result = muaori("replay", bag, "--design", "paper_2unit", "--write-library", target, "--force")
+        _one_line_refusal(result, "which this command reads")
+    for option, name in (("--write-library", "new.yaml"), ("--plot", "new.png")):
+        _one_line_refusal(muaori("replay", bag, "--design", "paper_2unit", option, bag / name),
+                          "which this command reads")
+    assert {p: _digest(p) for p in inside} == before
+    assert sorted(p for p in bag.iterdir() if p.is_file()) == inside

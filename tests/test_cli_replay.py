@@ -193,3 +193,22 @@ def test_the_sweep_scenes_bag_replays_to_the_simulators_snaps_and_nothing_at_the
     # Readings before the pump's first status are not bad rows.
     assert report["log"]["skipped_rows"] == 0
     assert report["log"]["before_first_status"] >= 1
+
+
+def test_a_bag_cut_in_half_is_replayed_up_to_its_cut_and_says_so(tmp_path):
+    # A recording killed mid-run: its .mcap ends in the middle of a record and has no
+    # footer (nor a metadata.yaml). Replay reads what is whole and reports the cut, in the
+    # table and in the JSON, not as a logger warning on stderr.
+    assert muaori("run", "sweep", "--out", tmp_path / "run").returncode == 0
+    whole = next((tmp_path / "run" / "bag").glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "cut.mcap").write_bytes(whole[: len(whole) // 2])
+    before = (cut / "cut.mcap").read_bytes()
+    report = muaori("replay", cut, "--design", "paper_2unit", "--json", check_json=True)
+    problems = report["logs"][0]["problems"] if "logs" in report else report["log"]["problems"]
+    assert [p["kind"] for p in problems if p["kind"] == "unclosed"] == ["unclosed"]
+    table = muaori("replay", cut, "--design", "paper_2unit")
+    assert table.returncode == 0 and "was not closed (the recording was cut off)" in table.stdout
+    assert "not closed" not in table.stderr, table.stderr
+    assert (cut / "cut.mcap").read_bytes() == before

@@ -3,8 +3,12 @@ import time
 
 import pytest
 
+from tests.ros_support import require_ros
+
 rclpy = pytest.importorskip("rclpy")
-pytest.importorskip("muaori_msgs")
+# muaori_msgs built now (cached, under a lock), not skipped: on a fresh machine the first
+# run of the suite collects this module before any ROS test has built it.
+require_ros()
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402

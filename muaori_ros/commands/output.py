@@ -61,6 +61,10 @@ def check_output_file(path: str | os.PathLike | None, option: str, *, force: boo
         if source is not None and _same_file(target, Path(source)):
             raise OutputError(f"{option} {target} is the file this command reads; write the "
                               f"result to another file")
+        if source is not None and _inside(target, Path(source)):
+            raise OutputError(f"{option} {target} is inside {source}, which this command "
+                              f"reads (a bag's files are its recording); write the result "
+                              f"elsewhere")
     if target.is_dir():
         raise OutputError(f"{option} {target} is a folder; give a file name")
     if target.exists() and not force:
@@ -91,6 +95,16 @@ def check_output_folder(path: str | os.PathLike, option: str, holds: str) -> Pat
     if not existing.is_dir() or not os.access(existing, os.W_OK):
         raise OutputError(f"{option} {folder}: cannot create it inside {existing}")
     return folder
+
+
+def _inside(target: Path, folder: Path) -> bool:
+    """Whether `target` lies in `folder` (a folder a verb reads: a bag), at any depth."""
+    try:
+        if not folder.is_dir():
+            return False
+        return target.resolve().is_relative_to(folder.resolve())
+    except OSError:
+        return False
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -23,6 +23,7 @@ from .help import add_verb
 from .output import add_force_argument, check_output_file, check_plot_file
 
 PUMP_LOG_LOGGER = "muaori_ros.io.pump_log"
+BAG_LOGGER = "muaori_ros.io.bag"        # a bag cut off: the pump log reports it as a problem
 # Kinds of skipped rows as a person reads them (io.pump_log's LogProblem.kind).
 PROBLEM_KINDS = {"malformed": "malformed", "non_finite": "NaN or infinite", "truncated": "cut off",
                  "duplicate": "duplicated time", "out_of_order": "time out of order"}
@@ -160,14 +161,16 @@ def _problems_reported_by_us():
     """The reader logs each skipped row and gap as a warning (what the replay node's log
     shows); this command reports them in its own output, once, so it quiets that logger
     (-v shows its messages again)."""
-    logger = logging.getLogger(PUMP_LOG_LOGGER)
-    previous = logger.level
-    if logger.getEffectiveLevel() >= logging.WARNING:
-        logger.setLevel(logging.ERROR)
+    loggers = [logging.getLogger(name) for name in (PUMP_LOG_LOGGER, BAG_LOGGER)]
+    previous = [logger.level for logger in loggers]
+    for logger in loggers:
+        if logger.getEffectiveLevel() >= logging.WARNING:
+            logger.setLevel(logging.ERROR)
     try:
         yield
     finally:
-        logger.setLevel(previous)
+        for logger, level in zip(loggers, previous):
+            logger.setLevel(level)
 
 
 def _read(path: str, args: argparse.Namespace):
