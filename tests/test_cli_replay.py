@@ -59,6 +59,17 @@ def test_the_tube_is_estimated_from_the_log_when_not_given(clean_report, trace):
     tube = clean_report["tube"]
     assert tube["estimated_from_rate_changes"] >= 5
     assert tube["resistance_kpa_per_ml_min"] == pytest.approx(trace.resistance_kpa_per_ml_min, rel=0.1)
+    assert tube["resistance_source"] == "estimated" and tube["tau_source"] == "estimated"
+
+
+def test_the_table_says_where_r_and_tau_came_from_each(clean_log):
+    # R given, tau not: tau is still the log's estimate, and the line says so (it said
+    # "(given)" after tau, meaning R).
+    given_r = muaori("replay", clean_log, "--design", DESIGN, "--tube-resistance", "0.1")
+    assert given_r.returncode == 0
+    assert "kPa per mL/min (given), tau = " in given_r.stdout and " ms (estimated);" in given_r.stdout
+    both = muaori("replay", clean_log, "--design", DESIGN, "--tube-resistance", "0.1", "--tube-tau-ms", "30")
+    assert "(given), tau = 30.0 ms (given);" in both.stdout
 
 
 def test_a_damaged_log_is_reported_row_by_row_and_gives_the_same_snaps(trace, clean_report, tmp_path):

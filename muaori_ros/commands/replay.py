@@ -100,6 +100,10 @@ def report_of(result: ReplayResult) -> dict:
             tube["resistance_source"] = "estimated"
     elif config.tube_resistance_kpa_per_ml_min == 0.0:
         tube["resistance_source"] = "none (assumed 0)"
+    if result.tube is not None and config.tube_tau_s == result.tube.tau_s:
+        tube["tau_source"] = "estimated"
+    else:
+        tube["tau_source"] = "given" if config.tube_tau_s > 0 else "none (assumed 0)"
     counts = estimator.belief.most_probable_counts()
     return {
         "log": {"path": log.origin, "samples": len(log), "skipped_rows": log.skipped_rows,
@@ -282,13 +286,16 @@ def _print_log_report(report: dict) -> None:
     else:
         basis = f"{used} " + ("pump start, stop or rate change" if used == 1
                               else "pump starts, stops or rate changes")
+    if tube["resistance_source"] == "estimated":
+        r_source = (f"estimated from {basis}, +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}"
+                    f"; pump rate from the "
+                    f"{'pump status' if tube['flow_source'] == 'pump status' else 'volume column'}")
+    else:
+        r_source = tube["resistance_source"]
+    noise = report["noise_kpa"]
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
-          f"mL/min, tau = {1000 * tube['tau_s']:.1f} ms"
-          + (f" (estimated from {basis}"
-             + f", +- {tube['estimated_standard_error_kpa_per_ml_min']:.4f}; pump rate from "
-             f"the {'pump status' if tube['flow_source'] == 'pump status' else 'volume column'})"
-             if tube["resistance_source"] == "estimated" else f" ({tube['resistance_source']})")
-          + f"; noise {report['noise_kpa'] or float('nan'):.3f} kPa")
+          f"mL/min ({r_source}), tau = {1000 * tube['tau_s']:.1f} ms ({tube['tau_source']}); "
+          + (f"noise {noise:.3f} kPa" if noise is not None else "noise not known (too few samples)"))
     if report["events"]:
         print("\nsnaps")
         print(format_table(["t s", "dir", "kPa", "after kPa", "V mL", "Delta mm", "units", "p group",
