@@ -25,8 +25,9 @@ MISS_BAND_KPA = 1.0
 # again over the group's threshold range, this many sigmas each side ...
 EXPECTED_SIGMA = 3.0
 # ... for steps of this z. Above the detector's k_sigma (6): a step that only a fit over the
-# whole range shows must also be placed in time. Measured on the estimator bench: z 8-9
-# steps placed within 0.05 s; z 5.0 and 6.4 (12-module stack, 31 Hz) 0.7 and 1.9 s off.
+# whole range shows must also be placed in time. Measured on the estimator bench: a z 8.4
+# step placed 0.02 s from the truth; z 5.0 and 6.4 (12-module stack, 31 Hz) 0.7 and 1.9 s
+# off. In test_estimator_expected, the steps found are within 0.3 s.
 EXPECTED_K_SIGMA = 7.0
 # Points of a sweep's (volume, pressure) track kept (one per window: hours at 100 Hz).
 MAX_TRACK = 100_000

@@ -126,8 +126,9 @@ class DetectorConfig:
                                      # to the sample by the template, as for the short scale)
     # Two steps seconds apart in one long-scale run (step_scan.py): each must pass k_sigma by
     # this much, the second being the best of a scan over every position. Measured on the
-    # estimator bench's 12-module stack: 0 split one unit's step in two (an unseen seed);
-    # 0.5 none; 1.0 left a pair 2 s apart (z 9.7 and 6.6) one event. None: no pairs.
+    # estimator bench's 12-module stack: 0 and 0.5 split one unit's step in two (an unseen
+    # seed) until a pair pressed against its closest was refused; with that, 0.5 splits
+    # none; 1.0 left a pair 2 s apart (z 9.7 and 6.6) one event. None: no pairs.
     pair_margin_sigma: float | None = 0.5
 
     def __post_init__(self) -> None:
