@@ -74,4 +74,16 @@ def test_a_search_of_noise_alone_finds_nothing(seed):
         assert detector.push(*sample) == []
     assert detector.finish() == []
     assert detector.finished_sweeps == 1
-    assert detector.search_finished_sweep(-20.0, -10.0, 4, estimator_module.EXPECTED_K_SIGMA) == []
+    assert detector.search_finished_sweep(-20.0, -10.0, 4, estimator_module.EXPECTED_K_SIGMA, -1) == []
+
+
+def test_a_sweep_is_searched_only_for_snaps_of_its_own_direction():
+    # A sweep that ended in a stop is finished by the detector only at the next reversal:
+    # the estimator's next sweep end must not search it with the other direction's groups.
+    t, v, p, _ = deflation(80)
+    detector = SnapDetector(DetectorConfig())
+    for sample in zip(t.tolist(), v.tolist(), p.tolist()):
+        detector.push(*sample)
+    detector.finish()
+    assert detector.search_finished_sweep(-16.3, -11.7, 4, estimator_module.EXPECTED_K_SIGMA, -1)
+    assert detector.search_finished_sweep(-16.3, -11.7, 4, estimator_module.EXPECTED_K_SIGMA, 1) == []

@@ -158,7 +158,7 @@ class Estimator:
                 continue
             found += detector.search_finished_sweep(mean - EXPECTED_SIGMA * sd,
                                                     mean + EXPECTED_SIGMA * sd, remaining,
-                                                    EXPECTED_K_SIGMA)
+                                                    EXPECTED_K_SIGMA, sign)
         return sorted(found, key=lambda s: s.t_s)
 
     def _miss_probabilities(self, direction: str) -> list[float] | None:
@@ -168,9 +168,9 @@ class Estimator:
         short of k_sigma.
         About 0 for any stack of a few units; large for a unit of a long stack sampled
         slowly. dp/dV is the sweep's own, measured within MISS_BAND_KPA of the threshold
-        between its snaps (the rig's stack and tubing, not the library's); where the sweep has too little
-        there, the model's compliance in the most probable state. None before the noise is
-        known."""
+        between its snaps (the rig's stack and tubing, not the library's); where the sweep
+        has too little there, the model's compliance in the most probable state. None before
+        the noise is known."""
         sd = self.detector.step_sd_kpa()
         if sd is None or sd <= 0:
             return None
@@ -179,21 +179,24 @@ class Estimator:
         sign = 1 if direction == "+" else -1
         # A point of the track averages a window: a drop of 4 of its sigmas is a snap.
         drop = 4.0 * self.detector.noise_kpa / math.sqrt(self._recent.maxlen)
+        state = self.belief.most_probable_state()
         miss = []
-        for group in self.belief.groups:
-            threshold = group.plus_mean_kpa if direction == "+" else group.minus_mean_kpa
+        for i, group in enumerate(self.belief.groups):
+            threshold = self.belief.threshold(i, direction)[0]
             slope = _band_slope(track, threshold, MISS_BAND_KPA, sign, drop)
             if slope is None:
-                state = self.belief.most_probable_state()
                 compliance = float(self.actuator.cavity_volume_ml(state, threshold + 0.5)
                                    - self.actuator.cavity_volume_ml(state, threshold - 0.5))
                 slope = 1.0 / compliance if compliance > 0 else math.inf
             z = group.pop_volume_ml * slope / sd
+            if not z > 0 or not math.isfinite(z):
+                miss.append(1.0 if not z > 0 else 0.0)
+                continue
             # The step is known to a factor (the popped volume to POP_VOLUME_REL_ERROR, and a
             # snap changes the compliance too): log-normal about its estimate, plus the
             # fitted z's own spread of 1.
-            spread = math.sqrt(POP_VOLUME_REL_ERROR ** 2 + 1.0 / z ** 2) if z > 0 else 1.0
-            miss.append(float(ndtr(math.log(k_sigma / z) / spread)) if z > 0 else 1.0)
+            spread = math.sqrt(POP_VOLUME_REL_ERROR ** 2 + 1.0 / z ** 2)
+            miss.append(float(ndtr(math.log(k_sigma / z) / spread)))
         return miss
 
     def _attribute(self, snap: Snap) -> EstimatedSnap:

@@ -245,15 +245,17 @@ class SnapDetector:
         return self._finished.number
 
     def search_finished_sweep(self, low_kpa: float, high_kpa: float, count: int,
-                              k_sigma: float) -> list[Snap]:
+                              k_sigma: float, direction: int) -> list[Snap]:
         """Snaps of the last finished sweep that it did not report: up to `count` steps
         against the sweep where its (compensated) pressure lay within [low_kpa, high_kpa],
         each passing `k_sigma` and the long scale's smallest step with the reported snaps
         and each other fitted alongside (step_scan.best_steps): for a caller that knows
-        snaps must be there (the belief: units past their threshold). In time order."""
+        snaps must be there (the belief: units past their threshold). Only if that sweep went
+        in `direction` (+1, -1): a sweep the caller did not mean is not searched. In time
+        order."""
         sweep = self._finished
         sigma = self.noise_kpa
-        if count <= 0 or sigma is None or not sweep.samples:
+        if count <= 0 or sigma is None or not sweep.samples or sweep.direction != direction:
             return []
         cfg = self.config
         w, g = cfg.window, cfg.guard
