@@ -65,6 +65,7 @@ from bench.common import print_table, write_results  # noqa: E402
 from bench.sweep_generator import GeneratedLog, Leg, UnitTruth, generate  # noqa: E402
 from muaori_ros.control.belief import Belief  # noqa: E402
 from muaori_ros.control.replay import replay_many  # noqa: E402
+from muaori_ros.control.snap_detector import DetectorConfig  # noqa: E402
 from muaori_ros.control.step_scan import steps_at  # noqa: E402
 from muaori_ros.io.pump_log import PumpLog, PumpLogRow  # noqa: E402
 from muaori_ros.model.actuator import load_actuator  # noqa: E402
@@ -72,7 +73,7 @@ from muaori_ros.model.actuator import load_actuator  # noqa: E402
 MATCH_S = 0.5
 ORACLE_S = 30.0         # an oracle z's stretch: at most this long either side of the snap
 ORACLE_KPA = 3.0        # ... and within this much of its pressure (where a cubic holds)
-K_SIGMA = 6.0          # the detector's bar (DetectorConfig.k_sigma)
+K_SIGMA = DetectorConfig().k_sigma   # the detector's bar
 PENALTY = 6.0
 BLOCK_S = 0.1
 MAX_BLOCKS = 4000
@@ -182,9 +183,9 @@ def match(truth, found, untimed=()) -> dict:
             "own_threshold_errors": own_threshold_errors}
 
 
-def oracle_z(log: GeneratedLog, k_sigma: float) -> list[float]:
+def oracle_z(log: GeneratedLog) -> list[float]:
     """Per true snap, the z that a fit told every snap's time makes of it: the pressure less
-    the true tube offset, ORACLE_S of samples either side within its sweep, every other true
+    the true tube offset, its sweep's samples within ORACLE_KPA and ORACLE_S of it, every other true
     snap in that stretch held (step_scan.steps_at). Below k_sigma no detector can tell the
     step from noise at the detector's odds of a false event."""
     t, v = log.t_s, log.volume_ml
@@ -192,11 +193,11 @@ def oracle_z(log: GeneratedLog, k_sigma: float) -> list[float]:
     compensated = log.pressure_kpa - log.resistance_kpa_per_ml_min * _lagged_flow(log)
     sigma = math.hypot(log.info.get("noise_kpa", 0.0), log.lsb_kpa / math.sqrt(12.0))
     positions = [int(np.searchsorted(t, s.t_s)) for s in log.snaps]
+    span = int(ORACLE_S / log.period_s)
     out = []
     for snap, at in zip(log.snaps, positions):
         direction = 1 if snap.direction == "+" else -1
         lo, hi = at, at
-        span = int(ORACLE_S / log.period_s)
         level = compensated[at - 1]
 
         def within(k):
@@ -426,7 +427,7 @@ def main() -> None:
             found, untimed, final, wall, r, _ = run_ours(actuator, log)
             scored = match(log.snaps, found, untimed)
             ours.add(scored, final_right(final, log), wall)
-            z = oracle_z(log, K_SIGMA)
+            z = oracle_z(log)
             ours.add_oracle(log.snaps, scored, z)
             ours.r_errors.append(100.0 * abs(r - log.resistance_kpa_per_ml_min) / log.resistance_kpa_per_ml_min)
             entry = {"case": case.name, "seed": seed, "snaps": len(log.snaps),

@@ -300,7 +300,6 @@ class Belief:
         index = self._row_of_counts
         transitions = []
         stay = ratio ** remaining.astype(float)
-        new = self.probability * stay
         for row in np.flatnonzero(self.probability > 0):
             left = int(remaining[row])
             if left == 0:
@@ -311,13 +310,11 @@ class Belief:
                     continue
                 target = self.counts[row].copy()
                 target[i] += j if direction == "+" else -j
-                target_row = index[tuple(target)]
-                new[target_row] += self.probability[row] * weight
-                transitions.append((row, target_row, weight, i, j))
-        total = float(new.sum())
-        if total > 0:
-            self.probability = new / total
-            self._record(("unseen", transitions, stay))
+                transitions.append((row, index[tuple(target)], weight, i, j))
+        # stay >= MISS_FLOOR^n > 0 on every row: the update never empties the belief.
+        update = ("unseen", transitions, stay)
+        self.probability = self._propagate(self.probability, update)
+        self._record(update)
 
     def _record(self, update) -> None:
         self._updates.append(update)
@@ -351,12 +348,8 @@ class Belief:
                 group = max(by_group, key=by_group.get)
                 units = max((u for g, u in mass if g == group), key=lambda u: mass[(group, u)])
                 result.append((group, units, mass[(group, units)] / total if total > 0 else 0.0))
-                previous = np.full(len(beta), false_alarm) * beta
-                for row, target, weight, _, _ in transitions:
-                    previous[row] += weight * beta[target]
-                beta = previous
-            elif update[0] == "unseen":
-                _, transitions, stay = update
+            if update[0] in ("snap", "unseen"):
+                _, transitions, stay = update    # a snap's stay is its false-alarm weight
                 previous = stay * beta
                 for row, target, weight, _, _ in transitions:
                     previous[row] += weight * beta[target]

@@ -145,7 +145,7 @@ class Estimator:
         EXPECTED_K_SIGMA. The units the search does not find are left to the belief's
         unseen snaps (observe_sweep_extreme's miss probability)."""
         detector = self.detector
-        if detector.finished_sweeps == self._searched or self._extreme is None:
+        if detector.finished_sweeps == self._searched:
             return []
         self._searched = detector.finished_sweeps
         sign = 1 if direction == "+" else -1

@@ -78,8 +78,6 @@ _D2_SCALE = math.sqrt(6.0)  # a second difference of white noise has std sqrt(6)
 LSB_STEP_FRACTION = 1.5
 # ... when the noise level is below this many counts (the lsb / sqrt(12) floor is 0.29).
 STAIRCASE_NOISE_LSB = 0.4
-# After a pump start, reversal or rate change the staircase is only followed for
-# TUBE_SETTLE_S (or five tube time constants): the tube's offset settling crosses counts fast.
 
 
 # Windows of samples before a snap that give its pressure (the threshold estimate).
@@ -280,10 +278,10 @@ class SnapDetector:
 
     def _finished_snap(self, points: list[_Sample], fit, k_sigma: float, direction: int) -> Snap:
         """A Snap at `fit.position` of a finished sweep's samples: the pressure before it from
-        a line through the samples before (4 windows of them)."""
+        a line through the samples before (BEFORE_WINDOWS windows of them)."""
         w = self.config.window
         c = fit.position
-        before = points[max(0, c - 4 * w):c]
+        before = points[max(0, c - BEFORE_WINDOWS * w):c]
         v = np.array([q.v for q in before])
         p = np.array([q.p for q in before])
         slope = float(np.polyfit(v, p, 1)[0]) if len(before) >= 2 * w and np.ptp(v) > 0 else 0.0

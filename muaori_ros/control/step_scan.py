@@ -58,7 +58,6 @@ def best_pair(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: f
     y = np.asarray(pressure, float)
     a = _lag_factor(period_s, tau_s)
     c1 = start
-    c2 = None
     for _ in range(2):
         held = _relaxing_step(n, c1, a)
         c2, fit2 = _scan(base, ridge, y, held, a, sigma, direction, first, last,
