@@ -29,10 +29,10 @@ them have a true snap of their direction inside their interval (not matched by a
 event), of how many reported. The snaps they stand for still count as missed in recall.
 
 What the logs allow: `oracle_hidden` counts the true snaps whose oracle z (step_scan.steps_at
-told every true snap's time, the true tube offset removed, the sweep's samples within
-ORACLE_KPA of the snap's pressure and ORACLE_S of its time) is below
-K_SIGMA, the detector's bar: no detector tells those from noise at its odds of a false
-event. `recall_visible` is the recall over the others.
+told every true snap's time, on the curve its information criterion picks, the true tube
+offset removed, the sweep's samples within ORACLE_KPA of the snap's pressure and ORACLE_S of
+its time) is below K_SIGMA, the detector's bar: no detector tells those from noise at its
+odds of a false event. `recall_visible` is the recall over the others.
 
 Threshold error, and the coupled pair: a unit dragged along by its partner (coupled_pair,
 built 0.5 kPa away) lets go at the partner's threshold; its own was never reached, and no

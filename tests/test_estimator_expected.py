@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 import muaori_ros.control.estimator as estimator_module
+import muaori_ros.control.snap_detector as snap_detector_module
 from muaori_ros.control.estimator import Estimator
 from muaori_ros.control.snap_detector import DetectorConfig, SnapDetector
 from muaori_ros.model.actuator import load_actuator
 
+K_SIGMA = DetectorConfig().k_sigma
 TWELVE = "[2//1;3//2;4//3;2//4;3//5;4//6;2//1;3//2;4//3;2//4;3//5;4//6]"
 INWARD_KPA = (-12.5, -13.3, -14.0, -14.6)    # the four Delta 2 units (library: -14 +- 0.6)
 
@@ -44,15 +46,28 @@ def run(t, v, p):
 def test_inward_snaps_the_moving_windows_miss_are_found_by_searching_the_group_range(seed, monkeypatch):
     t, v, p, times = deflation(seed)
     found = run(t, v, p)
-    assert sorted(e.snap.t_s for e in found.events) == pytest.approx(times, abs=0.3)
+    # A step of 0.6 sigma is placed to what its likelihood allows: flat over about 0.6 s at
+    # 66 Hz (seed 85's first: z 10.5 at the true sample, 10.7 at 41 samples on).
+    assert sorted(e.snap.t_s for e in found.events) == pytest.approx(times, abs=0.7)
     assert all(e.snap.direction == "-" and e.attribution.delta_mm == 2 for e in found.events)
     assert found.belief.most_probable_counts() == (0, 0, 0)
-    monkeypatch.setattr(estimator_module, "EXPECTED_K_SIGMA", math.inf)
+    monkeypatch.setattr(estimator_module, "EXPECTED_SIGMA", math.inf)
     unsearched = run(t, v, p)
     assert unsearched.events == []
     # ... and the belief still has them in: the sweep went far past where they go, and
     # steps this small the detector misses (its miss probability for the group).
     assert unsearched.belief.most_probable_counts() == (0, 0, 0)
+
+
+def test_a_sweep_longer_than_the_windows_keep_is_searched_whole(monkeypatch):
+    # At 200 Hz the windows keep about 20 s of the sweep; the group's range was 2 minutes
+    # before the sweep's end. The samples they dropped are kept for the search.
+    t, v, p, times = deflation(80, period_s=0.005)
+    found = run(t, v, p)
+    assert sorted(e.snap.t_s for e in found.events) == pytest.approx(times, abs=0.7)
+    # The moving windows find three at 200 Hz; the fourth only the search of the whole range.
+    monkeypatch.setattr(snap_detector_module, "MAX_SWEEP_ARCHIVE", 0)
+    assert len(run(t, v, p).events) < len(times)
 
 
 def test_a_sweep_short_of_the_group_range_is_not_searched():
@@ -74,7 +89,7 @@ def test_a_search_of_noise_alone_finds_nothing(seed):
         assert detector.push(*sample) == []
     assert detector.finish() == []
     assert detector.finished_sweeps == 1
-    assert detector.search_finished_sweep(-20.0, -10.0, 4, estimator_module.EXPECTED_K_SIGMA, -1) == []
+    assert detector.search_finished_sweep(-20.0, -10.0, 4, K_SIGMA, -1) == []
 
 
 def test_a_sweep_is_searched_only_for_snaps_of_its_own_direction():
@@ -85,5 +100,5 @@ def test_a_sweep_is_searched_only_for_snaps_of_its_own_direction():
     for sample in zip(t.tolist(), v.tolist(), p.tolist()):
         detector.push(*sample)
     detector.finish()
-    assert detector.search_finished_sweep(-16.3, -11.7, 4, estimator_module.EXPECTED_K_SIGMA, -1)
-    assert detector.search_finished_sweep(-16.3, -11.7, 4, estimator_module.EXPECTED_K_SIGMA, 1) == []
+    assert detector.search_finished_sweep(-16.3, -11.7, 4, K_SIGMA, -1)
+    assert detector.search_finished_sweep(-16.3, -11.7, 4, K_SIGMA, 1) == []

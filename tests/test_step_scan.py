@@ -1,10 +1,10 @@
-"""The pair fit of step_scan.py on streams with known steps."""
+"""The pair fit and the finished-sweep search of step_scan.py on streams with known steps."""
 import math
 
 import numpy as np
 import pytest
 
-from muaori_ros.control.step_scan import best_pair
+from muaori_ros.control.step_scan import best_pair, best_steps
 
 PERIOD_S, TAU_S, NOISE = 0.02, 0.1, 0.1
 
@@ -72,3 +72,44 @@ def test_the_blocked_tail_sums_are_the_recursion(a):
         carry = values[c] + a * carry
         expected[c] = carry
     assert np.allclose(_decayed_tail_sums(values, a), expected, rtol=1e-12, atol=1e-12)
+
+
+def search(v, p, count, sigma):
+    return best_steps(v, p, np.zeros(len(v)), period_s=PERIOD_S, tau_s=TAU_S, sigma=sigma,
+                      direction=1, prior_sd=0.0, held=[], count=count, first=40,
+                      last=len(v) - 40, min_separation=48)
+
+
+def staircase(positions, size, seed, bend, n=1500, noise=0.124):
+    """A long rising stretch p = v + bend v^2 (v 0..6 mL) with drops of `size` at
+    `positions`, relaxing through the tube, in `noise`: a group's range of a long stack."""
+    rng = np.random.default_rng(seed)
+    v = np.linspace(0.0, 6.0, n)
+    p = v + bend * v * v
+    a = math.exp(-PERIOD_S / TAU_S)
+    for at in positions:
+        p[at:] += size * (1.0 - a ** (np.arange(n - at) + 0.5))
+    return v, p + rng.normal(0.0, noise, n)
+
+
+def test_small_steps_on_a_straight_stretch_are_found_with_a_straight_curve():
+    # Steps of 1 sigma, 200-300 samples apart (a long stack's smallest inward snaps), on a
+    # stretch that asks for no bend: a line shows them at about 8 sigma, where a cubic's
+    # freedom over the stretch took them to 5-6 (the bench's stack_12 before this).
+    positions = [300, 590, 790, 1070]
+    placed, zs = 0, []
+    for seed in range(1, 9):
+        v, p = staircase(positions, -0.12, seed, bend=0.0)
+        fits = search(v, p, 4, 0.124)
+        placed += [f.position for f in fits] == pytest.approx(positions, abs=15)
+        zs += [f.signed_z for f in fits]
+    assert placed >= 7
+    assert np.mean(zs) > 7.5
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6])
+def test_a_bent_stretch_without_steps_shows_none_past_the_bar(seed):
+    # The stiffening bends the curve 1.8 kPa over the stretch: a line would take the bend for
+    # steps, so the bend is bought, and what is left is noise.
+    v, p = staircase([], 0.0, seed, bend=0.05)
+    assert max(f.signed_z for f in search(v, p, 3, 0.124)) < 5

@@ -24,11 +24,12 @@ MISS_BAND_KPA = 1.0
 # A sweep this many threshold sigmas past a group with units still to snap is searched
 # again over the group's threshold range, this many sigmas each side ...
 EXPECTED_SIGMA = 3.0
-# ... for steps of this z. Above the detector's k_sigma (6): a step that only a fit over the
-# whole range shows must also be placed in time. Measured on the estimator bench: a z 8.4
-# step placed 0.02 s from the truth; z 5.0 and 6.4 (12-module stack, 31 Hz) 0.7 and 1.9 s
-# off. In test_estimator_expected, the steps found are within 0.3 s.
-EXPECTED_K_SIGMA = 7.0
+# ... for steps past the detector's own k_sigma. The range's curve is of the degree the
+# stretch asks for (step_scan.best_steps): a cubic over the whole range had taken a 12-module
+# stack's 0.1 kPa inward snaps (31 Hz) to z 4-6.4 and placed them up to 1.9 s off, which had
+# asked for a bar of 7; with the degree chosen the same four come out at z 6.3-11, placed
+# within 0.1 s (a step this small may still be placed 0.6 s off: its likelihood is that flat).
+
 # Points of a sweep's (volume, pressure) track kept (one per window: hours at 100 Hz).
 MAX_TRACK = 100_000
 
@@ -142,7 +143,7 @@ class Estimator:
         past its threshold, the detector looks through the sweep's pressures within
         EXPECTED_SIGMA of the threshold for that many steps, fitted over that whole range at
         once with the reported snaps held (the moving windows see a few seconds of it), at
-        EXPECTED_K_SIGMA. The units the search does not find are left to the belief's
+        the detector's k_sigma. The units the search does not find are left to the belief's
         unseen snaps (observe_sweep_extreme's miss probability)."""
         detector = self.detector
         if detector.finished_sweeps == self._searched:
@@ -158,7 +159,7 @@ class Estimator:
                 continue
             found += detector.search_finished_sweep(mean - EXPECTED_SIGMA * sd,
                                                     mean + EXPECTED_SIGMA * sd, remaining,
-                                                    EXPECTED_K_SIGMA, sign)
+                                                    detector.config.k_sigma, sign)
         return sorted(found, key=lambda s: s.t_s)
 
     def _miss_probabilities(self, direction: str) -> list[float] | None:

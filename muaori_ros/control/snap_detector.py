@@ -85,6 +85,10 @@ BEFORE_WINDOWS = 4
 # A chord slope (the popped volume's dp/dV) must rise this many sigmas of a block's mean (16
 # samples); below, the fit's own slope is used (the long scale's is pinned by many seconds).
 CHORD_MIN_SIGMAS = 10.0
+# Samples of a sweep kept for search_finished_sweep beyond what the windows need (the
+# windows keep about a minute at 100 Hz; a 12-module stack's inward leg runs for minutes):
+# half an hour at 100 Hz, about 30 MB.
+MAX_SWEEP_ARCHIVE = 180_000
 
 
 @dataclass(frozen=True)
@@ -162,14 +166,14 @@ class Snap:
 
 @dataclass(frozen=True)
 class _FinishedSweep:
-    samples: list            # its kept samples (_Sample)
+    samples: list            # its samples (_Sample), the archived ones first
     offset: int              # sweep position of samples[0]
     snaps: list[int]         # sweep positions of the snaps reported on it
     direction: int
     number: int              # sweeps finished so far, this one included
 
 
-@dataclass
+@dataclass(slots=True)
 class _Sample:
     index: int
     t: float
@@ -206,6 +210,10 @@ class SnapDetector:
         self._blocks: deque[tuple[float, float]] = deque(maxlen=512)
         self._block: list[tuple[float, float]] = []
         self._offset = 0              # sweep position of self._sweep[0]
+        # The sweep's samples dropped from self._sweep (the windows no longer need them), for
+        # search_finished_sweep, and the sweep position of their first.
+        self._archive: list[_Sample] = []
+        self._archive_offset = 0
         self._direction = 0
         self._previous: tuple[float, float] | None = None
         self._flow_filtered = 0.0
@@ -397,6 +405,11 @@ class SnapDetector:
             + 2 * max(cfg.window, cfg.long_window) + 2 * cfg.guard + 8
         if self._runs[0] is None and self._runs[1] is None and len(sweep) > 4 * keep:
             drop = len(sweep) - keep
+            self._archive += sweep[:drop]
+            if len(self._archive) > MAX_SWEEP_ARCHIVE:
+                cut = len(self._archive) - MAX_SWEEP_ARCHIVE
+                del self._archive[:cut]
+                self._archive_offset += cut
             del sweep[:drop]
             self._offset += drop
             while self._segments and self._segments[0][1] - self._offset < 2:
@@ -512,10 +525,13 @@ class SnapDetector:
             if self._runs[scale] is not None:
                 found += self._emit_run(scale)
         if self._sweep:
-            self._finished = _FinishedSweep(self._sweep, self._offset, self._sweep_snaps,
-                                            self._direction, self._finished.number + 1)
+            archived = self._archive_offset if self._archive else self._offset
+            self._finished = _FinishedSweep(self._archive + self._sweep, archived,
+                                            self._sweep_snaps, self._direction,
+                                            self._finished.number + 1)
         self._sweep_snaps = []
         self._sweep, self._offset, self._runs = [], 0, [None, None]
+        self._archive, self._archive_offset = [], 0
         self._sums, self._slope_start = [(0.0,) * 12], 0
         self._segments.clear()
         self._staircase = None

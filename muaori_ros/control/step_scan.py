@@ -29,6 +29,8 @@ import numpy as np
 
 # Smallest weight a^k within one block of _decayed_tail_sums (far from underflow).
 _BLOCK_WEIGHT_FLOOR = 1e-100
+# Highest degree of best_steps' curve in volume: a cubic holds over a group's threshold range.
+CURVE_DEGREES = 3
 
 
 @dataclass(frozen=True)
@@ -81,40 +83,64 @@ def best_steps(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: 
     """Up to `count` steps in [first, last) of the stretch (arrays as for best_pair), each the
     best against the sweep with the steps at `held` (known snaps) and those found before it
     fitted alongside, at least `min_separation` samples from all of them. The curve is a
-    cubic in volume: the stretch may span a group's whole threshold range. Each comes back
-    scored with every other step held; the caller decides which pass."""
+    polynomial in volume of the degree (1 to CURVE_DEGREES) that the stretch asks for with
+    those steps in it (_chosen_degree): the stretch may span a group's whole threshold
+    range, over which a cavity's stiffening may bend it or not. Each comes back scored with
+    every other step held; the caller decides which pass."""
     n = len(pressure)
     if n < 8 or last - first < min_separation:
         return []
-    base, ridge = _curve(volume, flow, n // 2, (), 3, sigma, prior_sd)
     y = np.asarray(pressure, float)
     a = _lag_factor(period_s, tau_s)
-    known = list(held)
-    found: list[int] = []
-    for _ in range(count):
-        steps = known + found
-        position, fit = _scan(base, ridge, y, [_relaxing_step(n, c, a) for c in steps], a,
-                              sigma, direction, first, last,
-                              [(c - min_separation, c + min_separation) for c in steps] or [(0, -1)])
-        if fit is None:
-            break
-        found.append(position)
+    searches = []
+    for degree in range(1, CURVE_DEGREES + 1):
+        base, ridge = _curve(volume, flow, n // 2, (), degree, sigma, prior_sd)
+        found: list[int] = []
+        for _ in range(count):
+            steps = list(held) + found
+            position, fit = _scan(base, ridge, y, [_relaxing_step(n, c, a) for c in steps], a,
+                                  sigma, direction, first, last,
+                                  [(c - min_separation, c + min_separation) for c in steps] or [(0, -1)])
+            if fit is None:
+                break
+            found.append(position)
+        searches.append((base, ridge, found))
+    base, ridge, found = min(searches, key=lambda s: _criterion(
+        s[0], s[1], y, [_relaxing_step(n, c, a) for c in list(held) + s[2]], sigma))
     fits = [_fit_at(base, ridge, y, a, sigma, direction, position,
-                    known + found[:k] + found[k + 1:]) for k, position in enumerate(found)]
+                    list(held) + found[:k] + found[k + 1:]) for k, position in enumerate(found)]
     return sorted((f for f in fits if f is not None), key=lambda f: f.position)
 
 
 def steps_at(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
              direction: int, prior_sd: float, positions: list[int]) -> list[StepFit | None]:
-    """Each step at `positions` scored with all the others fitted alongside, on the cubic
-    curve of best_steps: how well the stretch shows steps whose places are known (the
-    estimator bench's oracle: what a detector told every snap's time could make of each)."""
+    """Each step at `positions` scored with all the others fitted alongside, on the curve
+    best_steps would choose with those steps: how well the stretch shows steps whose places
+    are known (the estimator bench's oracle: what a detector told every snap's time could
+    make of each)."""
     n = len(pressure)
-    base, ridge = _curve(volume, flow, n // 2, (), 3, sigma, prior_sd)
     y = np.asarray(pressure, float)
     a = _lag_factor(period_s, tau_s)
+    steps = [_relaxing_step(n, c, a) for c in positions]
+    curves = [_curve(volume, flow, n // 2, (), degree, sigma, prior_sd)
+              for degree in range(1, CURVE_DEGREES + 1)]
+    base, ridge = min(curves, key=lambda c: _criterion(c[0], c[1], y, steps, sigma))
     return [_fit_at(base, ridge, y, a, sigma, direction, c, positions[:k] + positions[k + 1:])
             for k, c in enumerate(positions)]
+
+
+def _criterion(base, ridge, y, steps, sigma) -> float:
+    """Bayesian information criterion of the curve `base` with `steps` fitted alongside, the
+    noise's sigma known: the residual's chi-square plus log(n) per column. A higher degree
+    must buy its column's worth of fit."""
+    A = np.column_stack([base] + list(steps))
+    M = A.T @ A + np.diag(list(ridge) + [0.0] * len(steps))
+    try:
+        beta = np.linalg.solve(M, A.T @ y)
+    except np.linalg.LinAlgError:
+        return math.inf
+    e = y - A @ beta
+    return float(e @ e) / sigma ** 2 + A.shape[1] * math.log(len(y))
 
 
 def _fit_at(base, ridge, y, a, sigma, direction, position, others) -> StepFit | None:
