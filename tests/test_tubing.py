@@ -74,3 +74,24 @@ def test_on_a_coarse_adc_the_lag_is_not_read_off_a_count_or_two():
     tube = estimate_tube_resistance(t, volume, pressure, lsb_kpa=1.2)
     assert tube.tau_s == 0.0
     assert tube.resistance_kpa_per_ml_min == pytest.approx(0.12, rel=0.3)
+
+
+def test_a_cavity_that_follows_through_the_lag_leaves_no_bias_on_the_resistance():
+    # The cavity fills with the flow that has come through the tube (NUMERICS.md: it lags the
+    # pump by tau), so on either side of a change, settled, the reading is the cavity's curve
+    # tau behind the pump plus R q. Read at the change itself, the two lines also differ by
+    # the cavity's dp/dt times tau: R 8 % low for a stiff cavity (2 kPa/mL) and tau 0.2 s.
+    # What is left (-1.8 %) is the relaxation that the 0.8 s guard, 4 tau, does not wait out.
+    t, rate, volume = rounded_program()
+    t, rate, volume = t[t < 26], rate[t < 26], volume[t < 26]    # a start and a rate change
+    tau, resistance, stiffness = 0.2, 0.1, 2.0
+    lagged = np.zeros_like(rate)
+    for k in range(1, len(t)):
+        lagged[k] = lagged[k - 1] + (1 - np.exp(-(t[k] - t[k - 1]) / tau)) * (rate[k] - lagged[k - 1])
+    cavity_volume = np.concatenate([[0.0], np.cumsum(0.5 * (lagged[1:] + lagged[:-1]) * np.diff(t) / 60.0)])
+    pressure = stiffness * cavity_volume + resistance * lagged \
+        + np.random.default_rng(5).normal(0, 0.005, len(t))
+    tube = estimate_tube_resistance(t, volume, pressure)
+    assert tube.n_changes == 2
+    assert tube.tau_s == pytest.approx(tau, rel=0.1)
+    assert tube.resistance_kpa_per_ml_min == pytest.approx(resistance, rel=0.025)

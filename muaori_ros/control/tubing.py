@@ -198,6 +198,7 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
     # Rate changes: where the settled flow on each side differs.
     changes = np.flatnonzero(np.abs(np.diff(flow)) >= min_change_ml_min) + 1
     ratios, errors, taus = [], [], []
+    changes_used = []        # (before, after, t0, dq) of each change read
     last_used = -1
     i = 0
     while i < len(changes):
@@ -223,15 +224,25 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
         if abs(dq) < min_change_ml_min:
             continue
         t0 = 0.5 * (t[k - 1] + t[k_end])
-        p_before, se_before = _line_at(t[before], p[before], t0)
-        p_after, se_after = _line_at(t[after], p[after], t0)
-        ratios.append((p_after - p_before) / dq)
-        errors.append(math.hypot(se_before, se_after) / abs(dq))
+        p_before = _line_at(t[before], p[before], t0)[0]
+        p_after = _line_at(t[after], p[after], t0)[0]
         if abs(p_after - p_before) >= TAU_MIN_STEP_LSB * lsb_kpa:
             taus.extend(_relaxation_times(t, p, k, k_end, guard, after, p_before, p_after))
+        changes_used.append((before, after, t0, dq))
         last_used = k_end
-    if not ratios:
+    if not changes_used:
         return None
+    tau = float(np.median(taus)) if taus else 0.0
+    # Each side's line is read at t0 + tau, not t0: the cavity follows the pump through the
+    # tube's lag, so on either side, settled, the reading is the cavity's curve at the pump's
+    # volume of tau earlier plus R q, and the two meet, less R dq, tau after the change. Read
+    # at t0 they differ by the cavity's dp/dt times tau as well (R 1 % low for a 12-module
+    # stack at 30 mL/min, tau 0.19 s).
+    for before, after, t0, dq in changes_used:
+        p_before, se_before = _line_at(t[before], p[before], t0 + tau)
+        p_after, se_after = _line_at(t[after], p[after], t0 + tau)
+        ratios.append((p_after - p_before) / dq)
+        errors.append(math.hypot(se_before, se_after) / abs(dq))
     ratios = np.array(ratios)
     median = float(np.median(ratios))
     spread = _robust_spread(ratios, median) if len(ratios) > 1 else float(errors[0])
@@ -241,8 +252,7 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
     else:
         standard_error = max(float(np.std(ratios)) / math.sqrt(len(ratios)),
                              float(np.sqrt(np.mean(np.square(errors)) / len(ratios))))
-    return TubeEstimate(max(median, 0.0), len(ratios), spread,
-                        float(np.median(taus)) if taus else 0.0, standard_error, source)
+    return TubeEstimate(max(median, 0.0), len(ratios), spread, tau, standard_error, source)
 
 
 def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[float]:
