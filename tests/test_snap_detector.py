@@ -261,3 +261,15 @@ def test_popped_volumes_in_a_long_stack_come_from_a_slope_that_is_not_noise(monk
     assert len(kept) == 30 and np.all(np.abs(kept - 1.0) < 0.2)
     monkeypatch.setattr(detector_module, "CHORD_MIN_SIGMAS", 0.0)
     assert np.max(np.abs(volumes() - 1.0)) > 1.0
+
+
+def test_the_pressure_before_a_snap_comes_from_the_sweep_since_the_last_one():
+    # 0.4 kPa in 0.12 kPa noise at 67 Hz (a 12-module stack's outward snap): four windows
+    # before it pin the level to about 0.03 kPa; the line through the kPa before it, 5 s of
+    # samples, to about 0.01.
+    errors = []
+    for seed in range(60, 72):
+        t, v, p = steps_sweep(seed, [(20.0, 0.4)])
+        (event,) = detect_snaps(t, v, p, DetectorConfig())
+        errors.append(event.pressure_before_kpa - (-10.0 + 0.18 * -10.0))
+    assert math.sqrt(np.mean(np.square(errors))) < 0.02

@@ -82,6 +82,11 @@ STAIRCASE_NOISE_LSB = 0.4
 
 # Windows of samples before a snap that give its pressure (the threshold estimate).
 BEFORE_WINDOWS = 4
+# ... or, where the sweep since the last snap holds more, a line fitted through up to this
+# much pressure before it (a cavity's bend over 1 kPa moves a line by a few Pa). Measured on
+# the estimator bench: a 12-module stack's worst threshold error 0.083 -> 0.066 kPa, 0.3 kPa
+# noise 0.157 -> 0.133; on a staircase (coarse ADC) not used.
+BEFORE_KPA = 1.0
 # A chord slope (the popped volume's dp/dV) must rise this many sigmas of a block's mean (16
 # samples); below, the fit's own slope is used (the long scale's is pinned by many seconds).
 CHORD_MIN_SIGMAS = 10.0
@@ -952,6 +957,10 @@ class SnapDetector:
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
+        if not self._in_staircase:
+            line = self._line_before(snap_at, slope)
+            if line is not None:
+                before = line
         staircase = self._staircase.pressure_before(snap_at, sample.v) \
             if self._staircase is not None else None
         if staircase is not None:
@@ -967,6 +976,30 @@ class SnapDetector:
                     confidence=float(ndtr(z - self.config.k_sigma)),
                     slope_kpa_per_ml=chord if chord is not None else fitted_slope,
                     flow_ml_min=previous.flow)
+
+    def _line_before(self, snap_at: int, slope: float) -> float | None:
+        """The pressure just before sweep position `snap_at` from a straight line in volume
+        through the samples before it, back to where the last snap settled and over at most
+        BEFORE_KPA of pressure (where a line holds); None for fewer than BEFORE_WINDOWS
+        windows of them."""
+        w = self.config.window
+        start = max(self._slope_start, self._offset, snap_at - self.config.long_history)
+        if snap_at - start < BEFORE_WINDOWS * w:
+            return None
+        v_end = self._position(snap_at - 1).v
+        reach = BEFORE_KPA / abs(slope) if slope and math.isfinite(slope) else math.inf
+        k = snap_at - BEFORE_WINDOWS * w
+        while k > start and abs(self._position(k - 1).v - v_end) <= reach:
+            k -= 1
+        s = self._window(k, snap_at)
+        n = snap_at - k
+        sxx = s[3] - s[0] * s[0] / n
+        if not sxx > 0:
+            return None
+        b = (s[4] - s[0] * s[1] / n) / sxx
+        v0, p0, _ = self._ref
+        x = self._position(snap_at).v - v0
+        return p0 + s[1] / n + b * (x - s[0] / n)
 
     def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
         """What a snap at sweep position `snap_at` (the first sample after it) changes."""
