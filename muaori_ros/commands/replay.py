@@ -303,15 +303,24 @@ def _print_log_report(report: dict) -> None:
                            [(f"{e['t_s']:.3f}", e["direction"], f"{e['pressure_kpa']:.2f}",
                              f"{e['pressure_after_kpa']:.2f}", f"{e['volume_ml']:.2f}",
                              e["group_delta_mm"] if e["group_delta_mm"] is not None else "-",
-                             e["units"], f"{e['group_probability']:.3f}",
+                             _units(e), f"{e['group_probability']:.3f}",
                              f"{e['confidence']:.3f}", e["state_after"],
                              f"{e['state_probability']:.3f}") for e in report["events"]]))
+        if any(e["units_in_hindsight"] == 0 for e in report["events"]):
+            print("units 0: in hindsight most probably not a snap (the other events account for "
+                  "its group's units)")
     else:
         print("\nno snaps detected")
     print(f"\nfinal state {report['final_state']} (p = {report['belief'][report['final_state']]:.3f}"
           f", partial {report['partial_probability']:.3f})")
     for fault in report["faults"]:
         print(f"fault: {fault}")
+
+
+def _units(event: dict):
+    """An event's units as the whole log has them (its live count where they differ)."""
+    live, hindsight = event["units"], event["units_in_hindsight"]
+    return live if hindsight is None or hindsight == live else f"{hindsight} (live {live})"
 
 
 def _print_thresholds(report: dict, n_logs: int) -> None:

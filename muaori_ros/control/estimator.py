@@ -42,7 +42,8 @@ class EstimatedSnap:
     state_probability: float    # its probability (low when the evidence leaves it open)
     # Units in the event given the whole log (set when the log ends; None live): a pair that
     # let go in one sample, read as one by its size alone, is two once no second snap of
-    # the group follows where its threshold said one must.
+    # the group follows where its threshold said one must; 0 where the event was most
+    # probably a false alarm (its group's units all accounted for by the other events).
     units_in_hindsight: int | None = None
 
     def as_dict(self, diagram) -> dict:
@@ -119,9 +120,11 @@ class Estimator:
         first = len(self.events) - len(hindsight)
         for k, (group, units, _) in enumerate(hindsight):
             event = self.events[first + k]
-            self.events[first + k] = replace(
-                event,
-                units_in_hindsight=units if group == event.attribution.group else event.attribution.units)
+            if group is None:
+                units = 0           # most probably a false alarm, given what followed
+            elif group != event.attribution.group:
+                units = event.attribution.units
+            self.events[first + k] = replace(event, units_in_hindsight=units)
         return self.events[len(self.events) - len(found):] if found else []
 
     def _end_sweep(self) -> list[EstimatedSnap]:
