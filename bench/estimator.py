@@ -15,10 +15,14 @@ cases (the table of issue 12, plus defects), several seeds each.
   Its events go through the same belief (library thresholds) for the final state.
 
 Scored per log: precision and recall of unit snaps (a true snap matched by direction within
-`MATCH_S`; an event of m units matches m snaps), timing error (reported minus true time),
-final state (units out per group all right), threshold error (|reported cavity pressure -
-the cavity pressure at which the unit let go| over matched snaps), seconds of computation,
-and for muaori the tube resistance error.
+`MATCH_S`; an event of m units matches m snaps, m as the replay reports it given the whole
+log, `units_in_hindsight`: an event it then holds a false alarm, 0 units, is not scored as
+reported, and ruptures' events get the same hindsight from their belief), timing error
+(reported minus true time), final state (units out per group all right), threshold error
+(|reported cavity pressure - the cavity pressure at which the unit let go| over matched
+snaps), seconds of computation, and for muaori the tube resistance error. Timing and
+threshold error are also given over the true snaps both detectors found (`common_*`): a
+detector that finds only the large steps is otherwise scored on its easiest snaps.
 
 Untimed snaps: on a coarse ADC a snap under one count that crosses no count boundary leaves
 no mark in time, only a dwell between two count crossings longer than the others
@@ -155,6 +159,7 @@ def match(truth, found, untimed=()) -> dict:
     slots = [[f, f[3]] for f in found]      # remaining units each event can explain
     lags, threshold_errors, own_threshold_errors = [], [], []
     snap_matched = set()
+    per_snap = {}                           # id(snap) -> (lag, threshold error)
     matched = 0
     for snap in truth:
         near = [s for s in slots if s[1] > 0 and s[0][1] == snap.direction
@@ -167,6 +172,7 @@ def match(truth, found, untimed=()) -> dict:
         snap_matched.add(id(snap))
         lags.append(best[0][0] - snap.t_s)
         threshold_errors.append(abs(best[0][4] - snap.let_go_kpa))
+        per_snap[id(snap)] = (lags[-1], threshold_errors[-1])
         own_threshold_errors.append(abs(best[0][4] - snap.threshold_kpa))
     reported = sum(max(1, f[3]) for f in found)
     false = sum(s[1] for s in slots)
@@ -178,7 +184,7 @@ def match(truth, found, untimed=()) -> dict:
             snap_matched.add(id(left[0]))
             untimed_tp += 1
     return {"untimed_tp": untimed_tp, "untimed": len(untimed), "tp": matched, "fp": false, "fn": len(truth) - matched, "reported": reported,
-            "matched": snap_matched,
+            "matched": snap_matched, "per_snap": per_snap,
             "lags": lags, "threshold_errors": threshold_errors,
             "own_threshold_errors": own_threshold_errors}
 
@@ -238,15 +244,23 @@ def run_ours(actuator, log: GeneratedLog):
     (result,), fitted = replay_many(actuator, [pump_log])
     wall = time.perf_counter() - start
     est = result.estimator
-    found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm,
-              max(1, e.units_in_hindsight if e.units_in_hindsight is not None else e.attribution.units),
-              e.snap.pressure_before_kpa) for e in est.events if e.snap.earliest_t_s is None]
+    found = [(e.snap.t_s, e.snap.direction, e.attribution.delta_mm, _units(e),
+              e.snap.pressure_before_kpa) for e in est.events
+             if e.snap.earliest_t_s is None and _units(e) > 0]
     untimed = [(e.snap.earliest_t_s, e.snap.t_s, e.snap.direction) for e in est.events
                if e.snap.earliest_t_s is not None]
     counts = est.belief.most_probable_counts()
     final = {g.delta_mm: c for g, c in zip(est.belief.groups, counts)}
     r = result.config.tube_resistance_kpa_per_ml_min
     return found, untimed, final, wall, r, result
+
+
+def _units(event) -> int:
+    """An event's units as the replay reports them given the whole log: 0 for an event it
+    then holds a false alarm (not scored as reported), at least 1 otherwise."""
+    if event.units_in_hindsight is not None:
+        return event.units_in_hindsight
+    return max(1, event.attribution.units)
 
 
 def _moving_average(x: np.ndarray, width: int) -> np.ndarray:
@@ -306,6 +320,12 @@ def run_ruptures(actuator, log: GeneratedLog):
     for event in found:
         attribution = belief.observe_snap(event[1], event[4])
         event[2] = attribution.delta_mm
+    # The same hindsight as muaori's: an event the belief then holds a false alarm is dropped.
+    hindsight = belief.units_in_hindsight()
+    for event, (group, _, _) in zip(found[len(found) - len(hindsight):], hindsight):
+        if group is None:
+            event[3] = 0
+    found = [f for f in found if f[3] > 0]
     counts = belief.most_probable_counts()
     final = {g.delta_mm: c for g, c in zip(belief.groups, counts)}
     return [tuple(f) for f in found], final, time.perf_counter() - start
@@ -330,6 +350,15 @@ class Tally:
     hidden: int = 0            # true snaps of oracle z below K_SIGMA
     visible: int = 0
     visible_found: int = 0
+    common_lags: list = field(default_factory=list)      # over the snaps both detectors found
+    common_threshold_errors: list = field(default_factory=list)
+
+    def add_common(self, scored: dict, other: dict) -> None:
+        """Timing and threshold error over the true snaps that `other` matched too."""
+        for key in scored["per_snap"].keys() & other["per_snap"].keys():
+            lag, error = scored["per_snap"][key]
+            self.common_lags.append(lag)
+            self.common_threshold_errors.append(error)
 
     def add_oracle(self, truth, scored: dict, z: list[float]) -> None:
         for snap, snap_z in zip(truth, z):
@@ -374,7 +403,17 @@ class Tally:
                 "seconds": self.wall,
                 "oracle_hidden": self.hidden,
                 "recall_visible": self.visible_found / self.visible if self.visible else math.nan,
-                "r_err_max_pct": float(np.max(self.r_errors)) if self.r_errors else math.nan}
+                "r_err_max_pct": float(np.max(self.r_errors)) if self.r_errors else math.nan,
+                **self._common()}
+
+    def _common(self) -> dict:
+        if not self.common_lags:
+            return {}
+        lags, errors = np.abs(self.common_lags), np.array(self.common_threshold_errors)
+        return {"common_snaps": len(lags), "common_timing_mean_abs_ms": float(np.mean(lags) * 1e3),
+                "common_timing_max_abs_ms": float(np.max(lags) * 1e3),
+                "common_threshold_err_mean_kpa": float(np.mean(errors)),
+                "common_threshold_err_max_kpa": float(np.max(errors))}
 
 
 def calibration_errors(actuator, logs, results_fitted) -> dict:
@@ -441,6 +480,8 @@ def main() -> None:
                 bscored = match(log.snaps, bfound)
                 base.add(bscored, final_right(bfinal, log), bwall)
                 base.add_oracle(log.snaps, bscored, z)
+                ours.add_common(scored, bscored)
+                base.add_common(bscored, scored)
                 entry.update({"ruptures_tp": bscored["tp"], "ruptures_fp": bscored["fp"],
                               "ruptures_fn": bscored["fn"],
                               "ruptures_final_right": final_right(bfinal, log)})
@@ -463,6 +504,12 @@ def main() -> None:
                        ("timing_max_abs_ms", ".0f"), ("threshold_err_mean_kpa", ".2f"),
                        ("threshold_err_max_kpa", ".2f"), ("own_threshold_err_max_kpa", ".2f"),
                        ("oracle_hidden", "d"), ("recall_visible", ".2f"), ("seconds", ".1f")])
+    if not args.no_baseline:
+        print("\nover the true snaps both detectors found")
+        print_table(rows, [("case", ""), ("detector", ""), ("common_snaps", "d"),
+                           ("common_timing_mean_abs_ms", ".0f"), ("common_timing_max_abs_ms", ".0f"),
+                           ("common_threshold_err_mean_kpa", ".3f"),
+                           ("common_threshold_err_max_kpa", ".3f")])
     print()
     print_table([r for r in rows if r["detector"] == "muaori"],
                 [("case", ""), ("r_err_max_pct", ".0f"), ("library_err_kpa", ".2f"),
