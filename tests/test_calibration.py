@@ -79,3 +79,18 @@ def test_the_loader_refuses_a_bad_observation_count(library_data):
     library_data["module_types"]["2"]["thresholds_kpa"]["plus"].update(n=0, source="calibrated")
     with pytest.raises(Exception, match=r"thresholds_kpa\.plus\.n: must be a whole number >= 1"):
         parse_library(library_data)
+
+
+
+def test_an_event_that_was_a_false_alarm_in_hindsight_is_no_observation():
+    # paper_3unit on the simulator, its sensor reading 0.8 kPa lower from between the first
+    # two outward snaps on (a fitting slipping, say): the detector reports that drop, the
+    # belief takes it for Delta 4 live and for a false alarm once both Delta 4 units have
+    # snapped after it. The fit must rest on the two real snaps only.
+    trace = simulate("[4\\\\2;3//6;4\\\\2]", seed=1, cycles=1, rate=10.0, rate_changes=False)
+    first, second = sorted(s.t_s for s in trace.snaps if s.direction == "+")[:2]
+    pressure = trace.pressure_kpa - np.where(trace.t_s >= 0.5 * (first + second), 0.8, 0.0)
+    estimator = run_estimator(trace.actuator, trace.t_s, trace.volume_ml, pressure, config_for(trace))
+    assert [e.units_in_hindsight for e in estimator.events if e.snap.direction == "+"] == [1, 0, 1, 1]
+    fitted, _ = calibrate(trace.actuator, [(estimator.evidence, 0)])
+    assert fitted[4]["plus"].n == 2

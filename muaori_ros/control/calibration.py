@@ -2,7 +2,8 @@
 
 Every attributed snap is one observation of a unit's threshold: the flow-compensated
 pressure just before it (the cavity pressure at which the unit let go). An event the belief
-reads as m units at once counts m times. Attribution uses the library's thresholds, which
+reads as m units at once counts m times, as the whole log has it (a false alarm in
+hindsight not at all). Attribution uses the library's thresholds, which
 may be rough estimates, so the fit iterates: attribute with the current thresholds, refit
 mean and spread per group and direction, attribute again, until the attribution stops
 changing. The detector runs once; only the belief is replayed.
@@ -73,7 +74,10 @@ def _estimate(values: list[float]) -> ThresholdEstimate:
 
 def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, int | None]],
                      measurement_kpa: float = 0.5) -> list[list[tuple[Snap, int | None, int]]]:
-    """Replay the belief over each run's ordered items; returns (snap, group, units) per run.
+    """Replay the belief over each run's ordered items; returns (snap, group, units) per run,
+    each snap as the whole run has it (Belief.units_in_hindsight: a pair read as one is two,
+    an event that was most probably a false alarm is group None) where the belief still holds
+    its update, else as attributed when it came.
 
     A run is (items, initial_state) where items are ("snap", Snap) and ("extreme", direction,
     pressure, miss probability per group or None) in time order, as the estimator met them."""
@@ -89,6 +93,10 @@ def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, i
                 attributed.append((snap, a.group if a.fault is None else None, a.units))
             else:
                 belief.observe_sweep_extreme(item[1], item[2], item[3] if len(item) > 3 else None)
+        hindsight = belief.units_in_hindsight()
+        first = len(attributed) - len(hindsight)
+        for k, (group, units, _) in enumerate(hindsight):
+            attributed[first + k] = (attributed[first + k][0], group, units)
         results.append(attributed)
     return results
 
