@@ -97,6 +97,13 @@ def test_a_log_without_the_columns_exits_2_with_one_line(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
+def test_a_noise_of_zero_exits_2_with_one_line(clean_log):
+    # z is a step over its noise: 0 would divide by it (an internal error before this).
+    result = muaori("replay", clean_log, "--design", DESIGN, "--noise-kpa", "0")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "--noise-kpa must be a finite number > 0, got 0" in result.stderr
+
+
 def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):
     plot, library = outputs
     assert clean_report["library_written"] == str(library)

@@ -58,7 +58,7 @@ def register(subparsers) -> None:
                         help="tube time constant R C (default: estimated from the relaxation "
                              "after the log's rate changes)")
     parser.add_argument("--noise-kpa", metavar="KPA", type=float, default=None,
-                        help="sensor noise, one sigma (default: estimated from the log)")
+                        help="sensor noise, one sigma, > 0 (default: estimated from the log)")
     parser.add_argument("--initial-state", metavar="BITS", default=None,
                         help="state at the start of the log, e.g. 000 (default: all in); "
                              "'unknown' for a uniform belief")
@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
         initial = actuator.diagram.parse_state(args.initial_state)
     check_option("--tube-tau-ms", args.tube_tau_ms, at_least=0.0)
     check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
-    check_option("--noise-kpa", args.noise_kpa, at_least=0.0)
+    check_option("--noise-kpa", args.noise_kpa, above=0.0)
     paths = log_paths(args.log)
     reads = [*paths, args.library, args.design]
     check_output_file(args.write_library, "--write-library", force=args.force,
