@@ -230,8 +230,9 @@ def test_two_steps_seconds_apart_are_two_events(seed):
 
 
 # Two units of a long stack 2 s apart (0.16 then 0.13 kPa in 0.13 kPa noise): seen through
-# the long scale's moving windows, one step between them; seeds where that happens.
-@pytest.mark.parametrize("seed", [53, 55, 57, 59, 61])
+# the long scale's moving windows, one step between them; seeds where that happens (53 no
+# longer: the long scale's step is now placed at the first, and the second found after it).
+@pytest.mark.parametrize("seed", [55, 57, 59, 61, 62])
 def test_two_small_steps_two_seconds_apart_are_split_into_two_events(seed):
     t, v, p = steps_sweep(seed, [(20.0, 0.16), (22.0, 0.13)], noise_kpa=0.13, slope=0.15)
     merged = detect_snaps(t, v, p, DetectorConfig(pair_margin_sigma=None))
@@ -273,3 +274,41 @@ def test_the_pressure_before_a_snap_comes_from_the_sweep_since_the_last_one():
         (event,) = detect_snaps(t, v, p, DetectorConfig())
         errors.append(event.pressure_before_kpa - (-10.0 + 0.18 * -10.0))
     assert math.sqrt(np.mean(np.square(errors))) < 0.02
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_a_snap_seen_through_a_slow_tube_is_placed_where_it_happened(direction):
+    # tau 0.19 s at 95 Hz: the guard after a boundary is 54 samples, and a boundary anywhere
+    # up to a guard before the snap passes the windows' test. The run's best fell 0.3-0.5 s
+    # early on the estimator bench; the step relaxing with the tube's lag is placed on it.
+    period, tau = 0.0105, 0.19
+    lags = []
+    for seed in range(30, 38):
+        rng = np.random.default_rng(seed)
+        t = np.arange(0.0, 40.0, period)
+        v = direction * 0.5 * t
+        relax = np.where(t >= 20.0, 1.0 - np.exp(-np.clip(t - 20.0, 0.0, None) / tau), 0.0)
+        p = direction * (5.0 + 0.18 * np.abs(v) - 0.3 * relax) + rng.normal(0.0, 0.12, len(t))
+        config = DetectorConfig(tube_tau_s=tau, guard=int(math.ceil(3 * tau / period)))
+        (event,) = detect_snaps(t, np.round(v, 3), p, config)
+        lags.append(event.t_s - 20.0)
+    assert np.max(np.abs(lags)) < 0.15
+
+
+def test_a_snap_through_a_tube_whose_lag_the_log_did_not_show_is_placed_on_its_start():
+    # tau 0.16 s, but the detector told none (a log whose rate steps were too small for its
+    # ADC to read the lag off): a plain step fits the relaxation half-way, 60-80 ms late; the
+    # lag that fits best of a few puts it within 40 ms. And one event: with a guard of 3
+    # samples the long scale's curve began mid-relaxation, and 10-16 false events followed
+    # in half the seeds; the lag fitted sets the samples skipped after the snap.
+    period, tau = 0.0105, 0.16
+    lags = []
+    for seed in range(30, 38):
+        rng = np.random.default_rng(seed)
+        t = np.arange(0.0, 40.0, period)
+        v = 10.0 / 60.0 * t
+        relax = np.where(t >= 20.0, 1.0 - np.exp(-np.clip(t - 20.0, 0.0, None) / tau), 0.0)
+        p = 5.0 + 2.0 * v - 1.9 * relax + rng.normal(0.0, 0.05, len(t))
+        (event,) = detect_snaps(t, np.round(v, 3), p, DetectorConfig())
+        lags.append(event.t_s - 20.0)
+    assert np.max(np.abs(lags)) < 0.04

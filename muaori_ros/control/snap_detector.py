@@ -66,7 +66,7 @@ import numpy as np
 from scipy.special import ndtr
 from .. import units
 from .staircase import StaircaseTracker
-from .step_scan import best_pair, best_steps
+from .step_scan import best_pair, best_step, best_steps
 from .tubing import TUBE_SETTLE_S
 
 # Trimmed RMS of |N(0,1)| keeping the lowest 98 %: divide by it to undo the trimming bias.
@@ -87,6 +87,8 @@ BEFORE_WINDOWS = 4
 # the estimator bench: a 12-module stack's worst threshold error 0.083 -> 0.066 kPa, 0.3 kPa
 # noise 0.157 -> 0.133; on a staircase (coarse ADC) not used.
 BEFORE_KPA = 1.0
+# Lags (in samples) a short-scale step's place is fitted with where the tube's is not known.
+UNKNOWN_LAG_SAMPLES = (0, 2, 5, 10, 20)
 # A chord slope (the popped volume's dp/dV) must rise this many sigmas of a block's mean (16
 # samples); below, the fit's own slope is used (the long scale's is pinned by many seconds).
 CHORD_MIN_SIGMAS = 10.0
@@ -141,6 +143,8 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.window < 3 or self.guard < 0:
             raise ValueError("window must be >= 3 samples and guard >= 0")
+        if self.noise_kpa is not None and not self.noise_kpa > 0:
+            raise ValueError("noise_kpa must be > 0 (None: estimated online)")
 
 
 @dataclass(frozen=True)
@@ -670,24 +674,35 @@ class SnapDetector:
         return b0, self._earlier_segments(history - (candidate - b0), floor)
 
     def _locate_long(self, best: int) -> int:
-        """Where a long-scale step lies: the boundary that explains one fixed stretch of data
-        best (the largest z with the before-window's start and the after-window's end held).
-        The run's own best is not it: its windows move with the boundary, and a step only
-        a few samples inside a long before-window hardly shows, so the z of moving windows
-        stays high for a long way past the step and its noisy maximum falls late."""
+        """Where a long-scale step lies: the position of a step relaxing with the tube's lag
+        that explains the stretch around the run's best, the segment's history and earlier
+        segments included, best (step_scan.best_step). The run's own best is not it: its
+        windows move with the boundary, and a step only a few samples inside a long
+        before-window hardly shows, so the z of moving windows stays high for a long way past
+        the step and its noisy maximum falls late. (A plain step with a guard after it, its
+        stretch's ends held, was placed early by about 2 tube time constants: the guard moved
+        with the boundary and an earlier one bought more samples after it.)"""
         history = self._long_history(best)
         if history is None:
             return best
         b0, earlier = history
-        w, g = self.config.window, self.config.guard
+        cfg = self.config
+        w, g = cfg.window, cfg.guard
         after = self._scale_windows(1)[0]
-        a1 = min(best + g + after // 2, self._offset + len(self._sweep))
-        located, located_z = best, -math.inf
-        for k in range(max(b0 + 4 * w, best - after // 2), min(best + after // 4, a1 - g - w) + 1):
-            fit = self._bent_step_fit(b0, k, k + g, a1, earlier)
-            if fit is not None and fit["signed_z"] > located_z:
-                located, located_z = k, fit["signed_z"]
-        return located
+        end = min(best + g + after // 2, self._offset + len(self._sweep))
+        points, starts = [], []
+        for h0, h1 in list(reversed(earlier)) + [(b0, end)]:
+            starts.append(len(points))
+            points += self._sweep[h0 - self._offset:h1 - self._offset]
+        lead = starts[-1] - b0     # a sweep position's index in `points`, less the position
+        fit = best_step([q.v for q in points], [q.p for q in points],
+                        [q.flow_filtered for q in points], period_s=self._period,
+                        tau_s=cfg.tube_tau_s, sigma=self.noise_kpa, direction=self._direction,
+                        prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+                        first=lead + max(b0 + 4 * w, best - after // 2),
+                        last=lead + min(best + after // 4, end - w) + 1,
+                        centre=lead + best, segments=starts)
+        return best if fit is None else fit.position - lead
 
     def _pressure_floor(self, candidate: int) -> int:
         """First sweep position within `long_history_kpa` of the boundary's pressure: a
@@ -871,9 +886,8 @@ class SnapDetector:
         self._runs[scale] = None
         fit, best = run["fit"], run["best"]
         w, g = self.config.window, self.config.guard
-        sigma = self.noise_kpa or 0.0
-        # Where exactly: the boundary whose template (a step relaxing with the tube's time
-        # constant, on the history's slope) explains the samples around the run best. A
+        # Where exactly: the position of a step relaxing with the tube's time constant that
+        # explains the samples around the run's best (_locate_short, _locate_long). A
         # threshold on single residuals, or a plain step split, would be late by the lag.
         last = self._offset + len(self._sweep)
         reach = g if scale == 0 else max(g, self.config.long_stride)   # the long scale's best
@@ -882,30 +896,49 @@ class SnapDetector:
         slope = self._line_slope(h0, first) if first - h0 >= 2 * w else None
         if slope is None:
             slope = fit["slope"]
-        snap_at, best_score = best, -math.inf
-        tau = self.config.tube_tau_s
+        settle = 0
         if scale == 1:
-            # A step too small for the short windows is too small for the template too.
+            # A step too small for the short windows needs the long scale's whole stretch.
             snap_at = run["located"] if run.get("located_for") == best else self._locate_long(best)
-            first = last
-        for k in range(first, min(best + reach, last - w - g) + 1):
-            points = [self._position(j) for j in range(k - w, k + w + g)]
-            t_snap = 0.5 * (points[w - 1].t + points[w].t)
-            y = np.array([q.p - slope * q.v for q in points])
-            u = np.array([0.0 if j < w else (1.0 if tau <= 0 else -math.expm1(-(q.t - t_snap) / tau))
-                          for j, q in enumerate(points)])
-            du = u - u.mean()
-            covariance = float(du @ (y - y.mean()))
-            # Signed against the sweep: only a drop (inflating) or rise (deflating) counts.
-            score = -self._direction * covariance * abs(covariance) / float(du @ du)
-            if score > best_score:
-                snap_at, best_score = k, score
+        else:
+            # The stretch runs to the newest sample: the run goes out a guard and a window
+            # past its best, and with a guard of several samples (a slow tube) its best may
+            # lie anywhere up to a guard before the step, whose relaxation the fit follows.
+            snap_at, lag = self._locate_short(h0, first, min(best + reach, last - w) + 1, last, best)
+            settle = 5 * lag
         if scale == 1 and self.config.pair_margin_sigma is not None:
             pair = self._step_pair(snap_at)
             if pair is not None:
                 return [self._snap(c, {**fit, "step": f.step, "sd": f.sd, "signed_z": f.signed_z},
                                    slope) for c, f in pair]
-        return [self._snap(snap_at, fit, slope)]
+        return [self._snap(snap_at, fit, slope, settle)]
+
+    def _locate_short(self, h0: int, first: int, last: int, end: int, best: int) -> tuple[int, int]:
+        """Where a short-scale step lies: the position in [first, last) of a step relaxing
+        with the tube's lag that explains the samples [h0, end) best (step_scan.best_step),
+        `best` if none is allowed; and the lag it was fitted with where the tube's is not
+        known (samples; else 0)."""
+        cfg = self.config
+        points = self._sweep[h0 - self._offset:end - self._offset]
+        if last <= first or len(points) < 8:
+            return best, 0
+        # A tube whose lag the log did not show (tau 0: its rate changes too small for the
+        # ADC) may still lag: then the lag too is the one that fits best, of a few.
+        lags = (None,) if cfg.tube_tau_s > 0 else UNKNOWN_LAG_SAMPLES
+        fits = []
+        for lag in lags:
+            fit = best_step([q.v for q in points], [q.p for q in points],
+                            [q.flow_filtered for q in points], period_s=self._period,
+                            tau_s=cfg.tube_tau_s if lag is None else lag * self._period,
+                            sigma=self.noise_kpa or 1.0, direction=self._direction,
+                            prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+                            first=first - h0, last=last - h0, centre=best - h0)
+            if fit is not None:
+                fits.append((fit.signed_z, fit.position + h0, lag or 0))
+        if not fits:
+            return best, 0
+        _, position, lag = max(fits)
+        return position, lag
 
     def _step_pair(self, snap_at: int) -> list[tuple[int, object]] | None:
         """Two steps, at sweep positions, where the data since the current segment began (up
@@ -940,9 +973,10 @@ class SnapDetector:
             return None
         return [(b0 + f.position - lead, f) for f in pair]
 
-    def _snap(self, snap_at: int, fit: dict, slope: float) -> Snap:
+    def _snap(self, snap_at: int, fit: dict, slope: float, settle: int = 0) -> Snap:
         """The Snap at sweep position `snap_at` (the first sample after it), and what it
-        changes (_after_snap)."""
+        changes (_after_snap; `settle`: samples it relaxes over, where longer than the
+        guard)."""
         w = self.config.window
         # The pressure before the snap: the line through up to BEFORE_WINDOWS windows of
         # samples before it, back to where the last snap settled (at 0.3 kPa noise one
@@ -958,7 +992,7 @@ class SnapDetector:
         previous = self._position(snap_at - 1)
         before = fit["intercept_before"] + fit["slope"] * sample.v
         if not self._in_staircase:
-            line = self._line_before(snap_at, slope)
+            line = self._line_before(snap_at)
             if line is not None:
                 before = line
         staircase = self._staircase.pressure_before(snap_at, sample.v) \
@@ -967,7 +1001,7 @@ class SnapDetector:
             # On a coarse ADC the windows' means sit on its counts; the staircase is finer.
             before = staircase - (previous.raw - previous.p)
         chord = self._chord_slope(sample.v, before)
-        self._after_snap(snap_at, fit["step"])
+        self._after_snap(snap_at, fit["step"], settle=settle)
         z = fit["signed_z"]
         return Snap(index=sample.index, t_s=sample.t, volume_ml=sample.v,
                     direction="+" if self._direction > 0 else "-",
@@ -977,20 +1011,19 @@ class SnapDetector:
                     slope_kpa_per_ml=chord if chord is not None else fitted_slope,
                     flow_ml_min=previous.flow)
 
-    def _line_before(self, snap_at: int, slope: float) -> float | None:
+    def _line_before(self, snap_at: int) -> float | None:
         """The pressure just before sweep position `snap_at` from a straight line in volume
         through the samples before it, back to where the last snap settled and over at most
-        BEFORE_KPA of pressure (where a line holds); None for fewer than BEFORE_WINDOWS
-        windows of them."""
+        BEFORE_KPA of pressure (window means against the last window's: where a line holds);
+        None for fewer than BEFORE_WINDOWS windows of them."""
         w = self.config.window
         start = max(self._slope_start, self._offset, snap_at - self.config.long_history)
         if snap_at - start < BEFORE_WINDOWS * w:
             return None
-        v_end = self._position(snap_at - 1).v
-        reach = BEFORE_KPA / abs(slope) if slope and math.isfinite(slope) else math.inf
+        last = self._window(snap_at - w, snap_at)[1] / w
         k = snap_at - BEFORE_WINDOWS * w
-        while k > start and abs(self._position(k - 1).v - v_end) <= reach:
-            k -= 1
+        while k - w >= start and abs(self._window(k - w, k)[1] / w - last) <= BEFORE_KPA:
+            k -= w
         s = self._window(k, snap_at)
         n = snap_at - k
         sxx = s[3] - s[0] * s[0] / n
@@ -1001,9 +1034,12 @@ class SnapDetector:
         x = self._position(snap_at).v - v0
         return p0 + s[1] / n + b * (x - s[0] / n)
 
-    def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True) -> None:
-        """What a snap at sweep position `snap_at` (the first sample after it) changes."""
-        w, g = self.config.window, self.config.guard
+    def _after_snap(self, snap_at: int, step_kpa: float, restart_staircase: bool = True,
+                    settle: int = 0) -> None:
+        """What a snap at sweep position `snap_at` (the first sample after it) changes. The
+        samples it relaxes over (the guard, or `settle` where longer: five of the lags its
+        place was fitted with, where the tube's was not known) are in no window after it."""
+        w, g = self.config.window, max(self.config.guard, settle)
         self._sweep_snaps.append(snap_at)
         # The segment this snap ends, less a sample it may have been placed late by. Past a
         # large step the curve is not the one before it (the cavity is stiffer at the higher

@@ -10,6 +10,8 @@ the tube's lag).
   the long scale's moving windows the pair is one step of about their sum, placed between
   them. Does a second step explain what the first leaves? The best position of a second
   step with the first held, then the first again with the second held.
+- `best_step`: where one step lies (the long scale's moving windows say there is one, not
+  to the sample where).
 - `best_steps`: the best `count` further steps, one at a time, with the snaps already known
   held: what the estimator asks of a finished sweep where the belief says units must have
   snapped and no event showed them (estimator.py).
@@ -39,6 +41,19 @@ class StepFit:
     step: float         # kPa, after - before
     sd: float           # its standard deviation
     signed_z: float     # step / sd, signed against the sweep (positive: a snap)
+
+
+def best_step(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
+              direction: int, prior_sd: float, first: int, last: int, centre: int,
+              segments: list[int] = ()) -> StepFit | None:
+    """The best single step in [first, last) of the stretch (arrays and `segments` as for
+    best_pair, the curve's volume taken from `centre`): where a step relaxing with the
+    tube's lag explains the stretch best. None where no position is allowed."""
+    if len(pressure) < 8 or last <= first:
+        return None
+    base, ridge = _curve(volume, flow, centre, segments, 2, sigma, prior_sd)
+    return _scan(base, ridge, np.asarray(pressure, float), [], _lag_factor(period_s, tau_s),
+                 sigma, direction, first, last, (0, -1))[1]
 
 
 def best_pair(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: float,
