@@ -102,6 +102,9 @@ def test_a_noise_of_zero_exits_2_with_one_line(clean_log):
     result = muaori("replay", clean_log, "--design", DESIGN, "--noise-kpa", "0")
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "--noise-kpa must be a finite number > 0, got 0" in result.stderr
+    # ... and one so small that the fits' normal equations, which square it, were singular.
+    tiny = muaori("replay", clean_log, "--design", DESIGN, "--noise-kpa", "1e-20")
+    assert tiny.returncode == 0 and "Traceback" not in tiny.stderr and "internal error" not in tiny.stderr
 
 
 def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):

@@ -87,6 +87,9 @@ BEFORE_WINDOWS = 4
 # the estimator bench: a 12-module stack's worst threshold error 0.083 -> 0.066 kPa, 0.3 kPa
 # noise 0.157 -> 0.133; on a staircase (coarse ADC) not used.
 BEFORE_KPA = 1.0
+# A noise given below this is taken as this (1 mPa, far under any pressure sensor's): the
+# fits' normal equations square it, and 1e-20 kPa made them singular.
+NOISE_FLOOR_KPA = 1e-6
 # Lags (in samples) a short-scale step's place is fitted with where the tube's is not known.
 UNKNOWN_LAG_SAMPLES = (0, 2, 5, 10, 20)
 # A chord slope (the popped volume's dp/dV) must rise this many sigmas of a block's mean (16
@@ -251,7 +254,7 @@ class SnapDetector:
     def noise_kpa(self) -> float | None:
         """Noise level in use (given, or estimated so far); None before enough samples."""
         if self.config.noise_kpa is not None:
-            return max(self.config.noise_kpa, self.config.lsb_kpa / math.sqrt(12.0))
+            return max(self.config.noise_kpa, self.config.lsb_kpa / math.sqrt(12.0), NOISE_FLOOR_KPA)
         return self._sigma
 
     @property
