@@ -102,9 +102,16 @@ def test_a_noise_of_zero_exits_2_with_one_line(clean_log):
     result = muaori("replay", clean_log, "--design", DESIGN, "--noise-kpa", "0")
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "--noise-kpa must be a finite number > 0, got 0" in result.stderr
-    # ... and one so small that the fits' normal equations, which square it, were singular.
-    tiny = muaori("replay", clean_log, "--design", DESIGN, "--noise-kpa", "1e-20")
-    assert tiny.returncode == 0 and "Traceback" not in tiny.stderr and "internal error" not in tiny.stderr
+
+
+def test_a_noise_too_small_for_the_fits_is_floored(tmp_path):
+    # 1e-20 kPa: the fits' normal equations square it, and the residual resistance's was
+    # singular on this simulated log (an internal error before the floor).
+    log = tmp_path / "sim.csv"
+    assert muaori("sim", "paper_3unit", "--seed", "3", "--csv", log).returncode == 0
+    tiny = muaori("replay", log, "--design", "paper_3unit", "--noise-kpa", "1e-20")
+    assert tiny.returncode == 0, tiny.stderr
+    assert "Traceback" not in tiny.stderr and "internal error" not in tiny.stderr
 
 
 def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):
