@@ -15,6 +15,7 @@ from tests.ros_support import BusyLoad, Observer, isolate_domain, publish_target
 pytestmark = pytest.mark.slow   # a real ROS 2 graph: minutes of wall clock
 TIME_SCALE = 10.0
 STATE_LABELS = {"00": 0, "10": 1, "01": 2, "11": 3}
+STALE_S = 10.0   # simulated seconds: 1 s of wall at TIME_SCALE
 
 
 @pytest.fixture(scope="module")
@@ -24,9 +25,15 @@ def graph(tmp_path_factory):
     from muaori_ros.model.actuator import load_actuator
     from muaori_ros.ros_graph import RosGraph
     folder = tmp_path_factory.mktemp("ros_graph")
+    # At 10x the wall the scene's 0.5 s stale-pressure limits are 50 ms of wall clock: with
+    # both cores loaded, a CI run held the sim's readings 59 ms and the sequencer stopped
+    # safely (stale_sensor). The limits are tested on their own (test_sequencer,
+    # test_pump_guard); here they are 1 s of wall.
     with BusyLoad(2):
         ros_graph = RosGraph("paper_2unit", folder, time_scale=TIME_SCALE,
-                             overrides={"planner": {"target_states": ""}},
+                             overrides={"planner": {"target_states": ""},
+                                        "sequencer": {"stale_after_s": STALE_S},
+                                        "sim": {"stale_pressure_s": STALE_S}},
                              only=("sim", "estimator", "planner", "sequencer")).start()
         observer = Observer()
         try:
