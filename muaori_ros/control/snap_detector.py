@@ -223,9 +223,8 @@ class SnapDetector:
         self._block: list[tuple[float, float]] = []
         self._offset = 0              # sweep position of self._sweep[0]
         # The sweep's samples dropped from self._sweep (the windows no longer need them), for
-        # search_finished_sweep, and the sweep position of their first.
+        # search_finished_sweep: the MAX_SWEEP_ARCHIVE latest, up to self._offset.
         self._archive: list[_Sample] = []
-        self._archive_offset = 0
         self._direction = 0
         self._previous: tuple[float, float] | None = None
         self._flow_filtered = 0.0
@@ -418,10 +417,7 @@ class SnapDetector:
         if self._runs[0] is None and self._runs[1] is None and len(sweep) > 4 * keep:
             drop = len(sweep) - keep
             self._archive += sweep[:drop]
-            if len(self._archive) > MAX_SWEEP_ARCHIVE:
-                cut = len(self._archive) - MAX_SWEEP_ARCHIVE
-                del self._archive[:cut]
-                self._archive_offset += cut
+            del self._archive[:max(0, len(self._archive) - MAX_SWEEP_ARCHIVE)]
             del sweep[:drop]
             self._offset += drop
             while self._segments and self._segments[0][1] - self._offset < 2:
@@ -537,13 +533,13 @@ class SnapDetector:
             if self._runs[scale] is not None:
                 found += self._emit_run(scale)
         if self._sweep:
-            archived = self._archive_offset if self._archive else self._offset
-            self._finished = _FinishedSweep(self._archive + self._sweep, archived,
+            self._finished = _FinishedSweep(self._archive + self._sweep,
+                                            self._offset - len(self._archive),
                                             self._sweep_snaps, self._direction,
                                             self._finished.number + 1)
         self._sweep_snaps = []
         self._sweep, self._offset, self._runs = [], 0, [None, None]
-        self._archive, self._archive_offset = [], 0
+        self._archive = []
         self._sums, self._slope_start = [(0.0,) * 12], 0
         self._segments.clear()
         self._staircase = None
@@ -625,9 +621,7 @@ class SnapDetector:
             if residual is not None:
                 step, variance = residual
         sd = sigma * math.sqrt(variance + (mv2 - mv1) ** 2 / sxx)
-        v0, p0, _ = self._ref
-        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
-                "intercept_before": (mp1 + p0) - slope * (mv1 + v0)}
+        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd}
 
     def _long_fit(self, candidate: int, a1: int) -> dict | None:
         """The long scale's fit at a boundary, its after-window ending at `a1`: the curve
@@ -693,19 +687,31 @@ class SnapDetector:
         w, g = cfg.window, cfg.guard
         after = self._scale_windows(1)[0]
         end = min(best + g + after // 2, self._offset + len(self._sweep))
-        points, starts = [], []
-        for h0, h1 in list(reversed(earlier)) + [(b0, end)]:
-            starts.append(len(points))
-            points += self._sweep[h0 - self._offset:h1 - self._offset]
-        lead = starts[-1] - b0     # a sweep position's index in `points`, less the position
-        fit = best_step([q.v for q in points], [q.p for q in points],
-                        [q.flow_filtered for q in points], period_s=self._period,
-                        tau_s=cfg.tube_tau_s, sigma=self.noise_kpa, direction=self._direction,
-                        prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+        arrays, starts = self._stretch(earlier, b0, end)
+        lead = starts[-1] - b0     # a sweep position's index in the arrays, less the position
+        fit = best_step(*arrays, **self._scan_settings(),
                         first=lead + max(b0 + 4 * w, best - after // 2),
                         last=lead + min(best + after // 4, end - w) + 1,
                         centre=lead + best, segments=starts)
         return best if fit is None else fit.position - lead
+
+    def _stretch(self, earlier: list[tuple[int, int]], b0: int, end: int):
+        """(volumes, pressures, filtered flows) of the sweep's `earlier` segments (latest
+        first, as _long_history gives them) and then [b0, end), with where each begins."""
+        points, starts = [], []
+        for h0, h1 in list(reversed(earlier)) + [(b0, end)]:
+            starts.append(len(points))
+            points += self._sweep[h0 - self._offset:h1 - self._offset]
+        return _columns(points), starts
+
+    def _scan_settings(self, tau_s: float | None = None) -> dict:
+        """What every step_scan fit of this sweep takes besides its stretch: the sample
+        interval, the tube's lag (or `tau_s`), the noise, the direction, the residual
+        resistance's prior."""
+        cfg = self.config
+        return {"period_s": self._period, "tau_s": cfg.tube_tau_s if tau_s is None else tau_s,
+                "sigma": self.noise_kpa or 1.0, "direction": self._direction,
+                "prior_sd": cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min}
 
     def _pressure_floor(self, candidate: int) -> int:
         """First sweep position within `long_history_kpa` of the boundary's pressure: a
@@ -813,11 +819,7 @@ class SnapDetector:
             quad = (czz * dx * dx - 2.0 * cxz * dx * dz + cxx * dz * dz) / det
         step = (mp2 - mp1) - slope * dx - bend * dz - r * dq
         sd = sigma * math.sqrt(1.0 / n1 + 1.0 / n2 + max(quad, 0.0))
-        v0, p0, _ = self._ref
-        # The curve's value at the boundary from the before side, as a line there.
-        at_boundary = mp1 - slope * mx1 - bend * mz1 - r * mq1
-        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd,
-                "intercept_before": at_boundary + p0 - slope * (c + v0)}
+        return {"step": step, "slope": slope, "sd": sd, "signed_z": -self._direction * step / sd}
 
     @staticmethod
     def _residual_resistance_fit(sb, sa, n1, n2, slope, step0, sigma, prior_sd):
@@ -921,20 +923,16 @@ class SnapDetector:
         with the tube's lag that explains the samples [h0, end) best (step_scan.best_step),
         `best` if none is allowed; and the lag it was fitted with where the tube's is not
         known (samples; else 0)."""
-        cfg = self.config
         points = self._sweep[h0 - self._offset:end - self._offset]
         if last <= first or len(points) < 8:
             return best, 0
+        arrays = _columns(points)
         # A tube whose lag the log did not show (tau 0: its rate changes too small for the
         # ADC) may still lag: then the lag too is the one that fits best, of a few.
-        lags = (None,) if cfg.tube_tau_s > 0 else UNKNOWN_LAG_SAMPLES
+        lags = (None,) if self.config.tube_tau_s > 0 else UNKNOWN_LAG_SAMPLES
         fits = []
         for lag in lags:
-            fit = best_step([q.v for q in points], [q.p for q in points],
-                            [q.flow_filtered for q in points], period_s=self._period,
-                            tau_s=cfg.tube_tau_s if lag is None else lag * self._period,
-                            sigma=self.noise_kpa or 1.0, direction=self._direction,
-                            prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
+            fit = best_step(*arrays, **self._scan_settings(None if lag is None else lag * self._period),
                             first=first - h0, last=last - h0, centre=best - h0)
             if fit is not None:
                 fits.append((fit.signed_z, fit.position + h0, lag or 0))
@@ -954,17 +952,11 @@ class SnapDetector:
         w, g = cfg.window, cfg.guard
         b0, earlier = history
         end = min(self._offset + len(self._sweep), snap_at + g + self._long[1])
-        points, starts = [], []
-        for h0, h1 in list(reversed(earlier)) + [(b0, end)]:
-            starts.append(len(points))
-            points += self._sweep[h0 - self._offset:h1 - self._offset]
-        lead = starts[-1]        # the stretch's first sample in `points`
+        arrays, starts = self._stretch(earlier, b0, end)
+        lead = starts[-1]        # the stretch's first sample in the arrays
         separation = 4 * w
-        pair = best_pair([q.v for q in points], [q.p for q in points],
-                         [q.flow_filtered for q in points], period_s=self._period,
-                         tau_s=cfg.tube_tau_s, sigma=self.noise_kpa, direction=self._direction,
-                         prior_sd=cfg.flow_change_tolerance * cfg.tube_resistance_kpa_per_ml_min,
-                         first=lead + 4 * w, last=lead + end - b0 - g - w,
+        pair = best_pair(*arrays, **self._scan_settings(), first=lead + 4 * w,
+                         last=lead + end - b0 - g - w,
                          min_separation=separation, start=lead + snap_at - b0, segments=starts)
         if pair is None:
             return None
@@ -980,24 +972,20 @@ class SnapDetector:
         """The Snap at sweep position `snap_at` (the first sample after it), and what it
         changes (_after_snap; `settle`: samples it relaxes over, where longer than the
         guard)."""
-        w = self.config.window
-        # The pressure before the snap: the line through up to BEFORE_WINDOWS windows of
-        # samples before it, back to where the last snap settled (at 0.3 kPa noise one
-        # window's mean alone is 0.09 kPa off). Not on a staircase (a coarse ADC), where
-        # the mean of readings on one count is off by up to half a count however many.
-        windows = 1 if self._in_staircase else BEFORE_WINDOWS
-        first = min(snap_at - w, max(snap_at - windows * w, self._slope_start, self._offset))
-        before_points = [self._position(j) for j in range(first, snap_at)]
-        intercept = sum(q.p - slope * q.v for q in before_points) / len(before_points)
-        fitted_slope = fit["slope"]
-        fit = {**fit, "intercept_before": intercept, "slope": slope}
         sample = self._position(snap_at)
         previous = self._position(snap_at - 1)
-        before = fit["intercept_before"] + fit["slope"] * sample.v
-        if not self._in_staircase:
-            line = self._line_before(snap_at)
-            if line is not None:
-                before = line
+        # The pressure before the snap: the line through up to BEFORE_KPA of the sweep before
+        # it (_line_before); where the sweep since the last snap holds less, the mean of up to
+        # BEFORE_WINDOWS windows before it on the history's slope (at 0.3 kPa noise one
+        # window's mean alone is 0.09 kPa off). On a staircase (a coarse ADC) one window: the
+        # mean of readings on one count is off by up to half a count however many.
+        before = None if self._in_staircase else self._line_before(snap_at)
+        if before is None:
+            w = self.config.window
+            windows = 1 if self._in_staircase else BEFORE_WINDOWS
+            first = min(snap_at - w, max(snap_at - windows * w, self._slope_start, self._offset))
+            points = [self._position(j) for j in range(first, snap_at)]
+            before = sum(q.p - slope * q.v for q in points) / len(points) + slope * sample.v
         staircase = self._staircase.pressure_before(snap_at, sample.v) \
             if self._staircase is not None else None
         if staircase is not None:
@@ -1011,7 +999,7 @@ class SnapDetector:
                     pressure_before_kpa=before, pressure_after_kpa=before + fit["step"],
                     sensor_pressure_kpa=previous.raw, step_kpa=fit["step"], z=z,
                     confidence=float(ndtr(z - self.config.k_sigma)),
-                    slope_kpa_per_ml=chord if chord is not None else fitted_slope,
+                    slope_kpa_per_ml=chord if chord is not None else fit["slope"],
                     flow_ml_min=previous.flow)
 
     def _line_before(self, snap_at: int) -> float | None:
@@ -1121,6 +1109,11 @@ class SnapDetector:
             return None
         sigma = self.noise_kpa or 0.0
         return best[1] if best[2] >= CHORD_MIN_SIGMAS * sigma / 4.0 else None
+
+
+def _columns(points: list[_Sample]) -> tuple[list[float], list[float], list[float]]:
+    """Volumes, (compensated) pressures and filtered flows of samples: what step_scan fits."""
+    return [q.v for q in points], [q.p for q in points], [q.flow_filtered for q in points]
 
 
 def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:

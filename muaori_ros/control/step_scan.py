@@ -99,7 +99,7 @@ def best_steps(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: 
     best against the sweep with the steps at `held` (known snaps) and those found before it
     fitted alongside, at least `min_separation` samples from all of them. The curve is a
     polynomial in volume of the degree (1 to CURVE_DEGREES) that the stretch asks for with
-    those steps in it (_chosen_degree): the stretch may span a group's whole threshold
+    those steps in it (_criterion): the stretch may span a group's whole threshold
     range, over which a cavity's stiffening may bend it or not. Each comes back scored with
     every other step held; the caller decides which pass."""
     n = len(pressure)
@@ -108,8 +108,7 @@ def best_steps(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: 
     y = np.asarray(pressure, float)
     a = _lag_factor(period_s, tau_s)
     searches = []
-    for degree in range(1, CURVE_DEGREES + 1):
-        base, ridge = _curve(volume, flow, n // 2, (), degree, sigma, prior_sd)
+    for base, ridge in _candidate_curves(volume, flow, n, sigma, prior_sd):
         found: list[int] = []
         for _ in range(count):
             steps = list(held) + found
@@ -137,25 +136,39 @@ def steps_at(volume, pressure, flow, *, period_s: float, tau_s: float, sigma: fl
     y = np.asarray(pressure, float)
     a = _lag_factor(period_s, tau_s)
     steps = [_relaxing_step(n, c, a) for c in positions]
-    curves = [_curve(volume, flow, n // 2, (), degree, sigma, prior_sd)
-              for degree in range(1, CURVE_DEGREES + 1)]
-    base, ridge = min(curves, key=lambda c: _criterion(c[0], c[1], y, steps, sigma))
+    base, ridge = min(_candidate_curves(volume, flow, n, sigma, prior_sd),
+                      key=lambda c: _criterion(c[0], c[1], y, steps, sigma))
     return [_fit_at(base, ridge, y, a, sigma, direction, c, positions[:k] + positions[k + 1:])
             for k, c in enumerate(positions)]
+
+
+def _candidate_curves(volume, flow, n: int, sigma: float, prior_sd: float) -> list:
+    """best_steps' curves, degree 1 to CURVE_DEGREES, each from the stretch's middle."""
+    return [_curve(volume, flow, n // 2, (), degree, sigma, prior_sd)
+            for degree in range(1, CURVE_DEGREES + 1)]
 
 
 def _criterion(base, ridge, y, steps, sigma) -> float:
     """Bayesian information criterion of the curve `base` with `steps` fitted alongside, the
     noise's sigma known: the residual's chi-square plus log(n) per column. A higher degree
     must buy its column's worth of fit."""
-    A = np.column_stack([base] + list(steps))
-    M = A.T @ A + np.diag(list(ridge) + [0.0] * len(steps))
+    fitted = _least_squares(base, ridge, y, list(steps))
+    if fitted is None:
+        return math.inf
+    A, _, e = fitted
+    return float(e @ e) / sigma ** 2 + A.shape[1] * math.log(len(y))
+
+
+def _least_squares(base, ridge, y, held):
+    """(design matrix, its ridged normal matrix, residual) of `y` on the base columns and the
+    `held` steps; None where the normal matrix is singular."""
+    A = np.column_stack([base] + held)
+    M = A.T @ A + np.diag(list(ridge) + [0.0] * len(held))
     try:
         beta = np.linalg.solve(M, A.T @ y)
     except np.linalg.LinAlgError:
-        return math.inf
-    e = y - A @ beta
-    return float(e @ e) / sigma ** 2 + A.shape[1] * math.log(len(y))
+        return None
+    return A, M, y - A @ beta
 
 
 def _fit_at(base, ridge, y, a, sigma, direction, position, others) -> StepFit | None:
@@ -224,14 +237,14 @@ def _scan(base, ridge, y, held, a, sigma, direction, first, last, exclude):
     interval, or a list of them), with the base columns and `held` (a step already in the
     model, or a list of them) fitted alongside."""
     held = [held] if isinstance(held, np.ndarray) else list(held)
-    A = np.column_stack([base] + held)
-    M = A.T @ A + np.diag(ridge + [0.0] * len(held))
+    fitted = _least_squares(base, ridge, y, held)
+    if fitted is None:
+        return None, None
+    A, M, e = fitted
     try:
-        beta = np.linalg.solve(M, A.T @ y)
         m_inv = np.linalg.inv(M)
     except np.linalg.LinAlgError:
         return None, None
-    e = y - A @ beta
     stacked = np.column_stack([e, A])
     tail = np.cumsum(stacked[::-1], axis=0)[::-1]
     if a > 0:

@@ -156,18 +156,34 @@ def reconstructed_flow_ml_min(t_s, volume_ml, resolution_ml: float | None = None
     return flow
 
 
-def _line_at(t: np.ndarray, p: np.ndarray, t0: float) -> tuple[float, float]:
-    """(value at t0, its standard error) of a straight line fitted in time."""
+@dataclass(frozen=True)
+class _Line:
+    """A straight line fitted in time to one side of a rate change, read anywhere."""
+
+    t_mean: float
+    mean: float
+    slope: float        # 0 for a side too short for a line (then its mean)
+    s2: float           # residual variance
+    n: int
+    sxx: float
+
+    def at(self, t0: float) -> tuple[float, float]:
+        """(value at t0, its standard error)."""
+        if self.sxx <= 0:
+            return self.mean, math.sqrt(self.s2 / max(1, self.n))
+        x = self.t_mean - t0
+        return self.mean - self.slope * x, math.sqrt(self.s2 * (1.0 / self.n + x * x / self.sxx))
+
+
+def _fit_line(t: np.ndarray, p: np.ndarray) -> _Line:
+    t_mean, mean = float(np.mean(t)), float(np.mean(p))
     if len(t) < 3 or np.ptp(t) == 0:
-        return float(np.mean(p)), float(np.std(p) / math.sqrt(max(1, len(p))))
-    x = t - t0
-    coeffs, residuals, *_ = np.polyfit(x, p, 1, full=True)
-    dof = max(1, len(x) - 2)
-    s2 = float(residuals[0]) / dof if len(residuals) else 0.0
-    xm = float(np.mean(x))
-    sxx = float(np.sum((x - xm) ** 2))
-    se = math.sqrt(s2 * (1.0 / len(x) + xm ** 2 / sxx)) if sxx > 0 else math.sqrt(s2)
-    return float(coeffs[1]), se
+        return _Line(t_mean, mean, 0.0, float(np.var(p)), len(p), 0.0)
+    x = t - t_mean
+    sxx = float(x @ x)
+    slope = float(x @ (p - mean)) / sxx
+    residual = p - mean - slope * x
+    return _Line(t_mean, mean, slope, float(residual @ residual) / max(1, len(x) - 2), len(x), sxx)
 
 
 def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=None,
@@ -198,7 +214,7 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
     # Rate changes: where the settled flow on each side differs.
     changes = np.flatnonzero(np.abs(np.diff(flow)) >= min_change_ml_min) + 1
     ratios, errors, taus = [], [], []
-    changes_used = []        # (before, after, t0, dq) of each change read
+    changes_used = []        # (line before, line after, t0, dq) of each change read
     last_used = -1
     i = 0
     while i < len(changes):
@@ -224,11 +240,11 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
         if abs(dq) < min_change_ml_min:
             continue
         t0 = 0.5 * (t[k - 1] + t[k_end])
-        p_before = _line_at(t[before], p[before], t0)[0]
-        p_after = _line_at(t[after], p[after], t0)[0]
+        line_before, line_after = _fit_line(t[before], p[before]), _fit_line(t[after], p[after])
+        p_before, p_after = line_before.at(t0)[0], line_after.at(t0)[0]
         if abs(p_after - p_before) >= TAU_MIN_STEP_LSB * lsb_kpa:
-            taus.extend(_relaxation_times(t, p, k, k_end, guard, after, p_before, p_after))
-        changes_used.append((before, after, t0, dq))
+            taus.extend(_relaxation_times(t, p, k, k_end, guard, line_after, p_before, p_after))
+        changes_used.append((line_before, line_after, t0, dq))
         last_used = k_end
     if not changes_used:
         return None
@@ -238,9 +254,9 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
     # volume of tau earlier plus R q, and the two meet, less R dq, tau after the change. Read
     # at t0 they differ by the cavity's dp/dt times tau as well (R 1 % low for a 12-module
     # stack at 30 mL/min, tau 0.19 s).
-    for before, after, t0, dq in changes_used:
-        p_before, se_before = _line_at(t[before], p[before], t0 + tau)
-        p_after, se_after = _line_at(t[after], p[after], t0 + tau)
+    for line_before, line_after, t0, dq in changes_used:
+        p_before, se_before = line_before.at(t0 + tau)
+        p_after, se_after = line_after.at(t0 + tau)
         ratios.append((p_after - p_before) / dq)
         errors.append(math.hypot(se_before, se_after) / abs(dq))
     ratios = np.array(ratios)
@@ -255,19 +271,19 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
     return TubeEstimate(max(median, 0.0), len(ratios), spread, tau, standard_error, source)
 
 
-def _relaxation_times(t, p, k, k_end, guard, after, p_before, p_after) -> list[float]:
-    """First-order time constants implied by the samples between a change and the settled line.
+def _relaxation_times(t, p, k, k_end, guard, settled_line: _Line, p_before, p_after) -> list[float]:
+    """First-order time constants implied by the samples between a change and the settled line
+    (the line fitted after the guard).
 
     The change happened somewhere in (t[k-1], t[k_end]]: take the middle. Only samples that are
     clearly between the two levels (10..90 % of the way) say anything about the time constant."""
     step = p_after - p_before
     if step == 0:
         return []
-    slope, intercept = np.polyfit(t[after] - t[k - 1], p[after], 1)
     t0 = 0.5 * (t[k - 1] + t[k_end])
     taus = []
     for j in range(k_end, k_end + guard):
-        settled = intercept + slope * (t[j] - t[k - 1])
+        settled = settled_line.at(t[j])[0]
         remaining = (settled - p[j]) / step
         if remaining < 0.1:
             break     # relaxed: what follows is noise about the settled line
