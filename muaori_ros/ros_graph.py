@@ -8,11 +8,12 @@ the time (`publish_clock`) and every other node follows it (`use_sim_time`).
 
 Stopping sends one signal to each node (SIGINT by default, as Ctrl-C or `ros2 launch` do),
 waits for them to exit and kills what is left after the timeout. Exit codes and each node's
-log file are kept for whoever started the graph.
+log file are kept for whoever started the graph. Whatever ends the process that started the
+graph -- SIGKILL included, where no `finally` runs -- its nodes get SIGTERM from the kernel
+and stop (muaori_ros.runtime.lifeline).
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from typing import Any
 import yaml
 
 from .errors import SceneError
+from .runtime.lifeline import child_environment
 from .scene import load_scene, scene_nodes
 
 
@@ -88,7 +90,8 @@ class RosGraph:
 
     def start(self) -> "RosGraph":
         self.nodes = self.plan()
-        env = dict(os.environ if self.env is None else self.env)
+        # each node ends with this process, whatever ends it (runtime.lifeline)
+        env = child_environment(self.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         # rclpy prints its log lines to stderr; line-buffered so a killed node keeps them
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")

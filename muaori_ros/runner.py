@@ -95,7 +95,7 @@ def build_graph(scene: Scene, recorder: BagRecorder | None = None,
             if node.kind.port and twins is not None:
                 shell = partial(shell, port=twins.pump_port if node.kind.port == "pump" else twins.sensor_port)
             graph.add_node(shell, node.name)
-        unknown = graph.unknown_parameters()
+        unknown = _unknown_parameters(graph, scene.shared_parameters)
         if unknown:
             raise SceneError(f"scene {scene.path}: unknown parameter(s) " + "; ".join(
                 f"{name}: {', '.join(keys)}" for name, keys in unknown.items()))
@@ -103,6 +103,18 @@ def build_graph(scene: Scene, recorder: BagRecorder | None = None,
         graph.shutdown()
         raise
     return graph
+
+
+def _unknown_parameters(graph: LocalGraph, shared: frozenset) -> dict[str, list[str]]:
+    """Parameters no node declared: a node's own, or a shared one that no node of the scene
+    takes (each node takes the shared parameters it declares and leaves the others)."""
+    declared = {name for _, runtime in graph.nodes.values() for name in runtime.declared}
+    unknown = {node: [k for k in keys if k not in shared]
+               for node, keys in graph.unknown_parameters().items()}
+    unknown = {node: keys for node, keys in unknown.items() if keys}
+    if shared - declared:
+        unknown["(shared)"] = sorted(shared - declared)
+    return unknown
 
 
 class _FaultLog(logging.Handler):

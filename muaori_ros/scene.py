@@ -5,7 +5,9 @@ the sim node stands in for pump and sensor; `twins`: the real drivers talk to th
 twins on the simulator's plant, in real time; `serial`: real ports), the nodes it needs
 and the run length. Nodes it does not name are not started. Each node's parameters are, in
 order of precedence: the scene's inline `parameters`, its `parameter_files` (ROS YAML form,
-relative to config/), and the scene-level design/library/seed for the kinds that take them.
+relative to config/), the scene-level design/library/seed for the kinds that take them, and
+lowest, the scene's shared `parameters` and `parameter_files` (config/params/stack.yaml: what
+several nodes must agree on), which every node gets and each takes those it declares.
 
 `scene_nodes()` is the one list both `muaori run` and the launch files start.
 """
@@ -19,12 +21,12 @@ from typing import Any
 from .errors import SceneError
 from .nodes.registry import NODE_KINDS, NodeKind
 from .paths import config_dir
-from .runtime.params import load_parameter_file, node_parameters
+from .runtime.params import WILDCARD, load_parameter_file, node_parameters
 from .yaml_file import read_yaml, unknown_key_message
 
 HARDWARE = ("sim", "twins", "serial")
 SCENE_KEYS = {"name", "description", "design", "library", "seed", "duration_s", "hardware",
-              "nodes", "until", "twin_time_scale"}
+              "nodes", "until", "twin_time_scale", "parameters", "parameter_files"}
 NODE_KEYS = {"kind", "parameters", "parameter_files"}
 
 
@@ -49,6 +51,9 @@ class Scene:
     twin_time_scale: float = 1.0
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False)
+    # Parameters given to every node (the scene's own `parameters` and the wildcard `/**`
+    # entries of its `parameter_files`): each node takes those it declares, as under ROS.
+    shared_parameters: frozenset = frozenset()
 
 
 def scene_path(spec: str | Path) -> Path:
@@ -101,6 +106,14 @@ def load_scene(spec: str | Path) -> Scene:
     if not isinstance(nodes_raw, dict) or not nodes_raw:
         raise SceneError(f"scene {path}: 'nodes' must map node names to their settings")
     base = path.parent
+    shared_files = [load_parameter_file(_parameter_file(file, base))
+                    for file in _listed(raw.get("parameter_files"), f"scene {path}: parameter_files")]
+    shared_inline = raw.get("parameters") or {}
+    if not isinstance(shared_inline, dict):
+        raise SceneError(f"scene {path}: parameters must be a mapping")
+    shared_names = set(shared_inline)
+    for document in shared_files:
+        shared_names |= set(document.get(WILDCARD, {}))
     scene_values = {"design": str(raw.get("design", "")),
                     "library": _resolve(str(raw.get("library") or ""), base), "seed": seed}
     nodes = []
@@ -117,14 +130,14 @@ def load_scene(spec: str | Path) -> Scene:
             raise SceneError(f"scene {path}: node {name!r} drives hardware; with hardware: sim "
                              "the sim node stands in for it (or use hardware: twins / serial)")
         parameters: dict[str, Any] = {}
+        for document in shared_files:      # as ROS passes the file to every node
+            parameters.update(node_parameters(document, name))
+        parameters.update(shared_inline)
         for key in kind.scene_parameters:
             if scene_values[key] not in ("", None):
                 parameters[key] = scene_values[key]
         for file in body.get("parameter_files", []) or []:
-            file_path = Path(file) if Path(file).is_absolute() else config_dir() / file
-            if not file_path.is_file():
-                file_path = base / file
-            parameters.update(node_parameters(load_parameter_file(file_path), name))
+            parameters.update(node_parameters(load_parameter_file(_parameter_file(file, base)), name))
         inline = body.get("parameters", {}) or {}
         if not isinstance(inline, dict):
             raise SceneError(f"scene {path}: node {name!r}: parameters must be a mapping")
@@ -141,7 +154,21 @@ def load_scene(spec: str | Path) -> Scene:
         raise SceneError(f"scene {path}: hardware: sim needs the sim node")
     return Scene(str(raw.get("name", path.stem)), path, scene_values["design"],
                  scene_values["library"], seed, float(duration), hardware, tuple(nodes),
-                 until, float(scale), str(raw.get("description", "")), raw)
+                 until, float(scale), str(raw.get("description", "")), raw, frozenset(shared_names))
+
+
+def _listed(value: Any, what: str) -> list:
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise SceneError(f"{what} must be a list of files")
+    return value
+
+
+def _parameter_file(file: str, base: Path) -> Path:
+    """A parameter file named in a scene: under config/ (params/...), else beside the scene."""
+    file_path = Path(file) if Path(file).is_absolute() else config_dir() / file
+    return file_path if file_path.is_file() else base / file
 
 
 def scene_nodes(scene: Scene) -> list[tuple[str, str, dict[str, Any]]]:

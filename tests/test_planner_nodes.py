@@ -21,15 +21,18 @@ def scene_file(tmp_path, planner=None, sim=None, name="closed_loop"):
     scene = {
         "name": name, "design": "paper_2unit", "seed": 1, "hardware": "sim",
         "duration_s": 400, "until": "planner",
+        # the tube's resistance the estimator and the sequencer share (without it the estimator
+        # sees the tube's drop at 30 mL/min as a snap no group explains: a belief fault)
+        "parameter_files": ["params/stack.yaml"], "parameters": {"flow_ml_min": FAST},
         "nodes": {
             "sim": {"parameter_files": ["params/sim.yaml"],
                     "parameters": {"mode": "quasi-static", "sample_period_s": 0.05,
                                    "syringe_capacity_ml": 100.0, "syringe_fill_ml": 60.0,
                                    "max_volume_ml": 55.0, "min_volume_ml": -35.0, **(sim or {})}},
             "estimator": {},
-            "planner": {"parameters": {"syringe_capacity_ml": 100.0, "flow_ml_min": FAST,
+            "planner": {"parameters": {"syringe_capacity_ml": 100.0,
                                        "start_delay_s": 0.5, **(planner or {})}},
-            "sequencer": {"parameters": {"flow_ml_min": FAST}},
+            "sequencer": {},
         }}
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(scene))
@@ -169,7 +172,7 @@ def test_markers_draw_every_cap_the_tip_its_path_and_the_targets(tmp_path, path_
         graph.nodes["planner"][1].subscription(topics.MARKERS, captured.append)
         graph.run_until(1.0)
         publish_target(graph, "muaori_base", (3.48, -6.1, 43.19))
-        graph.run_until(20.0)
+        graph.run_until(30.0)
     finally:
         graph.shutdown()
     by_ns = {m.ns: m for m in captured[-1].markers}
@@ -206,8 +209,8 @@ def test_the_demo_scene_reaches_its_point_and_its_state_in_closed_loop(tmp_path)
 
 
 def test_an_unknown_syringe_is_warned_of_once_for_a_whole_tour(caplog):
-    # no pump status at all (a pump that does not report its syringe): the tour and each of
-    # its legs are planned with a half-full syringe, and the user hears of it once
+    # a pump that does not report its syringe (NaN content): the tour and each of its legs
+    # are planned with a half-full syringe, and the user hears of it once
     from muaori_ros.model.actuator import load_actuator
     from muaori_ros.nodes.planner import PlannerNode
     from muaori_ros.runtime.local import LocalGraph
@@ -220,10 +223,11 @@ def test_an_unknown_syringe_is_warned_of_once_for_a_whole_tour(caplog):
 
     class Estimator:
         def __init__(self, rt):
-            state = rt.publisher(topics.STATE)
+            state, pump = rt.publisher(topics.STATE), rt.publisher(topics.PUMP_STATUS)
             rt.timer(0.1, lambda: state.publish(messages.actuator_state(
                 rt.now_s(), actuator.diagram, str(actuator.design), [1.0, 0.0, 0.0, 0.0], 0.0,
                 0.0, actuator.pose(0, 0.0).tip_mm)))
+            rt.timer(0.1, lambda: pump.publish(messages.pump_status(rt.now_s(), "idle", 0.0, 0.0, math.nan)))
 
     graph.add_node(Estimator, "estimator")
     with caplog.at_level("WARNING", logger="muaori.node.planner"):

@@ -90,7 +90,9 @@ def test_the_launch_files_start_the_graph_muaori_run_builds(name):
             assert list(graph.nodes) == [n for n, _, _ in scene_nodes(scene)]
             for node, _, parameters in scene_nodes(scene):
                 declared = graph.nodes[node][1].declared
-                assert all(declared[k] == v for k, v in parameters.items())
+                # a shared parameter reaches every node; each takes those it declares
+                assert all(declared[k] == v for k, v in parameters.items()
+                           if k in declared or k not in scene.shared_parameters)
         finally:
             graph.shutdown()
 

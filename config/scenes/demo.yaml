@@ -9,6 +9,9 @@ seed: 1
 hardware: sim
 duration_s: 2000
 until: planner
+parameter_files: [params/stack.yaml]   # tube, flow, margin, busy policy: config/params/stack.yaml
+parameters:
+  flow_ml_min: 20.0       # planner and sequencer
 nodes:
   sim:
     parameter_files: [params/sim.yaml]
@@ -22,17 +25,11 @@ nodes:
       syringe_fill_ml: 60.0
       max_volume_ml: 55.0
       min_volume_ml: -35.0
-  estimator:
-    parameters:
-      tube_resistance_kpa_per_ml_min: 0.1069
+  estimator: {}
   planner:
     parameters:
       targets_mm: "3.48, -6.1, 43.19"
       target_states: "01"
       syringe_capacity_ml: 100.0
-      flow_ml_min: 20.0
-  sequencer:
-    parameters:
-      tube_resistance_kpa_s_per_ml: 6.415
-      flow_ml_min: 20.0
+  sequencer: {}
   markers: {}

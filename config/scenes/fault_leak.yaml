@@ -7,19 +7,14 @@ seed: 1
 hardware: sim
 duration_s: 1200
 until: planner
+parameter_files: [params/stack.yaml]   # tube, flow, margin, busy policy: config/params/stack.yaml
 nodes:
   sim:
     parameter_files: [params/sim.yaml]
     parameters: {mode: quasi-static, sample_period_s: 0.05, syringe_capacity_ml: 100.0,
                  syringe_fill_ml: 60.0, max_volume_ml: 55.0, min_volume_ml: -35.0,
                  fault_leak_ml_min: 4.0}
-  estimator:
-    parameters:
-      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
-      # calibrates from a log on a real bench
-      tube_resistance_kpa_per_ml_min: 0.1069
+  estimator: {}
   planner:
     parameters: {target_states: "11", syringe_capacity_ml: 100.0}
-  sequencer:
-    parameters:
-      tube_resistance_kpa_s_per_ml: 6.415
+  sequencer: {}

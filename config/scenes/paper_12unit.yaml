@@ -11,6 +11,9 @@ seed: 1
 hardware: sim
 duration_s: 20000
 until: planner
+parameter_files: [params/stack.yaml]   # tube, flow, margin, busy policy: config/params/stack.yaml
+parameters:
+  flow_ml_min: 30.0       # planner and sequencer
 nodes:
   sim:
     parameter_files: [params/sim.yaml]
@@ -21,19 +24,11 @@ nodes:
       syringe_fill_ml: 300.0
       max_volume_ml: 280.0
       min_volume_ml: -190.0
-  estimator:
-    parameters:
-      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
-      # calibrates from a log on a real bench
-      tube_resistance_kpa_per_ml_min: 0.1069
+  estimator: {}
   planner:
     parameters:
       targets_mm: "-146.0, -92.0, 158.0; 11.5, 67.0, 169.0; 36.0, -59.0, 181.5"
       order: shortest
       syringe_capacity_ml: 500.0
-      flow_ml_min: 30.0
-  sequencer:
-    parameters:
-      tube_resistance_kpa_s_per_ml: 6.415
-      flow_ml_min: 30.0
+  sequencer: {}
   markers: {}

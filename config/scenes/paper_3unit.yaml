@@ -10,6 +10,7 @@ seed: 1
 hardware: sim
 duration_s: 6000
 until: planner
+parameter_files: [params/stack.yaml]   # tube, flow, margin, busy policy: config/params/stack.yaml
 nodes:
   sim:
     parameter_files: [params/sim.yaml]
@@ -21,20 +22,12 @@ nodes:
       syringe_fill_ml: 70.0
       max_volume_ml: 65.0
       min_volume_ml: -45.0
-  estimator:
-    parameters:
-      # the sim's tube (1 m of 1/16" ID, water): R = 6.4 kPa s/mL, what `muaori replay`
-      # calibrates from a log on a real bench
-      tube_resistance_kpa_per_ml_min: 0.1069
+  estimator: {}
   planner:
     parameters:
       targets_mm: "-9.67, -4.42, 47.49; -11.69, -20.73, 41.61"
       order: decreasing
       cycles: 3
       syringe_capacity_ml: 120.0
-      flow_ml_min: 10.0
-  sequencer:
-    parameters:
-      tube_resistance_kpa_s_per_ml: 6.415
-      flow_ml_min: 10.0
+  sequencer: {}
   markers: {}

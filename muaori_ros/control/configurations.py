@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..model.actuator import Actuator
 from ..model.pressure_path import holdable_interval
@@ -122,6 +121,7 @@ class ConfigurationSet:
             return float(np.linalg.norm(self.actuator.pose(state, p).tip_mm - target))
         best_p = start
         if high > low:
+            from scipy.optimize import minimize_scalar   # when needed: node start-up pays no scipy
             result = minimize_scalar(distance, bounds=(low, high), method="bounded",
                                      options={"xatol": REFINE_TOLERANCE_KPA})
             if result.success and distance(result.x) <= distance(start):

@@ -33,9 +33,21 @@ from .planner import Plan, Waypoint
 
 log = logging.getLogger(__name__)
 
-PHASES = ("idle", "approach", "settle", "confirm", "safe_stop", "safe_return", "done", "safe")
-FINISHED_PHASES = ("done", "safe")   # a path ended: reached, or stopped in the safe state
+# What the machine is doing, as its status and the reach action's feedback name it:
+#   approach     driving the pressure to a set-point (the pump running)
+#   settle       pump stopped, waiting for the pressure to settle before judging it
+#   confirm      at the set-point, waiting for the estimator to confirm the expected snaps
+#   stopping     preempted by a new goal: pump stopped, settling, until the estimator's
+#                belief has seen the settled pressure
+#   safe_stop    a fault: pump stopped
+#   safe_return  after a fault: returning the pressure towards 0 kPa
+# and how a path ends: done (every set-point met and confirmed), safe (stopped in the safe
+# state after a fault or a cancel) or preempted (stopped, unharmed, for a new goal).
+PHASES = ("idle", "approach", "settle", "confirm", "stopping", "safe_stop", "safe_return",
+          "done", "safe", "preempted")
+FINISHED_PHASES = ("done", "safe", "preempted")
 ACTIVE_PHASES = ("approach", "settle", "confirm")
+SAFE_PHASES = ("safe_stop", "safe_return")
 # A rate change of at least this fraction of the full rate is large enough to measure the
 # tube's resistance from the pressure step it causes; the last few such steps are kept.
 RATE_STEP_FRACTION = 0.2
@@ -111,9 +123,52 @@ class LegResult:
     pressure_kpa: float
 
 
+@dataclass(frozen=True)
+class Outcome:
+    """How a path ended, judged on what the estimator believes at its end (not on what the
+    plan expected): its status, the reach action's result and `muaori run` report it.
+
+    kind: reached, not_reached (another state believed), belief_fault (the belief carried a
+    fault during the path), uncertain (the final state's probability below the threshold),
+    preempted, or the sequencer's fault kind (missing_snap, cancelled, ...)."""
+
+    success: bool
+    kind: str
+    message: str
+
+
+def judge_outcome(sequencer: "Sequencer", believed_state: int | None, probability: float,
+                  belief_fault: str, min_probability: float) -> Outcome:
+    """The outcome of a finished path. A path is a success only if every set-point was met
+    and confirmed, the estimator believes the plan's last state with at least
+    `min_probability`, and its belief carried no fault while the path ran."""
+    label = sequencer.actuator.diagram.label
+    if sequencer.phase == "preempted":
+        return Outcome(False, "preempted", f"preempted: {sequencer.preempted_by}")
+    if sequencer.fault is not None:
+        return Outcome(False, sequencer.fault.kind, f"{sequencer.fault.kind}: {sequencer.fault.message}")
+    if sequencer.phase != "done":
+        return Outcome(False, "not_reached", f"the path has not ended ({sequencer.phase})")
+    if belief_fault:
+        return Outcome(False, "belief_fault", f"the estimator's belief carried a fault during the "
+                                              f"path: {belief_fault}")
+    plan = sequencer.plan
+    expected = plan.waypoints[-1].expected_state if plan.waypoints else plan.start_state
+    if believed_state is None:
+        return Outcome(False, "not_reached", "no state belief from the estimator")
+    if believed_state != expected:
+        return Outcome(False, "not_reached", f"the path ended but the estimator believes "
+                                             f"{label(believed_state)}, not {label(expected)}")
+    if not probability >= min_probability:
+        return Outcome(False, "uncertain", f"the estimator gives {label(believed_state)} a probability "
+                                           f"of {probability:.3f}, below min_success_probability "
+                                           f"{min_probability:g}")
+    return Outcome(True, "reached", f"reached {label(believed_state)} (probability {probability:.3f})")
+
+
 # The method that runs each phase of the machine, by name (looked up at every tick).
 _PHASE_HANDLERS = {"approach": "_approach", "settle": "_settle", "confirm": "_confirm",
-                   "safe_stop": "_safe_stop", "safe_return": "_safe_return"}
+                   "stopping": "_stopping", "safe_stop": "_safe_stop", "safe_return": "_safe_return"}
 
 
 @dataclass(frozen=True)
@@ -187,6 +242,8 @@ class Sequencer:
         self._return_settling_since: float | None = None
         self._rate_change: tuple[float, float, float] | None = None   # (t, kPa, flow before)
         self._resistances: list[float] = []
+        self.preempted_by: str | None = None      # why a new goal stops this path
+        self._stopping_since = 0.0
 
     # -- inputs ----------------------------------------------------------------------------------
     def on_pressure(self, t_s: float, pressure_kpa: float | None, saturated: str | None = None,
@@ -232,6 +289,17 @@ class Sequencer:
         if self.phase in FINISHED_PHASES:
             return
         self._pending_fault = ("cancelled", reason)
+
+    def preempt(self, reason: str) -> bool:
+        """A new goal takes over: stop the pump where the path is, let the pressure settle and
+        the estimator see it, then end as `preempted` (no fault, no return to 0 kPa: the new
+        path is planned from there). False when there is nothing to preempt: the path has
+        ended, or a fault's safe stop and return run (they are never cut short)."""
+        if self.phase in FINISHED_PHASES or self.phase in SAFE_PHASES or self.phase == "idle":
+            return False
+        if self.preempted_by is None:
+            self.preempted_by = reason
+        return True
 
     # -- outputs ---------------------------------------------------------------------------------
     @property
@@ -288,9 +356,13 @@ class Sequencer:
     def _step(self) -> float:
         if self.finished:
             return self._command(0.0)
+        if self.preempted_by is not None and self.phase in ACTIVE_PHASES:
+            self.phase, self._stopping_since = "stopping", self._now
+            self.events.append(f"preempted ({self.preempted_by}): pump stopped at "
+                               f"{self._pressure if self._pressure is not None else math.nan:.2f} kPa")
         problem = self._problem()
         if problem is not None:
-            if self.phase in ACTIVE_PHASES:
+            if self.phase in ACTIVE_PHASES or self.phase == "stopping":
                 self._enter_safe(*problem)
             elif problem[0] in ("pump_fault", "stale_sensor") and self.phase == "safe_return":
                 self._switch_return(problem)
@@ -532,6 +604,19 @@ class Sequencer:
         heard = self._state_t if self._state_t is not None else -math.inf
         return (min(heard, self._now) - run.phase_since >= wait
                 or self._now - run.phase_since >= wait + ESTIMATOR_SILENT_S)
+
+    def _stopping(self) -> float:
+        """Preempted: pump stopped; done once the pressure has settled for `settle_s` and the
+        estimator's belief is stamped past that (it has seen the settled pressure, and any
+        snap the sweep caused on its way), or the estimator stayed silent too long."""
+        settled_at = self._stopping_since + self.settings.settle_s
+        heard = self._state_t if self._state_t is not None else -math.inf
+        if (self._now >= settled_at and heard >= settled_at) or \
+                self._now >= settled_at + ESTIMATOR_SILENT_S:
+            self.phase, self._run = "preempted", None
+            pressure = self._pressure if self._pressure is not None else math.nan
+            self.events.append(f"preempted: stopped at {pressure:.2f} kPa, t = {self._now:.2f} s")
+        return 0.0
 
     # -- safe state ------------------------------------------------------------------------------
     def _enter_safe(self, kind: str, message: str) -> None:

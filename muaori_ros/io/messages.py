@@ -35,6 +35,7 @@ REACH_TARGET = "muaori_msgs/action/ReachTarget"
 FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 CLOCK = "rosgraph_msgs/msg/Clock"
+STRING = "std_msgs/msg/String"
 
 _NUMPY_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
                  "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
@@ -439,6 +440,11 @@ class Diagnostic:
     values: dict
 
 
+def text(data: str) -> Any:
+    """std_msgs/String: a reason or a request in words (the sequencer's preempt requests)."""
+    return make(STRING, data=data)
+
+
 def diagnostic_status(level: str, name: str, message: str, hardware_id: str = "",
                       values: dict | None = None) -> Any:
     """DiagnosticStatus with its key/value pairs as text (what diagnostic_msgs carries)."""
@@ -507,10 +513,13 @@ def reach_feedback(waypoint_index: int, waypoints_total: int, current_state: int
 
 def reach_result(success: bool, message: str, diagram: Any = None, reached_state: int = 0,
                  predicted_tip_mm: Sequence[float] = (math.nan,) * 3,
-                 error_mm: float = math.nan) -> Any:
+                 error_mm: float = math.nan, *, outcome: str = "", probability: float = math.nan,
+                 belief_fault: str = "") -> Any:
     return make(f"{REACH_TARGET}_Result", success=success, message=message,
+                outcome=outcome or ("reached" if success else "not_reached"),
                 reached_state=reached_state,
                 reached_label=diagram.label(reached_state) if diagram is not None else "",
+                probability=probability, belief_fault=belief_fault,
                 predicted_tip=point_m(predicted_tip_mm), error=units.mm_to_m(error_mm))
 
 

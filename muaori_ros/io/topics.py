@@ -23,6 +23,11 @@ STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
 PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
 SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, LATCHED)
+# The planner's answer to each target (planned, preempting, refused, rejected, with the reason),
+# and whether it is ready: what a sender of /muaori/target watches.
+PLANNER_STATUS = Topic("/muaori/planner/status", m.DIAGNOSTIC_STATUS, LATCHED)
+# The planner asks the sequencer to stop the running path for a new target (the reason).
+PREEMPT = Topic("/muaori/sequencer/preempt", m.STRING, COMMANDS)
 MARKERS = Topic("/muaori/markers", m.MARKER_ARRAY, LATCHED)
 # rclpy's time source takes /clock best effort, depth 1: only the newest time matters.
 CLOCK = Topic("/clock", m.CLOCK, Qos("best_effort", "volatile", 1))
@@ -31,4 +36,4 @@ PLAN_SERVICE = ServiceSpec("/muaori/plan_path", m.PLAN_PATH)
 REACH_ACTION = ActionSpec("/muaori/reach_target", m.REACH_TARGET)
 
 TOPICS = (PRESSURE, PRESSURE_ABSOLUTE, PUMP_COMMAND, PUMP_STATUS, SNAP_EVENTS, SIM_SNAP_EVENTS,
-          STATE, PLAN, TARGET, SEQUENCER_STATUS, MARKERS, CLOCK)
+          STATE, PLAN, TARGET, SEQUENCER_STATUS, PLANNER_STATUS, PREEMPT, MARKERS, CLOCK)

@@ -26,7 +26,7 @@ from .model_parameters import actuator_from_parameters
 from ..errors import MessageError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
-from .planner import DEFAULT_FRAME
+from .frames import DEFAULT_FRAME
 
 NODE_NAME = "markers"
 _IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))

@@ -7,10 +7,20 @@
 - Parameters `targets_mm` / `target_states` make a tour (scenes): planned as a whole at start
   (order `given`, `shortest` or `decreasing`, `cycles` times), then sent leg by leg, each leg
   re-planned from the belief once the sequencer (`/muaori/sequencer/status`) has finished the
-  one before. A fault there ends the tour.
+  one before. A fault there, or a path that was no success, ends the tour.
 
-A target that is not finite, in another frame or out of reach is rejected with the reason in
-the log (and in the service response); the node stays ready for the next one.
+It plans nothing before it has the estimator's belief and the pump's status (the syringe's
+content bounds every plan). Its answer to every target goes on `/muaori/planner/status`
+(latched DiagnosticStatus: `event` planned, preempting, refused, rejected, ..., and why), so a
+sender that cannot read the log -- `ros2 topic pub` -- can watch it; refusals and rejections
+are also logged at WARN.
+
+A target while a path runs (`busy_policy`, shared with the sequencer): `preempt` checks that
+it can be planned, asks the sequencer to stop the running path (`/muaori/sequencer/preempt`),
+and once it reports the path stopped, plans from the belief there and sends the new path (a
+tour in progress ends `preempted`); `refuse` turns it away. While the sequencer returns to
+safety after a fault every target is refused. A target that is not finite, in another frame
+or out of reach is rejected with the reason; the node stays ready for the next one.
 """
 from __future__ import annotations
 
@@ -20,13 +30,19 @@ from .latest import Latest
 from .model_parameters import actuator_from_parameters
 from ..commands.plan import parse_point
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
-from ..control.sequencer import FINISHED_PHASES
+from ..control.sequencer import ACTIVE_PHASES, FINISHED_PHASES, SAFE_PHASES
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages, topics
 from ..runtime.port import Runtime
+from .frames import DEFAULT_FRAME
+from .sequencer import check_busy_policy
 
 NODE_NAME = "planner"
-DEFAULT_FRAME = "muaori_base"
+# A path just sent counts as running until the sequencer's status names it, at most this long
+# of the node's clock (no sequencer in the graph: the next target is planned all the same).
+PLAN_ACK_S = 5.0
+# A target waiting for a preempted path to stop is refused after this long (node clock).
+PREEMPT_TIMEOUT_S = 30.0
 
 
 class PlannerNode:
@@ -43,6 +59,9 @@ class PlannerNode:
         self.order = rt.parameter("order", "given", "tour order: given, shortest or decreasing")
         self.cycles = rt.parameter("cycles", 1, "repeat the tour this many times")
         self.start_delay_s = rt.parameter("start_delay_s", 1.0, "wait this long before the tour")
+        self.busy_policy = rt.parameter("busy_policy", "preempt",
+                                        "a target while a path runs: preempt or refuse")
+        check_busy_policy(NODE_NAME, self.busy_policy)
         try:
             settings = PlannerSettings(
                 k_sigma=rt.parameter("margin_sigma", 2.0, "threshold margin in spreads"),
@@ -66,7 +85,14 @@ class PlannerNode:
         self._belief = Latest(messages.read_actuator_state)
         self._pump_status = Latest(messages.read_pump_status)
         self._warned_syringe = False
+        self._ready = False
+        self._sequencer: messages.Diagnostic | None = None   # its newest status
+        self._awaiting: tuple[int, float] | None = None      # (plan ns, sent at) not yet seen running
+        self._pending: tuple[object, str, float] | None = None   # (goal, what, since): preempting for it
+        self._preempting: str | None = None      # plan_ns the last preempt request was for
         self.plan_publisher = rt.publisher(topics.PLAN)
+        self.status_publisher = rt.publisher(topics.PLANNER_STATUS)
+        self.preempt_publisher = rt.publisher(topics.PREEMPT)
         rt.subscription(topics.STATE, self._on_state)
         rt.subscription(topics.PUMP_STATUS, self._on_pump)
         rt.subscription(topics.TARGET, self._on_target)
@@ -80,17 +106,63 @@ class PlannerNode:
         self._start_s = rt.now_s() + self.start_delay_s
         # waits for the first belief (and the start delay), then plans the tour once
         self._tour_timer = rt.timer(0.1, self._on_tour_tick) if self.tour_goals else None
+        self._say("waiting", "waiting for the estimator's belief and the pump's status")
 
     @property
     def finished(self) -> bool:
-        return self.tour_state in ("done", "aborted", "rejected")
+        return self.tour_state in ("done", "aborted", "rejected", "preempted")
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_state(self, message) -> None:
         self._belief.take(message)
+        self._check_ready()
+        if self._pending is not None and self.rt.now_s() - self._pending[2] > PREEMPT_TIMEOUT_S:
+            _, what, _ = self._pending
+            self._pending = None
+            self._refuse(what, f"the running path did not stop within {PREEMPT_TIMEOUT_S:g} s")
 
     def _on_pump(self, message) -> None:
         self._pump_status.take(message)
+        self._check_ready()
+
+    def _check_ready(self) -> None:
+        if not self._ready and self._belief.value is not None and self._pump_status.value is not None:
+            self._ready = True
+            self.rt.logger.info("ready for targets: belief and pump status received")
+            self._say("ready", "ready for targets")
+
+    def _not_ready(self) -> str | None:
+        if self._ready:
+            return None
+        missing = [what for what, latest in (("the estimator's belief (/muaori/state)", self._belief),
+                                              ("the pump's status (/muaori/pump/status)", self._pump_status))
+                   if latest.value is None]
+        return "not ready: no " + " and no ".join(missing) + " yet"
+
+    # -- what the sender sees --------------------------------------------------------------------
+    def _say(self, event: str, text: str, level: str = "ok", **values) -> None:
+        """The planner's status: its last answer, for whoever sent the target."""
+        self.status_publisher.publish(messages.diagnostic_status(
+            level, "muaori/planner", text, self.design_text,
+            {"event": event, "busy_policy": self.busy_policy, **values}))
+
+    def _refuse(self, what: str, reason: str) -> None:
+        """Turned away while it could have been planned (busy, not ready): status and WARN."""
+        text = f"{what} refused: {reason}"
+        self.rejections.append(text)
+        self.rt.logger.warning(text)
+        self._say("refused", text, "warn")
+
+    @property
+    def sequencer_phase(self) -> str:
+        return self._sequencer.values.get("phase", "idle") if self._sequencer is not None else "idle"
+
+    @property
+    def path_running(self) -> bool:
+        """A path runs or stops, or one was just sent and the sequencer has not said so yet."""
+        if self._awaiting is not None and self.rt.now_s() - self._awaiting[1] > PLAN_ACK_S:
+            self._awaiting = None
+        return self._awaiting is not None or self.sequencer_phase in ACTIVE_PHASES + ("stopping",)
 
     @property
     def belief(self) -> messages.BeliefReading | None:
@@ -151,35 +223,82 @@ class PlannerNode:
         text = f"{what} rejected: {exc}"
         self.rejections.append(text)
         self.rt.logger.warning(text)
+        self._say("rejected", text, "warn")
 
     def _on_target(self, message) -> None:
+        what = "target"
         try:
-            plan = self.plan_goal(self._goal_from(message, ""))
+            goal = self._goal_from(message, "")
+            what = f"target {_mm(goal.target_mm)}"
+            if (why := self._not_ready()) is not None:
+                self._refuse(what, why)
+                return
+            if self.sequencer_phase in SAFE_PHASES:
+                self._refuse(what, "the sequencer is returning to safety after a fault "
+                                   f"({self.sequencer_phase}); send it again when it is safe")
+                return
+            running = self.path_running or self._pending is not None
+            if running and self.busy_policy == "refuse":
+                self._refuse(what, "a path is running (busy_policy: refuse)")
+                return
+            plan = self.plan_goal(goal)     # a target that cannot be planned stops nothing
         except (MuaoriError, MessageError) as exc:
-            self._reject("target", exc)
+            self._reject(what, exc)
             return
-        self._publish(plan)
+        if running:
+            self._preempt_for(goal, what)
+        else:
+            self._publish(plan, what)
+
+    def _preempt_for(self, goal, what: str) -> None:
+        """Stop the running path; `goal` is planned from the belief once it has stopped."""
+        replaced = self._pending is not None
+        self._pending = (goal, what, self.rt.now_s())
+        if self.tour_state == "running":
+            self.tour_state = "preempted"
+            self.rt.logger.warning(f"tour preempted by {what}")
+        self._request_preempt(what)
+        self.rt.logger.info(f"{what}: preempting the running path; planned from the belief once "
+                            "it has stopped")
+        self._say("preempting", f"{what}: stopping the running path"
+                  + (" (it replaces the target that waited)" if replaced else ""))
+
+    def _request_preempt(self, what: str) -> None:
+        self._preempting = self._sequencer.values.get("plan_ns") if self._sequencer else None
+        self.preempt_publisher.publish(messages.text(f"preempted by {what} on /muaori/target"))
 
     def _on_plan_request(self, request):
         try:
+            if (why := self._not_ready()) is not None:
+                raise MuaoriError(why)
             goal = self._goal_from(request.target, request.target_state)
             plan = self.plan_goal(goal)
         except (MuaoriError, MessageError) as exc:
             self._reject("plan request", exc)
             return messages.plan_response(False, str(exc))
+        if self._pending is not None:   # a reach goal came after that target: it wins
+            _, what, _ = self._pending
+            self._pending = None
+            self._refuse(what, "a reach goal came after it")
+        self._say("planned", f"plan request: planned to {self.diagram.label(plan.goal_state)}, "
+                             f"{plan.predicted_seconds:.1f} s")
         return messages.plan_response(True, "", self._path_message(plan))
 
-    def _publish(self, plan) -> int:
+    def _publish(self, plan, what: str) -> int:
         """Publish a plan; returns its stamp (ns), by which the sequencer's status names it."""
         message = self._path_message(plan)
         self.plan_publisher.publish(message)
-        self.rt.logger.info(f"plan to {self.diagram.label(plan.goal_state)}: "
-                            f"{len(plan.waypoints)} waypoint(s), {plan.predicted_seconds:.1f} s")
-        return messages.stamp_ns(message.header.stamp)
+        plan_ns = messages.stamp_ns(message.header.stamp)
+        self._awaiting = (plan_ns, self.rt.now_s())
+        text = (f"{what}: plan to {self.diagram.label(plan.goal_state)}, "
+                f"{len(plan.waypoints)} waypoint(s), {plan.predicted_seconds:.1f} s")
+        self.rt.logger.info(text)
+        self._say("planned", text, plan_ns=plan_ns)
+        return plan_ns
 
     # -- tours ---------------------------------------------------------------------------------
     def _on_tour_tick(self) -> None:
-        if self.tour_state != "waiting" or self.rt.now_s() < self._start_s or self.belief is None:
+        if self.tour_state != "waiting" or self.rt.now_s() < self._start_s or not self._ready:
             return
         self._tour_timer.cancel()      # one try: planned, or rejected with the reason
         try:
@@ -212,14 +331,38 @@ class PlannerNode:
                           "started_s": self.rt.now_s()})
         # only the tour's own legs: a target sent meanwhile (refused by a busy sequencer,
         # or run between legs) must not be taken for the leg the tour waits on
-        self._sent_plan_ns = self._publish(plan)
+        self._sent_plan_ns = self._publish(plan, f"tour leg {index + 1}")
 
     def _on_sequencer(self, message) -> None:
         status = messages.read_diagnostic_status(message)
-        if self.tour_state != "running" or status.values.get("plan_ns") != str(self._sent_plan_ns):
-            return
+        self._sequencer = status
         phase = status.values.get("phase")
-        if phase not in FINISHED_PHASES:
+        if self._awaiting is not None and status.values.get("plan_ns") == str(self._awaiting[0]):
+            self._awaiting = None
+            if phase == "refused":
+                self._refuse("plan", f"the sequencer refused it: {status.message}")
+        if self._pending is not None and phase in ACTIVE_PHASES and \
+                status.values.get("plan_ns") != self._preempting:
+            # a path that started after the request went out (topics keep no order between
+            # them): ask again, for this one
+            self._request_preempt(self._pending[1])
+        if self._pending is not None and phase in FINISHED_PHASES:
+            goal, what, _ = self._pending
+            self._pending = None
+            try:      # from where the preempted path stopped, as the estimator believes it now
+                self._publish(self.plan_goal(goal), what)
+            except MuaoriError as exc:
+                self._reject(what, exc)
+        self._tour_leg_status(status, phase)
+
+    def _tour_leg_status(self, status, phase: str) -> None:
+        if self.tour_state not in ("running", "preempted") or \
+                status.values.get("plan_ns") != str(self._sent_plan_ns):
+            return
+        if phase == "refused":
+            self.tour_state = "aborted"
+            return
+        if phase not in FINISHED_PHASES or "seconds" in self.legs[-1]:
             return
         record = self.legs[-1]
         record["seconds"] = self.rt.now_s() - record["started_s"]
@@ -229,8 +372,14 @@ class PlannerNode:
             record["reached_tip_mm"] = belief.tip_mm.tolist()
             if record["target_mm"] is not None:
                 record["error_mm"] = float(math.dist(belief.tip_mm, record["target_mm"]))
+        record["success"] = status.values.get("success") == "true"
+        record["outcome"] = status.values.get("outcome", phase)
         if phase == "safe":
             record["fault"] = status.values.get("fault_kind", "")
+        if self.tour_state == "preempted" or record["outcome"] == "preempted":
+            self.tour_state = "preempted"
+            return
+        if not record["success"]:
             self.tour_state = "aborted"
             self.rt.logger.warning(f"tour aborted at leg {len(self.legs)}: {status.message}")
             return
@@ -255,6 +404,10 @@ class PlannerNode:
         planned_ahead = sum(leg.seconds for leg in self.tour.legs[len(self.legs):])
         total = sum(done) + (0.0 if "seconds" in current else current["predicted_seconds"]) + planned_ahead
         return elapsed, total, f"s of the plan (leg {len(self.legs)}/{len(self.tour.legs)})"
+
+
+def _mm(point) -> str:
+    return "(" + ", ".join(f"{v:.2f}" for v in point) + ") mm"
 
 
 def main(args: list[str] | None = None) -> int:

@@ -86,8 +86,8 @@ class SimClockRuntime:
     def call_service(self, spec, request, on_response, on_failure=None) -> None:
         self._rt.call_service(spec, request, on_response, on_failure)
 
-    def action_server(self, spec, on_goal) -> None:
-        self._rt.action_server(spec, on_goal)
+    def action_server(self, spec, on_goal, accept=None) -> None:
+        self._rt.action_server(spec, on_goal, accept)
 
     def on_shutdown(self, callback: Callable[[], None]) -> None:
         self._rt.on_shutdown(callback)

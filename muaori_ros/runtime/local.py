@@ -233,8 +233,9 @@ class LocalRuntime:
                      on_failure: Callable[[str], None] | None = None) -> None:
         self._graph.call_service(spec, request, on_response, on_failure)
 
-    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
-        self._graph.add_action_server(spec, on_goal)
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None],
+                      accept: Callable[[Any], str | None] | None = None) -> None:
+        self._graph.add_action_server(spec, on_goal, accept)
 
     def on_shutdown(self, callback: Callable[[], None]) -> None:
         self.shutdown_callbacks.append(callback)
@@ -494,10 +495,11 @@ class LocalGraph:
             self.schedule(self.now_ns, lambda: on_response(copy))
         self.schedule(self.now_ns, serve)
 
-    def add_action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+    def add_action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None],
+                          accept: Callable[[Any], str | None] | None = None) -> None:
         if spec.name in self._actions:
             raise MessageError(f"action {spec.name} already has a server")
-        self._actions[spec.name] = (spec, on_goal)
+        self._actions[spec.name] = (spec, on_goal, accept)
 
     def send_goal(self, spec: ActionSpec, goal: Any, on_result: Callable[[str, Any], None],
                   on_feedback: Callable[[Any], None] | None = None) -> LocalGoalHandle:
@@ -506,7 +508,15 @@ class LocalGraph:
             raise MessageError(f"action {spec.name} takes {spec.type}_Goal")
         if spec.name not in self._actions:
             raise MessageError(f"action {spec.name} has no server")
-        _, on_goal = self._actions[spec.name]
+        _, on_goal, accept = self._actions[spec.name]
         handle = LocalGoalHandle(self, spec, self.copy(goal), on_feedback, on_result)
-        self.schedule(self.now_ns, lambda: on_goal(handle))
+
+        def arrive():
+            # rejected before it is taken, as an action server's goal callback rejects one
+            if accept is not None and accept(handle.goal) is not None:
+                handle.status = "rejected"
+                on_result("rejected", messages.make(f"{spec.type}_Result"))
+                return
+            on_goal(handle)
+        self.schedule(self.now_ns, arrive)
         return handle

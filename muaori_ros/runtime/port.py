@@ -44,6 +44,9 @@ class Publisher(Protocol):
 
 
 class Timer(Protocol):
+    """Cancelled for good: a node that needs a timer again (a path to run) makes a new one, so
+    an idle node has no timer waking it."""
+
     def cancel(self) -> None: ...
 
 
@@ -105,5 +108,8 @@ class Runtime(Protocol):
                      on_failure: Callable[[str], None] | None = None) -> None:
         """Asynchronous call. No server (or a lost call) goes to on_failure(reason); without
         on_failure a missing server raises MessageError."""
-    def action_server(self, spec: ActionSpec, on_goal: Callable[[GoalHandle], None]) -> None: ...
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[GoalHandle], None],
+                      accept: Callable[[Any], str | None] | None = None) -> None:
+        """`accept(goal)` (optional) answers before a goal is taken: None accepts it, a reason
+        rejects it (the client sees the goal rejected, as an action server rejects one)."""
     def on_shutdown(self, callback: Callable[[], None]) -> None: ...

@@ -24,6 +24,7 @@ timeout), destroys the node and the context.
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import threading
 import time
@@ -43,6 +44,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from .. import units
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages
+from .lifeline import bind_to_parent
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
@@ -86,6 +88,19 @@ class _Publisher:
 
     def publish(self, message: Any) -> None:
         self._publisher.publish(messages.serialize(message, self.topic.type))
+
+
+class _Timer:
+    """A node timer; cancelling destroys it, so the executor no longer waits on it."""
+
+    def __init__(self, node: Node, timer: Any):
+        self._node, self._timer = node, timer
+
+    def cancel(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._node.destroy_timer(self._timer)
+            self._timer = None
 
 
 class _GoalHandle(FinishVerbs):
@@ -173,11 +188,10 @@ class RosRuntime:
             interface_class(topic.type), topic.name, self._guard(lambda data: callback(bytes(data))),
             ros_qos(topic.qos), callback_group=MutuallyExclusiveCallbackGroup(), raw=True))
 
-    def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
+    def timer(self, period_s: float, callback: Callable[[], None]) -> "_Timer":
         timer = self._node.create_timer(period_s, self._guard(callback),
                                         callback_group=MutuallyExclusiveCallbackGroup())
-        self._keep.append(timer)
-        return timer
+        return _Timer(self._node, timer)
 
     def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
         service_type = interface_class(spec.type)
@@ -246,8 +260,16 @@ class RosRuntime:
                                                callback_group=MutuallyExclusiveCallbackGroup()))
         future.add_done_callback(on_done)
 
-    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None],
+                      accept: Callable[[Any], str | None] | None = None) -> None:
         action_type = interface_class(spec.type)
+
+        def answer(request) -> GoalResponse:
+            if accept is None:
+                return GoalResponse.ACCEPT
+            with self._lock:
+                reason = accept(_to_ours(request, f"{spec.type}_Goal"))
+            return GoalResponse.ACCEPT if reason is None else GoalResponse.REJECT
 
         def execute(ros_handle):
             handle = _GoalHandle(ros_handle, spec, action_type)
@@ -275,7 +297,7 @@ class RosRuntime:
 
         self._keep.append(ActionServer(
             self._actions_node(), action_type, spec.name, execute_callback=execute,
-            goal_callback=lambda request: GoalResponse.ACCEPT,
+            goal_callback=answer,
             cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
             callback_group=ReentrantCallbackGroup()))
 
@@ -359,6 +381,16 @@ class _StopSignals:
         self.received += 1
 
 
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux /proc), None where that cannot be read."""
+    try:
+        start_ticks = int(open("/proc/self/stat").read().rsplit(")", 1)[1].split()[19])
+        uptime_s = float(open("/proc/uptime").read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
+
+
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
     """`ros2 run muaori_ros <node>`: one shell on one node, Jazzy's shutdown pattern.
 
@@ -367,6 +399,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopSignals()
     stop.install()
+    bind_to_parent()      # started by a graph, a test or a launch file: end with it
     node = Node(node_name)
     runtime = RosRuntime(node)
     executor = SingleThreadedExecutor()
@@ -374,6 +407,8 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     try:
         shell(runtime)
         executor.add_node(node)
+        age = process_age_s()
+        node.get_logger().info("ready" + ("" if age is None else f", {age:.1f} s after the process started"))
         # spin() in short waits: with rclpy's signal handler off nothing else wakes a wait
         # blocked in rcl; a stop signal is seen once the wait returns.
         while rclpy.ok() and not stop.received:
