@@ -90,17 +90,35 @@ class RosGraph:
 
     def start(self) -> "RosGraph":
         self.nodes = self.plan()
+        for node in self.nodes:
+            self._launch(node)
+        return self
+
+    def _launch(self, node: NodeProcess) -> None:
         # each node ends with this process, whatever ends it (runtime.lifeline)
         env = child_environment(self.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         # rclpy prints its log lines to stderr; line-buffered so a killed node keeps them
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
-        for node in self.nodes:
-            with node.log_path.open("w") as log:
-                # own process group: a signal reaches a node only when it is sent to it
-                node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
-                                                env=env, start_new_session=True)
-        return self
+        with node.log_path.open("w") as log:
+            # own process group: a signal reaches a node only when it is sent to it
+            node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
+                                            env=env, start_new_session=True)
+
+    def restart(self, names: tuple[str, ...], overrides: dict[str, dict[str, Any]],
+                timeout_s: float = 20.0) -> dict[str, int]:
+        """Stop these nodes (SIGINT), then start them again with `overrides` on top of their
+        parameters; the rest of the graph runs on. Returns the stopped nodes' exit codes."""
+        stopping = [self.node(name) for name in names]
+        codes = self._stop(stopping, signal.SIGINT, timeout_s)
+        for name, extra in overrides.items():
+            self.overrides[name] = {**self.overrides.get(name, {}), **extra}
+        fresh = {n.name: n for n in self.plan() if n.name in names}
+        for index, node in enumerate(self.nodes):
+            if node.name in fresh:
+                self.nodes[index] = fresh[node.name]
+                self._launch(fresh[node.name])
+        return codes
 
     def node(self, name: str) -> NodeProcess:
         for node in self.nodes:
@@ -113,11 +131,15 @@ class RosGraph:
 
     def stop(self, signum: int = signal.SIGINT, timeout_s: float = 20.0) -> dict[str, int]:
         """One signal to every running node, then wait; what is still running is killed."""
-        for node in self.nodes:
+        return self._stop(self.nodes, signum, timeout_s)
+
+    @staticmethod
+    def _stop(nodes: list[NodeProcess], signum: int, timeout_s: float) -> dict[str, int]:
+        for node in nodes:
             if node.process is not None and node.process.poll() is None:
                 node.process.send_signal(signum)
         deadline = time.monotonic() + timeout_s
-        for node in self.nodes:
+        for node in nodes:
             if node.process is None:
                 continue
             try:
@@ -125,7 +147,7 @@ class RosGraph:
             except subprocess.TimeoutExpired:
                 node.process.kill()
                 node.exit_code = node.process.wait()
-        return {node.name: node.exit_code for node in self.nodes}
+        return {node.name: node.exit_code for node in nodes}
 
     def __enter__(self) -> "RosGraph":
         return self.start()

@@ -72,6 +72,7 @@ class Seen:
     pump: list = field(default_factory=list)
     snaps: list = field(default_factory=list)
     plans: list = field(default_factory=list)
+    planner: list = field(default_factory=list)   # the planner's statuses (read), in order
 
 
 class Observer:
@@ -112,6 +113,7 @@ class Observer:
         self.rt.subscription(topics.PUMP_STATUS, keep("pump", m.read_pump_status, True))
         self.rt.subscription(topics.SNAP_EVENTS, keep("snaps", m.read_snap_event, True))
         self.rt.subscription(topics.PLAN, keep("plans", lambda message: message, True))
+        self.rt.subscription(topics.PLANNER_STATUS, keep("planner", m.read_diagnostic_status, True))
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -138,24 +140,38 @@ publisher = node.create_publisher(PointStamped, "/muaori/target", 10)
 end = time.monotonic() + 30
 while publisher.get_subscription_count() == 0 and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.1)
-message = PointStamped()
-message.header.frame_id = sys.argv[1]
-message.point.x, message.point.y, message.point.z = (float(v) for v in sys.argv[2:5])
-publisher.publish(message)
-publisher.wait_for_all_acked(Duration(seconds=5))   # stay until delivered, as `ros2 topic pub --once`
+for i in range(1, len(sys.argv), 5):   # (frame, x, y, z, pause s) per target
+    message = PointStamped()
+    message.header.frame_id = sys.argv[i]
+    message.point.x, message.point.y, message.point.z = (float(v) for v in sys.argv[i + 1:i + 4])
+    publisher.publish(message)
+    publisher.wait_for_all_acked(Duration(seconds=5))   # delivered, as `ros2 topic pub --once` waits
+    time.sleep(float(sys.argv[i + 4]))
 print(publisher.get_subscription_count(), flush=True)
 import os
 os._exit(0)   # delivered: the DDS teardown of a throwaway process has nothing left to do
 """
 
 
-def publish_target(xyz_m, frame_id: str = "muaori_base") -> int:
-    """Publish one PointStamped on /muaori/target from a separate plain rclpy process (as
-    `ros2 topic pub --once` does); returns how many subscribers it reached."""
-    result = subprocess.run([sys.executable, "-c", PUBLISH_TARGET, frame_id, *map(repr, map(float, xyz_m))],
-                            capture_output=True, text=True, timeout=60)
+def publish_targets(*targets, pause_s: float = 0.0) -> int:
+    """Publish PointStamped targets ((xyz_m, frame_id) pairs) on /muaori/target from one
+    separate plain rclpy process (as `ros2 topic pub --once` does), each delivered before the
+    next; returns how many subscribers they reached."""
+    argv = []
+    for xyz_m, frame_id in targets:
+        argv += [frame_id, *map(repr, map(float, xyz_m)), repr(pause_s)]
+    result = subprocess.run([sys.executable, "-c", PUBLISH_TARGET, *argv], capture_output=True,
+                            text=True, timeout=60)
     assert result.returncode == 0, (result.returncode, result.stdout, result.stderr)
     return int(result.stdout.strip().splitlines()[-1])
+
+
+def publish_target(xyz_m, frame_id: str = "muaori_base") -> int:
+    return publish_targets((xyz_m, frame_id))
+
+
+# A busy loop that dies with the test process whatever kills it (runtime.lifeline's prctl).
+BUSY_LOOP = "import ctypes, signal; ctypes.CDLL(None).prctl(1, signal.SIGKILL)\nwhile True: pass"
 
 
 class BusyLoad:
@@ -166,7 +182,7 @@ class BusyLoad:
         self.children: list[subprocess.Popen] = []
 
     def __enter__(self) -> "BusyLoad":
-        self.children = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        self.children = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP])
                          for _ in range(self.processes)]
         return self
 

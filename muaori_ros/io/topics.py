@@ -22,10 +22,14 @@ SIM_SNAP_EVENTS = Topic("/muaori/sim/snap_events", m.SNAP_EVENT, EVENTS)
 STATE = Topic("/muaori/state", m.ACTUATOR_STATE, LATCHED)
 PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
-SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, LATCHED)
+# Status streams: latched, and deep enough that every change of a quick succession arrives
+# (with depth 1 a subscriber busy for a moment keeps only the last); a late joiner gets the
+# recent ones, in order.
+STATUS = Qos("reliable", "transient_local", 20)
+SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, STATUS)
 # The planner's answer to each target (planned, preempting, refused, rejected, with the reason),
 # and whether it is ready: what a sender of /muaori/target watches.
-PLANNER_STATUS = Topic("/muaori/planner/status", m.DIAGNOSTIC_STATUS, LATCHED)
+PLANNER_STATUS = Topic("/muaori/planner/status", m.DIAGNOSTIC_STATUS, STATUS)
 # The planner asks the sequencer to stop the running path for a new target (the reason).
 PREEMPT = Topic("/muaori/sequencer/preempt", m.STRING, COMMANDS)
 MARKERS = Topic("/muaori/markers", m.MARKER_ARRAY, LATCHED)

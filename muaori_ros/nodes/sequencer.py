@@ -99,7 +99,7 @@ class SequencerNode:
         self._last: dict = {}          # latest inputs, replayed into a new sequencer at start
         self._sent_flow: float | None = None
         self._last_status: tuple | None = None
-        self._feedback: tuple | None = None       # (content, monotonic time) last sent
+        self._feedback: dict = {}      # goal -> (content, monotonic time) of its last feedback
 
     @property
     def busy(self) -> bool:
@@ -311,18 +311,17 @@ class SequencerNode:
     def _send_feedback(self, handle, progress) -> None:
         """Feedback when it changes, at most once a feedback period (monotonic time): a
         console shows what the sequencer does, not a flood."""
-        current = self._last.get("state", (0, None))[1]
+        current = self._last.get("state", (0, None))[1] or 0
         pressure = progress.pressure_kpa if progress.pressure_kpa is not None else math.nan
-        content = (id(handle), progress.phase, progress.waypoint, current,
+        content = (progress.phase, progress.waypoint, current,
                    round(pressure / FEEDBACK_PRESSURE_STEP_KPA) if math.isfinite(pressure) else None)
         now = self.rt.monotonic_s()
-        if self._feedback is not None and (content == self._feedback[0]
-                                           or now - self._feedback[1] < self.feedback_period_s):
+        last = self._feedback.get(id(handle))
+        if last is not None and (content == last[0] or now - last[1] < self.feedback_period_s):
             return
-        self._feedback = (content, now)
+        self._feedback = {id(handle): (content, now)}   # per goal: a new goal hears at once
         handle.publish_feedback(messages.reach_feedback(
-            progress.waypoint, progress.n_waypoints, current if current is not None else 0,
-            pressure, progress.phase))
+            progress.waypoint, progress.n_waypoints, current, pressure, progress.phase))
 
     def _path_ended(self, sequencer: Sequencer) -> None:
         """Judge the path, say so on the status (and to its goal), start a goal that waited."""
