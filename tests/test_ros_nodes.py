@@ -1,10 +1,13 @@
 """Each node as its own process under real rclpy: how it stops, and how it takes parameters."""
 import signal
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
+from tests.conftest import ROOT
 from tests.ros_support import Observer, isolate_domain, require_ros, wait_for
 
 pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall clock
@@ -23,11 +26,28 @@ def observer():
     watching.close()
 
 
+STARTED: list = []
+
+
+@pytest.fixture(autouse=True)
+def no_process_outlives_its_test():
+    """A failed assertion leaves the nodes it had not waited for: killed here, whatever failed
+    (and if pytest itself dies, the kernel stops them: runtime.lifeline)."""
+    yield
+    while STARTED:
+        process = STARTED.pop()
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=30)
+
+
 def start(kind, name, tmp_path, **parameters):
     from muaori_ros.ros_graph import node_command
+    from muaori_ros.runtime.lifeline import child_environment
     log = tmp_path / f"{name}.log"
-    process = subprocess.Popen(node_command(kind, name, parameters=parameters),
+    process = subprocess.Popen(node_command(kind, name, parameters=parameters), env=child_environment(),
                                stdout=open(log, "w"), stderr=subprocess.STDOUT)
+    STARTED.append(process)
     return process, log
 
 
@@ -78,6 +98,7 @@ def test_a_params_file_sets_the_node_it_names(observer, tmp_path):
     log = tmp_path / "estimator_file.log"
     process = subprocess.Popen(node_command("estimator", "estimator_file", params), stdout=open(log, "w"),
                                stderr=subprocess.STDOUT)
+    STARTED.append(process)
     try:
         from muaori_ros.io import messages as m, topics
         designs = []
@@ -87,3 +108,39 @@ def test_a_params_file_sets_the_node_it_names(observer, tmp_path):
     finally:
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=60) == 0
+
+
+PARENT = """
+import sys, time
+from pathlib import Path
+from muaori_ros.ros_graph import RosGraph
+graph = RosGraph("paper_2unit", Path(sys.argv[1]), only=("sim", "planner")).start()
+print(" ".join(str(node.process.pid) for node in graph.nodes), flush=True)
+time.sleep(600)    # no stop(), no finally: the test kills this process
+"""
+
+
+def alive(pid):
+    """Running, and not a zombie waiting for whoever adopted it to reap it."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_the_nodes_of_a_graph_end_when_its_parent_is_killed_with_sigkill(observer, tmp_path):
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, str(tmp_path)], stdout=subprocess.PIPE,
+                              text=True, cwd=ROOT)
+    STARTED.append(parent)
+    pids = [int(p) for p in parent.stdout.readline().split()]
+    assert len(pids) == 2, pids
+    logs = [tmp_path / "sim.log", tmp_path / "planner.log"]
+    assert wait_for(lambda: all(": ready" in log.read_text() for log in logs if log.exists())
+                    and all(log.exists() for log in logs), 90), [log.read_text() for log in logs if log.exists()]
+    parent.kill()              # SIGKILL: no finally, no atexit, nothing of the parent runs
+    parent.wait(timeout=10)
+    assert wait_for(lambda: not any(alive(pid) for pid in pids), 30), \
+        [(pid, alive(pid)) for pid in pids]
+    assert "stopping the pump" in logs[0].read_text()     # SIGTERM: stopped as on Ctrl-C
+    for log in logs:
+        assert "Traceback" not in log.read_text(), log.read_text()[-2000:]
