@@ -237,3 +237,204 @@ def test_an_unknown_syringe_is_warned_of_once_for_a_whole_tour(caplog):
     assert planner.tour_state == "running" and len(planner.legs) == 1
     warnings = [r for r in caplog.records if "syringe content unknown" in r.getMessage()]
     assert len(warnings) == 1
+
+
+# -- a new goal while a path runs, and what counts as a success (the same shells as under ROS) --
+def statuses(graph, topic):
+    seen = []
+    graph.nodes["planner"][1].subscription(topic, lambda message: seen.append(
+        messages.read_diagnostic_status(message)))
+    return seen
+
+
+def policy_graph(tmp_path, policy, **scene_changes):
+    scene = yaml.safe_load(scene_file(tmp_path).read_text())
+    scene["parameters"]["busy_policy"] = policy
+    for key, value in scene_changes.items():
+        scene["parameters"][key] = value
+    path = tmp_path / f"{policy}.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    graph = build_graph(load_scene(path))
+    graph.run_until(1.0)
+    return graph
+
+
+def run_until_pressure_above(graph, kpa, limit_s=200.0):
+    plant = node(graph, "sim").plant
+    while plant.cavity_pressure_kpa < kpa and graph.now_s() < limit_s:
+        graph.run_for(0.5)
+    assert plant.cavity_pressure_kpa >= kpa
+
+
+def test_a_target_while_a_path_runs_preempts_it_and_is_planned_from_where_it_stopped(tmp_path):
+    graph = policy_graph(tmp_path, "preempt")
+    try:
+        planner_says, sequencer_says = statuses(graph, topics.PLANNER_STATUS), statuses(graph, topics.SEQUENCER_STATUS)
+        actuator = node(graph, "planner").actuator
+        publish_target(graph, "muaori_base", tuple(actuator.pose(3, 0.0).tip_mm))     # s^{11}: to 37 kPa
+        run_until_pressure_above(graph, 10.0)
+        first = node(graph, "sequencer").plan_ns
+        publish_target(graph, "muaori_base", tuple(actuator.pose(1, 0.0).tip_mm))     # s^{10} at 0 kPa
+        graph.run_for(0.2)
+        assert [s.values["event"] for s in planner_says][-1] == "preempting"
+        assert node(graph, "sim").plant.commanded_flow_ml_min == 0.0                  # stopped at once
+        graph.run_for(150.0)
+        ended = [s for s in sequencer_says if s.values.get("plan_ns") == str(first)][-1]
+        assert ended.values["phase"] == "preempted" and ended.values["success"] == "false"
+        assert ended.level == "warn" and "preempted by target" in ended.message
+        sequencer = node(graph, "sequencer")
+        assert sequencer.plan_ns != first and sequencer.sequencer.phase == "done"
+        second = sequencer.sequencer.plan
+        assert second.start_state == 0 and second.start_kpa > 8.0      # from where it stopped
+        assert node(graph, "estimator").estimator.state == 1
+        assert [r["outcome"] for r in sequencer.report()["paths"]] == ["preempted", "reached"]
+        assert sequencer.report()["faults"] == []          # a preemption is no fault
+    finally:
+        graph.shutdown()
+
+
+def test_with_busy_policy_refuse_a_target_is_refused_with_the_reason_and_the_path_runs_on(tmp_path, caplog):
+    graph = policy_graph(tmp_path, "refuse")
+    try:
+        planner_says = statuses(graph, topics.PLANNER_STATUS)
+        actuator = node(graph, "planner").actuator
+        publish_target(graph, "muaori_base", tuple(actuator.pose(3, 0.0).tip_mm))
+        run_until_pressure_above(graph, 5.0)
+        running = node(graph, "sequencer").plan_ns
+        with caplog.at_level("WARNING", logger="muaori.node.planner"):
+            publish_target(graph, "muaori_base", tuple(actuator.pose(1, 0.0).tip_mm))
+            graph.run_for(1.0)
+        refused = planner_says[-1]
+        assert refused.values["event"] == "refused" and refused.level == "warn"
+        assert "a path is running (busy_policy: refuse)" in refused.message
+        assert any("busy_policy: refuse" in r.getMessage() for r in caplog.records)
+        assert node(graph, "planner").rejections[-1] == refused.message
+        assert node(graph, "sequencer").plan_ns == running and node(graph, "sequencer").busy
+        # and a reach goal is rejected, as an action server rejects one
+        results = []
+        graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="10"),
+                        lambda status, result: results.append(status))
+        graph.run_for(1.0)
+        assert results == ["rejected"] and node(graph, "sequencer").plan_ns == running
+    finally:
+        graph.shutdown()
+
+
+def test_a_second_reach_goal_preempts_the_first(graph):
+    results = {}
+    graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="11"),
+                    lambda status, result: results.setdefault("first", (status, result)))
+    run_until_pressure_above(graph, 10.0)
+    feedback = []
+    graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="10"),
+                    lambda status, result: results.setdefault("second", (status, result)), feedback.append)
+    graph.run_for(150.0)
+    status, result = results["first"]
+    assert status == "aborted" and result.outcome == "preempted" and not result.success
+    status, result = results["second"]
+    assert status == "succeeded" and result.outcome == "reached" and result.reached_label == "s^{10}"
+    assert result.probability >= 0.9 and result.belief_fault == ""
+    assert feedback[0].phase == "stopping"       # the new goal hears the old path being stopped
+
+
+def test_feedback_is_sent_on_change_and_at_most_feedback_rate_hz(tmp_path):
+    graph = build_graph(load_scene(scene_file(tmp_path)))
+    times, feedback = [], []
+    try:
+        graph.run_until(1.0)
+
+        def on_feedback(message):
+            times.append(graph.now_s())
+            feedback.append(message)
+        graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="10"),
+                        lambda status, result: None, on_feedback)
+        graph.run_until(150.0)
+    finally:
+        graph.shutdown()
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert len(feedback) > 10 and min(gaps) >= 0.25 - 1e-9       # 4 Hz at most
+    contents = [(f.phase, f.waypoint_index, f.current_state, round(f.gauge_pressure / 100.0)) for f in feedback]
+    assert all(a != b for a, b in zip(contents, contents[1:]))   # only when something changed
+    assert {f.phase for f in feedback} >= {"approach", "settle"}
+
+
+def test_a_belief_fault_during_the_goal_is_no_success_in_the_result_the_status_and_muaori_run(tmp_path):
+    """Without the tube's resistance the estimator takes the tube's drop at 30 mL/min for a
+    snap no group explains: its belief carries a fault, and the path ends as planned."""
+    scene = yaml.safe_load(scene_file(tmp_path, planner={"target_states": "10"}).read_text())
+    scene["parameters"]["tube_resistance_kpa_per_ml_min"] = 0.0
+    path = tmp_path / "no_tube.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    graph = build_graph(load_scene(path))
+    results = []
+    try:
+        graph.run_until(0.4)       # before the tour's start: this goal is the first path
+        graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="10"),
+                        lambda status, result: results.append((status, result)))
+        graph.run_until(150.0)
+        sequencer = node(graph, "sequencer")
+    finally:
+        graph.shutdown()
+    status, result = results[0]
+    assert status == "aborted" and not result.success and result.outcome == "belief_fault"
+    assert "inconsistent" in result.belief_fault and result.reached_label == "s^{10}"
+    assert sequencer.runs[0]["phase"] == "done" and sequencer.runs[0]["outcome"] == "belief_fault"
+    # muaori run: the run failed, and its JSON and table say why
+    result = muaori("run", path, "--out", tmp_path / "out", "--json", timeout=300)
+    assert result.returncode == 1, result.stderr
+    report = json.loads(result.stdout)
+    assert report["failed"] and report["tour"] == "aborted"
+    (leg,) = report["targets"]
+    assert leg["success"] is False and leg["outcome"] == "belief_fault" and leg["reached_state"] == "s^{10}"
+    assert [f["kind"] for f in report["faults"] if f["node"] == "sequencer"] == ["belief_fault"]
+    from muaori_ros.commands.run import format_table, _target_row
+    assert "belief_fault" in format_table(["t", "p", "r", "tip", "e", "s", "outcome"], [_target_row(leg)])
+
+
+def test_a_final_probability_below_min_success_probability_is_no_success(tmp_path):
+    graph = policy_graph(tmp_path, "preempt", min_success_probability=1.0)
+    results = []
+    try:
+        graph.send_goal(topics.REACH_ACTION, messages.reach_goal(target_state="10"),
+                        lambda status, result: results.append((status, result)))
+        graph.run_until(150.0)
+    finally:
+        graph.shutdown()
+    status, result = results[0]
+    assert status == "aborted" and result.outcome == "uncertain" and result.reached_label == "s^{10}"
+    assert result.probability < 1.0 and "below min_success_probability 1" in result.message
+
+
+def test_the_planner_plans_nothing_before_the_pump_status_and_says_so():
+    from muaori_ros.model.actuator import load_actuator
+    from muaori_ros.nodes.planner import PlannerNode
+    from muaori_ros.runtime.local import LocalGraph
+    actuator = load_actuator("paper_2unit")
+    graph = LocalGraph(parameters={"planner": {"design": "paper_2unit"}})
+    planner = graph.add_node(PlannerNode, "planner")
+
+    class Estimator:       # a belief at once; the pump's first status only at 2 s
+        def __init__(self, rt):
+            state, pump = rt.publisher(topics.STATE), rt.publisher(topics.PUMP_STATUS)
+            rt.timer(0.1, lambda: state.publish(messages.actuator_state(
+                rt.now_s(), actuator.diagram, str(actuator.design), [1.0, 0.0, 0.0, 0.0], 0.0,
+                0.0, actuator.pose(0, 0.0).tip_mm)))
+            rt.timer(0.1, lambda: rt.now_s() >= 2.0 and pump.publish(
+                messages.pump_status(rt.now_s(), "idle", 0.0, 0.0, 30.0)))
+
+    graph.add_node(Estimator, "estimator")
+    said, plans = statuses(graph, topics.PLANNER_STATUS), []
+    graph.nodes["planner"][1].subscription(topics.PLAN, plans.append)
+    target = tuple(actuator.pose(1, 0.0).tip_mm)
+    graph.run_until(1.0)
+    publish_target(graph, "muaori_base", target)
+    graph.run_until(1.5)
+    assert not plans and said[-1].values["event"] == "refused"
+    assert "not ready: no the pump's status (/muaori/pump/status) yet" in said[-1].message
+    graph.run_until(2.5)
+    assert said[-1].values["event"] == "ready"
+    publish_target(graph, "muaori_base", target)
+    graph.run_until(3.0)
+    graph.shutdown()
+    assert len(plans) == 1 and said[-1].values["event"] == "planned"
+    assert not planner._warned_syringe       # planned with the syringe the pump reported

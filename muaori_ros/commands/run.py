@@ -110,13 +110,14 @@ def print_report(report: dict) -> None:
     print(format_table(["topic", "messages"], sorted(report["topics"].items())))
     if report.get("targets"):
         print()
-        print(format_table(["target", "planned", "reached", "tip mm", "error mm", "seconds"],
+        print(format_table(["target", "planned", "reached", "tip mm", "error mm", "seconds", "outcome"],
                            [_target_row(t) for t in report["targets"]]))
         print("error: the believed tip to the target point (for a state goal, to the tip the "
-              "planner predicted)\n")
+              "planner predicted); outcome: reached only if the estimator believes the planned "
+              "state with at least min_success_probability and its belief carried no fault\n")
     paths = report.get("paths") or []
     if len(paths) > len(report.get("targets") or []):   # targets from a viewer or from ROS too
-        print(format_table(["path started (s)", "waypoints", "ended", "snaps", "fault"],
+        print(format_table(["path started (s)", "waypoints", "ended", "snaps", "fault", "outcome"],
                            [_path_row(p) for p in paths]))
         print("every path the sequencer ran: the scene's and those of targets sent to the graph\n")
     if report["faults"]:
@@ -130,7 +131,7 @@ def _path_row(path: dict) -> tuple:
     fault = path.get("fault")
     return (f"{path.get('started_s', 0.0):.1f}", path.get("waypoints", "-"), path.get("phase", "not ended"),
             f"{path.get('snaps_confirmed', 0)}/{path.get('snaps_expected', '-')}",
-            fault["kind"] if fault else "-")
+            fault["kind"] if fault else "-", path.get("outcome", "-"))
 
 
 def _target_row(target: dict) -> tuple:
@@ -145,4 +146,5 @@ def _target_row(target: dict) -> tuple:
     return (goal, target.get("planned_state", "-"), reached,
             "-" if tip is None else ", ".join(f"{v:.2f}" for v in tip),
             "-" if error is None else f"{error:.2f}",
-            "-" if target.get("seconds") is None else f"{target['seconds']:.1f}")
+            "-" if target.get("seconds") is None else f"{target['seconds']:.1f}",
+            target.get("outcome", "-"))
