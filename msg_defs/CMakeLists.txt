@@ -1,6 +1,9 @@
 cmake_minimum_required(VERSION 3.8)
 project(muaori_msgs)
 
+# Built against the ROS 2 wheels from PyPI as against a system ROS 2 (see the file).
+include(cmake/wheel_include_dirs.cmake)
+
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)

@@ -1,24 +1,68 @@
 """ROS 2 launch glue: a scene's node list as launch_ros Node actions.
 
 The launch files in launch/ call `scene_launch_description`; the nodes and parameters come
-from `muaori_ros.scene.scene_nodes`, the same list `muaori run` starts in-process. launch
-and launch_ros are imported only when a launch description is built (a ROS machine).
+from `muaori_ros.scene.scene_nodes`, the same list `muaori run` starts in-process (the scene's
+shared parameters, config/params/stack.yaml, included in each node's). launch and launch_ros
+are imported only when a launch description is built (a ROS machine).
+
+Launch arguments:
+- `scene` (a shipped scene name or a YAML file);
+- `tour` (true/false, default true): false starts the planner without the scene's own
+  targets, waiting for targets on /muaori/target and reach goals: a lab bench's graph. A
+  second planner (`ros2 run muaori_ros planner`) beside a launched one would plan the same
+  target differently and both would publish /muaori/plan: use this instead;
+- `time_scale` (default 0: the wall clock): on a sim scene, the sim node owns the time and
+  runs that many times faster than the wall (/clock); every other node follows it.
+
+Every node is bound to the launch process (muaori_ros.runtime.lifeline): if `ros2 launch`
+dies without stopping them (SIGKILL), they stop.
 """
 from __future__ import annotations
 
+import os
+from typing import Any
+
 from .errors import SceneError
+from .runtime.lifeline import PARENT_ENV
 from .scene import load_scene, scene_nodes
 
 PACKAGE = "muaori_ros"
+TOUR_PARAMETERS = ("targets_mm", "target_states")
+TRUE, FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 
 
-def launch_node_specs(scene_spec: str) -> list[tuple[str, str, dict]]:
+def launch_node_specs(scene_spec: str, tour: bool = True,
+                      time_scale: float = 0.0) -> list[tuple[str, str, dict[str, Any]]]:
     """(name, executable, parameters) of every node a launch of this scene starts."""
     scene = load_scene(scene_spec)
     if scene.hardware == "twins":
         raise SceneError(f"scene {scene.name}: the in-process serial twins exist only under "
                          "`muaori run`; launch a sim or serial scene")
-    return scene_nodes(scene)
+    if time_scale < 0 or time_scale != time_scale:
+        raise SceneError(f"time_scale must be >= 0 (0: the wall clock), got {time_scale}")
+    if time_scale and scene.hardware != "sim":
+        raise SceneError(f"scene {scene.name} drives real hardware: it runs on the wall clock "
+                         "(time_scale applies to sim scenes)")
+    specs = []
+    for name, executable, parameters in scene_nodes(scene):
+        parameters = dict(parameters)
+        if not tour and executable == "planner":
+            parameters.update({key: "" for key in TOUR_PARAMETERS})
+        if time_scale:
+            if executable == "sim":
+                parameters.update(publish_clock=True, time_scale=float(time_scale))
+            else:
+                parameters["use_sim_time"] = True
+        specs.append((name, executable, parameters))
+    return specs
+
+
+def parse_flag(text: str, name: str) -> bool:
+    if text.strip().lower() in TRUE:
+        return True
+    if text.strip().lower() in FALSE:
+        return False
+    raise SceneError(f"launch argument {name} must be true or false, got {text!r}")
 
 
 def scene_launch_description(default_scene: str):
@@ -29,12 +73,24 @@ def scene_launch_description(default_scene: str):
 
     def nodes(context):
         spec = LaunchConfiguration("scene").perform(context)
+        tour = parse_flag(LaunchConfiguration("tour").perform(context), "tour")
+        try:
+            scale = float(LaunchConfiguration("time_scale").perform(context))
+        except ValueError:
+            raise SceneError("launch argument time_scale must be a number") from None
         return [Node(package=PACKAGE, executable=executable, name=name,
-                     parameters=[parameters], output="screen")
-                for name, executable, parameters in launch_node_specs(spec)]
+                     parameters=[parameters], output="screen",
+                     additional_env={PARENT_ENV: str(os.getpid())})
+                for name, executable, parameters in launch_node_specs(spec, tour, scale)]
 
     return LaunchDescription([
         DeclareLaunchArgument("scene", default_value=default_scene,
                               description="scene YAML file or shipped scene name (config/scenes)"),
+        DeclareLaunchArgument("tour", default_value="true",
+                              description="false: the planner waits for targets instead of "
+                                          "running the scene's own (a lab bench)"),
+        DeclareLaunchArgument("time_scale", default_value="0",
+                              description="sim scenes: simulated seconds per wall second "
+                                          "(0: the wall clock)"),
         OpaqueFunction(function=nodes),
     ])

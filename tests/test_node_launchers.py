@@ -73,3 +73,34 @@ def test_setup_installs_every_launcher_to_lib_muaori_ros(monkeypatch):
     runpy.run_path(str(ROOT / "setup.py"), run_name="__main__")   # the data files colcon installs
     data_files = dict(captured["data_files"])
     assert data_files["lib/muaori_ros"] == [f"scripts/{name}" for name in sorted(NODE_KINDS)]
+
+
+def test_launch_tour_false_starts_a_planner_that_waits_for_targets():
+    from muaori_ros.launching import launch_node_specs
+    with_tour = {name: p for name, _, p in launch_node_specs("demo")}
+    bench = {name: p for name, _, p in launch_node_specs("demo", tour=False)}
+    assert with_tour["planner"]["targets_mm"] and with_tour["planner"]["target_states"]
+    assert bench["planner"]["targets_mm"] == bench["planner"]["target_states"] == ""
+    assert {k: v for k, v in bench["planner"].items() if k not in ("targets_mm", "target_states")} == \
+        {k: v for k, v in with_tour["planner"].items() if k not in ("targets_mm", "target_states")}
+    assert {n: p for n, p in bench.items() if n != "planner"} == {n: p for n, p in with_tour.items() if n != "planner"}
+
+
+def test_launch_time_scale_makes_the_sim_the_clock_and_only_on_a_sim_scene():
+    from muaori_ros.errors import SceneError
+    from muaori_ros.launching import launch_node_specs, parse_flag
+    specs = {name: p for name, _, p in launch_node_specs("demo", time_scale=10.0)}
+    assert specs["sim"]["publish_clock"] is True and specs["sim"]["time_scale"] == 10.0
+    assert all(p["use_sim_time"] is True for name, p in specs.items() if name != "sim")
+    with pytest.raises(SceneError, match="wall clock"):
+        launch_node_specs("hardware", time_scale=10.0)
+    assert parse_flag("False", "tour") is False and parse_flag("true", "tour") is True
+    with pytest.raises(SceneError, match="true or false"):
+        parse_flag("maybe", "tour")
+
+
+def test_every_launched_node_gets_the_shared_parameters():
+    from muaori_ros.launching import launch_node_specs
+    for name, _, parameters in launch_node_specs("demo"):
+        assert parameters["tube_resistance_kpa_per_ml_min"] == pytest.approx(0.106917), name
+        assert parameters["busy_policy"] == "preempt"
