@@ -1,16 +1,26 @@
-"""The closed loop over DDS against the same scene in one process.
+"""The closed loop over DDS against the same scene in one process; and the graph as a lab runs it.
 
-Runs a scene's tour (default: demo) twice: with `muaori run` (the local runtime, as fast as
-the machine allows) as the baseline, and as a real ROS 2 graph -- sim, estimator, planner and
-sequencer each in its own process, on the sim's /clock at `--time-scale` times the wall. For
-the graph it reports the time to each target (wall and simulated), the pressure-to-command
-latency (from the receipt of the newest pressure sample a command could have used to the
-receipt of the command, both at an observer node, p50 and p99) and the CPU time of every node
-process. Prints a table and writes bench/results/ros_graph.json.
+Part 1 (default): runs a scene's tour (default: demo) twice: with `muaori run` (the local
+runtime, as fast as the machine allows) as the baseline, and as a real ROS 2 graph -- sim,
+estimator, planner and sequencer each in its own process, on the sim's /clock at
+`--time-scale` times the wall. For the graph it reports the time to each target (wall and
+simulated), the pressure-to-command latency (from the receipt of the newest pressure sample a
+command could have used to the receipt of the command, both at an observer node, p50 and p99)
+and the CPU time of every node process.
 
+Part 2 (`--idle`): the demo's nodes as `ros2 launch muaori_ros sim.launch.py tour:=false` starts
+them (sim, estimator, planner, sequencer, markers, each its own process, on the wall clock):
+seconds from the start to each node's first log line and its `ready` line, and to the first
+/muaori/state at an observer; then one short path (a point 3 kPa up from rest); then, with
+nothing to do, each node's CPU (% of one core) over `--idle-seconds` and its memory (RSS, and
+PSS, which shares the common libraries out). `--against REF` measures REF's code
+(`git archive`, e.g. main) the same way in the same run, first, as the baseline.
+
+Prints tables and writes bench/results/ros_graph.json (part 1) or ros_graph_idle.json.
 Needs rclpy and muaori_msgs (`pip install -e '.[ros]'`, then `muaori ros setup`).
 
     python bench/ros_graph.py [--scene demo] [--time-scale 10]
+    python bench/ros_graph.py --idle [--against main] [--idle-seconds 20]
 """
 from __future__ import annotations
 
@@ -18,6 +28,7 @@ import argparse
 import bisect
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -119,12 +130,163 @@ def graph_run(scene: str, time_scale: float, legs: int, timeout_s: float) -> dic
             "cpu_s_per_sim_s": {k: v / max(sim, 1e-9) for k, v in cpu.items()}}
 
 
+IDLE_NODES = ("sim", "estimator", "planner", "sequencer", "markers")
+LOG_LINE = re.compile(r"\[(?:INFO|WARN|ERROR|DEBUG)\] \[(\d+\.\d+)\] \[([a-z_]+)\]: (.*)")
+
+
+def memory_kib(pid: int) -> tuple[int, int]:
+    """(RSS, PSS) of a process in KiB."""
+    rss = int(re.search(r"VmRSS:\s+(\d+)", Path(f"/proc/{pid}/status").read_text()).group(1))
+    try:
+        pss = int(re.search(r"^Pss:\s+(\d+)", Path(f"/proc/{pid}/smaps_rollup").read_text(), re.M).group(1))
+    except (OSError, AttributeError):
+        pss = -1
+    return rss, pss
+
+
+def log_times(text: str) -> tuple[float | None, float | None]:
+    """(epoch of the first log line, epoch of the `ready` line) in a node's log."""
+    first = ready = None
+    for match in LOG_LINE.finditer(text):
+        stamp = float(match.group(1))
+        first = stamp if first is None else first
+        if ready is None and match.group(3).startswith("ready"):
+            ready = stamp
+    return first, ready
+
+
+def idle_run(tree: Path | None, idle_s: float, settle_s: float, timeout_s: float = 180.0) -> dict:
+    """Start-up, one short path, then idle CPU and memory of the demo's graph on the wall clock,
+    with the node code of `tree` (None: this checkout)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from muaori_ros.model.actuator import load_actuator
+    from muaori_ros.ros_graph import RosGraph
+    from muaori_ros.runtime.ros import RosRuntime
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    folder = Path(tempfile.mkdtemp(prefix="ros_graph_idle_"))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("muaori_bench_idle_observer", context=context)
+    rt = RosRuntime(node)
+    seen: dict[str, list] = {"state": [], "status": []}
+    rt.subscription(topics.STATE, lambda message: seen["state"].append(time.monotonic()))
+    rt.subscription(topics.SEQUENCER_STATUS, lambda message: seen["status"].append(
+        m.read_diagnostic_status(message)))
+    target = rt.publisher(topics.TARGET)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin_until(condition, limit_s):
+        end = time.monotonic() + limit_s
+        while not condition() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    epoch0, start = time.time(), time.monotonic()
+    graph = RosGraph("demo", folder, env=env, only=IDLE_NODES,
+                     overrides={"planner": {"targets_mm": "", "target_states": ""}}).start()
+    result: dict = {"tree": "this checkout" if tree is None else str(tree)}
+    try:
+        spin_until(lambda: seen["state"], timeout_s)
+        result["first_state_s"] = seen["state"][0] - start if seen["state"] else None
+        spin_until(lambda: all(log_times(n.log())[0] for n in graph.nodes), 30)
+        spin_until(lambda: False, 3.0)   # the rest of the start-up lines
+        result["first_line_s"], result["ready_s"] = {}, {}
+        for n in graph.nodes:
+            first, ready = log_times(n.log())
+            result["first_line_s"][n.name] = None if first is None else first - epoch0
+            result["ready_s"][n.name] = None if ready is None else ready - epoch0
+        # one short path, so that the idle that follows is the idle after a goal
+        tip = load_actuator("paper_2unit").pose(0, 3.0).tip_mm
+        statuses = len(seen["status"])
+        target.publish(m.point_stamped(0.0, "muaori_base", tuple(tip)))
+        result["path"] = "done" if spin_until(lambda: any(
+            s.values.get("phase") in ("done", "safe") for s in seen["status"][statuses:]), 120) else "not ended"
+        spin_until(lambda: False, settle_s)
+        before = {n.name: cpu_seconds(n.process.pid) for n in graph.nodes}
+        t0 = time.monotonic()
+        spin_until(lambda: False, idle_s)
+        spent = time.monotonic() - t0
+        result["idle_cpu_percent"] = {n.name: 100.0 * (cpu_seconds(n.process.pid) - before[n.name]) / spent
+                                      for n in graph.nodes}
+        result["memory_kib"] = {n.name: memory_kib(n.process.pid) for n in graph.nodes}
+        result["running"] = graph.running()
+    finally:
+        graph.stop()
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+    return result
+
+
+def idle_main(args) -> int:
+    from muaori_ros.ros_setup import build_interfaces
+    build_interfaces()
+    os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 80))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    runs = []
+    with tempfile.TemporaryDirectory() as folder:
+        if args.against:
+            base = Path(folder) / "base"
+            base.mkdir()
+            archive = subprocess.run(["git", "archive", args.against], cwd=ROOT, capture_output=True, check=True)
+            subprocess.run(["tar", "-x", "-C", str(base)], input=archive.stdout, check=True)
+            print(f"measuring {args.against} ...", file=sys.stderr, flush=True)
+            runs.append((args.against, idle_run(base, args.idle_seconds, args.settle_seconds)))
+        print("measuring this checkout ...", file=sys.stderr, flush=True)
+        runs.append(("this", idle_run(None, args.idle_seconds, args.settle_seconds)))
+
+    def cell(value, form="{:.1f}"):
+        return "-" if value is None else form.format(value)
+    headers = ["node"] + [f"{label}: {what}" for label, _ in runs
+                          for what in ("first line s", "ready s", "idle % core", "RSS MiB", "PSS MiB")]
+    rows = []
+    for name in IDLE_NODES:
+        row = [name]
+        for _, run in runs:
+            rss, pss = run["memory_kib"].get(name, (None, None))
+            row += [cell(run["first_line_s"].get(name)), cell(run["ready_s"].get(name)),
+                    cell(run["idle_cpu_percent"].get(name), "{:.2f}"), cell(rss and rss / 1024),
+                    cell(pss and pss / 1024)]
+        rows.append(row)
+    total = ["whole graph"]
+    for _, run in runs:
+        total += [cell(max(v for v in run["first_line_s"].values() if v is not None)),
+                  cell(max((v for v in run["ready_s"].values() if v is not None), default=None)),
+                  cell(sum(run["idle_cpu_percent"].values()), "{:.2f}"),
+                  cell(sum(r for r, _ in run["memory_kib"].values()) / 1024),
+                  cell(sum(p for _, p in run["memory_kib"].values()) / 1024)]
+    rows.append(total)
+    widths = [max(len(str(r[i])) for r in rows + [headers]) for i in range(len(headers))]
+    for row in [headers, ["-" * w for w in widths]] + rows:
+        print("  ".join(str(c).rjust(w) for c, w in zip(row, widths)))
+    for label, run in runs:
+        print(f"{label}: first /muaori/state {cell(run['first_state_s'])} s after the start; "
+              f"short path {run['path']}; idle over {args.idle_seconds:g} s after {args.settle_seconds:g} s")
+    out = ROOT / "bench" / "results" / "ros_graph_idle.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({label: run for label, run in runs}, indent=2) + "\n")
+    print(f"results: {out}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="demo")
     parser.add_argument("--time-scale", type=float, default=10.0)
     parser.add_argument("--timeout", type=float, default=600.0, help="give the graph this long (wall s)")
+    parser.add_argument("--idle", action="store_true", help="part 2: start-up, idle CPU and memory")
+    parser.add_argument("--against", metavar="REF", help="with --idle: measure REF's code too (e.g. main)")
+    parser.add_argument("--idle-seconds", type=float, default=20.0)
+    parser.add_argument("--settle-seconds", type=float, default=5.0)
     args = parser.parse_args()
+    if args.idle:
+        return idle_main(args)
     base = baseline(args.scene)
     ros = graph_run(args.scene, args.time_scale, len(base["legs"]) or 1, args.timeout)
     rows = [("muaori run (one process)", f"{base['wall_s']:.1f}", f"{base['sim_s']:.0f}",

@@ -34,6 +34,7 @@ from ..runtime.port import Runtime
 NODE_NAME = "estimator"
 STATUS_WAIT_S = 1.0     # longest a reading waits (data time) for the pump status covering it
 STATUS_HISTORY = 64     # statuses kept to find the one before each waiting reading
+FAST_AFTER_STOP_S = 10.0   # data time after the pump stopped that /muaori/state stays at state_period_s
 
 
 class EstimatorNode:
@@ -49,13 +50,18 @@ class EstimatorNode:
         guard = rt.parameter("guard_samples", 3, "samples skipped after a snap (tube relaxation)")
         initial = rt.parameter("initial_state", "", "state at start, e.g. 000 ('' = all in, "
                                                     "'unknown' = uniform)")
-        self.state_period_s = rt.parameter("state_period_s", 0.1, "period of /muaori/state")
+        self.state_period_s = rt.parameter("state_period_s", 0.1, "period of /muaori/state while "
+                                           "the pump runs and for a while after it stopped")
+        self.idle_state_period_s = rt.parameter(
+            "idle_state_period_s", 1.0, f"period of /muaori/state once the pump has been stopped "
+                                        f"for {FAST_AFTER_STOP_S:g} s (a snap is published at once)")
         for name, value in (("tube_resistance_kpa_per_ml_min", resistance), ("tube_tau_s", tau),
                             ("noise_kpa", noise), ("lsb_kpa", lsb)):
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"node estimator: {name} must be a finite number >= 0, got {value}")
-        if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
-            raise ParameterError(f"node estimator: state_period_s must be > 0, got {self.state_period_s}")
+        for name in ("state_period_s", "idle_state_period_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ParameterError(f"node estimator: {name} must be > 0, got {getattr(self, name)}")
         try:
             config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
@@ -81,7 +87,23 @@ class EstimatorNode:
         self.fault = ""
         rt.subscription(topics.PUMP_STATUS, self._on_status)
         rt.subscription(topics.PRESSURE, self._on_pressure)
-        rt.timer(self.state_period_s, self._publish_state)
+        self._stopped_since: float | None = None    # data time the pump was last seen stopping
+        self._state_timer = rt.timer(self.state_period_s, self._on_state_timer)
+        self._state_timer_period = self.state_period_s
+
+    def _pace_state(self, period_s: float) -> None:
+        """The state's period: fast while the pump runs and for FAST_AFTER_STOP_S after (the
+        sequencer waits on the belief's stamps while it settles and confirms), slow at rest."""
+        if period_s != self._state_timer_period:
+            self._state_timer.cancel()
+            self._state_timer = self.rt.timer(period_s, self._on_state_timer)
+            self._state_timer_period = period_s
+
+    def _on_state_timer(self) -> None:
+        if self._stopped_since is not None and self._data_t is not None and \
+                self._data_t - self._stopped_since > FAST_AFTER_STOP_S:
+            self._pace_state(self.idle_state_period_s)
+        self._publish_state()
 
     def _on_status(self, message) -> None:
         status = messages.read_pump_status(message)
@@ -94,6 +116,11 @@ class EstimatorNode:
         else:
             before, start = 0.0, -math.inf
         self._statuses.append((status, before, start))
+        if status.flow_ml_min != 0.0:
+            self._stopped_since = None
+            self._pace_state(self.state_period_s)
+        elif self._stopped_since is None:
+            self._stopped_since = status.t_s
         self._take_waiting()
 
     def _on_pressure(self, message) -> None:

@@ -81,7 +81,7 @@ class SequencerNode:
         self.status_publisher = rt.publisher(topics.SEQUENCER_STATUS)
         rt.subscription(topics.PLAN, self._on_plan)
         rt.subscription(topics.PREEMPT, self._on_preempt)
-        rt.subscription(topics.PRESSURE, self._on_pressure)
+        rt.raw_subscription(topics.PRESSURE, self._on_pressure_bytes)
         rt.subscription(topics.STATE, self._on_state)
         rt.subscription(topics.PUMP_STATUS, self._on_pump)
         rt.action_server(topics.REACH_ACTION, self._on_goal, self._accept_goal)
@@ -90,6 +90,7 @@ class SequencerNode:
         self.sequencer: Sequencer | None = None
         self.belief: messages.BeliefReading | None = None
         self.pressure_messages = 0
+        self._idle_pressure: tuple[bytes, float] | None = None   # newest sample at rest, unread
         self._goal_target_mm = None      # the reach goal's point (mm), None for a state goal
         self.plan_ns: int | None = None
         self.goal = None                 # the goal whose path runs (or is being planned)
@@ -106,10 +107,17 @@ class SequencerNode:
         return self.sequencer is not None and not self.sequencer.finished
 
     # -- inputs ------------------------------------------------------------------------------
-    def _on_pressure(self, message) -> None:
-        reading = messages.read_gauge_pressure(message)
-        received = self.rt.monotonic_s()
+    def _on_pressure_bytes(self, data: bytes) -> None:
+        """Pressure as CDR: read at once while a path runs; at rest only the newest is kept,
+        and read when a path starts (an idle sequencer does next to nothing per sample)."""
         self.pressure_messages += 1
+        if self.busy:
+            self._on_pressure(messages.deserialize(data, topics.PRESSURE.type), self.rt.monotonic_s())
+        else:
+            self._idle_pressure = (data, self.rt.monotonic_s())
+
+    def _on_pressure(self, message, received: float) -> None:
+        reading = messages.read_gauge_pressure(message)
         if reading.valid:
             self._last["pressure"] = (reading.t_s, reading.pressure_kpa, None, received)
         elif reading.status in ("saturated_high", "saturated_low"):
@@ -151,6 +159,10 @@ class SequencerNode:
             reason = "a path is running (a new target preempts it through the planner)"
             self.rt.logger.warning(f"path refused: {reason}")
             return reason
+        if self._idle_pressure is not None:
+            data, received = self._idle_pressure
+            self._idle_pressure = None
+            self._on_pressure(messages.deserialize(data, topics.PRESSURE.type), received)
         setpoints = [(w.pressure_kpa, w.expected_state) for w in messages.read_waypoints(path_message)]
         try:
             start_state, start_kpa = messages.read_path_start(path_message)

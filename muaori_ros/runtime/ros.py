@@ -8,7 +8,8 @@ its own wire format; the rclpy classes are only needed for type support (importe
 
 Threads: the node spins on a single-threaded executor (rclpy's cheapest per message, and it
 serves every entity that one wait finds ready before it waits again, so a timer that is due at
-every wait cannot starve the subscriptions). An action's execute callback must block until the
+every wait cannot starve the subscriptions), in a thread of its own that blocks in rcl until
+there is work: an idle node does not wake. An action's execute callback must block until the
 shell finishes the goal, so action servers live on a companion node, `<node>_actions`, spun by
 a multi-threaded executor in a thread of its own. Shell callbacks from both run one at a time
 (a lock), as in the local runtime.
@@ -16,10 +17,10 @@ a multi-threaded executor in a thread of its own. Shell callbacks from both run 
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
 before our shutdown callbacks could publish a pump stop). Ctrl-C and SIGTERM (which
-`ros2 launch` sends after SIGINT) only note that a stop is asked for; the spin loop sees it
-within SPIN_WAIT_S, and `run_node` then runs the shell's shutdown callbacks while the context
-is still valid, aborts every goal still open, and only then shuts the executor down (with a
-timeout), destroys the node and the context.
+`ros2 launch` sends after SIGINT) only note that a stop is asked for and wake the main thread,
+which waits for nothing else; `run_node` then runs the shell's shutdown callbacks while the
+context is still valid, aborts every goal still open, and only then shuts the executor down
+(with a timeout), destroys the node and the context.
 """
 from __future__ import annotations
 
@@ -51,7 +52,6 @@ from .qos import Qos
 SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as absent
 SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
 EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
-SPIN_WAIT_S = 0.1                 # longest wait before a Ctrl-C is noticed
 RESULT_GRACE_S = 0.2              # for the results of goals aborted at shutdown to go out
 
 
@@ -361,16 +361,16 @@ class RosRuntime:
 
 
 class _StopSignals:
-    """SIGINT and SIGTERM ask the node to stop; the spin loop sees it within SPIN_WAIT_S.
+    """SIGINT and SIGTERM ask the node to stop: they set `asked`, which the main thread waits on.
 
     No exception is raised from the handler: a KeyboardInterrupt raised wherever the main thread
-    happens to be (inside an rclpy task, say) leaves rclpy's executor in a broken state. Every
-    later signal (Ctrl-C under `ros2 launch` reaches a node twice: from the terminal's process
-    group and from launch itself, which then escalates to SIGTERM) is only counted, so the
-    shutdown already running is never cut short."""
+    happens to be leaves rclpy in a broken state. Every later signal (Ctrl-C under `ros2 launch`
+    reaches a node twice: from the terminal's process group and from launch itself, which then
+    escalates to SIGTERM) is only counted, so the shutdown already running is never cut short."""
 
     def __init__(self):
         self.received = 0
+        self.asked = threading.Event()    # a stop signal, or the spin thread ended
 
     def install(self) -> None:
         for signum in (signal.SIGINT, signal.SIGTERM):
@@ -379,6 +379,21 @@ class _StopSignals:
     def _handle(self, signum, frame) -> None:
         del signum, frame
         self.received += 1
+        self.asked.set()
+
+
+def _spin(executor: SingleThreadedExecutor, stop: _StopSignals, failure: list) -> None:
+    """The node's callbacks, in a thread of their own: blocked in rcl until there is work, so
+    an idle node does not wake. The main thread waits for a stop signal meanwhile (a Python
+    signal handler cannot run while the main thread is inside rcl's wait)."""
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which reports it
+        failure.append(exc)
+    finally:
+        stop.asked.set()
 
 
 def process_age_s() -> float | None:
@@ -409,10 +424,13 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         executor.add_node(node)
         age = process_age_s()
         node.get_logger().info("ready" + ("" if age is None else f", {age:.1f} s after the process started"))
-        # spin() in short waits: with rclpy's signal handler off nothing else wakes a wait
-        # blocked in rcl; a stop signal is seen once the wait returns.
-        while rclpy.ok() and not stop.received:
-            executor.spin_once(timeout_sec=SPIN_WAIT_S)
+        failure: list = []
+        spinner = threading.Thread(target=_spin, args=(executor, stop, failure), daemon=True,
+                                   name=f"{node_name}_spin")
+        spinner.start()
+        stop.asked.wait()
+        if failure:
+            raise failure[0]
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except MuaoriError as exc:
@@ -427,6 +445,9 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         if not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_TIMEOUT_S):
             node.get_logger().warning(
                 f"callbacks still running {EXECUTOR_SHUTDOWN_TIMEOUT_S:g} s after shutdown")
+        for thread in threading.enumerate():
+            if thread.name == f"{node_name}_spin":
+                thread.join(timeout=EXECUTOR_SHUTDOWN_TIMEOUT_S)
         node.destroy_node()
         # rclpy installed no handlers, so none to uninstall: uninstalling would put the default
         # ones back, and a second Ctrl-C arriving now would kill the process (exit 130).
