@@ -188,7 +188,7 @@ def idle_run(tree: Path | None, idle_s: float, settle_s: float, timeout_s: float
         return condition()
 
     epoch0, start = time.time(), time.monotonic()
-    graph = RosGraph("demo", folder, env=env, only=IDLE_NODES,
+    graph = RosGraph("demo", folder, env=env, cwd=tree, only=IDLE_NODES,
                      overrides={"planner": {"targets_mm": "", "target_states": ""}}).start()
     result: dict = {"tree": "this checkout" if tree is None else str(tree)}
     try:

@@ -65,6 +65,7 @@ class RosGraph:
     # nodes beside the scene's, started as they are: (name, kind, parameters), e.g. `live`
     extra_nodes: tuple[tuple[str, str, dict[str, Any]], ...] = ()
     env: dict[str, str] | None = None
+    cwd: Path | None = None            # where the node processes start (None: here)
     nodes: list[NodeProcess] = field(default_factory=list)
 
     def plan(self) -> list[NodeProcess]:
@@ -103,7 +104,7 @@ class RosGraph:
         with node.log_path.open("w") as log:
             # own process group: a signal reaches a node only when it is sent to it
             node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
-                                            env=env, start_new_session=True)
+                                            env=env, cwd=self.cwd, start_new_session=True)
 
     def restart(self, names: tuple[str, ...], overrides: dict[str, dict[str, Any]],
                 timeout_s: float = 20.0) -> dict[str, int]:

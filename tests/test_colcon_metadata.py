@@ -10,6 +10,7 @@ import ast
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 from tests.conftest import ROOT
 
@@ -46,3 +47,47 @@ def test_setup_configuration_reads_back_as_literals_with_python_requires_kept():
 def test_requires_python_comes_from_setup_py_only():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert "requires-python" not in project and "requires-python" in project["dynamic"]
+
+
+WHEEL_TARGET_CHECK = """
+cmake_minimum_required(VERSION 3.20)
+project(muaori_wheel_check C)
+include("{fix}")
+find_package(builtin_interfaces REQUIRED)
+file(WRITE "${{CMAKE_CURRENT_BINARY_DIR}}/check.c" "int muaori_check(void) {{ return 0; }}\\n")
+add_library(muaori_check SHARED "${{CMAKE_CURRENT_BINARY_DIR}}/check.c")
+target_link_libraries(muaori_check builtin_interfaces::builtin_interfaces__rosidl_generator_py)
+"""
+
+
+def test_a_target_of_the_pypi_wheels_configures_as_under_colcon(tmp_path):
+    """What stopped `colcon build` of muaori_msgs with the wheels: a target linking the wheels'
+    builtin_interfaces Python target, which names the include folders of the machine the wheels
+    were built on (/opt/python/cp311-cp311/...). A plain cmake configure and generate, as colcon
+    runs it, of a project using the same fix as msg_defs/CMakeLists.txt; without the fix the
+    generate step fails with "includes non-existent path"."""
+    import os
+    import pytest
+    from muaori_ros.ros_setup import _find_cmake, environment_mode
+    try:
+        if environment_mode() != "wheels":
+            pytest.skip("rclpy comes from a system ROS 2: colcon's own case, nothing to fix")
+    except Exception as exc:  # noqa: BLE001 - no rclpy at all
+        pytest.skip(f"no ROS 2 here: {exc}")
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, VIRTUAL_ENV=sys.prefix,
+               PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+
+    def configure(with_fix):
+        source = tmp_path / ("fixed" if with_fix else "plain")
+        source.mkdir()
+        fix = ROOT / "msg_defs" / "cmake" / "wheel_include_dirs.cmake"
+        text = WHEEL_TARGET_CHECK.format(fix=fix.as_posix())
+        (source / "CMakeLists.txt").write_text(text if with_fix else text.replace(f'include("{fix.as_posix()}")', ""))
+        return subprocess.run([_find_cmake(), "-S", str(source), "-B", str(source / "build"),
+                               f"-DPython3_EXECUTABLE={sys.executable}"],
+                              env=env, capture_output=True, text=True, timeout=300)
+    fixed = configure(True)
+    assert fixed.returncode == 0, fixed.stdout[-3000:] + fixed.stderr[-3000:]
+    plain = configure(False)
+    assert plain.returncode != 0 and "non-existent path" in plain.stderr, plain.stderr[-2000:]
+    assert "include(cmake/wheel_include_dirs.cmake)" in (ROOT / "msg_defs" / "CMakeLists.txt").read_text()

@@ -9,7 +9,8 @@ string label
 uint32 bits
 # Probability of every state, indexed by bits; sums to 1.
 float64[] belief
-# Gauge pressure (Pa) and pumped volume (m^3) the belief was updated with.
+# Gauge pressure (Pa) and pumped volume (m^3) the belief was updated with; NaN while not
+# known (before the estimator has taken its first reading against a pump status).
 float64 gauge_pressure
 float64 pumped_volume
 # Forward model of the believed state at that pressure: tip in the base frame, m.

@@ -189,7 +189,9 @@ class RosRuntime:
             ros_qos(topic.qos), callback_group=MutuallyExclusiveCallbackGroup(), raw=True))
 
     def timer(self, period_s: float, callback: Callable[[], None]) -> "_Timer":
-        timer = self._node.create_timer(period_s, self._guard(callback),
+        guarded = self._guard(callback)
+        # no arguments: rclpy hands a TimerInfo to a callback that takes one
+        timer = self._node.create_timer(period_s, lambda: guarded(),
                                         callback_group=MutuallyExclusiveCallbackGroup())
         return _Timer(self._node, timer)
 
