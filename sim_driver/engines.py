@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from muaori_ros.errors import SimulationError
 
@@ -327,7 +329,6 @@ def _first_crossing(function, level, rising, cuts):
         if (rising and fa < 0.0 <= fb) or (not rising and fa > 0.0 >= fb):
             if fb == 0.0:
                 return b
-            from scipy.optimize import brentq   # imported when needed: a node's start pays no scipy
             return brentq(lambda t: float(function(t)) - level, a, b, xtol=1e-15, rtol=8.9e-16,
                           maxiter=200)
     return None
@@ -393,7 +394,6 @@ class IvpEngine:
         options = {"rtol": self.rtol, "atol": self.atol, "max_step": self.max_step}
         if self.method in self.IMPLICIT:
             options["jac"] = jacobian
-        from scipy.integrate import solve_ivp
         solution = solve_ivp(rhs, (t0, t1), np.array([p1, pa]) / scale, method=self.method,
                              events=events or None, dense_output=True, **options)
         if solution.status == -1:

@@ -246,7 +246,10 @@ def test_with_busy_policy_refuse_a_target_is_refused_on_the_planner_status_and_a
     assert wait_for(lambda: "ready" in node_log(ros_graph, "sequencer"), 60)
     running = Goal(observer, "11")
     assert running.handle.accepted
-    assert wait_for(lambda: any(f.phase == "approach" for f in running.feedback), 60)
+    result = running.handle.get_result_async()
+    assert wait_for(lambda: any(f.phase == "approach" for f in running.feedback) or result.done(), 60)
+    assert not result.done(), (result.result().result.message, node_log(ros_graph, "sequencer")[-2000:],
+                               node_log(ros_graph, "planner")[-2000:])
     plans, seen = len(observer.seen.plans), len(observer.seen.planner)
     assert publish_target(tip_m(actuator, 0)) >= 1
     refused = wait_for(lambda: planner_event(observer, "refused", seen), 30)

@@ -68,7 +68,7 @@ def test_the_report_lists_every_path_when_targets_came_beyond_the_tour(capsys):
     out = capsys.readouterr().out
     assert "path started (s)" in out
     assert [line.split() for line in out.splitlines() if line.startswith(("1.0 ", "715.1 "))] == \
-        [["1.0", "2", "done", "1/1", "-"], ["715.1", "3", "not", "ended", "0/2", "-"]]
+        [["1.0", "2", "done", "1/1", "-", "-"], ["715.1", "3", "not", "ended", "0/2", "-", "-"]]   # outcome: not reported
     report["paths"] = report["paths"][:1]
     print_report(report)
     assert "path started (s)" not in capsys.readouterr().out   # the tour's own paths only

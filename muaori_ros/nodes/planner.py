@@ -90,6 +90,7 @@ class PlannerNode:
         self._awaiting: tuple[int, float] | None = None      # (plan ns, sent at) not yet seen running
         self._pending: tuple[object, str, float] | None = None   # (goal, what, since): preempting for it
         self._preempting: str | None = None      # plan_ns the last preempt request was for
+        self._replan_after: float | None = None  # belief stamp the waiting target is planned after
         self.plan_publisher = rt.publisher(topics.PLAN)
         self.status_publisher = rt.publisher(topics.PLANNER_STATUS)
         self.preempt_publisher = rt.publisher(topics.PREEMPT)
@@ -116,6 +117,8 @@ class PlannerNode:
     def _on_state(self, message) -> None:
         self._belief.take(message)
         self._check_ready()
+        if self._replan_after is not None:
+            self._replan()
         if self._pending is not None and self.rt.now_s() - self._pending[2] > PREEMPT_TIMEOUT_S:
             _, what, _ = self._pending
             self._pending = None
@@ -254,6 +257,9 @@ class PlannerNode:
         """Stop the running path; `goal` is planned from the belief once it has stopped."""
         replaced = self._pending is not None
         self._pending = (goal, what, self.rt.now_s())
+        if self._replan_after is not None:    # the path has stopped already: the newest target wins
+            self._replan()
+            return
         if self.tour_state == "running":
             self.tour_state = "preempted"
             self.rt.logger.warning(f"tour preempted by {what}")
@@ -347,13 +353,25 @@ class PlannerNode:
             # them): ask again, for this one
             self._request_preempt(self._pending[1])
         if self._pending is not None and phase in FINISHED_PHASES:
-            goal, what, _ = self._pending
-            self._pending = None
-            try:      # from where the preempted path stopped, as the estimator believes it now
-                self._publish(self.plan_goal(goal), what)
-            except MuaoriError as exc:
-                self._reject(what, exc)
+            # the sequencer judged the stop on a belief this recent: plan from one at least as new
+            self._replan_after = float(status.values.get("belief_t") or "-inf")
+            self._replan()
         self._tour_leg_status(status, phase)
+
+    def _replan(self) -> None:
+        """The waiting target, planned from where the preempted path stopped, as the estimator
+        believes it now: once this node's belief is as recent as the one the stop was judged on
+        (the sequencer may have heard it first)."""
+        belief = self.belief
+        if self._pending is None or self._replan_after is None or belief is None or \
+                belief.t_s < self._replan_after:
+            return
+        goal, what, _ = self._pending
+        self._pending = self._replan_after = None
+        try:
+            self._publish(self.plan_goal(goal), what)
+        except MuaoriError as exc:
+            self._reject(what, exc)
 
     def _tour_leg_status(self, status, phase: str) -> None:
         if self.tour_state not in ("running", "preempted") or \

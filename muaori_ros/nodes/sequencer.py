@@ -386,9 +386,11 @@ class SequencerNode:
                   "fault_kind": "" if fault is None else fault.kind}
         if outcome is not None:
             belief = self.belief
+            # belief_t: the stamp of the belief it was judged on (what a re-plan must not predate)
             values.update(success=outcome.success, outcome=outcome.kind,
                           probability="" if belief is None else f"{belief.probability:.4f}",
-                          belief_fault=self._belief_fault)
+                          belief_fault=self._belief_fault,
+                          belief_t="" if belief is None else repr(belief.t_s))
         self._publish_status_values(level, text, values)
 
     def _publish_status_values(self, level: str, text: str, values: dict) -> None:
