@@ -44,7 +44,11 @@ def graph(tmp_path_factory):
         ros_graph = RosGraph("paper_2unit", folder, time_scale=TIME_SCALE,
                              overrides={"planner": {"target_states": "", "flow_ml_min": FLOW_ML_MIN},
                                         "sequencer": {"stale_after_s": STALE_S, "flow_ml_min": FLOW_ML_MIN},
-                                        "sim": {"stale_pressure_s": STALE_S}},
+                                        "sim": {"stale_pressure_s": STALE_S},
+                                        # readings wait for the pump status that covers them 1 s of
+                                        # wall, not 0.1: under a load of 30 a stop's status came later
+                                        # and the uncompensated tube drop read as a snap (a belief fault)
+                                        "estimator": {"status_wait_s": STALE_S}},
                              only=tuple(NODES)).start()
         observer = Observer()
         try:
@@ -209,8 +213,10 @@ def test_a_target_published_while_a_path_runs_preempts_it(graph):
     second = latest_plan_ns(observer, plans + 1)
     assert second != first
     path = observer.seen.plans[-1]
-    # from where it stopped (below -5 kPa; s^{00} if Delta 2 let go before the stop, at -14 kPa)
-    assert path.start_gauge_pressure < -4000.0 and path.start_state in (0, 1)
+    # from where it stopped, not from the old path's start at 0 kPa: the sensor read -5 kPa
+    # while withdrawing, the cavity settles a little above (the tube's drop R q is gone);
+    # s^{00} if Delta 2 let go before the stop (at -14 kPa)
+    assert path.start_gauge_pressure < -1500.0 and path.start_state in (0, 1)
     status = wait_for(lambda: sequencer_status(observer, second, ("done", "safe")), 120)
     assert status and status.values["success"] == "true", status
     assert observer.seen.state.state == 1

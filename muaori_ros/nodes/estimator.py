@@ -11,7 +11,7 @@ stale) are counted and skipped.
 The two topics come from different devices (or processes), so a reading can arrive before the
 status of a rate change that happened before it. Readings therefore wait, in stamp order, until
 a status stamped at or after them has arrived (the pump sends one at every command and every
-poll, each stating the volume at its own stamp), at most STATUS_WAIT_S of data time. The
+poll, each stating the volume at its own stamp), at most `status_wait_s` of data time. The
 belief's stamp is the data time it is up to (the newest reading taken), not the clock: a
 consumer (the sequencer) can tell a late belief from one that has seen no snap.
 """
@@ -32,7 +32,6 @@ from ..runtime.port import Runtime
 
 
 NODE_NAME = "estimator"
-STATUS_WAIT_S = 1.0     # longest a reading waits (data time) for the pump status covering it
 STATUS_HISTORY = 64     # statuses kept to find the one before each waiting reading
 FAST_AFTER_STOP_S = 10.0   # data time after the pump stopped that /muaori/state stays at state_period_s
 
@@ -50,6 +49,8 @@ class EstimatorNode:
         guard = rt.parameter("guard_samples", 3, "samples skipped after a snap (tube relaxation)")
         initial = rt.parameter("initial_state", "", "state at start, e.g. 000 ('' = all in, "
                                                     "'unknown' = uniform)")
+        self.status_wait_s = rt.parameter("status_wait_s", 1.0, "longest a reading waits (data time) "
+                                          "for the pump status covering it")
         self.state_period_s = rt.parameter("state_period_s", 0.1, "period of /muaori/state while "
                                            "the pump runs and for a while after it stopped")
         self.idle_state_period_s = rt.parameter(
@@ -59,7 +60,7 @@ class EstimatorNode:
                             ("noise_kpa", noise), ("lsb_kpa", lsb)):
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"node estimator: {name} must be a finite number >= 0, got {value}")
-        for name in ("state_period_s", "idle_state_period_s"):
+        for name in ("state_period_s", "idle_state_period_s", "status_wait_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ParameterError(f"node estimator: {name} must be > 0, got {getattr(self, name)}")
         try:
@@ -146,7 +147,7 @@ class EstimatorNode:
         while self._waiting:
             reading = self._waiting[0]
             covered = bool(self._statuses) and self._statuses[-1][0].t_s >= reading.t_s
-            if not covered and newest - reading.t_s <= STATUS_WAIT_S:
+            if not covered and newest - reading.t_s <= self.status_wait_s:
                 break
             self._waiting.popleft()
             entry = self._status_before(reading.t_s)
