@@ -8,11 +8,12 @@ the time (`publish_clock`) and every other node follows it (`use_sim_time`).
 
 Stopping sends one signal to each node (SIGINT by default, as Ctrl-C or `ros2 launch` do),
 waits for them to exit and kills what is left after the timeout. Exit codes and each node's
-log file are kept for whoever started the graph.
+log file are kept for whoever started the graph. Whatever ends the process that started the
+graph -- SIGKILL included, where no `finally` runs -- its nodes get SIGTERM from the kernel
+and stop (muaori_ros.runtime.lifeline).
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from typing import Any
 import yaml
 
 from .errors import SceneError
+from .runtime.lifeline import child_environment
 from .scene import load_scene, scene_nodes
 
 
@@ -63,6 +65,7 @@ class RosGraph:
     # nodes beside the scene's, started as they are: (name, kind, parameters), e.g. `live`
     extra_nodes: tuple[tuple[str, str, dict[str, Any]], ...] = ()
     env: dict[str, str] | None = None
+    cwd: Path | None = None            # where the node processes start (None: here)
     nodes: list[NodeProcess] = field(default_factory=list)
 
     def plan(self) -> list[NodeProcess]:
@@ -88,16 +91,35 @@ class RosGraph:
 
     def start(self) -> "RosGraph":
         self.nodes = self.plan()
-        env = dict(os.environ if self.env is None else self.env)
+        for node in self.nodes:
+            self._launch(node)
+        return self
+
+    def _launch(self, node: NodeProcess) -> None:
+        # each node ends with this process, whatever ends it (runtime.lifeline)
+        env = child_environment(self.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         # rclpy prints its log lines to stderr; line-buffered so a killed node keeps them
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
-        for node in self.nodes:
-            with node.log_path.open("w") as log:
-                # own process group: a signal reaches a node only when it is sent to it
-                node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
-                                                env=env, start_new_session=True)
-        return self
+        with node.log_path.open("w") as log:
+            # own process group: a signal reaches a node only when it is sent to it
+            node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
+                                            env=env, cwd=self.cwd, start_new_session=True)
+
+    def restart(self, names: tuple[str, ...], overrides: dict[str, dict[str, Any]],
+                timeout_s: float = 20.0) -> dict[str, int]:
+        """Stop these nodes (SIGINT), then start them again with `overrides` on top of their
+        parameters; the rest of the graph runs on. Returns the stopped nodes' exit codes."""
+        stopping = [self.node(name) for name in names]
+        codes = self._stop(stopping, signal.SIGINT, timeout_s)
+        for name, extra in overrides.items():
+            self.overrides[name] = {**self.overrides.get(name, {}), **extra}
+        fresh = {n.name: n for n in self.plan() if n.name in names}
+        for index, node in enumerate(self.nodes):
+            if node.name in fresh:
+                self.nodes[index] = fresh[node.name]
+                self._launch(fresh[node.name])
+        return codes
 
     def node(self, name: str) -> NodeProcess:
         for node in self.nodes:
@@ -110,11 +132,15 @@ class RosGraph:
 
     def stop(self, signum: int = signal.SIGINT, timeout_s: float = 20.0) -> dict[str, int]:
         """One signal to every running node, then wait; what is still running is killed."""
-        for node in self.nodes:
+        return self._stop(self.nodes, signum, timeout_s)
+
+    @staticmethod
+    def _stop(nodes: list[NodeProcess], signum: int, timeout_s: float) -> dict[str, int]:
+        for node in nodes:
             if node.process is not None and node.process.poll() is None:
                 node.process.send_signal(signum)
         deadline = time.monotonic() + timeout_s
-        for node in self.nodes:
+        for node in nodes:
             if node.process is None:
                 continue
             try:
@@ -122,7 +148,7 @@ class RosGraph:
             except subprocess.TimeoutExpired:
                 node.process.kill()
                 node.exit_code = node.process.wait()
-        return {node.name: node.exit_code for node in self.nodes}
+        return {node.name: node.exit_code for node in nodes}
 
     def __enter__(self) -> "RosGraph":
         return self.start()

@@ -8,7 +8,8 @@ its own wire format; the rclpy classes are only needed for type support (importe
 
 Threads: the node spins on a single-threaded executor (rclpy's cheapest per message, and it
 serves every entity that one wait finds ready before it waits again, so a timer that is due at
-every wait cannot starve the subscriptions). An action's execute callback must block until the
+every wait cannot starve the subscriptions), in a thread of its own that blocks in rcl until
+there is work: an idle node does not wake. An action's execute callback must block until the
 shell finishes the goal, so action servers live on a companion node, `<node>_actions`, spun by
 a multi-threaded executor in a thread of its own. Shell callbacks from both run one at a time
 (a lock), as in the local runtime.
@@ -16,14 +17,15 @@ a multi-threaded executor in a thread of its own. Shell callbacks from both run 
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
 before our shutdown callbacks could publish a pump stop). Ctrl-C and SIGTERM (which
-`ros2 launch` sends after SIGINT) only note that a stop is asked for; the spin loop sees it
-within SPIN_WAIT_S, and `run_node` then runs the shell's shutdown callbacks while the context
-is still valid, aborts every goal still open, and only then shuts the executor down (with a
-timeout), destroys the node and the context.
+`ros2 launch` sends after SIGINT) only note that a stop is asked for and wake the main thread,
+which waits for nothing else; `run_node` then runs the shell's shutdown callbacks while the
+context is still valid, aborts every goal still open, and only then shuts the executor down
+(with a timeout), destroys the node and the context.
 """
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import threading
 import time
@@ -43,13 +45,13 @@ from rcl_interfaces.msg import ParameterDescriptor
 from .. import units
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages
+from .lifeline import bind_to_parent
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
 SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as absent
 SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
 EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
-SPIN_WAIT_S = 0.1                 # longest wait before a Ctrl-C is noticed
 RESULT_GRACE_S = 0.2              # for the results of goals aborted at shutdown to go out
 
 
@@ -86,6 +88,19 @@ class _Publisher:
 
     def publish(self, message: Any) -> None:
         self._publisher.publish(messages.serialize(message, self.topic.type))
+
+
+class _Timer:
+    """A node timer; cancelling destroys it, so the executor no longer waits on it."""
+
+    def __init__(self, node: Node, timer: Any):
+        self._node, self._timer = node, timer
+
+    def cancel(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._node.destroy_timer(self._timer)
+            self._timer = None
 
 
 class _GoalHandle(FinishVerbs):
@@ -173,11 +188,12 @@ class RosRuntime:
             interface_class(topic.type), topic.name, self._guard(lambda data: callback(bytes(data))),
             ros_qos(topic.qos), callback_group=MutuallyExclusiveCallbackGroup(), raw=True))
 
-    def timer(self, period_s: float, callback: Callable[[], None]) -> Any:
-        timer = self._node.create_timer(period_s, self._guard(callback),
+    def timer(self, period_s: float, callback: Callable[[], None]) -> "_Timer":
+        guarded = self._guard(callback)
+        # no arguments: rclpy hands a TimerInfo to a callback that takes one
+        timer = self._node.create_timer(period_s, lambda: guarded(),
                                         callback_group=MutuallyExclusiveCallbackGroup())
-        self._keep.append(timer)
-        return timer
+        return _Timer(self._node, timer)
 
     def service(self, spec: ServiceSpec, callback: Callable[[Any], Any]) -> None:
         service_type = interface_class(spec.type)
@@ -246,8 +262,16 @@ class RosRuntime:
                                                callback_group=MutuallyExclusiveCallbackGroup()))
         future.add_done_callback(on_done)
 
-    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None]) -> None:
+    def action_server(self, spec: ActionSpec, on_goal: Callable[[Any], None],
+                      accept: Callable[[Any], str | None] | None = None) -> None:
         action_type = interface_class(spec.type)
+
+        def answer(request) -> GoalResponse:
+            if accept is None:
+                return GoalResponse.ACCEPT
+            with self._lock:
+                reason = accept(_to_ours(request, f"{spec.type}_Goal"))
+            return GoalResponse.ACCEPT if reason is None else GoalResponse.REJECT
 
         def execute(ros_handle):
             handle = _GoalHandle(ros_handle, spec, action_type)
@@ -275,7 +299,7 @@ class RosRuntime:
 
         self._keep.append(ActionServer(
             self._actions_node(), action_type, spec.name, execute_callback=execute,
-            goal_callback=lambda request: GoalResponse.ACCEPT,
+            goal_callback=answer,
             cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
             callback_group=ReentrantCallbackGroup()))
 
@@ -339,16 +363,16 @@ class RosRuntime:
 
 
 class _StopSignals:
-    """SIGINT and SIGTERM ask the node to stop; the spin loop sees it within SPIN_WAIT_S.
+    """SIGINT and SIGTERM ask the node to stop: they set `asked`, which the main thread waits on.
 
     No exception is raised from the handler: a KeyboardInterrupt raised wherever the main thread
-    happens to be (inside an rclpy task, say) leaves rclpy's executor in a broken state. Every
-    later signal (Ctrl-C under `ros2 launch` reaches a node twice: from the terminal's process
-    group and from launch itself, which then escalates to SIGTERM) is only counted, so the
-    shutdown already running is never cut short."""
+    happens to be leaves rclpy in a broken state. Every later signal (Ctrl-C under `ros2 launch`
+    reaches a node twice: from the terminal's process group and from launch itself, which then
+    escalates to SIGTERM) is only counted, so the shutdown already running is never cut short."""
 
     def __init__(self):
         self.received = 0
+        self.asked = threading.Event()    # a stop signal, or the spin thread ended
 
     def install(self) -> None:
         for signum in (signal.SIGINT, signal.SIGTERM):
@@ -357,6 +381,31 @@ class _StopSignals:
     def _handle(self, signum, frame) -> None:
         del signum, frame
         self.received += 1
+        self.asked.set()
+
+
+def _spin(executor: SingleThreadedExecutor, stop: _StopSignals, failure: list) -> None:
+    """The node's callbacks, in a thread of their own: blocked in rcl until there is work, so
+    an idle node does not wake. The main thread waits for a stop signal meanwhile (a Python
+    signal handler cannot run while the main thread is inside rcl's wait)."""
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which reports it
+        failure.append(exc)
+    finally:
+        stop.asked.set()
+
+
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux /proc), None where that cannot be read."""
+    try:
+        start_ticks = int(open("/proc/self/stat").read().rsplit(")", 1)[1].split()[19])
+        uptime_s = float(open("/proc/uptime").read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
 
 
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
@@ -367,6 +416,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopSignals()
     stop.install()
+    bind_to_parent()      # started by a graph, a test or a launch file: end with it
     node = Node(node_name)
     runtime = RosRuntime(node)
     executor = SingleThreadedExecutor()
@@ -374,10 +424,15 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     try:
         shell(runtime)
         executor.add_node(node)
-        # spin() in short waits: with rclpy's signal handler off nothing else wakes a wait
-        # blocked in rcl; a stop signal is seen once the wait returns.
-        while rclpy.ok() and not stop.received:
-            executor.spin_once(timeout_sec=SPIN_WAIT_S)
+        age = process_age_s()
+        node.get_logger().info("ready" + ("" if age is None else f", {age:.1f} s after the process started"))
+        failure: list = []
+        spinner = threading.Thread(target=_spin, args=(executor, stop, failure), daemon=True,
+                                   name=f"{node_name}_spin")
+        spinner.start()
+        stop.asked.wait()
+        if failure:
+            raise failure[0]
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except MuaoriError as exc:
@@ -392,6 +447,9 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         if not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_TIMEOUT_S):
             node.get_logger().warning(
                 f"callbacks still running {EXECUTOR_SHUTDOWN_TIMEOUT_S:g} s after shutdown")
+        for thread in threading.enumerate():
+            if thread.name == f"{node_name}_spin":
+                thread.join(timeout=EXECUTOR_SHUTDOWN_TIMEOUT_S)
         node.destroy_node()
         # rclpy installed no handlers, so none to uninstall: uninstalling would put the default
         # ones back, and a second Ctrl-C arriving now would kill the process (exit 130).
