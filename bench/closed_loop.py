@@ -47,8 +47,8 @@ from bench.common import best_time, print_table, write_results  # noqa: E402
 from muaori_ros.model.actuator import load_actuator  # noqa: E402
 from muaori_ros.commands.plan import parse_point  # noqa: E402
 from muaori_ros.control.closed_loop import run_on_plant  # noqa: E402
-from muaori_ros.control.estimator import Estimator  # noqa: E402
-from muaori_ros.control.snap_detector import DetectorConfig  # noqa: E402
+from muaori_ros.estimation.estimator import Estimator  # noqa: E402
+from muaori_ros.estimation.detector import DetectorConfig  # noqa: E402
 from muaori_ros.control.planner import Planner, PlannerSettings, PointGoal, StateGoal, Syringe  # noqa: E402
 from muaori_ros.control.sequencer import SequencerSettings  # noqa: E402
 from muaori_ros.scene import load_scene  # noqa: E402

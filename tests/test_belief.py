@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from muaori_ros.control.belief import Belief, GroupInfo
+from muaori_ros.estimation.belief import Belief, GroupInfo
 from muaori_ros.model.actuator import Actuator
 from muaori_ros.model.design import parse_design
 

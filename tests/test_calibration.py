@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import yaml
 
-from muaori_ros.control.calibration import calibrate, write_calibrated_library
-from muaori_ros.control.estimator import run_estimator
+from muaori_ros.estimation.calibration import calibrate, write_calibrated_library
+from muaori_ros.estimation.estimator import run_estimator
 from muaori_ros.model.actuator import Actuator
 from muaori_ros.model.library import load_library, parse_library
 from tests.sim_traces import THREE_GROUPS_TWO_UNITS_EACH, simulate

@@ -1,7 +1,7 @@
 """Events as the whole log has them: units_in_hindsight, and how replay prints it."""
 from muaori_ros.commands.replay import _units
-from muaori_ros.control.estimator import Estimator
-from muaori_ros.control.snap_detector import Snap
+from muaori_ros.estimation.estimator import Estimator
+from muaori_ros.estimation.detector import Snap
 from muaori_ros.model.actuator import load_actuator
 
 

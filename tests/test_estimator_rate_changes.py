@@ -8,10 +8,10 @@ long stack) the scene's ASDX sensor model: 14-bit counts, 0.05 kPa noise, 20 Hz.
 import pytest
 
 from muaori_ros.control.closed_loop import run_on_plant, true_group_state
-from muaori_ros.control.estimator import Estimator
+from muaori_ros.estimation.estimator import Estimator
 from muaori_ros.control.planner import Planner, PlannerSettings, StateGoal, Syringe
 from muaori_ros.control.sequencer import SequencerSettings
-from muaori_ros.control.snap_detector import DetectorConfig
+from muaori_ros.estimation.detector import DetectorConfig
 from muaori_ros.model.actuator import Actuator
 from muaori_ros.model.design import parse_design
 from sim_driver.parameters import PlantParameters

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from muaori_ros.control.closed_loop import run_on_plant, true_group_state
-from muaori_ros.control.estimator import Estimator
+from muaori_ros.estimation.estimator import Estimator
 from muaori_ros.control.planner import Planner, PlannerSettings, PointGoal, StateGoal, Syringe
 from muaori_ros.control.sequencer import Sequencer, SequencerSettings
 from muaori_ros.errors import SequencerError

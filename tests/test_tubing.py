@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from muaori_ros.control.tubing import (estimate_tube_resistance, reconstructed_flow_ml_min,
+from muaori_ros.estimation.tubing import (estimate_tube_resistance, reconstructed_flow_ml_min,
                                        volume_resolution)
 
 

@@ -1,7 +1,7 @@
 """Configuration files that cannot be read: one error line naming the file and the line."""
 import pytest
 
-from muaori_ros.control.calibration import calibrated_library_data
+from muaori_ros.estimation.calibration import calibrated_library_data
 from muaori_ros.errors import DesignError, LibraryError, ParameterError, SceneError
 from muaori_ros.model.design import load_design
 from muaori_ros.model.library import ModuleLibrary, load_library

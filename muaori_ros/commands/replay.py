@@ -13,8 +13,8 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..control.calibration import write_calibrated_library
-from ..control.replay import ReplayResult, replay_many
+from ..estimation.calibration import write_calibrated_library
+from ..estimation.replay import DEFAULT_FALSE_ALARMS_PER_HOUR, ReplayResult, replay_many
 from ..errors import MuaoriError
 from ..io.bag import looks_like_bag
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
@@ -59,6 +59,10 @@ def register(subparsers) -> None:
                              "after the log's rate changes)")
     parser.add_argument("--noise-kpa", metavar="KPA", type=float, default=None,
                         help="sensor noise, one sigma, > 0 (default: estimated from the log)")
+    parser.add_argument("--false-alarms-per-hour", metavar="RATE", type=float,
+                        default=DEFAULT_FALSE_ALARMS_PER_HOUR,
+                        help="the snap test's false-alarm rate per hour of log, > 0 (sets its "
+                             f"threshold; default {DEFAULT_FALSE_ALARMS_PER_HOUR:g})")
     parser.add_argument("--initial-state", metavar="BITS", default=None,
                         help="state at the start of the log, e.g. 000 (default: all in); "
                              "'unknown' for a uniform belief")
@@ -115,6 +119,9 @@ def report_of(result: ReplayResult) -> dict:
         "design": str(estimator.actuator.design),
         "tube": tube,
         "noise_kpa": estimator.detector.noise_kpa,
+        "false_alarms_per_hour": config.false_alarms_per_hour,
+        "threshold_z": estimator.detector.threshold_z(),
+        "problems": [p.as_dict() for p in estimator.problems],
         "events": [e.as_dict(diagram) for e in estimator.events],
         "final_state": diagram.label(estimator.state),
         "belief": {diagram.label(s): float(p) for s, p in enumerate(states)},
@@ -199,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
     check_option("--tube-tau-ms", args.tube_tau_ms, at_least=0.0)
     check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
     check_option("--noise-kpa", args.noise_kpa, above=0.0)
+    check_option("--false-alarms-per-hour", args.false_alarms_per_hour, above=0.0)
     paths = log_paths(args.log)
     reads = [*paths, args.library, args.design]
     check_output_file(args.write_library, "--write-library", force=args.force,
@@ -209,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
     pump_logs = [_read(path, args) for path in paths]
     tau_s = None if args.tube_tau_ms is None else args.tube_tau_ms / 1000.0
     results, fitted = replay_many(actuator, pump_logs, resistance_kpa_per_ml_min=args.tube_resistance,
-                                  tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa)
+                                  tube_tau_s=tau_s, initial_state=initial, noise_kpa=args.noise_kpa,
+                                  false_alarms_per_hour=args.false_alarms_per_hour)
     reports = [report_of(r) for r in results]
     report = combined_report(reports, fitted)
     if args.write_library:
@@ -295,17 +304,26 @@ def _print_log_report(report: dict) -> None:
     noise = report["noise_kpa"]
     print(f"design {report['design']}; tube R = {tube['resistance_kpa_per_ml_min']:.4f} kPa per "
           f"mL/min ({r_source}), tau = {1000 * tube['tau_s']:.1f} ms ({tube['tau_source']}); "
-          + (f"noise {noise:.3f} kPa" if noise is not None else "noise not known (too few samples)"))
+          + (f"noise {noise:.3f} kPa" if noise is not None else "noise not known (too few samples)")
+          + f"; snap test z > {report['threshold_z']:.2f} ({report['false_alarms_per_hour']:g} "
+            f"false alarms per hour)")
+    for problem in report["problems"]:
+        if problem["kind"] != "gap":      # the reader's lines above name the gaps
+            print(f"  log problem ({problem['kind']}): {problem['message']}")
     if report["events"]:
         print("\nsnaps")
         print(format_table(["t s", "dir", "kPa", "after kPa", "V mL", "Delta mm", "units", "p group",
                             "confidence", "state", "p state"],
-                           [(f"{e['t_s']:.3f}", e["direction"], f"{e['pressure_kpa']:.2f}",
+                           [(_when(e), e["direction"], f"{e['pressure_kpa']:.2f}",
                              f"{e['pressure_after_kpa']:.2f}", f"{e['volume_ml']:.2f}",
                              e["group_delta_mm"] if e["group_delta_mm"] is not None else "-",
                              _units(e), f"{e['group_probability']:.3f}",
                              f"{e['confidence']:.3f}", e["state_after"],
                              f"{e['state_probability']:.3f}") for e in report["events"]]))
+        if any(e["earliest_t_s"] is not None for e in report["events"]):
+            print("a-b: a snap somewhere in that interval (in a gap, or not observed: the belief "
+                  "says it happened where the readings did not show it); its pressure is not "
+                  "used for calibration")
         if any(e["units_in_hindsight"] == 0 for e in report["events"]):
             print("units 0: in hindsight most probably not a snap (the other events account for "
                   "its group's units)")
@@ -315,6 +333,13 @@ def _print_log_report(report: dict) -> None:
           f", partial {report['partial_probability']:.3f})")
     for fault in report["faults"]:
         print(f"fault: {fault}")
+
+
+def _when(event: dict) -> str:
+    """An event's time, or its interval where the readings do not show when it happened."""
+    if event["earliest_t_s"] is None:
+        return f"{event['t_s']:.3f}"
+    return f"{event['earliest_t_s']:.1f}-{event['t_s']:.1f}" + ("" if event["observed"] else " unobserved")
 
 
 def _units(event: dict):

@@ -1,12 +1,15 @@
 """Node `estimator`: snaps, belief over states and predicted tip from pressure and pump status.
 
 Subscribes to /muaori/pressure (GaugePressure) and /muaori/pump/status (PumpStatus), runs the
-streaming estimator of `muaori_ros.control.estimator` on each valid reading (the pumped volume
+streaming estimator of `muaori_ros.estimation.estimator` on each valid reading (the pumped volume
 carried forward from the last status stamped at or before it, by its flow; the tube
 compensated with the pump's stated rate over the interval since the previous reading),
 publishes every detected snap on /muaori/snap_events and the belief with the predicted tip on
 /muaori/state: at each snap and every `state_period_s`. Readings that are not valid (saturated,
-stale) are counted and skipped.
+stale) are counted and skipped; what the estimator names as a problem of the readings (a
+flat top, pressure moving while the pump's volume stands still, a gap) is logged once each, and
+a snap the belief holds happened unseen goes out like any other, at the end of its interval,
+with the belief's probability as its confidence.
 
 The two topics come from different devices (or processes), so a reading can arrive before the
 status of a rate change that happened before it. Readings therefore wait, in stamp order, until
@@ -22,8 +25,8 @@ from collections import deque
 
 import numpy as np
 
-from ..control.estimator import EstimatedSnap, Estimator
-from ..control.snap_detector import DetectorConfig
+from ..estimation.estimator import EstimatedSnap, Estimator
+from ..estimation.detector import DetectorConfig
 from ..errors import MuaoriError, ParameterError
 from ..io import messages, topics
 from ..io.pump_log import interval_flow_ml_min, pumped_volume_at, running_flow_ml_min
@@ -45,7 +48,9 @@ class EstimatorNode:
         tau = rt.parameter("tube_tau_s", 0.0, "tube time constant R C")
         noise = rt.parameter("noise_kpa", 0.0, "sensor noise, one sigma (0 = estimate online)")
         lsb = rt.parameter("lsb_kpa", 0.0, "quantisation step of the readings (floors the noise)")
-        k_sigma = rt.parameter("k_sigma", 6.0, "detection threshold in step standard deviations")
+        false_alarms = rt.parameter("false_alarms_per_hour", DetectorConfig().false_alarms_per_hour,
+                                    "snap test's false-alarm rate per hour of readings "
+                                    "(sets its threshold)")
         guard = rt.parameter("guard_samples", 3, "samples skipped after a snap (tube relaxation)")
         initial = rt.parameter("initial_state", "", "state at start, e.g. 000 ('' = all in, "
                                                     "'unknown' = uniform)")
@@ -57,7 +62,7 @@ class EstimatorNode:
         if not (math.isfinite(self.state_period_s) and self.state_period_s > 0):
             raise ParameterError(f"node estimator: state_period_s must be > 0, got {self.state_period_s}")
         try:
-            config = DetectorConfig(guard=int(guard), k_sigma=k_sigma,
+            config = DetectorConfig(guard=int(guard), false_alarms_per_hour=false_alarms,
                                     tube_resistance_kpa_per_ml_min=resistance, tube_tau_s=tau,
                                     noise_kpa=noise or None, lsb_kpa=lsb)
         except ParameterError:
@@ -77,6 +82,7 @@ class EstimatorNode:
         self._waiting: deque[messages.PressureReading] = deque()
         self._data_t: float | None = None
         self.invalid_readings = 0
+        self._problems_logged = 0
         self.volume_ml = math.nan
         self.fault = ""
         rt.subscription(topics.PUMP_STATUS, self._on_status)
@@ -147,6 +153,10 @@ class EstimatorNode:
         self._data_t = reading.t_s
         for event in events:
             self._publish_snap(event)
+        problems = self.estimator.problems
+        for problem in problems[self._problems_logged:]:
+            self.rt.logger.warning(f"estimator: {problem.message}")
+        self._problems_logged = len(problems)
         return bool(events)
 
     def _publish_snap(self, event: EstimatedSnap) -> None:
@@ -159,7 +169,8 @@ class EstimatorNode:
             group=-1 if attribution.group is None else attribution.group,
             delta_mm=math.nan if attribution.delta_mm is None else float(attribution.delta_mm),
             pressure_before_kpa=snap.pressure_before_kpa, pressure_after_kpa=snap.pressure_after_kpa,
-            pumped_volume_ml=snap.volume_ml, confidence=snap.confidence * attribution.probability))
+            pumped_volume_ml=snap.volume_ml if math.isfinite(snap.volume_ml) else self.volume_ml,
+            confidence=snap.confidence * attribution.probability))
 
     def _publish_state(self) -> None:
         estimator = self.estimator

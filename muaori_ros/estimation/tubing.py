@@ -151,7 +151,9 @@ def reconstructed_flow_ml_min(t_s, volume_ml, resolution_ml: float | None = None
         slope_a, intercept_a, t0_a = previous
         va = intercept_a + slope_a * (t[k - 1] - t0_a)
         vb = intercept_b + slope_b * (t[k] - t0_b)
-        flow[k] = units.flow_ml_min(vb - va, t[k] - t[k - 1])
+        # ... which lies between the two runs' rates (the lines' rounding may say otherwise).
+        low, high = sorted((units.flow_ml_min(slope_a, 1.0), units.flow_ml_min(slope_b, 1.0)))
+        flow[k] = min(max(units.flow_ml_min(vb - va, t[k] - t[k - 1]), low), high)
     flow[0] = flow[1]
     return flow
 
@@ -188,9 +190,11 @@ def _fit_line(t: np.ndarray, p: np.ndarray) -> _Line:
 
 def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=None,
                              min_change_ml_min: float = 1.0, window_s: float = 1.5,
-                             guard_s: float = 0.8, lsb_kpa: float = 0.0) -> TubeEstimate | None:
+                             guard_s: float = 0.8, lsb_kpa: float = 0.0,
+                             excluded=()) -> TubeEstimate | None:
     """R from each pump rate change (median), with its spread and standard error; None if the
-    log has no rate change with settled pressure on both sides.
+    log has no rate change with settled pressure on both sides. Changes whose windows reach
+    into an `excluded` (start, end) span are not read (a frozen counter's, a stall's).
 
     The flow is `flow_ml_min_given` (a bag's pump status) or reconstructed from the volume
     column. The pressure on each side is a straight line in time over `window_s` (at least 5
@@ -231,6 +235,9 @@ def estimate_tube_resistance(t_s, volume_ml, pressure_kpa, flow_ml_min_given=Non
             continue
         next_change = changes[i] if i < len(changes) else n
         if after.stop > next_change:
+            continue
+        t_lo, t_hi = t[before.start], t[after.stop - 1]
+        if any(t_hi >= a - window_s and t_lo <= b + window_s for a, b in excluded):
             continue
         q_before, q_after = flow[before], flow[after]
         if np.ptp(q_before) > 0.05 * abs(q_after.mean() - q_before.mean()) + 1e-9 or \

@@ -5,8 +5,10 @@ What `muaori replay` and the calibration tests run. The pump's rate at each samp
 log's own where it has one (a bag's pump status) or reconstructed from the volume column
 (tubing.reconstructed_flow_ml_min: pumps round it, so per-sample differences are useless);
 the detector compensates the tube's offset with it. The tube resistance is taken as given
-or estimated from the log's rate changes (on a coarse ADC, from its reversals); the guard after each snap covers a few tube time
-constants at the log's sample period.
+or estimated from the log's rate changes (on a coarse ADC, from its reversals), leaving out
+the changes inside spans where the pressure moved while the volume stood still (a frozen
+counter's "stop" and "start" are no rate changes); the guard after each step covers three
+tube time constants at the log's sample period.
 """
 from __future__ import annotations
 
@@ -19,12 +21,15 @@ import numpy as np
 from ..io.pump_log import PumpLog
 from ..model.actuator import Actuator
 from .calibration import ThresholdEstimate, calibrate
+from .detector import DetectorConfig, StillVolume, STILL_MIN_KPA
 from .estimator import Estimator, run_estimator
-from .snap_detector import DetectorConfig, estimate_lsb
+from .readings import estimate_lsb
 from .tubing import (TAU_MIN_STEP_LSB, TubeEstimate, estimate_tube_resistance,
                      reconstructed_flow_ml_min, resistance_from_reversals)
 
 log = logging.getLogger(__name__)
+
+DEFAULT_FALSE_ALARMS_PER_HOUR = DetectorConfig().false_alarms_per_hour
 
 
 @dataclass
@@ -45,16 +50,35 @@ def pump_flow(pump_log: PumpLog) -> tuple[np.ndarray, str]:
     return reconstructed_flow_ml_min(pump_log.t_s, pump_log.volume_ml), "volume"
 
 
+def still_spans(t_s, volume_ml, pressure_kpa, lsb_kpa: float = 0.0) -> list[tuple[float, float]]:
+    """(start, end) of the stretches where the pressure moved while the volume stood still
+    (detector.StillVolume, as the detector finds them, before the tube is known)."""
+    finder = StillVolume()
+    tolerance = max(STILL_MIN_KPA, 2.0 * lsb_kpa)
+    spans, previous = [], None
+    for t, v, p in zip(np.asarray(t_s, float).tolist(), np.asarray(volume_ml, float).tolist(),
+                       np.asarray(pressure_kpa, float).tolist()):
+        change = finder.push(t, v, p, previous is None or v != previous, -math.inf, tolerance)
+        previous = v
+        if change is not None and change[1] is not None:
+            spans.append(change)
+    if finder.open_since is not None and len(t_s):
+        spans.append((finder.open_since, float(t_s[-1])))
+    return spans
+
+
 def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
                     tube_tau_s: float | None = None, noise_kpa: float | None = None,
-                    k_sigma: float = 6.0) -> tuple[DetectorConfig, TubeEstimate | None]:
+                    false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR
+                    ) -> tuple[DetectorConfig, TubeEstimate | None]:
     """Detector settings for a log; estimates R (and tau) from its rate changes when not given."""
     tube = None
     lsb = estimate_lsb(pump_log.pressure_kpa)
     if resistance_kpa_per_ml_min is None or tube_tau_s is None:
         flow, source = pump_flow(pump_log)
+        excluded = still_spans(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa, lsb)
         tube = estimate_tube_resistance(pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
-                                        flow_ml_min_given=flow, lsb_kpa=lsb)
+                                        flow_ml_min_given=flow, lsb_kpa=lsb, excluded=excluded)
         tube = _coarse_adc_resistance(pump_log, flow, lsb, tube)
         if tube is not None:
             tube = replace(tube, flow_source=source)
@@ -68,10 +92,9 @@ def detector_config(pump_log: PumpLog, resistance_kpa_per_ml_min: float | None =
                         pump_log.origin)
     period = float(np.median(np.diff(pump_log.t_s))) if len(pump_log) > 1 else 1.0
     guard = max(3, math.ceil(3.0 * tube_tau_s / period)) if period > 0 else 3
-    config = DetectorConfig(guard=guard, k_sigma=k_sigma,
+    config = DetectorConfig(guard=guard, false_alarms_per_hour=false_alarms_per_hour,
                             tube_resistance_kpa_per_ml_min=resistance_kpa_per_ml_min,
-                            tube_tau_s=tube_tau_s, noise_kpa=noise_kpa,
-                            lsb_kpa=lsb)
+                            tube_tau_s=tube_tau_s, noise_kpa=noise_kpa, lsb_kpa=lsb)
     return config, tube
 
 
@@ -95,9 +118,11 @@ def _coarse_adc_resistance(pump_log: PumpLog, flow, lsb: float,
 
 def replay(actuator: Actuator, pump_log: PumpLog, resistance_kpa_per_ml_min: float | None = None,
            tube_tau_s: float | None = None, initial_state: int | None = 0,
-           noise_kpa: float | None = None) -> ReplayResult:
+           noise_kpa: float | None = None,
+           false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR) -> ReplayResult:
     """Run the estimator over a log and fit thresholds from what it saw."""
-    config, tube = detector_config(pump_log, resistance_kpa_per_ml_min, tube_tau_s, noise_kpa)
+    config, tube = detector_config(pump_log, resistance_kpa_per_ml_min, tube_tau_s, noise_kpa,
+                                   false_alarms_per_hour)
     flow, source = pump_flow(pump_log)
     estimator = run_estimator(actuator, pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
                               config, initial_state, flow_ml_min=flow)

@@ -1,9 +1,11 @@
 """Self-calibration: each group's snap thresholds from logged sweeps, written as a module library.
 
-Every attributed snap is one observation of a unit's threshold: the flow-compensated
-pressure just before it (the cavity pressure at which the unit let go). An event the belief
-reads as m units at once counts m times, as the whole log has it (a false alarm in
-hindsight not at all). Attribution uses the library's thresholds, which
+Every attributed snap event is one observation of a unit's threshold: the flow-compensated
+pressure just before it (the cavity pressure at which the first unit let go). An event the
+belief reads as m units at once is still one observation: the units that followed the first
+in the same instant let go at its pressure, not at their own (a false alarm in hindsight
+counts not at all). An event whose pressure the readings did not show (a snap across a gap,
+an unobserved one in a saturated span) is none. Attribution uses the library's thresholds, which
 may be rough estimates, so the fit iterates: attribute with the current thresholds, refit
 mean and spread per group and direction, attribute again, until the attribution stops
 changing. The detector runs once; only the belief is replayed.
@@ -14,6 +16,12 @@ one with only what the fit is sure of replaced and tagged `calibrated`, with `n`
 observations and the spread: at least MIN_SNAPS observations and a standard error of the
 mean within MAX_STANDARD_ERROR_KPA; anything else keeps the library's numbers (the report
 still shows what was seen).
+
+The standard error is honest for few observations: the sample spread over sqrt(n), scaled by
+Student's t over the normal (95 % quantiles, n - 1 degrees of freedom: two standard errors
+then cover the mean as often as a t interval does), and never below the measurement's own
+error of MEASUREMENT_FLOOR_KPA (what a tube offset a few percent off, or a snap placed a
+sample late, leaves in every observation alike: averaging does not remove it).
 """
 from __future__ import annotations
 
@@ -25,6 +33,7 @@ from typing import Iterable
 
 import numpy as np
 import yaml
+from scipy.stats import t as student_t
 
 from ..errors import LibraryError
 from ..model.actuator import Actuator
@@ -32,7 +41,7 @@ from ..model.library import ModuleLibrary, parse_library
 from ..paths import default_library_path
 from ..yaml_file import read_yaml
 from .belief import Belief, GroupInfo
-from .snap_detector import Snap
+from .detector import Snap
 
 MAX_ITERATIONS = 6
 # What a calibrated threshold must rest on before it replaces the library's.
@@ -41,6 +50,8 @@ MAX_STANDARD_ERROR_KPA = 0.5
 # Spread used for attribution is never taken below this: two lucky observations must not
 # make a group's threshold so sharp that its next unit looks impossible.
 MIN_ATTRIBUTION_SPREAD_KPA = 0.3
+# A bias every observation shares (tube offset, timing), one sigma: the standard error's floor.
+MEASUREMENT_FLOOR_KPA = 0.05
 
 
 @dataclass(frozen=True)
@@ -51,7 +62,10 @@ class ThresholdEstimate:
 
     @property
     def standard_error_kpa(self) -> float | None:
-        return None if self.std_kpa is None else self.std_kpa / math.sqrt(self.n)
+        if self.std_kpa is None:
+            return None
+        scale = float(student_t.ppf(0.975, self.n - 1)) / 1.959964 if self.n > 1 else math.inf
+        return math.hypot(scale * self.std_kpa / math.sqrt(self.n), MEASUREMENT_FLOOR_KPA)
 
     @property
     def writable(self) -> bool:
@@ -89,7 +103,9 @@ def attribute_sweeps(groups: tuple[GroupInfo, ...], runs: Iterable[tuple[list, i
         for item in items:
             if item[0] == "snap":
                 snap = item[1]
-                a = belief.observe_snap(snap.direction, snap.pressure_before_kpa, snap.popped_volume_ml)
+                spread = 0.0 if snap.pressure_observed else abs(snap.step_kpa)
+                a = belief.observe_snap(snap.direction, snap.pressure_before_kpa,
+                                        snap.popped_volume_ml, spread)
                 attributed.append((snap, a.group if a.fault is None else None, a.units))
             else:
                 belief.observe_sweep_extreme(item[1], item[2], item[3] if len(item) > 3 else None)
@@ -106,8 +122,8 @@ def fit_thresholds(groups: tuple[GroupInfo, ...], attributed_runs) -> dict[int, 
     values = {(i, d): [] for i in range(len(groups)) for d in "+-"}
     for run in attributed_runs:
         for snap, group, units in run:
-            if group is not None:
-                values[(group, snap.direction)].extend([snap.pressure_before_kpa] * units)
+            if group is not None and units > 0 and snap.pressure_observed:
+                values[(group, snap.direction)].append(snap.pressure_before_kpa)
     return {g.delta_mm: {"plus": _estimate(values[(i, "+")]), "minus": _estimate(values[(i, "-")])}
             for i, g in enumerate(groups)}
 

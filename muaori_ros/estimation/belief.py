@@ -13,14 +13,15 @@ times a flat density), so one spurious event cannot force a wrong state. Thresho
 volumes come from the module library. A "+" event when every group is out in every state
 with mass, or one no group explains, is a fault: reported, belief unchanged.
 
-A sweep that reached pressure P without a snap of group i is evidence too: each unit still
-in had its threshold above P, probability `1 - Phi((P - mu)/s)`. Applied as a ratio over the
-highest pressure already accounted for, so repeated sweeps to the same pressure count once.
-Or the unit did snap and the detector missed it: where the caller gives a group's miss
-probability (a step too small for the noise: a unit of a long stack sampled slowly), each
-unit still in moves out unseen with weight `Phi((P - mu)/s) miss`, so a sweep far past a
-threshold ends with the unit out though no event showed it. For a step the detector cannot
-miss (miss 0) the belief keeps the unit in: a unit that never snaps is a fault, not a miss.
+A sweep that reached pressure P without a snap of group i is evidence too. Each unit still
+in either had its threshold above P (probability `1 - Phi((P - mu)/s)`, as a ratio over the
+highest pressure already accounted for, so repeated sweeps to the same pressure count once),
+or its threshold was passed and the detector missed its snap (the caller's miss probability
+for the group: its step against the noise, or 1 where the readings did not show that
+pressure), or it was passed and the unit did not snap at all (a defect, prior FAILURE_PRIOR).
+So a sweep far past a threshold ends with the unit out, unseen, in proportion to how likely
+the miss was against the defect; no silence is certainty, and a unit that cannot be missed
+(a step far above the noise) is left in with the belief split, not with probability 1.
 
 Hindsight: every update is kept as a transition over count vectors, so once a log is over a
 backward pass gives each event's number of units given everything after it too
@@ -46,8 +47,8 @@ MULTI_UNIT_PRIOR = 0.05
 # Prior probability that a detected event is not a snap, and its flat density over pressure.
 FALSE_ALARM_PRIOR = 1e-4
 FALSE_ALARM_DENSITY = 1.0 / 200.0   # per kPa, over the sensor's +-100 kPa
-# Floor on "no snap seen" likelihoods: a missed detection must not zero out the truth.
-MISS_FLOOR = 1e-3
+# Prior probability that a unit whose threshold was passed did not snap (a defect).
+FAILURE_PRIOR = 1e-3
 POP_VOLUME_REL_ERROR = 0.3
 # Updates kept for hindsight; older ones are folded into the start (a live node runs for days).
 HINDSIGHT_UPDATES = 4096
@@ -176,8 +177,10 @@ class Belief:
         return g.minus_mean_kpa, math.hypot(g.minus_spread_kpa, self.measurement_kpa)
 
     def observe_snap(self, direction: str, pressure_kpa: float,
-                     popped_volume_ml: float = math.nan) -> Attribution:
-        """Update on one detected snap; returns the attribution (with a fault if impossible)."""
+                     popped_volume_ml: float = math.nan, pressure_sd_kpa: float = 0.0) -> Attribution:
+        """Update on one detected snap; returns the attribution (with a fault if impossible).
+        `pressure_sd_kpa` widens the measurement where the pressure is known only to a span
+        (a snap seen across a gap)."""
         if direction not in ("+", "-"):
             raise ValueError(f"direction must be '+' or '-', got {direction!r}")
         n_units = np.array([g.n_units for g in self.groups])
@@ -201,6 +204,7 @@ class Belief:
                     continue
                 possible = True
                 mean, sd = self._threshold(i, direction)
+                sd = math.hypot(sd, pressure_sd_kpa)
                 likelihood_p = math.exp(-0.5 * ((pressure_kpa - mean) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
                 for m in range(1, min(available, 3) + 1):
                     weight = prior * likelihood_p * MULTI_UNIT_PRIOR ** (m - 1)
@@ -252,51 +256,34 @@ class Belief:
         """A sweep ("+" rising, "-" falling) reached `pressure_kpa` with no further snap.
 
         `miss_probability` (one per group, or None: all 0) is the chance that the detector
-        missed a snap of the group: with it, units past their threshold may have snapped
-        unseen (see the module docstring)."""
-        likelihood = np.ones(len(self.counts))
-        n_units = np.array([g.n_units for g in self.groups])
-        unseen = []
+        missed a snap of the group on this sweep (see the module docstring)."""
         for i in range(len(self.groups)):
             mean, sd = self._threshold(i, direction)
             key = (i, direction)
             previous = self._accounted.get(key)
-            if direction == "+":
-                survive = lambda p: 1.0 - float(ndtr((p - mean) / sd))  # noqa: E731
-                if previous is not None and pressure_kpa <= previous:
-                    continue
-                remaining = n_units[i] - self.counts[:, i]
-            else:
-                survive = lambda p: float(ndtr((p - mean) / sd))  # noqa: E731
-                if previous is not None and pressure_kpa >= previous:
-                    continue
-                remaining = self.counts[:, i]
-            denominator = survive(previous) if previous is not None else 1.0
+            sign = 1.0 if direction == "+" else -1.0
+            if previous is not None and (pressure_kpa - previous) * sign <= 0:
+                continue
+            # P(threshold beyond p), in the sweep's direction
+            beyond = (lambda p: float(ndtr(-(p - mean) / sd))) if sign > 0 else \
+                (lambda p: float(ndtr((p - mean) / sd)))
+            denominator = beyond(previous) if previous is not None else 1.0
+            self._accounted[key] = pressure_kpa
             if denominator <= 0.0:
                 continue
-            ratio = survive(pressure_kpa) / denominator
-            miss = 0.0 if miss_probability is None else float(miss_probability[i])
-            # A miss less likely than the floor (which stands for whatever else went wrong)
-            # is no explanation: the unit stays, as for a step the detector cannot miss.
-            if miss > MISS_FLOOR:
-                # Each unit on its own: stayed (floored, as below) or snapped unseen.
-                ratio = max(ratio, MISS_FLOOR)
-                unseen.append((i, ratio, (1.0 - ratio) * min(miss, 1.0), remaining, direction))
-            else:
-                likelihood *= np.maximum(ratio ** remaining, MISS_FLOOR ** np.minimum(remaining, 1))
-            self._accounted[key] = pressure_kpa
-        updated = self.probability * likelihood
-        if updated.sum() > 0:
-            self.probability = updated / updated.sum()
-            self._record(("extreme", likelihood))
-        for args in unseen:
-            self._snap_unseen(*args)
+            ratio = min(beyond(pressure_kpa) / denominator, 1.0)
+            miss = 0.0 if miss_probability is None else min(max(float(miss_probability[i]), 0.0), 1.0)
+            stay = ratio + (1.0 - ratio) * FAILURE_PRIOR
+            unseen = (1.0 - ratio) * miss
+            remaining = self.counts[:, i] if direction == "-" else \
+                self.groups[i].n_units - self.counts[:, i]
+            self._snap_unseen(i, stay, unseen, remaining, direction)
 
     def _snap_unseen(self, i: int, ratio: float, per_unit: float, remaining: np.ndarray,
                      direction: str) -> None:
-        """Group i's units still to snap, each not yet at its threshold (`ratio`) or past it
-        and missed (`per_unit`): j of them snapped with C(remaining, j) per_unit^j
-        ratio^(remaining - j), none with ratio^remaining."""
+        """Group i's units still to snap, each stayed (`ratio`: not yet at its threshold, or a
+        defect) or snapped unseen (`per_unit`): j of them snapped with C(remaining, j)
+        per_unit^j ratio^(remaining - j), none with ratio^remaining."""
         index = self._row_of_counts
         transitions = []
         stay = ratio ** remaining.astype(float)
@@ -311,7 +298,7 @@ class Belief:
                 target = self.counts[row].copy()
                 target[i] += j if direction == "+" else -j
                 transitions.append((row, index[tuple(target)], weight, i, j))
-        # stay >= MISS_FLOOR^n > 0 on every row: the update never empties the belief.
+        # stay >= FAILURE_PRIOR^n > 0 on every row: the update never empties the belief.
         update = ("unseen", transitions, stay)
         self.probability = self._propagate(self.probability, update)
         self._record(update)

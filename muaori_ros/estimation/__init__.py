@@ -1,0 +1,1 @@
+"""State estimation: the readings' model, snap detection, log problems, belief, tube, calibration."""
