@@ -90,6 +90,7 @@ BLOCK_S = 0.1
 MAX_BLOCKS = 4000
 MIN_STEP_KPA = 0.1
 MIN_STEP_SIGMA = 5.0
+RAIL_RUN = 20         # readings in a row at the rail that make a saturated span of the truth
 
 
 def to_pump_log(log: GeneratedLog) -> PumpLog:
@@ -282,9 +283,12 @@ def fault_spans(log: GeneratedLog) -> list[tuple[str, float, float]]:
     """(kind, start, end) of the log's own faults, where the generator put one."""
     spans = []
     if "rail_kpa" in log.info:
-        at_rail = np.flatnonzero(log.pressure_kpa >= log.info["rail_kpa"])
-        if len(at_rail):
-            spans.append(("saturated", float(log.t_s[at_rail[0]]), float(log.t_s[at_rail[-1]])))
+        # runs of RAIL_RUN readings or more at the rail (one reading there is noise)
+        at_rail = np.concatenate([[0], (log.pressure_kpa >= log.info["rail_kpa"]).astype(int), [0]])
+        edges = np.flatnonzero(np.diff(at_rail))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a >= RAIL_RUN:
+                spans.append(("saturated", float(log.t_s[a]), float(log.t_s[b - 1])))
     if "gap" in log.info:
         spans.append(("gap", *log.info["gap"]))
     if "frozen" in log.info:

@@ -68,6 +68,7 @@ RAIL_FRACTION = 0.995
 # A count repeated at the sweep's extreme is a flat top once the volume has moved this many
 # counts' worth of the curve past its first reading (a staircase holds one count for one).
 FLAT_COUNTS = 4.0
+FLAT_SAMPLES = 10       # ... over at least this many readings (not one jump of the volume)
 # The pressure moving this much (kPa, and this many noise sigmas) while the volume stands
 # still, this long after the last rate change, is a pump problem.
 STILL_SETTLE_S = 1.0
@@ -95,6 +96,8 @@ class DetectorConfig:
     max_window_s: float = 12.0       # ... and at most this long
     guard: int = 3                   # samples skipped after a step (the tube relaxing)
     settle_s: float = 0.0            # after a rate change or a snap, seconds skipped (at least)
+    snap_settle_s: float = 0.3       # ... and after a snap at least this (where the tube's lag
+                                     # is not known, it still has one: 0.02-0.2 s on the rigs)
     curvature_per_kpa: float = 0.05  # the curve's slope changes by at most this per kPa
     tube_resistance_kpa_per_ml_min: float = 0.0   # R: sensor offset per unit of flow
     tube_tau_s: float = 0.0          # tube time constant R C
@@ -234,8 +237,10 @@ class SnapDetector:
         self._index = -1
         self._t: float | None = None
         self._v: float | None = None
+        self._v_previous = 0.0
         self._period: float | None = None
         self._flow = 0.0
+        self._flow_before = 0.0
         self._flow_filtered = 0.0
         self._settle_until = -math.inf
         self._last_change = -math.inf
@@ -254,6 +259,8 @@ class SnapDetector:
         self._still_open: float | None = None
         self._tolerance: float | None = None
         self._finishing = False
+        self._rails: set[float] = set()         # readings named saturated once: a rail
+        self._still_range: tuple[float, float] | None = None
         self._line: tuple[float, float] | None = None   # (intercept, slope) in the sweep's units
 
     # -- reading the detector ----------------------------------------------------------
@@ -329,12 +336,15 @@ class SnapDetector:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow_ml_min - self._flow_filtered)
         compensated = pressure_kpa - cfg.tube_resistance_kpa_per_ml_min * self._flow_filtered
         direction = 0 if abs(flow_ml_min) < cfg.min_flow_ml_min else (1 if flow_ml_min > 0 else -1)
-        if abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min):
+        catching_up = self._still_open is not None   # a frozen counter showing the volume again
+        if abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min) \
+                and not catching_up:
             jump = cfg.tube_resistance_kpa_per_ml_min * abs(flow_ml_min - self._flow)
             self._last_change = t_s
             self._settle_until = max(self._settle_until, t_s + self._settle_s(jump))
-        self._flow = flow_ml_min
+        self._flow_before, self._flow = self._flow, flow_ml_min
         moved = self._v is None or volume_ml != self._v
+        self._v_previous = volume_ml if self._v is None else self._v
         self._t, self._v = t_s, volume_ml
         if direction != 0 and direction != self._direction:
             found += self._end_sweep()
@@ -344,10 +354,13 @@ class SnapDetector:
             self._line = None
             self._noise.restart()
         found += self._check_still(t_s, volume_ml, pressure_kpa, moved)
-        if direction == 0 or t_s < self._settle_until or self._still_open is not None:
+        if self._still_open is not None:
+            low, high = self._still_range or (compensated, compensated)
+            self._still_range = (min(low, compensated), max(high, compensated))
+        saturated = self._sweep is not None and \
+            self._check_saturation(t_s, volume_ml, pressure_kpa, compensated)
+        if direction == 0 or t_s < self._settle_until or self._still_open is not None or saturated:
             self._compensated = compensated if direction == 0 else self._compensated
-            return found
-        if self._check_saturation(t_s, volume_ml, pressure_kpa, compensated):
             return found
         self._use(t_s, volume_ml, compensated, pressure_kpa)
         self._compensated = compensated
@@ -358,9 +371,10 @@ class SnapDetector:
         """The end of the log: test what is left and close the last sweep."""
         self._finishing = True
         found = self._test(full=True) if self._sweep is not None else []
-        found += self._end_sweep()
         if self._still.open_since is not None and self._t is not None:
             self._name("pump", self._still.open_since, self._t, still_message(self._still.open_since, self._t))
+            self._blind(self._still.open_since, self._t)
+        found += self._end_sweep()
         return found
 
     # -- the samples the test uses ---------------------------------------------------------
@@ -494,7 +508,8 @@ class SnapDetector:
             z_k = self._interval_z(position, int(b0[k]), int(a1[k]), float(sigmas[0]))
             if not z_k > h:
                 return None
-        position = self._place(position)
+        gaps = [q for q in sweep.missing_before if position - g - w < q <= position + g]
+        position = gaps[0] if gaps else self._place(position)
         return self._snap(position, float(step[k]), float(slope[k]), z_k, int(b0[k]))
 
     def _place(self, position: int) -> int:
@@ -590,7 +605,7 @@ class SnapDetector:
                     confidence=self.confidence(z), slope_kpa_per_ml=slope,
                     flow_ml_min=float(sweep.q[position - 1]), earliest_t_s=earliest,
                     pressure_observed=earliest is None)
-        settle = self._settle_s(abs(step)) / (self._period or 1.0)
+        settle = max(self._settle_s(abs(step)), cfg.snap_settle_s) / (self._period or 1.0)
         sweep.start = position + max(cfg.guard, int(math.ceil(settle)))
         self._noise.restart(forget_samples=sweep.n - position + cfg.window)
         return snap
@@ -628,24 +643,29 @@ class SnapDetector:
             if raw == self._run[0]:
                 return True
             self._close_saturated(t)
-        at_range = abs(raw) >= RAIL_FRACTION * SENSOR_RANGE_KPA
+        at_range = abs(raw) >= RAIL_FRACTION * SENSOR_RANGE_KPA or raw in self._rails
         extreme = self._extreme_raw is None or (raw - self._extreme_raw) * d >= 0
         if extreme:
             self._extreme_raw = raw
         if self._run is None or raw != self._run[0]:
-            self._run = (raw, t, v, sweep.n) if extreme else None
+            self._run = (raw, t, 0.0, sweep.n, 0) if extreme else None
         if self._run is None:
             return False
-        held_ml = abs(v - self._run[2])
+        # The volume the run held over, sample by sample: a counter catching up after a
+        # freeze (one jump) does not count.
+        step_ml = min(abs(v - self._v_previous),
+                      2.0 * min(abs(self._flow), abs(self._flow_before)) / 60.0 * (self._period or 0.0) + 0.002)
+        self._run = self._run[:2] + (self._run[2] + step_ml, self._run[3], self._run[4] + 1)
+        held_ml = self._run[2]
         count = max(self.config.lsb_kpa, 4.0 * (self.noise_kpa or 0.0), 0.05)
-        flat = math.isfinite(self._slope) and self._slope > 0 and \
+        flat = math.isfinite(self._slope) and self._slope > 0 and self._run[4] >= FLAT_SAMPLES and \
             held_ml * self._slope > FLAT_COUNTS * count
         if not (at_range or flat):
             return False
         # The span began at the run's first reading: those samples leave the sweep.
         first = self._run[3]
         sweep.n = min(sweep.n, first)
-        self._saturated = (self._run[1], compensated, self._run[2])
+        self._saturated = (self._run[1], compensated, v - sweep.direction * held_ml)
         return True
 
     def _close_saturated(self, t_end: float | None = None) -> None:
@@ -659,6 +679,7 @@ class SnapDetector:
         reach = pressure + sweep.direction * slope * abs(self._v - volume)
         low, high = sorted((pressure, reach))
         sweep.summary.blind.append((low, high, start, end))
+        self._rails.add(self._run[0])
         self._name("saturated", start, end, f"readings pinned at {self._run[0]:.2f} kPa from "
                    f"{start:.6g} s to {end:.6g} s while the volume moved "
                    f"{abs(self._v - volume):.3g} mL (the sensor's rail or a flat top)", (low, high))
@@ -674,10 +695,18 @@ class SnapDetector:
         if change is not None:
             if change[1] is not None:
                 self._name("pump", *change, still_message(*change))
+                self._blind(*change)
             if self._sweep is not None:
                 self._sweep.start = self._sweep.n    # no window runs across it
         self._still_open = self._still.open_since
         return []
+
+    def _blind(self, start: float, end: float) -> None:
+        """A pump span: the pressures it covered are ones the test did not see."""
+        if self._sweep is not None and self._still_range is not None:
+            low, high = self._still_range
+            self._sweep.summary.blind.append((low, high, start, end))
+        self._still_range = None
 
     def _still_tolerance(self) -> float:
         if self._index % 64 == 0 or self._tolerance is None:
