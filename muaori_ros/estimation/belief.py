@@ -98,7 +98,9 @@ class Belief:
 
     def __post_init__(self) -> None:
         ranges = [range(g.n_units + 1) for g in self.groups]
-        self.counts = np.array(list(itertools.product(*ranges)), dtype=int).reshape(-1, len(self.groups))
+        # (a design of plain Kresling modules has no group: one state, the empty count vector)
+        self.counts = np.array(list(itertools.product(*ranges)), dtype=int).reshape(
+            -1 if self.groups else 1, len(self.groups))
         self.probability = np.zeros(len(self.counts))
         self.reset(0)
 
