@@ -358,6 +358,8 @@ def _steady_side(q, moving, k, step, t=None, not_before_s=None) -> tuple[int, in
     """(first, last) indices of the samples at one steady rate from k outwards (step -1:
     backwards), the first of them after `not_before_s` when given."""
     n = len(q)
+    if not 0 <= k < n:
+        return None          # the turn is at the log's end: no side there
     j = k
     while 0 <= j + step < n and moving[j + step] == moving[k] and abs(q[j + step] - q[k]) <= 0.02 * abs(q[k]):
         j += step
