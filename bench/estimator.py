@@ -413,6 +413,36 @@ def calibration(actuator, logs, outcomes) -> dict:
 DETECTORS = {"muaori": run_ours, "ruptures": run_ruptures, "bocpd": run_bocpd}
 
 
+def replay_speed(repeats: int = 2) -> list[dict]:
+    """`replay` (the whole of `muaori replay` after reading: tube estimate, estimator,
+    calibration) over the first quarter, half and all of a long log (stack_12 of each
+    generator, repeated end to end to about 200k rows): rows per CPU second, best of
+    `repeats`, to show it linear in the log's length."""
+    from bench.estimator_cases import case
+    rows = []
+    c = case("stack_12")
+    actuator = load_actuator(c.design)
+    for generator in GENERATORS:
+        log = case_log(c, actuator, 0, generator)
+        copies = max(1, 200_000 // len(log.t_s))
+        span = log.t_s[-1] - log.t_s[0] + log.period_s
+        t = np.concatenate([log.t_s + k * span for k in range(copies)])
+        v = np.concatenate([log.volume_ml] * copies)
+        p = np.concatenate([log.pressure_kpa] * copies)
+        for fraction in (0.25, 0.5, 1.0):
+            n = int(fraction * len(t))
+            pump_log = PumpLog([PumpLogRow(*r) for r in zip(t[:n].tolist(), v[:n].tolist(), p[:n].tolist())])
+            best = math.inf
+            for _ in range(repeats):
+                start = time.process_time()
+                replay_many(actuator, [pump_log])
+                best = min(best, time.process_time() - start)
+            rows.append({"generator": generator, "rows": n, "cpu_s": best, "rows_per_cpu_s": n / best})
+            print(f"replay speed {generator} {n} rows: {n / best:.0f} rows per CPU second",
+                  file=sys.stderr, flush=True)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="two seeds per case")
@@ -421,11 +451,18 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None, help="seeds per case (default: the case's)")
     parser.add_argument("--seed-offset", type=int, default=0)
     parser.add_argument("--no-baseline", action="store_true", help="skip ruptures and bocpd")
+    parser.add_argument("--baselines", default="ruptures,bocpd", help="which baselines to run")
     parser.add_argument("--package", default=None, help="score the muaori_ros of this checkout")
     parser.add_argument("--json-name", default="estimator", help="bench/results/NAME.json")
+    parser.add_argument("--speed", action="store_true", help="replay speed only")
     args = parser.parse_args()
+    if args.speed:
+        rows = replay_speed()
+        print_table(rows, [("generator", ""), ("rows", "d"), ("cpu_s", ".2f"), ("rows_per_cpu_s", ".0f")])
+        print(f"results: {write_results(args.json_name, rows, {'package': str(_package_root())})}")
+        return
     chosen = [c for c in CASES if not args.cases or c.name in args.cases.split(",")]
-    detectors = ["muaori"] + ([] if args.no_baseline else ["ruptures", "bocpd"])
+    detectors = ["muaori"] + ([] if args.no_baseline else args.baselines.split(","))
     rows, per_log = [], []
     for case in chosen:
         actuator = load_actuator(case.design)
