@@ -172,3 +172,18 @@ def test_hindsight_keeps_single_events_single(library):
         belief.observe_snap(direction, pressure, popped_volume_ml=volume)
     belief.observe_sweep_extreme("+", 39.0)
     assert [u for _, u, _ in belief.units_in_hindsight()] == [1, 1, 1]
+
+
+@pytest.mark.parametrize("miss, out_at_least, out_at_most", [(0.3, 0.99, 0.9999), (2e-3, 0.5, 0.9)])
+def test_a_sweep_past_a_threshold_without_its_snap_is_never_certain_either_way(library, miss,
+                                                                               out_at_least, out_at_most):
+    # paper_2unit: Delta 2 out, Delta 4 in; the sweep goes 13 kPa past Delta 2's p- and no
+    # inward snap is seen. A likely miss (a 0.5 kPa step in heavy noise) leaves the unit out,
+    # unseen, but not at 1.000; a miss at the detector's floor leaves the belief split between
+    # the miss and a defect (prior 1e-3): neither state is reported as sure.
+    belief = Belief.for_actuator(Actuator(parse_design("[2//3;4//6]"), library))
+    belief.reset(0b01)
+    belief.observe_sweep_extreme("-", -27.0, [miss, miss])
+    states, _ = belief.state_probabilities()
+    assert out_at_least <= states[0b00] <= out_at_most
+    assert states[0b01] >= 1e-4

@@ -74,7 +74,7 @@ def test_a_sim_csv_log_replayed_into_a_live_estimator_gives_the_offline_snaps(ro
     assert result.returncode == 0, result.stderr
     offline = offline_snaps(log, "paper_2unit")
     assert len(offline) >= 4
-    live = run_replay(ros, tmp_path, log, "paper_2unit", rate=10.0)
+    live = run_replay(ros, tmp_path, log, "paper_2unit", rate=20.0)
     assert_same_snaps(live, offline)
 
 
