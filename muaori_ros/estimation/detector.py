@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import ndtri
 
-from .readings import (NoiseScales, estimate_lsb, interval_log_likelihood_ratio,  # noqa: F401
-                       noise_inside_count, quantisation_variance, sigma_for_windows)
+from .readings import (NoiseScales, interval_log_likelihood_ratio, noise_inside_count,
+                       quantisation_variance, sigma_for_windows)
 
 # The largest z a snap is expected to reach (the confidence's spread of steps runs up to it).
 Z_MAX = 1000.0

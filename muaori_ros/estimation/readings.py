@@ -27,7 +27,7 @@ import math
 from collections import deque
 
 import numpy as np
-from scipy.special import log_ndtr, ndtr
+from scipy.special import log_ndtr
 
 # Block sizes (samples) the noise is estimated at, and the recent block second differences
 # kept for each (robust: median of their absolute values).
@@ -244,8 +244,3 @@ def estimate_lsb(pressure_kpa, tolerance: float = 1e-6) -> float:
     multiples = steps / quantum
     on_grid = np.abs(multiples - np.round(multiples)) < 1e-3
     return quantum if np.mean(on_grid) > 0.99 else 0.0
-
-
-def tail_probability(z: float) -> float:
-    """P(N(0, 1) > z)."""
-    return float(ndtr(-z))
