@@ -38,7 +38,7 @@ Scored per case and generator:
   the truth lies within 2 written standard errors.
 
 Usage: python bench/estimator.py [--quick] [--cases a,b] [--generators sweep,rig]
-       [--seed-offset N] [--no-baseline] [--package DIR] [--json-name NAME]
+       [--seed-offset N] [--no-baseline] [--package DIR] [--json-name NAME] [--jobs N]
 Needs the bench extra: pip install 'muaori_ros[bench]' (ruptures).
 """
 from __future__ import annotations
@@ -355,6 +355,15 @@ class Tally:
         entry.update({"final_right": right, "final_probability": outcome.final_probability})
         return entry
 
+    def merge(self, other: "Tally") -> None:
+        """Add another tally's logs (a worker's) to this one."""
+        for name, counts in other.scores.items():
+            self.scores[name] = [a + b for a, b in zip(self.scores[name], counts)]
+        for key in ("lags", "errors", "wrong_p", "internal_errors", "r_errors"):
+            getattr(self, key).extend(getattr(other, key))
+        for key in ("final_right", "logs", "spans", "named", "inside", "rows", "cpu"):
+            setattr(self, key, getattr(self, key) + getattr(other, key))
+
     def row(self) -> dict:
         out = {}
         for name, (tp, fp, fn, sure) in self.scores.items():
@@ -381,15 +390,15 @@ class Tally:
         return out
 
 
-def calibration(actuator, logs, outcomes) -> dict:
+def calibration(actuator, units_per_log, evidence) -> dict:
     """Thresholds fitted over all the case's logs against the truth, beside the library's."""
-    results = [o.result for o in outcomes if o.result is not None]
-    if not results:
+    evidence = [e for e in evidence if e is not None]
+    if not evidence:
         return {}
-    fitted, _ = calibrate(actuator, [(r.estimator.evidence, 0) for r in results])
+    fitted, _ = calibrate(actuator, [(e, 0) for e in evidence])
     truth: dict[tuple[int, str], list[float]] = {}
-    for log in logs:
-        for unit in log.units:
+    for units in units_per_log:
+        for unit in units:
             if unit.delta_mm > 0:
                 truth.setdefault((unit.delta_mm, "plus"), []).append(unit.plus_kpa)
                 truth.setdefault((unit.delta_mm, "minus"), []).append(unit.minus_kpa)
@@ -411,6 +420,47 @@ def calibration(actuator, logs, outcomes) -> dict:
 
 
 DETECTORS = {"muaori": run_ours, "ruptures": run_ruptures, "bocpd": run_bocpd}
+
+
+def score_log(task) -> tuple[dict, dict, list, list | None]:
+    """One log of a case scored by every detector (a worker's job): the per-log entry, a tally
+    per detector, the log's units (the truth calibration is scored against) and the
+    estimator's evidence (what calibration fits)."""
+    case_name, generator, seed, detectors = task
+    from bench.estimator_cases import case
+    c = case(case_name)
+    actuator = load_actuator(c.design)
+    log = case_log(c, actuator, seed, generator)
+    entry = {"case": c.name, "generator": generator, "seed": seed, "snaps": len(log.snaps),
+             "hz": 1.0 / log.period_s}
+    tallies, evidence = {}, None
+    for name in detectors:
+        outcome = DETECTORS[name](actuator, log)
+        if name == "muaori" and outcome.result is not None:
+            evidence = outcome.result.estimator.evidence
+        tallies[name] = Tally()
+        entry[name] = tallies[name].add(log, outcome)
+    return entry, tallies, log.units, evidence
+
+
+class _pool:
+    """A pool of `jobs` worker processes (forked: they share the scored package's import), or
+    None for one process."""
+
+    def __init__(self, jobs: int):
+        self.jobs = jobs
+        self.pool = None
+
+    def __enter__(self):
+        if self.jobs > 1:
+            import multiprocessing
+            self.pool = multiprocessing.get_context("fork").Pool(self.jobs, maxtasksperchild=4)
+        return self.pool
+
+    def __exit__(self, *exc):
+        if self.pool is not None:
+            self.pool.terminate() if exc[0] else self.pool.close()
+            self.pool.join()
 
 
 def replay_speed(repeats: int = 2) -> list[dict]:
@@ -455,6 +505,7 @@ def main() -> None:
     parser.add_argument("--package", default=None, help="score the muaori_ros of this checkout")
     parser.add_argument("--json-name", default="estimator", help="bench/results/NAME.json")
     parser.add_argument("--speed", action="store_true", help="replay speed only")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes (logs scored in parallel)")
     args = parser.parse_args()
     if args.speed:
         rows = replay_speed()
@@ -463,25 +514,25 @@ def main() -> None:
         return
     chosen = [c for c in CASES if not args.cases or c.name in args.cases.split(",")]
     detectors = ["muaori"] + ([] if args.no_baseline else args.baselines.split(","))
+    groups = [(case, generator, list(range(args.seed_offset, args.seed_offset + (
+        2 if args.quick else (args.seeds or case.seeds)))))
+        for case in chosen for generator in args.generators.split(",")]
+    tasks = [(case.name, generator, seed, detectors) for case, generator, seeds in groups for seed in seeds]
     rows, per_log = [], []
-    for case in chosen:
-        actuator = load_actuator(case.design)
-        count = 2 if args.quick else (args.seeds or case.seeds)
-        for generator in args.generators.split(","):
+    with _pool(args.jobs) as pool:
+        done = iter((pool.imap if pool else map)(score_log, tasks))
+        for case, generator, seeds in groups:
+            actuator = load_actuator(case.design)
             tallies = {d: Tally() for d in detectors}
-            logs, outcomes = [], []
-            for seed in range(args.seed_offset, args.seed_offset + count):
-                log = case_log(case, actuator, seed, generator)
-                logs.append(log)
-                entry = {"case": case.name, "generator": generator, "seed": seed,
-                         "snaps": len(log.snaps), "hz": 1.0 / log.period_s}
+            logs, evidence = [], []
+            for _ in seeds:
+                entry, log_tallies, units, log_evidence = next(done)
                 for name in detectors:
-                    outcome = DETECTORS[name](actuator, log)
-                    if name == "muaori":
-                        outcomes.append(outcome)
-                    entry[name] = tallies[name].add(log, outcome)
+                    tallies[name].merge(log_tallies[name])
+                logs.append(units)
+                evidence.append(log_evidence)
                 per_log.append(entry)
-            cal = calibration(actuator, logs, outcomes)
+            cal = calibration(actuator, logs, evidence)
             for name in detectors:
                 row = {"case": case.name, "generator": generator, "detector": name,
                        "required": case.required, **tallies[name].row()}
