@@ -63,7 +63,7 @@ def test_hw_check_finds_both_simulated_devices(tmp_path, protocol, model, named)
 def test_hw_check_table_names_the_pump(elite_sim):
     result = muaori("hw", "check", "--pump", elite_sim["pump"], "--timeout", "0.5", timeout=60)
     assert result.returncode == 0, result.stderr
-    assert "elite (ultra)" in result.stdout and "11 ELITE I/W Single 3.0.4" in result.stdout
+    assert "elite (ultra)" in result.stdout and "11 Elite 3.0.4" in result.stdout  # the manual's `ver` form
 
 
 @pytest.mark.parametrize("protocol", ["ultra", "elite"])

@@ -51,11 +51,17 @@ def register(subparsers) -> None:
                         help="reply lines of a pump at address 0: bare (the Legato manuals: only a "
                              "nonzero address prefixes replies) or prefixed with 00 (as clients "
                              "such as flowchem expect)")
-    parser.add_argument("--answer-unaddressed", action="store_true",
+    parser.add_argument("--answer-unaddressed", action=argparse.BooleanOptionalAction,
+                        default=None,
                         help="a pump at a nonzero address also answers commands without an "
-                             "address, as on its USB port (Legato 200 manual)")
+                             "address, as on its USB port (default: yes for elite, as its "
+                             "manual says, p. 52; no for the others)")
+    parser.add_argument("--reply-forms", choices=("manual", "recorded"), default="manual",
+                        help="elite: where its manual and the replies flowchem recorded from a "
+                             "real pump differ (`ver`, `svolume`), answer as the manual says "
+                             "(default) or as recorded")
     parser.add_argument("--version-text", metavar="TEXT",
-                        help="the `ver` answer (default the model's, e.g. '11 ELITE I/W Single 3.0.4')")
+                        help="the `ver` answer (default the model's, e.g. ' 11 Elite 3.0.4')")
     parser.add_argument("--condition", choices=("twin", "independent"), default="twin",
                         help="Pump 33 DDS condition: independent takes axes a/b/ab "
                              "(default twin)")
@@ -138,7 +144,8 @@ def build_twins(args: argparse.Namespace):
                                  address=args.address, status_flags=args.status_flags,
                                  version_text=args.version_text,
                                  address0_replies=args.address0_replies,
-                                 answers_unaddressed=args.answer_unaddressed)
+                                 answers_unaddressed=args.answer_unaddressed,
+                                 reply_forms=args.reply_forms)
         except ValueError as exc:
             raise MuaoriError(str(exc)) from None
     sensor = AdcBridgeTwin(plant, model, rate_hz=args.rate_hz, seed=seed)

@@ -6,8 +6,9 @@ both the Ultra form `\\ntext\\r` and the old `\\r\\ntext` form parse), ending wi
 segment `[NN]P` that has no line end; in poll mode an XON follows it.
 
 - `ultra`: Pump 33 DDS, Pump 11 Elite, PHD ULTRA. Prompts `:` `>` `<` `*` `T*`. Errors are a
-  line `Command error:`, `Argument error: ARG` or `Range error: ARG`, then the reason on a
-  line indented by three spaces. A `T*` may leak into the first reply line.
+  line `Command error:` or `Argument error: ARG` (Elite manual 5420-002 p. 53; an argument
+  out of range is an Argument error there) or `Range error: ARG` (Pump 33 DDS), then the
+  reason on a line indented by three spaces. A `T*` may leak into the first reply line.
 - `model33`: the old Model 33 Twin. Prompts `:` `>` `<` `*`. Errors `?`, `NA`, `OOR`, either
   on a line before the prompt or in place of it.
 
@@ -303,11 +304,22 @@ def format_number(value: float, significant: int = 5, rounding: str = "nearest")
     return text
 
 
+# Rate units from the largest down, each used from its lower bound (mL/min): a rate is written
+# in the largest unit that keeps it at 0.1 or more, so that its digits stay.
+_RATE_UNITS = (("ml/min", 1.0, 0.1), ("ul/min", 1e-3, 1e-4), ("nl/min", 1e-6, 1e-7),
+               ("pl/min", 1e-9, 0.0))
+# The Elite manual (5420-002 p. 56) asks for rate units in one-letter form: volume m, u, n,
+# p; time h, m, s (`m/m` is mL/min). Replies spell them out (`ml/min`).
+COMMAND_RATE_UNITS = {"ml/min": "m/m", "ul/min": "u/m", "nl/min": "n/m", "pl/min": "p/m"}
+
+
 def format_rate(rate_ml_min: float, significant: int = 5, rounding: str = "nearest") -> tuple[str, str]:
-    """A rate as (number, unit) in `ml/min`, or `ul/min` below 0.1 mL/min to keep digits."""
-    if rate_ml_min < 0.1:
-        return format_number(rate_ml_min * 1e3, significant, rounding), "ul/min"
-    return format_number(rate_ml_min, significant, rounding), "ml/min"
+    """A rate as (number, unit) in `ml/min`, `ul/min`, `nl/min` or `pl/min`, the largest unit
+    that keeps the number at 0.1 or more (10 mL/min, 16.673 ul/min, 1.2758 pl/min)."""
+    for unit, factor, lowest in _RATE_UNITS:
+        if rate_ml_min >= lowest:
+            return format_number(rate_ml_min / factor, significant, rounding), unit
+    return format_number(rate_ml_min / 1e-9, significant, rounding), "pl/min"
 
 
 def parse_rate_limits(text: str) -> tuple[float, float]:
@@ -342,14 +354,26 @@ def parse_axis_lines(lines: tuple[str, ...] | list[str]) -> dict[str, str]:
 # direction port `I`/`W` -- and the time field in seconds. KD Scientific Legato 100/130/200
 # (5617-006 Rev D, 5617-008 Rev D p. 57, 5617-002 Rev E p. 65), the same command set: six flags,
 # the first in upper case while the motor runs, the sixth `T` once the target time or volume
-# was reached, and the time field in milliseconds. Both forms are read; the twin writes either.
-STATUS_FLAG_COUNTS = {"phd_ultra": 5, "legato": 6}
+# was reached, and the time field in milliseconds. Pump 11 Elite (User's Manual 5420-002 Rev
+# C, p. 58): the Legato's six flags, but the time field counts clock cycles of 1/56,000,000 s
+# (with a granularity of 1 ms), and rate, time and volume are for the current direction.
+# The flags alone cannot tell a Legato-form time from an Elite's: the reader is told the
+# clock (`status_clock_s` by model), else it takes the flag count's.
+STATUS_FLAG_COUNTS = {"phd_ultra": 5, "legato": 6, "elite": 6}
 STATUS_TIME_S = {5: 1.0, 6: 1e-3}  # seconds per unit of the time field, by flag count
+ELITE_CLOCK_S = 1.0 / 56e6
+_STATUS_CLOCK_BY_MODEL = {"elite": ELITE_CLOCK_S, "phd_ultra": 1.0}
+
+
+def status_clock_s(model: str | None, n_flags: int) -> float:
+    """Seconds per unit of the `status` time field for a pump model (`PumpIdentity.model`),
+    else by the answer's flag count."""
+    return _STATUS_CLOCK_BY_MODEL.get(model, STATUS_TIME_S[min(max(n_flags, 5), 6)])
 
 
 @dataclass(frozen=True)
 class StatusReport:
-    """The `status` answer: rate, elapsed time (raw pump units), volume, flags.
+    """The `status` answer: rate, elapsed time (raw pump units and seconds), volume, flags.
 
     `running` and `target_reached` are None where the form does not tell (the five-flag PHD
     ULTRA form documents neither a case rule nor a target flag); the prompt tells both."""
@@ -365,17 +389,19 @@ class StatusReport:
     limit_switch: str | None = None     # "infuse", "withdraw" or None
     trigger_high: bool = False
     direction_port: str | None = None   # "infuse" or "withdraw"
+    clock_s: float = math.nan           # seconds per unit of time_raw
 
     @property
     def time_s(self) -> float:
-        return self.time_raw * STATUS_TIME_S[min(len(self.flags), 6)]
+        return self.time_raw * self.clock_s
 
 
 _DIRECTION_LETTER = {"i": "infuse", "w": "withdraw"}
 
 
-def parse_status(text: str) -> StatusReport:
-    """`"rate_fL/s time volume_fL flags"` in the five- or six-flag form (see STATUS_FLAG_COUNTS)."""
+def parse_status(text: str, clock_s: float | None = None) -> StatusReport:
+    """`"rate_fL/s time volume_fL flags"` in the five- or six-flag form (see STATUS_FLAG_COUNTS);
+    `clock_s` is the time field's unit (`status_clock_s`), by default the flag count's."""
     parts = text.split() if isinstance(text, str) else []
     if len(parts) != 4 or not all(re.fullmatch(r"\d+", p) for p in parts[:3]):
         raise ProtocolParseError(f"not a status answer 'rate time volume flags': {text!r}")
@@ -384,7 +410,7 @@ def parse_status(text: str) -> StatusReport:
             or flags[1] not in ".IiWw" or flags[2] not in ".S" or flags[3] not in ".T" \
             or flags[4] not in ".IiWw" or (len(flags) == 6 and flags[5] not in ".T"):
         raise ProtocolParseError(f"bad status flags {flags!r}: expected five (PHD ULTRA) or six "
-                                 f"(Legato) flags such as 'i...I' or 'I...I.'")
+                                 f"(Legato, Elite) flags such as 'i...I' or 'I...I.'")
     six = len(flags) == 6
     femto_ml = 1e-12   # the status answer counts fL/s and fL
     return StatusReport(rate_ml_min=units.ml_s_to_ml_min(int(parts[0]) * femto_ml), time_raw=int(parts[1]),
@@ -395,21 +421,29 @@ def parse_status(text: str) -> StatusReport:
                         target_reached=(flags[5] == "T") if six else None, flags=flags,
                         limit_switch=_DIRECTION_LETTER.get(flags[1].lower()),
                         trigger_high=flags[3] == "T",
-                        direction_port=_DIRECTION_LETTER.get(flags[4].lower()))
+                        direction_port=_DIRECTION_LETTER.get(flags[4].lower()),
+                        clock_s=STATUS_TIME_S[len(flags)] if clock_s is None else clock_s)
 
 
 def encode_status(rate_ml_min: float, time_s: float, volume_ml: float, direction: str,
-                  running: bool, stalled: bool, target_reached: bool, n_flags: int = 6) -> str:
-    """The inverse of parse_status (for the twin), in the five- or six-flag form. The direction
-    port flag follows the drive's direction (no direction input is wired)."""
+                  running: bool, stalled: bool, target_reached: bool, n_flags: int = 6,
+                  clock_s: float | None = None) -> str:
+    """The inverse of parse_status (for the twin), in the five- or six-flag form, the time in
+    units of `clock_s` (default the flag count's) counted in whole milliseconds at most
+    (the Elite's granularity). The direction port flag follows the drive's direction (no
+    direction input is wired)."""
     if n_flags not in STATUS_TIME_S:
         raise ValueError(f"a status answer has 5 or 6 flags, not {n_flags}")
+    clock = STATUS_TIME_S[n_flags] if clock_s is None else clock_s
     letter = "i" if direction == "infuse" else "w"
     first = letter.upper() if running and n_flags == 6 else letter
     flags = first + "." + ("S" if stalled else ".") + "." + letter.upper()
     if n_flags == 6:
         flags += "T" if target_reached else "."
-    time_raw = int(time_s / STATUS_TIME_S[n_flags])
+    if clock < 1e-3:    # finer than the granularity: whole milliseconds in clock units
+        time_raw = int(time_s * 1e3) * round(1e-3 / clock)
+    else:
+        time_raw = int(time_s / clock)
     return (f"{round(units.ml_min_to_ml_s(abs(rate_ml_min)) * 1e12)} {time_raw} "
             f"{round(abs(volume_ml) * 1e12)} {flags}")
 
@@ -426,9 +460,10 @@ class PumpIdentity:
     firmware: str | None = None
 
 
-# Real Pump 11 Elites answer `ver` in a fixed form, e.g. `11 ELITE I/W Single 3.0.4` (quoted by
-# public drivers and lab notes; `11 PICO PLUS ELITE 3.0.7` for the Pico Plus): family, `I/W`
-# for an infuse/withdraw pump, then the firmware version last. Clients read both.
+# `ver` on a Pump 11 Elite: ` 11 Elite #.#.#` by its manual (5420-002 p. 55), and
+# `11 ELITE I/W Single 3.0.4` from a real pump as public drivers quote it (`11 PICO PLUS ELITE
+# 3.0.7` for the Pico Plus): family, `I/W` for an infuse/withdraw pump where the pump says
+# so, the firmware version last. Every form is read; `withdraws` is None where it is not said.
 _FIRMWARE = re.compile(r"(\d+(?:\.\d+)+)")
 
 

@@ -7,6 +7,15 @@ reply. Both share the command cycle in `_HarvardPump`: frame, send with input fl
 retry once (with a bare CR first, which re-opens a pump whose screen was touched), then
 report the pump lost. A stall is latched: the pump is stopped and refuses to run until
 `clear_stall()`. Closing, leaving a `with` block or interpreter exit stops the pump.
+
+The driver reads what a real pump sends, not only what the twin does (the Pump 11 Elite
+User's Manual, 5420-002 Rev C, pp. 52-58): errors `Command error:` and `Argument error: ARG`
+(and the 33 DDS's `Range error:`) with their reason line, a stalled pump's Command error to
+`irun`, the `status` time in the model's unit (an Elite counts clock cycles of
+1/56,000,000 s), rate limits in pl/min to ml/min, reply lines with or without an address
+prefix, echo and poll-mode XON. It sends rate units in the manual's one-letter form (`m/m`,
+`u/m`, `n/m`, `p/m`) and refuses a syringe outside the identified model's diameter range
+(`pump_models`) before the pump has to.
 """
 from __future__ import annotations
 
@@ -15,13 +24,14 @@ import logging
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 from .. import units
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
                      PumpCommandError, PumpLimitError, PumpStalled)
+from .pump_models import PUMP_MODELS
 from .serial_link import SerialLink
 
 log = logging.getLogger(__name__)
@@ -318,6 +328,9 @@ class UltraPump(_HarvardPump):
                           force_percent: float | None = None, fill_ml: float | None = None) -> None:
         if not 0 < diameter_mm < 200 or not 0 < volume_ml <= 1000:
             raise PumpLimitError(f"syringe diameter {diameter_mm} mm / volume {volume_ml} mL out of range")
+        model = self.identity.model if self.identity is not None else None
+        if model in PUMP_MODELS:   # refused here, before the pump answers `Argument error`
+            PUMP_MODELS[model].check_diameter(diameter_mm)
         digits = self.significant_digits
         self.command(self._words("diameter", hp.format_number(diameter_mm, digits)))
         self.command(self._words("svolume", hp.format_number(volume_ml, digits), "ml"))
@@ -341,7 +354,7 @@ class UltraPump(_HarvardPump):
             pump_range = infuse if verb == "irate" else withdraw
         self._check_rate(rate_ml_min, *pump_range)
         number, unit = hp.format_rate(rate_ml_min, self.significant_digits)
-        self.command(self._words(verb, number, unit))
+        self.command(self._words(verb, number, hp.COMMAND_RATE_UNITS[unit]))
         return hp.rate_to_ml_min(hp.parse_quantity(self._single(self._query(verb))))
 
     def set_infuse_rate(self, rate_ml_min: float) -> float:
@@ -353,7 +366,15 @@ class UltraPump(_HarvardPump):
 
     def _run(self, verb: str, direction: str) -> None:
         self._check_can_run(direction)
-        reply = self.command(self._words(verb))
+        try:
+            reply = self.command(self._words(verb))
+        except PumpCommandError as exc:
+            # A stalled pump refuses to run with a Command error (Elite manual p. 53); the
+            # stall latched when its `*` prompt came with that reply.
+            if self._stalled:
+                raise PumpStalled(f"pump on {self.link.name} stalled: it refused {verb} "
+                                  f"({exc.reason or exc.kind}); clear_stall() first") from exc
+            raise
         if reply.prompt is hp.Prompt.STALLED:
             raise PumpStalled(f"pump on {self.link.name} stalled on {verb}")
 
@@ -393,6 +414,9 @@ class UltraPump(_HarvardPump):
         else:
             raise ProtocolParseError("no answer line to 'status'")
         status = hp.parse_status(text)
+        # The time field's unit is the model's (an Elite counts 1/56,000,000 s cycles).
+        model = self.identity.model if self.identity is not None else None
+        status = replace(status, clock_s=hp.status_clock_s(model, len(status.flags)))
         stalled = self._stalled or status.stalled or reply.prompt is hp.Prompt.STALLED
         # The five-flag (PHD ULTRA) form has no target flag; the prompt tells it either way.
         target = bool(status.target_reached) or reply.prompt is hp.Prompt.TARGET_REACHED \
