@@ -4,6 +4,7 @@ Each reversal is pressure-triggered at the sensor (the plant locates the crossin
 event, no polling overshoot). A phase also ends when the pump stalls (syringe empty or
 full, occlusion, over-pressure) or when it runs out of time; the outcome says which. When
 the cavity reaches a structural limit the plant latches a fault and the cycle ends there.
+`check_cycle_run` checks a finished run against itself and, where it can, the exact engine.
 """
 from __future__ import annotations
 
@@ -143,3 +144,68 @@ def run_cycle(plant: Plant, pmax_kpa: float, pmin_kpa: float, rate_ml_min: float
         extremes = [min(extremes[0], float(np.min(trace["sensor_pressure_kpa"]))),
                     max(extremes[1], float(np.max(trace["sensor_pressure_kpa"])))]
     return CycleResult(phases, snaps, list(plant.faults), wall, trace, tuple(extremes))
+
+
+# A run's own numbers are checked to 1e-6 of the volume moved and of the run's length: 100
+# times the solvers' default rtol (1e-8), far above what a sound integration leaves at it
+# (about 1e-8 measured, docs/numerics.md) and far below what a user could see.
+SELF_CHECK_RELATIVE = 1e-6
+
+
+@dataclass
+class SelfCheck:
+    """What a cycle checked of itself: the volume balance (fluid kept against pumped less
+    leaked), and for an ODE method where the exact engine can run the same scene (piecewise-
+    linear cavity curves), the end time and snaps against it. `warnings`: one line each."""
+
+    volume_balance_error_ml: float
+    volume_tolerance_ml: float
+    reference: str | None = None         # "exact" when compared, else None
+    end_time_error_s: float = math.nan   # largest difference of a phase's end
+    time_tolerance_s: float = math.nan
+    snaps_match: bool | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+def check_cycle_run(plant: Plant, result: CycleResult, pmax_kpa: float, pmin_kpa: float,
+                    rate_ml_min: float) -> SelfCheck:
+    """Check a finished `run_cycle` on `plant` (see SelfCheck); the exact reference is the
+    same scene and cycle run again with the exact engine (a few ms)."""
+    from dataclasses import replace
+
+    from .engines import IvpEngine
+
+    relative = SELF_CHECK_RELATIVE
+    moved_ml = sum(abs(p.flow_ml_min) / 60.0 * (p.t_end_s - p.t_start_s) for p in result.phases)
+    balance = plant.volume_balance_error_ml
+    check = SelfCheck(balance, relative * moved_ml + 1e-12)
+    if not abs(balance) <= check.volume_tolerance_ml:
+        check.warnings.append(
+            f"volume balance off by {balance:.3g} mL, more than {relative:.0e} of the "
+            f"{moved_ml:.3g} mL moved ({plant.engine.name} lost or made fluid)")
+    if not (isinstance(plant.engine, IvpEngine) and plant.cavity.is_piecewise_linear):
+        return check
+    exact = Plant(plant.actuator, replace(plant.parameters, mode="dynamic", method="exact"),
+                  seed=plant.seed)
+    try:
+        reference = run_cycle(exact, pmax_kpa, pmin_kpa, rate_ml_min)
+    except SimulationError as exc:
+        check.warnings.append(f"the exact engine could not run the same scene to check "
+                              f"this one: {exc}")
+        return check
+    check.reference = "exact"
+    check.time_tolerance_s = relative * exact.t_s
+    ends = [(a.t_end_s, b.t_end_s) for a, b in zip(result.phases, reference.phases)]
+    ends.append((plant.t_s, exact.t_s))
+    check.end_time_error_s = max(abs(a - b) for a, b in ends) \
+        if len(result.phases) == len(reference.phases) else math.inf
+    check.snaps_match = ([(s.unit, s.direction) for s in result.snaps]
+                         == [(s.unit, s.direction) for s in reference.snaps])
+    if not check.end_time_error_s <= check.time_tolerance_s:
+        check.warnings.append(
+            f"end times off by {check.end_time_error_s:.3g} s from the exact engine's, more "
+            f"than {relative:.0e} of the {exact.t_s:.4g} s run")
+    if not check.snaps_match:
+        check.warnings.append(f"the snap sequence differs from the exact engine's "
+                              f"({len(result.snaps)} snaps against {len(reference.snaps)})")
+    return check

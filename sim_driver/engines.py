@@ -44,7 +44,8 @@ class Segment:
     t_end: float
     p1: float
     pa: float
-    hit: str | None                           # a LEVEL_NAMES entry, or None at t1
+    hit: str | None                           # a LEVEL_NAMES entry, "knot" or "turn" (a
+                                              # restart on a cavity curve's piece), None at t1
     dense: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     steps: int = 0
     rhs_evaluations: int = 0
@@ -251,23 +252,13 @@ class ExactEngine:
         return p1, float(self.cavity.pressure_for(target, 0.0, pa))
 
     def _piece(self, p1, pa, flow, leak):
-        d0 = p1 - pa
-        velocity = d0 / self.r - leak          # sign of dpa/dt at t0 (times Ca > 0)
-        going_up = velocity > 0 or (velocity == 0 and flow - leak >= 0)
-        j = int(self.line.piece_of(pa, going_up))
-        knots = self.line.knots
-        low = knots[j - 1] if j > 0 else -math.inf
-        high = knots[j] if j < len(knots) else math.inf
-        return self.slopes[j], low, high
+        return _linear_piece(self.line, self.slopes, self.r, p1, pa, flow, leak)
 
     def segment(self, t0, t1, p1, pa, flow, leak, levels: Levels) -> Segment:
         ca, knot_low, knot_high = self._piece(p1, pa, flow, leak)
         c1, r = self.c1, self.r
-        tau = r * c1 * ca / (c1 + ca)
-        s = (flow - leak) / (c1 + ca)
+        tau, s, d_inf, k = _piece_motion(r, c1, ca, p1, pa, flow, leak)
         d0 = p1 - pa
-        d_inf = tau * (flow / c1 + leak / ca)
-        k = (d0 - d_inf) * tau / (r * ca)
 
         def pa_at(dt):
             return pa + s * dt - k * np.expm1(-np.asarray(dt) / tau)
@@ -277,10 +268,9 @@ class ExactEngine:
 
         horizon = t1 - t0
         cuts = [0.0]
-        if k * s < 0 and -k / (tau * s) > 1.0:   # the one extremum of pa (overshoot/undershoot)
-            t_star = tau * math.log(-k / (tau * s))
-            if 0.0 < t_star < horizon:
-                cuts.append(t_star)
+        t_star = _extremum_time(tau, s, k)     # the one extremum of pa (overshoot/undershoot)
+        if 0.0 < t_star < horizon:
+            cuts.append(t_star)
         cuts.append(horizon)
         # p1 = pa + d; d is monotone, pa has the extremum above: p1' = s + (k/tau - (d0-d_inf)/tau) e
         coefficient = (k - (d0 - d_inf)) / tau
@@ -322,6 +312,32 @@ class ExactEngine:
         return Segment(t0 + dt, p1_end, pa_end, hit_name, dense)
 
 
+def _linear_piece(line, slopes, r, p1, pa, flow, leak) -> tuple[float, float, float]:
+    """(compliance, lower knot, upper knot) of the linear piece the cavity pressure moves in
+    from (p1, pa): on a knot, the piece it is heading into."""
+    velocity = (p1 - pa) / r - leak          # sign of dpa/dt at t0 (times Ca > 0)
+    going_up = velocity > 0 or (velocity == 0 and flow - leak >= 0)
+    j = int(line.piece_of(pa, going_up))
+    knots = line.knots
+    low = knots[j - 1] if j > 0 else -math.inf
+    high = knots[j] if j < len(knots) else math.inf
+    return float(slopes[j]), low, high
+
+
+def _piece_motion(r, c1, ca, p1, pa, flow, leak) -> tuple[float, float, float, float]:
+    """(tau, s, d_inf, k) of the closed form on a linear piece of slope ca (ExactEngine)."""
+    tau = r * c1 * ca / (c1 + ca)
+    d_inf = tau * (flow / c1 + leak / ca)
+    return tau, (flow - leak) / (c1 + ca), d_inf, (p1 - pa - d_inf) * tau / (r * ca)
+
+
+def _extremum_time(tau, s, k) -> float:
+    """When pa(t) = pa0 + s t - k expm1(-t / tau) turns (inf: never)."""
+    if k * s < 0 and -k / (tau * s) > 1.0:
+        return tau * math.log(-k / (tau * s))
+    return math.inf
+
+
 def _first_crossing(function, level, rising, cuts):
     """Earliest dt where a piecewise-monotone function reaches `level` from the right side."""
     for a, b in zip(cuts, cuts[1:]):
@@ -337,11 +353,25 @@ def _first_crossing(function, level, rising, cuts):
 class IvpEngine:
     """scipy.integrate.solve_ivp on the two-pressure ODE, restarted at every event.
 
-    Pressures are integrated in units of 100 kPa so the default error control stays on; the
+    The state is the tube's drop d = p1 - pa and the cavity pressure pa:
+    C1 dd/dt = Q - d/R - C1 (d/R - Q_leak)/Ca,  Ca dpa/dt = d/R - Q_leak. Integrated as
+    (p1, pa), a stiff node holds its drop in the few digits p1 and pa do not share, and 1/C1
+    amplifies their rounding (1e-12 mL/kPa, 1e-6 kPa s/mL: a drop of 1.7e-7 kPa on 5 kPa, the
+    rounding of Q - q magnified to 1e3 kPa/s, BDF crawling at 2000 steps a piece); as d it
+    keeps its own. Pressures are integrated in units of 100 kPa so the default error control stays on; the
     implicit methods get the analytic Jacobian (cavity compliance's slope by a difference);
     aggregated guards (one level up, one level down per pressure) avoid arbitrary ordering
     of simultaneous roots. A right-hand-side budget turns a solver that crawls (explicit
-    methods on stiff scenes) into an error instead of a hang.
+    methods on stiff scenes) into an error instead of a hang. Each segment is integrated in
+    its own time from 0, so that the fast transient after a restart is resolved where floats
+    are dense. With piecewise-linear cavity curves a segment ends at the next knot, as in the
+    exact engine: the compliance jumps there, and a step across the jump is a step across a
+    discontinuous right-hand side that the solvers' error control does not see (Radau, rigid
+    water, 1e-9 mL/kPa: 2e-3 mL of volume balance and 13 ms of end time lost that way; with
+    the knots, 1e-14 mL). Not for LSODA: restarted on a knot with the tube's drop relaxed,
+    it stays with its non-stiff method at steps of the tube's time constant (4.5 million
+    right-hand sides for one 16 s piece of rigid water), and across knots it errs by about
+    1e-8 of the volume moved.
     """
 
     dynamic = True
@@ -354,6 +384,8 @@ class IvpEngine:
         self.name = method
         self.method, self.rtol, self.atol = method, rtol, atol_kpa / PRESSURE_SCALE_KPA
         self.max_step, self.budget = max_step_s, max_rhs_evaluations
+        if cavity.is_piecewise_linear:
+            self._slopes = cavity.piecewise_linear.piece_slopes()
 
     reset_after_snap = ExactEngine.reset_after_snap
 
@@ -362,66 +394,119 @@ class IvpEngine:
         count = [0]
         budget = self.budget
 
+        piece = None
+        if cavity.is_piecewise_linear and self.method != "LSODA":   # (compliance, knots)
+            line = cavity.piecewise_linear
+            piece = _linear_piece(line, self._slopes, r, p1, pa, flow, leak)
+
+        def compliance(pa_):
+            return piece[0] if piece is not None else float(cavity.compliance(pa_))
+
         def rhs(t, y):
             count[0] += 1
             if count[0] > budget:
                 raise StepBudgetExceeded(
                     f"{self.method}: more than {budget} right-hand-side evaluations in one "
-                    f"segment at t = {t:.6g} s (stiff scene: use an implicit method or "
+                    f"segment at t = {t0 + t:.6g} s (stiff scene: use an implicit method or "
                     "quasi-static mode)")
-            q_tube = (y[0] - y[1]) * scale / r
-            ca = float(cavity.compliance(y[1] * scale))
-            return np.array([(flow - q_tube) / c1, (q_tube - leak) / ca]) / scale
+            q_tube = y[0] * scale / r
+            into_cavity = (q_tube - leak) / compliance(y[1] * scale)
+            return np.array([(flow - q_tube) / c1 - into_cavity, into_cavity]) / scale
 
         def jacobian(t, y):
-            p1_, pa_ = y * scale
-            ca = float(cavity.compliance(pa_))
-            h = 1e-6 * (1.0 + abs(pa_))
-            dca = (float(cavity.compliance(pa_ + h)) - ca) / h
-            q_tube = (p1_ - pa_) / r
-            return np.array([[-1.0 / (r * c1), 1.0 / (r * c1)],
-                             [1.0 / (r * ca), -1.0 / (r * ca) - (q_tube - leak) * dca / ca ** 2]])
+            drop, pa_ = y * scale
+            ca = compliance(pa_)
+            dca = 0.0
+            if piece is None:
+                h = 1e-6 * (1.0 + abs(pa_))
+                dca = (float(cavity.compliance(pa_ + h)) - ca) / h
+            stiffening = (drop / r - leak) * dca / ca ** 2   # d(into_cavity)/dpa, negated
+            return np.array([[-1.0 / (r * c1) - 1.0 / (r * ca), stiffening],
+                             [1.0 / (r * ca), -stiffening]])
 
         events, names, values = [], [], []
+        knots, t_stop = (), t1
+        if piece is not None:
+            # A segment that starts on a knot (the last one ended there) leaves it, and can
+            # come back only after pa turns: its guard would fire at once (the solver's first
+            # steps do not move pa off it), so it is armed only after the turn, which on a
+            # linear piece is known. Up to the turn the segment runs without it.
+            ca, low, high = piece
+            knots = (("knot_up", 1, high), ("knot_down", 1, low))
+            if pa in (low, high):
+                tau, s, _, k = _piece_motion(r, c1, ca, p1, pa, flow, leak)
+                turn = _extremum_time(tau, s, k)
+                if turn < t1 - t0:
+                    t_stop = t0 + turn
+                knots = knots[:1] if pa == low else knots[1:]
         for name, index, level in (("cavity_up", 1, levels.cavity_up),
                                    ("cavity_down", 1, levels.cavity_down),
                                    ("pump_up", 0, levels.pump_up),
-                                   ("pump_down", 0, levels.pump_down)):
+                                   ("pump_down", 0, levels.pump_down), *knots):
             if math.isfinite(level):
-                events.append(_guard(index, level / scale, 1.0 if name.endswith("_up") else -1.0))
+                events.append(_guard(index == 0, level / scale,
+                                     1.0 if name.endswith("_up") else -1.0))
                 names.append(name)
                 values.append(level)
         options = {"rtol": self.rtol, "atol": self.atol, "max_step": self.max_step}
         if self.method in self.IMPLICIT:
             options["jac"] = jacobian
-        solution = solve_ivp(rhs, (t0, t1), np.array([p1, pa]) / scale, method=self.method,
-                             events=events or None, dense_output=True, **options)
+        # In the segment's own time, from 0: the fast transient after a restart sits where
+        # floats are dense (at t0 = 100 s their spacing is 1.4e-14 s, and a rigid node's time
+        # constant can be far shorter).
+        try:
+            solution = solve_ivp(rhs, (0.0, t_stop - t0), np.array([p1 - pa, pa]) / scale,
+                                 method=self.method, events=events or None, dense_output=True,
+                                 **options)
+        except SimulationError:   # the step budget, or the cavity refusing a pressure
+            raise
+        except ValueError as exc:   # scipy refusing its own steps (two at the same time)
+            raise SimulationError(self._failure(t0, str(exc))) from None
         if solution.status == -1:
-            raise SimulationError(f"{self.method} failed at t = {solution.t[-1]:.6g} s: "
-                                  f"{solution.message}")
-        hit, t_end, y_end = None, t1, solution.y[:, -1] * scale
+            raise SimulationError(self._failure(t0 + solution.t[-1], solution.message))
+        hit, t_end, y_end = None, t_stop, _pressures(solution.y[:, -1] * scale)
         if events:
             for name, level, times, states in zip(names, values, solution.t_events,
                                                   solution.y_events):
-                if len(times) and (hit is None or times[0] < t_end):
-                    hit, t_end, y_end = name, float(times[0]), states[0] * scale
-                    y_end = y_end.copy()
-                    y_end[1 if name.startswith("cavity") else 0] = level
+                # on a tie a level wins over a knot (levels come first)
+                if len(times) and (hit is None or t0 + times[0] < t_end):
+                    hit, t_end, y_end = name, t0 + float(times[0]), _pressures(states[0] * scale)
+                    y_end[0 if name.startswith("pump") else 1] = level
+        if hit is not None and hit.startswith("knot"):
+            hit = "knot"
+        elif hit is None and t_stop < t1:
+            hit = "turn"            # pa turned on the piece: go on with every knot armed
         if not np.all(np.isfinite(y_end)):
             raise SimulationError(f"{self.method} returned a non-finite pressure at t = {t_end} s")
         sol = solution.sol
 
         def dense(times):
-            values_ = sol(np.asarray(times, dtype=float)) * scale
-            return values_[0], values_[1]
+            drop, pa_ = sol(np.asarray(times, dtype=float) - t0) * scale
+            return drop + pa_, pa_
 
         return Segment(t_end, float(y_end[0]), float(y_end[1]), hit, dense,
                        steps=len(solution.t) - 1, rhs_evaluations=solution.nfev)
 
+    def _failure(self, t: float, message: str) -> str:
+        """One line: where the solver gave up, what it said, and what to use instead."""
+        return (f"{self.method} failed at t = {t:.6g} s ({message.rstrip('.')}; tube time "
+                f"constant R C = {self.r * self.c1:.3g} s): use --mode quasi-static (exact on "
+                "the slow manifold) or, with piecewise-linear cavity curves, the exact engine")
 
-def _guard(index: int, level_scaled: float, direction: float):
-    def guard(t, y):
-        return y[index] - level_scaled
+
+def _pressures(state) -> np.ndarray:
+    """(p1, pa) from the integrated (p1 - pa, pa)."""
+    return np.array([state[0] + state[1], state[1]])
+
+
+def _guard(at_pump: bool, level_scaled: float, direction: float):
+    """A terminal event on the pump pressure (drop + pa) or the cavity pressure."""
+    if at_pump:
+        def guard(t, y):
+            return y[0] + y[1] - level_scaled
+    else:
+        def guard(t, y):
+            return y[1] - level_scaled
     guard.terminal = True
     guard.direction = direction
     return guard

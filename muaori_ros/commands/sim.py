@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 
 from ..errors import SimulationError
@@ -20,7 +21,10 @@ def register(subparsers) -> None:
         notes="Runs inflation to PMAX, deflation to PMIN and back to 0 kPa at the sensor, "
               "reversing when the sensor pressure reaches each level. A cycle that a fault "
               "cut short (the syringe ran dry or full, the pump stalled, a structural limit "
-              "was reached) exits 1.",
+              "was reached) exits 1. The run checks its own volume balance and, for an ODE "
+              "method on piecewise-linear cavity curves, its end times and snaps against the "
+              "exact engine's, and warns past 1e-6 of the volume moved or of the run's "
+              "length (docs/numerics.md).",
         examples=["muaori sim paper_3unit --cycle 45,-36 --rate 10 --seed 3 --csv trace.csv"])
     add_design_arguments(parser)
     parser.add_argument("--cycle", metavar="PMAX_KPA,PMIN_KPA", type=_cycle,
@@ -70,7 +74,8 @@ def _cycle(text: str) -> tuple[float, float]:
 
 def simulate(args: argparse.Namespace) -> dict:
     """Run the scene the arguments describe; the report as plain data (and the trace)."""
-    from sim_driver.cycle import check_cycle, default_cycle_kpa, run_cycle, syringe_for_cycle
+    from sim_driver.cycle import (check_cycle, check_cycle_run, default_cycle_kpa, run_cycle,
+                                  syringe_for_cycle)
     from sim_driver.parameters import Faults, PlantParameters
     from sim_driver.plant import Plant
 
@@ -104,6 +109,9 @@ def simulate(args: argparse.Namespace) -> dict:
                        progress=lambda line: print(f"muaori sim: {line}", file=sys.stderr))
     if args.csv:
         _write_csv(args.csv, result.trace)
+    check = check_cycle_run(plant, result, pmax, pmin, args.rate)
+    for warning in check.warnings:
+        print(f"muaori sim: warning: {warning}", file=sys.stderr)
     description = plant.describe()
     sim_seconds = plant.t_s
     return {
@@ -133,9 +141,19 @@ def simulate(args: argparse.Namespace) -> dict:
         "unit_states": list(plant.unit_states),
         "pumped_volume_ml": plant.pumped_volume_ml,
         "volume_balance_error_ml": plant.volume_balance_error_ml,
+        "self_check": {"volume_balance_error_ml": check.volume_balance_error_ml,
+                       "volume_tolerance_ml": check.volume_tolerance_ml,
+                       "reference": check.reference,
+                       "end_time_error_s": _finite_or_none(check.end_time_error_s),
+                       "time_tolerance_s": _finite_or_none(check.time_tolerance_s),
+                       "snaps_match": check.snaps_match, "warnings": check.warnings},
         "solver": dict(plant.stats),
         "csv": args.csv,
     }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _write_csv(path: str, trace) -> None:
