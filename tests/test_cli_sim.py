@@ -106,3 +106,31 @@ def test_sim_refuses_a_trace_with_too_many_rows(tmp_path):
     result = muaori("sim", "paper_2unit", "--period", "1e-9", "--csv", tmp_path / "t.csv")
     assert result.returncode == 2 and "use a longer period" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_sim_of_a_node_stiffer_than_float_time_ends_with_a_result():
+    # R C = 1e-18 s: LSODA's steps were shorter than the float spacing of t at 100 s and
+    # scipy refused them (an internal error); in each segment's own time they are not
+    report = muaori("sim", "[2//3;4//6]", "--compliance", "1e-12", "--resistance", "1e-6",
+                    "--mode", "dynamic", "--method", "LSODA", "--json", check_json=True)
+    assert [p["outcome"] for p in report["phases"]] == ["reached"] * 3
+    assert len(report["snaps"]) == 4 and report["self_check"]["warnings"] == []
+    check = report["self_check"]
+    assert abs(check["volume_balance_error_ml"]) <= check["volume_tolerance_ml"]
+    assert check["reference"] is None          # tanh curves: no exact engine to compare with
+
+
+def test_sim_checks_an_ode_run_against_the_exact_engine(tmp_path, library_data):
+    import yaml
+    for module_type in library_data["module_types"].values():
+        module_type["cavity"]["form"] = {"value": "piecewise_linear", "source": "estimate",
+                                         "knots_kpa": list(range(-60, 61, 5))}
+    path = tmp_path / "linear.yaml"
+    path.write_text(yaml.safe_dump(library_data))
+    result = muaori("sim", "[2//3;4//6]", "--library", path, "--compliance", "1e-9",
+                    "--mode", "dynamic", "--method", "Radau", "--json")
+    assert result.returncode == 0 and "warning" not in result.stderr, result.stderr
+    check = __import__("json").loads(result.stdout)["self_check"]
+    assert check["reference"] == "exact" and check["snaps_match"]
+    assert check["end_time_error_s"] <= check["time_tolerance_s"] == pytest.approx(8e-4, rel=0.01)
+    assert abs(check["volume_balance_error_ml"]) <= check["volume_tolerance_ml"]

@@ -95,3 +95,16 @@ def test_states_of_the_paper_library_are_all_reachable():
     report = muaori("states", "paper_3unit", "--json", check_json=True)
     assert len(report["states"]) == 4 and len(report["transitions"]) == 6
     assert report["unreachable"] == []
+
+
+def test_each_unreachable_state_has_its_own_explanation(tmp_path, library_data):
+    import yaml
+    library_data["module_types"]["4"]["thresholds_kpa"]["minus"]["mean"] = -10.0
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(library_data))
+    report = muaori("states", "[2//1;3//2;4//3]", "--library", path, "--json", check_json=True)
+    reasons = {entry["state"]: entry["reason"] for entry in report["unreachable"]}
+    assert set(reasons) == {"s^{001}", "s^{101}", "s^{011}"}
+    assert len(set(reasons.values())) == 3
+    assert "(Delta 2 mm in, Delta 3 mm in, Delta 4 mm out)" in reasons["s^{001}"]
+    assert "(Delta 2 mm in, Delta 3 mm out, Delta 4 mm out)" in reasons["s^{011}"]

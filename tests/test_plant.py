@@ -409,3 +409,55 @@ def test_a_recording_period_too_short_for_the_run_is_refused():
     p.set_flow(10.0)
     with pytest.raises(SimulationError, match="more than 10,000,000 samples"):
         p.advance(100.0)
+
+
+# The stiff edges: a node of 1e-9 mL/kPa (R C = 6 ns), and 1e-12 mL/kPa behind 1e-6 kPa s/mL
+# (R C = 1e-18 s, far below the float spacing of t at 100 s). Every engine ends the cycle or
+# says in one line why not; where the exact engine runs, the others agree with it.
+STIFF_EDGES = [("1e-9", {"node_compliance_ml_per_kpa": 1e-9}, True),
+               ("1e-12", {"node_compliance_ml_per_kpa": 1e-12,
+                          "tube_resistance_kpa_s_per_ml": 1e-6}, False)]
+ALL_ENGINES = [{"mode": "quasi-static"}] + [{"mode": "dynamic", "method": m}
+                                            for m in ("exact", "LSODA", "Radau", "BDF", "RK45",
+                                                      "DOP853")]
+
+
+@pytest.mark.parametrize("engine", ALL_ENGINES, ids=lambda e: e.get("method", e["mode"]))
+@pytest.mark.parametrize("name, node, linear", STIFF_EDGES, ids=[e[0] for e in STIFF_EDGES])
+def test_every_engine_ends_a_stiff_cycle_with_a_result_or_one_line(name, node, linear, engine):
+    from sim_driver.cycle import check_cycle_run
+    options = dict(node, **engine)
+    if engine.get("method") in ("RK45", "DOP853"):
+        options["max_rhs_evaluations"] = 5000      # explicit: the step is pinned at ~R C
+    try:
+        p = plant("[3//1]", linear=linear, **options)
+        result = run_cycle(p, 30.0, -25.0, 10.0)
+    except SimulationError as exc:
+        message = str(exc)
+        assert "\n" not in message
+        explicit = engine.get("method") in ("RK45", "DOP853")
+        assert (explicit and "right-hand-side evaluations" in message) or \
+            (engine.get("method") == "exact" and not linear and "piecewise_linear" in message)
+        return
+    assert [p.outcome for p in result.phases] == ["reached"] * 3 and len(result.snaps) == 2
+    check = check_cycle_run(p, result, 30.0, -25.0, 10.0)
+    assert check.warnings == []
+    assert abs(check.volume_balance_error_ml) <= check.volume_tolerance_ml
+    if p.engine.name in ("LSODA", "Radau", "BDF") and linear:
+        assert check.reference == "exact" and check.snaps_match
+        assert check.end_time_error_s <= check.time_tolerance_s
+
+
+def test_a_run_that_loses_volume_is_told_so_against_the_exact_engine():
+    from sim_driver.cycle import check_cycle_run
+    p = plant(linear=True, mode="dynamic", method="LSODA", rtol=1e-4, atol_kpa=1e-3,
+              **RIGID_WATER)
+    high, low = default_cycle_kpa(p.actuator)
+    check = check_cycle_run(p, run_cycle(p, high, low, 10.0), high, low, 10.0)
+    assert check.reference == "exact" and check.snaps_match
+    assert check.end_time_error_s > check.time_tolerance_s > 0
+    assert [w.split(" off by ")[0] for w in check.warnings] == ["volume balance", "end times"]
+    # smooth curves have no exact engine: the balance alone is checked
+    smooth = plant(mode="dynamic", method="LSODA", **RIGID_WATER)
+    check = check_cycle_run(smooth, run_cycle(smooth, high, low, 10.0), high, low, 10.0)
+    assert check.reference is None and check.warnings == [] and math.isnan(check.end_time_error_s)

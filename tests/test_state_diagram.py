@@ -132,11 +132,18 @@ def test_diagram_lists_exactly_what_independent_hysterons_show_for_any_threshold
     assert set(diagram.reachable_states) == {_bits(s) for s in states}
     assert {(t.source, t.target, t.threshold_kpa, t.direction) for t in diagram.transitions} == \
         {(_bits(a), _bits(b), level, d) for a, b, level, d in snaps}
+    reasons = []
     for state in diagram.states:
         reason = diagram.unreachable_reason(state)
         assert (reason is None) == (state in diagram.reachable_states)
         if reason is not None:
             assert reason.startswith(diagram.label(state)) and "cannot occur" in reason
+            # it names every group's panel in the state: no two states read alike
+            panels = ", ".join(f"Delta {g.delta_mm} mm {'out' if state >> i & 1 else 'in'}"
+                               for i, g in enumerate(diagram.groups))
+            assert f"({panels}) cannot occur: " in reason
+            reasons.append(reason.split(" cannot occur: ")[0])
+    assert len(set(reasons)) == len(reasons)
     labels = [p.state for p in diagram.configurations()]
     assert set(labels) <= set(diagram.reachable_states)
 
@@ -156,7 +163,26 @@ def test_unnested_library_leaves_a_state_with_its_reason():
     assert [diagram.label(s) for s in diagram.reachable_states] == ["s^{00}", "s^{10}", "s^{11}"]
     assert len(diagram.transitions) == 4
     reason = diagram.unreachable_reason(diagram.parse_state("01"))
-    assert "Delta 4 mm out, Delta 3 mm in" in reason and "-10 kPa" in reason and "35 kPa" in reason
+    assert "(Delta 3 mm in, Delta 4 mm out)" in reason and "-10 kPa" in reason and "35 kPa" in reason
+    assert "Delta 4 mm cannot be out while Delta 3 mm is in" in reason
+
+
+def test_each_unreachable_state_is_told_apart_by_its_explanation():
+    # [2//1;3//2;4//3] with Delta 4's p- at -10 kPa: s^{001} and s^{011} were both explained
+    # as "(Delta 4 mm out, Delta 2 mm in)"
+    diagram = StateDiagram((_group(2, 17.5, -14.0), _group(3, 26.1, -21.2), _group(4, 35.0, -10.0)))
+    reasons = {diagram.label(s): diagram.unreachable_reason(s) for s in diagram.states
+               if not diagram.is_reachable(s)}
+    assert list(reasons) == ["s^{001}", "s^{101}", "s^{011}"]
+    assert reasons["s^{001}"].startswith(
+        "s^{001} (Delta 2 mm in, Delta 3 mm in, Delta 4 mm out) cannot occur: Delta 4 mm cannot "
+        "be out while Delta 2 mm and Delta 3 mm are in: it snaps out at 35 kPa, not below their "
+        "p+ of 17.5 and 26.1 kPa, and back in at -10 kPa, not below their p- of -14 and -21.2 kPa")
+    assert reasons["s^{011}"].startswith(
+        "s^{011} (Delta 2 mm in, Delta 3 mm out, Delta 4 mm out) cannot occur: Delta 4 mm cannot "
+        "be out while Delta 2 mm is in")
+    assert "Delta 4 mm cannot be out while Delta 3 mm is in" in reasons["s^{101}"]
+    assert len(set(reasons.values())) == 3
     # Delta 3's p+ above Delta 4's: now Delta 3 cannot be out alone
     flipped = StateDiagram((_group(3, 40.0, -21.2), _group(4, 35.0, -28.5)))
     assert [flipped.label(s) for s in flipped.reachable_states] == ["s^{00}", "s^{01}", "s^{11}"]

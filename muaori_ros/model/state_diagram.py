@@ -141,26 +141,45 @@ class StateDiagram:
         return state in self.reachable_states
 
     def unreachable_reason(self, state: int) -> str | None:
-        """Why `state` cannot occur from rest (None if it can): a group out while a group
-        that snaps out no later and back in no earlier is in."""
+        """Why `state` cannot occur from rest (None if it can), in words that tell it apart
+        from every other state: each group's panel in the state, then each group that is out
+        while groups that snap out no later and back in no earlier are in."""
         if self.is_reachable(state):
             return None
-        for i, out in enumerate(self.groups):
+        groups = self.groups
+
+        def name(i: int) -> str:
+            return f"Delta {groups[i].delta_mm} mm"
+
+        def listed(items: list[str]) -> str:
+            return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+        panels = ", ".join(f"{name(i)} {'out' if state >> i & 1 else 'in'}"
+                           for i in range(len(groups)))
+        clauses = []
+        for i, out in enumerate(groups):
             if not state >> i & 1:
                 continue
-            for j, inside in enumerate(self.groups):
-                if state >> j & 1 or j == i:
-                    continue
-                if out.p_plus.mean_kpa >= inside.p_plus.mean_kpa and \
-                        out.p_minus.mean_kpa >= inside.p_minus.mean_kpa:
-                    a, b = f"Delta {out.delta_mm} mm", f"Delta {inside.delta_mm} mm"
-                    return (f"{self.label(state)} ({a} out, {b} in) cannot occur: {a} snaps "
-                            f"out at {out.p_plus.mean_kpa:g} kPa, not below {b}'s p+ of "
-                            f"{inside.p_plus.mean_kpa:g} kPa, and back in at "
-                            f"{out.p_minus.mean_kpa:g} kPa, not below {b}'s p- of "
-                            f"{inside.p_minus.mean_kpa:g} kPa; so a rise that snaps {a} out "
-                            f"snaps {b} out too, and a fall that snaps {b} in snaps {a} in first")
-        return f"{self.label(state)} cannot occur: no pressure history from rest leaves it"
+            blocking = [j for j, inside in enumerate(groups)
+                        if j != i and not state >> j & 1
+                        and out.p_plus.mean_kpa >= inside.p_plus.mean_kpa
+                        and out.p_minus.mean_kpa >= inside.p_minus.mean_kpa]
+            if not blocking:
+                continue
+            one = len(blocking) == 1
+            them = listed([name(j) for j in blocking])
+            plus = listed([f"{groups[j].p_plus.mean_kpa:g}" for j in blocking])
+            minus = listed([f"{groups[j].p_minus.mean_kpa:g}" for j in blocking])
+            clauses.append(
+                f"{name(i)} cannot be out while {them} {'is' if one else 'are'} in: it snaps "
+                f"out at {out.p_plus.mean_kpa:g} kPa, not below {'its' if one else 'their'} "
+                f"p+ of {plus} kPa, and back in at {out.p_minus.mean_kpa:g} kPa, not below "
+                f"{'its' if one else 'their'} p- of {minus} kPa; so a rise that snaps "
+                f"{name(i)} out snaps {them} out too, and a fall that snaps "
+                f"{them if one else 'any of them'} in snaps {name(i)} in first")
+        if not clauses:
+            return f"{self.label(state)} ({panels}) cannot occur: no pressure history from rest leaves it"
+        return f"{self.label(state)} ({panels}) cannot occur: " + "; and ".join(clauses)
 
     @cached_property
     def transitions(self) -> tuple[Transition, ...]:
