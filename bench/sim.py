@@ -3,12 +3,17 @@
 Every case runs the same pressure cycle (inflate to PMAX, deflate to PMIN, back to 0 at the
 sensor) with piecewise-linear cavity curves, so the exact piecewise engine is the reference
 (closed form, about 1e-13). Other engines: quasi-static (closed form on the slow manifold),
-and scipy's Radau, BDF, LSODA and explicit RK45 over a tolerance sweep. Errors: whether the
-snap sequence is identical, the max snap-time error, and the max sensor-pressure error on
-the sensor's sample grid and at 1, 3 and 10 tube time constants after each snap (where the
-relaxation is). Work: minimum wall time over repeats after a warm-up, one thread, with step
-and right-hand-side counts. RK45 runs with a budget of right-hand-side evaluations per
-segment; on stiff scenes it exhausts it and is reported as failed: that is the result.
+and scipy's Radau, BDF, LSODA and explicit RK45 and DOP853 over a tolerance sweep. The
+stiff edges are cases too: a node of 1e-9 mL/kPa (R C = 6 ns) and one of 1e-12 mL/kPa
+behind 1e-6 kPa s/mL (R C = 1e-18 s, below the float spacing of the run's time). Errors:
+whether the snap sequence is identical, the max snap-time error, the max error of a phase's
+end (the pressure-triggered reversals), the volume balance, and the max sensor-pressure
+error on the sensor's sample grid and at 1, 3 and 10 tube time constants after each snap
+(where the relaxation is). Work: minimum wall time over repeats after a warm-up, one thread,
+with step and right-hand-side counts. The explicit methods run with a budget of right-hand-
+side evaluations per segment; on stiff scenes they exhaust it and are reported as failed,
+with the one line the simulator gives: that is the result. Any other exception is a bug and
+stops the bench.
 
 Usage: python bench/sim.py [--quick]   (table on stdout, bench/results/sim.json and
                                         bench/results/sim_work_precision.png)
@@ -56,9 +61,14 @@ CASES = [
     # 1e-12, checked against Radau at 1e-12 (row "Radau 1e-12 vs reference").
     ("soft tube, tanh curves", "[2//3;4//6]", 10.0, {"curves": "tanh"}, None),
     ("rigid, tanh curves", "[2//3;4//6]", 10.0, dict(RIGID, curves="tanh"), None),
+    ("stiff edge: node 1e-9 mL/kPa", "[2//3;4//6]", 10.0,
+     {"node_compliance_ml_per_kpa": 1e-9}, None),
+    ("stiff edge: 1e-12 mL/kPa, R 1e-6", "[2//3;4//6]", 10.0,
+     {"node_compliance_ml_per_kpa": 1e-12, "tube_resistance_kpa_s_per_ml": 1e-6}, None),
 ]
 TOLERANCES = (1e-4, 1e-6, 1e-8)
-RK45_BUDGET = 100_000
+EXPLICIT_BUDGET = 100_000
+METHODS = ("Radau", "BDF", "LSODA", "RK45", "DOP853")
 
 
 def timed(function, min_total_s=0.3, max_repeats=5):
@@ -106,6 +116,7 @@ def errors(reference, candidate, grid_count):
     is_grid = ref_trace["is_grid"][:n]
     reversal = max(abs(a.t_end_s - b.t_end_s) for a, b in zip(ref_result.phases, result.phases))
     return {"events_match": same, "snap_time_err_s": t_err, "reversal_err_s": reversal,
+            "volume_balance_ml": abs(plant.volume_balance_error_ml),
             "p_err_grid_kpa": float(np.max(diff[is_grid])) if is_grid.any() else math.nan,
             "p_err_transient_kpa": float(np.max(diff[~is_grid])) if (~is_grid).any() else 0.0,
             "complete": n == len(ref_trace["t_s"])}
@@ -139,6 +150,7 @@ def run_case(name, design, rate, extra, cycle, library, tolerances, methods):
                      "rhs": plant.stats["rhs_evaluations"] if plant else -1,
                      "tau_s": tau, **(errs or {"events_match": False, "snap_time_err_s": math.nan,
                                                "reversal_err_s": math.nan,
+                                               "volume_balance_ml": math.nan,
                                                "p_err_grid_kpa": math.nan,
                                                "p_err_transient_kpa": math.nan})})
 
@@ -158,16 +170,18 @@ def run_case(name, design, rate, extra, cycle, library, tolerances, methods):
     for method in methods:
         for tol in tolerances:
             options = dict(base, mode="dynamic", method=method, rtol=tol, atol_kpa=tol * 10.0)
-            if method == "RK45":
-                options["max_rhs_evaluations"] = RK45_BUDGET
+            if method in ("RK45", "DOP853"):
+                options["max_rhs_evaluations"] = EXPLICIT_BUDGET
             start = time.perf_counter()
             try:
                 candidate, wall = timed(lambda: simulate(actuator, options, rate, cycle, times),
                                         min_total_s=1.0)
             except SimulationError as exc:
-                outcome = ("failed: > %d RHS evaluations in one segment" % RK45_BUDGET
-                           if "right-hand-side" in str(exc) else f"failed: {exc}")
+                assert "\n" not in str(exc), f"a failure in more than one line: {exc!r}"
+                outcome = ("failed: > %d RHS evaluations in one segment" % EXPLICIT_BUDGET
+                           if "right-hand-side" in str(exc) else f"failed: {str(exc)[:60]}")
                 row(method, tol, outcome, time.perf_counter() - start)
+                rows[-1]["message"] = str(exc)
                 continue
             row(method, tol, "ok", wall, candidate[0], errors(reference, candidate, len(grid)))
     return rows
@@ -208,8 +222,8 @@ def plot(rows, path):
                              figsize=(4.2 * columns, 3.6 * math.ceil(len(cases) / columns)),
                              squeeze=False)
     markers = {"exact": "*", "quasi-static": "s", "Radau": "o", "BDF": "^", "LSODA": "D",
-               "RK45": "x"}
-    colours = dict(zip(markers, ("C0", "C1", "C2", "C3", "C4", "C5")))
+               "RK45": "x", "DOP853": "+"}
+    colours = dict(zip(markers, ("C0", "C1", "C2", "C3", "C4", "C5", "C6")))
     for ax, case in zip(axes.flat, cases):
         for method in markers:
             mine = [r for r in rows if r["case"] == case and r["method"] == method]
@@ -240,20 +254,21 @@ def plot(rows, path):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="two cases, one tolerance")
+    parser.add_argument("--quick", action="store_true",
+                        help="three cases (rigid, soft, the stiffest edge), one tolerance")
     args = parser.parse_args()
     library = piecewise_linear_library(load_library())
-    cases = CASES[:2] if args.quick else CASES
+    cases = CASES[:2] + CASES[-1:] if args.quick else CASES
     tolerances = TOLERANCES[1:2] if args.quick else TOLERANCES
     rows = []
     for case in cases:
         print(f"case: {case[0]}", file=sys.stderr)
-        rows.extend(run_case(*case, library, tolerances, ("Radau", "BDF", "LSODA", "RK45")))
+        rows.extend(run_case(*case, library, tolerances, METHODS))
     print_table(rows, [("case", ""), ("method", ""), ("rtol", ".0e"), ("outcome", ""),
                        ("events_match", ""), ("snap_time_err_s", ".2e"), ("reversal_err_s", ".2e"),
-                       ("p_err_grid_kpa", ".2e"), ("p_err_transient_kpa", ".2e"),
-                       ("wall_s", ".4f"), ("sim_per_wall", ".3g"), ("steps", "d"),
-                       ("rhs", "d")])
+                       ("volume_balance_ml", ".1e"), ("p_err_grid_kpa", ".2e"),
+                       ("p_err_transient_kpa", ".2e"), ("wall_s", ".4f"), ("sim_per_wall", ".3g"),
+                       ("steps", "d"), ("rhs", "d")])
     speed = throughput(library)
     print()
     print_table(speed, [("scene", ""), ("sim_s", ".1f"), ("wall_s", ".4f"),

@@ -339,6 +339,14 @@ class UltraPumpTwin(_PumpTwinBase):
                 "ivolume", "wvolume", "tvolume", "cvolume", "civolume", "cwvolume", "ctvolume",
                 "itime", "wtime", "ttime", "ctime", "citime", "cwtime", "cttime")
 
+    # What each clear command sets back (pp. 56-57); a cleared target is no longer reached.
+    CLEARS = {"cvolume": {"infused_ml": 0.0, "withdrawn_ml": 0.0}, "civolume": {"infused_ml": 0.0},
+              "cwvolume": {"withdrawn_ml": 0.0},
+              "ctvolume": {"target_ml": None, "target_reached": False},
+              "ctime": {"infused_s": 0.0, "withdrawn_s": 0.0}, "citime": {"infused_s": 0.0},
+              "cwtime": {"withdrawn_s": 0.0},
+              "cttime": {"target_s": None, "target_reached": False}}
+
     def __init__(self, backend, *, model: str = "pump33dds", condition: str = "twin",
                  address: int = 0, faults: WireFaults | None = None, plant_drives=("a",),
                  quick_start: bool = True, poll_mode: bool = False,
@@ -420,6 +428,11 @@ class UltraPumpTwin(_PumpTwinBase):
             return system(args, now)
         names, args = self._selected(args)
         drives = [self.drives[n] for n in names]
+        if verb in self.CLEARS:
+            for d in drives:
+                for attribute, value in self.CLEARS[verb].items():
+                    setattr(d, attribute, value)
+            return []
         handler = getattr(self, f"_do_{verb}")
         return handler(names, drives, args, now)
 
@@ -682,21 +695,6 @@ class UltraPumpTwin(_PumpTwinBase):
     def _do_wvolume(self, names, drives, args, now):
         return self._per_drive(names, lambda d: _show_volume(d.withdrawn_ml))
 
-    def _do_cvolume(self, names, drives, args, now):
-        for d in drives:
-            d.infused_ml = d.withdrawn_ml = 0.0
-        return []
-
-    def _do_civolume(self, names, drives, args, now):
-        for d in drives:
-            d.infused_ml = 0.0
-        return []
-
-    def _do_cwvolume(self, names, drives, args, now):
-        for d in drives:
-            d.withdrawn_ml = 0.0
-        return []
-
     def _do_tvolume(self, names, drives, args, now):
         if not args:   # p. 57 puts a space before the volume
             return self._per_drive(names, lambda d: "Target volume not set" if d.target_ml is None
@@ -706,11 +704,6 @@ class UltraPumpTwin(_PumpTwinBase):
             raise self._out_of_range(args[0])
         for d in drives:
             d.target_ml = value_ml
-        return []
-
-    def _do_ctvolume(self, names, drives, args, now):
-        for d in drives:
-            d.target_ml, d.target_reached = None, False
         return []
 
     # ------------------------------------------------------------- times (p. 57)
@@ -729,26 +722,6 @@ class UltraPumpTwin(_PumpTwinBase):
             raise self._out_of_range(args[0])
         for d in drives:
             d.target_s = value_s
-        return []
-
-    def _do_ctime(self, names, drives, args, now):
-        for d in drives:
-            d.infused_s = d.withdrawn_s = 0.0
-        return []
-
-    def _do_citime(self, names, drives, args, now):
-        for d in drives:
-            d.infused_s = 0.0
-        return []
-
-    def _do_cwtime(self, names, drives, args, now):
-        for d in drives:
-            d.withdrawn_s = 0.0
-        return []
-
-    def _do_cttime(self, names, drives, args, now):
-        for d in drives:
-            d.target_s, d.target_reached = None, False
         return []
 
     # ------------------------------------------------------------- framing (pp. 52-53)

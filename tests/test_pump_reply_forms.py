@@ -59,45 +59,51 @@ def test_driver_reads_every_documented_reply_form(transport, model, flags, addre
 def test_driver_reads_the_elite_manuals_forms():
     """Elite User's Manual 5420-002: the status clock (p. 58), Argument errors (p. 53), a
     stalled pump's Command error to irun (p. 53), pl/min to ml/min limits (p. 56), the
-    diameter range (p. 8 and the pump's metrics)."""
+    diameter range (p. 8 and the pump's metrics). The plant runs a millionth of the wall's
+    pace, and the test moves it on by shifting the clock (the port's timeouts stay real)."""
+    from muaori_ros.drivers.errors import PumpCommandError, PumpLimitError, PumpStalled
+    from sim_driver.direct_port import DirectPort
+    from sim_driver.parameters import Faults
+    from sim_driver.realtime import RealTimePlant
+
     import time
 
-    from muaori_ros.drivers.errors import PumpCommandError, PumpLimitError, PumpStalled
-    from sim_driver.parameters import Faults
+    shift, pace = [0.0], 1e-6
 
-    plant = make_plant(time_scale=40.0, faults=Faults(stall_at_pumped_ml=0.2))
+    def clock():
+        return time.monotonic() + shift[0]
+
+    def plant_runs(seconds):
+        shift[0] += seconds / pace
+
+    plant = RealTimePlant(make_plant(faults=Faults(stall_at_pumped_ml=0.2)).plant, pace,
+                          clock=clock)
     twin = UltraPumpTwin(plant, model="elite")
-    with port_for(twin, "direct") as (port, _server):
-        with within(5, open_pump, port, "ultra", timeout_s=TIMEOUT_S,
-                    settle_s=SETTLE_S) as pump:
-            assert pump.identity.model == "elite" and pump.identity.text == "11 Elite 3.0.4"
-            sent = len(twin.commands_seen)
-            with pytest.raises(PumpLimitError, match="0.1 to 33 mm"):
-                pump.configure_syringe(40.0, 60.0)
-            assert len(twin.commands_seen) == sent          # refused before sending
-            pump.configure_syringe(14.427, 10.0)
-            assert pump.infuse_range_ml_min == pytest.approx((25.030e-6, 25.992), rel=1e-4)
-            assert twin.commands_seen[-2:] == ["irate lim", "wrate lim"]
-            assert pump.set_withdraw_rate(pump.infuse_range_ml_min[0]) == \
-                pytest.approx(25.030e-6, rel=1e-4)
-            assert twin.commands_seen[-2] == "wrate 25.03 n/m"   # p. 56's unit letters
-            with pytest.raises(PumpCommandError) as error:
-                pump.command("diameter 40")
-            assert (error.value.kind, error.value.argument) == ("argument", "40")
-            pump.set_infuse_rate(10.0)
-            pump.clear_volumes()
-            pump.command("ctime")
-            pump.infuse()
-            assert pump.state().motion == "infusing"
-            pump.stop()
-            state = pump.state()                             # the last direction's counters
-            assert state.status.time_s == pytest.approx(twin.drives["a"].infused_s, abs=1e-3)
-            assert state.status.time_raw % 56_000 == 0 < state.status.time_raw   # whole ms
-            pump.infuse()
-            deadline = time.monotonic() + 10.0
-            while not plant.sync().faults:                   # the occlusion at 0.2 mL
-                assert time.monotonic() < deadline, "no stall"
-                time.sleep(0.005)
-            with pytest.raises(PumpStalled, match="refused irun"):
-                pump.infuse()                                # Command error, `*` prompt
-            assert pump.stalled and twin.drives["a"].running is None
+    port = DirectPort(twin, clock=clock)
+    with within(5, open_pump, port, "ultra", timeout_s=TIMEOUT_S, settle_s=SETTLE_S) as pump:
+        assert pump.identity.model == "elite" and pump.identity.text == "11 Elite 3.0.4"
+        sent = len(twin.commands_seen)
+        with pytest.raises(PumpLimitError, match="0.1 to 33 mm"):
+            pump.configure_syringe(40.0, 60.0)
+        assert len(twin.commands_seen) == sent          # refused before sending
+        pump.configure_syringe(14.427, 10.0)
+        assert pump.infuse_range_ml_min == pytest.approx((25.030e-6, 25.992), rel=1e-4)
+        assert twin.commands_seen[-2:] == ["irate lim", "wrate lim"]
+        assert pump.set_withdraw_rate(pump.infuse_range_ml_min[0]) == \
+            pytest.approx(25.030e-6, rel=1e-4)
+        assert twin.commands_seen[-2] == "wrate 25.03 n/m"   # p. 56's unit letters
+        with pytest.raises(PumpCommandError) as error:
+            pump.command("diameter 40")
+        assert (error.value.kind, error.value.argument) == ("argument", "40")
+        pump.set_infuse_rate(6.0)
+        pump.clear_volumes()
+        pump.infuse()
+        plant_runs(1.2345)                               # 0.12 mL of the 0.2 before the stall
+        state = pump.state()
+        assert state.motion == "infusing"
+        assert state.status.time_s == pytest.approx(1.234)   # whole ms of 1/56,000,000 s
+        assert state.status.time_raw == 1234 * 56_000
+        plant_runs(2.0)                                  # past the occlusion at 0.2 mL
+        with pytest.raises(PumpStalled, match="refused irun"):
+            pump.infuse()                                # Command error, `*` prompt
+        assert pump.stalled and twin.drives["a"].running is None
