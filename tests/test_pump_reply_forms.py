@@ -107,3 +107,15 @@ def test_driver_reads_the_elite_manuals_forms():
         with pytest.raises(PumpStalled, match="refused irun"):
             pump.infuse()                                # Command error, `*` prompt
         assert pump.stalled and twin.drives["a"].running is None
+
+
+def test_the_pump_on_usb_is_reached_without_its_address():
+    # Elite manual p. 52: on USB a pump with a nonzero address answers commands without one,
+    # prefixing its address; the driver at address 0 (no prefix) takes it and says which
+    twin = UltraPumpTwin(make_plant(time_scale=40.0), model="elite", address=3)
+    with port_for(twin, "direct") as (port, _server):
+        with within(5, open_pump, port, "ultra", timeout_s=TIMEOUT_S,
+                    settle_s=SETTLE_S) as pump:
+            assert pump.identity.model == "elite" and pump.reply_address == 3
+            assert pump.set_infuse_rate(2.0) == pytest.approx(2.0)
+            assert twin.commands_seen[-1] == "irate"          # sent without a prefix

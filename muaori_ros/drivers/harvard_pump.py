@@ -134,6 +134,13 @@ class _HarvardPump:
         self.limits, self.stop_on_close = limits, stop_on_close
         self.identity: hp.PumpIdentity | None = None
         self.last_prompt: hp.Prompt | None = None
+        # Commands without an address prefix reach the pump on the port whatever its own
+        # address: on USB a pump with a nonzero address answers them, with its address on
+        # every line (Elite manual p. 52). Its replies are taken from any one address then,
+        # and `reply_address` tells which.
+        unprefixed = address_style == "none" or (address_style == "auto" and address == 0)
+        self._expected_address = None if unprefixed and address == 0 else address
+        self.reply_address: int | None = None
         self.lost = False
         self._stalled = False
         self._syringe_volume_ml: float | None = None
@@ -160,7 +167,7 @@ class _HarvardPump:
                     if attempt:
                         self._wake()
                     raw = self.link.transact(frame, framing)
-                    reply = hp.parse_reply(raw, self.dialect, self.address)
+                    reply = hp.parse_reply(raw, self.dialect, self._expected_address)
                     break
                 except (DeviceTimeout, ProtocolParseError, LinkError) as exc:
                     failure = exc
@@ -172,6 +179,8 @@ class _HarvardPump:
                 raise DeviceLost(f"pump on {self.link.name} (address {self.address}) lost: "
                                  f"{text!r} failed twice, last: {failure}") from failure
             self.lost = self._link_failed = False
+            if reply.address is not None:
+                self.reply_address = reply.address
             self._note_prompt(reply)
         if reply.error is not None:
             raise PumpCommandError(f"pump rejected {text!r}: {reply.error.describe()}",
