@@ -198,3 +198,22 @@ def test_p55_ver_answers_the_manuals_form_or_the_recorded_one(forms, text):
     volume = rig.lines("svolume")[0]                             # p. 56: #.#### ml
     assert volume == ("10.0000 ml" if forms == "manual" else "10 ml")
     assert rig.lines("diameter") == ["14.5700 mm"]               # p. 55: #.#### mm, both
+
+
+def test_the_elite_limits_are_one_api_the_twin_and_the_driver_read():
+    from muaori_ros.drivers.errors import PumpLimitError
+    from muaori_ros.drivers.pump_models import model_limits
+    elite = model_limits("elite")
+    assert elite.diameter_mm == (0.1, 33.0) and elite.force_percent == (1, 100)
+    assert elite.speed_mm_min[1] == pytest.approx(159.00, abs=0.01)      # p. 8
+    assert elite.speed_mm_min[0] * 1e3 == pytest.approx(0.15, abs=0.005)   # um/min, p. 8
+    assert elite.rate_range_ml_min(14.427)[1] == pytest.approx(25.99, rel=1e-3)
+    elite.check_rate(25.9, 14.427)
+    with pytest.raises(PumpLimitError, match="outside the elite's range"):
+        elite.check_rate(26.1, 14.427)
+    with pytest.raises(PumpLimitError, match="0.1 to 33 mm"):
+        elite.rate_range_ml_min(40.0)
+    assert UltraPumpTwin(make_plant(), model="elite").drives["a"].limits is elite
+    assert "estimate" in model_limits("pump33dds").source
+    with pytest.raises(PumpLimitError, match="no limits known"):
+        model_limits("pump99")
