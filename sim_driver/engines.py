@@ -12,7 +12,9 @@ work in mL, kPa and s; flows in mL/s.
 """
 from __future__ import annotations
 
+import logging
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,6 +26,8 @@ from muaori_ros.errors import SimulationError
 
 from .cavity import CavityStack
 from .scalar_solve import solve_with_drop
+
+log = logging.getLogger(__name__)
 
 PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
 LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
@@ -386,6 +390,7 @@ class IvpEngine:
         self.max_step, self.budget = max_step_s, max_rhs_evaluations
         if cavity.is_piecewise_linear:
             self._slopes = cavity.piecewise_linear.piece_slopes()
+        self._noted: set[str] = set()
 
     reset_after_snap = ExactEngine.reset_after_snap
 
@@ -454,16 +459,24 @@ class IvpEngine:
         # In the segment's own time, from 0: the fast transient after a restart sits where
         # floats are dense (at t0 = 100 s their spacing is 1.4e-14 s, and a rigid node's time
         # constant can be far shorter).
-        try:
-            solution = solve_ivp(rhs, (0.0, t_stop - t0), np.array([p1 - pa, pa]) / scale,
-                                 method=self.method, events=events or None, dense_output=True,
-                                 **options)
-        except SimulationError:   # the step budget, or the cavity refusing a pressure
-            raise
-        except ValueError as exc:   # scipy refusing its own steps (two at the same time)
-            raise SimulationError(self._failure(t0, str(exc))) from None
+        with warnings.catch_warnings(record=True) as said:   # LSODA's, as a one-line note
+            warnings.simplefilter("always")
+            try:
+                solution = solve_ivp(rhs, (0.0, t_stop - t0), np.array([p1 - pa, pa]) / scale,
+                                     method=self.method, events=events or None,
+                                     dense_output=True, **options)
+            except SimulationError:   # the step budget, or the cavity refusing a pressure
+                raise
+            except ValueError as exc:   # scipy refusing its own steps (two at the same time)
+                raise SimulationError(self._failure(t0, str(exc))) from None
+        notes = sorted({str(w.message).strip() for w in said})
         if solution.status == -1:
-            raise SimulationError(self._failure(t0 + solution.t[-1], solution.message))
+            raise SimulationError(self._failure(t0 + solution.t[-1], "; ".join(
+                [solution.message.rstrip("."), *notes])))
+        for note in notes:
+            if note not in self._noted:      # once a run: the self-check tells what it cost
+                self._noted.add(note)
+                log.warning("%s from t = %.6g s: %s", self.method, t0, note)
         hit, t_end, y_end = None, t_stop, _pressures(solution.y[:, -1] * scale)
         if events:
             for name, level, times, states in zip(names, values, solution.t_events,
