@@ -46,8 +46,9 @@ class Rig:
     """An Elite twin on its own plant and PTY, and flowchem's Elite11 on it."""
 
     def __init__(self, address=1, **options):
-        self.twin = UltraPumpTwin(make_plant(time_scale=40.0), model="elite", address=address,
-                                  **options)
+        # quasi-static: eleven twins serve at once, and flowchem needs no tube dynamics
+        self.twin = UltraPumpTwin(make_plant(time_scale=40.0, mode="quasi-static"),
+                                  model="elite", address=address, **options)
         self.server = PtyServer(self.twin).start()
         self.io = HarvardApparatusPumpIO(self.server.path, timeout=QUIET_S)
         self.pump = Elite11(self.io, syringe_diameter="14.567 mm", syringe_volume="10 ml",

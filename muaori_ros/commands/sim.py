@@ -13,6 +13,10 @@ from .output import DONE, FAILED, add_force_argument, check_output_file
 
 
 MAX_LEAK_ML_MIN = 1e6
+# An explicit method's step is held near the tube's time constant on a stiff scene: it gets
+# this many right-hand sides a segment, not the implicit methods' 2 million (a soft tube's
+# cycle needs about 10,000 a segment; rigid water would take minutes to reach 2 million).
+EXPLICIT_RHS_BUDGET = 200_000
 
 
 def register(subparsers) -> None:
@@ -91,6 +95,8 @@ def simulate(args: argparse.Namespace) -> dict:
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,
                "faults": Faults(stall_at_pumped_ml=args.stall_at, leak_ml_min=args.leak)}
+    if args.method == "RK45":
+        options["max_rhs_evaluations"] = EXPLICIT_RHS_BUDGET
     if args.resistance is not None:
         options["tube_resistance_kpa_s_per_ml"] = args.resistance
     if args.compliance is not None:
