@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 
 from ..errors import SimulationError
@@ -12,6 +13,10 @@ from .output import DONE, FAILED, add_force_argument, check_output_file
 
 
 MAX_LEAK_ML_MIN = 1e6
+# An explicit method's step is held near the tube's time constant on a stiff scene: it gets
+# this many right-hand sides a segment, not the implicit methods' 2 million (a soft tube's
+# cycle needs about 10,000 a segment; rigid water would take minutes to reach 2 million).
+EXPLICIT_RHS_BUDGET = 200_000
 
 
 def register(subparsers) -> None:
@@ -20,7 +25,10 @@ def register(subparsers) -> None:
         notes="Runs inflation to PMAX, deflation to PMIN and back to 0 kPa at the sensor, "
               "reversing when the sensor pressure reaches each level. A cycle that a fault "
               "cut short (the syringe ran dry or full, the pump stalled, a structural limit "
-              "was reached) exits 1.",
+              "was reached) exits 1. The run checks its own volume balance and, for an ODE "
+              "method on piecewise-linear cavity curves, its end times and snaps against the "
+              "exact engine's, and warns past 1e-6 of the volume moved or of the run's "
+              "length (docs/numerics.md).",
         examples=["muaori sim paper_3unit --cycle 45,-36 --rate 10 --seed 3 --csv trace.csv"])
     add_design_arguments(parser)
     parser.add_argument("--cycle", metavar="PMAX_KPA,PMIN_KPA", type=_cycle,
@@ -70,7 +78,8 @@ def _cycle(text: str) -> tuple[float, float]:
 
 def simulate(args: argparse.Namespace) -> dict:
     """Run the scene the arguments describe; the report as plain data (and the trace)."""
-    from sim_driver.cycle import check_cycle, default_cycle_kpa, run_cycle, syringe_for_cycle
+    from sim_driver.cycle import (check_cycle, check_cycle_run, default_cycle_kpa, run_cycle,
+                                  syringe_for_cycle)
     from sim_driver.parameters import Faults, PlantParameters
     from sim_driver.plant import Plant
 
@@ -86,6 +95,8 @@ def simulate(args: argparse.Namespace) -> dict:
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,
                "faults": Faults(stall_at_pumped_ml=args.stall_at, leak_ml_min=args.leak)}
+    if args.method == "RK45":
+        options["max_rhs_evaluations"] = EXPLICIT_RHS_BUDGET
     if args.resistance is not None:
         options["tube_resistance_kpa_s_per_ml"] = args.resistance
     if args.compliance is not None:
@@ -104,6 +115,9 @@ def simulate(args: argparse.Namespace) -> dict:
                        progress=lambda line: print(f"muaori sim: {line}", file=sys.stderr))
     if args.csv:
         _write_csv(args.csv, result.trace)
+    check = check_cycle_run(plant, result, pmax, pmin, args.rate)
+    for warning in check.warnings:
+        print(f"muaori sim: warning: {warning}", file=sys.stderr)
     description = plant.describe()
     sim_seconds = plant.t_s
     return {
@@ -133,9 +147,19 @@ def simulate(args: argparse.Namespace) -> dict:
         "unit_states": list(plant.unit_states),
         "pumped_volume_ml": plant.pumped_volume_ml,
         "volume_balance_error_ml": plant.volume_balance_error_ml,
+        "self_check": {"volume_balance_error_ml": check.volume_balance_error_ml,
+                       "volume_tolerance_ml": check.volume_tolerance_ml,
+                       "reference": check.reference,
+                       "end_time_error_s": _finite_or_none(check.end_time_error_s),
+                       "time_tolerance_s": _finite_or_none(check.time_tolerance_s),
+                       "snaps_match": check.snaps_match, "warnings": check.warnings},
         "solver": dict(plant.stats),
         "csv": args.csv,
     }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _write_csv(path: str, trace) -> None:
