@@ -52,6 +52,12 @@ def make_twins(scene: Scene) -> Twins:
     from sim_driver.sensor_twin import AdcBridgeTwin
     if not scene.design:
         raise SceneError(f"scene {scene.path}: hardware: twins needs a design for the plant")
+    if scene.twin is not None:      # the plant as the sim node would build it from these
+        from .nodes.sim import plant_scene
+        sim = plant_scene(scene.twin_parameter, f"scene {scene.path}: twin")
+        plant = RealTimePlant(sim.plant(), scene.twin_time_scale)
+        sensor = AdcBridgeTwin(plant, sim.sensor, seed=sim.seed)
+        return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(sensor))
     actuator = load_actuator(scene.design, scene.library)
     plant = RealTimePlant(Plant(actuator, seed=scene.seed), scene.twin_time_scale)
     return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))

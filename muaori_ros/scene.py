@@ -3,7 +3,8 @@
 A scene file (`config/scenes/*.yaml`) names the design and library, the hardware (`sim`:
 the sim node stands in for pump and sensor; `twins`: the real drivers talk to the serial
 twins on the simulator's plant, in real time; `serial`: real ports), the nodes it needs
-and the run length. Nodes it does not name are not started. Each node's parameters are, in
+and the run length. A twins scene may give its plant in `twin:`, with the sim node's
+parameters (its `library` is the modules the twins simulate, its `seed` their draw). Nodes it does not name are not started. Each node's parameters are, in
 order of precedence: the scene's inline `parameters`, its `parameter_files` (ROS YAML form,
 relative to config/), and the scene-level design/library/seed for the kinds that take them.
 
@@ -24,7 +25,7 @@ from .yaml_file import read_yaml, unknown_key_message
 
 HARDWARE = ("sim", "twins", "serial")
 SCENE_KEYS = {"name", "description", "design", "library", "seed", "duration_s", "hardware",
-              "nodes", "until", "twin_time_scale"}
+              "nodes", "until", "twin_time_scale", "twin"}
 NODE_KEYS = {"kind", "parameters", "parameter_files"}
 
 
@@ -49,6 +50,15 @@ class Scene:
     twin_time_scale: float = 1.0
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False)
+    # The twins' plant as sim node parameters (None: the scene's design, library and seed).
+    twin: dict[str, Any] | None = None
+
+    def twin_parameter(self, name: str, default: Any, description: str = "") -> Any:
+        """One parameter of the twins' plant (`twin:`, then the scene's design and seed)."""
+        if self.twin and name in self.twin:
+            return self.twin[name]
+        scene_level = {"design": self.design, "library": self.library, "seed": self.seed}
+        return scene_level[name] if scene_level.get(name) not in (None, "") else default
 
 
 def scene_path(spec: str | Path) -> Path:
@@ -133,6 +143,7 @@ def load_scene(spec: str | Path) -> Scene:
             if isinstance(parameters.get(key), str):
                 parameters[key] = _resolve(parameters[key], base)
         nodes.append(SceneNode(str(name), kind, parameters))
+    twin = _twin_settings(raw.get("twin"), path, hardware)
     until = raw.get("until")
     if until is not None and until not in nodes_raw:
         raise SceneError(f"scene {path}: until names {until!r}, which is not one of its nodes")
@@ -141,7 +152,28 @@ def load_scene(spec: str | Path) -> Scene:
         raise SceneError(f"scene {path}: hardware: sim needs the sim node")
     return Scene(str(raw.get("name", path.stem)), path, scene_values["design"],
                  scene_values["library"], seed, float(duration), hardware, tuple(nodes),
-                 until, float(scale), str(raw.get("description", "")), raw)
+                 until, float(scale), str(raw.get("description", "")), raw, twin)
+
+
+def _twin_settings(node: Any, path: Path, hardware: str) -> dict[str, Any] | None:
+    """A twins scene's `twin:` mapping: sim node parameters for its plant, checked against
+    the sim node's own list (a typo is refused, not ignored)."""
+    if node is None:
+        return None
+    if hardware != "twins":
+        raise SceneError(f"scene {path}: 'twin' sets the serial twins' plant; hardware is {hardware}")
+    if not isinstance(node, dict):
+        raise SceneError(f"scene {path}: twin must map sim node parameters to values")
+    from .nodes.sim import plant_scene
+    asked: list[str] = []     # the names the sim node reads (its defaults build a plant)
+    plant_scene(lambda name, default, _description: asked.append(name) or default, "names")
+    unknown = sorted(set(node) - set(asked))
+    if unknown:
+        raise SceneError(f"scene {path}: twin: {unknown_key_message(unknown[0], sorted(asked))}")
+    settings = dict(node)
+    if isinstance(settings.get("library"), str):
+        settings["library"] = _resolve(settings["library"], path.parent)
+    return settings
 
 
 def scene_nodes(scene: Scene) -> list[tuple[str, str, dict[str, Any]]]:

@@ -246,3 +246,39 @@ def piecewise_linear_library(library, knots_kpa=DEFAULT_KNOTS_KPA):
                                             knots_kpa=tuple(float(k) for k in knots_kpa)))
              for key, t in library.types.items()}
     return replace(library, types=types)
+
+
+# Random streams of a plant's seed, apart from the thresholds' own (np.random.default_rng(seed),
+# drawn first and unchanged): a library without cavity spreads gives the runs it always gave.
+CAVITY_DRAW_STREAM = 26
+THRESHOLD_SCATTER_STREAM = 27
+# A drawn cavity number below this fraction of its mean is refused (the spread is too large
+# for a normal draw of a positive number).
+MIN_DRAWN_FRACTION = 0.2
+
+
+def unit_cavity_curves(module_types: Sequence, seed: int) -> list[CavityCurve]:
+    """Each unit's cavity curve: its type's, or, where the library gives a number a spread
+    over specimens (`ModuleType.cavity_spreads`), drawn from N(value, spread) for this unit
+    with the plant's seed. Five normals are drawn for every unit, in unit order, so a unit's
+    draw does not depend on which numbers of the others have spreads."""
+    from dataclasses import replace
+    from muaori_ros.model.library import CAVITY_NUMBERS
+    rng = np.random.default_rng([seed, CAVITY_DRAW_STREAM])
+    curves = []
+    for k, module_type in enumerate(module_types):
+        normals = rng.standard_normal(len(CAVITY_NUMBERS))
+        curve = module_type.cavity
+        changes = {}
+        for name, z in zip(CAVITY_NUMBERS, normals):
+            spread = module_type.cavity_spreads.get(name, 0.0)
+            if spread > 0:
+                mean = getattr(curve, name)
+                value = mean + spread * float(z)
+                if not value > MIN_DRAWN_FRACTION * mean:
+                    raise SimulationError(
+                        f"unit {k}: cavity {name} drawn as {value:.4g} from {mean:.4g} +- "
+                        f"{spread:.4g} (seed {seed}): the spread is too large for the number")
+                changes[name] = value
+        curves.append(replace(curve, **changes) if changes else curve)
+    return curves

@@ -80,6 +80,7 @@ class PlantParameters:
     thresholds_kpa: tuple[tuple[float, float], ...] | None = None  # per unit (p+, p-) override
     initial_unit_states: tuple[int, ...] | None = None
     snap_margin_kpa: float = 1e-6               # anti-Zeno: p+ - p- and post-snap clearance
+    dry_start: bool = False                     # the cavity mounted empty, vented: primed by the pump
     faults: Faults = field(default_factory=Faults)
 
     @property
@@ -131,6 +132,8 @@ class PlantParameters:
                     or set(self.initial_unit_states) - {0, 1}):
                 raise SimulationError(f"initial_unit_states must be {n_units} values of 0 or 1")
         _nonnegative("snap_margin_kpa", self.snap_margin_kpa)
+        if not isinstance(self.dry_start, bool):
+            raise SimulationError(f"dry_start must be true or false, got {self.dry_start!r}")
         self.faults.check(n_units)
 
 

@@ -7,6 +7,13 @@ and spread with the scene's seed, so a group snaps as several events. A snap is 
 plus a reset: the fluid volume is kept and the cavity pressure jumps to the new branch
 (down on an outward snap, up on an inward one).
 
+Each unit's cavity curve is its type's, or drawn for the unit with the seed where the library
+gives its numbers a spread over specimens (`cavity.unit_cavity_curves`); a unit whose type
+gives a `spread_within_specimen` snaps at a threshold drawn anew for every snap about its own
+(drawn once), as a real module scatters from cycle to cycle. With `dry_start` the cavity
+starts empty and vented (a specimen mounted dry): the first water fills it at 0 kPa, the air
+leaving by the vent, until it holds its rest volume and the vent closes (`primed`).
+
 Anti-Zeno by construction: a segment never starts on a satisfied guard (snaps due at an
 instant are resolved first, lowest threshold then lowest index, at most 2n + 2 of them),
 and after a reset the unit must lie strictly inside its new branch or the scene is refused.
@@ -30,8 +37,9 @@ from muaori_ros.errors import SimulationError
 from muaori_ros.control.planner import structural_limits_kpa
 from muaori_ros.model.actuator import Actuator
 
-from .cavity import CavityStack
-from .engines import ExactEngine, IvpEngine, Levels, QuasiStaticEngine, StepBudgetExceeded
+from .cavity import THRESHOLD_SCATTER_STREAM, CavityStack, unit_cavity_curves
+from .engines import (ExactEngine, IvpEngine, Levels, QuasiStaticEngine, Segment,
+                      StepBudgetExceeded)
 from .parameters import PlantParameters, check_seed
 
 log = logging.getLogger(__name__)
@@ -78,8 +86,17 @@ class Plant:
         self.n_units = n
         self.delta_mm = tuple(m.delta_mm for m in actuator.design)
         self.bistable = np.array([t.bistable for t in actuator.module_types], dtype=bool)
-        self.cavity = CavityStack([t.cavity for t in actuator.module_types])
+        self.unit_cavities = tuple(unit_cavity_curves(actuator.module_types, self.seed))
+        self.cavity = CavityStack(self.unit_cavities)
+        self._scatter = self._threshold_scatter()
         self.p_plus, self.p_minus = self._thresholds()
+        # Each unit's own thresholds, about which it scatters from snap to snap (if it does).
+        self.unit_threshold_means_kpa = tuple(zip(self.p_plus.tolist(), self.p_minus.tolist()))
+        self._snaps_of_unit = np.zeros((n, 2), dtype=int)     # (out, in) snaps so far
+        if self._scatter is not None:
+            for k in np.flatnonzero(self.bistable):
+                self._scatter_threshold(int(k), "+")
+                self._scatter_threshold(int(k), "-")
         self._p_plus_list, self._p_minus_list = self.p_plus.tolist(), self.p_minus.tolist()
         self.p_plus.flags.writeable = self.p_minus.flags.writeable = False   # the lists mirror them
         self._branches = np.array(params.initial_unit_states or (0,) * n, dtype=int)
@@ -102,6 +119,8 @@ class Plant:
         self._levels_memo: tuple | None = None      # (until, Levels), until the flow or a unit changes
         fill = params.initial_fill_ml
         self._syringe_ends_ml = (fill, fill - params.syringe_capacity_ml)   # pumped when empty, full
+        # Air in a cavity mounted dry: water fills it at 0 kPa until none is left (primed).
+        self._air_ml = float(self.cavity.volume_ml(0.0, self._branches)) if params.dry_start else 0.0
         self._initial_fluid_ml = self.fluid_volume_ml
         self.snaps: list[SnapEvent] = []
         self.faults: list[FaultEvent] = []
@@ -110,8 +129,39 @@ class Plant:
         self._recorder: _Recorder | None = None
 
     # -- construction ------------------------------------------------------------------------
+    def _threshold_scatter(self) -> np.ndarray | None:
+        """Per unit, the (p+, p-) spread of its own scatter from snap to snap (None: none)."""
+        if self.parameters.thresholds_kpa is not None:
+            return None
+        within = np.array([(t.p_plus.spread_within_kpa, t.p_minus.spread_within_kpa)
+                           if t.bistable else (0.0, 0.0) for t in self.actuator.module_types])
+        return within if np.any(within > 0) else None
+
+    def _scatter_threshold(self, unit: int, direction: str) -> None:
+        """Draw the threshold of the unit's next snap in `direction` about its own, from a
+        stream of the seed, the unit and the snap's number (so the same however the solver
+        steps)."""
+        side = 0 if direction == "+" else 1
+        count = int(self._snaps_of_unit[unit, side])
+        z = np.random.default_rng([self.seed, THRESHOLD_SCATTER_STREAM, unit, side, count]).standard_normal()
+        value = self.unit_threshold_means_kpa[unit][side] + self._scatter[unit, side] * float(z)
+        plus, minus = (value, self.p_minus[unit]) if side == 0 else (self.p_plus[unit], value)
+        if not minus < 0.0 < plus:
+            raise SimulationError(f"unit {unit}: threshold {direction} drawn as {value:.3f} kPa "
+                                  f"for its snap {count + 1} (seed {self.seed}): its scatter "
+                                  "from snap to snap is too large for p- < 0 < p+")
+        array = self.p_plus if side == 0 else self.p_minus
+        writeable = array.flags.writeable
+        array.flags.writeable = True
+        array[unit] = value
+        array.flags.writeable = writeable
+        if hasattr(self, "_p_plus_list"):
+            (self._p_plus_list if side == 0 else self._p_minus_list)[unit] = value
+
     def _thresholds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-unit (p+, p-) kPa: the override, else drawn N(mean, spread) in unit order."""
+        """Per-unit (p+, p-) kPa: the override, else drawn N(mean, spread) in unit order
+        (the part of the spread a unit has from snap to snap left out: it is drawn at each
+        snap, `_scatter_threshold`)."""
         n, params = self.n_units, self.parameters
         plus = np.full(n, math.inf)
         minus = np.full(n, -math.inf)
@@ -124,8 +174,8 @@ class Plant:
             for k, module_type in enumerate(self.actuator.module_types):
                 draw = rng.standard_normal(2)   # drawn for every unit: K units keep the stream
                 if module_type.bistable:
-                    plus[k] = module_type.p_plus.mean_kpa + module_type.p_plus.spread_kpa * draw[0]
-                    minus[k] = module_type.p_minus.mean_kpa + module_type.p_minus.spread_kpa * draw[1]
+                    plus[k] = module_type.p_plus.mean_kpa + _between(module_type.p_plus) * draw[0]
+                    minus[k] = module_type.p_minus.mean_kpa + _between(module_type.p_minus) * draw[1]
         for k in np.flatnonzero(self.bistable):
             if not minus[k] < 0.0 < plus[k]:
                 raise SimulationError(f"unit {k}: thresholds p+ = {plus[k]:.3f}, p- = {minus[k]:.3f} "
@@ -227,7 +277,17 @@ class Plant:
     def fluid_volume_ml(self) -> float:
         """Water in node and cavity: kept by every snap, changed only by pump and leak."""
         return (self.parameters.node_compliance_ml_per_kpa * self._p1
-                + float(self.cavity.volume_ml(self._pa, self._branches)))
+                + float(self.cavity.volume_ml(self._pa, self._branches)) - self._air_ml)
+
+    @property
+    def primed(self) -> bool:
+        """The cavity is full of water (always, unless the scene mounted it dry)."""
+        return self._air_ml <= 0.0
+
+    @property
+    def air_volume_ml(self) -> float:
+        """Air left in a cavity mounted dry (0 once primed)."""
+        return self._air_ml
 
     @property
     def volume_balance_error_ml(self) -> float:
@@ -267,6 +327,13 @@ class Plant:
     def _apply_flow(self, flow: float) -> None:
         self._flow = flow
         self._levels_memo = None
+        if self._air_ml > 0.0:       # vented: the cavity at 0 kPa, the tube's drop R Q at once
+            p1 = self.parameters.tube_resistance_kpa_s_per_ml * flow
+            # the node's water comes out of (or goes back to) the cavity
+            self._air_ml = max(0.0, self._air_ml + self.parameters.node_compliance_ml_per_kpa
+                               * (p1 - self._p1))
+            self._p1, self._pa = p1, 0.0
+            return
         if not self.engine.dynamic:  # the resistive drop R Q follows the flow at once
             self._p1, self._pa = self.engine.project(self._p1, self._pa, flow,
                                                      self._leak_rate())
@@ -449,7 +516,39 @@ class Plant:
             dt = min(dt, (stall_at - pumped) / flow)
         return dt
 
+    def _run_vented_segment(self, t_end_s: float) -> None:
+        """A dry cavity filling at 0 kPa (the air leaves by the vent), until it is full, the
+        pump reaches a volume limit, or t_end. Then the vent is closed: the curve holds."""
+        t0, flow = self._t, self._flow
+        leak = self.parameters.faults.leak_ml_min / 60.0
+        dt_volume = self._volume_limit_time()
+        inflow = flow - leak
+        dt_full = self._air_ml / inflow if inflow > 0 else math.inf
+        t1 = min(t_end_s, t0 + dt_volume, t0 + dt_full)
+        p1 = self._p1
+        segment = Segment(t1, p1, 0.0, None, lambda times: (np.full(np.shape(times), p1),
+                                                            np.zeros(np.shape(times))))
+        self.stats["segments"] += 1
+        if self._recorder is not None:
+            self._recorder.record(self, t0, segment)
+        dt = t1 - t0
+        self._pumped += flow * dt
+        self._leaked += leak * dt
+        if t0 + dt_volume <= t1:
+            self._pumped = self._pumped_limit_value()
+        self._t = t1
+        if t0 + dt_full <= t1:
+            self._air_ml = 0.0
+            log.info("t = %.6g s: cavity primed (%.3f mL pumped)", t1, self._pumped)
+            if not self.engine.dynamic:
+                self._p1, self._pa = self.engine.project(self._p1, self._pa, flow, self._leak_rate())
+        else:
+            self._air_ml -= inflow * dt
+
     def _run_segment(self, t_end_s: float, until: float | None) -> None:
+        if self._air_ml > 0.0:
+            self._run_vented_segment(t_end_s)
+            return
         t0 = self._t
         dt_volume = self._volume_limit_time()
         t1 = min(t_end_s, t0 + dt_volume)
@@ -511,6 +610,9 @@ class Plant:
             self._p1, self._pa = self.engine.reset_after_snap(self._p1, self._pa, pop, self._flow,
                                                               self._leak_rate())
             self._branches[unit] ^= 1
+            if self._scatter is not None:   # the next snap this way: its own draw
+                self._snaps_of_unit[unit, 0 if direction == "+" else 1] += 1
+                self._scatter_threshold(unit, direction)
             self._unit_changed()
             self.stats["resets"] += 1
             margin = self.parameters.snap_margin_kpa
@@ -545,6 +647,11 @@ class Plant:
         if self._recorder is None:
             raise SimulationError("nothing recorded: call start_recording() first")
         return self._recorder.arrays()
+
+
+def _between(threshold) -> float:
+    """The part of a threshold's spread over units that is not a unit's own scatter."""
+    return math.sqrt(max(threshold.spread_kpa ** 2 - threshold.spread_within_kpa ** 2, 0.0))
 
 
 class _Snappable:

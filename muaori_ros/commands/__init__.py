@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "hw": ("hw", "check the lab hardware"),
     "run": ("run", "run a scene (the whole stack in one process)"),
     "replay": ("replay", "run the state estimator over a logged sweep"),
+    "characterise": ("characterise", "characterise printed modules into a module library"),
     "plan": ("plan", "plan the pressure path to a target point or state"),
     "plot": ("plot", "plot a recorded run (a bag of 'muaori run')"),
     "ros": ("ros", "ROS 2 environment: build muaori_msgs (setup)"),

@@ -1,8 +1,17 @@
 """The module library: geometry, thresholds, key configurations and cavity curves per type.
 
 Loaded from `config/modules.yaml`. Every number there carries its source (`paper`,
-`estimate` or `measured`); the loader checks the whole schema, rejects unknown keys (a typo
-must not silently fall back to a default) and names the offending key on any error.
+`estimate`, `measured` or `calibrated`); the loader checks the whole schema, rejects unknown
+keys (a typo must not silently fall back to a default) and names the offending key on any
+error.
+
+A measured library (written by `muaori characterise`) carries more, all optional so that
+every library written before still loads: a top-level `provenance` mapping (who measured
+what, when, on which rig, from which logs); per threshold its `standard_error`, its
+`spread_between_specimens` and `spread_within_specimen` (a unit's threshold varies from
+cycle to cycle by the latter; `spread` stays the whole unit-to-unit spread) and the
+`specimens` it rests on; per cavity or key number a `spread` over specimens (the simulator
+draws each unit's curve from it), a `standard_error` and `n`.
 """
 from __future__ import annotations
 
@@ -20,6 +29,13 @@ from ..yaml_file import parse_yaml_text, read_text, unknown_key_message
 from .hydraulics import CURVE_FORMS, CavityCurve
 
 SOURCES = ("paper", "estimate", "measured", "calibrated")
+# Optional keys of a `{value, source}` number in a cavity or a key configuration.
+NUMBER_EXTRAS = ("spread", "standard_error", "n")
+# Optional keys of a threshold beyond mean, spread, source and n.
+THRESHOLD_EXTRAS = ("standard_error", "spread_between_specimens", "spread_within_specimen",
+                    "specimens")
+CAVITY_NUMBERS = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa",
+                  "stiffening_minus_kpa", "pop_volume_ml")
 KEY_NAMES = ("A", "B", "C", "D", "E", "F")
 # Branch s0 runs F (p-) -> A (0) -> B (p+); branch s1 runs E (p-) -> D (0) -> C (p+).
 BRANCH_KEYS = {0: ("F", "A", "B"), 1: ("E", "D", "C")}
@@ -34,6 +50,10 @@ class Threshold:
     spread_kpa: float
     source: str
     n: int | None = None      # observations behind a calibrated threshold, when known
+    standard_error_kpa: float | None = None
+    # The part of `spread_kpa` that is a unit's own scatter from cycle to cycle (measured
+    # libraries; 0: a unit snaps at the same pressure every time).
+    spread_within_kpa: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -58,6 +78,9 @@ class ModuleType:
     cavity: CavityCurve
     p_plus: Threshold | None = None
     p_minus: Threshold | None = None
+    # One sigma over units of each cavity number that has one (CAVITY_NUMBERS' names): a
+    # measured library's spread over specimens; the simulator draws each unit's curve from it.
+    cavity_spreads: dict[str, float] = field(default_factory=dict)
 
     @property
     def bistable(self) -> bool:
@@ -83,6 +106,8 @@ class ModuleLibrary:
     types: dict[int | None, ModuleType]
     path: Path | None = None
     sources: dict[str, str] = field(default_factory=dict, compare=False)
+    # Who measured the library, when, on which rig, from which logs (measured libraries).
+    provenance: dict[str, Any] | None = field(default=None, compare=False)
 
     @property
     def apothem_mm(self) -> float:
@@ -132,7 +157,24 @@ class _Reader:
         """A `{value, source}` number; returns the value and records the source."""
         self.mapping(node, where, ("value", "source"), extra)
         self.source(node, where)
+        for key in set(extra) & set(node):
+            if key == "n":
+                self.count(node, where)
+            else:
+                self.nonnegative(node, where, key)
         return self.number(node, where)
+
+    def nonnegative(self, node: dict, where: str, key: str) -> float:
+        value = self.number(node, where, key)
+        if value < 0:
+            raise self.fail(f"{where}.{key}", f"must be >= 0, got {value}")
+        return value
+
+    def count(self, node: dict, where: str, key: str = "n") -> int | None:
+        n = node.get(key)
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise self.fail(f"{where}.{key}", f"must be a whole number >= 1, got {n!r}")
+        return n
 
     def source(self, node: dict, where: str) -> None:
         if node["source"] not in SOURCES:
@@ -142,32 +184,38 @@ class _Reader:
 
 
 def _threshold(reader: _Reader, node: Any, where: str) -> Threshold:
-    reader.mapping(node, where, ("mean", "spread", "source"), ("n",))
+    reader.mapping(node, where, ("mean", "spread", "source"), ("n",) + THRESHOLD_EXTRAS)
     reader.source(node, where)
-    mean, spread = reader.number(node, where, "mean"), reader.number(node, where, "spread")
-    if spread < 0:
-        raise reader.fail(f"{where}.spread", f"must be >= 0, got {spread}")
-    n = node.get("n")
-    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
-        raise reader.fail(f"{where}.n", f"must be a whole number >= 1, got {n!r}")
-    return Threshold(mean, spread, node["source"], n)
+    mean, spread = reader.number(node, where, "mean"), reader.nonnegative(node, where, "spread")
+    n = reader.count(node, where)
+    reader.count(node, where, "specimens")
+    extras = {key: reader.nonnegative(node, where, key) for key in THRESHOLD_EXTRAS
+              if key in node and key != "specimens"}
+    within = extras.get("spread_within_specimen", 0.0)
+    if within > spread:
+        raise reader.fail(f"{where}.spread_within_specimen",
+                          f"{within} exceeds the whole spread {spread}: a unit cannot scatter "
+                          "more than units do")
+    return Threshold(mean, spread, node["source"], n, extras.get("standard_error"), within)
 
 
-def _cavity(reader: _Reader, node: Any, where: str, bistable: bool) -> CavityCurve:
-    names = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa",
-             "stiffening_minus_kpa") + (("pop_volume_ml",) if bistable else ())
+def _cavity(reader: _Reader, node: Any, where: str,
+            bistable: bool) -> tuple[CavityCurve, dict[str, float]]:
+    """The curve and the spread over units of each number that has one."""
+    names = CAVITY_NUMBERS if bistable else CAVITY_NUMBERS[:-1]
     reader.mapping(node, where, names, ("form",))
-    values = {name: reader.tagged(node[name], f"{where}.{name}") for name in names}
+    values = {name: reader.tagged(node[name], f"{where}.{name}", NUMBER_EXTRAS) for name in names}
     for name, value in values.items():
         if value <= 0:
             raise reader.fail(f"{where}.{name}", f"must be > 0, got {value}")
+    spreads = {name: float(node[name]["spread"]) for name in names if "spread" in node[name]}
     form, knots = _cavity_form(reader, node.get("form"), f"{where}.form")
     return CavityCurve(rest_volume_ml=values["rest_volume_ml"],
                        compliance_ml_per_kpa=values["compliance_ml_per_kpa"],
                        stiffening_plus_kpa=values["stiffening_plus_kpa"],
                        stiffening_minus_kpa=values["stiffening_minus_kpa"],
                        pop_volume_ml=values.get("pop_volume_ml", 0.0),
-                       form=form, knots_kpa=knots)
+                       form=form, knots_kpa=knots), spreads
 
 
 def _cavity_form(reader: _Reader, node: Any, where: str) -> tuple[str, tuple[float, ...]]:
@@ -232,7 +280,7 @@ def _module_type(reader: _Reader, name: str, node: Any, theta_max: float) -> Mod
     for key in key_names:
         kw = f"{where}.keys.{key}"
         entry = reader.mapping(keys_node[key], kw, ("u_z_mm", "theta_deg", "phi_deg"))
-        config = KeyConfiguration(*(reader.tagged(entry[f], f"{kw}.{f}")
+        config = KeyConfiguration(*(reader.tagged(entry[f], f"{kw}.{f}", NUMBER_EXTRAS)
                                     for f in ("u_z_mm", "theta_deg", "phi_deg")))
         if not 0.0 <= config.theta_deg <= theta_max:
             raise reader.fail(f"{kw}.theta_deg",
@@ -241,18 +289,19 @@ def _module_type(reader: _Reader, name: str, node: Any, theta_max: float) -> Mod
             raise reader.fail(f"{kw}.theta_deg", "a K module has no modified panel: theta must be 0")
         keys[key] = config
     pressures = {"A": 0.0, "D": 0.0, "B": high, "C": high, "E": low, "F": low}
-    cavity = _cavity(reader, node["cavity"], f"{where}.cavity", bistable)
+    cavity, spreads = _cavity(reader, node["cavity"], f"{where}.cavity", bistable)
     return ModuleType(name=name, delta_mm=delta, keys=keys,
                       key_pressures_kpa={k: pressures[k] for k in key_names},
                       structural_min_kpa=s_min, structural_max_kpa=s_max, cavity=cavity,
-                      p_plus=p_plus, p_minus=p_minus)
+                      p_plus=p_plus, p_minus=p_minus, cavity_spreads=spreads)
 
 
 def parse_library(data: Any, origin: str = "<memory>") -> ModuleLibrary:
     """Validate a library already read from YAML; `origin` names it in errors."""
     sources: dict[str, str] = {}
     reader = _Reader(origin, sources)
-    root = reader.mapping(data, "top level", ("schema", "geometry", "theta_max_deg", "module_types"))
+    root = reader.mapping(data, "top level", ("schema", "geometry", "theta_max_deg", "module_types"),
+                          ("provenance",))
     if root["schema"] != 1:
         raise reader.fail("schema", f"unsupported schema {root['schema']!r} (this version reads 1)")
     geometry = reader.mapping(root["geometry"], "geometry", ("edge_mm", "height_mm", "alpha_deg"))
@@ -276,7 +325,20 @@ def parse_library(data: Any, origin: str = "<memory>") -> ModuleLibrary:
              for name, node in types_node.items()}
     return ModuleLibrary(edge_mm=edge, height_mm=height, alpha_deg=alpha, theta_max_deg=theta_max,
                          types=types, path=Path(origin) if origin != "<memory>" else None,
-                         sources=sources)
+                         sources=sources, provenance=_provenance(reader, root.get("provenance")))
+
+
+def _provenance(reader: _Reader, node: Any) -> dict[str, Any] | None:
+    """Who measured the library and how: a mapping (its keys are the writer's; a `source`
+    there, if any, is one of SOURCES)."""
+    if node is None:
+        return None
+    if not isinstance(node, dict):
+        raise reader.fail("provenance", f"expected a mapping, got {type(node).__name__}")
+    if "source" in node and node["source"] not in SOURCES:
+        raise reader.fail("provenance.source", f"must be one of {', '.join(SOURCES)}, "
+                                               f"got {node['source']!r}")
+    return dict(node)
 
 
 def load_library(path: str | Path | None = None) -> ModuleLibrary:

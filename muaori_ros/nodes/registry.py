@@ -31,6 +31,8 @@ NODE_KINDS: dict[str, NodeKind] = {kind.name: kind for kind in (
     NodeKind("pressure_sensor", "muaori_ros.nodes.pressure_sensor:PressureSensorNode",
              path_parameters=("calibration_file",), port="sensor"),
     NodeKind("sweep", "muaori_ros.nodes.sweep:SweepNode", ("design", "library"), ("library",)),
+    NodeKind("characterise", "muaori_ros.nodes.characterise:CharacteriseNode", ("design", "library"),
+             ("library",)),
     NodeKind("replay", "muaori_ros.nodes.replay:ReplayNode", path_parameters=("log",)),
     NodeKind("estimator", "muaori_ros.nodes.estimator:EstimatorNode", ("design", "library"),
              ("library",)),

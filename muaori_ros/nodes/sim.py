@@ -92,6 +92,8 @@ def plant_scene(parameter, origin: str):
              "syringe_capacity_ml": parameter("syringe_capacity_ml", defaults.syringe_capacity_ml,
                                               "syringe volume (mL)"),
              "mode": parameter("mode", defaults.mode, "auto, quasi-static or dynamic"),
+             "dry_start": parameter("dry_start", False, "the cavity starts empty and vented "
+                                                        "(a specimen mounted dry, primed by the pump)"),
              "output_period_s": period_s}
     if fill >= 0:
         plant["syringe_fill_ml"] = fill
