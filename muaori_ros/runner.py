@@ -2,7 +2,8 @@
 
 `hardware: sim` runs on the simulated clock (as fast as the machine allows, deterministic);
 `twins` and `serial` run on the wall clock, the twins' plant advancing `twin_time_scale`
-times faster than the wall. A node fault -- an error a node logs (the pump's safety stop,
+times faster than the wall; a twins scene that gives its plant (`twin:`) runs its graph on
+the plant's time, so its stamps and periods are the plant's, as on the simulator. A node fault -- an error a node logs (the pump's safety stop,
 a lost device) or a fault a node reports (the sequencer's) -- is the run's outcome: it is
 named in the report's `stopped` and listed in `faults`. Whatever ends the run -- its length, the `until` node
 finishing, an error, Ctrl-C or SIGTERM -- every node's shutdown runs (the pump stops) and
@@ -41,6 +42,7 @@ class Twins:
     plant: Any
     pump_port: Any
     sensor_port: Any
+    clock: Any = None        # the graph's clock: the plant's time (scenes with `twin:`)
 
 
 def make_twins(scene: Scene) -> Twins:
@@ -54,10 +56,11 @@ def make_twins(scene: Scene) -> Twins:
         raise SceneError(f"scene {scene.path}: hardware: twins needs a design for the plant")
     if scene.twin is not None:      # the plant as the sim node would build it from these
         from .nodes.sim import plant_scene
+        from sim_driver.realtime import PlantClock
         sim = plant_scene(scene.twin_parameter, f"scene {scene.path}: twin")
         plant = RealTimePlant(sim.plant(), scene.twin_time_scale)
         sensor = AdcBridgeTwin(plant, sim.sensor, seed=sim.seed)
-        return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(sensor))
+        return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(sensor), PlantClock(plant))
     actuator = load_actuator(scene.design, scene.library)
     plant = RealTimePlant(Plant(actuator, seed=scene.seed), scene.twin_time_scale)
     return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
@@ -92,9 +95,10 @@ def build_graph(scene: Scene, recorder: BagRecorder | None = None,
                 twins: Twins | None = None, live: LiveOptions | None = None,
                 delivery: str = "copy") -> LocalGraph:
     nodes = ((live.node(scene),) if live else ()) + scene.nodes
+    clock = (live.clock(scene) if live else None) or (twins.clock if twins is not None else None)
     graph = LocalGraph(wall_clock=scene.hardware != "sim", recorder=recorder,
                        parameters={node.name: node.parameters for node in nodes},
-                       clock=live.clock(scene) if live else None, delivery=delivery)
+                       clock=clock, delivery=delivery)
     try:
         for node in nodes:
             shell = node.kind.load()

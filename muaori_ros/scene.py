@@ -4,7 +4,9 @@ A scene file (`config/scenes/*.yaml`) names the design and library, the hardware
 the sim node stands in for pump and sensor; `twins`: the real drivers talk to the serial
 twins on the simulator's plant, in real time; `serial`: real ports), the nodes it needs
 and the run length. A twins scene may give its plant in `twin:`, with the sim node's
-parameters (its `library` is the modules the twins simulate, its `seed` their draw). Nodes it does not name are not started. Each node's parameters are, in
+parameters (its `library` is the modules the twins simulate, its `seed` their draw); its
+graph then runs on the plant's time (`twin_time_scale` times the wall), so its `duration_s`,
+stamps and node periods are plant seconds. Nodes it does not name are not started. Each node's parameters are, in
 order of precedence: the scene's inline `parameters`, its `parameter_files` (ROS YAML form,
 relative to config/), and the scene-level design/library/seed for the kinds that take them.
 

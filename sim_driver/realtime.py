@@ -36,3 +36,24 @@ class RealTimePlant:
         with self.lock:
             self.sync(wall)
             self.plant.set_flow(flow_ml_min)
+
+
+class PlantClock:
+    """A graph clock on the twins' plant time (seconds since the plant started), which runs
+    `time_scale` times the wall: stamps, timers and periods of a graph on it are the plant's,
+    as on the simulator, while the devices answer on the wall clock. Waiting sleeps the
+    wall's share of the wait."""
+
+    wall = True
+
+    def __init__(self, plant: RealTimePlant, sleep=time.sleep):
+        self.plant, self._sleep = plant, sleep
+
+    @property
+    def now_ns(self) -> int:
+        return round(self.plant.plant_time() * 1e9)
+
+    def wait_until(self, t_ns: int) -> None:
+        delay = (t_ns - self.now_ns) / 1e9 / self.plant.time_scale
+        if delay > 0:
+            self._sleep(delay)

@@ -67,6 +67,18 @@ def _quaternions(rotation: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
+def true_tips(actuator: Actuator, bag: str | Path, times_s, *, tube_resistance_kpa_s_per_ml: float,
+              log=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rotations, tips mm, cavity pressures kPa) the simulated actuator had at `times_s`:
+    every unit on its true branch, at the reading less the tube's drop."""
+    log = read_pump_bag(bag) if log is None else log
+    t = np.asarray(times_s, dtype=float)
+    flow = np.interp(t, log.t_s, log.flow_ml_min if log.flow_ml_min is not None else np.zeros(len(log)))
+    cavity = np.interp(t, log.t_s, log.pressure_kpa) - tube_resistance_kpa_s_per_ml * flow / 60.0
+    rotation, tip = unit_poses(actuator, true_branches(bag, len(actuator.design), t), cavity)
+    return rotation, tip, cavity
+
+
 def write_tip_track(actuator: Actuator, bag: str | Path, path: str | Path, *,
                     tube_resistance_kpa_s_per_ml: float, period_s: float = 0.1,
                     noise_mm: float = 0.1, noise_deg: float = 0.1, offset_s: float = 0.0,
@@ -74,11 +86,8 @@ def write_tip_track(actuator: Actuator, bag: str | Path, path: str | Path, *,
     """The tracker's CSV for a simulated run (see the module docstring)."""
     log = read_pump_bag(bag)
     t = np.arange(math.ceil(log.t_s[0] / period_s), math.floor(log.t_s[-1] / period_s) + 1) * period_s
-    flow = np.interp(t, log.t_s, log.flow_ml_min if log.flow_ml_min is not None else np.zeros(len(log)))
-    reading = np.interp(t, log.t_s, log.pressure_kpa)
-    cavity = reading - tube_resistance_kpa_s_per_ml * flow / 60.0
-    branches = true_branches(bag, len(actuator.design), t)
-    rotation, tip = unit_poses(actuator, branches, cavity)
+    rotation, tip, _ = true_tips(actuator, bag, t, log=log,
+                                 tube_resistance_kpa_s_per_ml=tube_resistance_kpa_s_per_ml)
     rng = np.random.default_rng(seed)
     tip = tip + rng.normal(0.0, noise_mm, tip.shape)
     columns = ["t_s", "x_mm", "y_mm", "z_mm"]

@@ -4,9 +4,9 @@ Every number the characterisation measured is written `source: measured`, with w
 rests on: a threshold with its standard error, its spreads between and within specimens,
 the snaps (`n`) and the specimens behind it; a cavity number with its standard error, the
 specimens (`n`) and, from two specimens on, its `spread` over them (which the simulator draws
-each unit's curve from). A threshold's `spread` (the belief's and the simulator's unit
-spread) needs two specimens too: with one, the prior library's is kept beside the measured
-mean. What was not measured (a rest volume of a prefilled specimen, the keys without tip
+each unit's curve from). A threshold's `spread` (what the belief, the planner's safety
+margin and the simulator's units take) needs three specimens: with fewer, the prior
+library's is kept where it is the larger. What was not measured (a rest volume of a prefilled specimen, the keys without tip
 tracking, every type the design does not hold) keeps the prior library's entry and source.
 
 A top-level `provenance` says who measured what, when, on which rig and from which logs.
@@ -29,6 +29,10 @@ from ..paths import default_library_path
 from ..yaml_file import read_yaml
 from .fits import Summary, TypeFit
 
+# Fewer specimens than this cannot tell how far a new one may lie (two specimens' spread is
+# off by a factor of two or more a third of the time): a threshold's written spread, what
+# the planner's safety margin and the belief take, is then the prior's where that is larger.
+MIN_SPREAD_SPECIMENS = 3
 DECIMALS = {"thresholds_kpa": 3, "rest_volume_ml": 3, "compliance_ml_per_kpa": 5,
             "stiffening_plus_kpa": 2, "stiffening_minus_kpa": 2, "pop_volume_ml": 4, "keys": 3}
 
@@ -49,7 +53,7 @@ def _measured_number(summary: Summary, decimals: int) -> dict[str, Any]:
 
 def _measured_threshold(fit, prior) -> dict[str, Any]:
     d = DECIMALS["thresholds_kpa"]
-    spread = fit.spread_kpa if fit.specimens >= 2 else max(prior.spread_kpa, fit.spread_kpa)
+    spread = fit.spread_kpa if fit.specimens >= MIN_SPREAD_SPECIMENS else max(prior.spread_kpa, fit.spread_kpa)
     entry: dict[str, Any] = {"mean": _rounded(fit.mean_kpa, d), "spread": _rounded(spread, d),
                              "source": "measured", "n": int(fit.n), "specimens": int(fit.specimens)}
     if fit.standard_error_kpa is not None:

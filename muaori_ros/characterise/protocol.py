@@ -10,10 +10,12 @@ For a specimen of a design (one module, or a stack):
    vent left open).
 2. `inflating`: infuse until the estimator believes every group out (every expected outward
    snap confirmed), then on until the pressure is `margin_kpa` past the last outward snap;
-   reverse.
+   stop, `holding` for `hold_s` (the module settles, and the tube's step R q at the stop is
+   a clean one for the fits), reverse.
 3. `deflating`: withdraw until every group is believed in, then `margin_kpa` past the last
-   inward snap; reverse. Steps 2 and 3 are one cycle, `cycles` times.
-4. `returning`: back to 0 kPa, stop: `done`.
+   inward snap; hold, reverse. Steps 2 and 3 are one cycle, `cycles` times.
+4. `returning`: back to 0 kPa (the cavity's, as the estimator compensates the tube), stop:
+   `done`.
 
 A design with no bistable module is swept over its types' characterised range instead.
 
@@ -22,9 +24,10 @@ Never past a limit: the ceiling and floor are the tightest of the modules' struc
 (so the protocol turns before the pump's own safety stop trips), and the pump's volume
 limits. A leg that reaches one before its snaps are confirmed ends the run safely: the pump
 stops, the pressure goes back towards 0 (`safe_return`), and the outcome names the group
-whose snap did not come and the limit it met (`aborted`). So does a pump fault, a silent
-estimator or an estimator fault. A confirmed leg that meets a limit before its margin turns
-there and says so.
+whose snap did not come and the limit it met (`aborted`). So does a pump fault or a silent
+estimator. An event the estimator could not explain (its belief reports a fault and stays as
+it was) is noted in the record; the protocol goes on by the belief. A confirmed leg that
+meets a limit before its margin turns there and says so.
 
 Pressures: the limits are judged on the sensor's reading (on the pump side it reads the
 cavity plus the tube's drop: conservative while inflating); the margin on the estimator's
@@ -47,6 +50,8 @@ FILL_EXTRA_ML = 5.0
 FILL_SETTLE_S = 1.0
 # The pressure counts as back at 0 within this much.
 RETURN_TOLERANCE_KPA = 0.5
+# A belief this old still stands for the cavity's pressure.
+BELIEF_FRESH_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,7 @@ class ProtocolPlan:
     rest_volume_ml: float = math.nan    # the library's, for the fill's sanity limit
     sweep_range_kpa: tuple[float, float] = (math.nan, math.nan)   # no groups: turn here
     fill_rise_kpa: float = 2.0
+    hold_s: float = 2.0                 # pump stopped at each turn before sweeping back
     volume_guard_ml: float = 1.0
     estimator_silence_s: float = 10.0
 
@@ -81,7 +87,8 @@ class ProtocolPlan:
             raise ParameterError(f"fill must be one of {', '.join(FILL_MODES)}, got {self.fill!r}")
         checks = (("rate_ml_min", self.rate_ml_min > 0), ("cycles", self.cycles >= 1),
                   ("margin_kpa", self.margin_kpa > 0), ("fill_rise_kpa", self.fill_rise_kpa > 0),
-                  ("estimator_silence_s", self.estimator_silence_s > 0))
+                  ("estimator_silence_s", self.estimator_silence_s > 0),
+                  ("hold_s", self.hold_s >= 0))
         for name, ok in checks:
             if not ok:
                 raise ParameterError(f"characterisation protocol: {name} must be > 0 "
@@ -145,6 +152,7 @@ class Protocol:
         self._fill_baseline = math.inf
         self._flow = 0.0
         self._pending: float | None = None
+        self._next: tuple = ()          # the sweep after a hold: (phase, cycle, flow)
 
     # -- what the stack says -----------------------------------------------------------------
     def on_pressure(self, t_s: float, pressure_kpa: float) -> None:
@@ -169,8 +177,10 @@ class Protocol:
         """The estimator's belief (most probable state, its compensated pressure), with the
         time it came on the protocol's clock."""
         self._belief = (received_s, state, pressure_kpa)
-        if fault and self.active and self.phase != "safe_return":
-            self._abort(received_s, "estimator_fault", f"the estimator reports: {fault}")
+        if fault and f"the estimator reported: {fault}" not in self.notes:
+            # an event the belief could not explain (it left the belief as it was): noted,
+            # not a reason to stop; the protocol goes on the belief's state
+            self.notes.append(f"the estimator reported: {fault}")
 
     def on_snap(self, t_s: float, direction: str, pressure_kpa: float) -> None:
         leg = self._leg
@@ -192,8 +202,12 @@ class Protocol:
         return self.legs[-1] if self.legs and self.active else None
 
     def tick(self, now_s: float) -> float | None:
-        """The pump command to send now, if it changes."""
-        self._pending = None
+        """The pump command to send now, if it changed since the last tick (None: no change)."""
+        self._decide(now_s)
+        command, self._pending = self._pending, None
+        return command
+
+    def _decide(self, now_s: float) -> None:
         p, plan = self._sensor_kpa, self.plan
         if self.phase == "waiting":
             if now_s >= self.start_s and math.isfinite(p) and math.isfinite(self._volume_ml):
@@ -202,16 +216,15 @@ class Protocol:
                     self._begin(now_s, "filling", 0, plan.rate_ml_min)
                 else:
                     self._begin(now_s, "inflating", 1, plan.rate_ml_min)
-            return self._pending
+            return
         if not self.active or not math.isfinite(p):
-            return self._pending
+            return
         if self.phase != "safe_return" and self._estimator_silent(now_s):
-            return self._pending
+            return
         handler = {"filling": self._filling, "inflating": self._inflating,
-                   "deflating": self._deflating, "returning": self._returning,
-                   "safe_return": self._safe_return}[self.phase]
+                   "deflating": self._deflating, "holding": self._holding,
+                   "returning": self._returning, "safe_return": self._safe_return}[self.phase]
         handler(now_s, p)
-        return self._pending
 
     def _estimator_silent(self, now_s: float) -> bool:
         """A design with groups needs the estimator's belief: silent too long, the run ends."""
@@ -308,15 +321,34 @@ class Protocol:
         return f"no {kind} snap of Delta {', '.join(names)} mm confirmed"
 
     def _turn(self, now_s: float, up: bool) -> None:
+        """Stop and hold (the tube's clean step R q for the fits, the module settling), then
+        sweep back; after the last cycle's deflation, back to 0 kPa."""
         if up:
-            self._begin(now_s, "deflating", self.cycle, -self.plan.rate_ml_min)
+            after = ("deflating", self.cycle, -self.plan.rate_ml_min)
         elif self.cycle < self.plan.cycles:
-            self._begin(now_s, "inflating", self.cycle + 1, self.plan.rate_ml_min)
+            after = ("inflating", self.cycle + 1, self.plan.rate_ml_min)
         else:
-            self._begin(now_s, "returning", self.cycle, self.plan.rate_ml_min)
+            after = ("returning", self.cycle, self.plan.rate_ml_min)
+        if self.plan.hold_s > 0:
+            self._next = after
+            self._begin(now_s, "holding", self.cycle, 0.0)
+        else:
+            self._begin(now_s, *after)
+
+    def _holding(self, now_s: float, p: float) -> None:
+        if now_s - self._leg.t_start_s >= self.plan.hold_s:
+            self._begin(now_s, *self._next)
+
+    def _cavity_kpa(self, now_s: float, p: float) -> float:
+        """The cavity's pressure as the estimator has it (the reading less the tube's drop),
+        where its belief is fresh; else the reading."""
+        belief = self._belief
+        if belief is not None and now_s - belief[0] <= BELIEF_FRESH_S and math.isfinite(belief[2]):
+            return belief[2]
+        return p
 
     def _returning(self, now_s: float, p: float) -> None:
-        if p >= 0.0:
+        if self._cavity_kpa(now_s, p) >= 0.0:
             self._end_leg(now_s)
             self.phase, self.outcome = "done", "done"
             self._command(0.0)
@@ -326,7 +358,8 @@ class Protocol:
     def _safe_return(self, now_s: float, p: float) -> None:
         """Towards 0 kPa after an abort, until there (or at a volume limit), then stop."""
         plan = self.plan
-        back = p <= RETURN_TOLERANCE_KPA if self._flow < 0 else p >= -RETURN_TOLERANCE_KPA
+        cavity = self._cavity_kpa(now_s, p)
+        back = cavity <= RETURN_TOLERANCE_KPA if self._flow < 0 else cavity >= -RETURN_TOLERANCE_KPA
         at_limit = (self._flow > 0 and self._volume_ml >= plan.max_volume_ml - plan.volume_guard_ml) \
             or (self._flow < 0 and self._volume_ml <= plan.min_volume_ml + plan.volume_guard_ml)
         if self._flow == 0.0 or back or at_limit:
@@ -370,10 +403,11 @@ class Protocol:
 
     # -- reporting ---------------------------------------------------------------------------
     def legs_total(self) -> int:
+        """Sweeps of the whole protocol (the fill, two a cycle, the return; holds not counted)."""
         return (1 if self.plan.fill == "pump" else 0) + 2 * self.plan.cycles + 1
 
     def progress(self) -> tuple[float, float, str]:
-        done = len([leg for leg in self.legs if not math.isnan(leg.t_end_s)])
+        done = len([leg for leg in self.legs if not math.isnan(leg.t_end_s) and leg.phase != "holding"])
         return float(done), float(self.legs_total()), f"legs ({self.phase})"
 
     def report(self) -> dict:

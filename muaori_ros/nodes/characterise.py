@@ -52,7 +52,8 @@ class CharacteriseNode:
                 fill_rise_kpa=rt.parameter("fill_rise_kpa", 2.0,
                                            "the fill is over when the pressure rose this much (kPa)"),
                 estimator_silence_s=rt.parameter("estimator_silence_s", 10.0,
-                                                 "end the run when the estimator is silent this long (s)"))
+                                                 "end the run when the estimator is silent this long (s)"),
+                hold_s=rt.parameter("hold_s", 2.0, "pump stopped this long at each turn (s)"))
         except ParameterError as exc:
             raise ParameterError(f"node {NODE_NAME}: {exc}") from exc
         start_delay = rt.parameter("start_delay_s", 1.0, "wait this long before the first command (s)")

@@ -1,0 +1,230 @@
+"""Characterisation proved on the twin: a hidden batch of modules, characterised, then used.
+
+1. A hidden "true" library is drawn about the shipped one (sim_driver.batch: thresholds
+   within +-1.5 kPa, compliance +-20 %, volumes +-10 %, keys shifted; specimen-to-specimen
+   spreads and a unit's own scatter from cycle to cycle).
+2. `muaori characterise DESIGN --truth-library ...` runs on the simulator (and, unless
+   --skip-twins, on the serial twins), as a user runs it; its fits are scored against the
+   true mean of the specimens it characterised (the plants' own draws): thresholds (kPa),
+   compliance, rest volume, stiffening and pop volume (%).
+3. A tracker twin records each simulated specimen's tip (sim_driver.tracker), and
+   `muaori characterise --refit ... --tip-track ...` fits the keys from it: their error
+   against the truth.
+4. Closed loop: for targets the true modules can reach, the planner, estimator and
+   sequencer run on new specimens of the batch (seeds the characterisation never saw), once
+   with the shipped library and once with the characterised one: the true tip's error at
+   the end of each leg and the error of the planner's predicted time against the time the
+   leg took.
+
+Prints the tables and writes bench/results/characterise.json.
+
+    python bench/characterise.py                       # [3//1], 4 specimens, 3 cycles
+    python bench/characterise.py --specimens 6 --twins-specimens 2 --batch-seed 7
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.common import print_table, write_results  # noqa: E402
+from muaori_ros.model.actuator import load_actuator  # noqa: E402
+from muaori_ros.runner import run_scene  # noqa: E402
+from muaori_ros.scene import load_scene  # noqa: E402
+from sim_driver.batch import specimen_truth, type_truth, write_batch_library  # noqa: E402
+from sim_driver.parameters import PlantParameters  # noqa: E402
+from sim_driver.tracker import true_tips, write_tip_track  # noqa: E402
+
+NUMBERS = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa", "stiffening_minus_kpa",
+           "pop_volume_ml")
+TUBE_R = PlantParameters().tube_resistance_kpa_s_per_ml      # the simulator's default tube
+
+
+def characterise(args: list[str]) -> dict:
+    """`muaori characterise ... --json` as a user runs it; its JSON report."""
+    result = subprocess.run([sys.executable, "-m", "muaori_ros.cli", "characterise", *args, "--json"],
+                            capture_output=True, text=True)
+    if result.returncode != 0:
+        raise SystemExit(f"muaori characterise failed ({result.returncode}): {result.stderr[-2000:]}")
+    return json.loads(result.stdout)
+
+
+def fit_errors(report: dict, truth: dict[str, float], type_name: str) -> dict:
+    fitted = report["types"][type_name]
+    row = {"p+ err kPa": fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"],
+           "p- err kPa": fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]}
+    for number in NUMBERS:
+        if number in fitted["cavity"]:
+            row[f"{number} err %"] = 100.0 * (fitted["cavity"][number]["value"] / truth[number] - 1.0)
+    return row
+
+
+def score_fits(name: str, report: dict, design: str, batch: Path, seeds: list[int]) -> dict:
+    truth_actuator = load_actuator(design, str(batch))
+    truths = [specimen_truth(truth_actuator, seed) for seed in seeds]
+    type_name = truth_actuator.module_types[0].name
+    truth = type_truth(truths, truth_actuator, type_name)
+    batch_type = truth_actuator.module_types[0]
+    row = {"rig": name, "specimens": len(seeds), **fit_errors(report, truth, type_name),
+           "p+ vs batch kPa": report["types"][type_name]["thresholds_kpa"]["plus"]["mean"] - batch_type.p_plus.mean_kpa,
+           "p+ SE kPa": report["types"][type_name]["thresholds_kpa"]["plus"]["standard_error"] or math.nan}
+    return row
+
+
+def key_errors(report: dict, batch_actuator, type_name: str) -> list[dict]:
+    keys = report["types"][type_name].get("keys", {}).get("keys", {})
+    truth = batch_actuator.library.module_type(batch_actuator.module_types[0].delta_mm).keys
+    prior = load_actuator(str(batch_actuator.design)).module_types[0].keys
+    rows = []
+    for key, fields in sorted(keys.items()):
+        for field_name, summary in sorted(fields.items()):
+            true_value = getattr(truth[key], field_name)
+            rows.append({"key": key, "field": field_name, "true": true_value,
+                         "fitted": summary["value"], "error": summary["value"] - true_value,
+                         "shipped error": getattr(prior[key], field_name) - true_value})
+    return rows
+
+
+def closed_loop(design: str, batch: Path, library: str, target_mm, seed: int, out: Path) -> dict:
+    """One leg to a target on a new specimen, the nodes on `library`: true tip error and the
+    predicted time's error."""
+    scene = load_scene("demo")
+    nodes = []
+    for node in scene.nodes:
+        parameters = dict(node.parameters)
+        if "design" in node.kind.scene_parameters:
+            parameters["design"] = design
+        if "library" in node.kind.scene_parameters:
+            parameters["library"] = library
+        if node.kind.name == "sim":
+            parameters.update(library=str(batch), seed=seed)
+        if node.kind.name == "planner":
+            parameters.update(targets_mm=", ".join(f"{v:.3f}" for v in target_mm), target_states="")
+        if node.kind.name != "markers":
+            nodes.append(replace(node, parameters=parameters))
+    scene = replace(scene, design=design, seed=seed, nodes=tuple(nodes))
+    report = run_scene(scene, out)
+    leg = report["targets"][0]
+    end = leg["started_s"] + leg["seconds"]
+    truth = load_actuator(design, str(batch))
+    _, tip, cavity = true_tips(truth, report["bag"], [end], tube_resistance_kpa_s_per_ml=TUBE_R)
+    return {"tip error mm": float(np.linalg.norm(tip[0] - np.asarray(target_mm))),
+            "time error %": 100.0 * (leg["predicted_seconds"] / leg["seconds"] - 1.0),
+            "predicted s": leg["predicted_seconds"], "took s": leg["seconds"],
+            "reached": leg.get("reached_state"), "planned kPa": leg["planned_pressure_kpa"],
+            "true kPa": float(cavity[0]), "failed": report["failed"]}
+
+
+def targets_for(design: str, batch: Path, count: int, seed: int):
+    """Tips the true modules reach: random states and pressures inside their thresholds."""
+    truth = load_actuator(design, str(batch))
+    rng = np.random.default_rng(seed)
+    group = truth.diagram.groups[0]
+    out = []
+    for k in range(count):
+        state = k % 2
+        low = group.p_minus.mean_kpa + 3.0 if state else 0.5 * group.p_minus.mean_kpa
+        high = 0.8 * group.p_plus.mean_kpa if not state else group.p_plus.mean_kpa
+        pressure = float(rng.uniform(low * 0.9, -2.0) if state else rng.uniform(2.0, high))
+        out.append(truth.pose(state, pressure).tip_mm.tolist())
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--design", default="[3//1]")
+    parser.add_argument("--specimens", type=int, default=4)
+    parser.add_argument("--cycles", type=int, default=3)
+    parser.add_argument("--rate", type=float, default=10.0)
+    parser.add_argument("--batch-seed", type=int, default=3)
+    parser.add_argument("--twins-specimens", type=int, default=2)
+    parser.add_argument("--twins-cycles", type=int, default=2)
+    parser.add_argument("--skip-twins", action="store_true")
+    parser.add_argument("--targets", type=int, default=4)
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="bench-characterise-"))
+    batch = write_batch_library(work / "batch.yaml", args.batch_seed, key_shift=(0.5, 1.5, 1.0))
+    batch_actuator = load_actuator(args.design, str(batch))
+    type_name = batch_actuator.module_types[0].name
+    first_seed = 100 * args.batch_seed
+    common = [args.design, "--truth-library", str(batch), "--cycles", str(args.cycles),
+              "--rate", str(args.rate)]
+    fit_rows, timings = [], {}
+
+    start = time.monotonic()
+    sim = characterise(common + ["--specimens", str(args.specimens), "--seed", str(first_seed),
+                                 "--out", str(work / "sim")])
+    timings["simulator"] = time.monotonic() - start
+    fit_rows.append(score_fits("simulator", sim, args.design, batch,
+                               [first_seed + k for k in range(args.specimens)]))
+    if not args.skip_twins:
+        start = time.monotonic()
+        twins_seed = first_seed + 50
+        twins = characterise([args.design, "--truth-library", str(batch), "--cycles", str(args.twins_cycles),
+                              "--rate", str(args.rate), "--scene", "characterise_twins",
+                              "--specimens", str(args.twins_specimens), "--seed", str(twins_seed),
+                              "--out", str(work / "twins")])
+        timings["twins"] = time.monotonic() - start
+        fit_rows.append(score_fits("serial twins", twins, args.design, batch,
+                                   [twins_seed + k for k in range(args.twins_specimens)]))
+    print(f"\nfits against the characterised specimens' true mean ({args.design}, batch seed "
+          f"{args.batch_seed}; bounds: thresholds 0.2 kPa, compliance 5 %, rest volume 2 %)")
+    columns = [("rig", ""), ("specimens", "d"), ("p+ err kPa", "+.3f"), ("p- err kPa", "+.3f")] + \
+        [(f"{n} err %", "+.2f") for n in NUMBERS] + [("p+ vs batch kPa", "+.3f"), ("p+ SE kPa", ".3f")]
+    print_table(fit_rows, [c for c in columns if all(c[0] in r for r in fit_rows)])
+
+    tracks = []
+    for k in range(args.specimens):
+        specimen = f"S{k + 1}"
+        tracks.append(write_tip_track(batch_actuator, work / "sim" / specimen / "bag",
+                                      work / f"tip_{specimen}.csv", tube_resistance_kpa_s_per_ml=TUBE_R,
+                                      offset_s=0.37, seed=k))
+    keyed = characterise([args.design, "--refit", str(work / "sim"), "--out", str(work / "keys"),
+                          *sum((["--tip-track", str(t)] for t in tracks), [])])
+    key_rows = key_errors(keyed, batch_actuator, type_name)
+    print("\nkeys from the tracker twin (0.1 mm, 0.1 deg noise, clock 0.37 s off): fitted against true")
+    print_table(key_rows, [("key", ""), ("field", ""), ("true", ".3f"), ("fitted", ".3f"),
+                           ("error", "+.3f"), ("shipped error", "+.3f")])
+
+    libraries = {"shipped": "", "characterised": str(work / "sim" / "library.yaml"),
+                 "characterised + keys": str(work / "keys" / "library.yaml")}
+    loop_rows = []
+    for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
+        for name, library in libraries.items():
+            result = closed_loop(args.design, batch, library, target, first_seed + 900 + k,
+                                 work / f"loop_{k}_{name.replace(' ', '_').replace('+', 'k')}")
+            loop_rows.append({"target": k + 1, "library": name, **result})
+    print("\nclosed loop on new specimens: true tip error and predicted-time error per leg")
+    print_table(loop_rows, [("target", "d"), ("library", ""), ("reached", ""), ("planned kPa", ".2f"),
+                            ("true kPa", ".2f"), ("tip error mm", ".3f"), ("predicted s", ".1f"),
+                            ("took s", ".1f"), ("time error %", "+.1f")])
+    summary = []
+    for name in libraries:
+        rows = [r for r in loop_rows if r["library"] == name]
+        summary.append({"library": name, "legs": len(rows),
+                        "mean tip error mm": float(np.mean([r["tip error mm"] for r in rows])),
+                        "max tip error mm": float(np.max([r["tip error mm"] for r in rows])),
+                        "mean |time error| %": float(np.mean([abs(r["time error %"]) for r in rows]))})
+    print()
+    print_table(summary, [("library", ""), ("legs", "d"), ("mean tip error mm", ".3f"),
+                          ("max tip error mm", ".3f"), ("mean |time error| %", ".1f")])
+    path = write_results("characterise", fit_rows, {"keys": key_rows, "closed_loop": loop_rows,
+                                                     "closed_loop_summary": summary,
+                                                     "wall_seconds": timings, "work": str(work),
+                                                     "arguments": vars(args)})
+    print(f"\nwrote {path} (runs kept in {work})")
+
+
+if __name__ == "__main__":
+    main()

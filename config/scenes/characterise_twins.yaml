@@ -1,0 +1,49 @@
+# Characterisation on the serial twins: the real Harvard pump driver and ASDX bridge reader
+# talk bytes to simulated devices on one plant, on the wall clock (the plant runs
+# twin_time_scale times faster), with the estimator and the characterise protocol as on the
+# rig. `muaori characterise DESIGN --scene characterise_twins` runs it once per specimen;
+# the twins' plant (`twin:`, the sim node's parameters) gets the command's truth library, a
+# seed per specimen and a dry mount. With `twin:` the graph runs on the plant's time: every
+# period and limit below is in plant seconds (10 of them a wall second).
+name: characterise_twins
+description: the characterisation protocol through the real drivers on the serial twins
+design: "[3//1]"
+seed: 1
+hardware: twins
+twin_time_scale: 10.0
+duration_s: 1800
+until: characterise
+twin:
+  # a dry 40 mL module, then the cycle's 20 mL more: a 100 mL syringe, full
+  syringe_capacity_ml: 100.0
+  syringe_fill_ml: 100.0
+  # the lab's bridge: the analog ASDX through a 10-bit ADC (0.25 kPa a count)
+  sensor_output: analog
+  adc_bits: 10
+nodes:
+  pump:
+    parameter_files: [params/pump.yaml]
+    parameters:
+      protocol: ultra
+      timeout_s: 0.25
+      settle_s: 0.005
+      # a poll's serial exchange takes tens of ms of wall time: one poll a wall tenth of a
+      # second, and room for the I/O blocking the in-process graph (1 s of wall time)
+      status_period_s: 1.0
+      stale_pressure_s: 10.0
+      syringe_volume_ml: 100.0
+      max_volume_ml: 90.0
+      min_volume_ml: -40.0
+  pressure_sensor:
+    parameter_files: [params/pressure_sensor.yaml]
+    parameters:
+      # the bridge twin's 100 lines a wall second
+      sample_period_s: 0.1
+  estimator:
+    parameters:
+      tube_resistance_kpa_per_ml_min: 0.1069
+  characterise:
+    parameters:
+      rate_ml_min: 10.0
+      cycles: 3
+      margin_kpa: 3.0
