@@ -30,7 +30,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,14 +40,15 @@ sys.path.insert(0, str(ROOT))
 from bench.common import print_table, write_results  # noqa: E402
 from muaori_ros.model.actuator import load_actuator  # noqa: E402
 from muaori_ros.runner import run_scene  # noqa: E402
-from muaori_ros.scene import load_scene  # noqa: E402
-from sim_driver.batch import specimen_truth, type_truth, write_batch_library  # noqa: E402
+from sim_driver.batch import (closed_loop_scene, leg_outcome, specimen_truth, type_truth,  # noqa: E402
+                              write_batch_library)
 from sim_driver.parameters import PlantParameters  # noqa: E402
-from sim_driver.tracker import true_tips, write_tip_track  # noqa: E402
+from sim_driver.tracker import write_tip_track  # noqa: E402
 
 NUMBERS = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa", "stiffening_minus_kpa",
            "pop_volume_ml")
 TUBE_R = PlantParameters().tube_resistance_kpa_s_per_ml      # the simulator's default tube
+FLOW_ML_MIN = 20.0        # the demo scene's planner and sequencer
 
 
 def characterise(args: list[str]) -> dict:
@@ -97,33 +97,9 @@ def key_errors(report: dict, batch_actuator, type_name: str) -> list[dict]:
 
 
 def closed_loop(design: str, batch: Path, library: str, target_mm, seed: int, out: Path) -> dict:
-    """One leg to a target on a new specimen, the nodes on `library`: true tip error and the
-    predicted time's error."""
-    scene = load_scene("demo")
-    nodes = []
-    for node in scene.nodes:
-        parameters = dict(node.parameters)
-        if "design" in node.kind.scene_parameters:
-            parameters["design"] = design
-        if "library" in node.kind.scene_parameters:
-            parameters["library"] = library
-        if node.kind.name == "sim":
-            parameters.update(library=str(batch), seed=seed)
-        if node.kind.name == "planner":
-            parameters.update(targets_mm=", ".join(f"{v:.3f}" for v in target_mm), target_states="")
-        if node.kind.name != "markers":
-            nodes.append(replace(node, parameters=parameters))
-    scene = replace(scene, design=design, seed=seed, nodes=tuple(nodes))
-    report = run_scene(scene, out)
-    leg = report["targets"][0]
-    end = leg["started_s"] + leg["seconds"]
-    truth = load_actuator(design, str(batch))
-    _, tip, cavity = true_tips(truth, report["bag"], [end], tube_resistance_kpa_s_per_ml=TUBE_R)
-    return {"tip error mm": float(np.linalg.norm(tip[0] - np.asarray(target_mm))),
-            "time error %": 100.0 * (leg["predicted_seconds"] / leg["seconds"] - 1.0),
-            "predicted s": leg["predicted_seconds"], "took s": leg["seconds"],
-            "reached": leg.get("reached_state"), "planned kPa": leg["planned_pressure_kpa"],
-            "true kPa": float(cavity[0]), "failed": report["failed"]}
+    """One leg to a target on a specimen, the nodes on `library` (sim_driver.batch)."""
+    report = run_scene(closed_loop_scene(design, batch, library, target_mm, seed), out)
+    return leg_outcome(report, load_actuator(design, str(batch)), target_mm, FLOW_ML_MIN)
 
 
 def targets_for(design: str, batch: Path, count: int, seed: int):
@@ -150,6 +126,8 @@ def main() -> None:
     parser.add_argument("--batch-seed", type=int, default=3)
     parser.add_argument("--twins-specimens", type=int, default=2)
     parser.add_argument("--twins-cycles", type=int, default=2)
+    parser.add_argument("--twins-rate", type=float, default=20.0,
+                        help="the twins run in real time at 2x: a faster rate keeps the bench short")
     parser.add_argument("--skip-twins", action="store_true")
     parser.add_argument("--targets", type=int, default=4)
     args = parser.parse_args()
@@ -172,7 +150,7 @@ def main() -> None:
         start = time.monotonic()
         twins_seed = first_seed + 50
         twins = characterise([args.design, "--truth-library", str(batch), "--cycles", str(args.twins_cycles),
-                              "--rate", str(args.rate), "--scene", "characterise_twins",
+                              "--rate", str(args.twins_rate), "--scene", "characterise_twins",
                               "--specimens", str(args.twins_specimens), "--seed", str(twins_seed),
                               "--out", str(work / "twins")])
         timings["twins"] = time.monotonic() - start
@@ -201,24 +179,31 @@ def main() -> None:
                  "characterised + keys": str(work / "keys" / "library.yaml")}
     loop_rows = []
     for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
-        for name, library in libraries.items():
-            result = closed_loop(args.design, batch, library, target, first_seed + 900 + k,
-                                 work / f"loop_{k}_{name.replace(' ', '_').replace('+', 'k')}")
-            loop_rows.append({"target": k + 1, "library": name, **result})
-    print("\nclosed loop on new specimens: true tip error and predicted-time error per leg")
-    print_table(loop_rows, [("target", "d"), ("library", ""), ("reached", ""), ("planned kPa", ".2f"),
-                            ("true kPa", ".2f"), ("tip error mm", ".3f"), ("predicted s", ".1f"),
-                            ("took s", ".1f"), ("time error %", "+.1f")])
+        for specimen, seed in (("S1 (characterised)", first_seed), ("new", first_seed + 900 + k)):
+            for name, library in libraries.items():
+                folder = work / f"loop_{k}_{seed}_{name.replace(' ', '_').replace('+', 'k')}"
+                result = closed_loop(args.design, batch, library, target, seed, folder)
+                loop_rows.append({"target": k + 1, "specimen": specimen, "library": name, **result})
+    print("\nclosed loop: the true tip's error at each leg's end, and the planner's predicted time "
+          "against the leg's time and against its pumping (its volume at the full rate)")
+    print_table(loop_rows, [("target", "d"), ("specimen", ""), ("library", ""), ("reached", ""),
+                            ("planned kPa", ".2f"), ("true kPa", ".2f"), ("tip error mm", ".3f"),
+                            ("predicted s", ".1f"), ("took s", ".1f"), ("pumping s", ".1f"),
+                            ("time error %", "+.1f"), ("pumping time error %", "+.1f")])
     summary = []
-    for name in libraries:
-        rows = [r for r in loop_rows if r["library"] == name]
-        summary.append({"library": name, "legs": len(rows),
-                        "mean tip error mm": float(np.mean([r["tip error mm"] for r in rows])),
-                        "max tip error mm": float(np.max([r["tip error mm"] for r in rows])),
-                        "mean |time error| %": float(np.mean([abs(r["time error %"]) for r in rows]))})
+    for specimen in ("S1 (characterised)", "new"):
+        for name in libraries:
+            rows = [r for r in loop_rows if r["library"] == name and r["specimen"] == specimen]
+            summary.append({"specimen": specimen, "library": name, "legs": len(rows),
+                            "mean tip error mm": float(np.mean([r["tip error mm"] for r in rows])),
+                            "max tip error mm": float(np.max([r["tip error mm"] for r in rows])),
+                            "mean |time error| %": float(np.mean([abs(r["time error %"]) for r in rows])),
+                            "mean |pumping time error| %": float(np.mean([abs(r["pumping time error %"])
+                                                                          for r in rows]))})
     print()
-    print_table(summary, [("library", ""), ("legs", "d"), ("mean tip error mm", ".3f"),
-                          ("max tip error mm", ".3f"), ("mean |time error| %", ".1f")])
+    print_table(summary, [("specimen", ""), ("library", ""), ("legs", "d"), ("mean tip error mm", ".3f"),
+                          ("max tip error mm", ".3f"), ("mean |time error| %", ".1f"),
+                          ("mean |pumping time error| %", ".1f")])
     path = write_results("characterise", fit_rows, {"keys": key_rows, "closed_loop": loop_rows,
                                                      "closed_loop_summary": summary,
                                                      "wall_seconds": timings, "work": str(work),

@@ -114,3 +114,51 @@ def type_truth(truths: list[SpecimenTruth], actuator: Actuator, type_name: str) 
         out[number] = float(np.mean([getattr(t.cavities[k], number) for t in truths for k in units]))
     return out
 
+
+
+def closed_loop_scene(design: str, batch_library: str | Path, library: str, target_mm, seed: int,
+                      scene: str = "demo"):
+    """The shipped closed-loop scene driving one specimen of the batch (`seed`) to a target
+    tip with the stack on `library` ("" = the shipped one): the planner, estimator and
+    sequencer believe `library`, the sim builds the batch's modules."""
+    from dataclasses import replace
+    from muaori_ros.scene import load_scene
+    loaded = load_scene(scene)
+    nodes = []
+    for node in loaded.nodes:
+        if node.kind.name == "markers":
+            continue
+        parameters = dict(node.parameters)
+        if "design" in node.kind.scene_parameters:
+            parameters["design"] = design
+        if "library" in node.kind.scene_parameters:
+            parameters["library"] = library
+        if node.kind.name == "sim":
+            parameters.update(library=str(batch_library), seed=seed)
+        if node.kind.name == "planner":
+            parameters.update(targets_mm=", ".join(f"{v:.4f}" for v in target_mm), target_states="")
+        nodes.append(replace(node, parameters=parameters))
+    return replace(loaded, design=design, seed=seed, nodes=tuple(nodes))
+
+
+def leg_outcome(report: dict, truth: Actuator, target_mm, flow_ml_min: float) -> dict:
+    """A closed-loop run's first leg against the truth: the true tip's error at its end (mm),
+    and the planner's predicted seconds against the leg's own and against its pumping (the
+    volume it moved at the full rate: the seconds the plan's volume stands for; the
+    sequencer's slow approach to each set-point and its settling come on top, whatever the
+    library)."""
+    from muaori_ros.io.pump_log import read_pump_bag
+    from .tracker import true_tips
+    leg = report["targets"][0]
+    start, end = leg["started_s"], leg["started_s"] + leg["seconds"]
+    log = read_pump_bag(report["bag"])
+    _, tip, cavity = true_tips(truth, report["bag"], [end], log=log,
+                               tube_resistance_kpa_s_per_ml=PlantParameters().tube_resistance_kpa_s_per_ml)
+    during = (log.t_s >= start) & (log.t_s <= end)
+    pumped_s = float(np.sum(np.abs(np.diff(log.volume_ml[during])))) / flow_ml_min * 60.0
+    return {"tip error mm": float(np.linalg.norm(tip[0] - np.asarray(target_mm))),
+            "predicted s": leg["predicted_seconds"], "took s": leg["seconds"], "pumping s": pumped_s,
+            "time error %": 100.0 * (leg["predicted_seconds"] / leg["seconds"] - 1.0),
+            "pumping time error %": 100.0 * (leg["predicted_seconds"] / pumped_s - 1.0),
+            "reached": leg.get("reached_state"), "planned kPa": leg["planned_pressure_kpa"],
+            "true kPa": float(cavity[0]), "failed": report["failed"]}

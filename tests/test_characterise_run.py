@@ -1,22 +1,20 @@
 """`muaori characterise` as a user runs it: on the simulator with a hidden batch of modules,
 then its library used by the other verbs and the closed loop; and once on the serial twins."""
 import json
-from dataclasses import replace
 
-import numpy as np
 import pytest
 import yaml
 
 from cli import muaori
-from muaori_ros.io.pump_log import read_pump_bag
+from muaori_ros.cli import main
 from muaori_ros.model.actuator import load_actuator
 from muaori_ros.model.library import load_library
 from muaori_ros.runner import run_scene
 from muaori_ros.scene import load_scene
-from sim_driver.batch import specimen_truth, type_truth, write_batch_library
+from sim_driver.batch import (closed_loop_scene, leg_outcome, specimen_truth, type_truth,
+                              write_batch_library)
 from sim_driver.parameters import PlantParameters
 from sim_driver.plant import Plant
-from sim_driver.tracker import true_tips
 
 DESIGN = "[3//1]"
 SEED = 40
@@ -69,57 +67,34 @@ def test_the_fits_hold_the_batch_specimens_true_mean(characterised):
     assert abs(shipped.p_plus.mean_kpa - truth["plus"]) > 0.2      # the batch is not our estimate
 
 
-def test_a_folder_holding_a_library_is_refused(characterised):
-    _, batch, out, _ = characterised
-    result = muaori("characterise", DESIGN, "--out", out, "--specimens", 1)
-    assert result.returncode == 2 and "already holds 'library.yaml'" in result.stderr
-    assert result.stderr.count("\n") == 1
-
-
-def test_every_verb_takes_the_measured_library(characterised, tmp_path):
+def test_a_folder_holding_a_library_is_refused(characterised, capsys):
     _, _, out, _ = characterised
-    library = out / "library.yaml"
-    states = muaori("states", DESIGN, "--library", library, "--json", check_json=True)
-    assert states["design"] == DESIGN
-    plan = muaori("plan", DESIGN, "--library", library, "--state", "1", "--json", check_json=True)
-    assert plan["waypoints"]
-    sim = muaori("sim", DESIGN, "--library", library, "--json", check_json=True)
-    assert [s["direction"] for s in sim["snaps"]] == ["+", "-"]
+    assert main(["characterise", DESIGN, "--out", str(out), "--specimens", "1"]) == 2
+    error = capsys.readouterr().err
+    assert "already holds 'library.yaml'" in error and error.count("\n") == 1
+
+
+def test_every_verb_takes_the_measured_library(characterised, capsys):
+    _, _, out, _ = characterised
+    library = str(out / "library.yaml")
+    for verb in (["states", DESIGN], ["plan", DESIGN, "--state", "1"], ["sim", DESIGN],
+                 ["design", "--objective", "theta", "--method", "exhaustive", "--n-max", "1"]):
+        assert main([*verb, "--library", library, "--json"]) == 0, verb
+        report = json.loads(capsys.readouterr().out)
+        if verb[0] == "sim":
+            assert [s["direction"] for s in report["snaps"]] == ["+", "-"]
     # the simulator's plant builds its units from the measured curves (and their spreads)
-    measured = load_library(library)
-    plant = Plant(load_actuator(DESIGN, str(library)), PlantParameters(), seed=3)
-    assert plant.unit_cavities[0].rest_volume_ml == pytest.approx(measured.module_type(3).cavity.rest_volume_ml,
-                                                                  rel=0.05)
+    measured = load_library(library).module_type(3).cavity
+    plant = Plant(load_actuator(DESIGN, library), PlantParameters(), seed=3)
+    assert plant.unit_cavities[0].rest_volume_ml == pytest.approx(measured.rest_volume_ml, rel=0.05)
+    assert plant.unit_cavities[0].compliance_ml_per_kpa == pytest.approx(measured.compliance_ml_per_kpa, rel=0.1)
 
 
-def leg_errors(design, batch, library, target_mm, seed, out):
-    """One closed-loop leg: the true tip's error (mm), and the planner's predicted time against
-    the pumping the leg took: its volume at the sequencer's full rate (the time the plan's
-    volume stands for; the sequencer's slow approach to each set-point and its settling add
-    the same seconds whatever the library)."""
-    scene = load_scene("demo")
-    nodes = []
-    for node in scene.nodes:
-        parameters = dict(node.parameters)
-        if "design" in node.kind.scene_parameters:
-            parameters["design"] = design
-        if "library" in node.kind.scene_parameters:
-            parameters["library"] = library
-        if node.kind.name == "sim":
-            parameters.update(library=str(batch), seed=seed)
-        if node.kind.name == "planner":
-            parameters.update(targets_mm=", ".join(f"{v:.4f}" for v in target_mm), target_states="")
-        if node.kind.name != "markers":
-            nodes.append(replace(node, parameters=parameters))
-    report = run_scene(replace(scene, design=design, seed=seed, nodes=tuple(nodes)), out)
-    leg = report["targets"][0]
-    start, end = leg["started_s"], leg["started_s"] + leg["seconds"]
-    log = read_pump_bag(report["bag"])
-    _, tip, _ = true_tips(load_actuator(design, str(batch)), report["bag"], [end], log=log,
-                          tube_resistance_kpa_s_per_ml=PlantParameters().tube_resistance_kpa_s_per_ml)
-    during = (log.t_s >= start) & (log.t_s <= end)
-    pumped_s = float(np.sum(np.abs(np.diff(log.volume_ml[during])))) / FLOW_ML_MIN * 60.0
-    return float(np.linalg.norm(tip[0] - target_mm)), abs(leg["predicted_seconds"] / pumped_s - 1.0)
+def leg_errors(batch, library, target_mm, seed, out):
+    """One closed-loop leg: (true tip error mm, |predicted time over the leg's pumping - 1|)."""
+    report = run_scene(closed_loop_scene(DESIGN, batch, library, target_mm, seed), out)
+    outcome = leg_outcome(report, load_actuator(DESIGN, str(batch)), target_mm, FLOW_ML_MIN)
+    return outcome["tip error mm"], abs(outcome["pumping time error %"])
 
 
 def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_on_time(characterised, tmp_path):
@@ -128,26 +103,30 @@ def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_o
     _, batch, out, _ = characterised
     truth = load_actuator(DESIGN, str(batch))
     target = truth.pose(1, 0.6 * truth.diagram.groups[0].p_minus.mean_kpa).tip_mm
-    shipped = leg_errors(DESIGN, batch, "", target, SEED, tmp_path / "shipped")
-    measured = leg_errors(DESIGN, batch, str(out / "library.yaml"), target, SEED, tmp_path / "measured")
+    shipped = leg_errors(batch, "", target, SEED, tmp_path / "shipped")
+    measured = leg_errors(batch, str(out / "library.yaml"), target, SEED, tmp_path / "measured")
     assert measured[0] < shipped[0]
     assert measured[1] < shipped[1]
 
 
 @pytest.mark.slow
 def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
+    """One lean run through the Harvard and ASDX drivers: a 2 mm module (the smallest sweeps),
+    prefilled, one cycle, the twins at 10x (coarser than the shipped scene's 2x: the bounds
+    are looser, see config/scenes/characterise_twins.yaml)."""
     batch = write_batch_library(tmp_path / "batch.yaml", seed=12)
-    scene = yaml.safe_load(open(load_scene("characterise_twins").path))
+    scene = yaml.safe_load(load_scene("characterise_twins").path.read_text())
     scene["twin_time_scale"] = 10.0
     scene_path = tmp_path / "twins.yaml"
     scene_path.write_text(yaml.safe_dump(scene))
-    report = muaori("characterise", DESIGN, "--scene", scene_path, "--truth-library", batch, "--specimens", 1,
-                    "--cycles", 1, "--rate", 30, "--fill", "prefilled", "--seed", 5, "--out", tmp_path / "out",
-                    "--json", check_json=True, timeout=300)
-    truth_actuator = load_actuator(DESIGN, str(batch))
-    truth = type_truth([specimen_truth(truth_actuator, 5)], truth_actuator, "3")
-    fitted = report["types"]["3"]
+    report = muaori("characterise", "[2//1]", "--scene", scene_path, "--truth-library", batch,
+                    "--specimens", 1, "--cycles", 1, "--rate", 30, "--fill", "prefilled", "--seed", 5,
+                    "--out", tmp_path / "out", "--json", check_json=True, timeout=300)
+    truth_actuator = load_actuator("[2//1]", str(batch))
+    truth = type_truth([specimen_truth(truth_actuator, 5)], truth_actuator, "2")
+    fitted = report["types"]["2"]
     assert load_library(tmp_path / "out" / "library.yaml").provenance["rig"]["hardware"] == "twins"
     assert "rest_volume_ml" not in fitted["cavity"] and not fitted["rest_volume_measured"]
     assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.0
+    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.0
     assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.1)

@@ -10,16 +10,21 @@ description: the characterisation protocol through the real drivers on the seria
 design: "[3//1]"
 seed: 1
 hardware: twins
-twin_time_scale: 10.0
+# 2x the wall, not the twins scene's 10x: the drivers' serial exchanges take tens of ms of
+# wall time, so a pump start or stop is stamped that much times the scale off its step in
+# the pressure, and the tube's R fitted from those steps (which the thresholds are corrected
+# with) comes out low; on a loaded 2-core machine R was 18 % low at 2x (0.4 kPa on the
+# thresholds at 20 mL/min), 24 % at 5x, and at 10x the log was unusable.
+twin_time_scale: 2.0
 duration_s: 1800
 until: characterise
 twin:
   # a dry 40 mL module, then the cycle's 20 mL more: a 100 mL syringe, full
   syringe_capacity_ml: 100.0
   syringe_fill_ml: 100.0
-  # the lab's bridge: the analog ASDX through a 10-bit ADC (0.25 kPa a count)
-  sensor_output: analog
-  adc_bits: 10
+  # the digital ASDX (14 bits, 0.016 kPa a count) behind the bridge: a 10-bit analog bridge
+  # (0.25 kPa a count) gave six times the estimator's false events on the same run
+  sensor_output: digital
 nodes:
   pump:
     parameter_files: [params/pump.yaml]

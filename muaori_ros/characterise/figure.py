@@ -118,7 +118,7 @@ def _fmt(summary, unit: str, digits: int) -> str:
     error = summary.standard_error
     text = f"{summary.value:.{digits}f}"
     if error is not None and math.isfinite(error):
-        text += f" ± {error:.{digits + 1}f}"
+        text += f" ± {error:.2g}"
     return f"{text} {unit}".strip()
 
 
@@ -134,8 +134,9 @@ def table_rows(fits: dict[str, TypeFit]) -> list[list[str]]:
                 row.append("-")
             else:
                 error = fit.standard_error_kpa
+                spread = "-" if fit.between_kpa is None and fit.within_kpa is None else f"{fit.spread_kpa:.2f}"
                 row.append(f"{fit.mean_kpa:.2f}" + (f" ± {error:.2f}" if error is not None else "")
-                           + f" (sd {fit.spread_kpa:.2f}, n {fit.n})")
+                           + f" (sd {spread}, n {fit.n})")
         rows.append(row)
     for number, label, digits in (("rest_volume_ml", "rest volume (mL)", 2),
                                   ("compliance_ml_per_kpa", "compliance (mL/kPa)", 4),

@@ -120,7 +120,8 @@ class TypeFit:
                "branch_rest_volume_ml": {f"s{b}": s.as_dict()
                                          for b, s in self.branch_rest_volume_ml.items()}}
         if self.keys is not None:
-            out["keys"] = self.keys
+            out["keys"] = {**self.keys, "keys": {key: {name: summary.as_dict() for name, summary in fields.items()}
+                                                 for key, fields in self.keys["keys"].items()}}
         return out
 
 
@@ -292,10 +293,12 @@ class _CurveModel:
                 else:
                     own[number] = sd.get(number, math.nan)
             errors[name] = own
-        if not self.rest_measured:
-            for name in values:
-                values[name].pop("rest_volume_ml")
-                errors[name].pop("rest_volume_ml")
+        for name in values:
+            dropped = ([] if self.rest_measured else ["rest_volume_ml"]) + \
+                ([] if self.prior[name].bistable else ["pop_volume_ml"])     # a K module pops nothing
+            for number in dropped:
+                values[name].pop(number)
+                errors[name].pop(number)
         return values, errors
 
     def branch_rest(self, x: np.ndarray, covariance: np.ndarray) -> dict[str, dict[int, tuple[float, float]]]:

@@ -1,10 +1,12 @@
 """A characterisation session: the protocol on one specimen after another, one bag each.
 
 The scene (`config/scenes/characterise.yaml` on the simulator, `characterise_twins` on the
-serial twins, or a hardware scene) names the pump side and an `estimator`; each specimen
-runs it once through `muaori run`'s own runner (`runner.run_scene`), with a `characterise`
-node added if the scene has none, into `OUT/<specimen id>/` (the bag, and the protocol's
-record `protocol.json` beside it). For every specimen the scene is set to:
+serial twins, or a hardware scene such as `hardware`) names the pump side; each specimen runs
+it once through `muaori run`'s own runner (`runner.run_scene`) into `OUT/<specimen id>/`
+(the bag, and the protocol's record `protocol.json` beside it), with an `estimator` and a
+`characterise` node added where the scene has none, and without the nodes that would
+command the pump themselves (a `sweep`, a closed loop). For every specimen the scene is set
+to:
 
 - the design being characterised, on every node that takes one, and the prior library on
   the estimator and the protocol (what the lab knew before);
@@ -36,6 +38,8 @@ from ..scene import Scene, SceneNode
 from .specimen_log import PROTOCOL_RECORD
 
 PROTOCOL_NODE = "characterise"
+# Nodes of a scene that command the pump themselves: not run beside the protocol.
+PUMP_COMMANDERS = ("sweep", "sequencer", "planner", "replay")
 # The pump node's own defaults of the limits the protocol must respect (nodes/pump.py).
 PUMP_LIMIT_DEFAULTS = {"max_pressure_kpa": 60.0, "min_pressure_kpa": -60.0,
                        "max_volume_ml": 25.0, "min_volume_ml": -25.0, "max_rate_ml_min": 30.0}
@@ -43,6 +47,10 @@ PUMP_LIMIT_DEFAULTS = {"max_pressure_kpa": 60.0, "min_pressure_kpa": -60.0,
 # times this, plus the margin, plus the estimator's confirmation on the way).
 PLAN_SIGMAS = 3.0
 CONFIRMATION_KPA = 3.0
+# A specimen's run may last this many times its planned time (the scene's own length, if
+# longer, stands): the protocol ends it, the length is only the backstop.
+DURATION_FACTOR = 3.0
+HOLD_S, START_S = 2.0, 60.0
 
 
 @dataclass(frozen=True)
@@ -87,12 +95,8 @@ def pump_limits(scene: Scene) -> dict[str, float]:
 
 
 def check_scene(scene: Scene, settings: SessionSettings, actuator: Actuator) -> None:
-    """Refuse up front what cannot work: no estimator, a rate the pump refuses, a truth
-    library on real hardware, a syringe too small for the fill and the cycle."""
-    kinds = {node.kind.name for node in scene.nodes}
-    if "estimator" not in kinds and actuator.diagram.groups:
-        raise SceneError(f"scene {scene.path}: the protocol waits on the estimator's belief; "
-                         "add an estimator node")
+    """Refuse up front what cannot work: a rate the pump refuses, a truth library on real
+    hardware, a syringe too small for the fill and the cycle."""
     if scene.hardware == "serial" and settings.truth_library:
         raise MuaoriError("--truth-library gives the simulator's modules; on real hardware the "
                           "modules are the printed ones")
@@ -130,39 +134,69 @@ def planned_volume_ml(actuator: Actuator, settings: SessionSettings) -> tuple[fl
     return min(low, 0.0), high
 
 
-def specimen_scene(scene: Scene, settings: SessionSettings, index: int) -> Scene:
+def specimen_scene(scene: Scene, settings: SessionSettings, index: int, actuator: Actuator) -> Scene:
     """The scene for specimen `index` (0-based), as the module docstring says."""
     limits = pump_limits(scene)
     base_seed = scene.seed if settings.seed is None else settings.seed
     seed = base_seed + index
     modules = settings.truth_library or settings.prior_library
     dry = settings.fill == "pump"
+    syringe = simulated_syringe(scene, settings)
     protocol = {"rate_ml_min": float(settings.rate_ml_min), "cycles": int(settings.cycles),
                 "margin_kpa": float(settings.margin_kpa), "fill": settings.fill,
                 **{name: limits[name] for name in ("max_pressure_kpa", "min_pressure_kpa",
                                                     "max_volume_ml", "min_volume_ml")}}
     nodes = []
     for node in scene.nodes:
+        if node.kind.name in PUMP_COMMANDERS:
+            continue        # a hardware scene's own sweep, a closed loop: the protocol drives
+        if node.kind.name == "estimator" and not actuator.diagram.groups:
+            continue        # nothing snaps: no belief to keep (and the estimator needs a group)
         parameters = dict(node.parameters)
         if "design" in node.kind.scene_parameters:
             parameters["design"] = settings.design
         if "library" in node.kind.scene_parameters:
             parameters["library"] = settings.prior_library
         if node.kind.name == "sim":
-            parameters.update(library=modules, seed=seed, dry_start=dry)
+            parameters.update(library=modules, seed=seed, dry_start=dry, **syringe)
         if node.kind.name == PROTOCOL_NODE:
             parameters.update(protocol)
         nodes.append(replace(node, parameters=parameters))
-    if PROTOCOL_NODE not in {node.kind.name for node in scene.nodes}:
+    kinds = {node.kind.name for node in nodes}
+    if "estimator" not in kinds and actuator.diagram.groups:
+        nodes.append(SceneNode("estimator", NODE_KINDS["estimator"],
+                               {"design": settings.design, "library": settings.prior_library}))
+    if PROTOCOL_NODE not in kinds:
         nodes.append(SceneNode(PROTOCOL_NODE, NODE_KINDS[PROTOCOL_NODE],
                                {"design": settings.design, "library": settings.prior_library,
                                 **protocol}))
     twin = None
     if scene.hardware == "twins":
         twin = {**(scene.twin or {}), "design": settings.design, "library": modules,
-                "seed": seed, "dry_start": dry}
+                "seed": seed, "dry_start": dry, **syringe}
+    duration = max(scene.duration_s, DURATION_FACTOR * planned_seconds(actuator, settings))
     return replace(scene, design=settings.design, seed=seed, nodes=tuple(nodes),
-                   until=PROTOCOL_NODE, twin=twin)
+                   until=PROTOCOL_NODE, twin=twin, duration_s=duration)
+
+
+def planned_seconds(actuator: Actuator, settings: SessionSettings) -> float:
+    """About how long one specimen's protocol runs (the library's volumes at the rate)."""
+    low, high = planned_volume_ml(actuator, settings)
+    rest = float(actuator.cavity_volume_ml(0, 0.0)) if settings.fill == "pump" else 0.0
+    volume = rest + settings.cycles * 2.0 * (high - low) + abs(low)
+    return 60.0 * volume / settings.rate_ml_min + 2 * settings.cycles * HOLD_S + START_S
+
+
+def simulated_syringe(scene: Scene, settings: SessionSettings) -> dict[str, float]:
+    """The simulated syringe's fill: as the scene gives it for a dry fill (it must push the
+    rest volume and the cycle in), half of it for a prefilled specimen (it must also pull)."""
+    if settings.fill == "pump":
+        return {}
+    node = scene.twin if scene.hardware == "twins" else next(
+        (n.parameters for n in scene.nodes if n.kind.name == "sim"), None)
+    if not node or "syringe_capacity_ml" not in node:
+        return {}
+    return {"syringe_fill_ml": 0.5 * float(node["syringe_capacity_ml"])}
 
 
 def check_folders(out: Path, specimen_ids: tuple[str, ...]) -> None:
@@ -217,8 +251,8 @@ class SpecimenProgress:
                               f"{at.elapsed_s:.1f} s run")
 
 
-def run_session(scene: Scene, settings: SessionSettings, out: Path, operator: Operator,
-                progress: bool = True) -> list[SpecimenRun]:
+def run_session(scene: Scene, settings: SessionSettings, actuator: Actuator, out: Path,
+                operator: Operator, progress: bool = True) -> list[SpecimenRun]:
     """Every specimen in turn; stops at the first that failed or was interrupted."""
     runs = []
     total = len(settings.specimen_ids)
@@ -226,7 +260,7 @@ def run_session(scene: Scene, settings: SessionSettings, out: Path, operator: Op
         operator.mount(specimen, index, total, settings.fill,
                        settings.specimen_ids[index - 1] if index else None)
         folder = out / specimen
-        report = run_scene(specimen_scene(scene, settings, index), folder,
+        report = run_scene(specimen_scene(scene, settings, index, actuator), folder,
                            progress=SpecimenProgress(operator, specimen) if progress else None)
         run = SpecimenRun(specimen, folder, report)
         (folder / PROTOCOL_RECORD).write_text(json.dumps(_json_safe(run.protocol), indent=1))

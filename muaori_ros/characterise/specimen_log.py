@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.replay import ReplayResult, replay
+from ..control.replay import detector_config, replay
+from ..control.snap_detector import DetectorConfig
 from ..errors import MuaoriError
-from ..io.pump_log import read_pump_bag
+from ..io.pump_log import PumpLog, read_pump_bag
 from ..model.actuator import Actuator
 
 PROTOCOL_RECORD = "protocol.json"
@@ -44,7 +45,10 @@ class SpecimenLog:
 
     specimen: str
     bag: str
-    replayed: ReplayResult
+    events: list                      # the estimator's EstimatedSnap, counted in hindsight
+    thresholds: dict                  # per group (Delta mm): {"plus", "minus"}: ThresholdEstimate
+    config: DetectorConfig            # the tube's R and lag the samples were corrected with
+    noise_kpa: float | None
     protocol: dict
     t_s: np.ndarray
     pumped_ml: np.ndarray
@@ -58,15 +62,6 @@ class SpecimenLog:
     rest_measured: bool               # cavity_ml is absolute: the fill measured it
     node_compliance_ml_per_kpa: float
     notes: list[str] = field(default_factory=list)
-
-    @property
-    def events(self):
-        return self.replayed.estimator.events
-
-    @property
-    def thresholds(self):
-        """Per group (Delta mm): {"plus", "minus"}: the calibration's ThresholdEstimate."""
-        return self.replayed.thresholds
 
     def cycle_of_samples(self) -> np.ndarray:
         """The protocol cycle of each sample (0: the fill or outside any leg)."""
@@ -87,17 +82,25 @@ def read_specimen(actuator: Actuator, specimen: str, run_dir: Path) -> SpecimenL
     except (OSError, ValueError) as exc:
         raise MuaoriError(f"specimen {specimen}: {record_path} cannot be read ({exc})") from None
     log = read_pump_bag(bag)
-    result = replay(actuator, log)
-    return specimen_log(actuator, specimen, str(bag), result, protocol)
+    if actuator.diagram.groups:
+        result = replay(actuator, log)
+        replayed = (result.estimator.events, result.thresholds, result.config,
+                    result.estimator.detector.noise_kpa)
+    else:       # nothing snaps: the tube's estimate is all the replay has to give
+        config, _ = detector_config(log)
+        replayed = ([], {}, config, None)
+    return specimen_log(actuator, specimen, str(bag), log, replayed, protocol)
 
 
-def specimen_log(actuator: Actuator, specimen: str, bag: str, result: ReplayResult,
+def specimen_log(actuator: Actuator, specimen: str, bag: str, log: PumpLog, replayed: tuple,
                  protocol: dict) -> SpecimenLog:
-    log = result.log
+    """The samples of a read log, with what the replay made of it (events, thresholds,
+    detector settings, noise)."""
+    events, thresholds, config, noise = replayed
     t, pumped, sensor = log.t_s, log.volume_ml, log.pressure_kpa
     flow = log.flow_ml_min if log.flow_ml_min is not None else np.gradient(pumped, t) * 60.0
-    resistance = result.config.tube_resistance_kpa_per_ml_min
-    tau = result.config.tube_tau_s
+    resistance = config.tube_resistance_kpa_per_ml_min
+    tau = config.tube_tau_s
     cavity_kpa = sensor - resistance * lagged(t, flow, tau)
     # the syringe, tube and fittings' compliance, where the tube's lag shows it: tau = R C1
     c1 = tau / (resistance * 60.0) if tau > 0 and resistance > 0 else 0.0
@@ -107,8 +110,8 @@ def specimen_log(actuator: Actuator, specimen: str, bag: str, result: ReplayResu
         start_volume = float(pumped[0])
     cavity_ml = pumped - start_volume - c1 * sensor
     groups = actuator.diagram.groups
-    units = _units_out(actuator, result, t)
-    usable = _settled(t, flow, [e.snap.t_s for e in result.estimator.events], tau)
+    units = _units_out(actuator, events, t)
+    usable = _settled(t, flow, [e.snap.t_s for e in events], tau)
     fill_end = recorded(protocol, "fill_end_s")
     if protocol.get("fill") == "pump":
         # while the cavity filled at 0 kPa (and on a fill that failed: all of it)
@@ -121,8 +124,8 @@ def specimen_log(actuator: Actuator, specimen: str, bag: str, result: ReplayResu
     notes = list(protocol.get("notes", []))
     if len(groups) and np.any(units.max(axis=0) < [sum(actuator.module_groups == i) for i in range(len(groups))]):
         notes.append("not every unit was seen to snap out")
-    return SpecimenLog(specimen, bag, result, protocol, t, pumped, sensor, cavity_kpa, cavity_ml,
-                       units, np.sign(flow), usable, leg, filled, c1, notes)
+    return SpecimenLog(specimen, bag, list(events), thresholds, config, noise, protocol, t, pumped,
+                       sensor, cavity_kpa, cavity_ml, units, np.sign(flow), usable, leg, filled, c1, notes)
 
 
 def recorded(record: dict, key: str) -> float:
@@ -143,12 +146,12 @@ def lagged(t_s: np.ndarray, flow: np.ndarray, tau_s: float) -> np.ndarray:
     return out
 
 
-def _units_out(actuator: Actuator, result: ReplayResult, t_s: np.ndarray) -> np.ndarray:
+def _units_out(actuator: Actuator, events: list, t_s: np.ndarray) -> np.ndarray:
     """Per sample, the units of each group out, from the events counted in hindsight."""
     groups = actuator.diagram.groups
     sizes = np.array([np.sum(actuator.module_groups == i) for i in range(len(groups))], dtype=int)
     counts = np.zeros((len(t_s), len(groups)), dtype=int)
-    for event in result.estimator.events:
+    for event in events:
         group = event.attribution.group
         units = event.units_in_hindsight if event.units_in_hindsight is not None else event.attribution.units
         if group is None or not units:

@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         _require_figures()
         args.out.mkdir(parents=True, exist_ok=True)
         try:
-            runs = run_session(scene, settings, args.out, operator)
+            runs = run_session(scene, settings, actuator, args.out, operator)
         except KeyboardInterrupt:
             print("muaori characterise: interrupted: the pump stopped; what ran is kept under "
                   f"{args.out}", file=sys.stderr)
@@ -170,7 +170,10 @@ def _require_figures() -> None:
 
 def _report_failure(args, actuator, runs, failed) -> int:
     protocol = failed.protocol
-    fault = protocol.get("fault") or {"message": failed.report.get("stopped", "")}
+    fault = protocol.get("fault") or {
+        "kind": "not_finished",
+        "message": f"the run stopped ({failed.report.get('stopped', '')}) before the protocol "
+                   f"finished (it was {protocol.get('phase', 'not started')})"}
     report = {"design": str(actuator.design), "failed": True, "library": None,
               "specimens": [_run_summary(r) for r in runs],
               "fault": {"specimen": failed.specimen, **fault}}
@@ -244,7 +247,7 @@ def _clip_bends(fit, theta_max: float) -> None:
 
 
 def _specimen_record(log, runs_dir: Path, out: Path) -> dict:
-    config = log.replayed.config
+    config = log.config
     bag = Path(log.bag)
     try:
         shown = str(bag.resolve().relative_to(out.resolve()))
@@ -256,8 +259,7 @@ def _specimen_record(log, runs_dir: Path, out: Path) -> dict:
             "snaps": len(log.events),
             "tube_resistance_kpa_per_ml_min": round(config.tube_resistance_kpa_per_ml_min, 5),
             "tube_tau_s": round(config.tube_tau_s, 5),
-            "noise_kpa": None if log.replayed.estimator.detector.noise_kpa is None
-            else round(float(log.replayed.estimator.detector.noise_kpa), 4)}
+            "noise_kpa": None if log.noise_kpa is None else round(float(log.noise_kpa), 4)}
 
 
 def _rig(scene, logs, note: str) -> dict:
@@ -299,15 +301,16 @@ def _print_report(report: dict, fits, rows) -> None:
     for name, fit in fits.items():
         if not fit.rest_measured:
             print(f"Delta {name}: rest volume not measured (prefilled specimens): the prior library's kept")
-        if fit.joint:
-            print(f"Delta {name}: the stack shows only the sum of its types' curves: fitted jointly "
-                  "(one scale per number for all types, their ratios the prior library's)")
+
         if fit.keys:
             print(f"Delta {name}: keys fitted from tip tracking: "
                   + ", ".join(f"{k} {', '.join(sorted(v))}" for k, v in fit.keys["keys"].items())
                   + (f"; kept from the prior: {', '.join(fit.keys['not_fitted'])}" if fit.keys["not_fitted"] else ""))
             for specimen, residual in fit.keys["residual_mm"].items():
                 print(f"  {specimen}: tip residual (mm) " + ", ".join(f"{k} {v:.2f}" for k, v in residual.items()))
+    if any(fit.joint for fit in fits.values()):
+        print("the stack shows only the sum of its types' curves: fitted jointly (one scale per "
+              "number for all types, their ratios the prior library's; a pop volume per group)")
     for note in report["notes"]:
         print(f"note: {note}")
     print(f"\nlibrary written to {report['library']}")
