@@ -7,6 +7,8 @@
    --skip-twins, on the serial twins), as a user runs it; its fits are scored against the
    true mean of the specimens it characterised (the plants' own draws): thresholds (kPa),
    compliance, rest volume, stiffening and pop volume (%).
+   The twins run on the wall clock (2x): on a busy machine run that part on its own,
+   unniced (`--part twins`); `--part sim` does the rest.
 3. A tracker twin records each simulated specimen's tip (sim_driver.tracker), and
    `muaori characterise --refit ... --tip-track ...` fits the keys from it: their error
    against the truth.
@@ -19,7 +21,8 @@
 Prints the tables and writes bench/results/characterise.json.
 
     python bench/characterise.py                       # [3//1], 4 specimens, 3 cycles
-    python bench/characterise.py --specimens 6 --twins-specimens 2 --batch-seed 7
+    nice -n 10 python bench/characterise.py --part sim --specimens 6
+    python bench/characterise.py --part twins --twins-specimens 2
 """
 from __future__ import annotations
 
@@ -52,12 +55,29 @@ FLOW_ML_MIN = 20.0        # the demo scene's planner and sequencer
 
 
 def characterise(args: list[str]) -> dict:
-    """`muaori characterise ... --json` as a user runs it; its JSON report."""
+    """`muaori characterise ... --json` as a user runs it; its JSON report (with `failed` and
+    the reason where it did not write a library)."""
     result = subprocess.run([sys.executable, "-m", "muaori_ros.cli", "characterise", *args, "--json"],
                             capture_output=True, text=True)
+    if result.returncode == 1 and result.stdout.strip():
+        return json.loads(result.stdout)
     if result.returncode != 0:
         raise SystemExit(f"muaori characterise failed ({result.returncode}): {result.stderr[-2000:]}")
     return json.loads(result.stdout)
+
+
+FIT_COLUMNS = [("rig", ""), ("specimens", "d"), ("p+ err kPa", "+.3f"), ("p- err kPa", "+.3f")] + \
+    [(f"{n} err %", "+.2f") for n in NUMBERS] + [("p+ vs batch kPa", "+.3f"), ("p+ SE kPa", ".3f")]
+
+
+def print_fits(rows: list[dict], design: str, batch_seed: int) -> None:
+    print(f"\nfits against the characterised specimens' true mean ({design}, batch seed "
+          f"{batch_seed}; bounds: thresholds 0.2 kPa, compliance 5 %, rest volume 2 %)")
+    done = [r for r in rows if "failed" not in r]
+    print_table(done, [c for c in FIT_COLUMNS if all(c[0] in r for r in done)])
+    for row in rows:
+        if "failed" in row:
+            print(f"{row['rig']}: no library: {row['failed']}")
 
 
 def fit_errors(report: dict, truth: dict[str, float], type_name: str) -> dict:
@@ -71,6 +91,8 @@ def fit_errors(report: dict, truth: dict[str, float], type_name: str) -> dict:
 
 
 def score_fits(name: str, report: dict, design: str, batch: Path, seeds: list[int]) -> dict:
+    if report.get("failed"):
+        return {"rig": name, "specimens": len(seeds), "failed": report["fault"]["message"]}
     truth_actuator = load_actuator(design, str(batch))
     truths = [specimen_truth(truth_actuator, seed) for seed in seeds]
     type_name = truth_actuator.module_types[0].name
@@ -128,7 +150,9 @@ def main() -> None:
     parser.add_argument("--twins-cycles", type=int, default=2)
     parser.add_argument("--twins-rate", type=float, default=20.0,
                         help="the twins run in real time at 2x: a faster rate keeps the bench short")
-    parser.add_argument("--skip-twins", action="store_true")
+    parser.add_argument("--part", choices=("all", "sim", "twins"), default="all",
+                        help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
+                             "fits only (they run on the wall clock: do not nice them on a busy machine)")
     parser.add_argument("--targets", type=int, default=4)
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-characterise-"))
@@ -139,14 +163,15 @@ def main() -> None:
     common = [args.design, "--truth-library", str(batch), "--cycles", str(args.cycles),
               "--rate", str(args.rate)]
     fit_rows, timings = [], {}
-
-    start = time.monotonic()
-    sim = characterise(common + ["--specimens", str(args.specimens), "--seed", str(first_seed),
-                                 "--out", str(work / "sim")])
-    timings["simulator"] = time.monotonic() - start
-    fit_rows.append(score_fits("simulator", sim, args.design, batch,
-                               [first_seed + k for k in range(args.specimens)]))
-    if not args.skip_twins:
+    if args.part in ("all", "sim"):
+        start = time.monotonic()
+        sim = characterise(common + ["--specimens", str(args.specimens), "--seed", str(first_seed),
+                                     "--out", str(work / "sim")])
+        timings["simulator"] = time.monotonic() - start
+        fit_rows.append(score_fits("simulator", sim, args.design, batch,
+                                   [first_seed + k for k in range(args.specimens)]))
+        print_fits(fit_rows, args.design, args.batch_seed)
+    if args.part in ("all", "twins"):
         start = time.monotonic()
         twins_seed = first_seed + 50
         twins = characterise([args.design, "--truth-library", str(batch), "--cycles", str(args.twins_cycles),
@@ -156,11 +181,12 @@ def main() -> None:
         timings["twins"] = time.monotonic() - start
         fit_rows.append(score_fits("serial twins", twins, args.design, batch,
                                    [twins_seed + k for k in range(args.twins_specimens)]))
-    print(f"\nfits against the characterised specimens' true mean ({args.design}, batch seed "
-          f"{args.batch_seed}; bounds: thresholds 0.2 kPa, compliance 5 %, rest volume 2 %)")
-    columns = [("rig", ""), ("specimens", "d"), ("p+ err kPa", "+.3f"), ("p- err kPa", "+.3f")] + \
-        [(f"{n} err %", "+.2f") for n in NUMBERS] + [("p+ vs batch kPa", "+.3f"), ("p+ SE kPa", ".3f")]
-    print_table(fit_rows, [c for c in columns if all(c[0] in r for r in fit_rows)])
+        print_fits(fit_rows[-1:], args.design, args.batch_seed)
+    if args.part == "twins":
+        path = write_results("characterise_twins", fit_rows, {"wall_seconds": timings, "work": str(work),
+                                                              "arguments": vars(args)})
+        print(f"\nwrote {path} (runs kept in {work})")
+        return
 
     tracks = []
     for k in range(args.specimens):

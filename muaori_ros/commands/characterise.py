@@ -46,7 +46,8 @@ def register(subparsers) -> None:
     parser.add_argument("--scene", metavar="SCENE", default=DEFAULT_SCENE,
                         help="scene to run each specimen on (a name or a YAML file): the simulator "
                              f"('{DEFAULT_SCENE}'), the serial twins ('characterise_twins') or a "
-                             "hardware scene with pump, pressure_sensor and estimator nodes")
+                             "hardware scene with pump and pressure_sensor nodes ('hardware'); an "
+                             "estimator is added where it has none, its own sweep is left out")
     parser.add_argument("--specimens", metavar="N", type=int, default=None,
                         help="specimens to characterise, one after another (default 3, as the "
                              "paper tested; or as many as --specimen-ids names)")
@@ -77,7 +78,7 @@ def register(subparsers) -> None:
                              "an earlier characterisation), e.g. with tip tracks recorded since")
     parser.add_argument("--operator", metavar="NAME", default=None,
                         help="who characterised the modules (default: the login name)")
-    parser.add_argument("--rig-note", metavar="TEXT", default="",
+    parser.add_argument("--rig-note", metavar="TEXT", default=None,
                         help="anything about the rig the provenance should say (pump model, syringe, ...)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.set_defaults(func=run)
