@@ -137,8 +137,7 @@ def planned_volume_ml(actuator: Actuator, settings: SessionSettings) -> tuple[fl
 def specimen_scene(scene: Scene, settings: SessionSettings, index: int, actuator: Actuator) -> Scene:
     """The scene for specimen `index` (0-based), as the module docstring says."""
     limits = pump_limits(scene)
-    base_seed = scene.seed if settings.seed is None else settings.seed
-    seed = base_seed + index
+    seed = specimen_scene_seed(scene, settings, index)
     modules = settings.truth_library or settings.prior_library
     dry = settings.fill == "pump"
     syringe = simulated_syringe(scene, settings)
@@ -177,6 +176,11 @@ def specimen_scene(scene: Scene, settings: SessionSettings, index: int, actuator
     duration = max(scene.duration_s, DURATION_FACTOR * planned_seconds(actuator, settings))
     return replace(scene, design=settings.design, seed=seed, nodes=tuple(nodes),
                    until=PROTOCOL_NODE, twin=twin, duration_s=duration)
+
+
+def specimen_scene_seed(scene: Scene, settings: SessionSettings, index: int) -> int:
+    """The simulator's draw of specimen `index`: the first specimen's seed, counted up."""
+    return (scene.seed if settings.seed is None else settings.seed) + index
 
 
 def planned_seconds(actuator: Actuator, settings: SessionSettings) -> float:
@@ -251,6 +255,26 @@ class SpecimenProgress:
                               f"{at.elapsed_s:.1f} s run")
 
 
+def describe_rig(scene: Scene) -> dict:
+    """The rig as the scene describes it: hardware, pump and syringe, sensor (provenance)."""
+    rig: dict = {"hardware": scene.hardware, "scene": scene.name}
+    for node in scene.nodes:
+        p = node.parameters
+        if node.kind.name == "pump":
+            rig["pump"] = {k: p[k] for k in ("protocol", "port", "address", "syringe_volume_ml",
+                                             "syringe_diameter_mm") if k in p}
+        elif node.kind.name == "pressure_sensor":
+            rig["sensor"] = {"part": "Honeywell ASDXRRX015PDAA5 (+-15 psi)",
+                             **{k: p[k] for k in ("port", "calibration_file") if k in p}}
+        elif node.kind.name == "sim":
+            rig["pump"] = {"simulated": True, **{k: p[k] for k in ("syringe_capacity_ml", "sample_period_s",
+                                                                   "mode", "noise_kpa") if k in p}}
+    if scene.hardware == "twins":
+        rig["twin"] = {k: v for k, v in (scene.twin or {}).items() if k != "library"}
+        rig["twin_time_scale"] = scene.twin_time_scale
+    return rig
+
+
 def run_session(scene: Scene, settings: SessionSettings, actuator: Actuator, out: Path,
                 operator: Operator, progress: bool = True) -> list[SpecimenRun]:
     """Every specimen in turn; stops at the first that failed or was interrupted."""
@@ -263,7 +287,8 @@ def run_session(scene: Scene, settings: SessionSettings, actuator: Actuator, out
         report = run_scene(specimen_scene(scene, settings, index, actuator), folder,
                            progress=SpecimenProgress(operator, specimen) if progress else None)
         run = SpecimenRun(specimen, folder, report)
-        (folder / PROTOCOL_RECORD).write_text(json.dumps(_json_safe(run.protocol), indent=1))
+        record = {**run.protocol, "rig": describe_rig(scene), "seed": specimen_scene_seed(scene, settings, index)}
+        (folder / PROTOCOL_RECORD).write_text(json.dumps(_json_safe(record), indent=1))
         runs.append(run)
         operator.say(f"{specimen}: {run.protocol.get('outcome', report['stopped'])}")
         if report["stopped"] == "interrupted":

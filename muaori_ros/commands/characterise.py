@@ -119,8 +119,6 @@ def run(args: argparse.Namespace) -> int:
     if args.truth_library:
         from ..model.library import load_library
         load_library(args.truth_library)          # a bad truth library is bad input, now
-    if len(args.tip_track) > len(ids):
-        raise MuaoriError(f"{len(args.tip_track)} --tip-track files for {len(ids)} specimens")
     scene = load_scene(args.scene)
     settings = SessionSettings(design=str(actuator.design), specimen_ids=ids, cycles=args.cycles,
                                rate_ml_min=args.rate, margin_kpa=args.margin_kpa, fill=args.fill,
@@ -130,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
     if args.refit is not None:
         runs_dir = args.refit
         ids = _refit_ids(runs_dir, args)
-    else:
+    if len(args.tip_track) > len(ids):
+        raise MuaoriError(f"{len(args.tip_track)} --tip-track files for {len(ids)} specimens")
+    if args.refit is None:
         check_scene(scene, settings, actuator)
         check_folders(args.out, ids)
         _require_figures()
@@ -199,9 +199,15 @@ def _fit_and_write(args, actuator, scene, settings, runs_dir: Path, ids, operato
     from ..characterise.key_poses import fit_keys, read_tip_track, summarise_keys
     from ..characterise.measured_library import (measured_library_data, provenance_record,
                                                  write_measured_library)
+    from ..characterise.session import describe_rig
     from ..characterise.specimen_log import read_specimen
     _require_figures()
-    tracks = [read_tip_track(path) for path in args.tip_track]
+    try:
+        tracks = [read_tip_track(path) for path in args.tip_track]
+    except MuaoriError as exc:
+        if args.refit is not None:
+            raise
+        raise MuaoriError(f"{exc}; the runs are kept: fit them with --refit {runs_dir}") from None
     operator.say(f"fitting {len(ids)} specimen{'s' if len(ids) > 1 else ''}")
     logs = [read_specimen(actuator, specimen, runs_dir / specimen) for specimen in ids]
     curves = fit_curves(actuator, logs)
@@ -215,7 +221,10 @@ def _fit_and_write(args, actuator, scene, settings, runs_dir: Path, ids, operato
             _clip_bends(fit, actuator.library.theta_max_deg)
     rests = [stack_rest_volume_ml(actuator, curve) for curve in curves]
     specimens = [_specimen_record(log, runs_dir, args.out) for log in logs]
-    rig = _rig(scene, logs, args.rig_note)
+    # the rig the runs were made on (a refit's runs say so in their record)
+    rig = dict(logs[0].protocol.get("rig") or describe_rig(scene))
+    if args.rig_note:
+        rig["note"] = args.rig_note
     provenance = provenance_record(
         design=str(actuator.design), type_names=list(fits), specimens=specimens, cycles=args.cycles,
         rate_ml_min=args.rate, margin_kpa=args.margin_kpa, rig=rig, prior=actuator.library,
@@ -261,27 +270,6 @@ def _specimen_record(log, runs_dir: Path, out: Path) -> dict:
             "tube_resistance_kpa_per_ml_min": round(config.tube_resistance_kpa_per_ml_min, 5),
             "tube_tau_s": round(config.tube_tau_s, 5),
             "noise_kpa": None if log.noise_kpa is None else round(float(log.noise_kpa), 4)}
-
-
-def _rig(scene, logs, note: str) -> dict:
-    """The rig as the scene describes it (pump, syringe, sensor) and the tube as measured."""
-    rig: dict = {"hardware": scene.hardware, "scene": scene.name}
-    for node in scene.nodes:
-        p = node.parameters
-        if node.kind.name == "pump":
-            rig["pump"] = {k: p[k] for k in ("protocol", "port", "address", "syringe_volume_ml",
-                                             "syringe_diameter_mm") if k in p}
-        elif node.kind.name == "pressure_sensor":
-            rig["sensor"] = {"part": "Honeywell ASDXRRX015PDAA5 (+-15 psi)",
-                             **{k: p[k] for k in ("port", "calibration_file") if k in p}}
-        elif node.kind.name == "sim":
-            rig["pump"] = {"simulated": True, **{k: p[k] for k in ("syringe_capacity_ml", "sample_period_s",
-                                                                   "mode", "noise_kpa") if k in p}}
-    if scene.hardware == "twins":
-        rig["twin"] = {k: v for k, v in (scene.twin or {}).items() if k not in ("library",)}
-    if note:
-        rig["note"] = note
-    return rig
 
 
 def _login() -> str:
