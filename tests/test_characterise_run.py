@@ -130,3 +130,26 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.0
     assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.0
     assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.1)
+
+
+def test_a_module_that_does_not_snap_before_the_limit_ends_safely_without_a_library(tmp_path, capsys):
+    """Printed 4 mm modules that would snap only at 55 kPa: the protocol stops at the library's
+    structural limit less its guard (49 kPa), brings the pressure back and names the group."""
+    truth = yaml.safe_load(load_library().path.read_text())
+    four = truth["module_types"]["4"]
+    four["structural_limits_kpa"]["max"]["value"] = 70.0
+    four["thresholds_kpa"]["plus"].update(mean=55.0, spread=0.1)
+    (tmp_path / "late.yaml").write_text(yaml.safe_dump(truth))
+    out = tmp_path / "out"
+    status = main(["characterise", "[4//1]", "--truth-library", str(tmp_path / "late.yaml"),
+                   "--specimens", "2", "--cycles", "1", "--rate", "30", "--fill", "prefilled",
+                   "--out", str(out), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert status == 1 and report["failed"] and report["library"] is None
+    assert report["fault"]["kind"] == "missing_snap" and report["fault"]["specimen"] == "S1"
+    assert "no outward snap of Delta 4 mm" in report["fault"]["message"]
+    assert "structural limit (49 kPa)" in report["fault"]["message"]
+    assert not (out / "library.yaml").exists() and not (out / "S2").exists()   # the session stopped
+    record = json.loads((out / "S1" / "protocol.json").read_text())
+    assert record["phase"] == "aborted" and record["legs"][-1]["phase"] == "safe_return"
+    assert abs(record["legs"][-1]["pressure_end_kpa"]) < 4.0          # back towards 0 kPa

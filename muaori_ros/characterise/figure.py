@@ -3,7 +3,8 @@
 Left, cavity pressure (tube-corrected) against the cavity's volume from rest: for each cycle
 its loop, the mean over specimens as a line and one standard deviation over specimens
 shaded (each specimen's inflation and deflation legs resampled on a common volume grid);
-every specimen's loops faintly behind; each group's thresholds marked at their mean
+every specimen's loops faintly behind (the fill, at 0 kPa, left out); each group's
+thresholds (the snaps the calibration counts) marked at their mean
 pressure and volume with error bars of one standard deviation over specimens. Right, the
 table of the numbers fitted per module type. Written as PNG and SVG.
 """
@@ -60,7 +61,10 @@ def characterisation_figure(logs: list[SpecimenLog], rests: list[float], fits: d
     plt = pyplot()
     fig, (ax, table_ax) = plt.subplots(1, 2, figsize=(13, 6.5), gridspec_kw={"width_ratios": [3, 2]})
     for log, rest in zip(logs, rests):
-        ax.plot(_relative_volume(log, rest)[log.leg >= 0], log.cavity_kpa[log.leg >= 0],
+        sweeps = [i for i, leg in enumerate(log.protocol.get("legs", []))
+                  if leg["phase"] in ("inflating", "deflating")]
+        shown = np.isin(log.leg, sweeps)     # the fill (at 0 kPa) would squash the loops
+        ax.plot(np.where(shown, _relative_volume(log, rest), np.nan), log.cavity_kpa,
                 color="0.8", lw=0.5, zorder=1)
     cycles = sorted({leg["cycle"] for log in logs for leg in log.protocol.get("legs", [])
                      if leg["phase"] in ("inflating", "deflating")})
@@ -96,8 +100,9 @@ def _mark_thresholds(ax, logs: list[SpecimenLog], rests: list[float]) -> None:
         start = float(log.pumped_ml[0]) if start is None or not math.isfinite(start) else start
         mine: dict[tuple, list[tuple[float, float]]] = {}
         for event in log.events:
-            if event.attribution.delta_mm is None:
-                continue
+            units = event.units_in_hindsight if event.units_in_hindsight is not None else event.attribution.units
+            if event.attribution.delta_mm is None or event.attribution.fault or not units:
+                continue        # what the calibration does not count (a false alarm in hindsight)
             key = (event.attribution.delta_mm, event.snap.direction)
             volume = event.snap.volume_ml - start - log.node_compliance_ml_per_kpa * event.snap.sensor_pressure_kpa
             mine.setdefault(key, []).append((volume - offset, event.snap.pressure_before_kpa))
