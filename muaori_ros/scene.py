@@ -178,6 +178,17 @@ def _twin_settings(node: Any, path: Path, hardware: str) -> dict[str, Any] | Non
     return settings
 
 
+def with_library(scene: Scene, library: str | Path) -> Scene:
+    """The scene with `library` for every node that takes one (the sim node's plant, and the
+    twins' plant, included): `muaori run --library`, a lab's own modules everywhere."""
+    from dataclasses import replace
+    path = str(Path(library).expanduser().resolve())
+    nodes = tuple(replace(node, parameters={**node.parameters, "library": path})
+                  if "library" in node.kind.scene_parameters else node for node in scene.nodes)
+    twin = {**scene.twin, "library": path} if scene.twin is not None else None
+    return replace(scene, library=path, nodes=nodes, twin=twin)
+
+
 def scene_nodes(scene: Scene) -> list[tuple[str, str, dict[str, Any]]]:
     """(node name, executable, parameters) for every node the scene starts: what the launch
     files hand to launch_ros and what `muaori run` builds in-process."""

@@ -9,12 +9,10 @@ from cli import muaori
 from muaori_ros.cli import main
 from muaori_ros.model.actuator import load_actuator
 from muaori_ros.model.library import load_library
-from muaori_ros.runner import run_scene
-from muaori_ros.scene import load_scene
+from muaori_ros.runner import build_graph, run_scene
+from muaori_ros.scene import load_scene, with_library
 from sim_driver.batch import (closed_loop_scene, leg_outcome, specimen_truth, type_truth,
                               write_batch_library)
-from sim_driver.parameters import PlantParameters
-from sim_driver.plant import Plant
 
 DESIGN = "[3//1]"
 SEED = 40
@@ -74,7 +72,16 @@ def test_a_folder_holding_a_library_is_refused(characterised, capsys):
     assert "already holds 'library.yaml'" in error and error.count("\n") == 1
 
 
-def test_every_verb_takes_the_measured_library(characterised, capsys):
+def write_scene(tmp_path, design):
+    """A five-second scene with just the sim node (quasi-static, 20 Hz)."""
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump({"name": "t", "design": design, "seed": 2, "hardware": "sim", "duration_s": 5,
+                                    "nodes": {"sim": {"parameters": {"mode": "quasi-static",
+                                                                     "sample_period_s": 0.05}}}}))
+    return path
+
+
+def test_every_verb_takes_the_measured_library(characterised, capsys, tmp_path):
     _, _, out, _ = characterised
     library = str(out / "library.yaml")
     for verb in (["states", DESIGN], ["plan", DESIGN, "--state", "1"], ["sim", DESIGN],
@@ -83,11 +90,20 @@ def test_every_verb_takes_the_measured_library(characterised, capsys):
         report = json.loads(capsys.readouterr().out)
         if verb[0] == "sim":
             assert [s["direction"] for s in report["snaps"]] == ["+", "-"]
-    # the simulator's plant builds its units from the measured curves (and their spreads)
+    # `muaori run --library`: every node on it, and the simulator's plant builds its units from
+    # the measured curves (and their spreads)
     measured = load_library(library).module_type(3).cavity
-    plant = Plant(load_actuator(DESIGN, library), PlantParameters(), seed=3)
+    scene = with_library(load_scene(write_scene(tmp_path, design=DESIGN)), library)
+    graph = build_graph(scene)
+    try:
+        plant = graph.nodes["sim"][0].plant
+    finally:
+        graph.shutdown()
     assert plant.unit_cavities[0].rest_volume_ml == pytest.approx(measured.rest_volume_ml, rel=0.05)
     assert plant.unit_cavities[0].compliance_ml_per_kpa == pytest.approx(measured.compliance_ml_per_kpa, rel=0.1)
+    assert main(["run", str(write_scene(tmp_path, design=DESIGN)), "--library", library,
+                 "--out", str(tmp_path / "run"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["topics"]["/muaori/pressure"] == 100
 
 
 def leg_errors(batch, library, target_mm, seed, out):

@@ -35,3 +35,7 @@ nodes:
       rate_ml_min: 10.0
       cycles: 3
       margin_kpa: 3.0
+      # the pump side's own limits (`muaori characterise` copies them from it; a launch
+      # file starts the node with these)
+      max_volume_ml: 90.0
+      min_volume_ml: -40.0

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..runner import LiveOptions, run_scene
-from ..scene import load_scene, shipped_scenes
+from ..scene import load_scene, shipped_scenes, with_library
 from ..errors import MuaoriError
 from ..live.address import parse_address
 from .common import check_option, format_table, print_json
@@ -31,6 +31,9 @@ def register(subparsers) -> None:
                              + ", ".join(shipped_scenes()))
     parser.add_argument("--out", metavar="DIR", type=Path, default=None,
                         help="output folder for the bag (default runs/<scene>-<UTC time>)")
+    parser.add_argument("--library", metavar="FILE", default=None,
+                        help="module library for every node of the scene, the simulator's plant "
+                             "included (default: the scene's)")
     parser.add_argument("--duration", metavar="S", type=float, default=None,
                         help="run this long instead of the scene's duration_s")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -83,6 +86,10 @@ def _live_options(args: argparse.Namespace, scene) -> LiveOptions | None:
 
 def run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
+    if args.library is not None:
+        from ..model.library import load_library
+        load_library(args.library)          # a bad library is bad input, before the run
+        scene = with_library(scene, args.library)
     check_option("--duration", args.duration, above=0.0)
     check_option("--speed", args.speed, above=0.0)
     live = _live_options(args, scene)
