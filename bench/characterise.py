@@ -3,10 +3,11 @@
 1. A hidden "true" library is drawn about the shipped one (sim_driver.batch: thresholds
    within +-1.5 kPa, compliance +-20 %, volumes +-10 %, keys shifted; specimen-to-specimen
    spreads and a unit's own scatter from cycle to cycle).
-2. `muaori characterise DESIGN --truth-library ...` runs on the simulator (and, unless
-   --skip-twins, on the serial twins), as a user runs it; its fits are scored against the
-   true mean of the specimens it characterised (the plants' own draws): thresholds (kPa),
-   compliance, rest volume, stiffening and pop volume (%).
+2. `muaori characterise DESIGN --truth-library ...` runs on the simulator and on the serial
+   twins, as a user runs it; its fits are scored against the true mean of the specimens it
+   characterised (the plants' own draws): thresholds (kPa), compliance, rest volume,
+   stiffening and pop volume (%). Each rig twice: with the tube's R its scene declares, and
+   refitted with R estimated from each run's own log (`--tube-resistance estimate`).
    The twins run on the wall clock (2x): on a busy machine run that part on its own,
    unniced (`--part twins`); `--part sim` does the rest.
 3. A tracker twin records each simulated specimen's tip (sim_driver.tracker), and
@@ -168,8 +169,11 @@ def main() -> None:
         sim = characterise(common + ["--specimens", str(args.specimens), "--seed", str(first_seed),
                                      "--out", str(work / "sim")])
         timings["simulator"] = time.monotonic() - start
-        fit_rows.append(score_fits("simulator", sim, args.design, batch,
-                                   [first_seed + k for k in range(args.specimens)]))
+        seeds = [first_seed + k for k in range(args.specimens)]
+        fit_rows.append(score_fits("simulator", sim, args.design, batch, seeds))
+        estimated = characterise([args.design, "--refit", str(work / "sim"), "--tube-resistance",
+                                  "estimate", "--out", str(work / "sim_r_estimated")])
+        fit_rows.append(score_fits("simulator, R from log", estimated, args.design, batch, seeds))
         print_fits(fit_rows, args.design, args.batch_seed)
     if args.part in ("all", "twins"):
         start = time.monotonic()
@@ -179,9 +183,13 @@ def main() -> None:
                               "--specimens", str(args.twins_specimens), "--seed", str(twins_seed),
                               "--out", str(work / "twins")])
         timings["twins"] = time.monotonic() - start
-        fit_rows.append(score_fits("serial twins", twins, args.design, batch,
-                                   [twins_seed + k for k in range(args.twins_specimens)]))
-        print_fits(fit_rows[-1:], args.design, args.batch_seed)
+        seeds = [twins_seed + k for k in range(args.twins_specimens)]
+        fit_rows.append(score_fits("serial twins", twins, args.design, batch, seeds))
+        if not twins.get("failed"):     # the same runs, R from their own logs instead
+            estimated = characterise([args.design, "--refit", str(work / "twins"), "--tube-resistance",
+                                      "estimate", "--out", str(work / "twins_r_estimated")])
+            fit_rows.append(score_fits("twins, R from log", estimated, args.design, batch, seeds))
+        print_fits(fit_rows[-2:], args.design, args.batch_seed)
     if args.part == "twins":
         path = write_results("characterise_twins", fit_rows, {"wall_seconds": timings, "work": str(work),
                                                               "arguments": vars(args)})

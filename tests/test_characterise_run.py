@@ -133,6 +133,9 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     batch = write_batch_library(tmp_path / "batch.yaml", seed=12)
     scene = yaml.safe_load(load_scene("characterise_twins").path.read_text())
     scene["twin_time_scale"] = 10.0
+    # a second of a loaded machine's wall is 10 s of plant: the protocol's watch on a silent
+    # estimator (10 s) would take a stall of the whole process for a dead estimator
+    scene["nodes"]["characterise"]["parameters"]["estimator_silence_s"] = 30.0
     scene_path = tmp_path / "twins.yaml"
     scene_path.write_text(yaml.safe_dump(scene))
     report = muaori("characterise", "[2//1]", "--scene", scene_path, "--truth-library", batch,
@@ -143,8 +146,10 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     fitted = report["types"]["2"]
     assert load_library(tmp_path / "out" / "library.yaml").provenance["rig"]["hardware"] == "twins"
     assert "rest_volume_ml" not in fitted["cavity"] and not fitted["rest_volume_measured"]
-    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.0
-    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.0
+    # at 10x the tube's R from the log and the snaps' timing scatter (the bench, at the shipped
+    # scene's 2x, holds 0.2 kPa)
+    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.5
+    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.5
     assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.1)
 
 
@@ -160,8 +165,10 @@ def test_a_module_that_does_not_snap_before_the_limit_ends_safely_without_a_libr
     status = main(["characterise", "[4//1]", "--truth-library", str(tmp_path / "late.yaml"),
                    "--specimens", "2", "--cycles", "1", "--rate", "30", "--fill", "prefilled",
                    "--out", str(out), "--json"])
-    report = json.loads(capsys.readouterr().out)
-    assert status == 1 and report["failed"] and report["library"] is None
+    captured = capsys.readouterr()
+    assert status == 1 and captured.out, captured.err
+    report = json.loads(captured.out)
+    assert report["failed"] and report["library"] is None
     assert report["fault"]["kind"] == "missing_snap" and report["fault"]["specimen"] == "S1"
     assert "no outward snap of Delta 4 mm" in report["fault"]["message"]
     assert "structural limit (49 kPa)" in report["fault"]["message"]

@@ -255,6 +255,17 @@ class SpecimenProgress:
                               f"{at.elapsed_s:.1f} s run")
 
 
+def declared_tube(scene: Scene) -> dict:
+    """The tube's resistance as the scene declares it (its estimator's parameter, > 0), which
+    the fits correct with; {} where it declares none (then it is estimated from the log)."""
+    for node in scene.nodes:
+        resistance = node.parameters.get("tube_resistance_kpa_per_ml_min", 0.0) \
+            if node.kind.name == "estimator" else 0.0
+        if resistance > 0:
+            return {"resistance_kpa_per_ml_min": float(resistance), "source": f"scene {scene.name}"}
+    return {}
+
+
 def describe_rig(scene: Scene) -> dict:
     """The rig as the scene describes it: hardware, pump and syringe, sensor (provenance)."""
     rig: dict = {"hardware": scene.hardware, "scene": scene.name}
@@ -287,7 +298,8 @@ def run_session(scene: Scene, settings: SessionSettings, actuator: Actuator, out
         report = run_scene(specimen_scene(scene, settings, index, actuator), folder,
                            progress=SpecimenProgress(operator, specimen) if progress else None)
         run = SpecimenRun(specimen, folder, report)
-        record = {**run.protocol, "rig": describe_rig(scene), "seed": specimen_scene_seed(scene, settings, index)}
+        record = {**run.protocol, "rig": describe_rig(scene), "seed": specimen_scene_seed(scene, settings, index),
+                  "tube": declared_tube(scene)}
         (folder / PROTOCOL_RECORD).write_text(json.dumps(_json_safe(record), indent=1))
         runs.append(run)
         operator.say(f"{specimen}: {run.protocol.get('outcome', report['stopped'])}")

@@ -2,7 +2,9 @@
 cavity pressure, cavity volume and branches.
 
 The bag is replayed as `muaori replay` replays a log (`control.replay.replay`): the tube's
-resistance R and lag tau estimated from the run's own pump starts, stops and reversals, the
+resistance R as the rig declares it (`--tube-resistance`, or the scene's estimator's) or else
+estimated, and its lag tau, from the run's own pump starts, stops and reversals (the estimate
+is kept beside a declared R, as a check), the
 snaps detected and attributed to groups, each with its number of units in hindsight, and the
 thresholds fitted per group (the calibration's fit). On top of that, per sample:
 
@@ -49,6 +51,7 @@ class SpecimenLog:
     thresholds: dict                  # per group (Delta mm): {"plus", "minus"}: ThresholdEstimate
     config: DetectorConfig            # the tube's R and lag the samples were corrected with
     noise_kpa: float | None
+    tube_estimate: object | None      # the replay's own TubeEstimate (None: no rate change)
     protocol: dict
     t_s: np.ndarray
     pumped_ml: np.ndarray
@@ -69,9 +72,11 @@ class SpecimenLog:
         return cycles[self.leg]
 
 
-def read_specimen(actuator: Actuator, specimen: str, run_dir: Path) -> SpecimenLog:
+def read_specimen(actuator: Actuator, specimen: str, run_dir: Path,
+                  tube_resistance_kpa_per_ml_min: float | None = None) -> SpecimenLog:
     """A specimen's folder (its bag and protocol record, as `muaori characterise` writes
-    them), read and replayed."""
+    them), read and replayed; R as given (NaN: estimated whatever the record declares), else
+    as the record declares it, else estimated."""
     bag = run_dir / "bag"
     record_path = run_dir / PROTOCOL_RECORD
     try:
@@ -82,13 +87,18 @@ def read_specimen(actuator: Actuator, specimen: str, run_dir: Path) -> SpecimenL
     except (OSError, ValueError) as exc:
         raise MuaoriError(f"specimen {specimen}: {record_path} cannot be read ({exc})") from None
     log = read_pump_bag(bag)
+    declared = tube_resistance_kpa_per_ml_min
+    if declared is None:
+        declared = (protocol.get("tube") or {}).get("resistance_kpa_per_ml_min")
+    elif math.isnan(declared):
+        declared = None
     if actuator.diagram.groups:
-        result = replay(actuator, log)
+        result = replay(actuator, log, resistance_kpa_per_ml_min=declared)
         replayed = (result.estimator.events, result.thresholds, result.config,
-                    result.estimator.detector.noise_kpa)
+                    result.estimator.detector.noise_kpa, result.tube)
     else:       # nothing snaps: the tube's estimate is all the replay has to give
-        config, _ = detector_config(log)
-        replayed = ([], {}, config, None)
+        config, tube = detector_config(log, declared)
+        replayed = ([], {}, config, None, tube)
     return specimen_log(actuator, specimen, str(bag), log, replayed, protocol)
 
 
@@ -96,7 +106,7 @@ def specimen_log(actuator: Actuator, specimen: str, bag: str, log: PumpLog, repl
                  protocol: dict) -> SpecimenLog:
     """The samples of a read log, with what the replay made of it (events, thresholds,
     detector settings, noise)."""
-    events, thresholds, config, noise = replayed
+    events, thresholds, config, noise, tube = replayed
     t, pumped, sensor = log.t_s, log.volume_ml, log.pressure_kpa
     flow = log.flow_ml_min if log.flow_ml_min is not None else np.gradient(pumped, t) * 60.0
     resistance = config.tube_resistance_kpa_per_ml_min
@@ -124,7 +134,7 @@ def specimen_log(actuator: Actuator, specimen: str, bag: str, log: PumpLog, repl
     notes = list(protocol.get("notes", []))
     if len(groups) and np.any(units.max(axis=0) < [sum(actuator.module_groups == i) for i in range(len(groups))]):
         notes.append("not every unit was seen to snap out")
-    return SpecimenLog(specimen, bag, list(events), thresholds, config, noise, protocol, t, pumped,
+    return SpecimenLog(specimen, bag, list(events), thresholds, config, noise, tube, protocol, t, pumped,
                        sensor, cavity_kpa, cavity_ml, units, np.sign(flow), usable, leg, filled, c1, notes)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import getpass
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -76,12 +77,29 @@ def register(subparsers) -> None:
     parser.add_argument("--refit", metavar="RUNS", type=Path, default=None,
                         help="run nothing: fit the specimens' runs already in folder RUNS (a DIR of "
                              "an earlier characterisation), e.g. with tip tracks recorded since")
+    parser.add_argument("--tube-resistance", metavar="KPA_PER_ML_MIN", type=_resistance, default=None,
+                        help="the rig's tube resistance R, the sensor's offset per unit of flow, that "
+                             "the fits correct with, or 'estimate': from each run's pump starts, "
+                             "stops and reversals (default: the scene's estimator's, else estimated)")
     parser.add_argument("--operator", metavar="NAME", default=None,
                         help="who characterised the modules (default: the login name)")
     parser.add_argument("--rig-note", metavar="TEXT", default=None,
                         help="anything about the rig the provenance should say (pump model, syringe, ...)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.set_defaults(func=run)
+
+
+def _resistance(text: str) -> float:
+    """A resistance in kPa per mL/min, or 'estimate' (NaN: estimate it from the log)."""
+    if text.strip().lower() == "estimate":
+        return math.nan
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'estimate', got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
 
 
 def _specimen_ids(args: argparse.Namespace) -> tuple[str, ...]:
@@ -209,7 +227,7 @@ def _fit_and_write(args, actuator, scene, settings, runs_dir: Path, ids, operato
             raise
         raise MuaoriError(f"{exc}; the runs are kept: fit them with --refit {runs_dir}") from None
     operator.say(f"fitting {len(ids)} specimen{'s' if len(ids) > 1 else ''}")
-    logs = [read_specimen(actuator, specimen, runs_dir / specimen) for specimen in ids]
+    logs = [read_specimen(actuator, specimen, runs_dir / specimen, args.tube_resistance) for specimen in ids]
     curves = fit_curves(actuator, logs)
     fits = fit_types(actuator, logs, curves)
     if tracks:
@@ -268,8 +286,20 @@ def _specimen_record(log, runs_dir: Path, out: Path) -> dict:
             "fill": log.protocol.get("fill"), "outcome": log.protocol.get("outcome"),
             "snaps": len(log.events),
             "tube_resistance_kpa_per_ml_min": round(config.tube_resistance_kpa_per_ml_min, 5),
+            "tube_resistance_source": _resistance_source(log),
+            "tube_resistance_estimated_kpa_per_ml_min": None if log.tube_estimate is None
+            else round(log.tube_estimate.resistance_kpa_per_ml_min, 5),
             "tube_tau_s": round(config.tube_tau_s, 5),
             "noise_kpa": None if log.noise_kpa is None else round(float(log.noise_kpa), 4)}
+
+
+def _resistance_source(log) -> str:
+    estimate = log.tube_estimate
+    if estimate is not None and log.config.tube_resistance_kpa_per_ml_min == estimate.resistance_kpa_per_ml_min:
+        return f"estimated from {estimate.n_changes} rate changes"
+    declared = (log.protocol.get("tube") or {}).get("source")
+    return "given (--tube-resistance)" if declared is None or log.config.tube_resistance_kpa_per_ml_min != \
+        (log.protocol.get("tube") or {}).get("resistance_kpa_per_ml_min") else f"declared by {declared}"
 
 
 def _login() -> str:
@@ -281,8 +311,12 @@ def _login() -> str:
 
 def _print_report(report: dict, fits, rows) -> None:
     print(f"design {report['design']}: {len(report['specimens'])} specimens")
-    print(format_table(["specimen", "cycles", "snaps", "R kPa/(mL/min)", "tau s", "outcome"],
+    print(format_table(["specimen", "cycles", "snaps", "R kPa/(mL/min)", "R from", "R estimated",
+                        "tau s", "outcome"],
                        [(s["id"], s["cycles"], s["snaps"], f"{s['tube_resistance_kpa_per_ml_min']:.4f}",
+                         s["tube_resistance_source"],
+                         "-" if s["tube_resistance_estimated_kpa_per_ml_min"] is None
+                         else f"{s['tube_resistance_estimated_kpa_per_ml_min']:.4f}",
                          f"{s['tube_tau_s']:.3f}", s["outcome"]) for s in report["specimens"]]))
     print()
     headers = ["fitted (mean ± standard error)"] + [("K" if n == "K" else f"Delta {n} mm") for n in fits]
