@@ -12,7 +12,7 @@ from ..design.search import METHODS, describe_result, make_evaluator, run_search
 from ..model.library import load_library
 from .common import check_option, format_table, print_json
 from .help import add_verb
-from .output import DONE, FAILED, add_force_argument, check_plot_file
+from .output import DONE, FAILED, add_force_argument, check_plot_file, files_read
 
 # What the figure of merit is, per objective: its name and unit, and its sign against Psi
 # (theta and deployment are maximised as Psi = -value).
@@ -82,7 +82,7 @@ def _progress(message: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_option("--tolerance-mm", args.tolerance_mm, above=0.0)
-    check_plot_file(args.plot, "--plot", force=args.force, reads=[args.library])
+    check_plot_file(args.plot, "--plot", force=args.force, reads=files_read(args))
     library = load_library(args.library)
     targets = [parse_target(text, i) for i, text in enumerate(args.target, start=1)] or None
     evaluator = make_evaluator(library, args.objective, targets, args.configurations,

@@ -19,7 +19,7 @@ from ..drivers.harvard_protocol import PROTOCOL_CHOICES, PROTOCOL_HELP
 from ..errors import MuaoriError
 from .common import format_table, print_json
 from .help import add_verb
-from .output import DONE, FAILED, add_force_argument, check_output_file
+from .output import DONE, FAILED, add_force_argument, check_output_file, files_read
 
 
 def register(subparsers) -> None:
@@ -208,7 +208,7 @@ def run_zero(args: argparse.Namespace) -> int:
 
     if args.samples < 3:
         raise MuaoriError("--samples must be at least 3")
-    check_output_file(args.out, "--out", force=args.force)
+    check_output_file(args.out, "--out", force=args.force, reads=files_read(args, args.sensor))
     print(f"hw zero: averaging {args.samples} samples on {args.sensor} ...", file=sys.stderr)
     with open_sensor(args.sensor, baudrate=args.sensor_baud) as reader:
         calibration = reader.calibrate_zero(args.samples, args.timeout, args.max_offset_kpa)

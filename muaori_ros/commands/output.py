@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 from pathlib import Path
 from typing import Iterable
 
@@ -73,15 +74,45 @@ def check_output_file(path: str | os.PathLike | None, option: str, *, force: boo
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{option} {target}: folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise OutputError(f"{option} {target}: folder {parent} is not writable")
+    why = _cannot_write(target, parent)
+    if why:
+        raise OutputError(f"{option} {target}: {why}")
     return target
+
+
+def _cannot_write(target: Path, parent: Path) -> str | None:
+    """Why `target` cannot be written (None if it can), found by trying: os.access says yes
+    to root for /sys and /proc, where creating a file fails. An existing file is opened for
+    writing without truncating it; a new one is tried as a temporary file beside it."""
+    try:
+        if target.exists():
+            os.close(os.open(target, os.O_WRONLY))
+        else:
+            handle, probe = tempfile.mkstemp(prefix=".muaori-probe-", dir=parent)
+            os.close(handle)
+            os.unlink(probe)
+    except OSError as exc:
+        where = f"file {target}" if target.exists() else f"folder {parent}"
+        return f"cannot write there ({where}: {exc.strerror or exc})"
+    return None
 
 
 def check_plot_file(path: str | os.PathLike | None, option: str, *, force: bool = False,
                     reads: Iterable[str | os.PathLike | None] = ()) -> Path | None:
     """check_output_file for a figure: also its format is one the plots can write."""
     return check_output_file(path, option, force=force, reads=reads, formats=PLOT_FORMATS)
+
+
+def check_link_path(path: str | os.PathLike, option: str,
+                    reads: Iterable[str | os.PathLike | None] = ()) -> Path:
+    """A symlink a verb creates (serve-sim's ports): an old symlink there is replaced, any
+    other file is refused, and so is a file the verb reads."""
+    target = Path(path)
+    if target.is_symlink():
+        return target
+    if target.exists():
+        raise OutputError(f"{option} {target} exists and is not a symlink; choose another path")
+    return check_output_file(target, option, reads=reads)
 
 
 def check_output_folder(path: str | os.PathLike, option: str, holds: str) -> Path:
@@ -92,9 +123,51 @@ def check_output_folder(path: str | os.PathLike, option: str, holds: str) -> Pat
     if (folder / holds).exists():
         raise OutputError(f"{option} {folder} already holds {holds!r}; choose another folder")
     existing = next((p for p in (folder, *folder.parents) if p.exists()), Path("."))
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
+    if not existing.is_dir() or _cannot_write(existing / ".probe", existing):
         raise OutputError(f"{option} {folder}: cannot create it inside {existing}")
     return folder
+
+
+def files_read(args: argparse.Namespace, *others: str | os.PathLike | None) -> list[Path]:
+    """Every file a verb reads, named or implied, which no output of it may replace: the
+    design file a design name resolves to, the library (the shipped one when --library is
+    not given), a scene with the design, library and parameter files it names, and `others`
+    (logs, bags, ports)."""
+    from ..model.design import design_file
+    from ..paths import config_dir, default_library_path
+
+    reads: list[Path] = [Path(p) for p in others if p is not None]
+    design = getattr(args, "design", None)
+    if isinstance(design, str):
+        reads.append(design_file(design, config_dir() / "designs"))
+    if hasattr(args, "library"):
+        reads.append(Path(args.library) if args.library else default_library_path())
+    scene = getattr(args, "scene", None)
+    if isinstance(scene, str) and scene:
+        reads += _scene_files(scene)
+    return [p for p in reads if p is not None]
+
+
+def _scene_files(spec: str) -> list[Path]:
+    from ..errors import SceneError
+    from ..model.design import design_file
+    from ..paths import config_dir, default_library_path
+    from ..scene import load_scene, scene_path
+
+    try:
+        path = scene_path(spec)
+        scene = load_scene(path)
+    except SceneError:
+        return []        # the verb reports the scene's error when it reads it
+    files = [path, Path(scene.library) if scene.library else default_library_path(),
+             design_file(scene.design, config_dir() / "designs") if scene.design else None]
+    for raw in (scene.raw.get("nodes") or {}).values():
+        for file in ((raw or {}).get("parameter_files") or []) if isinstance(raw, dict) else []:
+            for candidate in (Path(file), config_dir() / file, path.parent / file):
+                if candidate.is_file():
+                    files.append(candidate)
+                    break
+    return files
 
 
 def _inside(target: Path, folder: Path) -> bool:

@@ -10,7 +10,7 @@ from ..io import messages, topics
 from ..io.bag import read_bag
 from .common import print_json
 from .help import add_verb
-from .output import add_force_argument, check_plot_file
+from .output import add_force_argument, check_plot_file, files_read
 
 
 def register(subparsers) -> None:
@@ -25,9 +25,14 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
+def bag_folder(folder: Path) -> Path:
+    """The bag of a run folder (`RUN/bag`), or RUN when it is the bag."""
+    return folder / "bag" if (folder / "bag").is_dir() else folder
+
+
 def read_run(folder: Path) -> dict:
     """The series a run figure needs, decoded from its bag."""
-    bag = folder / "bag" if (folder / "bag").is_dir() else folder
+    bag = bag_folder(folder)
     if not bag.is_dir():
         raise BagError(f"{folder} holds no bag (give the folder of `muaori run --out`)")
     run = {"name": folder.name, "design": "", "pressure_t_s": [], "pressure_kpa": [], "snaps": [],
@@ -98,7 +103,10 @@ def _mark_reached(run: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     if not args.run.is_dir():
         raise BagError(f"{args.run} is not a folder (give the folder of `muaori run --out`)")
-    out = str(check_plot_file(args.out or args.run / "run.png", "--out", force=args.force))
+    bag = bag_folder(args.run)
+    run_folder = bag.parent if bag == args.run else args.run   # RUN may be the bag itself
+    out = str(check_plot_file(args.out or run_folder / "run.png", "--out", force=args.force,
+                              reads=files_read(args, bag)))
     data = read_run(args.run)
     from ..plots.run import plot_run
     plot_run(data, out)

@@ -20,7 +20,7 @@ from ..io.bag import looks_like_bag
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
 from .common import actuator_from_args, check_option, format_table, print_json
 from .help import add_verb
-from .output import add_force_argument, check_output_file, check_plot_file
+from .output import add_force_argument, check_output_file, check_plot_file, files_read
 
 PUMP_LOG_LOGGER = "muaori_ros.io.pump_log"
 BAG_LOGGER = "muaori_ros.io.bag"        # a bag cut off: the pump log reports it as a problem
@@ -200,9 +200,8 @@ def run(args: argparse.Namespace) -> int:
     check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
     check_option("--noise-kpa", args.noise_kpa, above=0.0)
     paths = log_paths(args.log)
-    reads = [*paths, args.library, args.design]
-    check_output_file(args.write_library, "--write-library", force=args.force,
-                      reads=reads + [_default_library(args.library)])
+    reads = files_read(args, *paths)
+    check_output_file(args.write_library, "--write-library", force=args.force, reads=reads)
     check_plot_file(args.plot, "--plot", force=args.force, reads=reads)
     if args.write_library and args.plot and Path(args.write_library) == Path(args.plot):
         raise MuaoriError("--write-library and --plot name the same file")
@@ -231,12 +230,6 @@ def run(args: argparse.Namespace) -> int:
         print()
     _print_thresholds(report, len(reports))
     return 0
-
-
-def _default_library(library: str | None) -> str:
-    """The library read: the one given, or the shipped one (never to be written over)."""
-    from ..paths import default_library_path
-    return library or str(default_library_path())
 
 
 def _count(n: int, noun: str) -> str:

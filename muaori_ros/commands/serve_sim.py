@@ -20,6 +20,7 @@ from ..drivers import harvard_protocol as hp
 from ..errors import MuaoriError, SceneError
 from .common import actuator_from_args, add_design_arguments, check_option, print_json
 from .help import add_verb
+from .output import check_link_path, files_read
 
 log = logging.getLogger(__name__)
 
@@ -169,6 +170,10 @@ def scene_plant(spec: str):
 def run(args: argparse.Namespace) -> int:
     from sim_driver.pty_link import PtyServer
 
+    if args.pump_link == args.sensor_link:
+        raise MuaoriError("--pump-link and --sensor-link name the same path")
+    for option, link in (("--pump-link", args.pump_link), ("--sensor-link", args.sensor_link)):
+        check_link_path(link, option, reads=files_read(args))
     plant, pump, sensor = build_twins(args)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -8,7 +8,7 @@ import sys
 from ..errors import SimulationError
 from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 from .help import add_verb
-from .output import DONE, FAILED, add_force_argument, check_output_file
+from .output import DONE, FAILED, add_force_argument, check_output_file, files_read
 
 
 MAX_LEAK_ML_MIN = 1e6
@@ -70,13 +70,13 @@ def _cycle(text: str) -> tuple[float, float]:
 
 def simulate(args: argparse.Namespace) -> dict:
     """Run the scene the arguments describe; the report as plain data (and the trace)."""
+    check_output_file(args.csv, "--csv", force=args.force, reads=files_read(args))
     from sim_driver.cycle import check_cycle, default_cycle_kpa, run_cycle, syringe_for_cycle
     from sim_driver.parameters import Faults, PlantParameters
     from sim_driver.plant import Plant
 
     from ..control.planner import structural_limits_kpa
 
-    check_output_file(args.csv, "--csv", force=args.force, reads=[args.design, args.library])
     # far beyond any leak (the cavity empties in milliseconds), and beyond it the solver's
     # numbers overflow
     check_option("--leak", args.leak, at_least=0.0, at_most=MAX_LEAK_ML_MIN)

@@ -11,7 +11,7 @@ from ..model.kinematics import tip_metrics
 from ..model.pressure_path import plan_pressure_path
 from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 from .help import add_verb
-from .output import add_force_argument, check_plot_file
+from .output import add_force_argument, check_plot_file, files_read
 
 
 def register(subparsers) -> None:
@@ -64,7 +64,7 @@ def describe_states(actuator: Actuator, margin_sigma: float = 2.0) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     check_option("--margin-sigma", args.margin_sigma, at_least=0.0)
-    check_plot_file(args.plot, "--plot", force=args.force, reads=[args.design, args.library])
+    check_plot_file(args.plot, "--plot", force=args.force, reads=files_read(args))
     actuator = actuator_from_args(args)
     report = describe_states(actuator, args.margin_sigma)
     if args.plot:

@@ -107,15 +107,24 @@ def parse_design(text: str) -> Design:
     return Design(tuple(parse_module(part, i) for i, part in enumerate(inner.split(";"), start=1)))
 
 
+def design_file(spec: str, designs_dir: Path | None = None) -> Path | None:
+    """The file a design spec names (a design YAML file, or a shipped design's file by its
+    name), or None for a design text or a name that names no file."""
+    if spec.strip().startswith("["):
+        return None
+    path = Path(spec)
+    if not path.is_file() and designs_dir is not None:
+        path = designs_dir / f"{spec}.yaml"
+    return path if path.is_file() else None
+
+
 def load_design(spec: str, designs_dir: Path | None = None) -> Design:
     """A design from its text form, a design YAML file, or the name of a shipped design."""
     stripped = spec.strip()
     if stripped.startswith("["):
         return parse_design(stripped)
-    path = Path(spec)
-    if not path.is_file() and designs_dir is not None:
-        path = designs_dir / f"{spec}.yaml"
-    if not path.is_file():
+    path = design_file(spec, designs_dir)
+    if path is None:
         shipped = sorted(p.stem for p in designs_dir.glob("*.yaml")) if designs_dir else []
         names = f", or one of the shipped designs: {', '.join(shipped)}" if shipped else ""
         raise DesignError(f"{spec!r} is neither a design text like '[2//3;4//6]' nor a design "
