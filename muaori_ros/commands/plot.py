@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import BagError
 from ..io import messages, topics
-from ..io.bag import read_bag
+from ..io.bag import read_bag, recorded_design
 from .common import print_json
 from .help import add_verb
 from .output import add_force_argument, check_plot_file, files_read
@@ -73,19 +73,9 @@ def read_run(folder: Path) -> dict:
                                  "point_goal": math.isfinite(message.predicted_error),
                                  "tip_mm": tip.tolist() if all(map(math.isfinite, tip)) else None})
     run["state_labels"] = dict(sorted(labels.items()))   # only the states the run believed
-    run["design"] = run["design"] or _recorded_design(bag)
+    run["design"] = run["design"] or recorded_design(bag) or ""
     _mark_reached(run)
     return run
-
-
-def _recorded_design(bag: Path) -> str:
-    """The design `muaori run` noted in the bag's metadata (custom_data), or ''."""
-    import yaml
-    try:
-        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-        return str(info.get("custom_data", {}).get("muaori.design", ""))
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
-        return ""   # a cut bag has no metadata.yaml: the figure says the design is unknown
 
 
 def _mark_reached(run: dict) -> None:

@@ -26,7 +26,9 @@ PUMP_LOG_LOGGER = "muaori_ros.io.pump_log"
 BAG_LOGGER = "muaori_ros.io.bag"        # a bag cut off: the pump log reports it as a problem
 # Kinds of skipped rows as a person reads them (io.pump_log's LogProblem.kind).
 PROBLEM_KINDS = {"malformed": "malformed", "non_finite": "NaN or infinite", "truncated": "cut off",
+                 "out_of_range": "outside the sensor's range or a syringe's volume",
                  "duplicate": "duplicated time", "out_of_order": "time out of order"}
+SHOWN_SPANS = 5   # line spans printed per kind of problem; --json lists every one
 
 
 def register(subparsers) -> None:
@@ -41,8 +43,10 @@ def register(subparsers) -> None:
                         help="CSV pump log, a folder of them, or a rosbag2 bag directory "
                              "(/muaori/pressure and /muaori/pump/status); several logs are "
                              "replayed one by one and calibrated together")
-    parser.add_argument("--design", required=True, metavar="DESIGN",
-                        help="design text such as '[2//3;4//6]', a design file or a shipped name")
+    parser.add_argument("--design", metavar="DESIGN", default=None,
+                        help="design text such as '[2//3;4//6]', a design file or a shipped name; "
+                             "a bag records its design: it may be left out, and a bag of another "
+                             "design is refused (default: the bag's; required for a CSV log)")
     parser.add_argument("--library", metavar="FILE", default=None,
                         help="module library YAML (default: the shipped config/modules.yaml)")
     parser.add_argument("--columns", metavar="T,V,P", type=_triple, default=("t_s", "volume_ml",
@@ -183,12 +187,43 @@ def _read(path: str, args: argparse.Namespace):
             pump_log = read_pump_bag(path)
         else:
             pump_log = read_pump_log(path, PumpLogColumns(*args.columns, *args.units))
+    unusable = pump_log.unusable_reason()
+    if unusable:
+        raise MuaoriError(f"{path} is not a log to replay: {unusable}")
     # progress only: the rows skipped are listed once, in the report
     print(f"muaori replay: {len(pump_log)} samples from {path}", file=sys.stderr)
     return pump_log
 
 
+def design_for(given: str | None, paths: list[str]) -> str:
+    """The design to replay with: --design, checked against the design every bag records,
+    or, left out, the bags' own design. A mismatch is refused with both named."""
+    from ..io.bag import recorded_design
+    from ..model.actuator import load_actuator
+
+    def text(spec: str) -> str:
+        return str(load_actuator(spec).design)
+
+    recorded = {path: recorded_design(path) for path in paths if Path(path).is_dir()}
+    wanted = text(given) if given is not None else None
+    for path, spec in recorded.items():
+        if spec is None:
+            continue
+        if wanted is None:
+            wanted, given = text(spec), spec
+        elif text(spec) != wanted:
+            raise MuaoriError(f"bag {path} was recorded with design {text(spec)}"
+                              + (f" ({spec})" if text(spec) != spec else "")
+                              + f", not {wanted}: give its design (or leave --design out)")
+    if given is None:
+        without = [p for p in paths if recorded.get(p) is None]
+        raise MuaoriError(f"{without[0]} records no design: give --design DESIGN")
+    return given
+
+
 def run(args: argparse.Namespace) -> int:
+    paths = log_paths(args.log)
+    args.design = design_for(args.design, paths)
     actuator = actuator_from_args(args)
     if args.initial_state is None:
         initial = 0
@@ -199,7 +234,6 @@ def run(args: argparse.Namespace) -> int:
     check_option("--tube-tau-ms", args.tube_tau_ms, at_least=0.0)
     check_option("--tube-resistance", args.tube_resistance, at_least=0.0)
     check_option("--noise-kpa", args.noise_kpa, above=0.0)
-    paths = log_paths(args.log)
     reads = files_read(args, *paths)
     check_output_file(args.write_library, "--write-library", force=args.force, reads=reads)
     check_plot_file(args.plot, "--plot", force=args.force, reads=reads)
@@ -236,15 +270,17 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
-def _line_ranges(lines: list[int]) -> str:
-    """[52, 53, 54, 60] -> '52-54, 60'."""
+def _line_ranges(lines: list[int], shown: int = SHOWN_SPANS) -> str:
+    """[52, 53, 54, 60] -> '52-54, 60'; past `shown` spans, how many lines more."""
     spans: list[list[int]] = []
     for line in sorted(lines):
         if spans and line == spans[-1][1] + 1:
             spans[-1][1] = line
         else:
             spans.append([line, line])
-    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans)
+    text = ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans[:shown])
+    rest = sum(b - a + 1 for a, b in spans[shown:])
+    return text + (f" and {rest:,} more (--json lists them all)" if rest else "")
 
 
 def problem_summary(problems: list[dict], max_gaps: int = 5) -> list[str]:

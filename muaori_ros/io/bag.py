@@ -225,6 +225,21 @@ def is_complete(path: str | Path) -> bool:
     return True
 
 
+def custom_data(path: str | Path) -> dict[str, str]:
+    """The bag's metadata.yaml custom_data ({} when it has none or no metadata.yaml)."""
+    import yaml
+    try:
+        info = yaml.safe_load((Path(path) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}
+
+
+def recorded_design(path: str | Path) -> str | None:
+    """The design `muaori run` noted in the bag (custom_data muaori.design), or None."""
+    return custom_data(path).get("muaori.design") or None
+
+
 def _read_string(record: BytesIO) -> str:
     (size,) = struct.unpack("<I", record.read(4))
     return record.read(size).decode()

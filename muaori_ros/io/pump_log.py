@@ -7,6 +7,8 @@ bad row is skipped and reported with its line number and kind, the rows around i
 
 - wrong number of fields, or a value that is not a number (`malformed`);
 - NaN or infinite values (`non_finite`);
+- a pressure outside the sensor's range (the ASDX's +-15 psi: a reading past it is no
+  measurement) or a volume no syringe holds (`out_of_range`);
 - a time equal to the previous kept one (`duplicate`) or earlier (`out_of_order`);
 - a last line without its newline (`truncated`): the writer died mid-line, so even a line
   that parses may hold a cut number (`12.3` of `12.375`); it is dropped, not guessed at.
@@ -30,6 +32,9 @@ import numpy as np
 
 from .. import units
 from ..errors import LogError
+from ..sensors.asdx import AsdxTransfer
+
+_ASDX = AsdxTransfer()
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +46,14 @@ DEFAULT_COLUMNS = ("t_s", "volume_ml", "pressure_kpa")
 COLUMN_ALIASES = {"volume_ml": ("pumped_volume_ml",), "pressure_kpa": ("sensor_pressure_kpa",)}
 # A time step this many times the median step counts as a gap.
 GAP_FACTOR = 5.0
+# What a reading can be: the sensor's range (a log of this stack is read by an ASDX +-15 psi;
+# past it the part saturates), and a pumped volume of less than a cubic metre.
+PRESSURE_RANGE_KPA = (_ASDX.pmin_kpa, _ASDX.pmax_kpa)
+MAX_VOLUME_ML = 1e6
+# A log is unusable past this share of skipped rows, or with fewer usable samples than a
+# sweep needs to be seen (a few of the detector's 12-sample windows either side of a snap).
+MAX_SKIPPED_SHARE = 0.5
+MIN_SAMPLES = 100
 
 
 @dataclass(frozen=True)
@@ -134,6 +147,21 @@ class PumpLog:
             self.problems.append(LogProblem(0, "gap", f"gap of {end - start:.3g} s from "
                                                       f"{start:.6g} s to {end:.6g} s (samples kept)"))
 
+    def unusable_reason(self, max_skipped_share: float = MAX_SKIPPED_SHARE,
+                        min_samples: int = MIN_SAMPLES) -> str | None:
+        """Why the log cannot be replayed (None if it can): most of its rows skipped, or too
+        few samples to see a sweep. What a log is missing is never turned into certainty."""
+        read = len(self.rows) + len(self.skipped)
+        if read and len(self.skipped) > max_skipped_share * read:
+            kinds = ", ".join(f"{n} {kind.replace('_', ' ')}" for kind, n in self.problem_counts().items()
+                              if kind != "gap")
+            return (f"{len(self.skipped)} of {read} rows skipped ({kinds}): more than "
+                    f"{max_skipped_share:.0%} of the log is unusable")
+        if len(self.rows) < min_samples:
+            return (f"only {len(self.rows)} usable samples; a sweep needs at least "
+                    f"{min_samples} to be seen")
+        return None
+
     def problem_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
         for problem in self.problems:
@@ -191,6 +219,10 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
         if not all(math.isfinite(v) for v in values):
             skip(number, "non_finite", "a value is NaN or infinite")
             continue
+        why = out_of_range(values[2], values[1])
+        if why:
+            skip(number, "out_of_range", why)
+            continue
         if result.rows and values[0] <= result.rows[-1].t_s:
             previous = result.rows[-1]
             if values[0] == previous.t_s:
@@ -210,6 +242,16 @@ def parse_pump_log(text: str, columns: PumpLogColumns = PumpLogColumns(),
     for problem in result.problems:
         log.warning("%s: %s", source, problem.message)
     return result
+
+
+def out_of_range(pressure_kpa: float, volume_ml: float = 0.0) -> str | None:
+    """Why a reading is no measurement (None if it can be one)."""
+    low, high = PRESSURE_RANGE_KPA
+    if not low <= pressure_kpa <= high:
+        return f"pressure {pressure_kpa:.6g} kPa is outside the sensor's {low:.1f}..{high:.1f} kPa"
+    if not abs(volume_ml) <= MAX_VOLUME_ML:
+        return f"volume {volume_ml:.6g} mL is more than any syringe holds"
+    return None
 
 
 def find_gaps(t_s: np.ndarray, gap_factor: float = GAP_FACTOR) -> list[tuple[float, float]]:
@@ -402,6 +444,10 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
             reading = messages.read_gauge_pressure(message)
             if not reading.valid:
                 skip(number, "non_finite", f"pressure reading is {reading.status}")
+                continue
+            why = out_of_range(reading.pressure_kpa)
+            if why:
+                skip(number, "out_of_range", why)
                 continue
             pressures.append((number, reading.t_s, reading.pressure_kpa))
         else:
