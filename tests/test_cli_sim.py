@@ -57,7 +57,7 @@ def test_sim_table_names_mode_and_snaps():
     (("--syringe-ml", "0"), "--syringe-ml must be > 0"),
     (("--compliance", "nan"), "node_compliance_ml_per_kpa is NaN"),
     (("--rate", "0"), "rate must be > 0"),
-    (("--rate", "nan"), "cycle rate must be finite"),
+    (("--rate", "nan"), "--rate must be > 0 and at most the pump's"),
 ])
 def test_sim_bad_scene_exits_2_with_a_message(args, message):
     result = muaori("sim", "[3//1]", *args)

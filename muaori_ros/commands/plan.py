@@ -7,6 +7,7 @@ import math
 from ..control.planner import ORDERS, Planner, PlannerSettings, PointGoal, StateGoal, Syringe
 from ..design.objectives import MAX_TARGET_DISTANCE_MM
 from ..errors import PlanError
+from ..pump_rates import check_rate
 from .help import add_verb
 from .common import actuator_from_args, add_design_arguments, format_table, print_json
 
@@ -71,6 +72,7 @@ def parse_point(text: str) -> tuple[float, float, float]:
 
 
 def planner_from_args(args: argparse.Namespace):
+    check_rate("--flow", args.flow, PlanError)
     actuator = actuator_from_args(args)
     limits = None
     if args.min_pressure_kpa is not None or args.max_pressure_kpa is not None:

@@ -6,6 +6,7 @@ import csv
 import sys
 
 from ..errors import SimulationError
+from ..pump_rates import check_rate
 from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 from .help import add_verb
 from .output import DONE, FAILED, add_force_argument, check_output_file, files_read
@@ -82,6 +83,7 @@ def simulate(args: argparse.Namespace) -> dict:
     check_option("--leak", args.leak, at_least=0.0, at_most=MAX_LEAK_ML_MIN)
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
+    check_rate("--rate", args.rate)
     check_cycle(pmax, pmin, args.rate, structural_limits_kpa(actuator))
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,

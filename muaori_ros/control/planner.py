@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import PathError, PlanError
+from ..pump_rates import check_rate
 from ..model.actuator import Actuator
 from ..model.pressure_path import PressurePath, Sweep, plan_pressure_path, sweep_result
 from .configurations import Configuration, ConfigurationSet
@@ -56,6 +57,7 @@ class PlannerSettings:
         for name in ("flow_ml_min", "max_error_mm", "grid_kpa"):
             if getattr(self, name) <= 0:
                 raise PlanError(f"planner setting {name} must be > 0, got {getattr(self, name)}")
+        check_rate("planner setting flow_ml_min", self.flow_ml_min, PlanError)
         if self.pressure_limits_kpa is not None:
             low, high = self.pressure_limits_kpa
             if math.isnan(low) or math.isnan(high) or not low < 0 < high:

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from ..errors import SequencerError
+from ..pump_rates import check_rate
 from ..model.actuator import Actuator
 from ..model.pressure_path import holdable_interval
 from .planner import Plan, Waypoint
@@ -89,6 +90,7 @@ class SequencerSettings:
                 raise SequencerError(f"sequencer setting {name} must be > 0")
         if self.min_flow_ml_min > self.flow_ml_min:
             raise SequencerError("min_flow_ml_min must not exceed flow_ml_min")
+        check_rate("sequencer setting flow_ml_min", self.flow_ml_min, SequencerError)
         if self.time_factor < 1 or self.volume_factor < 1:
             raise SequencerError("time_factor and volume_factor must be >= 1")
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 from ..errors import ParameterError
+from ..pump_rates import check_rate
 from ..io import messages, topics
 from ..runtime.port import Runtime
 
@@ -34,6 +35,7 @@ class SweepNode:
             raise ParameterError("node sweep: need min_kpa < end_kpa, 0 < max_kpa")
         if not (math.isfinite(self.rate) and self.rate > 0 and self.cycles >= 1 and start_s >= 0):
             raise ParameterError("node sweep: rate_ml_min > 0, cycles >= 1, start_delay_s >= 0")
+        check_rate("node sweep: rate_ml_min", self.rate, ParameterError)
         design = rt.parameter("design", "", "design the sweep's volume is planned for ('' = none)")
         library = rt.parameter("library", "", "module library YAML ('' = the shipped one)")
         self.planned_volume_ml = math.nan
