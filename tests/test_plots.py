@@ -154,7 +154,7 @@ def test_run_figure_of_a_closed_loop_run_labels_states_snaps_and_goals(recorded)
     assert ticks == [f"${run['state_labels'][s]}$" for s in sorted(run["state_labels"])]
     assert all(STATE_TICK.match(t) for t in ticks)          # only states seen, as math
     legend = [t.get_text() for t in tips.get_legend().get_texts()]
-    assert any(t.startswith("P1: point goal $s^{10}$: state reached") for t in legend)
+    assert any(t.startswith("P1: point goal $s^{10}$: reached, tip came within") for t in legend)
     assert "markers" not in pressure.get_title()
     plt.close(figure)
 

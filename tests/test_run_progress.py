@@ -1,7 +1,8 @@
 """`muaori run` progress: against the end that will stop the run, never silent for long."""
 import pytest
 
-from muaori_ros.commands.run import ProgressLines
+from muaori_ros.commands.progress import ProgressDisplay
+from muaori_ros.commands.run import RunProgress
 from muaori_ros.model.actuator import load_actuator
 from muaori_ros.nodes.sweep import planned_volume_ml
 from muaori_ros.runner import Progress
@@ -15,28 +16,58 @@ class FakeWall:
         return self.t
 
 
-def test_lines_come_at_each_tenth_and_at_least_every_few_wall_seconds(capsys):
-    wall = FakeWall()
-    lines = ProgressLines(every_s=2.0, clock=wall)
-    for k in range(0, 101):               # 100 slices of the planner's 200 predicted seconds
-        wall.t = 0.5 * k                  # half a wall second per slice
-        lines(Progress(k, 1000.0, (2.0 * k, 200.0, "s of the plan (leg 1/1)")))
-    printed = capsys.readouterr().err.splitlines()
-    assert printed[0] == "muaori run: 0.0 / 200.0 s of the plan (leg 1/1), 0.0 s run"
-    assert printed[-1].startswith("muaori run: 200.0 / 200.0 s of the plan")
-    # measured against the plan's 200 s, not the scene's 1000 s
-    assert all("/ 200.0 s of the plan" in line for line in printed)
-    # a slice every 0.5 s of wall time: a line at least every 4 slices (2 s)
-    assert len(printed) >= 100 // 4
+def _demo_scene():
+    from muaori_ros.scene import load_scene
+    return load_scene("demo")
 
 
-def test_without_an_until_node_the_scene_length_is_the_end(capsys):
-    wall = FakeWall()
-    lines = ProgressLines(every_s=1e9, clock=wall)
-    for k in range(0, 21):
-        lines(Progress(float(k), 20.0))
-    printed = capsys.readouterr().err.splitlines()
-    assert len(printed) == 11 and printed[-1] == "muaori run:    20.0 / 20 s"
+def _planner_tour(k):
+    """The planner's (done, total, what) at slice k: its total moves when leg 1 ends late."""
+    if k < 60:
+        return 2.0 * k, 200.0, "s of the plan (leg 1/2)"
+    return 2.0 * k, 200.0 + (k - 60) * 0.5 if k < 100 else 220.0, "s of the plan (leg 2/2)"
+
+
+def test_in_a_pipe_a_line_every_few_wall_seconds_never_past_100_percent_until_the_end():
+    import io
+    stream, wall = io.StringIO(), FakeWall()
+    display = ProgressDisplay("muaori run demo", stream=stream, every_s=5.0, clock=wall)
+    progress = RunProgress(_demo_scene(), display)
+    for k in range(0, 121):               # one slice per half second of wall time
+        wall.t = 0.5 * k
+        progress(Progress(k, 2000.0, _planner_tour(k)))
+    display.close(finished=True)
+    lines = stream.getvalue().splitlines()
+    assert "\r" not in stream.getvalue()
+    assert len(lines) == 60 // 5 + 1 + 1                  # every 5 s of wall, and the end
+    percents = [float(line.split(":")[1].strip().rstrip("%")) for line in lines]
+    assert percents == sorted(percents) and max(percents[:-1]) < 100 and percents[-1] == 100
+    assert lines[0] == "muaori run demo:   0%: 0 of 200 simulated s of the plan (leg 1/2); 0 s wall"
+    assert "simulated s of the plan (leg 2/2); 30 s wall, about " in lines[6]
+    assert lines[6].endswith(" s wall left")
+
+
+def test_a_run_that_stops_short_stays_where_it_stopped():
+    import io
+    stream, wall = io.StringIO(), FakeWall()
+    display = ProgressDisplay("muaori run demo", stream=stream, every_s=1e9, clock=wall)
+    RunProgress(_demo_scene(), display)(Progress(5.0, 20.0))
+    display.close(finished=False)
+    assert stream.getvalue().splitlines()[-1].startswith(
+        "muaori run demo:  25%: 5 of 20 simulated s of the scene's length")
+
+
+def test_on_a_terminal_a_tqdm_bar_redraws_in_place():
+    import io
+    stream = io.StringIO()
+    display = ProgressDisplay("muaori run demo", stream=stream, terminal=True)
+    for k in range(0, 11):
+        display.update(k / 10 * 1.5, f"{k} of 10 simulated s")   # a share past 1 is clamped
+    display.close(finished=True)
+    text = stream.getvalue()
+    assert text.count("\r") >= 2 and "|" in text
+    assert "100%|" in text.rsplit("\r", 2)[-2] + text.rsplit("\r", 1)[-1]
+    assert " 99%|" in text or "100%|" in text and "wall" in text
 
 
 def test_the_sweep_plans_the_volume_of_its_turns_on_the_model():

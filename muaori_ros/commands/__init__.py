@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan the pressure path to a target point or state"),
     "plot": ("plot", "plot a recorded run (a bag of 'muaori run')"),
     "ros": ("ros", "ROS 2 environment: build muaori_msgs (setup)"),
+    "bag": ("bag", "bags of 'muaori run': repair one a killed run left open"),
 }
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import BagError
 from ..io import messages, topics
-from ..io.bag import read_bag, recorded_design
+from ..io.bag import is_complete, read_bag, recorded_design
 from .common import print_json
 from .help import add_verb
 from .output import add_force_argument, check_plot_file, files_read
@@ -23,6 +23,11 @@ def register(subparsers) -> None:
     add_force_argument(parser)
     parser.add_argument("--json", action="store_true", help="a JSON summary of what was plotted")
     parser.set_defaults(func=run)
+
+
+# A point goal counts as reached when the believed tip came this close to the tip the planner
+# aimed for (`muaori plan --max-error-mm`'s default).
+REACHED_MM = 5.0
 
 
 def bag_folder(folder: Path) -> Path:
@@ -74,6 +79,10 @@ def read_run(folder: Path) -> dict:
                                  "tip_mm": tip.tolist() if all(map(math.isfinite, tip)) else None})
     run["state_labels"] = dict(sorted(labels.items()))   # only the states the run believed
     run["design"] = run["design"] or recorded_design(bag) or ""
+    # a bag left open: the run was killed, and what it did after its last flush is unknown
+    run["cut_short"] = not is_complete(bag)
+    run["end_s"] = max([run["pressure_t_s"][-1] if run["pressure_t_s"] else 0.0,
+                        run["state_t_s"][-1] if run["state_t_s"] else 0.0])
     _mark_reached(run)
     return run
 
@@ -84,10 +93,16 @@ def _mark_reached(run: dict) -> None:
     ends = [p["t_s"] for p in run["plans"][1:]] + [math.inf]
     for plan, end in zip(run["plans"], ends):
         window = [k for k, t in enumerate(run["state_t_s"]) if plan["t_s"] <= t < end]
-        plan["reached"] = any(run["state_bits"][k] == plan["goal_state"] for k in window)
+        plan["state_reached"] = any(run["state_bits"][k] == plan["goal_state"] for k in window)
         tips = [run["state_tips_mm"][k] for k in window if run["state_tips_mm"][k] is not None]
         plan["closest_mm"] = (min(math.dist(tip, plan["tip_mm"]) for tip in tips)
                               if tips and plan["tip_mm"] is not None else None)
+        # a point goal is reached when the believed tip came to the tip planned for it
+        plan["reached"] = plan["state_reached"] and (
+            not plan["point_goal"] or plan["closest_mm"] is not None
+            and plan["closest_mm"] <= REACHED_MM)
+        # the last plan of a killed run: the recording ends before it could finish
+        plan["cut_short"] = run.get("cut_short", False) and end == math.inf
 
 
 def run(args: argparse.Namespace) -> int:
@@ -104,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
                "states": len(data["state_bits"]), "snaps": len(data["snaps"]),
                "targets": len(data["targets_mm"]), "plans": len(data["plans"]),
                "plans_reached": sum(p["reached"] for p in data["plans"]),
-               "seconds": (data["pressure_t_s"][-1] - data["pressure_t_s"][0]) if data["pressure_t_s"] else 0.0}
+               "seconds": (data["pressure_t_s"][-1] - data["pressure_t_s"][0]) if data["pressure_t_s"] else 0.0,
+               "cut_short": data["cut_short"], "end_s": data["end_s"]}
     if args.json:
         print_json(summary)
     else:
@@ -112,4 +128,8 @@ def run(args: argparse.Namespace) -> int:
               f"{summary['snaps']} snaps, {summary['plans']} plans ({summary['plans_reached']} "
               f"reached their goal state), {summary['targets']} targets received over "
               f"{summary['seconds']:.1f} s")
+        if data["cut_short"]:
+            print(f"the run was cut short: its bag was not closed (the process was killed) and "
+                  f"the recording ends at {data['end_s']:.1f} s; what the run did after that, and "
+                  f"whether its last goal was reached, is unknown")
     return 0

@@ -14,6 +14,7 @@ from ..live.address import parse_address
 from .common import check_option, format_table, print_json
 from .help import add_verb
 from .output import DONE, FAILED, INTERRUPTED, check_output_folder
+from .progress import ProgressDisplay
 
 # Exit status of a run that a node fault ended (2 stays for bad input, as everywhere).
 RUN_FAILED = FAILED
@@ -44,29 +45,25 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-class ProgressLines:
-    """Progress on stderr against the end that will stop the run: the `until` node's own
-    measure when it has one (the planner's predicted seconds, the sweep's planned volume),
-    else the scene's length. A line at the start, at every tenth of the way, and at least
-    every `every_s` seconds of wall time in between, so a run is never silent for long."""
+class RunProgress:
+    """The run's progress (runner.Progress) on the progress display: the share done of the
+    end that will stop the run -- the `until` node's own measure when it has one (the
+    planner's predicted seconds for the tour, the sweep's planned volume), else the scene's
+    length -- on the clock it is counted in (simulated seconds on a simulated scene)."""
 
-    def __init__(self, every_s: float = 2.0, clock=time.monotonic):
-        self.every_s, self.clock = every_s, clock
-        self._last_wall = None
-        self._last_tenth = None
+    def __init__(self, scene, display: ProgressDisplay):
+        self.display = display
+        self.clock_name = "simulated s" if scene.hardware == "sim" else "wall s"
 
     def __call__(self, at) -> None:
         if at.until is not None:
             done, total, what = at.until
-            line = f"{done:.1f} / {total:.1f} {what}, {at.elapsed_s:.1f} s run"
+            if what.startswith("s "):       # seconds: say of which clock
+                what = self.clock_name + what[1:]
         else:
-            done, total = at.elapsed_s, at.duration_s
-            line = f"{done:7.1f} / {total:g} s"
-        tenth = int(10 * done / total) if total > 0 else 0
-        now = self.clock()
-        if tenth != self._last_tenth or self._last_wall is None or now - self._last_wall >= self.every_s:
-            self._last_tenth, self._last_wall = tenth, now
-            print(f"muaori run: {line}", file=sys.stderr, flush=True)
+            done, total, what = at.elapsed_s, at.duration_s, f"{self.clock_name} of the scene's length"
+        share = done / total if total > 0 else 0.0
+        self.display.update(share, f"{done:.0f} of {total:.0f} {what}")
 
 
 def _live_options(args: argparse.Namespace, scene) -> LiveOptions | None:
@@ -88,8 +85,15 @@ def run(args: argparse.Namespace) -> int:
     live = _live_options(args, scene)
     out = args.out or Path("runs") / f"{scene.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
     check_output_folder(out, "--out", holds="bag")
-    report = run_scene(scene, out, duration_s=args.duration, progress=ProgressLines(), live=live,
-                       announce=lambda text: print(f"muaori run: {text}", file=sys.stderr, flush=True))
+    display = ProgressDisplay(f"muaori run {scene.name}")
+    finished = False
+    try:
+        report = run_scene(scene, out, duration_s=args.duration, progress=RunProgress(scene, display),
+                           live=live, announce=lambda text: print(f"muaori run: {text}",
+                                                                  file=sys.stderr, flush=True))
+        finished = not report["failed"] and report["stopped"] != "interrupted"
+    finally:
+        display.close(finished)
     status = RUN_FAILED if report["failed"] else INTERRUPTED if report["stopped"] == "interrupted" \
         else DONE
     if args.json:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
 from rosbags.rosbag2.storage_mcap import McapWriter, decompress, get_qos
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
@@ -49,13 +50,38 @@ _CHUNK_BYTES = 2**20      # rosbags closes a chunk past this size
 
 FLUSH_MESSAGES = 256     # at most this many messages pending (lost by a SIGKILL)
 FLUSH_S = 0.1            # ... and none pending longer than this (wall s) when the next one comes
+METADATA_S = 1.0         # an open bag's metadata.yaml is rewritten at most this often (wall s)
+OPEN_MARK = "muaori.open"   # custom_data of an open bag's metadata.yaml (never of a closed one)
+REPAIR_HINT = "`muaori bag repair BAG` rewrites it as a closed bag"
+
+
+# What keeps an unclosed mcap file readable: a Data End record and a Footer with no summary
+# (summary start 0), then the closing magic. Readers then scan the records before it
+# (rosbags' meta_scan, the mcap library's linear read). Each flush writes its chunk over
+# this tail and the tail after it, in one write; close() writes the real summary over it.
+_OPEN_TAIL = (struct.pack("<BQI", OP_DATA_END, 4, 0)
+              + struct.pack("<BQQQI", OP_FOOTER, 20, 0, 0, 0) + MCAP_MAGIC)
+_FOOTER_BYTES = 37   # footer record (29) and magic (8)
+
+
+class _Staged(BytesIO):
+    """Bytes bound for the file at offset `base`: tell() gives the file's offset, so
+    rosbags' chunk index records where the chunk will lie."""
+
+    def __init__(self, base: int):
+        super().__init__()
+        self.base = base
+
+    def tell(self) -> int:
+        return self.base + super().tell()
 
 
 class _FlushingMcapWriter(McapWriter):
-    """rosbags' mcap writer that closes its chunk and flushes it in small batches.
+    """rosbags' mcap writer that closes its chunk and flushes it in small batches, each
+    followed by an open tail (_OPEN_TAIL), so the file reads as it stands after every flush.
 
     `flush_messages` and `flush_s` are set by the recorder after construction (rosbags
-    builds the storage writer itself)."""
+    builds the storage writer itself); `before_flush` too (the recorder's metadata.yaml)."""
 
     flush_messages = FLUSH_MESSAGES
     flush_s = FLUSH_S
@@ -65,6 +91,14 @@ class _FlushingMcapWriter(McapWriter):
         self.pending = 0
         self.durable = 0
         self._oldest_pending = 0.0
+        self.before_flush = lambda: None
+
+    def write_tail(self, staged: bytes = b"") -> None:
+        """`staged` and the open tail at the end of the file, in one write, the position left
+        where the tail starts (the next chunk, or close()'s summary, goes over it)."""
+        self.bio.write(staged + _OPEN_TAIL)
+        self.bio.flush()
+        self.bio.seek(-len(_OPEN_TAIL), 1)
 
     def write(self, connection, timestamp: int, data) -> None:
         # rosbags' McapWriter.write with the message record packed at once (its per-field
@@ -85,26 +119,65 @@ class _FlushingMcapWriter(McapWriter):
         chunk.msgs[connection.id].append((timestamp, offset))
         bio.write(_MESSAGE_RECORD.pack(OP_MESSAGE, _MESSAGE_FIELDS + len(data), connection.id,
                                        0, timestamp, timestamp) + data)
-        if offset + _MESSAGE_FIELDS + 9 + len(data) > _CHUNK_BYTES:
-            self.close_chunk()
         now = time.monotonic()
         if not self.pending:
             self._oldest_pending = now
         self.pending += 1
-        if self.pending >= self.flush_messages or now - self._oldest_pending >= self.flush_s:
+        if self.pending >= self.flush_messages or now - self._oldest_pending >= self.flush_s \
+                or offset + _MESSAGE_FIELDS + 9 + len(data) > _CHUNK_BYTES:
             self.flush()
 
     def flush(self) -> None:
-        """Close the pending chunk and hand it to the operating system."""
+        """Close the pending chunk and hand it, with the open tail after it, to the
+        operating system in one write."""
         if self.pending:
-            self.close_chunk()
-            self.bio.flush()
+            self.before_flush()
+            file = self.bio
+            self.bio = _Staged(file.tell())
+            try:
+                self.close_chunk()
+                staged = self.bio.getvalue()
+            finally:
+                self.bio = file
+            self.write_tail(staged)
             self.durable += self.pending
             self.pending = 0
 
 
 class _DurableWriter(Writer):
     STORAGE_PLUGINS = {StoragePlugin.MCAP: _FlushingMcapWriter, StoragePlugin.SQLITE3: Sqlite3Writer}
+
+    def write_open_metadata(self) -> None:
+        """metadata.yaml as it stands (topics, counts and time span so far), replaced in one
+        rename: what rosbags and ros2 bag need to open the bag before close() writes the
+        final one. custom_data `muaori.open: "true"` says the recording was not closed."""
+        import yaml
+        dump_qos = dump_qos_v9 if self.version >= 9 else dump_qos_v8
+        name = self.storage.path.name
+        count = sum(self.counts.values())
+        start = self.min_timestamp if count else 0
+        duration = max(0, self.max_timestamp - self.min_timestamp) if count else 0
+        info = {
+            "version": self.version, "storage_identifier": "mcap", "relative_file_paths": [name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start}, "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": c.topic, "type": c.msgtype,
+                                    "serialization_format": c.ext.serialization_format,
+                                    "offered_qos_profiles": dump_qos(c.ext.offered_qos_profiles),
+                                    "type_description_hash": c.digest},
+                 "message_count": self.counts[c.id]} for c in self.connections],
+            "compression_format": "", "compression_mode": "",
+            "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration}, "message_count": count}],
+            "custom_data": {**(self.custom_data or {}), OPEN_MARK: "true"},
+            "ros_distro": "rosbags"}
+        text = yaml.dump({"rosbag2_bagfile_information": info},
+                         Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                         default_flow_style=False)
+        temporary = self.metapath.with_suffix(".yaml.tmp")
+        temporary.write_text(text, "utf8")
+        temporary.replace(self.metapath)
 
 
 @dataclass(frozen=True)
@@ -145,9 +218,22 @@ class BagRecorder:
             raise BagError(f"cannot create bag {self.path}: {exc}") from exc
         self._storage = self._writer.storage       # the _FlushingMcapWriter
         self._storage.flush_messages, self._storage.flush_s = flush_messages, flush_s
-        self._storage.bio.flush()   # the mcap header: even a bag killed at once reads (empty)
+        self._storage.before_flush = self._keep_metadata_current
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        # the mcap header and an open tail, and metadata.yaml: even a bag killed at once
+        # opens (empty) in rosbags' AnyReader and ros2 bag
+        self._storage.write_tail()
+        self._metadata_topics, self._metadata_wall = -1, 0.0
+        self._keep_metadata_current()
+
+    def _keep_metadata_current(self) -> None:
+        """Before a flush: metadata.yaml rewritten when a topic came since the last, or
+        METADATA_S of wall time went by (so its counts lag by at most that)."""
+        now = time.monotonic()
+        if len(self._connections) != self._metadata_topics or now - self._metadata_wall >= METADATA_S:
+            self._writer.write_open_metadata()
+            self._metadata_topics, self._metadata_wall = len(self._connections), now
 
     @property
     def durable(self) -> int:
@@ -210,18 +296,21 @@ def looks_like_bag(path: str | Path) -> bool:
 
 
 def is_complete(path: str | Path) -> bool:
-    """True when the bag has its metadata.yaml and every mcap file ends with a footer."""
+    """True when the bag was closed: its metadata.yaml is there and every mcap file ends
+    with a footer that points at a summary (an open bag's footer points at none)."""
     path = Path(path)
     if not (path / "metadata.yaml").is_file():
         return False
     for file in path.glob("*.mcap"):
         with file.open("rb") as handle:
             handle.seek(0, 2)
-            if handle.tell() < 2 * len(MCAP_MAGIC):
+            if handle.tell() < len(MCAP_MAGIC) + _FOOTER_BYTES:
                 return False
-            handle.seek(-len(MCAP_MAGIC), 2)
-            if handle.read() != MCAP_MAGIC:
-                return False
+            handle.seek(-_FOOTER_BYTES, 2)
+            footer = handle.read()
+        if footer[-len(MCAP_MAGIC):] != MCAP_MAGIC or footer[0] != OP_FOOTER \
+                or struct.unpack_from("<Q", footer, 9)[0] == 0:
+            return False
     return True
 
 
@@ -343,12 +432,18 @@ def read_bag(path: str | Path) -> Iterator[BagMessage]:
             return
         except ReaderError as exc:
             raise BagError(f"cannot read bag {path}: {exc}") from exc
-    log.warning("bag %s was not closed (process killed?): reading its complete records", path)
+    log.warning("bag %s was not closed (process killed?): reading its complete records; %s",
+                path, REPAIR_HINT.replace("BAG", str(path)))
+    yield from _salvaged_messages(path)
+
+
+def _salvaged_messages(path: Path) -> list[BagMessage]:
+    """Every complete message of an unclosed bag's mcap files, in time order."""
     found: list[BagMessage] = []
     for file in _mcap_files(path):
         found.extend(salvage_mcap(file).messages)
     found.sort(key=lambda m: m.t_ns)
-    yield from found
+    return found
 
 
 def repair_bag(path: str | Path) -> int:
@@ -359,7 +454,7 @@ def repair_bag(path: str | Path) -> int:
     if is_complete(path):
         return sum(t.count for t in bag_topics(path))
     topics = {t.name: t for t in bag_topics(path)}
-    kept = list(read_bag(path))
+    kept = _salvaged_messages(path)
     # Written beside the bag under the same name, so metadata.yaml names the right file.
     workdir = path.with_name(f".{path.name}.repairing")
     if workdir.exists():

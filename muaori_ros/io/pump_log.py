@@ -412,7 +412,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     reported and skipped. Readings from before the pump's first status (every recording starts
     with some) are left out and counted in `before_first_status`, not reported as bad."""
     from . import messages, topics
-    from .bag import is_complete, read_bag
+    from .bag import REPAIR_HINT, is_complete, read_bag
     from ..errors import MessageError
 
     pressure_topic = pressure_topic or topics.PRESSURE.name
@@ -478,7 +478,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     if not is_complete(path):
         result.problems.append(LogProblem(0, "unclosed", f"bag {source} was not closed (the "
                                           f"recording was cut off): read up to its last complete "
-                                          f"record"))
+                                          f"record; {REPAIR_HINT.replace('BAG', source)}"))
     for problem in result.problems:
         log.warning("%s: %s", source, problem.message)
     return result

@@ -39,7 +39,11 @@ def run_figure(run: dict):
         tip_axes = figure.add_subplot(1, 2, 2, projection="3d")
         _tip_panel(tip_axes, tips, targets, plans)
     design = run["design"] or "design not recorded"
-    figure.suptitle(f"run {run['name']}: {design}")
+    title = f"run {run['name']}: {design}"
+    if run.get("cut_short"):
+        title += (f"\nrun cut short: its bag was not closed, the recording ends at "
+                  f"{run['end_s']:.0f} s")
+    figure.suptitle(title)
     figure.tight_layout()
     return figure
 
@@ -92,7 +96,9 @@ def _tip_panel(axes, tips: np.ndarray, targets: np.ndarray, plans: np.ndarray) -
         axes.text(*target, f" T{k}", fontsize=8, color=TARGET_STYLE["color"])
     for k, plan in enumerate(plans, start=1):
         goal = state_tex(plan["goal_label"])
-        outcome = ("state reached" if plan["reached"] else "state not reached") + (
+        outcome = ("recording cut short before it ended; " if plan.get("cut_short") else "") + (
+            "reached" if plan["reached"] else "state reached" if plan.get("state_reached")
+            else "state not reached") + (
             f", tip came within {plan['closest_mm']:.1f} mm" if plan["closest_mm"] is not None
             else "")
         style = dict(PLAN_STYLE, marker="x" if plan["point_goal"] else "P")
