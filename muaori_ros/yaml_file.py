@@ -58,6 +58,33 @@ def parse_yaml_text(text: str, path: str | Path, error: type[MuaoriError], what:
         raise error(f"{what} {path}: not valid YAML: {yaml_error_text(exc)}") from exc
 
 
+def read_yaml_keeping_comments(path: str | Path, error: type[MuaoriError], what: str) -> Any:
+    """The document in `path` as ruamel.yaml's round-trip tree (a dict and list subclass that
+    keeps every comment, the key order and the layout), for a writer that changes a few
+    values of a user's file and must not drop its comments (a library's provenance notes)."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    text = read_text(path, error, what)
+    try:
+        return YAML(typ="rt").load(text)
+    except YAMLError as exc:
+        raise error(f"{what} {path}: not valid YAML: {' '.join(str(exc).split())}") from exc
+
+
+def dump_keeping_comments(document: Any) -> str:
+    """A round-trip tree (`read_yaml_keeping_comments`) as YAML text, comments and all."""
+    import io
+
+    from ruamel.yaml import YAML
+
+    yaml_writer = YAML(typ="rt")
+    yaml_writer.width = 100
+    stream = io.StringIO()
+    yaml_writer.dump(document, stream)
+    return stream.getvalue()
+
+
 def unknown_key_message(key: str, allowed: Iterable[str]) -> str:
     """"unknown key 'desgin' (did you mean 'design'? allowed: a, b)" for a mapping's bad key."""
     allowed = list(allowed)

@@ -75,3 +75,20 @@ def test_many_bad_rows_are_summarised_by_kind_and_listed_in_full_in_json(tmp_pat
                              for p in log.problems])
     assert lines == ["skipped 2000 rows duplicated time: lines 3, 5, 7, 9, 11 and 1,995 more "
                      "(--json lists them all)"]
+
+
+def test_the_thresholds_table_has_the_standard_error_and_written_columns(sweep_bag, capsys):
+    assert main(["replay", str(sweep_bag)]) == 0
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if line.startswith("Delta mm"))
+    assert header.split()[-4:] == ["n", "std", "error", "written"]
+
+
+def test_write_library_keeps_the_comments_of_the_library_it_started_from(sweep_bag, tmp_path,
+                                                                          capsys):
+    from tests.conftest import LIBRARY_PATH
+    written = tmp_path / "calibrated.yaml"
+    assert main(["replay", str(sweep_bag), "--write-library", str(written)]) == 0
+    comments = [line.strip() for line in LIBRARY_PATH.read_text().splitlines() if "#" in line]
+    kept = written.read_text()
+    assert comments and all(comment in kept for comment in comments)

@@ -103,11 +103,13 @@ def run(args: argparse.Namespace) -> int:
         plot_psi_against_n([report], args.plot)
     if args.json:
         print_json(report)
+        for warning in _warnings(report, args.tolerance_mm):   # exit 1 says why on stderr too
+            print(f"muaori design: {warning}", file=sys.stderr)
         return status
     merit, unit, sign = MERIT[report["objective"]]
     print(f"{report['method']} search, objective {report['objective']}: best {report['design']} "
           f"(n = {report['n']}), {merit} = {sign * report['psi']:.4g}{unit}")
-    print(f"{report['evaluations']:,} evaluations of Psi in {report['seconds']:.2f} s\n")
+    print(f"{report['evaluations']:,} evaluations of {merit} in {report['seconds']:.2f} s\n")
     print(format_table(["n", f"{merit}{unit}", "design"],
                        [(b["n"], f"{sign * b['psi']:.4f}", b["design"]) for b in report["per_n"]]))
     print("\nconfigurations used by the best design")
@@ -119,14 +121,20 @@ def run(args: argparse.Namespace) -> int:
         rows.append((where, match["state"], match["kind"], f"{match['pressure_kpa']:.1f}",
                      ", ".join(f"{v:.1f}" for v in match["tip_mm"]), distance))
     print(format_table(["for", "state", "kind", "p kPa", "tip mm", "distance mm"], rows))
-    for index in report.get("out_of_reach", []):
-        print(f"warning: target T{index + 1} is out of reach: no actuator of up to "
-              f"{max(b['n'] for b in report['per_n'])} modules gets within "
-              f"{report['reach_bound_mm']:.0f} mm of the base, and it is farther")
-    for k in report["missed"]:
-        match = report["matches"][k]
-        print(f"warning: the best design misses T{k + 1} by {match['distance_mm']:.1f} mm "
-              f"(more than --tolerance-mm {args.tolerance_mm:g})")
+    for warning in _warnings(report, args.tolerance_mm):
+        print(warning)
     if args.plot:
         print(f"\nplot written to {args.plot}")
     return status
+
+
+def _warnings(report: dict, tolerance_mm: float) -> list[str]:
+    """Why the command exits 1: each target out of reach or missed by the best design."""
+    lines = [f"warning: target T{index + 1} is out of reach: no actuator of up to "
+             f"{max(b['n'] for b in report['per_n'])} modules gets within "
+             f"{report['reach_bound_mm']:.0f} mm of the base, and it is farther"
+             for index in report.get("out_of_reach", [])]
+    lines += [f"warning: the best design misses T{k + 1} by "
+              f"{report['matches'][k]['distance_mm']:.1f} mm (more than --tolerance-mm "
+              f"{tolerance_mm:g})" for k in report["missed"]]
+    return lines

@@ -358,8 +358,12 @@ def _print_thresholds(report: dict, n_logs: int) -> None:
     for delta, sides in report["thresholds"].items():
         for side in ("plus_kpa", "minus_kpa"):
             t = sides[side]
+            se = t.get("standard_error")
             rows.append((delta, side[:-4], "-" if t["mean"] is None else f"{t['mean']:.2f}",
-                         "-" if t["std"] is None else f"{t['std']:.2f}", t["n"]))
-    print(format_table(["Delta mm", "side", "mean", "std", "n"], rows))
+                         "-" if t["std"] is None else f"{t['std']:.2f}", t["n"],
+                         "-" if se is None else f"{se:.2f}", "yes" if t.get("written") else "no"))
+    print(format_table(["Delta mm", "side", "mean", "std", "n", "std error", "written"], rows))
+    print("written: whether --write-library takes the fit (at least 3 snaps, standard error of "
+          "the mean within 0.5 kPa)")
     if report.get("library_written"):
         print(f"\ncalibrated library written to {report['library_written']}")

@@ -24,7 +24,8 @@ from .output import check_link_path, files_read
 
 log = logging.getLogger(__name__)
 
-# The command sets by their names (`elite` accepted as an alias of `ultra`, never printed).
+# The command sets by their names; `elite` is taken as the alias of `ultra` the help names
+# (tests/test_cli_words.py), though the metavar shows the two names used everywhere.
 PROTOCOLS = tuple(name for name in hp.PROTOCOL_CHOICES if name != "auto")
 
 

@@ -73,8 +73,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(report)
         return 0
-    print(f"design {report['design']}: {report['n_modules']} modules, groups Delta = "
-          f"{report['groups'] or 'none'} mm, {len(report['states'])} states from rest, "
+    groups = (f"groups Delta = {', '.join(f'{g:g}' for g in report['groups'])} mm"
+              if report["groups"] else "no bistable group (every module is K)")
+    print(f"design {report['design']}: {report['n_modules']} modules, {groups}, "
+          f"{len(report['states'])} states from rest, "
           f"{len(report['transitions'])} transitions"
           + (f" ({len(report['unreachable'])} cannot occur)" if report["unreachable"] else ""))
     for entry in report["unreachable"]:

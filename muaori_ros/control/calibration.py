@@ -17,7 +17,6 @@ still shows what was seen).
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,7 +29,7 @@ from ..errors import LibraryError
 from ..model.actuator import Actuator
 from ..model.library import ModuleLibrary, parse_library
 from ..paths import default_library_path
-from ..yaml_file import read_yaml
+from ..yaml_file import dump_keeping_comments, read_yaml_keeping_comments
 from .belief import Belief, GroupInfo
 from .snap_detector import Snap
 
@@ -146,19 +145,20 @@ def calibrated_library_data(library: ModuleLibrary, fitted: dict[int, dict[str, 
     """The library's YAML tree with the fitted thresholds it is sure of replaced, tagged
     `calibrated`."""
     path = library.path if library.path is not None else default_library_path()
-    # Re-read the file rather than dump the parsed library: the copy keeps every key as written.
-    data = read_yaml(path, LibraryError, "library")
-    data = copy.deepcopy(data)
-    types = {str(k): v for k, v in data["module_types"].items()}
-    data["module_types"] = types
+    # Re-read the file rather than dump the parsed library: the copy keeps every key as
+    # written, and (read round-trip) every comment: the provenance notes of what stays.
+    data = read_yaml_keeping_comments(path, LibraryError, "library")
+    types = data["module_types"]
     for delta, sides in fitted.items():
-        thresholds = types[str(delta)]["thresholds_kpa"]
+        key = next(k for k in types if str(k) == str(delta))
+        thresholds = types[key]["thresholds_kpa"]
         for side, estimate in sides.items():
             if estimate.writable:
                 thresholds[side] = {"mean": round(estimate.mean_kpa, 3),
                                     "spread": round(estimate.std_kpa, 3),
                                     "n": estimate.n, "source": "calibrated"}
-    parse_library(data, f"{path} (calibrated)")  # what we write must load
+    # what we write must load
+    parse_library(yaml.safe_load(dump_keeping_comments(data)), f"{path} (calibrated)")
     return data
 
 
@@ -166,9 +166,10 @@ def write_calibrated_library(library: ModuleLibrary, fitted, out_path: str | Pat
     data = calibrated_library_data(library, fitted)
     out_path = Path(out_path)
     header = ("# MuA-Ori module library, thresholds calibrated from logged sweeps by muaori.\n"
-              "# Entries with source: calibrated carry the number of snaps (n) they rest on.\n")
+              "# Entries with source: calibrated carry the number of snaps (n) they rest on;\n"
+              "# the comments below are those of the library it started from.\n")
     try:
-        out_path.write_text(header + yaml.safe_dump(data, sort_keys=False))
+        out_path.write_text(header + dump_keeping_comments(data))
     except OSError as exc:
         raise LibraryError(f"cannot write calibrated library {out_path} ({exc.strerror})") from exc
     return out_path
