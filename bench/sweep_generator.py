@@ -1,7 +1,7 @@
 """An independent generator of rig-like sweep logs, for judging the estimator.
 
 Deliberately not the project's simulator (sim_driver): a different formulation, written
-from MODEL.md section 6 and NUMERICS.md only, so that the estimator is not graded on the
+from docs/model.md, section 6 and docs/numerics.md only, so that the estimator is not graded on the
 model it was tuned with. What it puts in a log:
 
 - cavity: each module's volume is `C S tanh(p / S)` (S the stiffening pressure on that side)

@@ -3,7 +3,7 @@
 # Every number is a mapping with its `source`:
 #   paper    - stated in the text of Forte et al., "MuA-Ori: Multimodal Actuated Origami"
 #   estimate - chosen by this project to respect every statement of the paper
-#              (see ../shared/MODEL.md section 2); replace with your own characterisation
+#              (docs/model.md, section 2); replace with your own characterisation
 #   measured   - a lab's own characterisation, entered by hand
 #   calibrated - written by the estimator's self-calibration from logged sweeps
 #
@@ -22,7 +22,7 @@ geometry:
 # Bending under vacuum in s1 stops when the caps touch.
 theta_max_deg: {value: 21.7, spread: 0.3, source: paper}
 
-# Key configurations (MODEL.md section 2): A rest (s0, p=0), B extended (s0, p+),
+# Key configurations (docs/model.md, section 2): A rest (s0, p=0), B extended (s0, p+),
 # C just after the outward snap (s1, p+), D popped rest (s1, p=0), E contracted and bent
 # (s1, p-), F just after the inward snap (s0, p-). u_z from the rest height h, theta the
 # bending angle about the modified panel's hinge line, phi the twist added to alpha.

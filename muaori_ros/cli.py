@@ -55,6 +55,11 @@ def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def full_parser() -> argparse.ArgumentParser:
+    """Every verb registered in full: the parser the documentation's CLI reference shows."""
+    return build_parser(ALL)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser(requested_verb(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)

@@ -1,7 +1,7 @@
 """Integrators of the plant between events: quasi-static, exact piecewise, and scipy's ODE solvers.
 
 The continuous state is the pressure at the pump-side node `p1` (it lumps syringe, tube wall,
-fittings and water compliance `C1`) and the cavity pressure `pa` (NUMERICS.md):
+fittings and water compliance `C1`) and the cavity pressure `pa` (docs/numerics.md):
 
     C1 dp1/dt = Q - (p1 - pa) / R,        Ca(pa) dpa/dt = (p1 - pa) / R - Q_leak
 
@@ -25,7 +25,7 @@ from muaori_ros.errors import SimulationError
 from .cavity import CavityStack
 from .scalar_solve import solve_with_drop
 
-PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (NUMERICS.md: scaling)
+PRESSURE_SCALE_KPA = 100.0   # the ODE solvers integrate p / 100 kPa (docs/numerics.md: scaling)
 LEVEL_NAMES = ("cavity_up", "cavity_down", "pump_up", "pump_down")
 
 

@@ -1,6 +1,6 @@
 """The simulated hydraulic plant: syringe pump, tubing, one shared cavity of snapping modules.
 
-A hybrid system (NUMERICS.md, MODEL.md section 6). Continuous: the pump-side pressure `p1`
+A hybrid system (docs/numerics.md, docs/model.md, section 6). Continuous: the pump-side pressure `p1`
 and the cavity pressure `pa` (see `engines`). Discrete: one branch per unit, 0 (panel in)
 or 1 (out). Each bistable unit has its own thresholds, drawn once from the library's mean
 and spread with the scene's seed, so a group snaps as several events. A snap is a guard

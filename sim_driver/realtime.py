@@ -1,6 +1,6 @@
 """The simulator's Plant on the wall clock, shared by the pump and sensor twins.
 
-The Plant has no wall clock (NUMERICS.md: none in the model); the twins serve real ports in
+The Plant has no wall clock (docs/numerics.md: none in the model); the twins serve real ports in
 real time. This wrapper owns the mapping `plant time = start + time_scale * (wall - wall0)`
 and a lock, so the pump twin's flow changes and the sensor twin's samples act on one plant
 in one order: what the pump pumps is what the sensor sees.

@@ -77,7 +77,7 @@ def test_on_a_coarse_adc_the_lag_is_not_read_off_a_count_or_two():
 
 
 def test_a_cavity_that_follows_through_the_lag_leaves_no_bias_on_the_resistance():
-    # The cavity fills with the flow that has come through the tube (NUMERICS.md: it lags the
+    # The cavity fills with the flow that has come through the tube (docs/numerics.md: it lags the
     # pump by tau), so on either side of a change, settled, the reading is the cavity's curve
     # tau behind the pump plus R q. Read at the change itself, the two lines also differ by
     # the cavity's dp/dt times tau: R 8 % low for a stiff cavity (2 kPa/mL) and tau 0.2 s.

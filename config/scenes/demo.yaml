@@ -14,7 +14,7 @@ nodes:
     parameter_files: [params/sim.yaml]
     parameters:
       # The tube's time constant (~0.03 s) is short against what this scene looks at: the
-      # quasi-static plant is exact enough and far cheaper (NUMERICS.md).
+      # quasi-static plant is exact enough and far cheaper (docs/numerics.md).
       mode: quasi-static
       sample_period_s: 0.05
       # s^{01} is reached through s^{11} at 37.4 kPa, about 36 mL in

@@ -13,7 +13,7 @@ nodes:
     parameter_files: [params/sim.yaml]
     parameters:
       # The tube's time constant (~0.03 s) is short against what this scene looks at: the
-      # quasi-static plant is exact enough and far cheaper (NUMERICS.md).
+      # quasi-static plant is exact enough and far cheaper (docs/numerics.md).
       mode: quasi-static
       sample_period_s: 0.05
       # The cycle moves about 40 mL in and 30 mL out: a 100 mL syringe, half full plus some.

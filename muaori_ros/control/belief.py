@@ -1,7 +1,7 @@
 """Belief over an actuator's states, updated by snap events and by sweeps that saw none.
 
 The hidden state is how many units of each group have their panel out (a group of n units
-snaps as up to n separate events, MODEL.md section 6), so the belief is a probability over
+snaps as up to n separate events, docs/model.md, section 6), so the belief is a probability over
 count vectors `(k_1..k_g)`, `0 <= k_i <= n_i`. The actuator state of the state diagram
 (`2^g`, bit i = group i out) is the mass of the count vectors where every group is all in or
 all out; the rest is reported as `partial` (a group caught half-way).

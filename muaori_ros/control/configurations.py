@@ -1,6 +1,6 @@
 """Configurations an actuator can hold, and which of them best meet a target point.
 
-Two sets (MODEL.md section 4): the paper's discrete configurations (each stable state at
+Two sets (docs/model.md, section 4): the paper's discrete configurations (each stable state at
 0 kPa, each transition just before and just after its snap) and the continuum of every
 holdable pressure along each state's branch. Every configuration here is one the pump can
 hold: "just before" a snap means the safety margin short of its threshold, "just after" the

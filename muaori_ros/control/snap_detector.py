@@ -1,12 +1,12 @@
 """Snap detection: a step in pressure against pumped volume, against the sweep's sign.
 
 Under volume control a panel snapping out drops the pressure at (almost) constant pumped
-volume, and snapping in raises it (MODEL.md section 6). Between snaps, pressure is a smooth
+volume, and snapping in raises it (docs/model.md, section 6). Between snaps, pressure is a smooth
 increasing function of volume. So the detector works in the pressure-volume plane, one sweep
 (a run of samples pumping the same way) at a time:
 
 - Flow compensation. The sensor sits on the pump side of the tubing and reads
-  `p1 = pa + R q` (NUMERICS.md): a rate change shifts the reading at constant volume, which
+  `p1 = pa + R q` (docs/numerics.md): a rate change shifts the reading at constant volume, which
   would look like a snap. The detector subtracts `R q_f`, where `q_f` is the pump flow (from
   the volume stream) passed through the tube's first-order lag `tau`, so rate changes, stops
   and restarts leave the compensated pressure continuous. What remains is the cavity pressure.

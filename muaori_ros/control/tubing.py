@@ -1,6 +1,6 @@
 """Tube resistance and lag from a log: the pump's rate, and the pressure step when it changes.
 
-The sensor on the pump side reads `p1 = pa + R q` (NUMERICS.md): when the pump rate steps by
+The sensor on the pump side reads `p1 = pa + R q` (docs/numerics.md): when the pump rate steps by
 `dq` (a start, a stop, a reversal or a rate change), the reading steps by `R dq` while the
 cavity pressure stays continuous, and relaxes to it with the tube's time constant.
 

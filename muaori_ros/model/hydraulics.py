@@ -1,4 +1,4 @@
-"""Cavity volume against pressure for one module, per branch (MODEL.md section 6).
+"""Cavity volume against pressure for one module, per branch (docs/model.md, section 6).
 
 `V(p, s) = V_rest + s * dV_pop + C0 * p_c * tanh(p / p_c)` with `p_c` = stiffening scale on
 the positive or negative side. Smooth (C2 at p = 0, where both sides have slope C0),

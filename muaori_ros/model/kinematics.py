@@ -1,4 +1,4 @@
-"""Module frames and chain composition (MODEL.md section 3), scalar and batched.
+"""Module frames and chain composition (docs/model.md, section 3), scalar and batched.
 
 A module's top frame relative to its bottom frame: translate by `h + u_z` along z, twist by
 `chi = c (alpha + phi)` about z, then rotate the whole top frame by `theta` about the hinge

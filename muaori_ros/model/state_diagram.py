@@ -1,4 +1,4 @@
-"""State diagram of an actuator (MODEL.md section 4), derived from thresholds, never tabulated.
+"""State diagram of an actuator (docs/model.md, section 4), derived from thresholds, never tabulated.
 
 Groups are the distinct panel depths in a design, in increasing Delta; the actuator state is
 an integer whose bit i is group i's panel (1 = popped out). A monotone rise from a state
