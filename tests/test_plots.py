@@ -18,6 +18,7 @@ from muaori_ros.design.search import describe_result, make_evaluator, run_search
 from muaori_ros.io.pump_log import read_pump_log, write_pump_log     # noqa: E402
 from muaori_ros.model.actuator import load_actuator                  # noqa: E402
 from muaori_ros.model.library import load_library                    # noqa: E402
+from muaori_ros.plots import DOUBLE_COLUMN_IN, SINGLE_COLUMN_IN, overlapping_texts  # noqa: E402
 from muaori_ros.plots.design import psi_figure                       # noqa: E402
 from muaori_ros.plots.replay import replay_figure                    # noqa: E402
 from muaori_ros.plots.run import run_figure                          # noqa: E402
@@ -66,33 +67,42 @@ def assert_readable(figure, *, panels: int):
         for artist, label in _marks(axes):
             assert not label.startswith("_"), f"a mark without a legend entry in {axes.get_title()!r}"
         assert not _texts_overlap(figure, axes), f"text over text in {axes.get_title()!r}"
+    # nothing overlaps anywhere at the printed size: ticks, labels, titles, legends
+    assert overlapping_texts(figure) == []
     return shown
 
 
-@pytest.mark.parametrize("design", ["paper_3unit", "[2//1;3\\\\4;4//2]"])
+@pytest.mark.parametrize("design", ["paper_3unit", "[2//1;3\\\\4;4//2]", "paper_2unit", "[K;K]"])
 def test_states_figure_reads_on_its_own(design, tmp_path):
     import matplotlib.pyplot as plt
     report = describe_states(load_actuator(design))
     figure = states_figure(report)
     diagram, space, tips = assert_readable(figure, panels=3)
-    node_texts = [t.get_text() for t in diagram.texts if t.get_text()]   # arrows: empty
-    assert sorted(node_texts) == sorted(f"${s}$" for s in report["states"])   # rendered as math
-    assert not any("kPa" in t for t in node_texts)                          # thresholds: legend
-    thresholds = {f"{t['threshold_kpa']:+.1f} kPa" for t in report["transitions"]}
+    shown = [t.get_text() for t in diagram.texts if t.get_text() and t.get_visible()]
+    states = sorted(f"${s}$" for s in report["states"])
+    assert sorted(t for t in shown if t.startswith("$s^")) == states      # rendered as math
+    # each arrow labelled, as in the paper, with p+ or p- of its group and the threshold
+    arrows = [t for t in diagram.texts if t.get_text().startswith("$p^")]
+    assert len(arrows) == len(report["transitions"])
+    for label, transition in zip(arrows, report["transitions"]):
+        assert f"{transition['threshold_kpa']:+.1f}" in label.get_text()
+        assert ("$p^+" if transition["direction"] == "+" else "$p^-") in label.get_text()
     legend = " ".join(t.get_text() for t in diagram.get_legend().get_texts())
-    assert all(value in legend for value in thresholds)
+    assert all(f"{t['threshold_kpa']:+.1f}" in legend for t in report["transitions"])
     assert UNIT.search(space.get_xlabel()) and UNIT.search(space.get_ylabel())
     space_legend = [t.get_text() for t in space.get_legend().get_texts()]
     assert [t for t in space_legend if t.startswith("state")] == \
         [f"state ${s}$" for s in report["states"]]
-    assert "base (origin)" in [t.get_text() for t in tips.get_legend().get_texts()]
-    assert all(UNIT.search(label) for label in (tips.get_xlabel(), tips.get_ylabel(), tips.get_zlabel()))
+    assert "base centre (origin)" in [t.get_text() for t in tips.get_legend().get_texts()]
+    assert tips.get_aspect() == 1.0                                      # one scale, x and y
+    assert all(UNIT.search(label) for label in (tips.get_xlabel(), tips.get_ylabel()))
+    assert figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
     figure.savefig(tmp_path / "states.png")
     plt.close(figure)
 
 
 @pytest.mark.parametrize("objective, targets, axis", [
-    ("psi", [(-9.67, -4.42, 47.49), (-11.69, -20.73, 41.61)], r"\Psi = "),
+    ("psi", [(-9.67, -4.42, 47.49), (-11.69, -20.73, 41.61)], r"$\Psi$: mean target error"),
     ("theta", None, r"lean $\theta_{act}$ (deg)")])
 def test_design_figure_defines_psi_or_names_the_lean(objective, targets, axis):
     import matplotlib.pyplot as plt
@@ -102,6 +112,12 @@ def test_design_figure_defines_psi_or_names_the_lean(objective, targets, axis):
     figure = psi_figure([report])
     (axes,) = assert_readable(figure, panels=1)
     assert axis in axes.get_ylabel() and axes.get_xlabel() == "number of modules n"
+    assert list(axes.get_xticks()) == [b["n"] for b in report["per_n"]]   # ticks where n was tried
+    assert figure.get_size_inches()[0] == pytest.approx(SINGLE_COLUMN_IN)
+    if targets:   # the title defines Psi; the legend says what the best design misses by
+        assert r"\Psi = " in axes.get_title()
+        worst = max(m["distance_mm"] for m in report["matches"])
+        assert any(f"by {worst:.1f} mm" in t.get_text() for t in axes.get_legend().get_texts())
     values = axes.get_lines()[0].get_ydata()
     assert (np.asarray(values) > 0).all()          # the lean drawn as a lean, not as -theta
     plt.close(figure)

@@ -1,15 +1,24 @@
-"""The paper's Fig. 2 for any design: state diagram beside its configurations."""
+"""The paper's Fig. 2 for any design: state diagram beside its configurations and tips.
+
+Drawn for a two-column page (7 in wide, 8 pt text): the diagram's arrows carry the group
+and threshold of their snap, as the paper labels them; the configurations and the 3-D tips
+share colours (state) and markers (kind), the stable configurations are named on both, and
+the tips are seen from above with one scale on both axes.
+"""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from . import pyplot, save, state_tex
+from . import DOUBLE_COLUMN_IN, drop_overlapping_labels, paper_style, pyplot, save, state_tex
 
 KIND_STYLE = {"stable": ("o", "stable at 0 kPa"), "before": ("^", "just before a snap"),
               "after": ("v", "just after a snap")}
-ARC_RAD = 0.15
+ARC_RAD = 0.3
+LABEL_AT = 0.35          # arrow labels this far along their arc (crossing arcs keep apart)
+NODE_SIZE = 360            # points^2 of a state's circle in the diagram
+PALETTE = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:olive"]
 
 
 def _state_positions(labels: list[str]) -> dict[str, tuple[float, float]]:
@@ -21,80 +30,139 @@ def _state_positions(labels: list[str]) -> dict[str, tuple[float, float]]:
 
 def plot_states(report: dict, path: str) -> None:
     """Draw the states figure of a `muaori states` report and write it to `path`."""
-    save(states_figure(report), path, dpi=110)
+    with paper_style():
+        save(states_figure(report), path, dpi=300)
 
 
 def states_figure(report: dict):
     plt = pyplot()
-    fig = plt.figure(figsize=(16, 5.5))
-    _diagram_panel(fig.add_subplot(1, 3, 1), report)
-    colors = {label: plt.get_cmap("tab10")(k % 10) for k, label in enumerate(report["states"])}
-    ax_space = fig.add_subplot(1, 3, 2)
-    ax_tips = fig.add_subplot(1, 3, 3, projection="3d")
-    for c in report["configurations"]:
-        marker = KIND_STYLE[c["kind"]][0]
-        # the legend keys state (colour) and kind (marker) apart: one entry each, below
-        name = f"state {state_tex(c['state'])}, {KIND_STYLE[c['kind']][1]}"
-        ax_space.scatter([c["theta_act_deg"]], [c["deployment"]], marker=marker,
-                         color=colors[c["state"]], s=40, label=name)
-        ax_tips.scatter(*c["tip_mm"], marker=marker, color=colors[c["state"]], s=30, label=name)
-    ax_tips.scatter([0], [0], [0], color="black", marker="s", s=30, label="base (origin)")
-    # one legend entry per state (colour) and per kind of configuration (marker)
-    handles = [plt.Line2D([], [], marker="s", linestyle="none", color=colors[s],
-                          label=f"state {state_tex(s)}") for s in report["states"]]
-    handles += [plt.Line2D([], [], marker=m, linestyle="none", color="0.4", label=text)
-                for kind, (m, text) in KIND_STYLE.items()
-                if any(c["kind"] == kind for c in report["configurations"])]
-    ax_space.legend(handles=handles, fontsize=8, loc="best")
-    ax_space.set_xlabel(r"lean $\theta_{act}$ (deg)")
-    ax_space.set_ylabel(r"deployment $||\mathbf{d}||/h$ (h = module height)")
-    ax_space.set_title("configurations")
-    ax_space.grid(True, lw=0.3)
-    base = plt.Line2D([], [], marker="s", linestyle="none", color="black",
-                      label="base (origin)")
-    same = plt.Line2D([], [], linestyle="none", label="tips: colours and markers as in "
-                                                      "'configurations'")
-    ax_tips.legend(handles=[base, same], fontsize=8, loc="upper left")
-    ax_tips.set_xlabel("x (mm)")
-    ax_tips.set_ylabel("y (mm)")
-    ax_tips.set_zlabel("z (mm)")
-    ax_tips.set_box_aspect(None, zoom=0.85)   # room for the z label inside the figure
-    ax_tips.set_title(r"tips $\mathbf{d}$ in the base frame")
-    fig.tight_layout()
+    with paper_style():
+        fig = plt.figure(figsize=(DOUBLE_COLUMN_IN, 3.5), layout="constrained")
+        grid = fig.add_gridspec(1, 3, width_ratios=[1.25, 1.0, 1.0])
+        _diagram_panel(fig.add_subplot(grid[0]), report)
+        colors = {label: plt.get_cmap("tab10")(k % 10) for k, label in enumerate(report["states"])}
+        ax_space = fig.add_subplot(grid[1])
+        ax_tips = fig.add_subplot(grid[2])
+        _configurations_panel(ax_space, report, colors, plt)
+        _tips_panel(ax_tips, report, colors, plt)
+        fig.suptitle(f"design {report['design']}")
+        diagram = fig.axes[0]
+        drop_overlapping_labels(fig, diagram.arrow_labels + ax_tips.point_labels)
     return fig
 
 
+def _configurations_panel(ax, report: dict, colors: dict, plt) -> None:
+    for c in report["configurations"]:
+        marker = KIND_STYLE[c["kind"]][0]
+        ax.scatter([c["theta_act_deg"]], [c["deployment"]], marker=marker,
+                   color=colors[c["state"]], s=22, label=_configuration_label(c))
+    # one legend entry per state (colour) and per kind of configuration (marker)
+    handles = [plt.Line2D([], [], marker="s", linestyle="none", color=colors[s], markersize=5,
+                          label=f"state {state_tex(s)}") for s in report["states"]]
+    handles += [plt.Line2D([], [], marker=m, linestyle="none", color="0.4", markersize=5,
+                           label=text) for kind, (m, text) in KIND_STYLE.items()
+                if any(c["kind"] == kind for c in report["configurations"])]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.24), ncol=2,
+              handletextpad=0.2, columnspacing=0.8, borderaxespad=0.0, fontsize=6.5)
+    ax.set_xlabel(r"lean $\theta_{act}$ (deg)")
+    ax.set_ylabel(r"deployment $||\mathbf{d}||/h$ (h = module height)")
+    ax.set_title("configurations")
+    ax.grid(True)
+
+
+def _configuration_label(c: dict) -> str:
+    """A configuration's name (the legends key its state by colour, its kind by marker)."""
+    return f"state {state_tex(c['state'])}, {KIND_STYLE[c['kind']][1]}"
+
+
+def _tips_panel(ax, report: dict, colors: dict, plt) -> None:
+    """The tips seen from above (x-y, one scale on both axes): where each configuration
+    leans the tip, which the deployment beside it does not show. A 3-D view of a stack ten
+    times taller than it leans is a thin column with unreadable ticks at print size."""
+    tips = np.array([c["tip_mm"] for c in report["configurations"]], float).reshape(-1, 3)
+    for c in report["configurations"]:
+        ax.scatter(c["tip_mm"][0], c["tip_mm"][1], marker=KIND_STYLE[c["kind"]][0],
+                   color=colors[c["state"]], s=22, label=_configuration_label(c))
+    ax.scatter([0], [0], color="black", marker="+", s=40, label="base centre (origin)")
+    ax.point_labels = [   # the stable configurations named by their state, where they fit
+        ax.annotate(state_tex(c["state"]), (c["tip_mm"][0], c["tip_mm"][1]), fontsize=6.5,
+                    color=colors[c["state"]], xytext=(4, 3), textcoords="offset points")
+        for c in report["configurations"] if c["kind"] == "stable"]
+    span = np.vstack([tips[:, :2], np.zeros((1, 2))])
+    low, high = span.min(axis=0), span.max(axis=0)
+    half = max(float(np.max(high - low)) / 2, 2.0) * 1.15
+    centre = (low + high) / 2
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect("equal")
+    ax.set_xlabel("tip x (mm)")
+    ax.set_ylabel("tip y (mm)")
+    ax.grid(True)
+    same = plt.Line2D([], [], linestyle="none", label="colours, markers: as in 'configurations'")
+    ax.legend(handles=[ax.collections[-1], same], loc="upper center", bbox_to_anchor=(0.5, -0.24),
+              borderaxespad=0.0, fontsize=6.5)
+    ax.set_title(r"tips $\mathbf{d}$ seen from above")
+
+
+def _along_arc(start, end, share: float = LABEL_AT, rad: float = ARC_RAD) -> tuple[float, float]:
+    """The point `share` of the way along matplotlib's arc3 connection from `start` to `end`
+    (a quadratic Bezier curve through its control point)."""
+    (x1, y1), (x2, y2) = start, end
+    cx, cy = (x1 + x2) / 2 + rad * (y2 - y1), (y1 + y2) / 2 - rad * (x2 - x1)
+    a, b, c = (1 - share) ** 2, 2 * share * (1 - share), share ** 2
+    return a * x1 + b * cx + c * x2, a * y1 + b * cy + c * y2
+
+
+def _label_point(start, end, extra: float = 0.13) -> tuple[float, float]:
+    """Where an arrow's label goes: half-way along its arc, moved further out from the
+    chord, so the two arrows between a pair of states keep their labels apart."""
+    x, y = _along_arc(start, end, 0.5)
+    (x1, y1), (x2, y2) = start, end
+    length = math.hypot(x2 - x1, y2 - y1) or 1.0
+    return x + extra * (y2 - y1) / length, y - extra * (x2 - x1) / length
+
+
 def _diagram_panel(ax, report: dict) -> None:
-    """States on a circle; each arrow a snap, coloured by the group that snaps and dashed
-    when it snaps in. The legend gives each group's threshold, so no text sits on the
-    arrows (they cross in designs of several groups)."""
+    """States on a circle; each arrow a snap, coloured by the group that snaps, dashed when it
+    snaps in, and labelled, as in the paper, with its threshold p+ or p- and the group."""
     positions = _state_positions(report["states"])
     xs, ys = zip(*positions.values())
-    ax.scatter(xs, ys, s=900, color="white", edgecolor="black", zorder=3,
-               label=r"state: a bit per group of equal $\Delta$, increasing $\Delta$ (1: panel out)")
+    ax.scatter(xs, ys, s=NODE_SIZE, color="white", edgecolor="black", zorder=3, label="state")
     for label, (x, y) in positions.items():
         ax.text(x, y, state_tex(label), ha="center", va="center", zorder=4)
-    palette = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:olive"]
     group_colors: dict[tuple, str] = {}
-    in_legend: set[tuple] = set()
+    ax.arrow_labels = []
     for t in report["transitions"]:
         groups = tuple(t["groups_mm"])
-        color = group_colors.setdefault(groups, palette[len(group_colors) % len(palette)])
+        color = group_colors.setdefault(groups, PALETTE[len(group_colors) % len(PALETTE)])
         style = "-" if t["direction"] == "+" else "--"
-        key = (groups, t["direction"], round(t["threshold_kpa"], 1))
-        if key not in in_legend:
-            in_legend.add(key)
-            deltas = ", ".join(f"{d:g}" for d in groups)
-            ax.plot([], [], color=color, linestyle=style,
-                    label=rf"$\Delta$ = {deltas} mm snaps "
-                          f"{'out' if t['direction'] == '+' else 'in'} at "
-                          f"{t['threshold_kpa']:+.1f} kPa")
-        ax.annotate("", xy=positions[t["to"]], xytext=positions[t["from"]],
-                    arrowprops=dict(arrowstyle="->", color=color, linestyle=style, shrinkA=16,
-                                    shrinkB=16, connectionstyle=f"arc3,rad={ARC_RAD}"))
-    ax.legend(loc="upper center", fontsize=8, bbox_to_anchor=(0.5, 0.02), ncol=2)
-    ax.set_title(f"state diagram {report['design']}")
+        start, end = positions[t["from"]], positions[t["to"]]
+        ax.annotate("", xy=end, xytext=start,
+                    arrowprops=dict(arrowstyle="->", color=color, linestyle=style, shrinkA=9,
+                                    shrinkB=9, lw=0.8, connectionstyle=f"arc3,rad={ARC_RAD}"))
+        deltas = ",".join(f"{d:g}" for d in groups)
+        sign = "+" if t["direction"] == "+" else "-"
+        ax.arrow_labels.append(ax.text(*_label_point(start, end), rf"$p^{sign}_{{{deltas}}}$"
+                f"{t['threshold_kpa']:+.1f}", fontsize=6, color=color, ha="center",
+                va="center", zorder=5,
+                bbox=dict(boxstyle="round,pad=0.1", facecolor="white", edgecolor="none",
+                          alpha=0.85)))
+    handles = [ax.plot([], [], marker="o", markersize=7, markerfacecolor="white",
+                       markeredgecolor="black", linestyle="none",
+                       label=r"state (bit 1: that $\Delta$'s panel out)")[0]]
+    for groups, color in group_colors.items():
+        deltas = ", ".join(f"{d:g}" for d in groups)
+        levels = sorted({(t["direction"], t["threshold_kpa"]) for t in report["transitions"]
+                         if tuple(t["groups_mm"]) == groups}, reverse=True)
+        text = ", ".join(f"$p^{d}$ {v:+.1f}" for d, v in levels)
+        handles.append(ax.plot([], [], color=color,
+                               label=rf"$\Delta$ = {deltas} mm: {text} kPa")[0])
+    handles.append(ax.plot([], [], color="0.3", label="snaps out at $p^+$")[0])
+    handles.append(ax.plot([], [], color="0.3", linestyle="--", label="snaps in at $p^-$")[0])
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.02), ncol=1,
+              borderaxespad=0.0, handlelength=1.6, fontsize=6.5)
+    ax.set_title("state diagram")
     ax.set_xlim(-1.3, 1.3)
-    ax.set_ylim(-1.3, 1.3)
+    ax.set_ylim(-1.3, 1.25)
     ax.set_aspect("equal")
     ax.axis("off")
