@@ -47,8 +47,9 @@ def _texts_overlap(figure, axes):
     return [(a, b) for a, b in itertools.combinations(boxes, 2) if a.overlaps(b)]
 
 
-def assert_readable(figure, *, panels: int):
-    """The checks every figure must pass; returns its visible axes for figure-specific ones."""
+def assert_readable(figure, *, panels: int, keyed_by_first: bool = False):
+    """The checks every figure must pass; returns its visible axes for figure-specific ones.
+    `keyed_by_first`: the panels after the first are close-ups that the first's legend keys."""
     shown = [a for a in figure.axes if a.get_visible()]
     assert len(shown) == panels
     title = figure.get_suptitle() if hasattr(figure, "get_suptitle") else ""
@@ -62,6 +63,8 @@ def assert_readable(figure, *, panels: int):
                 labels.append(axes.get_zlabel())
             assert all(labels), f"unlabelled axis in {axes.get_title()!r}: {labels}"
         legend = axes.get_legend()
+        if keyed_by_first and axes is not shown[0]:
+            continue
         assert legend is not None and legend.get_texts(), f"no legend in {axes.get_title()!r}"
         assert all(t.get_text().strip() for t in legend.get_texts())
         for artist, label in _marks(axes):
@@ -139,16 +142,25 @@ def replayed(tmp_path_factory):
 def test_replay_figure_keys_each_group_and_log_in_the_legend_without_overprinting(replayed):
     import matplotlib.pyplot as plt
     logs, report = replayed
-    traces = [(p.name, log.volume_ml, log.pressure_kpa) for p, log in
+    traces = [(p.name, log.t_s, log.volume_ml, log.pressure_kpa) for p, log in
               ((p, read_pump_log(p)) for p in logs)]
     figure = replay_figure(traces, report["events"], title="replay")
-    (axes,) = assert_readable(figure, panels=1)
+    events = report["events"]
+    axes, *close_ups = assert_readable(figure, panels=1 + min(6, len(events)), keyed_by_first=True)
     assert axes.get_xlabel() == "pumped volume (mL)" and "(kPa)" in axes.get_ylabel()
     legend = [t.get_text() for t in axes.get_legend().get_texts()]
-    assert "sensor pressure, sweep1.csv" in legend and "sensor pressure, sweep2.csv" in legend
-    groups = {e["group_delta_mm"] for e in report["events"]}
+    for kind in ("inflation", "deflation"):               # the two directions drawn apart
+        assert f"{kind} (sensor), sweep1.csv" in legend and f"{kind} (sensor), sweep2.csv" in legend
+    groups = {e["group_delta_mm"] for e in events}
     assert all(any(rf"$\Delta$ = {g} mm" in t for t in legend) for g in groups)
-    assert not axes.texts                                   # no label per snap to pile up
+    numbers = [t.get_text() for t in axes.texts]
+    assert numbers == [str(k) for k in range(1, len(close_ups) + 1)]     # each close-up numbered
+    # each close-up spans seconds around its snap, and its marker sits on the sensor trace
+    for panel, event in zip(close_ups, sorted(events, key=lambda e: (e["log"], e["t_s"]))):
+        (x, y), = panel.collections[0].get_offsets()
+        assert x == 0.0 and y == pytest.approx(event["sensor_pressure_kpa"])
+        assert np.ptp(panel.get_lines()[0].get_xdata()) > 4.0
+    assert figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
     plt.close(figure)
 
 

@@ -250,7 +250,8 @@ def run(args: argparse.Namespace) -> int:
         report["library_written"] = str(path)
     if args.plot:
         from ..plots.replay import plot_replay
-        plot_replay([(Path(log.origin).name, log.volume_ml, log.pressure_kpa) for log in pump_logs],
+        plot_replay([(Path(log.origin).name, log.t_s, log.volume_ml, log.pressure_kpa)
+                     for log in pump_logs],
                     report["events"], args.plot,
                     title=f"{report['design']}: {len(report['events'])} snaps in "
                           f"{_count(len(pump_logs), 'log')}")

@@ -51,7 +51,8 @@ def paper_style():
 def overlapping_texts(figure) -> list[tuple[str, str]]:
     """Pairs of visible texts of a drawn figure whose boxes overlap (matplotlib's own
     bounding boxes, at the figure's size): titles, axis labels, tick labels, legend entries,
-    annotations. A figure fit to print has none."""
+    annotations; and texts cut by the figure's edge (paired with "the figure's edge"). A
+    figure fit to print has none."""
     from matplotlib.text import Text
 
     with paper_style():      # ticks are made at draw time, in the style they are saved in
@@ -87,8 +88,12 @@ def overlapping_texts(figure) -> list[tuple[str, str]]:
             own.update({id(t): id(legend) for t in legend.get_texts()})
             if legend.get_title().get_text():
                 own[id(legend.get_title())] = id(legend)
-    return [(a, b) for i, (a, box_a, ia) in enumerate(boxes) for b, box_b, ib in boxes[i + 1:]
-            if own.get(ia) != ib and own.get(ib) != ia and box_a.overlaps(box_b)]
+    page = figure.bbox
+    clipped = [(text, "the figure's edge") for text, box, _ in boxes
+               if box.x0 < page.x0 - 1 or box.x1 > page.x1 + 1 or box.y0 < page.y0 - 1
+               or box.y1 > page.y1 + 1]
+    return clipped + [(a, b) for i, (a, box_a, ia) in enumerate(boxes) for b, box_b, ib in boxes[i + 1:]
+                      if own.get(ia) != ib and own.get(ib) != ia and box_a.overlaps(box_b)]
 
 
 def drop_overlapping_labels(figure, labels) -> None:
