@@ -182,8 +182,18 @@ def test_run_figure_of_a_closed_loop_run_labels_states_snaps_and_goals(recorded)
     assert ticks == [f"${run['state_labels'][s]}$" for s in sorted(run["state_labels"])]
     assert all(STATE_TICK.match(t) for t in ticks)          # only states seen, as math
     legend = [t.get_text() for t in tips.get_legend().get_texts()]
-    assert any(t.startswith("P1: point goal $s^{10}$: reached, tip came within") for t in legend)
+    assert any(t.startswith("P1: point goal $s^{10}$, z ") and ": reached, tip came within" in t
+               for t in legend)
     assert "markers" not in pressure.get_title()
+    assert tips.get_aspect() == 1.0 and figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
+    # each leg of the tour is shaded and named; goal labels sit next to their markers
+    assert [t.get_text() for t in pressure.texts] == [f"P{k}" for k in range(1, len(run["plans"]) + 1)]
+    for label in tips.texts:
+        assert label.xy == tuple(run["plans"][int(label.get_text()[1:]) - 1]["tip_mm"][:2])
+    # the band at a held set-point is explained: the sequencer re-approaching it in bursts
+    assert run["holds"] and all(h["approaches"] >= 5 for h in run["holds"])
+    key = [t.get_text() for t in pressure.get_legend().get_texts()]
+    assert any(t.startswith("sequencer re-approaching a set-point") and "R q" in t for t in key)
     plt.close(figure)
 
 

@@ -42,7 +42,7 @@ def read_run(folder: Path) -> dict:
         raise BagError(f"{folder} holds no bag (give the folder of `muaori run --out`)")
     run = {"name": folder.name, "design": "", "pressure_t_s": [], "pressure_kpa": [], "snaps": [],
            "state_t_s": [], "state_bits": [], "state_labels": {}, "state_tips_mm": [], "tips_mm": [], "targets_mm": [],
-           "plans": []}
+           "plans": [], "phases": []}
     labels: dict[int, str] = {}
     for record in read_bag(bag):
         t = record.t_ns * 1e-9
@@ -70,6 +70,12 @@ def read_run(folder: Path) -> dict:
                 run["targets_mm"].append(messages.read_point_stamped(record.decode())[1].tolist())
             except messages.MessageError:
                 pass   # a rejected (non-finite) target has nothing to draw
+        elif record.topic == topics.SEQUENCER_STATUS.name:
+            message = record.decode()
+            values = {kv.key: kv.value for kv in message.values}
+            phase = values.get("phase", message.message)
+            if not run["phases"] or run["phases"][-1][1] != phase:
+                run["phases"].append((t, phase, values.get("setpoint_kpa", "")))
         elif record.topic == topics.PLAN.name:
             message = record.decode()
             tip = messages.point_mm(message.predicted_tip)
@@ -84,7 +90,35 @@ def read_run(folder: Path) -> dict:
     run["end_s"] = max([run["pressure_t_s"][-1] if run["pressure_t_s"] else 0.0,
                         run["state_t_s"][-1] if run["state_t_s"] else 0.0])
     _mark_reached(run)
+    run["holds"] = hunting_holds(run["phases"])
     return run
+
+
+# A set-point the sequencer approached this many times or more is a limit cycle, not a hold.
+HUNTING_APPROACHES = 5
+
+
+def hunting_holds(phases: list[tuple]) -> list[dict]:
+    """Stretches where the sequencer went back and forth between settle and approach at one
+    set-point (each re-approach a burst of the pump, the sensor showing the tube's R q with
+    it): from the first settle to the last re-approach's end, the set-point and how many
+    re-approaches."""
+    holds: list[dict] = []
+    current: dict | None = None
+    for k, (t, phase, setpoint) in enumerate(phases):
+        end = phases[k + 1][0] if k + 1 < len(phases) else t
+        if current is not None and (setpoint != current["setpoint_kpa"]
+                                    or phase not in ("approach", "settle")):
+            holds.append(current)
+            current = None
+        if phase == "settle" and current is None:
+            current = {"start_s": t, "end_s": end, "setpoint_kpa": setpoint, "approaches": 0}
+        elif phase == "approach" and current is not None:
+            current["approaches"] += 1
+            current["end_s"] = end
+    if current is not None:
+        holds.append(current)
+    return [hold for hold in holds if hold["approaches"] >= HUNTING_APPROACHES]
 
 
 def _mark_reached(run: dict) -> None:
