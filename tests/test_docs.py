@@ -71,3 +71,17 @@ def test_the_readme_is_a_first_screen():
     assert "## Quick start" in text and "## Where to go next" in text and "![" in text
     for link in re.findall(r"\]\((docs/[^)]+)\)", text):
         assert (ROOT / link).is_file(), link
+
+
+QUICK_VERBS = ("states", "plan")   # in-process in milliseconds: run, not only parsed
+
+
+@pytest.mark.parametrize("page, command", [(p, c) for p, c in muaori_commands()
+                                           if shlex.split(c)[1] in QUICK_VERBS])
+def test_the_quick_documented_commands_run_as_written(page, command, tmp_path, monkeypatch,
+                                                      capsys):
+    from muaori_ros.cli import main
+    monkeypatch.chdir(tmp_path)
+    status = main(shlex.split(command, comments=True)[1:])
+    err = capsys.readouterr().err
+    assert status in (0, 1) and "error" not in err, f"{page}: {command}: {err}"
