@@ -42,8 +42,9 @@ def test_in_a_pipe_a_line_every_few_wall_seconds_never_past_100_percent_until_th
     assert len(lines) == 60 // 5 + 1 + 1                  # every 5 s of wall, and the end
     percents = [float(line.split(":")[1].strip().rstrip("%")) for line in lines]
     assert percents == sorted(percents) and max(percents[:-1]) < 100 and percents[-1] == 100
-    assert lines[0] == "muaori run demo:   0%: 0 of 200 simulated s of the plan (leg 1/2); 0 s wall"
-    assert "simulated s of the plan (leg 2/2); 30 s wall, about " in lines[6]
+    assert lines[0] == ("muaori run demo:   0%: 0 of 200 simulated s of the plan (leg 1/2); "
+                        "0 simulated s run; 0 s wall")
+    assert "simulated s of the plan (leg 2/2); 60 simulated s run; 30 s wall, about " in lines[6]
     assert lines[6].endswith(" s wall left")
 
 

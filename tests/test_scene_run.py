@@ -131,7 +131,7 @@ def _start_long_sweep(tmp_path, after_s=1.0):
                                 str(tmp_path / "run"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in process.stderr:          # progress lines: the run is under way
-        run_s = re.search(r"([0-9.]+) s run$", line.strip())
+        run_s = re.search(r"([0-9.]+) (?:simulated |wall )?s run\b", line.strip())
         if run_s and float(run_s.group(1)) >= after_s:
             break
     return process

@@ -63,7 +63,8 @@ class RunProgress:
         else:
             done, total, what = at.elapsed_s, at.duration_s, f"{self.clock_name} of the scene's length"
         share = done / total if total > 0 else 0.0
-        self.display.update(share, f"{done:.0f} of {total:.0f} {what}")
+        self.display.update(share, f"{done:.0f} of {total:.0f} {what}; "
+                                   f"{at.elapsed_s:.0f} {self.clock_name} run")
 
 
 def _live_options(args: argparse.Namespace, scene) -> LiveOptions | None:

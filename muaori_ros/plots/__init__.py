@@ -114,3 +114,17 @@ def drop_overlapping_labels(figure, labels) -> None:
             label.set_visible(False)
         else:
             shown.append(box)
+
+
+def top_view_limits(axes, points_xy, margin: float = 1.15, least_mm: float = 2.0) -> None:
+    """Square limits around the points and the base centre (0, 0), one scale on both axes:
+    a tip seen from above, as far off in x as it is in y."""
+    import numpy as np
+
+    both = np.vstack([np.asarray(points_xy, float).reshape(-1, 2), np.zeros((1, 2))])
+    low, high = both.min(axis=0), both.max(axis=0)
+    half = max(float(np.max(high - low)) / 2, least_mm) * margin
+    centre = (low + high) / 2
+    axes.set_xlim(centre[0] - half, centre[0] + half)
+    axes.set_ylim(centre[1] - half, centre[1] + half)
+    axes.set_aspect("equal")

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from . import (DOUBLE_COLUMN_IN, PLAN_STYLE, SNAP_STYLE, TARGET_STYLE, drop_overlapping_labels,
-               paper_style, pyplot, save, state_tex)
+               paper_style, pyplot, save, state_tex, top_view_limits)
 
 LEG_COLORS = ("#e8eef7", "#f7efe4")     # alternate legs, light enough to read a line over
 
@@ -155,13 +155,7 @@ def _tip_panel(axes, tips: np.ndarray, targets: np.ndarray, plans: list) -> list
         labels.append(axes.annotate(f"P{k}", tip[:2], xytext=(3, -8), textcoords="offset points",
                                     fontsize=6.5, color=PLAN_STYLE["color"]))
         points.append(tip[None, :2])
-    both = np.vstack(points + [np.zeros((1, 2))])
-    low, high = both.min(axis=0), both.max(axis=0)
-    half = max(float(np.max(high - low)) / 2, 2.0) * 1.12
-    centre = (low + high) / 2
-    axes.set_xlim(centre[0] - half, centre[0] + half)
-    axes.set_ylim(centre[1] - half, centre[1] + half)
-    axes.set_aspect("equal")
+    top_view_limits(axes, np.vstack(points) if points else np.zeros((0, 2)), margin=1.12)
     axes.scatter([0], [0], color="black", marker="+", s=30, label="base centre")
     axes.set_xlabel("tip x (mm)")
     axes.set_ylabel("tip y (mm)")

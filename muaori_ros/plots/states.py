@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from . import DOUBLE_COLUMN_IN, drop_overlapping_labels, paper_style, pyplot, save, state_tex
+from . import (DOUBLE_COLUMN_IN, drop_overlapping_labels, paper_style, pyplot, save, state_tex,
+               top_view_limits)
 
 KIND_STYLE = {"stable": ("o", "stable at 0 kPa"), "before": ("^", "just before a snap"),
               "after": ("v", "just after a snap")}
@@ -88,13 +89,7 @@ def _tips_panel(ax, report: dict, colors: dict, plt) -> None:
         ax.annotate(state_tex(c["state"]), (c["tip_mm"][0], c["tip_mm"][1]), fontsize=6.5,
                     color=colors[c["state"]], xytext=(4, 3), textcoords="offset points")
         for c in report["configurations"] if c["kind"] == "stable"]
-    span = np.vstack([tips[:, :2], np.zeros((1, 2))])
-    low, high = span.min(axis=0), span.max(axis=0)
-    half = max(float(np.max(high - low)) / 2, 2.0) * 1.15
-    centre = (low + high) / 2
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_aspect("equal")
+    top_view_limits(ax, tips[:, :2])
     ax.set_xlabel("tip x (mm)")
     ax.set_ylabel("tip y (mm)")
     ax.grid(True)
