@@ -18,6 +18,7 @@ from muaori_ros.design.search import describe_result, make_evaluator, run_search
 from muaori_ros.io.pump_log import read_pump_log, write_pump_log     # noqa: E402
 from muaori_ros.model.actuator import load_actuator                  # noqa: E402
 from muaori_ros.model.library import load_library                    # noqa: E402
+from muaori_ros.plots import DOUBLE_COLUMN_IN, SINGLE_COLUMN_IN, overlapping_texts  # noqa: E402
 from muaori_ros.plots.design import psi_figure                       # noqa: E402
 from muaori_ros.plots.replay import replay_figure                    # noqa: E402
 from muaori_ros.plots.run import run_figure                          # noqa: E402
@@ -46,8 +47,9 @@ def _texts_overlap(figure, axes):
     return [(a, b) for a, b in itertools.combinations(boxes, 2) if a.overlaps(b)]
 
 
-def assert_readable(figure, *, panels: int):
-    """The checks every figure must pass; returns its visible axes for figure-specific ones."""
+def assert_readable(figure, *, panels: int, keyed_by_first: bool = False):
+    """The checks every figure must pass; returns its visible axes for figure-specific ones.
+    `keyed_by_first`: the panels after the first are close-ups that the first's legend keys."""
     shown = [a for a in figure.axes if a.get_visible()]
     assert len(shown) == panels
     title = figure.get_suptitle() if hasattr(figure, "get_suptitle") else ""
@@ -61,38 +63,49 @@ def assert_readable(figure, *, panels: int):
                 labels.append(axes.get_zlabel())
             assert all(labels), f"unlabelled axis in {axes.get_title()!r}: {labels}"
         legend = axes.get_legend()
+        if keyed_by_first and axes is not shown[0]:
+            continue
         assert legend is not None and legend.get_texts(), f"no legend in {axes.get_title()!r}"
         assert all(t.get_text().strip() for t in legend.get_texts())
         for artist, label in _marks(axes):
             assert not label.startswith("_"), f"a mark without a legend entry in {axes.get_title()!r}"
         assert not _texts_overlap(figure, axes), f"text over text in {axes.get_title()!r}"
+    # nothing overlaps anywhere at the printed size: ticks, labels, titles, legends
+    assert overlapping_texts(figure) == []
     return shown
 
 
-@pytest.mark.parametrize("design", ["paper_3unit", "[2//1;3\\\\4;4//2]"])
+@pytest.mark.parametrize("design", ["paper_3unit", "[2//1;3\\\\4;4//2]", "paper_2unit", "[K;K]"])
 def test_states_figure_reads_on_its_own(design, tmp_path):
     import matplotlib.pyplot as plt
     report = describe_states(load_actuator(design))
     figure = states_figure(report)
     diagram, space, tips = assert_readable(figure, panels=3)
-    node_texts = [t.get_text() for t in diagram.texts if t.get_text()]   # arrows: empty
-    assert sorted(node_texts) == sorted(f"${s}$" for s in report["states"])   # rendered as math
-    assert not any("kPa" in t for t in node_texts)                          # thresholds: legend
-    thresholds = {f"{t['threshold_kpa']:+.1f} kPa" for t in report["transitions"]}
+    shown = [t.get_text() for t in diagram.texts if t.get_text() and t.get_visible()]
+    states = sorted(f"${s}$" for s in report["states"])
+    assert sorted(t for t in shown if t.startswith("$s^")) == states      # rendered as math
+    # each arrow labelled, as in the paper, with p+ or p- of its group and the threshold
+    arrows = [t for t in diagram.texts if t.get_text().startswith("$p^")]
+    assert len(arrows) == len(report["transitions"])
+    for label, transition in zip(arrows, report["transitions"]):
+        assert f"{transition['threshold_kpa']:+.1f}" in label.get_text()
+        assert ("$p^+" if transition["direction"] == "+" else "$p^-") in label.get_text()
     legend = " ".join(t.get_text() for t in diagram.get_legend().get_texts())
-    assert all(value in legend for value in thresholds)
+    assert all(f"{t['threshold_kpa']:+.1f}" in legend for t in report["transitions"])
     assert UNIT.search(space.get_xlabel()) and UNIT.search(space.get_ylabel())
     space_legend = [t.get_text() for t in space.get_legend().get_texts()]
     assert [t for t in space_legend if t.startswith("state")] == \
         [f"state ${s}$" for s in report["states"]]
-    assert "base (origin)" in [t.get_text() for t in tips.get_legend().get_texts()]
-    assert all(UNIT.search(label) for label in (tips.get_xlabel(), tips.get_ylabel(), tips.get_zlabel()))
+    assert "base centre (origin)" in [t.get_text() for t in tips.get_legend().get_texts()]
+    assert tips.get_aspect() == 1.0                                      # one scale, x and y
+    assert all(UNIT.search(label) for label in (tips.get_xlabel(), tips.get_ylabel()))
+    assert figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
     figure.savefig(tmp_path / "states.png")
     plt.close(figure)
 
 
 @pytest.mark.parametrize("objective, targets, axis", [
-    ("psi", [(-9.67, -4.42, 47.49), (-11.69, -20.73, 41.61)], r"\Psi = "),
+    ("psi", [(-9.67, -4.42, 47.49), (-11.69, -20.73, 41.61)], r"$\Psi$: mean target error"),
     ("theta", None, r"lean $\theta_{act}$ (deg)")])
 def test_design_figure_defines_psi_or_names_the_lean(objective, targets, axis):
     import matplotlib.pyplot as plt
@@ -102,6 +115,12 @@ def test_design_figure_defines_psi_or_names_the_lean(objective, targets, axis):
     figure = psi_figure([report])
     (axes,) = assert_readable(figure, panels=1)
     assert axis in axes.get_ylabel() and axes.get_xlabel() == "number of modules n"
+    assert list(axes.get_xticks()) == [b["n"] for b in report["per_n"]]   # ticks where n was tried
+    assert figure.get_size_inches()[0] == pytest.approx(SINGLE_COLUMN_IN)
+    if targets:   # the title defines Psi; the legend says what the best design misses by
+        assert r"\Psi = " in axes.get_title()
+        worst = max(m["distance_mm"] for m in report["matches"])
+        assert any(f"by {worst:.1f} mm" in t.get_text() for t in axes.get_legend().get_texts())
     values = axes.get_lines()[0].get_ydata()
     assert (np.asarray(values) > 0).all()          # the lean drawn as a lean, not as -theta
     plt.close(figure)
@@ -123,16 +142,25 @@ def replayed(tmp_path_factory):
 def test_replay_figure_keys_each_group_and_log_in_the_legend_without_overprinting(replayed):
     import matplotlib.pyplot as plt
     logs, report = replayed
-    traces = [(p.name, log.volume_ml, log.pressure_kpa) for p, log in
+    traces = [(p.name, log.t_s, log.volume_ml, log.pressure_kpa) for p, log in
               ((p, read_pump_log(p)) for p in logs)]
     figure = replay_figure(traces, report["events"], title="replay")
-    (axes,) = assert_readable(figure, panels=1)
+    events = report["events"]
+    axes, *close_ups = assert_readable(figure, panels=1 + min(6, len(events)), keyed_by_first=True)
     assert axes.get_xlabel() == "pumped volume (mL)" and "(kPa)" in axes.get_ylabel()
     legend = [t.get_text() for t in axes.get_legend().get_texts()]
-    assert "sensor pressure, sweep1.csv" in legend and "sensor pressure, sweep2.csv" in legend
-    groups = {e["group_delta_mm"] for e in report["events"]}
+    for kind in ("inflation", "deflation"):               # the two directions drawn apart
+        assert f"{kind} (sensor), sweep1.csv" in legend and f"{kind} (sensor), sweep2.csv" in legend
+    groups = {e["group_delta_mm"] for e in events}
     assert all(any(rf"$\Delta$ = {g} mm" in t for t in legend) for g in groups)
-    assert not axes.texts                                   # no label per snap to pile up
+    numbers = [t.get_text() for t in axes.texts]
+    assert numbers == [str(k) for k in range(1, len(close_ups) + 1)]     # each close-up numbered
+    # each close-up spans seconds around its snap, and its marker sits on the sensor trace
+    for panel, event in zip(close_ups, sorted(events, key=lambda e: (e["log"], e["t_s"]))):
+        (x, y), = panel.collections[0].get_offsets()
+        assert x == 0.0 and y == pytest.approx(event["sensor_pressure_kpa"])
+        assert np.ptp(panel.get_lines()[0].get_xdata()) > 4.0
+    assert figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
     plt.close(figure)
 
 
@@ -154,8 +182,18 @@ def test_run_figure_of_a_closed_loop_run_labels_states_snaps_and_goals(recorded)
     assert ticks == [f"${run['state_labels'][s]}$" for s in sorted(run["state_labels"])]
     assert all(STATE_TICK.match(t) for t in ticks)          # only states seen, as math
     legend = [t.get_text() for t in tips.get_legend().get_texts()]
-    assert any(t.startswith("P1: point goal $s^{10}$: state reached") for t in legend)
+    assert any(t.startswith("P1: point goal $s^{10}$, z ") and ": reached, tip came within" in t
+               for t in legend)
     assert "markers" not in pressure.get_title()
+    assert tips.get_aspect() == 1.0 and figure.get_size_inches()[0] == pytest.approx(DOUBLE_COLUMN_IN)
+    # each leg of the tour is shaded and named; goal labels sit next to their markers
+    assert [t.get_text() for t in pressure.texts] == [f"P{k}" for k in range(1, len(run["plans"]) + 1)]
+    for label in tips.texts:
+        assert label.xy == tuple(run["plans"][int(label.get_text()[1:]) - 1]["tip_mm"][:2])
+    # the band at a held set-point is explained: the sequencer re-approaching it in bursts
+    assert run["holds"] and all(h["approaches"] >= 5 for h in run["holds"])
+    key = [t.get_text() for t in pressure.get_legend().get_texts()]
+    assert any(t.startswith("sequencer re-approaching a set-point") and "R q" in t for t in key)
     plt.close(figure)
 
 

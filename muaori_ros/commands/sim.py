@@ -7,9 +7,10 @@ import math
 import sys
 
 from ..errors import SimulationError
+from ..pump_rates import check_rate
 from .common import actuator_from_args, add_design_arguments, check_option, format_table, print_json
 from .help import add_verb
-from .output import DONE, FAILED, add_force_argument, check_output_file
+from .output import DONE, FAILED, add_force_argument, check_output_file, files_read
 
 
 MAX_LEAK_ML_MIN = 1e6
@@ -78,6 +79,7 @@ def _cycle(text: str) -> tuple[float, float]:
 
 def simulate(args: argparse.Namespace) -> dict:
     """Run the scene the arguments describe; the report as plain data (and the trace)."""
+    check_output_file(args.csv, "--csv", force=args.force, reads=files_read(args))
     from sim_driver.cycle import (check_cycle, check_cycle_run, default_cycle_kpa, run_cycle,
                                   syringe_for_cycle)
     from sim_driver.parameters import Faults, PlantParameters
@@ -85,12 +87,12 @@ def simulate(args: argparse.Namespace) -> dict:
 
     from ..control.planner import structural_limits_kpa
 
-    check_output_file(args.csv, "--csv", force=args.force, reads=[args.design, args.library])
     # far beyond any leak (the cavity empties in milliseconds), and beyond it the solver's
     # numbers overflow
     check_option("--leak", args.leak, at_least=0.0, at_most=MAX_LEAK_ML_MIN)
     actuator = actuator_from_args(args)
     pmax, pmin = args.cycle if args.cycle else default_cycle_kpa(actuator)
+    check_rate("--rate", args.rate)
     check_cycle(pmax, pmin, args.rate, structural_limits_kpa(actuator))
     options = {"mode": args.mode, "method": args.method, "output_period_s": args.period,
                "sensor_position": args.sensor_position,
