@@ -1,4 +1,6 @@
 """Each node as its own process under real rclpy: how it stops, and how it takes parameters."""
+import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -15,6 +17,17 @@ pytestmark = pytest.mark.slow   # a real ROS 2 graph: tens of seconds of wall cl
 NODES = ("sim", "estimator", "planner", "sequencer")
 STOPS = {"SIGINT": (signal.SIGINT,), "SIGINT twice": (signal.SIGINT, signal.SIGINT),
          "SIGTERM": (signal.SIGTERM,)}
+# A signal to the process is taken by whichever thread the kernel picks; this one goes to a
+# thread other than the main one, where Python's own handler alone is never run (the node
+# used to go on running, deaf to every later SIGTERM).
+THREAD_STOP = "SIGTERM to another thread"
+
+
+def signal_another_thread(process, signum):
+    tids = sorted(int(t) for t in os.listdir(f"/proc/{process.pid}/task") if int(t) != process.pid)
+    assert tids, "a node has DDS threads"
+    if ctypes.CDLL(None, use_errno=True).tgkill(process.pid, tids[-1], int(signum)) != 0:
+        raise OSError(ctypes.get_errno(), "tgkill")
 
 
 @pytest.fixture(scope="module")
@@ -57,12 +70,19 @@ def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pum
         for how in STOPS:
             name = f"{kind}_{how.replace(' ', '_').lower()}"
             started[(kind, how)] = start(kind, name, tmp_path, design="paper_2unit")
+    for kind in ("sim", "sequencer"):
+        started[(kind, THREAD_STOP)] = start(kind, f"{kind}_sigterm_thread", tmp_path, design="paper_2unit")
     # up: every sim is publishing, every other node is on the graph
     assert wait_for(lambda: len({s.t_s for s in observer.seen.pump}) >= 3, 120)
     assert wait_for(lambda: observer.node.count_publishers("/muaori/pump/command") >= 3
                     and observer.node.count_subscribers("/muaori/target") >= 3, 60)
+    assert wait_for(lambda: all(": ready" in log.read_text() for (_, how), (_, log) in started.items()
+                                if how == THREAD_STOP), 60)
     stops_before = sum(1 for c in observer.seen.commands if c.mode == "stop")
     for (kind, how), (process, _) in started.items():
+        if how == THREAD_STOP:
+            signal_another_thread(process, signal.SIGTERM)
+            continue
         for index, signum in enumerate(STOPS[how]):
             if index:
                 time.sleep(0.05)      # the second Ctrl-C arrives while the first is handled
@@ -75,7 +95,7 @@ def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pum
         if kind == "sim":
             assert "stopping the pump" in text
     # each sequencer commanded a stop on its way out, and it was delivered
-    assert wait_for(lambda: sum(1 for c in observer.seen.commands if c.mode == "stop") >= stops_before + 3, 10)
+    assert wait_for(lambda: sum(1 for c in observer.seen.commands if c.mode == "stop") >= stops_before + 4, 10)
 
 
 def test_parameters_come_by_p_and_a_wrongly_typed_one_is_one_line_and_exit_2(observer, tmp_path):

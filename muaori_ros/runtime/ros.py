@@ -17,8 +17,8 @@ a multi-threaded executor in a thread of its own. Shell callbacks from both run 
 
 Shutdown: rclpy's own signal handlers are not installed (they would shut the context down
 before our shutdown callbacks could publish a pump stop). Ctrl-C and SIGTERM (which
-`ros2 launch` sends after SIGINT) only note that a stop is asked for and wake the main thread,
-which waits for nothing else; `run_node` then runs the shell's shutdown callbacks while the
+`ros2 launch` sends after SIGINT) only wake the main thread, which waits for nothing else, on a
+pipe the signal is written to in whichever thread takes it (`_StopSignals`); `run_node` then runs the shell's shutdown callbacks while the
 context is still valid, aborts every goal still open, and only then shuts the executor down
 (with a timeout), destroys the node and the context.
 """
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import select
 import signal
 import threading
 import time
@@ -363,25 +364,62 @@ class RosRuntime:
 
 
 class _StopSignals:
-    """SIGINT and SIGTERM ask the node to stop: they set `asked`, which the main thread waits on.
+    """SIGINT and SIGTERM ask the node to stop; the main thread waits for that in `wait`.
+
+    A signal sent to the process reaches whichever of its threads the kernel picks -- a node
+    has twenty (DDS, the spin thread, action threads), and the main thread is only preferred
+    while it has no other signal pending. CPython runs a Python handler only in the main
+    thread, and only between bytecodes: a signal taken by another thread while the main thread
+    blocks in a lock (`threading.Event.wait`) only raises a flag nobody reads, and the node went
+    on running, deaf to every later SIGTERM. So the wait is on a pipe instead: CPython's C
+    handler writes each signal's number to the wakeup fd in whatever thread takes it
+    (`signal.set_wakeup_fd`), which ends the main thread's `select` at once. The spin thread
+    ending writes to the same pipe (`wake`).
 
     No exception is raised from the handler: a KeyboardInterrupt raised wherever the main thread
     happens to be leaves rclpy in a broken state. Every later signal (Ctrl-C under `ros2 launch`
     reaches a node twice: from the terminal's process group and from launch itself, which then
     escalates to SIGTERM) is only counted, so the shutdown already running is never cut short."""
 
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
     def __init__(self):
         self.received = 0
-        self.asked = threading.Event()    # a stop signal, or the spin thread ended
+        self._read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._write_fd, False)   # set_wakeup_fd's rule: a handler never blocks
 
     def install(self) -> None:
-        for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
+        for signum in self.SIGNALS:
             signal.signal(signum, self._handle)
 
     def _handle(self, signum, frame) -> None:
         del signum, frame
         self.received += 1
-        self.asked.set()
+
+    def wake(self) -> None:
+        """Ends `wait` from any thread (the spin thread, when it ends)."""
+        try:
+            os.write(self._write_fd, b"\0")
+        except OSError:       # the pipe is full (a wake-up is already there) or closed
+            pass
+
+    def wait(self) -> None:
+        """Blocks, without polling, until a stop signal arrives (in any thread) or `wake`.
+        (Other signals with a Python handler write to the same pipe: they are passed over.)"""
+        stops = {0, *map(int, self.SIGNALS)}
+        while True:
+            select.select([self._read_fd], [], [])
+            if stops & set(os.read(self._read_fd, 64)):
+                return
+
+    def close(self) -> None:
+        """After the node is down: later signals are ignored, the pipe released."""
+        for signum in self.SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+        signal.set_wakeup_fd(-1)
+        os.close(self._read_fd)
+        os.close(self._write_fd)
 
 
 def _spin(executor: SingleThreadedExecutor, stop: _StopSignals, failure: list) -> None:
@@ -395,7 +433,7 @@ def _spin(executor: SingleThreadedExecutor, stop: _StopSignals, failure: list) -
     except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which reports it
         failure.append(exc)
     finally:
-        stop.asked.set()
+        stop.wake()
 
 
 def process_age_s() -> float | None:
@@ -413,9 +451,9 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
 
     Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
     which is logged as one line."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopSignals()
-    stop.install()
+    stop.install()        # before rclpy starts its DDS threads: a stop from now on is heard
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     bind_to_parent()      # started by a graph, a test or a launch file: end with it
     node = Node(node_name)
     runtime = RosRuntime(node)
@@ -430,7 +468,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         spinner = threading.Thread(target=_spin, args=(executor, stop, failure), daemon=True,
                                    name=f"{node_name}_spin")
         spinner.start()
-        stop.asked.wait()
+        stop.wait()
         if failure:
             raise failure[0]
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -456,6 +494,5 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
         rclpy.try_shutdown(uninstall_handlers=False)
         # The node is down: nothing is left to stop. Python's finalisation would put the default
         # handlers back, and a late signal would then kill the process with 130 or 143.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        stop.close()
     return status
