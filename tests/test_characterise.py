@@ -9,7 +9,7 @@ import yaml
 
 from muaori_ros.characterise.fits import combine_thresholds
 from muaori_ros.characterise.protocol import Protocol, plan_for
-from muaori_ros.control.calibration import ThresholdEstimate
+from muaori_ros.estimation.calibration import ThresholdEstimate
 from muaori_ros.errors import LibraryError
 from muaori_ros.model.actuator import Actuator
 from muaori_ros.model.design import load_design

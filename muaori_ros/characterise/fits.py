@@ -1,6 +1,6 @@
 """Fits per module type from every specimen and cycle: thresholds and cavity curves.
 
-Thresholds. Each specimen's snaps are fitted by the calibration (`control.calibration`, run
+Thresholds. Each specimen's snaps are fitted by the calibration (`estimation.calibration`, run
 by the replay): per group and direction the mean over its cycles, their spread (within the
 specimen) and their number. Over specimens: the type's mean is the mean of the specimens'
 means (a specimen is the independent sample of a printed module type); its standard error

@@ -1,7 +1,7 @@
 """One specimen's run read back: its snaps as the estimator finds them, and every sample's
 cavity pressure, cavity volume and branches.
 
-The bag is replayed as `muaori replay` replays a log (`control.replay.replay`): the tube's
+The bag is replayed as `muaori replay` replays a log (`estimation.replay.replay`): the tube's
 resistance R as the rig declares it (`--tube-resistance`, or the scene's estimator's) or else
 estimated, and its lag tau, from the run's own pump starts, stops and reversals (the estimate
 is kept beside a declared R, as a check), the
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.replay import detector_config, replay
-from ..control.snap_detector import DetectorConfig
+from ..estimation.replay import detector_config, replay
+from ..estimation.detector import DetectorConfig
 from ..errors import MuaoriError
 from ..io.pump_log import PumpLog, read_pump_bag
 from ..model.actuator import Actuator
