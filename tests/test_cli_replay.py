@@ -3,10 +3,12 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
 from muaori_ros.io import messages as m, topics
 from muaori_ros.io.bag import BagRecorder
 from muaori_ros.io.pump_log import write_pump_log
+from muaori_ros.paths import default_library_path
 from tests.cli import muaori
 from tests.sim_traces import THREE_GROUPS, simulate
 
@@ -118,8 +120,14 @@ def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):
     plot, library = outputs
     assert clean_report["library_written"] == str(library)
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
-    # One sweep gives one snap per group and direction: no spread, so nothing is replaced yet.
-    assert "calibrated" not in library.read_text().split("\n", 2)[2]
+    # One sweep gives one snap per group and direction: no spread, so nothing is replaced yet
+    # (the entries, not the comments: those of the shipped library are kept).
+    written = yaml.safe_load(library.read_text())["module_types"]
+    shipped = yaml.safe_load(default_library_path().read_text())["module_types"]
+    assert written == shipped
+    assert not any(isinstance(side, dict) and side.get("source") == "calibrated"
+                   for entry in written.values()
+                   for side in entry.get("thresholds_kpa", {}).values())
     states = muaori("states", DESIGN, "--library", library, "--json", check_json=True)
     assert len(states["states"]) == 8
 

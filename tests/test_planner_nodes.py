@@ -21,8 +21,8 @@ def scene_file(tmp_path, planner=None, sim=None, name="closed_loop"):
     scene = {
         "name": name, "design": "paper_2unit", "seed": 1, "hardware": "sim",
         "duration_s": 400, "until": "planner",
-        # the tube's resistance the estimator and the sequencer share (without it the estimator
-        # sees the tube's drop at 30 mL/min as a snap no group explains: a belief fault)
+        # the tube's resistance the estimator and the sequencer share (without it the snaps'
+        # pressures carry the tube's offset at 30 mL/min, and the set-points too)
         "parameter_files": ["params/stack.yaml"], "parameters": {"flow_ml_min": FAST},
         "nodes": {
             "sim": {"parameter_files": ["params/sim.yaml"],
@@ -359,11 +359,17 @@ def test_feedback_is_sent_on_change_and_at_most_feedback_rate_hz(tmp_path):
 
 
 def test_a_belief_fault_during_the_goal_is_no_success_in_the_result_the_status_and_muaori_run(tmp_path):
-    """Without the tube's resistance the estimator takes the tube's drop at 30 mL/min for a
-    snap no group explains: its belief carries a fault, and the path ends as planned."""
-    scene = yaml.safe_load(scene_file(tmp_path, planner={"target_states": "10"}).read_text())
-    scene["parameters"]["tube_resistance_kpa_per_ml_min"] = 0.0
-    path = tmp_path / "no_tube.yaml"
+    """The rig's Delta = 4 mm module snaps out at 18.8 kPa where the library says 35: on the way
+    to s^{10} it lets go just after Delta = 2, a snap no group explains. The belief carries a
+    fault, and the path ends as planned."""
+    from muaori_ros.paths import default_library_path
+    library = yaml.safe_load(default_library_path().read_text())
+    module = next(v for k, v in library["module_types"].items() if str(k) == "4")
+    module["thresholds_kpa"]["plus"] = {"mean": 18.8, "spread": 0.1, "source": "estimate"}
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(library))
+    scene = yaml.safe_load(scene_file(tmp_path, planner={"target_states": "10"},
+                                      sim={"library": str(tmp_path / "rig.yaml")}).read_text())
+    path = tmp_path / "odd_module.yaml"
     path.write_text(yaml.safe_dump(scene))
     graph = build_graph(load_scene(path))
     results = []

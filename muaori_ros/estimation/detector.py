@@ -44,8 +44,10 @@ What the model does not explain is named, not read as snaps (`ProblemSpan`):
 No snap is tested across a saturated or pump span; its samples are in no window. A gap's
 samples are missing, not wrong: a step across a gap is tested like any other, and a snap
 found there is reported with the gap as its interval (`earliest_t_s`) and no pressure of its
-own. Samples at a stop (the volume standing still) and during the tube's transient after a
-rate change (`settle_s`) are in no window either: a rate change is not a snap.
+own. Samples at a stop (the volume standing still), the sample whose interval holds a rate
+change (its flow is a mix of the two rates, the sensor's offset somewhere between; the first
+sample of a log, whose rate before it nobody knows, is one) and those during the tube's
+transient after it (`settle_s`) are in no window either: a rate change is not a snap.
 """
 from __future__ import annotations
 
@@ -359,7 +361,7 @@ class SnapDetector:
             self._still_range = (min(low, compensated), max(high, compensated))
         saturated = self._sweep is not None and \
             self._check_saturation(t_s, volume_ml, pressure_kpa, compensated)
-        if direction == 0 or t_s < self._settle_until or self._still_open is not None or saturated:
+        if direction == 0 or t_s <= self._settle_until or self._still_open is not None or saturated:
             self._compensated = compensated if direction == 0 else self._compensated
             return found
         self._use(t_s, volume_ml, compensated, pressure_kpa)
