@@ -50,6 +50,8 @@ FALSE_ALARM_DENSITY = 1.0 / 200.0   # per kPa, over the sensor's +-100 kPa
 # Prior probability that a unit whose threshold was passed did not snap (a defect).
 FAILURE_PRIOR = 1e-3
 POP_VOLUME_REL_ERROR = 0.3
+# At most this many units of a group are taken to let go in one event.
+MAX_UNITS_A_SNAP = 3
 # Updates kept for hindsight; older ones are folded into the start (a live node runs for days).
 HINDSIGHT_UPDATES = 4096
 
@@ -185,42 +187,33 @@ class Belief:
         (a snap seen across a gap)."""
         if direction not in ("+", "-"):
             raise ValueError(f"direction must be '+' or '-', got {direction!r}")
-        n_units = np.array([g.n_units for g in self.groups])
-        new = np.zeros_like(self.probability)
-        group_mass = np.zeros(len(self.groups))
-        unit_mass: dict[tuple[int, int], float] = {}
         false_alarm = FALSE_ALARM_PRIOR * FALSE_ALARM_DENSITY
-        total_fa = 0.0
-        index = self._row_of_counts
         live = np.flatnonzero(self.probability > 0)
-        transitions = []
-        possible = False
-        for row in live:
-            prior = self.probability[row]
-            counts = self.counts[row]
-            total_fa += prior * false_alarm
-            new[row] += prior * false_alarm
-            for i in range(len(self.groups)):
-                available = n_units[i] - counts[i] if direction == "+" else counts[i]
-                if available <= 0:
-                    continue
-                possible = True
-                mean, sd = self._threshold(i, direction)
-                sd = math.hypot(sd, pressure_sd_kpa)
-                likelihood_p = math.exp(-0.5 * ((pressure_kpa - mean) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
-                for m in range(1, min(available, 3) + 1):
-                    weight = prior * likelihood_p * MULTI_UNIT_PRIOR ** (m - 1)
-                    if math.isfinite(popped_volume_ml):
-                        expected = m * self.groups[i].pop_volume_ml
-                        spread = POP_VOLUME_REL_ERROR * expected + 0.1
-                        weight *= math.exp(-0.5 * ((popped_volume_ml - expected) / spread) ** 2)
-                    target = counts.copy()
-                    target[i] += m if direction == "+" else -m
-                    target_row = index[tuple(target)]
-                    new[target_row] += weight
-                    transitions.append((row, target_row, weight / prior, i, m))
-                    group_mass[i] += weight
-                    unit_mass[(i, m)] = unit_mass.get((i, m), 0.0) + weight
+        prior = self.probability[live]
+        # Per live row, its false-alarm entry then each (group, units) it can move by, in
+        # that order: the accumulations below add in the order of a loop over them.
+        weights, targets, valid, groups_of, units_of = self._snap_moves(
+            live, prior, direction, pressure_kpa, popped_volume_ml, pressure_sd_kpa)
+        stay = prior * false_alarm
+        total_fa = float(np.cumsum(stay)[-1]) if len(stay) else 0.0
+        values = np.concatenate([stay[:, None], weights], axis=1)
+        rows = np.concatenate([live[:, None], targets], axis=1)
+        used = np.concatenate([np.ones((len(live), 1), bool), valid], axis=1)
+        new = np.zeros_like(self.probability)
+        np.add.at(new, rows[used], values[used])
+        moved = weights[valid]
+        possible = bool(len(moved))
+        g_of, m_of = groups_of[valid], units_of[valid]
+        group_mass = np.zeros(len(self.groups))
+        np.add.at(group_mass, g_of, moved)
+        unit_sum = np.zeros((len(self.groups), MAX_UNITS_A_SNAP))
+        np.add.at(unit_sum, (g_of, m_of - 1), moved)
+        seen = np.zeros_like(unit_sum, dtype=bool)
+        seen[g_of, m_of - 1] = True
+        unit_mass = {(int(i), int(m) + 1): float(unit_sum[i, m]) for i, m in zip(*np.nonzero(seen))}
+        transitions = list(zip(np.repeat(live, valid.sum(axis=1)).tolist(), targets[valid].tolist(),
+                               (moved / np.repeat(prior, valid.sum(axis=1))).tolist(),
+                               g_of.tolist(), m_of.tolist()))
         if not possible:
             fault = (f"{'inflation' if direction == '+' else 'deflation'} snap at "
                      f"{pressure_kpa:.2f} kPa but every group is already "
@@ -252,6 +245,46 @@ class Belief:
         return Attribution(direction, best, self.groups[best].delta_mm, units,
                            group_probabilities[self.groups[best].delta_mm], group_probabilities,
                            fa_probability, fault)
+
+    def _snap_moves(self, live, prior, direction, pressure_kpa, popped_volume_ml, pressure_sd_kpa):
+        """For a snap, per live row and (group i, units m) in loop order (i, then m = 1..3):
+        its weight prior * likelihood * MULTI_UNIT_PRIOR^(m-1) (* the popped volume's), the row
+        it moves to, whether the row has m units of i left to move, and i and m."""
+        G = len(self.groups)
+        likelihood = np.zeros(G)
+        pop = np.ones((G, MAX_UNITS_A_SNAP))
+        for i in range(G):
+            mean, sd = self._threshold(i, direction)
+            sd = math.hypot(sd, pressure_sd_kpa)
+            likelihood[i] = math.exp(-0.5 * ((pressure_kpa - mean) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
+            if math.isfinite(popped_volume_ml):
+                for m in range(1, MAX_UNITS_A_SNAP + 1):
+                    expected = m * self.groups[i].pop_volume_ml
+                    spread = POP_VOLUME_REL_ERROR * expected + 0.1
+                    pop[i, m - 1] = math.exp(-0.5 * ((popped_volume_ml - expected) / spread) ** 2)
+        multi = np.array([MULTI_UNIT_PRIOR ** (m - 1) for m in range(1, MAX_UNITS_A_SNAP + 1)])
+        weight = prior[:, None, None] * likelihood[None, :, None] * multi[None, None, :]
+        if math.isfinite(popped_volume_ml):
+            weight = weight * pop[None, :, :]
+        counts = self.counts[live]
+        n_units = np.array([g.n_units for g in self.groups])
+        available = n_units[None, :] - counts if direction == "+" else counts
+        m = np.arange(1, MAX_UNITS_A_SNAP + 1)
+        valid = m[None, None, :] <= available[:, :, None]
+        sign = 1 if direction == "+" else -1
+        targets = live[:, None, None] + sign * m[None, None, :] * self._strides[None, :, None]
+        shape = (len(live), G * MAX_UNITS_A_SNAP)
+        groups_of = np.broadcast_to(np.arange(G)[None, :, None], weight.shape).reshape(shape)
+        units_of = np.broadcast_to(m[None, None, :], weight.shape).reshape(shape)
+        return (weight.reshape(shape), np.where(valid, targets, 0).reshape(shape),
+                valid.reshape(shape), groups_of, units_of)
+
+    @cached_property
+    def _strides(self) -> np.ndarray:
+        """Rows between count vectors one unit apart in each group (itertools.product's order:
+        the last group fastest)."""
+        sizes = [g.n_units + 1 for g in self.groups]
+        return np.array([math.prod(sizes[i + 1:]) for i in range(len(sizes))], dtype=int)
 
     def observe_sweep_extreme(self, direction: str, pressure_kpa: float,
                               miss_probability=None) -> None:

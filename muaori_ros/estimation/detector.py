@@ -182,7 +182,9 @@ class SweepSummary:
 
 
 class _Sweep:
-    """One sweep's used samples: prefix sums of what the windows need, growing by doubling."""
+    """One sweep's used samples: prefix sums of what the windows need, growing by doubling.
+    The sums are brought up to date when read (a test), not per sample: one cumulative sum
+    over the new rows, in the same order of additions as row by row."""
 
     COLUMNS = 9      # n, v, c, q, vv, vc, qq, qc, qv (v, c, q from the sweep's first sample)
 
@@ -190,7 +192,8 @@ class _Sweep:
         self.direction = direction
         self.n = 0
         self.start = 0          # first position the next step's before-window may use
-        self.sums = np.zeros((256 + 1, self.COLUMNS))
+        self._sums = np.zeros((256 + 1, self.COLUMNS))
+        self._summed = 0        # rows of _sums up to date (positions below it)
         self.t = np.zeros(256)
         self.v = np.zeros(256)
         self.c = np.zeros(256)
@@ -207,11 +210,23 @@ class _Sweep:
             self._grow()
         if self.ref is None:
             self.ref = (v, c, q)
-        v0, c0, q0 = self.ref
-        x, y, f = v - v0, c - c0, q - q0
-        self.sums[n + 1] = self.sums[n] + (1.0, x, y, f, x * x, x * y, f * f, f * y, f * x)
+        if self._summed > n:       # a span cut the sweep back: the rows from n are rewritten
+            self._summed = n
         self.t[n], self.v[n], self.c[n], self.q[n], self.raw[n], self.index[n] = t, v, c, q, raw, index
         self.n = n + 1
+
+    @property
+    def sums(self) -> np.ndarray:
+        """Prefix sums (row k: the sums over positions below k) of the columns."""
+        lo, hi = min(self._summed, self.n), self.n
+        if lo < hi:
+            v0, c0, q0 = self.ref
+            x, y, f = self.v[lo:hi] - v0, self.c[lo:hi] - c0, self.q[lo:hi] - q0
+            rows = np.column_stack((np.ones(hi - lo), x, y, f, x * x, x * y, f * f, f * y, f * x))
+            rows[0] += self._sums[lo]
+            np.cumsum(rows, axis=0, out=self._sums[lo + 1:hi + 1])
+        self._summed = hi
+        return self._sums
 
     def _grow(self) -> None:
         size = 2 * len(self.t)
@@ -221,8 +236,8 @@ class _Sweep:
             new[:len(old)] = old
             setattr(self, name, new)
         sums = np.zeros((size + 1, self.COLUMNS))
-        sums[:len(self.sums)] = self.sums
-        self.sums = sums
+        sums[:len(self._sums)] = self._sums
+        self._sums = sums
 
 
 class SnapDetector:
@@ -417,10 +432,11 @@ class SnapDetector:
         sigmas = self._noise.sigmas()
         if line is None or sigmas is None or n - w < sweep.start:
             return True
-        S = sweep.sums
-        count = S[n, 0] - S[n - w, 0]
-        v_mean = (S[n, 1] - S[n - w, 1]) / count
-        c_mean = (S[n, 2] - S[n - w, 2]) / count
+        # the newest w samples' means, in the sums' units (from the samples: the sums are
+        # brought up to date at the next test, not for this look)
+        v0, c0, _ = sweep.ref
+        v_mean = math.fsum(sweep.v[n - w:n].tolist()) / w - v0
+        c_mean = math.fsum(sweep.c[n - w:n].tolist()) / w - c0
         residual = c_mean - (line[0] + line[1] * v_mean)
         sigma = float(sigmas[min(1, len(sigmas) - 1)]) / math.sqrt(w)
         return -sweep.direction * residual > QUICK_SIGMAS * max(sigma, self.config.lsb_kpa / 4.0)
@@ -659,6 +675,8 @@ class SnapDetector:
                       2.0 * min(abs(self._flow), abs(self._flow_before)) / 60.0 * (self._period or 0.0) + 0.002)
         self._run = self._run[:2] + (self._run[2] + step_ml, self._run[3], self._run[4] + 1)
         held_ml = self._run[2]
+        # (noise_kpa is asked for here even where the flat test does not need it: asking
+        # refreshes the noise estimate's cache, and asking later changes the estimate)
         count = max(self.config.lsb_kpa, 4.0 * (self.noise_kpa or 0.0), 0.05)
         flat = math.isfinite(self._slope) and self._slope > 0 and self._run[4] >= FLAT_SAMPLES and \
             held_ml * self._slope > FLAT_COUNTS * count
