@@ -3,23 +3,20 @@
 Every verb and node that takes a rate (`plan --flow`, `sim --rate`, the planner's and the
 sequencer's `flow_ml_min`, the sweep's `rate_ml_min`) checks it here, so a rate no pump runs
 at (`--flow 1e12`, "predicted 0.0 s") is refused where it is given, in the same words. The
-limit is read from where the pump model keeps it (today the simulated pump's
-`sim_driver.parameters.PlantParameters.max_flow_ml_min`, the fastest the plant and its
-Harvard twins run), never copied: when the model's number changes, the check follows.
+limit is the pump models' own (`muaori_ros.drivers.pump_models.fastest_rate_ml_min`: the
+simulated pump's model with its largest syringe, which the simulated plant and its Harvard
+twins run at too), never copied: when the model's numbers change, the check follows. The
+hardware driver checks a rate again against the identified pump's range for its syringe.
 """
 from __future__ import annotations
 
-import dataclasses
-import math
-
+from .drivers.pump_models import SIMULATED_MODEL, fastest_rate_ml_min, is_rate
 from .errors import MuaoriError
 
 
 def max_rate_ml_min() -> float:
     """The fastest rate (mL/min) the pump model runs, either way."""
-    from sim_driver.parameters import PlantParameters
-    return float(next(f.default for f in dataclasses.fields(PlantParameters)
-                      if f.name == "max_flow_ml_min"))
+    return fastest_rate_ml_min()
 
 
 def check_rate(name: str, rate_ml_min: float, error: type[MuaoriError] = MuaoriError, *,
@@ -28,9 +25,9 @@ def check_rate(name: str, rate_ml_min: float, error: type[MuaoriError] = MuaoriE
     pump model's fastest; else `error` naming `name` (an option or parameter as the user
     wrote it) and the limit."""
     fastest = max_rate_ml_min()
-    low_ok = rate_ml_min >= 0 if zero_ok else rate_ml_min > 0
-    if isinstance(rate_ml_min, bool) or not isinstance(rate_ml_min, (int, float)) \
-            or not math.isfinite(rate_ml_min) or not low_ok or rate_ml_min > fastest:
+    if not is_rate(rate_ml_min) or not (rate_ml_min >= 0 if zero_ok else rate_ml_min > 0) \
+            or rate_ml_min > fastest:
         raise error(f"{name} must be {'>= 0' if zero_ok else '> 0'} and at most the pump's "
-                    f"{fastest:g} mL/min, got {rate_ml_min!r}")
+                    f"{fastest:g} mL/min (pump model {SIMULATED_MODEL!r} with its largest "
+                    f"syringe), got {rate_ml_min!r}")
     return float(rate_ml_min)

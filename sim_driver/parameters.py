@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from muaori_ros.drivers.pump_models import fastest_rate_ml_min
 from muaori_ros.errors import SimulationError
 
 WATER_VISCOSITY_PA_S = 1.0e-3    # at 20 degC
@@ -66,7 +67,7 @@ class PlantParameters:
     syringe_capacity_ml: float = 60.0
     syringe_fill_ml: float | None = None        # water in it at start (None: half, so the
                                                 # plant can both inflate and pull a vacuum)
-    max_flow_ml_min: float = 200.0
+    max_flow_ml_min: float = fastest_rate_ml_min()  # the simulated pump model's fastest
     stall_pressure_kpa: float = 200.0           # |p| at the pump that the drive cannot exceed
     sensor_position: str = "pump"
     mode: str = "auto"

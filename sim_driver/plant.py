@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from muaori_ros.errors import SimulationError
+from muaori_ros.drivers.pump_models import is_rate
 from muaori_ros.control.planner import structural_limits_kpa
 from muaori_ros.model.actuator import Actuator
 
@@ -311,8 +312,7 @@ class Plant:
         """Command the pump: + infuse, - withdraw, 0 stop; effective from now.
 
         A new command clears a stall latch; if the cause persists the pump stalls again."""
-        if isinstance(flow_ml_min, bool) or not isinstance(flow_ml_min, (int, float)) \
-                or not math.isfinite(flow_ml_min):
+        if not is_rate(flow_ml_min):
             raise SimulationError(f"flow must be a finite number of mL/min, got {flow_ml_min!r}")
         if abs(flow_ml_min) > self.parameters.max_flow_ml_min:
             raise SimulationError(f"flow {flow_ml_min} mL/min exceeds the pump's "

@@ -33,7 +33,7 @@ import re
 from dataclasses import dataclass, field
 
 from muaori_ros.drivers import harvard_protocol as hp
-from muaori_ros.drivers.pump_models import PumpModelLimits, model_limits
+from muaori_ros.drivers.pump_models import SIMULATED_MODEL, PumpModelLimits, model_limits
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +80,7 @@ class WireFaults:
 class Drive:
     """One syringe drive: settings, motion and counters (mL, mL/min, mm, s)."""
 
-    limits: PumpModelLimits = field(default_factory=lambda: model_limits("pump33dds"))
+    limits: PumpModelLimits = field(default_factory=lambda: model_limits(SIMULATED_MODEL))
     diameter_mm: float = 14.57
     syringe_ml: float = 10.0
     force_percent: int = 50
@@ -133,7 +133,7 @@ class _PumpTwinBase:
                  drives=("a",), plant_drives=("a",), limits: PumpModelLimits | None = None):
         self.backend, self.address = backend, address
         self.faults = faults or WireFaults()
-        limits = limits or model_limits("pump33dds")
+        limits = limits or model_limits(SIMULATED_MODEL)
         self.drives = {name: Drive(limits) for name in drives}
         self.plant_drives = tuple(plant_drives)
         self.echo = False             # the pump's own echo setting (Ultra `echo on`)
@@ -347,7 +347,7 @@ class UltraPumpTwin(_PumpTwinBase):
               "cwtime": {"withdrawn_s": 0.0},
               "cttime": {"target_s": None, "target_reached": False}}
 
-    def __init__(self, backend, *, model: str = "pump33dds", condition: str = "twin",
+    def __init__(self, backend, *, model: str = SIMULATED_MODEL, condition: str = "twin",
                  address: int = 0, faults: WireFaults | None = None, plant_drives=("a",),
                  quick_start: bool = True, poll_mode: bool = False,
                  status_flags: int | None = None, version_text: str | None = None,

@@ -10,8 +10,14 @@ from muaori_ros.pump_rates import check_rate, max_rate_ml_min
 
 
 def test_the_limit_is_the_pump_models_own():
+    """One source: the users' ceiling, the simulated plant's and the pump models' are one
+    number, and no model's twin offers a rate the plant refuses."""
+    from muaori_ros.drivers.pump_models import PUMP_MODELS, SIMULATED_MODEL, model_limits
     from sim_driver.parameters import PlantParameters
-    assert max_rate_ml_min() == PlantParameters().max_flow_ml_min
+    assert max_rate_ml_min() == PlantParameters().max_flow_ml_min \
+        == model_limits(SIMULATED_MODEL).fastest_ml_min
+    assert all(limits.fastest_ml_min <= max_rate_ml_min() for limits in PUMP_MODELS.values())
+    assert PUMP_MODELS["elite"].fastest_ml_min < max_rate_ml_min()   # 33 mm: 136 mL/min
 
 
 @pytest.mark.parametrize("rate", [1e12, -1.0, 0.0, float("nan"), float("inf"), True])
@@ -22,7 +28,7 @@ def test_a_rate_no_pump_runs_at_is_refused(rate):
 
 
 @pytest.mark.parametrize("argv", ["plan paper_2unit --state 01 --flow 1e12",
-                                  "plan paper_2unit --state 01 --flow 201",
+                                  f"plan paper_2unit --state 01 --flow {max_rate_ml_min() * 1.001:g}",
                                   "sim paper_2unit --rate 1e12", "sim paper_2unit --rate 0"])
 def test_the_verbs_refuse_it_in_one_line(argv, capsys):
     assert main(argv.split()) == 2

@@ -200,6 +200,18 @@ def test_p55_ver_answers_the_manuals_form_or_the_recorded_one(forms, text):
     assert rig.lines("diameter") == ["14.5700 mm"]               # p. 55: #.#### mm, both
 
 
+@pytest.mark.parametrize("model", ["pump33dds", "elite", "phd_ultra"])
+def test_each_model_runs_at_its_fastest_with_its_largest_syringe(plant, model):
+    """The plant's flow limit is the models' (pump_models.fastest_rate_ml_min): a Pump 33 DDS
+    twin at 40 mm offered 201 mL/min beside the plant's 200 and stopped with a traceback."""
+    twin = UltraPumpTwin(plant, model=model)
+    largest = twin.drives["a"].limits.diameter_mm[1]
+    for line in (f"diameter {largest:g}", "irate max", "irun", "stop"):
+        twin.feed(line.encode() + b"\r", 0.0)
+        assert hp.parse_reply(twin.tick(0.0), hp.ULTRA).error is None, line
+    assert twin.drives["a"].infuse_ml_min == twin.drives["a"].limits.fastest_ml_min
+
+
 def test_the_elite_limits_are_one_api_the_twin_and_the_driver_read():
     from muaori_ros.drivers.errors import PumpLimitError
     from muaori_ros.drivers.pump_models import model_limits

@@ -31,7 +31,7 @@ from .. import units
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
                      PumpCommandError, PumpLimitError, PumpStalled)
-from .pump_models import PUMP_MODELS
+from .pump_models import PUMP_MODELS, is_rate
 from .serial_link import SerialLink
 
 log = logging.getLogger(__name__)
@@ -242,7 +242,7 @@ class _HarvardPump:
                                  f"{self._syringe_volume_ml:g} mL syringe)")
 
     def _check_rate(self, rate_ml_min: float, low: float = 0.0, high: float | None = None) -> None:
-        if not isinstance(rate_ml_min, (int, float)) or not rate_ml_min > 0 or rate_ml_min != rate_ml_min:
+        if not is_rate(rate_ml_min) or not rate_ml_min > 0:
             raise PumpLimitError(f"rate must be a positive number of mL/min, not {rate_ml_min!r}")
         if rate_ml_min > self.limits.max_rate_ml_min:
             raise PumpLimitError(f"rate {rate_ml_min:g} mL/min above the safety limit "

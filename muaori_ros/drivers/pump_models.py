@@ -5,6 +5,13 @@ and verbs that check a rate before they ask for it): `model_limits(model)` gives
 `PumpModelLimits`, whose `rate_range_ml_min(diameter_mm)` is the model's rate range with
 that syringe and whose `check_diameter`, `check_rate` raise PumpLimitError.
 
+It is also the one source of the fastest rate the stack asks of a pump it does not know yet:
+`fastest_rate_ml_min()` is the fastest the simulated pump's model (`SIMULATED_MODEL`, the
+paper's Pump 33 DDS) runs with the largest syringe it takes. The simulated plant's
+`max_flow_ml_min` and the users' rate check (`muaori_ros.pump_rates`) read it here, so the
+simulator, its twins and the verbs cannot disagree on what a pump runs at; `is_rate` is the
+one test of what a rate is (a finite number, not a bool) for all of them.
+
 Pump 11 Elite, from its User's Manual (publication 5420-002 Rev C), p. 8: 15,360 microsteps
 per turn of the lead screw, 0.069 um each; step periods 26 us to 27.5 s; pusher travel
 0.15 um/min to 159.00 mm/min; syringes 0.5 ul to 60 ml; flow 1.28 pl/min (0.5 ul syringe) to
@@ -31,6 +38,11 @@ ELITE_FASTEST_STEP_S = 26e-6
 ELITE_SLOWEST_STEP_S = 27.0
 
 
+def is_rate(value) -> bool:
+    """A rate in mL/min is a finite int or float (not a bool); its range is the caller's."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class PumpModelLimits:
     """A pump model's limits. Diameters in mm, pusher speeds in mm/min, rates in mL/min."""
@@ -54,9 +66,14 @@ class PumpModelLimits:
         area_mm2 = math.pi * diameter_mm ** 2 / 4.0
         return area_mm2 * self.speed_mm_min[0] * 1e-3, area_mm2 * self.speed_mm_min[1] * 1e-3
 
+    @property
+    def fastest_ml_min(self) -> float:
+        """The fastest rate (mL/min) with the largest syringe the model takes."""
+        return self.rate_range_ml_min(self.diameter_mm[1])[1]
+
     def check_rate(self, rate_ml_min: float, diameter_mm: float) -> None:
         low, high = self.rate_range_ml_min(diameter_mm)
-        if not isinstance(rate_ml_min, (int, float)) or not low <= rate_ml_min <= high:
+        if not is_rate(rate_ml_min) or not low <= rate_ml_min <= high:
             raise PumpLimitError(f"rate {rate_ml_min!r} mL/min outside the {self.model}'s range "
                                  f"{low:.4g} to {high:.4g} mL/min with a {diameter_mm:g} mm syringe")
 
@@ -78,6 +95,10 @@ PUMP_MODELS = {"elite": ELITE,
                "model33": PumpModelLimits("model33", **_ESTIMATED)}
 
 
+# The model the simulated pump stands in for: the paper's pump, the serial twin's default.
+SIMULATED_MODEL = "pump33dds"
+
+
 def model_limits(model: str) -> PumpModelLimits:
     """The limits of a pump model by its name (`PumpIdentity.model`)."""
     try:
@@ -85,3 +106,10 @@ def model_limits(model: str) -> PumpModelLimits:
     except KeyError:
         raise PumpLimitError(f"no limits known for pump model {model!r}; known: "
                              f"{', '.join(sorted(PUMP_MODELS))}") from None
+
+
+def fastest_rate_ml_min(model: str = SIMULATED_MODEL) -> float:
+    """The fastest rate (mL/min) a model runs with any syringe it takes: by default the
+    simulated pump's, the ceiling of every rate the stack is asked for before it knows the
+    pump (the hardware driver then checks the identified model's range for its syringe)."""
+    return model_limits(model).fastest_ml_min
