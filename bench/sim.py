@@ -17,6 +17,7 @@ stops the bench.
 
 Usage: python bench/sim.py [--quick]   (table on stdout, bench/results/sim.json and
                                         bench/results/sim_work_precision.png)
+       python bench/sim.py --markdown  (the last run's JSON as the table in docs/numerics.md)
 """
 import argparse
 import math
@@ -252,11 +253,56 @@ def plot(rows, path):
     fig.savefig(path, dpi=110)
 
 
+def markdown(path: Path) -> None:
+    """The work-precision table of docs/numerics.md from a run's JSON: exact and quasi-static,
+    the implicit methods at the loosest and tightest tolerance, the explicit ones at the
+    tightest; then the whole-cycle throughput."""
+    import json
+    document = json.loads(path.read_text())
+    rows = document["rows"]
+    tolerances = sorted({r["rtol"] for r in rows} & set(TOLERANCES))
+    tightest, loosest = (tolerances[0], tolerances[-1]) if tolerances else (None, None)
+    order = ("exact", "quasi-static") + METHODS
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+
+    def shown(row):
+        if row["method"] in ("exact", "quasi-static"):
+            return True
+        return row["rtol"] in ((tightest, loosest) if row["method"] in ("Radau", "BDF", "LSODA")
+                               else (tightest,))
+    rows = sorted(filter(shown, rows), key=lambda r: (cases.index(r["case"]),
+                                                      order.index(r["method"]), -(r["rtol"] or 0)))
+
+    def cell(row, key, spec):
+        return format(row[key], spec) if row["outcome"].startswith("ok") else "—"
+    print("| case | engine | rtol | outcome | snap time err (s) | phase end err (s) "
+          "| volume balance (mL) | sensor err on grid (kPa) | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        outcome = row["outcome"].replace("RHS evaluations in one segment", "RHS in a segment")
+        outcome = outcome.replace("> 100000 ", "> 1e5 ")
+        rtol = "—" if row["rtol"] != row["rtol"] else format(row["rtol"], ".0e")
+        print(f"| {row['case']} | {row['method']} | {rtol} | {outcome} "
+              f"| {cell(row, 'snap_time_err_s', '.1e')} | {cell(row, 'reversal_err_s', '.1e')} "
+              f"| {cell(row, 'volume_balance_ml', '.1e')} | {cell(row, 'p_err_grid_kpa', '.1e')} "
+              f"| {row['wall_s']:.3f} |")
+    print()
+    for scene in document.get("throughput", []):
+        print(f"- {scene['scene']}: {scene['sim_s']:.0f} s simulated in {scene['wall_s']:.3g} s "
+              f"of wall ({scene['sim_per_wall']:.2g} times real time), {scene['snaps']} snaps")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="three cases (rigid, soft, the stiffest edge), one tolerance")
+    parser.add_argument("--markdown", action="store_true",
+                        help="print the last run's results (bench/results/sim.json) as the "
+                             "table of docs/numerics.md, without running anything")
     args = parser.parse_args()
+    if args.markdown:
+        markdown(RESULTS / "sim.json")
+        return
     library = piecewise_linear_library(load_library())
     cases = CASES[:2] + CASES[-1:] if args.quick else CASES
     tolerances = TOLERANCES[1:2] if args.quick else TOLERANCES
