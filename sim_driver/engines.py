@@ -55,7 +55,12 @@ class Segment:
     rhs_evaluations: int = 0
 
 
-class StepBudgetExceeded(SimulationError):
+class SolverGaveUp(SimulationError):
+    """An ODE solver could not finish the scene; the message is one line naming the method,
+    the time and what to use instead. Not a bad input: the run was tried and did not end."""
+
+
+class StepBudgetExceeded(SolverGaveUp):
     """An ODE solver used more right-hand-side evaluations than the scene allows."""
 
 
@@ -468,10 +473,10 @@ class IvpEngine:
             except SimulationError:   # the step budget, or the cavity refusing a pressure
                 raise
             except ValueError as exc:   # scipy refusing its own steps (two at the same time)
-                raise SimulationError(self._failure(t0, str(exc))) from None
+                raise SolverGaveUp(self._failure(t0, str(exc))) from None
         notes = sorted({str(w.message).strip() for w in said})
         if solution.status == -1:
-            raise SimulationError(self._failure(t0 + solution.t[-1], "; ".join(
+            raise SolverGaveUp(self._failure(t0 + solution.t[-1], "; ".join(
                 [solution.message.rstrip("."), *notes])))
         for note in notes:
             if note not in self._noted:      # once a run: the self-check tells what it cost
@@ -490,7 +495,7 @@ class IvpEngine:
         elif hit is None and t_stop < t1:
             hit = "turn"            # pa turned on the piece: go on with every knot armed
         if not np.all(np.isfinite(y_end)):
-            raise SimulationError(f"{self.method} returned a non-finite pressure at t = {t_end} s")
+            raise SolverGaveUp(f"{self.method} returned a non-finite pressure at t = {t_end} s")
         sol = solution.sol
 
         def dense(times):

@@ -120,6 +120,19 @@ def test_sim_of_a_node_stiffer_than_float_time_ends_with_a_result():
     assert check["reference"] is None          # tanh curves: no exact engine to compare with
 
 
+def test_a_solver_that_gives_up_is_one_line_and_exit_1(monkeypatch, capsys):
+    # RK45 on R C = 1e-18 s: its step is pinned at R C, its budget runs out. The run was
+    # tried and did not end (exit 1), not refused as bad input before it began (2).
+    from muaori_ros.cli import main
+    from muaori_ros.commands import sim
+    monkeypatch.setattr(sim, "EXPLICIT_RHS_BUDGET", 200)
+    status = main(["sim", "[2//3;4//6]", "--compliance", "1e-12", "--resistance", "1e-6",
+                   "--mode", "dynamic", "--method", "RK45", "--json"])
+    out, err = capsys.readouterr()
+    assert status == 1 and out == "" and len(err.splitlines()) == 1
+    assert "RK45: more than 200 right-hand-side evaluations" in err and "implicit" in err
+
+
 def test_sim_checks_an_ode_run_against_the_exact_engine(tmp_path, library_data):
     import yaml
     for module_type in library_data["module_types"].values():

@@ -26,7 +26,8 @@ def register(subparsers) -> None:
         notes="Runs inflation to PMAX, deflation to PMIN and back to 0 kPa at the sensor, "
               "reversing when the sensor pressure reaches each level. A cycle that a fault "
               "cut short (the syringe ran dry or full, the pump stalled, a structural limit "
-              "was reached) exits 1. The run checks its own volume balance and, for an ODE "
+              "was reached) exits 1, as does an ODE solver that gives up (one line says "
+              "why). The run checks its own volume balance and, for an ODE "
               "method on piecewise-linear cavity curves, its end times and snaps against the "
               "exact engine's, and warns past 1e-6 of the volume moved or of the run's "
               "length (docs/numerics.md).",
@@ -181,7 +182,12 @@ def _write_csv(path: str, trace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    report = simulate(args)
+    from sim_driver.engines import SolverGaveUp
+    try:
+        report = simulate(args)
+    except SolverGaveUp as exc:   # tried and not finished: a fault of the run, not bad input
+        print(f"muaori sim: error: {exc}", file=sys.stderr)
+        return FAILED
     status = FAILED if report["faults"] else DONE
     if args.json:
         print_json(report)
