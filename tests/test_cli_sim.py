@@ -25,14 +25,16 @@ def test_sim_json_reports_mode_timing_snaps_and_extremes():
 
 def test_sim_forced_quasi_static_twelve_modules_and_csv_trace(tmp_path):
     out = tmp_path / "trace.csv"
-    report = muaori("sim", TWELVE, "--mode", "quasi-static", "--csv", out, "--json",
-                    check_json=True)
+    # 10 Hz, not the default 100 Hz: 47k rows to write and read back, not 474k (4.8 -> 1.2 s
+    # of CPU for the command), the same checks
+    report = muaori("sim", TWELVE, "--mode", "quasi-static", "--period", "0.1", "--csv", out,
+                    "--json", check_json=True)
     assert report["mode"] == "quasi-static" and report["mode_reason"] == "forced"
     assert len(report["snaps"]) == 18
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == ["t_s", "pumped_volume_ml", "sensor_pressure_kpa",
                              "cavity_pressure_kpa", "unit_states"]
-    assert len(rows) == pytest.approx(report["sim_seconds"] / 0.01, abs=2)
+    assert len(rows) == pytest.approx(report["sim_seconds"] / 0.1, abs=2)
     assert rows[0]["unit_states"] == "0" * 12
     assert max(float(r["sensor_pressure_kpa"]) for r in rows) <= report["max_pressure_kpa"] + 1e-9
 
