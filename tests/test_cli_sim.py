@@ -25,14 +25,16 @@ def test_sim_json_reports_mode_timing_snaps_and_extremes():
 
 def test_sim_forced_quasi_static_twelve_modules_and_csv_trace(tmp_path):
     out = tmp_path / "trace.csv"
-    report = muaori("sim", TWELVE, "--mode", "quasi-static", "--csv", out, "--json",
-                    check_json=True)
+    # 10 Hz, not the default 100 Hz: 47k rows to write and read back, not 474k (4.8 -> 1.2 s
+    # of CPU for the command), the same checks
+    report = muaori("sim", TWELVE, "--mode", "quasi-static", "--period", "0.1", "--csv", out,
+                    "--json", check_json=True)
     assert report["mode"] == "quasi-static" and report["mode_reason"] == "forced"
     assert len(report["snaps"]) == 18
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == ["t_s", "pumped_volume_ml", "sensor_pressure_kpa",
                              "cavity_pressure_kpa", "unit_states"]
-    assert len(rows) == pytest.approx(report["sim_seconds"] / 0.01, abs=2)
+    assert len(rows) == pytest.approx(report["sim_seconds"] / 0.1, abs=2)
     assert rows[0]["unit_states"] == "0" * 12
     assert max(float(r["sensor_pressure_kpa"]) for r in rows) <= report["max_pressure_kpa"] + 1e-9
 
@@ -118,6 +120,19 @@ def test_sim_of_a_node_stiffer_than_float_time_ends_with_a_result():
     check = report["self_check"]
     assert abs(check["volume_balance_error_ml"]) <= check["volume_tolerance_ml"]
     assert check["reference"] is None          # tanh curves: no exact engine to compare with
+
+
+def test_a_solver_that_gives_up_is_one_line_and_exit_1(monkeypatch, capsys):
+    # RK45 on R C = 1e-18 s: its step is pinned at R C, its budget runs out. The run was
+    # tried and did not end (exit 1), not refused as bad input before it began (2).
+    from muaori_ros.cli import main
+    from muaori_ros.commands import sim
+    monkeypatch.setattr(sim, "EXPLICIT_RHS_BUDGET", 200)
+    status = main(["sim", "[2//3;4//6]", "--compliance", "1e-12", "--resistance", "1e-6",
+                   "--mode", "dynamic", "--method", "RK45", "--json"])
+    out, err = capsys.readouterr()
+    assert status == 1 and out == "" and len(err.splitlines()) == 1
+    assert "RK45: more than 200 right-hand-side evaluations" in err and "implicit" in err
 
 
 def test_sim_checks_an_ode_run_against_the_exact_engine(tmp_path, library_data):
