@@ -189,3 +189,14 @@ def test_a_unit_scatters_about_its_own_threshold_from_snap_to_snap(library_data)
     snaps = [s.pressure_kpa for s in plant.snaps if s.direction == "+"]
     assert len(snaps) == 6 and len(set(snaps)) == 6
     assert abs(np.mean(snaps) - own) < 0.5 and 0.1 < np.std(snaps) < 1.0
+
+
+def test_the_operator_speaks_on_the_streams_of_the_moment_it_is_made(monkeypatch):
+    """Not on the stderr of the moment the module was first imported (a caller's capture of
+    it, closed since: 'I/O operation on closed file' on the next session)."""
+    import io
+    from muaori_ros.characterise.session import Operator
+    now = io.StringIO()
+    monkeypatch.setattr("sys.stderr", now)
+    Operator("sim").say("specimen S1")
+    assert now.getvalue() == "muaori characterise: specimen S1\n"

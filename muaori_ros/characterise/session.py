@@ -216,8 +216,12 @@ def check_folders(out: Path, specimen_ids: tuple[str, ...]) -> None:
 class Operator:
     """What the operator is told (stderr) and, on real hardware, asked (stdin)."""
 
-    def __init__(self, hardware: str, stream: TextIO = sys.stderr, answers: TextIO = sys.stdin):
-        self.hardware, self.stream, self.answers = hardware, stream, answers
+    def __init__(self, hardware: str, stream: TextIO | None = None, answers: TextIO | None = None):
+        # The process's streams as they are when the session starts (not when this module was
+        # first imported: a caller, or a test's capture, may have replaced them since).
+        self.hardware = hardware
+        self.stream = stream if stream is not None else sys.stderr
+        self.answers = answers if answers is not None else sys.stdin
 
     def say(self, text: str) -> None:
         print(f"muaori characterise: {text}", file=self.stream, flush=True)
