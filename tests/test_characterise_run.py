@@ -128,12 +128,18 @@ def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_o
 @pytest.mark.slow
 def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     """One lean run through the Harvard and ASDX drivers: a 2 mm module (the smallest sweeps),
-    prefilled, one cycle, the twins at 10x (coarser than the shipped scene's 2x: the bounds
+    prefilled, one cycle, the twins at 5x (coarser than the shipped scene's 2x: the bounds
     are looser, see config/scenes/characterise_twins.yaml)."""
     batch = write_batch_library(tmp_path / "batch.yaml", seed=12)
     scene = yaml.safe_load(load_scene("characterise_twins").path.read_text())
-    scene["twin_time_scale"] = 10.0
-    # a second of a loaded machine's wall is 10 s of plant: the protocol's watch on a silent
+    # Not 10x: a loaded machine's stalls of the one process (the pump's polls block the sensor's
+    # reads) leave gaps of 0.5-3 s of plant and a stamp jitter of 0.15-0.2 kPa in the readings
+    # at 30 mL/min (the sensor's own noise is 0.05), one reading every 0.25 kPa; the
+    # estimator's shortest windows (32 readings) then span 8 kPa, its allowance for the curve's
+    # bend there hides the 2.4 kPa snap (z 0-4 against a bar of 4), and the run ends at a limit.
+    # At 5x the same snaps test at z = 15.
+    scene["twin_time_scale"] = 5.0
+    # a second of a loaded machine's wall is 5 s of plant: the protocol's watch on a silent
     # estimator (10 s) would take a stall of the whole process for a dead estimator
     scene["nodes"]["characterise"]["parameters"]["estimator_silence_s"] = 30.0
     scene_path = tmp_path / "twins.yaml"
@@ -146,10 +152,10 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     fitted = report["types"]["2"]
     assert load_library(tmp_path / "out" / "library.yaml").provenance["rig"]["hardware"] == "twins"
     assert "rest_volume_ml" not in fitted["cavity"] and not fitted["rest_volume_measured"]
-    # at 10x the tube's R from the log and the snaps' timing scatter (the bench, at the shipped
+    # at 5x the snaps' timing scatters (0.03 and 0.33 kPa off here; the bench, at the shipped
     # scene's 2x, holds 0.2 kPa)
-    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.5
-    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.5
+    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.0
+    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.0
     assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.1)
 
 
