@@ -15,7 +15,8 @@
    against the truth.
 4. Closed loop: for targets the true modules can reach, the planner, estimator and
    sequencer run on new specimens of the batch (seeds the characterisation never saw), once
-   with the shipped library and once with the characterised one: the true tip's error at
+   with the shipped library and once with each characterised one (on the simulator, with
+   its keys from tracking, and on the serial twins where they ran): the true tip's error at
    the end of each leg and the error of the planner's predicted time against the time the
    leg took.
 
@@ -24,6 +25,7 @@ Prints the tables and writes bench/results/characterise.json.
     python bench/characterise.py                       # [3//1], 4 specimens, 3 cycles
     nice -n 10 python bench/characterise.py --part sim --specimens 6
     python bench/characterise.py --part twins --twins-specimens 2
+    nice -n 10 python bench/characterise.py --part sim --twins-library /tmp/bench-.../twins/library.yaml
 """
 from __future__ import annotations
 
@@ -155,6 +157,9 @@ def main() -> None:
                         help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
                              "fits only (they run on the wall clock: do not nice them on a busy machine)")
     parser.add_argument("--targets", type=int, default=4)
+    parser.add_argument("--twins-library", type=Path, default=None,
+                        help="sim part: also drive the closed loop on this library characterised on the "
+                             "serial twins (a --part twins run's twins/library.yaml, same --batch-seed; --part all uses its own)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-characterise-"))
     batch = write_batch_library(work / "batch.yaml", args.batch_seed, key_shift=(0.5, 1.5, 1.0))
@@ -211,6 +216,9 @@ def main() -> None:
 
     libraries = {"shipped": "", "characterised": str(work / "sim" / "library.yaml"),
                  "characterised + keys": str(work / "keys" / "library.yaml")}
+    twins_library = args.twins_library or work / "twins" / "library.yaml"
+    if twins_library.is_file():
+        libraries["characterised on twins"] = str(twins_library)
     loop_rows = []
     for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
         for specimen, seed in (("S1 (characterised)", first_seed), ("new", first_seed + 900 + k)):

@@ -72,6 +72,15 @@ def test_a_folder_holding_a_library_is_refused(characterised, capsys):
     assert "already holds 'library.yaml'" in error and error.count("\n") == 1
 
 
+def test_a_missing_tip_track_is_refused_before_any_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["characterise", DESIGN, "--out", str(out), "--specimens", "1",
+                 "--tip-track", str(tmp_path / "none.csv")]) == 2
+    error = capsys.readouterr().err
+    assert "--tip-track" in error and "no such file" in error and error.count("\n") == 1
+    assert not out.exists()
+
+
 def write_scene(tmp_path, design):
     """A five-second scene with just the sim node (quasi-static, 20 Hz)."""
     path = tmp_path / "scene.yaml"

@@ -148,6 +148,12 @@ def run(args: argparse.Namespace) -> int:
         ids = _refit_ids(runs_dir, args)
     if len(args.tip_track) > len(ids):
         raise MuaoriError(f"{len(args.tip_track)} --tip-track files for {len(ids)} specimens")
+    for track in args.tip_track:
+        if not Path(track).is_file():
+            # said before the runs, not after them (the runs are kept; a track recorded
+            # since is fitted with --refit)
+            raise MuaoriError(f"--tip-track {track}: no such file (a track recorded after the "
+                              f"runs is fitted with --refit DIR --tip-track CSV)")
     if args.refit is None:
         check_scene(scene, settings, actuator)
         check_folders(args.out, ids)
