@@ -16,7 +16,7 @@ nodes:
     parameter_files: [params/sim.yaml]
     parameters:
       # The tube's time constant (~0.03 s) is short against the minutes of a cycle: the
-      # quasi-static plant is exact enough and far cheaper (NUMERICS.md).
+      # quasi-static plant is exact enough and far cheaper (docs/numerics.md).
       mode: quasi-static
       sample_period_s: 0.05
       dry_start: true

@@ -43,13 +43,13 @@ def _recording_graph():
             self.record["subscribes"].append(topic)
             return super().raw_subscription(topic, callback)
 
-        def service(self, spec, callback):
+        def service(self, spec, *args, **kwargs):
             self.record["services"].append(spec)
-            return super().service(spec, callback)
+            return super().service(spec, *args, **kwargs)
 
-        def action_server(self, spec, on_goal):
+        def action_server(self, spec, *args, **kwargs):
             self.record["actions"].append(spec)
-            return super().action_server(spec, on_goal)
+            return super().action_server(spec, *args, **kwargs)
 
     class RecordingGraph(LocalGraph):
         def add_node(self, shell, name, namespace=""):
