@@ -203,8 +203,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
               progress: Callable[[Progress], None] | None = None,
               measure_nodes: bool = False, live: LiveOptions | None = None,
               announce: Callable[[str], None] | None = None, delivery: str = "copy") -> dict:
-    """Run the scene; `progress` is called after every slice of the run (about one second
-    of its clock, never more than a twentieth of it), and once at the end.
+    """Run the scene; `progress` is called as the run starts (the graph built) and after every
+    slice of the run (about one second of its clock, never more than a twentieth of it).
 
     `wall_seconds` in the report is the run's own wall time, from building the graph to the
     bag closed; importing the node modules, building the message types with their generated
@@ -252,6 +252,8 @@ def run_scene(scene: Scene, out_dir: Path, *, duration_s: float | None = None,
                         if live and getattr(until, "finished", False):
                             return None
                         return tour_progress()
+                    if progress:        # the graph is built: the run starts now
+                        progress(Progress(0.0, duration, where()))
                     while graph.now_s() - start < duration - 1e-9:
                         graph.run_until(min(start + duration, graph.now_s() + step))
                         if progress:

@@ -20,8 +20,9 @@ from .errors import MuaoriError
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def yaml_error_text(exc: yaml.YAMLError) -> str:
-    """'line N: problem' (or the error's first line when PyYAML marks no position)."""
+def yaml_error_text(exc: Exception) -> str:
+    """'line N: problem' (or the error's first line when the parser marks no position); for
+    PyYAML's errors and ruamel.yaml's alike (both mark the problem and its context)."""
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     problem = getattr(exc, "problem", None) or getattr(exc, "context", None)
     if problem is None:
@@ -69,7 +70,7 @@ def read_yaml_keeping_comments(path: str | Path, error: type[MuaoriError], what:
     try:
         return YAML(typ="rt").load(text)
     except YAMLError as exc:
-        raise error(f"{what} {path}: not valid YAML: {' '.join(str(exc).split())}") from exc
+        raise error(f"{what} {path}: not valid YAML: {yaml_error_text(exc)}") from exc
 
 
 def dump_keeping_comments(document: Any) -> str:

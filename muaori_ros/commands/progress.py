@@ -33,20 +33,26 @@ class ProgressDisplay:
         self.stream = sys.stderr if stream is None else stream
         isatty = getattr(self.stream, "isatty", lambda: False)
         self.terminal = isatty() if terminal is None else terminal
-        self.start = clock()
+        self.start: float | None = None     # the first update starts it (the run has begun)
         self.percent = 0.0
         self.detail = ""
         self._last_line: float | None = None
         self._bar = None
+
+    def _begin(self) -> None:
+        self.start = self.clock()
         if self.terminal:
             from tqdm import tqdm
-            self._bar = tqdm(total=100.0, desc=title, file=self.stream, unit="%",
+            self._bar = tqdm(total=100.0, desc=self.title, file=self.stream, unit="%",
                              bar_format="{desc}: {percentage:3.0f}%|{bar}| "
                                         "[{elapsed}<{remaining} wall{postfix}]",
                              dynamic_ncols=True, leave=True, mininterval=0.2)
 
     def update(self, share: float, detail: str = "") -> None:
-        """The run is `share` of the way (clamped to 0 .. NOT_DONE %); `detail` says of what."""
+        """The run is `share` of the way (clamped to 0 .. NOT_DONE %); `detail` says of what.
+        The first update shows the display: a run that never started shows none."""
+        if self.start is None:
+            self._begin()
         percent = min(max(100.0 * share, 0.0), NOT_DONE) if share == share else 0.0
         self.percent = max(self.percent, percent)        # a total that grows never goes back
         self.detail = detail
@@ -59,7 +65,10 @@ class ProgressDisplay:
             self._line(now)
 
     def close(self, finished: bool) -> None:
-        """The run ended: 100 % if it finished what it set out to do, else where it stopped."""
+        """The run ended: 100 % if it finished what it set out to do, else where it stopped
+        (nothing if it never started: a scene that fails to load has only its error)."""
+        if self.start is None:
+            return
         if finished:
             self.percent = 100.0
         if self._bar is not None:
