@@ -7,6 +7,7 @@ message, an answer, the run's end), with a generous limit.
 """
 from __future__ import annotations
 
+import re
 import socket
 import threading
 from concurrent.futures import Future
@@ -392,7 +393,9 @@ def test_muaori_run_demo_live_serves_the_demo_takes_a_viewers_target_and_keeps_t
     assert process.returncode == 130 and report["stopped"] == "interrupted"
     assert [p.get("phase") for p in report["paths"]] == ["done", "done", "done"], report["paths"]
     # after the tour, progress counts towards the run's length (what ends a live run)
-    assert any(line.rstrip().endswith("/ 5000 s") for line in progress), progress[-5:]
+    counted = [int(m.group(1)) for line in progress
+               if (m := re.search(r"(\d+) of 5000 simulated s of the scene's length", line))]
+    assert any(done > 0 for done in counted), progress[-5:]
     bag = list(read_bag(tmp_path / "bag"))
     last_state = [m for m in bag if m.topic == topics.STATE.name][-1].decode()
     assert np.linalg.norm(messages.read_actuator_state(last_state).tip_mm - np.array(DEMO_TARGET_MM)) < 1.0
