@@ -28,6 +28,10 @@ def _main(capsys, *argv):
 
 def test_a_run_killed_hard_leaves_a_bag_anyreader_opens_and_a_plot_that_says_so(tmp_path, capsys):
     from rosbags.highlevel import AnyReader
+
+    from muaori_ros.commands.plot import read_run
+    from muaori_ros.plots import overlapping_texts
+    from muaori_ros.plots.run import run_figure
     out = tmp_path / "run"
     process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", "paper_3unit",
                                 "--out", str(out)], stdout=subprocess.DEVNULL,
@@ -52,6 +56,10 @@ def test_a_run_killed_hard_leaves_a_bag_anyreader_opens_and_a_plot_that_says_so(
     assert status == 0 and summary["cut_short"] is True and summary["end_s"] > 0
     status, out_text = _main(capsys, "plot", out, "--out", tmp_path / "again.png")
     assert "the run was cut short" in out_text
+    figure = run_figure(read_run(out))      # the cut-short words fit the figure at print size
+    legend = [t.get_text() for t in figure.axes[-1].get_legend().get_texts()]
+    assert any("cut short before this goal ended" in t for t in legend)
+    assert overlapping_texts(figure) == []
     status, out_text = _main(capsys, "bag", "repair", bag, "--json")
     repaired = json.loads(out_text)
     assert repaired["repaired"] and repaired["messages"] >= read

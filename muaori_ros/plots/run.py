@@ -142,11 +142,11 @@ def _tip_panel(axes, tips: np.ndarray, targets: np.ndarray, plans: list) -> list
         points.append(target[None, :2])
     for k, plan in enumerate(plans, start=1):
         goal = state_tex(plan["goal_label"])
-        outcome = ("recording cut short before it ended; " if plan.get("cut_short") else "") + (
-            "reached" if plan["reached"] else "state reached" if plan.get("state_reached")
-            else "state not reached") + (
+        outcome = ("reached" if plan["reached"] else "state reached" if plan.get("state_reached")
+                   else "state not reached") + (
             f", tip came within {plan['closest_mm']:.1f} mm" if plan["closest_mm"] is not None
-            else "")
+            else "") + ("\n(the recording was cut short before this goal ended)"
+                        if plan.get("cut_short") else "")
         style = dict(PLAN_STYLE, s=22, marker="x" if plan["point_goal"] else "P")
         tip = np.asarray(plan["tip_mm"], float)
         axes.scatter(*tip[:2], **style,
