@@ -71,12 +71,14 @@ class Scene:
 def scene_path(spec: str | Path) -> Path:
     """A scene file path, or the name of a shipped scene (`demo` -> config/scenes/demo.yaml)."""
     path = Path(spec)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    if path.suffix in (".yaml", ".yml") or path.is_file():
         if not path.is_file():
             raise SceneError(f"scene file {path} does not exist")
         return path
     shipped = config_dir() / "scenes" / f"{spec}.yaml"
-    if not shipped.is_file():
+    if not shipped.is_file():      # (a folder named like a shipped scene, e.g. a run's, is not one)
+        if path.is_dir():
+            raise SceneError(f"scene {path} is a folder, not a scene file")
         raise SceneError(f"no scene {spec!r}: give a YAML file or one of {', '.join(shipped_scenes())}")
     return shipped
 

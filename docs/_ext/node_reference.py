@@ -1,4 +1,5 @@
-"""Sphinx extension: the reference of every ROS node, generated from the code.
+"""Sphinx extension: the reference of every ROS node, and the table of shipped scenes,
+generated from the code and the scene files.
 
 The directive `muaori-nodes` builds each node kind the way `muaori run` does (in a local
 graph, with the parameters of a shipped scene that starts it) on a runtime that records what
@@ -139,6 +140,30 @@ def reference_markdown() -> list[str]:
     return lines
 
 
+def scenes_markdown() -> list[str]:
+    """The shipped scenes, from their files: name, what it does, design, hardware, what ends it."""
+    from muaori_ros.scene import load_scene, shipped_scenes
+
+    rows = []
+    for name in shipped_scenes():
+        scene = load_scene(name)
+        nodes_ = ", ".join(node.name for node in scene.nodes)
+        rows.append((f"`{name}`", scene.description, f"`{scene.design}`", scene.hardware,
+                     f"{scene.until} finishes, or {scene.duration_s:g} s" if scene.until
+                     else f"{scene.duration_s:g} s", nodes_))
+    return _table(["scene", "what it runs", "design", "hardware", "ends when", "nodes"], rows)
+
+
+class SceneTable(Directive):
+    has_content = False
+
+    def run(self):
+        container = nodes.section()
+        container.document = self.state.document
+        self.state.nested_parse(StringList(scenes_markdown()), self.content_offset, container)
+        return container.children
+
+
 class NodeReference(Directive):
     has_content = False
 
@@ -151,4 +176,5 @@ class NodeReference(Directive):
 
 def setup(app):
     app.add_directive("muaori-nodes", NodeReference)
+    app.add_directive("muaori-scenes", SceneTable)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

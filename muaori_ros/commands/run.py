@@ -57,12 +57,20 @@ class RunProgress:
     def __init__(self, scene, display: ProgressDisplay):
         self.display = display
         self.clock_name = "simulated s" if scene.hardware == "sim" else "wall s"
+        self.until = scene.until
+        self.counted_until = False    # the until node has told its total at least once
 
     def __call__(self, at) -> None:
         if at.until is not None:
+            self.counted_until = True
             done, total, what = at.until
             if what.startswith("s "):       # seconds: say of which clock
                 what = self.clock_name + what[1:]
+        elif self.until and not self.counted_until and at.elapsed_s == 0:
+            # the start: the planner has not planned yet, so no total to show a share of
+            self.display.update(0.0, f"starting (the {self.until} gives the total once it "
+                                     f"has planned); 0 {self.clock_name} run")
+            return
         else:
             done, total, what = at.elapsed_s, at.duration_s, f"{self.clock_name} of the scene's length"
         share = done / total if total > 0 else 0.0
