@@ -1,5 +1,12 @@
 """The pump node stops the pump by itself: stale pressure, crossed limits, invalid commands,
-shutdown -- through the local runtime, the real drivers and the serial twins on the plant."""
+shutdown -- through the local runtime, the real drivers and the serial twins on the plant.
+
+Everything here runs on the graph's simulated clock: the plant (20 plant seconds per graph
+second, as the twins' demo speed), the twins' replies and samples, the sensor's staleness and
+the pump node's timers all read it, so a run is the same on an idle and on a loaded machine.
+Only the drivers' reply timeouts stay on the wall; they bound how long a silent pump is
+waited for, and a twin that answers does so at once, on the frozen clock of the callback.
+"""
 import math
 from functools import partial
 
@@ -11,8 +18,11 @@ from muaori_ros.nodes.pump import PumpNode
 from muaori_ros.runtime.local import LocalGraph
 from sim_driver.direct_port import DirectPort
 from sim_driver.pump_twin import UltraPumpTwin
+from sim_driver.realtime import RealTimePlant
 from sim_driver.sensor_twin import AdcBridgeTwin
 from twin_rig import make_plant
+
+PLANT_SECONDS_PER_GRAPH_SECOND = 20.0
 
 LIMITS = {"max_pressure_kpa": 8.0, "min_pressure_kpa": -8.0, "max_volume_ml": 20.0,
           "min_volume_ml": -20.0, "max_rate_ml_min": 30.0, "stale_pressure_s": 1.0,
@@ -43,19 +53,45 @@ class Operator:
         return self.status[-1]
 
 
+class OnGraphTime:
+    """A twin device as DirectPort serves it, but living on the graph's clock: DirectPort
+    times its read timeout on the wall and hands that time to the device; the device gets
+    the graph's time instead, so it answers and samples in simulated time."""
+
+    def __init__(self, device, now_s):
+        self.device, self.now_s = device, now_s
+
+    def feed(self, data: bytes, _wall: float) -> None:
+        self.device.feed(data, self.now_s())
+
+    def tick(self, _wall: float) -> bytes:
+        return self.device.tick(self.now_s())
+
+
 class Rig:
-    def __init__(self, sensor=None, **overrides):
-        self.plant = make_plant(time_scale=20.0)
-        self.sensor_twin = AdcBridgeTwin(self.plant, seed=1)
-        self.graph = LocalGraph(wall_clock=True, parameters={
+    """Pump node, pressure sensor node and an operator on one simulated clock, with the
+    Elite pump twin and the ADC bridge twin on one plant."""
+
+    def __init__(self, sensor=None, stream_stopped=False, **overrides):
+        self.graph = LocalGraph(parameters={
             "pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25, **overrides},
             "pressure_sensor": sensor or {}})
+        now_s = self.graph.now_s
+        self.plant = RealTimePlant(make_plant().plant, PLANT_SECONDS_PER_GRAPH_SECOND, clock=now_s)
+        self.sensor_twin = AdcBridgeTwin(self.plant, seed=1)
+        self.sensor_twin.faults.stream_stopped = stream_stopped
         self.pump_twin = UltraPumpTwin(self.plant)
-        self.pump = self.graph.add_node(partial(PumpNode, port=DirectPort(self.pump_twin)), "pump")
-        self.sensor = self.graph.add_node(partial(PressureSensorNode, port=DirectPort(self.sensor_twin)),
-                                          "pressure_sensor")
+        self.pump = self.graph.add_node(
+            partial(PumpNode, port=DirectPort(OnGraphTime(self.pump_twin, now_s))), "pump")
+        self.sensor = self.graph.add_node(
+            partial(PressureSensorNode, port=DirectPort(OnGraphTime(self.sensor_twin, now_s))),
+            "pressure_sensor")
+        self.sensor.reader.clock = now_s    # a sample's age, in the same time as its arrival
         self.operator = self.graph.add_node(Operator, "operator")
+
+    def start(self):
         self.graph.run_for(0.3)   # fresh pressure reaches the pump's guard
+        return self
 
     @property
     def plant_flow(self):
@@ -63,6 +99,7 @@ class Rig:
             return self.plant.sync().commanded_flow_ml_min
 
     def run_until(self, condition, timeout_s=8.0):
+        """Run the graph in steps of 0.05 s until `condition` holds (graph seconds)."""
         end = self.graph.now_s() + timeout_s
         while not condition() and self.graph.now_s() < end:
             self.graph.run_for(0.05)
@@ -75,7 +112,7 @@ def rig():
 
     def make(sensor=None, **overrides):
         rigs.append(Rig(sensor, **overrides))
-        return rigs[-1]
+        return rigs[-1].start()
     yield make
     for r in rigs:
         r.graph.shutdown()
@@ -151,22 +188,15 @@ def test_a_trip_latches_until_reset_and_then_only_moving_away_is_allowed(rig):
 
 
 def test_no_flow_before_a_fresh_pressure_has_been_seen():
-    plant = make_plant(time_scale=20.0)
-    twin = AdcBridgeTwin(plant, seed=1)
-    twin.faults.stream_stopped = True
-    graph = LocalGraph(wall_clock=True, parameters={"pump": {**LIMITS, "protocol": "elite", "timeout_s": 0.25}})
-    graph.add_node(partial(PumpNode, port=DirectPort(UltraPumpTwin(plant))), "pump")
-    graph.add_node(partial(PressureSensorNode, port=DirectPort(twin)), "pressure_sensor")
-    operator = graph.add_node(Operator, "operator")
+    r = Rig(stream_stopped=True)
     try:
-        graph.run_for(0.2)
-        operator.send("flow", 10.0)
-        graph.run_for(0.3)
-        with plant.lock:
-            assert plant.sync().commanded_flow_ml_min == 0.0
-        assert operator.last.state == "idle"
+        r.graph.run_for(0.2)
+        r.operator.send("flow", 10.0)
+        r.graph.run_for(0.3)
+        assert r.plant_flow == 0.0
+        assert r.operator.last.state == "idle"
     finally:
-        graph.shutdown()
+        r.graph.shutdown()
 
 
 def test_a_saturated_sensor_never_reads_as_a_pressure_and_stops_the_infusion(rig):
