@@ -146,10 +146,10 @@ def test_the_pump_stops_when_the_volume_limit_is_reached(rig):
     infusing(r, 2.0)
     assert r.run_until(lambda: r.operator.last.state == "safety_stop")
     assert r.plant_flow == 0.0 and "volume" in r.operator.last.fault
-    # Volumes come from the pump's counters, polled: the overshoot is one poll of flow (2 mL/min
-    # for 0.1 s of wall time = 2 s of plant time on this twin: 0.067 mL) when the poll is on
-    # time; a loaded machine delays the wall-clock poll, so up to a few polls are allowed.
-    assert 0.5 <= r.operator.last.pumped_volume_ml < 0.5 + 0.25
+    # Volumes come from the pump's counters, polled: the overshoot is at most one poll of flow
+    # (2 mL/min for 0.1 s of graph time = 2 s of plant time on this twin: 0.067 mL).
+    one_poll_ml = 2.0 / 60.0 * LIMITS["status_period_s"] * PLANT_SECONDS_PER_GRAPH_SECOND
+    assert 0.5 <= r.operator.last.pumped_volume_ml <= 0.5 + one_poll_ml
 
 
 @pytest.mark.parametrize("mode, flow, why", [
