@@ -89,6 +89,16 @@ def test_configure_reads_the_pumps_rate_range_and_rates_round_trip(transport, ri
         assert drive.withdraw_ml_min == pytest.approx(0.05)
 
 
+def test_a_force_outside_the_models_range_is_refused_before_sending(transport, rig):
+    r = rig(transport)
+    with r.open() as pump:
+        sent = len(r.twin.commands_seen)
+        for force in (0, 0.5, 101, float("nan"), True):
+            with pytest.raises(PumpLimitError, match="force .* outside the .* range 1 to 100 %"):
+                pump.configure_syringe(14.57, 10.0, force_percent=force)
+        assert r.twin.commands_seen[sent:] == []    # not even the diameter of a refused set-up
+
+
 def test_rates_outside_pump_range_or_safety_limit_are_refused_before_sending(transport, rig):
     r = rig(transport)
     with r.open(limits=PumpLimits(max_rate_ml_min=15.0)) as pump:

@@ -31,7 +31,7 @@ from .. import units
 from . import harvard_protocol as hp
 from .errors import (DeviceLost, DeviceTimeout, DriverError, LinkError, ProtocolParseError,
                      PumpCommandError, PumpLimitError, PumpStalled)
-from .pump_models import PUMP_MODELS, is_rate
+from .pump_models import PUMP_MODELS, SIMULATED_MODEL, is_rate
 from .serial_link import SerialLink
 
 log = logging.getLogger(__name__)
@@ -340,12 +340,12 @@ class UltraPump(_HarvardPump):
         model = self.identity.model if self.identity is not None else None
         if model in PUMP_MODELS:   # refused here, before the pump answers `Argument error`
             PUMP_MODELS[model].check_diameter(diameter_mm)
+        if force_percent is not None:   # a pump not identified: the simulated model's range
+            PUMP_MODELS.get(model, PUMP_MODELS[SIMULATED_MODEL]).check_force(force_percent)
         digits = self.significant_digits
         self.command(self._words("diameter", hp.format_number(diameter_mm, digits)))
         self.command(self._words("svolume", hp.format_number(volume_ml, digits), "ml"))
         if force_percent is not None:
-            if not 1 <= force_percent <= 100:
-                raise PumpLimitError(f"force must be 1..100 %, not {force_percent}")
             self.command(self._words("force", str(int(round(force_percent)))))
         self._remember_syringe(volume_ml, fill_ml)
         self.read_rate_ranges()

@@ -3,7 +3,7 @@
 One place for every part that needs a pump's limits (the pump twin, the driver, the nodes
 and verbs that check a rate before they ask for it): `model_limits(model)` gives a
 `PumpModelLimits`, whose `rate_range_ml_min(diameter_mm)` is the model's rate range with
-that syringe and whose `check_diameter`, `check_rate` raise PumpLimitError.
+that syringe and whose `check_diameter`, `check_force`, `check_rate` raise PumpLimitError.
 
 It is also the one source of the fastest rate the stack asks of a pump it does not know yet:
 `fastest_rate_ml_min()` is the fastest the simulated pump's model (`SIMULATED_MODEL`, the
@@ -58,6 +58,13 @@ class PumpModelLimits:
         if not isinstance(diameter_mm, (int, float)) or not low <= diameter_mm <= high:
             raise PumpLimitError(f"syringe diameter {diameter_mm!r} mm outside the {self.model}'s "
                                  f"range {low:g} to {high:g} mm")
+
+    def check_force(self, force_percent: float) -> None:
+        """The pusher force setting, in percent of the model's maximum."""
+        low, high = self.force_percent
+        if not is_rate(force_percent) or not low <= force_percent <= high:
+            raise PumpLimitError(f"force {force_percent!r} % outside the {self.model}'s range "
+                                 f"{low} to {high} %")
 
     def rate_range_ml_min(self, diameter_mm: float) -> tuple[float, float]:
         """(lowest, highest) rate in mL/min with a syringe of this inner diameter: the pusher
