@@ -157,7 +157,7 @@ def main() -> None:
                         help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
                              "fits only (they run on the wall clock: do not nice them on a busy machine)")
     parser.add_argument("--targets", type=int, default=4)
-    parser.add_argument("--twins-library", type=Path, default=None,
+    parser.add_argument("--twins-library", default=None,
                         help="sim part: also drive the closed loop on this library characterised on the "
                              "serial twins (a --part twins run's twins/library.yaml, same --batch-seed; --part all uses its own)")
     args = parser.parse_args()
@@ -166,6 +166,7 @@ def main() -> None:
     batch_actuator = load_actuator(args.design, str(batch))
     type_name = batch_actuator.module_types[0].name
     first_seed = 100 * args.batch_seed
+    twins_seed = first_seed + 50      # the twins' first specimen (the simulator builds the same)
     common = [args.design, "--truth-library", str(batch), "--cycles", str(args.cycles),
               "--rate", str(args.rate)]
     fit_rows, timings = [], {}
@@ -182,7 +183,6 @@ def main() -> None:
         print_fits(fit_rows, args.design, args.batch_seed)
     if args.part in ("all", "twins"):
         start = time.monotonic()
-        twins_seed = first_seed + 50
         twins = characterise([args.design, "--truth-library", str(batch), "--cycles", str(args.twins_cycles),
                               "--rate", str(args.twins_rate), "--scene", "characterise_twins",
                               "--specimens", str(args.twins_specimens), "--seed", str(twins_seed),
@@ -216,12 +216,17 @@ def main() -> None:
 
     libraries = {"shipped": "", "characterised": str(work / "sim" / "library.yaml"),
                  "characterised + keys": str(work / "keys" / "library.yaml")}
-    twins_library = args.twins_library or work / "twins" / "library.yaml"
+    twins_library = Path(args.twins_library) if args.twins_library else work / "twins" / "library.yaml"
+    # Each library drives the specimen it characterised first, and a new one of the batch: the
+    # simulator's S1, the twins' S1 where they ran (the simulator builds the same draw from its
+    # seed), and one no characterisation saw.
+    specimens = [("sim S1", first_seed)]
     if twins_library.is_file():
         libraries["characterised on twins"] = str(twins_library)
+        specimens.append(("twins S1", twins_seed))
     loop_rows = []
     for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
-        for specimen, seed in (("S1 (characterised)", first_seed), ("new", first_seed + 900 + k)):
+        for specimen, seed in specimens + [("new", first_seed + 900 + k)]:
             for name, library in libraries.items():
                 folder = work / f"loop_{k}_{seed}_{name.replace(' ', '_').replace('+', 'k')}"
                 result = closed_loop(args.design, batch, library, target, seed, folder)
@@ -233,7 +238,7 @@ def main() -> None:
                             ("predicted s", ".1f"), ("took s", ".1f"), ("pumping s", ".1f"),
                             ("time error %", "+.1f"), ("pumping time error %", "+.1f")])
     summary = []
-    for specimen in ("S1 (characterised)", "new"):
+    for specimen in [name for name, _ in specimens] + ["new"]:
         for name in libraries:
             rows = [r for r in loop_rows if r["library"] == name and r["specimen"] == specimen]
             summary.append({"specimen": specimen, "library": name, "legs": len(rows),
