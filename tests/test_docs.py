@@ -17,7 +17,8 @@ pytest.importorskip("myst_parser")
 pytest.importorskip("sphinxarg")
 
 PAGES = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
-BLOCK = re.compile(r"^```[^\n]*\n(.*?)^```", re.S | re.M)
+# A fenced block and its info string; ```text blocks show what a command prints, not commands.
+BLOCK = re.compile(r"^```([^\n]*)\n(.*?)^```", re.S | re.M)
 
 
 def test_the_docs_build_with_warnings_as_errors(tmp_path):
@@ -34,7 +35,9 @@ def muaori_commands():
     """(page, line) of every muaori command in a code block (commands joined by && split)."""
     found = []
     for page in PAGES:
-        for block in BLOCK.findall(page.read_text()):
+        for info, block in BLOCK.findall(page.read_text()):
+            if info.strip() == "text":
+                continue
             block = block.replace("\\\n", " ")
             for line in block.splitlines():
                 line = re.split(r"\s#\s", line, maxsplit=1)[0].strip()
