@@ -9,6 +9,7 @@ on stderr and exit status BAD_INPUT.
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import tempfile
 from pathlib import Path
@@ -93,7 +94,10 @@ def _cannot_write(target: Path, parent: Path) -> str | None:
             os.unlink(probe)
     except OSError as exc:
         where = f"file {target}" if target.exists() else f"folder {parent}"
-        return f"cannot write there ({where}: {exc.strerror or exc})"
+        reason = exc.strerror or str(exc)
+        if exc.errno == errno.ENOENT and parent.is_dir():   # /proc: the folder takes no new file
+            reason = "it takes no new files"
+        return f"cannot write there ({where}: {reason})"
     return None
 
 
