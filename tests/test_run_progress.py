@@ -104,3 +104,15 @@ def test_the_report_lists_every_path_when_targets_came_beyond_the_tour(capsys):
     report["paths"] = report["paths"][:1]
     print_report(report)
     assert "path started (s)" not in capsys.readouterr().out   # the tour's own paths only
+
+
+def test_a_run_that_never_started_shows_no_progress_and_its_start_names_no_total_yet():
+    import io
+    stream, wall = io.StringIO(), FakeWall()
+    ProgressDisplay("muaori run demo", stream=stream, clock=wall).close(finished=False)
+    assert stream.getvalue() == ""          # a scene that failed to build: only its error line
+    display = ProgressDisplay("muaori run demo", stream=stream, every_s=1e9, clock=wall)
+    RunProgress(_demo_scene(), display)(Progress(0.0, 2000.0))    # the graph built, no plan yet
+    assert stream.getvalue().startswith("muaori run demo:   0%: starting (the planner gives the "
+                                        "total once it has planned)")
+    assert "2000" not in stream.getvalue()

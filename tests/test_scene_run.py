@@ -252,3 +252,15 @@ def test_copies_delivered_without_bytes_give_the_bag_that_cdr_delivery_gives(tmp
     reference, _ = run("cdr")
     assert report["snaps_confirmed"] >= 1 and len(copied) > 5000
     assert copied == reference
+
+
+def test_a_folder_named_like_a_shipped_scene_does_not_hide_it(tmp_path, monkeypatch):
+    """`muaori run demo --out demo`, then `muaori run demo` again: the name is the scene."""
+    from muaori_ros.paths import config_dir
+    from muaori_ros.scene import scene_path
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "demo").mkdir()
+    (tmp_path / "a_run").mkdir()
+    assert scene_path("demo") == config_dir() / "scenes" / "demo.yaml"
+    with pytest.raises(SceneError, match="scene a_run is a folder, not a scene file"):
+        scene_path("a_run")
