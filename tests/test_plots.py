@@ -190,9 +190,15 @@ def test_run_figure_of_a_closed_loop_run_labels_states_snaps_and_goals(recorded)
     assert [t.get_text() for t in pressure.texts] == [f"P{k}" for k in range(1, len(run["plans"]) + 1)]
     for label in tips.texts:
         assert label.xy == tuple(run["plans"][int(label.get_text()[1:]) - 1]["tip_mm"][:2])
-    # the band at a held set-point is explained: the sequencer re-approaching it in bursts
-    assert run["holds"] and all(h["approaches"] >= 5 for h in run["holds"])
-    key = [t.get_text() for t in pressure.get_legend().get_texts()]
+    # the sequencer meets each set-point without hunting (issue 24) ...
+    assert not run["holds"]
+    plt.close(figure)
+    # ... and where a run's does, the band at the held set-point is explained: the sequencer
+    # re-approaching it in bursts
+    first = run["plans"][0]["t_s"]
+    run["holds"] = [{"start_s": first + 10.0, "end_s": first + 40.0, "setpoint_kpa": "19.100", "approaches": 9}]
+    figure = run_figure(run)
+    key = [t.get_text() for t in figure.axes[0].get_legend().get_texts()]
     assert any(t.startswith("sequencer re-approaching a set-point") and "R q" in t for t in key)
     plt.close(figure)
 

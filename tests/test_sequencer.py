@@ -215,3 +215,46 @@ def test_saturated_or_missing_samples_and_bad_settings_are_handled(two_unit):
         Sequencer(plan, two_unit, SequencerSettings(flow_ml_min=1.0, min_flow_ml_min=2.0))
     with pytest.raises(SequencerError, match="finite"):
         Sequencer(plan, two_unit, SequencerSettings(tolerance_kpa=math.nan))
+
+
+
+def run_one_tick_late(actuator, plant, plan, settings, max_seconds=600.0):
+    """The sequencer as its node runs it: at each tick the newest sample is the one taken at
+    the previous tick, before that tick's command reached the pump (the sensor's samples and
+    the control ticks share a period; a sample stamped with a tick's time arrives after it).
+    Returns how many times the pump was started."""
+    sequencer = Sequencer(plan, actuator, settings)
+    t = plant.t_s
+    sequencer.on_pressure(t, plant.sensor_pressure_kpa)
+    sequencer.on_state(t, true_group_state(actuator, plant.unit_states))
+    sequencer.start(t)
+    starts, flow = 0, 0.0
+    while not sequencer.finished and t < max_seconds:
+        command = sequencer.tick(t)
+        sample = plant.sensor_pressure_kpa          # taken at t, under the previous command
+        starts += flow == 0.0 and command != 0.0
+        flow = command
+        plant.set_flow(flow)
+        plant.advance(t + PERIOD)
+        sequencer.on_pressure(t, sample)
+        sequencer.on_pump(t + PERIOD, plant.pumped_volume_ml)
+        sequencer.on_state(t + PERIOD, true_group_state(actuator, plant.unit_states))
+        t += PERIOD
+    return sequencer, starts
+
+
+@pytest.mark.parametrize("state", ["10", "11"])
+def test_each_set_point_is_met_in_one_approach_behind_a_resistive_tube(two_unit, state):
+    """The cavity pressure the sequencer drives is the reading minus R times the flow that
+    reading was taken under: paired with the flow just commanded instead, every slow-down
+    near a set-point read the cavity R dq too high, the pump stopped short and went again --
+    dozens of bursts at one set-point (issue 24: 57 at 19.1 kPa in paper_12unit)."""
+    plant = plant_for(two_unit)
+    plan = plan_for(two_unit, plant, [StateGoal(two_unit.diagram.parse_state(state))])
+    settings = SequencerSettings(flow_ml_min=FLOW,
+                                 tube_resistance_kpa_s_per_ml=plant.parameters.tube_resistance_kpa_s_per_ml)
+    sequencer, starts = run_one_tick_late(two_unit, plant, plan, settings)
+    assert sequencer.phase == "done", sequencer.events
+    # a burst per set-point, and a second one for at most one of them (a settled pressure just
+    # outside the tolerance)
+    assert starts <= len(plan.waypoints) + 1, (starts, len(plan.waypoints))

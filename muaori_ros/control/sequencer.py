@@ -56,6 +56,8 @@ RATE_STEP_FRACTION = 0.2
 # travels through the pump node) and the tube has relaxed (its time constant is ~0.03 s).
 RATE_STEP_DELAY_S = 0.15
 RESISTANCE_MEMORY = 7
+# Flow commands remembered to pair each pressure sample with the flow it was taken under.
+FLOW_MEMORY = 16
 # A sensor is stale past `stale_after_s` or this many of its own sample intervals, whichever is longer.
 STALE_SAMPLES = 5
 # An estimator silent this long past the snap wait ends the wait (its belief would have come).
@@ -244,6 +246,9 @@ class Sequencer:
         self._return_settling_since: float | None = None
         self._rate_change: tuple[float, float, float] | None = None   # (t, kPa, flow before)
         self._resistances: list[float] = []
+        # (t, flow) of the latest flow changes, and the flow the newest sample was taken under
+        self._flows: list[tuple[float, float]] = [(-math.inf, 0.0)]
+        self._sample_flow = 0.0
         self.preempted_by: str | None = None      # why a new goal stops this path
         self._stopping_since = 0.0
 
@@ -270,6 +275,7 @@ class Sequencer:
             self._sample_interval_s = interval if self._sample_interval_s is None else \
                 self._sample_interval_s + 0.05 * (interval - self._sample_interval_s)
         self._pressure, self._pressure_t = float(pressure_kpa), float(t_s)
+        self._sample_flow = self._flow_at(float(t_s))
         self._pressure_received = float(t_s) if received_s is None else float(received_s)
         self._last_good = (float(t_s), self._cavity_kpa(), self._pumped_ml)
 
@@ -379,6 +385,9 @@ class Sequencer:
         big = abs(flow - self.flow_ml_min) >= RATE_STEP_FRACTION * self.settings.flow_ml_min
         if big and self._pressure is not None and self._rate_change is None:
             self._rate_change = (self._now, self._pressure, self.flow_ml_min)
+        if flow != self.flow_ml_min:
+            self._flows.append((self._now, flow))
+            del self._flows[:-FLOW_MEMORY]
         self.flow_ml_min = flow
         return self.flow_ml_min
 
@@ -397,9 +406,22 @@ class Sequencer:
             self._resistances.append(value)
             del self._resistances[:-RESISTANCE_MEMORY]
 
+    def _flow_at(self, t_s: float) -> float:
+        """The flow commanded before time t_s: what the pump ran at when a sample stamped t_s
+        was taken (a command takes effect after it is sent, never at its own stamp)."""
+        for t_command, flow in reversed(self._flows):
+            if t_command < t_s:
+                return flow
+        return self._flows[0][1]   # older than every change remembered: the oldest is the best guess
+
     def _cavity_kpa(self) -> float:
-        """Cavity pressure: the sensor reading minus the tube drop at the current flow."""
-        return self._pressure - self.tube_resistance_kpa_s_per_ml * self.flow_ml_min / 60.0
+        """Cavity pressure: the newest sensor reading minus the tube drop at the flow it was
+        taken under. Not the flow just commanded: the sample is older than that command, and
+        while the pump slows down towards a set-point the new, smaller drop taken off a
+        reading still carrying the old one put the cavity up to R dq above the truth -- the
+        sequencer stopped short (by 1 kPa at 30 mL/min), found the settled pressure outside
+        the tolerance, and went again, dozens of times at one set-point."""
+        return self._pressure - self.tube_resistance_kpa_s_per_ml * self._sample_flow / 60.0
 
     def _label(self, state: int) -> str:
         return self.actuator.diagram.label(state)
