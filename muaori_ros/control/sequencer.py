@@ -260,7 +260,7 @@ class Sequencer:
         `received_s`: when it arrived on the receiver's own (monotonic) clock, if that is not
         the clock of `t_s` (a graph on a simulated clock)."""
         if saturated is not None:
-            self._pending_fault = ("over_pressure", f"pressure sensor saturated {saturated} at t = {t_s:.2f} s")
+            self._pending_fault = ("over_pressure", f"pressure sensor saturated {saturated} {self._when(t_s)}")
             return
         if pressure_kpa is None or not math.isfinite(pressure_kpa):
             return
@@ -423,6 +423,12 @@ class Sequencer:
         the tolerance, and went again, dozens of times at one set-point."""
         return self._pressure - self.tube_resistance_kpa_s_per_ml * self._sample_flow / 60.0
 
+    def _when(self, t_s: float) -> str:
+        """A moment as the events say it: seconds into the path. The node's clock is the
+        epoch on a real-time graph (1.8e9 s) and the simulation's on a simulated one: the
+        path's own time reads the same on both, and beside the other nodes' logs."""
+        return f"t = {t_s:.2f} s" if self._t0 is None else f"{t_s - self._t0:.2f} s into the path"
+
     def _label(self, state: int) -> str:
         return self.actuator.diagram.label(state)
 
@@ -500,7 +506,7 @@ class Sequencer:
         if index >= len(waypoints):
             self.index = len(waypoints)
             self.phase, self._run = "done", None
-            self.events.append(f"done at t = {self._now:.2f} s")
+            self.events.append(f"done {self._when(self._now)}")
             return
         waypoint = waypoints[index]
         previous_volume = waypoints[index - 1].volume_ml if index else 0.0
@@ -595,7 +601,7 @@ class Sequencer:
             if waypoint.ends_leg:
                 self.legs_done.append(LegResult(waypoint.leg, self._now, waypoint.expected_state, self._pressure))
                 self.events.append(f"leg {waypoint.leg + 1} reached: {self._label(waypoint.expected_state)} at "
-                                   f"{self._pressure:.2f} kPa, t = {self._now:.2f} s")
+                                   f"{self._pressure:.2f} kPa, {self._when(self._now)}")
             self._begin_waypoint(self.index + 1)
             return 0.0 if self.phase == "done" else self._approach()
         if abs(self._setpoint() - self._pressure) > 2 * self.settings.tolerance_kpa:
@@ -639,7 +645,7 @@ class Sequencer:
                 self._now >= settled_at + ESTIMATOR_SILENT_S:
             self.phase, self._run = "preempted", None
             pressure = self._pressure if self._pressure is not None else math.nan
-            self.events.append(f"preempted: stopped at {pressure:.2f} kPa, t = {self._now:.2f} s")
+            self.events.append(f"preempted: stopped at {pressure:.2f} kPa, {self._when(self._now)}")
         return 0.0
 
     # -- safe state ------------------------------------------------------------------------------
