@@ -24,8 +24,8 @@ PLAN = Topic("/muaori/plan", m.PRESSURE_PATH, LATCHED)
 TARGET = Topic("/muaori/target", m.POINT_STAMPED, COMMANDS)
 # Status streams: latched, and deep enough that every change of a quick succession arrives
 # (with depth 1 a subscriber busy for a moment keeps only the last); a late joiner gets the
-# recent ones, in order.
-STATUS = Qos("reliable", "transient_local", 20)
+# current one (`ros2 topic echo --once` showed the oldest of twenty).
+STATUS = Qos("reliable", "transient_local", 20, late_joiner_depth=1)
 SEQUENCER_STATUS = Topic("/muaori/sequencer/status", m.DIAGNOSTIC_STATUS, STATUS)
 # The planner's answer to each target (planned, preempting, refused, rejected, with the reason),
 # and whether it is ready: what a sender of /muaori/target watches.

@@ -432,7 +432,7 @@ class LocalGraph:
         if topic.qos.durability == "transient_local":
             latched = self._latched.setdefault((topic.name, node), _Latched(topic.qos))
             latched.history.append(data)
-            while len(latched.history) > topic.qos.depth:
+            while len(latched.history) > topic.qos.publisher_depth:
                 latched.history.popleft()
         line, seq = self._now_line, self._seq
         for subscription, why, copy in self._route(topic):

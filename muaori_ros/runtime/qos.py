@@ -5,6 +5,11 @@
 - LATCHED: reliable, transient-local, depth 1 -- state and plans: a late joiner gets the last.
 - SENSOR_DATA: best effort, volatile, depth 5 -- rclpy's qos_profile_sensor_data; a newer
   sample beats a retransmitted old one.
+
+`late_joiner_depth` (transient-local only): a publisher keeps this many for subscriptions that
+join later, fewer than the `depth` a subscription queues. A status stream is read live in full
+(depth 20, so a subscriber held up for a moment loses none of a quick succession) while a late
+joiner -- `ros2 topic echo --once` -- gets the current status, not the oldest of twenty.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ class Qos:
     reliability: str = "reliable"
     durability: str = "volatile"
     depth: int = 10
+    late_joiner_depth: int | None = None     # None: depth
 
     def __post_init__(self):
         if self.reliability not in RELIABILITIES:
@@ -30,6 +36,13 @@ class Qos:
             raise ValueError(f"durability must be one of {DURABILITIES}, got {self.durability!r}")
         if self.depth < 1:
             raise ValueError(f"depth must be >= 1, got {self.depth}")
+        if self.late_joiner_depth is not None and not 1 <= self.late_joiner_depth <= self.depth:
+            raise ValueError(f"late_joiner_depth must lie in [1, depth], got {self.late_joiner_depth}")
+
+    @property
+    def publisher_depth(self) -> int:
+        """What a publisher keeps: what it hands a late joiner of a transient-local topic."""
+        return self.depth if self.late_joiner_depth is None else self.late_joiner_depth
 
     def accepts(self, offered: "Qos") -> str | None:
         """Why a subscription with this (requested) QoS gets nothing from `offered`, or None.

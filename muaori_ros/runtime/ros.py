@@ -66,9 +66,9 @@ def interface_class(typename: str) -> Any:
                           "run `muaori ros setup` to build muaori_msgs") from exc
 
 
-def ros_qos(qos: Qos) -> QoSProfile:
+def ros_qos(qos: Qos, depth: int | None = None) -> QoSProfile:
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+        history=HistoryPolicy.KEEP_LAST, depth=qos.depth if depth is None else depth,
         reliability=(ReliabilityPolicy.RELIABLE if qos.reliability == "reliable"
                      else ReliabilityPolicy.BEST_EFFORT),
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == "transient_local"
@@ -171,7 +171,8 @@ class RosRuntime:
             raise ParameterError(f"node {self.node_name}: parameter {name!r}: {exc}") from exc
 
     def publisher(self, topic: Topic) -> _Publisher:
-        publisher = self._node.create_publisher(interface_class(topic.type), topic.name, ros_qos(topic.qos))
+        publisher = self._node.create_publisher(interface_class(topic.type), topic.name,
+                                                ros_qos(topic.qos, topic.qos.publisher_depth))
         self._keep.append(publisher)
         return _Publisher(publisher, topic)
 
