@@ -1,7 +1,10 @@
 """The closed loop as a real ROS 2 graph: sim, estimator, planner and sequencer each in its own
-process over DDS, on the sim's /clock at TIME_SCALE times the wall, with two busy processes
-loading both cores all along. Targets come from a separate plain rclpy process (what
-`ros2 topic pub --once` does) and through the reach action.
+process over DDS, on the sim's /clock at TIME_SCALE times the wall. Targets come from a
+separate plain rclpy process (what `ros2 topic pub --once` does) and through the reach action.
+The first point is reached with two busy processes loading both cores besides (a lab PC doing
+something else); the other legs run on the suite's own load only: two busy loops for the whole
+module slowed every test of the other xdist worker as well (test_ros_nodes' signal test took
+70 s beside them, 16 s without).
 
 The tests of this module run in order on one graph (paper_2unit's scene, its planner tour off):
 a point reached, a reach goal preempted by another, a published target preempting a running
@@ -40,22 +43,21 @@ def graph(tmp_path_factory):
     # both cores loaded, a CI run held the sim's readings 59 ms and the sequencer stopped
     # safely (stale_sensor). The limits are tested on their own (test_sequencer,
     # test_pump_guard); here they are 1 s of wall.
-    with BusyLoad(2):
-        ros_graph = RosGraph("paper_2unit", folder, time_scale=TIME_SCALE,
-                             overrides={"planner": {"target_states": "", "flow_ml_min": FLOW_ML_MIN},
-                                        "sequencer": {"stale_after_s": STALE_S, "flow_ml_min": FLOW_ML_MIN},
-                                        "sim": {"stale_pressure_s": STALE_S},
-                                        # readings wait for the pump status that covers them 1 s of
-                                        # wall, not 0.1: under a load of 30 a stop's status came later
-                                        # and the uncompensated tube drop read as a snap (a belief fault)
-                                        "estimator": {"status_wait_s": STALE_S}},
-                             only=tuple(NODES)).start()
-        observer = Observer()
-        try:
-            yield ros_graph, observer, load_actuator("paper_2unit")
-        finally:
-            observer.close()
-            ros_graph.stop()
+    ros_graph = RosGraph("paper_2unit", folder, time_scale=TIME_SCALE,
+                         overrides={"planner": {"target_states": "", "flow_ml_min": FLOW_ML_MIN},
+                                    "sequencer": {"stale_after_s": STALE_S, "flow_ml_min": FLOW_ML_MIN},
+                                    "sim": {"stale_pressure_s": STALE_S},
+                                    # readings wait for the pump status that covers them 1 s of
+                                    # wall, not 0.1: under a load of 30 a stop's status came later
+                                    # and the uncompensated tube drop read as a snap (a belief fault)
+                                    "estimator": {"status_wait_s": STALE_S}},
+                         only=tuple(NODES)).start()
+    observer = Observer()
+    try:
+        yield ros_graph, observer, load_actuator("paper_2unit")
+    finally:
+        observer.close()
+        ros_graph.stop()
 
 
 def node_log(ros_graph, name):
@@ -121,14 +123,22 @@ def test_bad_targets_are_rejected_with_the_reason_on_the_planner_status_and_noth
         assert why in node_log(ros_graph, "planner")          # and at WARN in the log
     assert len(observer.seen.plans) == plans
     assert ros_graph.running() == NODES
+    # a late joiner (`ros2 topic echo --once`) gets the current status, not the oldest kept
+    from muaori_ros.io import messages as m, topics
+    late: list = []
+    observer.rt.subscription(topics.PLANNER_STATUS, lambda message: late.append(m.read_diagnostic_status(message)))
+    assert wait_for(lambda: late, 30)
+    time.sleep(0.5)
+    assert [s.message for s in late] == [rejected[-1].message], [s.message for s in late]
 
 
-def test_a_published_point_is_reached_and_its_path_reported_a_success(graph):
+def test_a_published_point_is_reached_and_its_path_reported_a_success_with_both_cores_busy(graph):
     ros_graph, observer, actuator = graph
     plans, seen = len(observer.seen.plans), len(observer.seen.planner)
-    assert publish_target(tip_m(actuator, 1)) >= 1
-    plan_ns = latest_plan_ns(observer, plans)
-    status = wait_for(lambda: sequencer_status(observer, plan_ns, ("done", "safe")), 120)
+    with BusyLoad(2):
+        assert publish_target(tip_m(actuator, 1)) >= 1
+        plan_ns = latest_plan_ns(observer, plans)
+        status = wait_for(lambda: sequencer_status(observer, plan_ns, ("done", "safe")), 120)
     assert status, "leg to s^{10} did not end:\n" + node_log(ros_graph, "sequencer")[-3000:]
     assert status.values["phase"] == "done" and status.values["success"] == "true", status
     assert status.values["outcome"] == "reached" and float(status.values["probability"]) >= 0.9

@@ -21,6 +21,12 @@ STOPS = {"SIGINT": (signal.SIGINT,), "SIGINT twice": (signal.SIGINT, signal.SIGI
 # thread other than the main one, where Python's own handler alone is never run (the node
 # used to go on running, deaf to every later SIGTERM).
 THREAD_STOP = "SIGTERM to another thread"
+# Every stop for the nodes with work to do on the way out (the sim and the sequencer stop the
+# pump, the sequencer ends its goals); the estimator and planner have none beyond run_node's,
+# which the others go through too: one stop each, the two that differ most. (Fourteen nodes
+# starting at once took 67 s of a loaded machine; ten take less.)
+STOPS_OF = {"sim": tuple(STOPS), "sequencer": tuple(STOPS), "estimator": ("SIGINT twice",),
+            "planner": ("SIGTERM",)}
 
 
 def signal_another_thread(process, signum):
@@ -67,15 +73,16 @@ def start(kind, name, tmp_path, **parameters):
 def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pump_stop(observer, tmp_path):
     started = {}
     for kind in NODES:
-        for how in STOPS:
+        for how in STOPS_OF[kind]:
             name = f"{kind}_{how.replace(' ', '_').lower()}"
             started[(kind, how)] = start(kind, name, tmp_path, design="paper_2unit")
     for kind in ("sim", "sequencer"):
         started[(kind, THREAD_STOP)] = start(kind, f"{kind}_sigterm_thread", tmp_path, design="paper_2unit")
     # up: every sim is publishing, every other node is on the graph
     assert wait_for(lambda: len({s.t_s for s in observer.seen.pump}) >= 3, 120)
-    assert wait_for(lambda: observer.node.count_publishers("/muaori/pump/command") >= 3
-                    and observer.node.count_subscribers("/muaori/target") >= 3, 60)
+    assert wait_for(lambda: observer.node.count_publishers("/muaori/pump/command") >= 4      # sequencers
+                    and observer.node.count_subscribers("/muaori/target") >= 1                # planner
+                    and observer.node.count_publishers("/muaori/state") >= 1, 60)             # estimator
     assert wait_for(lambda: all(": ready" in log.read_text() for (_, how), (_, log) in started.items()
                                 if how == THREAD_STOP), 60)
     stops_before = sum(1 for c in observer.seen.commands if c.mode == "stop")
