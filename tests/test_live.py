@@ -37,10 +37,14 @@ ADVERTISED = {t.name for t in topics.TOPICS} | {"/clock", "/muaori/target_state"
 
 
 class LiveRun:
-    """run_scene in a thread; `url` once the server listens, `report()` when it ends."""
+    """run_scene in a thread; `url` once the server listens, `report()` when it ends.
+
+    `stop()` ends the run as Ctrl-C does, at its next slice: a test that has seen what it
+    waits for need not sit out the scene's length (which is then only a backstop)."""
 
     def __init__(self, scene, out: Path, *, duration_s: float, speed: float, host="127.0.0.1"):
         self._listening = threading.Event()
+        self._stop = threading.Event()
         self.url = None
         self._report: Future = Future()
 
@@ -48,10 +52,15 @@ class LiveRun:
             self.url = text.split(" on ", 1)[1].split(" ")[0]
             self._listening.set()
 
+        def interrupt_when_stopped(_progress) -> None:
+            if self._stop.is_set():
+                raise KeyboardInterrupt
+
         def run() -> None:
             try:
                 self._report.set_result(run_scene(scene, out, duration_s=duration_s, announce=announce,
-                                                  live=LiveOptions(host, 0, speed)))
+                                                  live=LiveOptions(host, 0, speed),
+                                                  progress=interrupt_when_stopped))
             except BaseException as exc:  # noqa: BLE001 - handed to the test
                 self._report.set_exception(exc)
                 self._listening.set()
@@ -64,6 +73,20 @@ class LiveRun:
 
     def report(self, timeout: float = 600) -> dict:
         return self._report.result(timeout=timeout)
+
+    def stop(self) -> dict:
+        """End the run now (as Ctrl-C) and return its report."""
+        self._stop.set()
+        report = self.report()
+        assert report["stopped"] == "interrupted" or report["failed"], report["stopped"]
+        return report
+
+
+def sequencer_done(client: ProtocolClient) -> bool:
+    """The sequencer has said, on a status a client received, that a path is done."""
+    return any(messages.read_diagnostic_status(
+        messages.deserialize(m.payload, topics.SEQUENCER_STATUS.type)).values.get("phase") == "done"
+        for m in client.received(topics.SEQUENCER_STATUS.name) if b"done" in m.payload)
 
 
 def tourless_demo(tmp_path: Path, duration_s: float) -> Path:
@@ -137,7 +160,8 @@ def test_a_target_published_by_a_client_is_planned_and_reached(tmp_path):
     client.subscribe(topics.STATE.name)
     assert client.wait(lambda: client.received(topics.STATE.name))   # the planner has a belief
     client.publish(1, point_target(DEMO_TARGET_MM))
-    report = run.report()
+    assert client.wait(lambda: sequencer_done(client), 300)
+    report = run.stop()
     client.close()
     assert not report["failed"], report["faults"]
     [path] = report["paths"]
@@ -178,7 +202,8 @@ def test_a_viewer_hears_why_its_target_is_refused_and_a_refused_target_goes_nowh
     next_target_allowed()
     client.publish(1, point_target(DEMO_TARGET_MM))
     assert client.wait(status_saying("refused", "running a path"), 60), client.statuses
-    report = run.report()
+    assert client.wait(lambda: sequencer_done(client), 300)
+    report = run.stop()
     client.close()
     [path] = report["paths"]
     assert path["phase"] == "done"
@@ -226,7 +251,7 @@ def test_plan_path_is_callable_from_the_viewer_and_answers_as_the_planner_does(t
     assert not response.success and "frame" in response.message
     kind, answer = client.call_service(topics.PLAN_SERVICE.name, b"\x00\x01\x00\x00garbage")
     assert kind == "failure" and "PlanPath_Request" in answer
-    report = run.report()
+    report = run.stop()
     client.close()
     assert not report["failed"] and report["paths"] == []   # planned, never executed
 
@@ -244,7 +269,14 @@ def test_the_stop_service_halts_the_pump_mid_path_and_holds_until_a_reset(tmp_pa
     assert kind == "response"
     done, text = schemas.read_trigger_response(answer)
     assert done and "halt" in text
-    report = run.report()
+
+    def held_for(seconds):   # the pump's statuses say safety_stop for `seconds` of the run
+        received = client.received(topics.PUMP_STATUS.name)
+        stopped = [m.t_ns for m in received if messages.read_pump_status(
+            messages.deserialize(m.payload, topics.PUMP_STATUS.type)).state == "safety_stop"]
+        return bool(stopped) and received[-1].t_ns - stopped[0] >= seconds * 1e9
+    assert client.wait(lambda: held_for(30.0))
+    report = run.stop()
     client.close()
     bag = list(read_bag(tmp_path / "bag"))
     [halt] = [m for m in bag if m.topic == topics.PUMP_COMMAND.name and m.decode().mode == 3]
@@ -308,14 +340,14 @@ def test_hostile_clients_are_refused_and_the_run_is_the_same_as_without_them(tmp
 
 
 def test_the_server_listens_only_on_the_address_it_was_given(tmp_path):
-    run = LiveRun(load_scene("demo"), tmp_path, duration_s=5.0, speed=1.0)
+    run = LiveRun(load_scene("demo"), tmp_path, duration_s=60.0, speed=1.0)
     port = int(run.url.rsplit(":", 1)[1])
     assert run.url.startswith("ws://127.0.0.1:")
     with socket.create_connection(("127.0.0.1", port), timeout=10):
         pass
     with pytest.raises(OSError):   # another loopback address of this machine: nothing there
         socket.create_connection(("127.0.0.2", port), timeout=10).close()
-    run.report()
+    run.stop()
 
 
 @pytest.fixture(scope="module")
