@@ -118,11 +118,24 @@ def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
     assert report["plant_seconds"] > 10
 
 
-def _start_long_sweep(tmp_path, after_s=1.0):
+def _recorded(bag: Path, topic: str) -> int:
+    """How many messages on `topic` an open bag's metadata.yaml says are recorded (0 before
+    the file is there). The recorder rewrites it just before it flushes, at least once a
+    second: a condition on the run's own progress that a test can poll."""
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return sum(t["message_count"] for t in info["topics_with_message_count"]
+                   if t["topic_metadata"]["name"] == topic)
+    except (OSError, yaml.YAMLError, KeyError, TypeError):   # not there yet, or being rewritten
+        return 0
+
+
+def _start_long_sweep(tmp_path, pressures=20):
     """`muaori run` of a sweep of many cycles (far longer than a test waits), returned once
-    its progress lines say `after_s` of the run have passed."""
+    its bag holds `pressures` readings (at 20 Hz: a second of the run per 20)."""
     import subprocess
     import sys
+    import time
     scene = yaml.safe_load((ROOT / "config" / "scenes" / "sweep.yaml").read_text())
     scene["nodes"]["sweep"]["parameters"]["cycles"] = 10_000
     scene["duration_s"] = 1e6
@@ -132,17 +145,22 @@ def _start_long_sweep(tmp_path, after_s=1.0):
     process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli", "run", str(path), "--out",
                                 str(tmp_path / "run"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for line in process.stderr:          # progress lines: the run is under way
-        run_s = re.search(r"([0-9.]+) (?:simulated |wall )?s run\b", line.strip())
-        if run_s and float(run_s.group(1)) >= after_s:
-            break
+    deadline = time.monotonic() + 300     # a limit for a stuck run, not a pace the test needs
+    while _recorded(tmp_path / "run" / "bag", "/muaori/pressure") < pressures:
+        if process.poll() is not None or time.monotonic() > deadline:
+            process.kill()
+            raise AssertionError(f"the run ended or stalled before {pressures} readings: "
+                                 f"{process.communicate()[1][-2000:]}")
+        time.sleep(0.05)
     return process
 
 
 def test_a_killed_run_leaves_a_bag_that_reads_and_repairs(tmp_path):
     import signal
     from muaori_ros.io.bag import FLUSH_MESSAGES, is_complete, repair_bag
-    process = _start_long_sweep(tmp_path, after_s=60.0)
+    # 60 s of readings in the bag's metadata, and a flush's worth more: written just before a
+    # flush, its count can run ahead of what is on disk by at most that
+    process = _start_long_sweep(tmp_path, pressures=60 * 20 + FLUSH_MESSAGES)
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=30)
     bag = tmp_path / "run" / "bag"
