@@ -27,6 +27,15 @@ def clean_log(trace, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def first_snap_log(trace, tmp_path_factory):
+    """The log up to 20 s past its first snap (the pump's start, one snap out): an eighth of
+    the whole sweep, for what needs a start and a snap but not every threshold."""
+    end = int(np.searchsorted(trace.t_s, trace.snaps[0].t_s)) + 2000
+    return write_pump_log(tmp_path_factory.mktemp("logs") / "first.csv", trace.t_s[:end],
+                          trace.volume_ml[:end], trace.pressure_kpa[:end])
+
+
+@pytest.fixture(scope="module")
 def outputs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("outputs")
     return folder / "pv.png", folder / "calibrated.yaml"
@@ -64,13 +73,14 @@ def test_the_tube_is_estimated_from_the_log_when_not_given(clean_report, trace):
     assert tube["resistance_source"] == "estimated" and tube["tau_source"] == "estimated"
 
 
-def test_the_table_says_where_r_and_tau_came_from_each(clean_log):
+def test_the_table_says_where_r_and_tau_came_from_each(first_snap_log):
     # R given, tau not: tau is still the log's estimate, and the line says so (it said
-    # "(given)" after tau, meaning R).
-    given_r = muaori("replay", clean_log, "--design", DESIGN, "--tube-resistance", "0.1")
+    # "(given)" after tau, meaning R). The pump's start is all the estimate needs.
+    given_r = muaori("replay", first_snap_log, "--design", DESIGN, "--tube-resistance", "0.1")
     assert given_r.returncode == 0
     assert "kPa per mL/min (given), tau = " in given_r.stdout and " ms (estimated);" in given_r.stdout
-    both = muaori("replay", clean_log, "--design", DESIGN, "--tube-resistance", "0.1", "--tube-tau-ms", "30")
+    both = muaori("replay", first_snap_log, "--design", DESIGN, "--tube-resistance", "0.1",
+                  "--tube-tau-ms", "30")
     assert "(given), tau = 30.0 ms (given);" in both.stdout
 
 
@@ -132,11 +142,8 @@ def test_the_plot_and_the_calibrated_library_are_written(clean_report, outputs):
     assert len(states["states"]) == 8
 
 
-def test_the_table_names_the_snaps_and_the_final_state(trace, tmp_path):
-    end = int(np.searchsorted(trace.t_s, trace.snaps[0].t_s)) + 2000
-    path = write_pump_log(tmp_path / "first.csv", trace.t_s[:end], trace.volume_ml[:end],
-                          trace.pressure_kpa[:end])
-    result = muaori("replay", path, "--design", DESIGN)
+def test_the_table_names_the_snaps_and_the_final_state(first_snap_log):
+    result = muaori("replay", first_snap_log, "--design", DESIGN)
     assert result.returncode == 0, result.stderr
     assert "final state s^{100}" in result.stdout and "Delta mm" in result.stdout
     assert "samples from" in result.stderr
@@ -209,14 +216,20 @@ def test_a_folder_that_is_neither_a_bag_nor_csv_logs_is_one_clear_line(tmp_path)
     assert "pass the CSV files" in result.stderr and "not closed" not in result.stderr
 
 
-def test_the_sweep_scenes_bag_replays_to_the_simulators_snaps_and_nothing_at_the_stop(tmp_path):
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory):
+    """The shipped sweep scene run once (as `muaori run sweep` runs it, in this process)."""
+    from muaori_ros.runner import run_scene
+    from muaori_ros.scene import load_scene
+    return run_scene(load_scene("sweep"), tmp_path_factory.mktemp("sweep") / "run")
+
+
+def test_the_sweep_scenes_bag_replays_to_the_simulators_snaps_and_nothing_at_the_stop(sweep_run):
     # A real simulated run: the sweep ends with a stop after its return to 0, where the pump's
     # stop status carries the volume of its previous poll. Carried forward, that volume made
     # a flow spike the detector took for a 5th snap (+ at -2.76 kPa) and a belief fault.
     from muaori_ros.io.bag import read_bag
-    from muaori_ros.runner import run_scene
-    from muaori_ros.scene import load_scene
-    run = run_scene(load_scene("sweep"), tmp_path / "sweep")
+    run = sweep_run
     simulated = [logged.decode() for logged in read_bag(run["bag"])
                  if logged.topic == topics.SIM_SNAP_EVENTS.name]
     times = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in simulated]
@@ -231,12 +244,12 @@ def test_the_sweep_scenes_bag_replays_to_the_simulators_snaps_and_nothing_at_the
     assert report["log"]["before_first_status"] >= 1
 
 
-def test_a_bag_cut_in_half_is_replayed_up_to_its_cut_and_says_so(tmp_path):
+def test_a_bag_cut_in_half_is_replayed_up_to_its_cut_and_says_so(sweep_run, tmp_path):
     # A recording killed mid-run: its .mcap ends in the middle of a record and has no
     # footer (nor a metadata.yaml). Replay reads what is whole and reports the cut, in the
     # table and in the JSON, not as a logger warning on stderr.
-    assert muaori("run", "sweep", "--out", tmp_path / "run").returncode == 0
-    whole = next((tmp_path / "run" / "bag").glob("*.mcap")).read_bytes()
+    from pathlib import Path
+    whole = next(Path(sweep_run["bag"]).glob("*.mcap")).read_bytes()
     cut = tmp_path / "cut"
     cut.mkdir()
     (cut / "cut.mcap").write_bytes(whole[: len(whole) // 2])
