@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from tests.cli import muaori
+from tests.cli import muaori, muaori_here
 from tests.conftest import ROOT
 
 
@@ -55,19 +55,20 @@ def test_replay_never_writes_the_library_over_the_one_it_reads(tmp_path):
     library = tmp_path / "mine.yaml"
     library.write_text((ROOT / "config" / "modules.yaml").read_text())
     before = _digest(library)
-    for target in (library, tmp_path / "." / "mine.yaml"):
-        result = muaori("replay", log, "--design", "paper_2unit", "--library", library,
-                        "--write-library", target, "--force")
+    # the first refusal as a user meets it (a process of its own), the rest through main()
+    for run, target in ((muaori, library), (muaori_here, tmp_path / "." / "mine.yaml")):
+        result = run("replay", log, "--design", "paper_2unit", "--library", library,
+                     "--write-library", target, "--force")
         _one_line_refusal(result, "is the file this command reads")
-    result = muaori("replay", log, "--design", "paper_2unit", "--write-library",
-                    ROOT / "config" / "modules.yaml", "--force")
+    result = muaori_here("replay", log, "--design", "paper_2unit", "--write-library",
+                         ROOT / "config" / "modules.yaml", "--force")
     _one_line_refusal(result, "is the file this command reads")
     assert _digest(library) == before
     written = tmp_path / "calibrated.yaml"
     assert muaori("replay", log, "--design", "paper_2unit", "--library", library,
                   "--write-library", written).returncode == 0
-    _one_line_refusal(muaori("replay", log, "--design", "paper_2unit", "--write-library", written),
-                      "exists already")
+    _one_line_refusal(muaori_here("replay", log, "--design", "paper_2unit", "--write-library",
+                                  written), "exists already")
 
 
 def test_run_refuses_an_out_that_is_a_file_or_holds_a_bag(tmp_path):
@@ -130,19 +131,20 @@ def test_skipped_rows_are_reported_once_as_a_summary(tmp_path):
 def test_every_verb_help_shows_defaults_an_example_and_the_exit_statuses():
     top = muaori("--help")
     assert "130 interrupted" in top.stdout and "2 bad input" in top.stdout
+    # `muaori --help` as a user runs it; each verb's help through main() (the same parser)
     for verb in (["states"], ["sim"], ["design"], ["serve-sim"], ["hw", "check"], ["hw", "zero"],
                  ["run"], ["replay"], ["plan"], ["plot"]):
-        text = muaori(*verb, "--help").stdout
+        text = muaori_here(*verb, "--help").stdout
         assert "`" not in text, verb
         assert "\nexample" in text and "exit status: 0 done as asked" in text, verb
-    serve = muaori("serve-sim", "--help").stdout
+    serve = muaori_here("serve-sim", "--help").stdout
     for option in ("--adc-bits BITS", "--noise-kpa KPA", "--rate-hz HZ", "--syringe-ml ML",
                    "--seed S"):
         entry = serve.split("options:", 1)[1].split("\n  " + option, 1)[1].split("\n  -", 1)[0]
         assert "default" in entry, option
-    check = muaori("hw", "check", "--help").stdout
+    check = muaori_here("hw", "check", "--help").stdout
     assert "(default 115200)" in check and "(default 0)" in check and "(default 1)" in check
-    assert "where the sensor reads" in muaori("sim", "--help").stdout
+    assert "where the sensor reads" in muaori_here("sim", "--help").stdout
 
 
 def test_replay_never_writes_into_the_bag_it_reads(tmp_path):
@@ -151,11 +153,13 @@ def test_replay_never_writes_into_the_bag_it_reads(tmp_path):
     bag = tmp_path / "run" / "bag"
     inside = sorted(p for p in bag.iterdir() if p.is_file())
     before = {p: _digest(p) for p in inside}
-    for target in inside:
-        result = muaori("replay", bag, "--design", "paper_2unit", "--write-library", target, "--force")
+    # the first refusal as a user meets it (a process of its own), the rest through main()
+    for k, target in enumerate(inside):
+        result = (muaori if k == 0 else muaori_here)(
+            "replay", bag, "--design", "paper_2unit", "--write-library", target, "--force")
         _one_line_refusal(result, "which this command reads")
     for option, name in (("--write-library", "new.yaml"), ("--plot", "new.png")):
-        _one_line_refusal(muaori("replay", bag, "--design", "paper_2unit", option, bag / name),
+        _one_line_refusal(muaori_here("replay", bag, "--design", "paper_2unit", option, bag / name),
                           "which this command reads")
     assert {p: _digest(p) for p in inside} == before
     assert sorted(p for p in bag.iterdir() if p.is_file()) == inside
