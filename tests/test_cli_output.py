@@ -50,8 +50,8 @@ def test_a_plot_in_a_format_matplotlib_does_not_write_is_refused_first(tmp_path,
 
 
 def test_replay_never_writes_the_library_over_the_one_it_reads(tmp_path):
-    log = tmp_path / "run.csv"
-    assert muaori("sim", "paper_2unit", "--csv", log).returncode == 0
+    log = tmp_path / "run.csv"   # a sample every 50 ms: a fifth of the rows for the one replay
+    assert muaori("sim", "paper_2unit", "--period", "0.05", "--csv", log).returncode == 0
     library = tmp_path / "mine.yaml"
     library.write_text((ROOT / "config" / "modules.yaml").read_text())
     before = _digest(library)
