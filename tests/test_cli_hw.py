@@ -8,7 +8,7 @@ from contextlib import contextmanager
 
 import pytest
 
-from tests.cli import muaori
+from tests.cli import muaori, muaori_here
 
 
 @contextmanager
@@ -74,7 +74,7 @@ def test_hw_check_names_the_command_set_ultra_whichever_alias_was_given(elite_si
 
 
 def test_hw_check_help_says_elite_is_an_alias_of_ultra():
-    result = muaori("hw", "check", "--help")
+    result = muaori_here("hw", "check", "--help")
     assert "'elite' is accepted as an alias of ultra" in " ".join(result.stdout.split())
 
 
@@ -146,16 +146,21 @@ def test_serve_sim_takes_a_shipped_scene_by_name_or_path_with_or_without_its_des
     assert json.loads(result.stdout.splitlines()[0])["design"] == "[2//3;4//6]"
 
 
-@pytest.mark.parametrize("args, message", [
+BAD_SERVE_SIM = [
     (("[3//1]", "--scene", "demo"), "scene demo is for design [2//3;4//6], not [3//1]"),
     (("--scene", "serve_sim"), "scene serve_sim has no sim node"),
     (("--scene", "no_such_scene"), "no scene 'no_such_scene'"),
     ((), "give a DESIGN, or a --scene"),
     (("paper_2unit", "--seed", "-1"), "seed must be an integer >= 0, got -1"),
-])
+]
+
+
+@pytest.mark.parametrize("args, message", BAD_SERVE_SIM)
 def test_serve_sim_refuses_a_bad_scene_or_seed_in_one_line(tmp_path, args, message):
-    result = muaori("serve-sim", *args, "--pump-link", tmp_path / "p", "--sensor-link",
-                    tmp_path / "s", "--duration", "0.2", timeout=60)
+    # the first as a user meets it (a process of its own), the others through main()
+    run = muaori if (args, message) == BAD_SERVE_SIM[0] else muaori_here
+    result = run("serve-sim", *args, "--pump-link", tmp_path / "p", "--sensor-link",
+                 tmp_path / "s", "--duration", "0.2")
     assert result.returncode == 2 and message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
 
@@ -210,7 +215,7 @@ def test_hw_check_on_a_silent_line_says_nothing_arrived():
 
 
 def test_serve_sim_names_the_command_sets_ultra_and_model33():
-    result = muaori("serve-sim", "--help")
+    result = muaori_here("serve-sim", "--help")
     assert "{ultra,model33}" in result.stdout and "{elite" not in result.stdout
     assert "alias" in result.stdout
 
