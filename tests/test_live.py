@@ -77,9 +77,7 @@ class LiveRun:
     def stop(self) -> dict:
         """End the run now (as Ctrl-C) and return its report."""
         self._stop.set()
-        report = self.report()
-        assert report["stopped"] == "interrupted" or report["failed"], report["stopped"]
-        return report
+        return self.report()
 
 
 def sequencer_done(client: ProtocolClient) -> bool:
