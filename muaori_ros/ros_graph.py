@@ -26,6 +26,7 @@ import yaml
 
 from .errors import SceneError
 from .runtime.lifeline import child_environment
+from .runtime.params import WILDCARD, dump_parameters
 from .scene import load_scene, scene_nodes
 
 
@@ -83,8 +84,12 @@ class RosGraph:
                     parameters.update(publish_clock=True, time_scale=float(self.time_scale))
                 else:
                     parameters["use_sim_time"] = True
+            # the scene's shared names under `/**`, as a shared file gives them: each node takes
+            # those it declares, and refuses only a name addressed to it that it does not
+            shared = {k: v for k, v in parameters.items() if k in scene.shared_parameters}
+            own = {k: v for k, v in parameters.items() if k not in shared}
             params_file = self.folder / f"{name}.params.yaml"
-            params_file.write_text(yaml.safe_dump({name: {"ros__parameters": parameters}}, sort_keys=True))
+            params_file.write_text(dump_parameters({WILDCARD: shared, name: own} if shared else {name: own}))
             planned.append(NodeProcess(name, kind, node_command(kind, name, params_file),
                                        self.folder / f"{name}.log"))
         return planned

@@ -119,9 +119,7 @@ def _unknown_parameters(graph: LocalGraph, shared: frozenset) -> dict[str, list[
     """Parameters no node declared: a node's own, or a shared one that no node of the scene
     takes (each node takes the shared parameters it declares and leaves the others)."""
     declared = {name for _, runtime in graph.nodes.values() for name in runtime.declared}
-    unknown = {node: [k for k in keys if k not in shared]
-               for node, keys in graph.unknown_parameters().items()}
-    unknown = {node: keys for node, keys in unknown.items() if keys}
+    unknown = graph.unknown_parameters(shared)
     if shared - declared:
         unknown["(shared)"] = sorted(shared - declared)
     return unknown

@@ -60,11 +60,11 @@ def no_process_outlives_its_test():
             process.wait(timeout=30)
 
 
-def start(kind, name, tmp_path, **parameters):
+def start(kind, name, tmp_path, params_file=None, **parameters):
     from muaori_ros.ros_graph import node_command
     from muaori_ros.runtime.lifeline import child_environment
     log = tmp_path / f"{name}.log"
-    process = subprocess.Popen(node_command(kind, name, parameters=parameters), env=child_environment(),
+    process = subprocess.Popen(node_command(kind, name, params_file, parameters), env=child_environment(),
                                stdout=open(log, "w"), stderr=subprocess.STDOUT)
     STARTED.append(process)
     return process, log
@@ -105,14 +105,27 @@ def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pum
     assert wait_for(lambda: sum(1 for c in observer.seen.commands if c.mode == "stop") >= stops_before + 4, 10)
 
 
-def test_parameters_come_by_p_and_a_wrongly_typed_one_is_one_line_and_exit_2(observer, tmp_path):
-    process, log = start("sequencer", "sequencer_bad", tmp_path, design="paper_2unit", flow_ml_min=10)
+def test_parameters_come_by_p_and_a_wrongly_typed_or_unknown_one_is_one_line_and_exit_2(observer, tmp_path):
+    # started together, waited for together: three node start-ups in the time of one
+    typed = start("sequencer", "sequencer_bad", tmp_path, design="paper_2unit", flow_ml_min=10)
+    design = start("estimator", "estimator_design", tmp_path, design="nonsense_design")
+    # the shared stack file gives the sim names it does not declare (flow_ml_min,
+    # busy_policy...): those are fine; the misspelt -p is the sim's own and is refused
+    typo = start("sim", "sim_typo", tmp_path, ROOT / "config/params/stack.yaml",
+                 desgin="paper_2unit")
+    process, log = typed
     assert process.wait(timeout=60) == 2
     lines = [line for line in log.read_text().splitlines() if line.strip()]
     assert len(lines) == 1 and "flow_ml_min" in lines[0] and "Traceback" not in lines[0], lines
-    process, log = start("estimator", "estimator_design", tmp_path, design="nonsense_design")
+    process, log = design
     assert process.wait(timeout=60) == 2
     assert "nonsense_design" in log.read_text() and "Traceback" not in log.read_text()
+    process, log = typo
+    assert process.wait(timeout=60) == 2
+    text = log.read_text()
+    errors = [line for line in text.splitlines() if "ERROR" in line]
+    assert len(errors) == 1 and "Traceback" not in text and ": ready" not in text, text
+    assert errors[0].endswith("node sim_typo: unknown parameter 'desgin' (did you mean 'design'?)"), errors
 
 
 def test_a_params_file_sets_the_node_it_names(observer, tmp_path):

@@ -36,7 +36,7 @@ from .. import units
 from ..errors import MessageError, ParameterError
 from ..io import messages
 from ..io.cdr_copy import copier
-from .params import checked_value, node_parameters
+from .params import checked_value, node_parameters, undeclared_overrides
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
@@ -209,9 +209,10 @@ class LocalRuntime:
         self.declared[name] = value
         return value
 
-    def unknown_parameters(self) -> list[str]:
-        """Overrides given for this node that it never declared (a misspelt name, usually)."""
-        return sorted(set(self._overrides) - set(self.declared) - {"use_sim_time"})
+    def unknown_parameters(self, shared: frozenset = frozenset()) -> list[str]:
+        """Overrides given for this node that it never declared, beside the `shared` names
+        (params.undeclared_overrides)."""
+        return undeclared_overrides(self._overrides, self.declared, shared)
 
     def publisher(self, topic: Topic) -> LocalPublisher:
         self._graph.advertise(self.node_name, topic)
@@ -288,9 +289,9 @@ class LocalGraph:
         self.nodes[name] = (instance, runtime)
         return instance
 
-    def unknown_parameters(self) -> dict[str, list[str]]:
+    def unknown_parameters(self, shared: frozenset = frozenset()) -> dict[str, list[str]]:
         return {name: unknown for name, (_, rt) in self.nodes.items()
-                if (unknown := rt.unknown_parameters())}
+                if (unknown := rt.unknown_parameters(shared))}
 
     # -- scheduling -------------------------------------------------------------------------
     def schedule(self, t_ns: int, callback: Callable[[], None], node: str = "") -> None:

@@ -7,9 +7,10 @@ as a float does not take an integer (write `60.0`), a bool is not an integer.
 """
 from __future__ import annotations
 
+import difflib
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
 
@@ -18,6 +19,7 @@ from ..yaml_file import read_yaml
 
 ROS_PARAMETERS = "ros__parameters"
 WILDCARD = "/**"
+RCLPY_OWN = frozenset({"use_sim_time", "start_type_description_service"})  # every rclpy node's
 
 
 def _flatten(prefix: str, values: Mapping[str, Any], out: dict[str, Any]) -> None:
@@ -63,16 +65,79 @@ def dump_parameters(nodes: Mapping[str, Mapping[str, Any]]) -> str:
                           sort_keys=False)
 
 
+def _own_keys(node_name: str, namespace: str) -> set[str]:
+    namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return {node_name, f"/{node_name}", f"{namespace}/{node_name}", f"/**/{node_name}"}
+
+
 def node_parameters(nodes: Mapping[str, Mapping[str, Any]], node_name: str,
                     namespace: str = "") -> dict[str, Any]:
     """The overrides that apply to one node: wildcard first, then its own entries."""
-    namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    own = {node_name, f"/{node_name}", f"{namespace}/{node_name}", f"/**/{node_name}"}
+    own = _own_keys(node_name, namespace)
     merged: dict[str, Any] = dict(nodes.get(WILDCARD, {}))
     for key, values in nodes.items():
         if key in own:
             merged.update(values)
     return merged
+
+
+def undeclared_overrides(given: Iterable[str], declared: Iterable[str],
+                         shared: Iterable[str] = ()) -> list[str]:
+    """The overrides given to a node that it never declared (a misspelt name, usually).
+
+    Shared names (a `/**` parameter file such as config/params/stack.yaml, a scene's shared
+    `parameters`) go to every node, and each takes only those it declares: they are left out
+    here (whether some node takes them is the whole graph's question). So are rclpy's own."""
+    return sorted(set(given) - set(declared) - set(shared) - RCLPY_OWN)
+
+
+def unknown_parameter_message(node_name: str, unknown: Sequence[str], declared: Iterable[str]) -> str:
+    """One line: "node sim: unknown parameter 'desgin' (did you mean 'design'?)"."""
+    declared = sorted(set(declared) - RCLPY_OWN)
+    parts = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, declared, n=1)
+        parts.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
+    listing = "" if all("did you mean" in p for p in parts) else f"; it declares: {', '.join(declared)}"
+    plural = "s" if len(unknown) > 1 else ""
+    return f"node {node_name}: unknown parameter{plural} " + ", ".join(parts) + listing
+
+
+def _ros_argument_sections(argv: Sequence[str]) -> list[str]:
+    """The tokens between each `--ros-args` and the `--` (or the end) that closes it."""
+    tokens, inside = [], False
+    for token in argv:
+        if token == "--ros-args":
+            inside = True
+        elif token == "--" and inside:
+            inside = False
+        elif inside:
+            tokens.append(token)
+    return tokens
+
+
+def command_line_overrides(argv: Sequence[str], node_name: str,
+                           namespace: str = "") -> tuple[set[str], set[str]]:
+    """(names addressed to this node, shared names) in a process's ROS arguments.
+
+    Addressed: each `-p/--param name:=value` (this process runs this one node) and the
+    entries of a `--params-file` under the node's own name; shared: a file's wildcard entries
+    (`/**` and other patterns), which every node gets and takes only where it declares them.
+    Entries for other nodes are theirs."""
+    tokens = _ros_argument_sections(argv)
+    addressed: set[str] = set()
+    shared: set[str] = set()
+    own = _own_keys(node_name, namespace)
+    for flag, value in zip(tokens, tokens[1:]):
+        if flag in ("-p", "--param") and ":=" in value:
+            addressed.add(value.split(":=", 1)[0])
+        elif flag == "--params-file":
+            for key, values in load_parameter_file(value).items():
+                if key in own:
+                    addressed |= set(values)
+                elif "*" in key:
+                    shared |= set(values)
+    return addressed, shared
 
 
 def _kind(value: Any) -> str:

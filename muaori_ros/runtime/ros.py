@@ -28,6 +28,7 @@ import importlib
 import os
 import select
 import signal
+import sys
 import threading
 import time
 from typing import Any, Callable
@@ -47,6 +48,7 @@ from .. import units
 from ..errors import MessageError, MuaoriError, ParameterError
 from ..io import messages
 from .lifeline import bind_to_parent
+from .params import command_line_overrides, undeclared_overrides, unknown_parameter_message
 from .port import ActionSpec, FinishVerbs, ServiceSpec, Topic
 from .qos import Qos
 
@@ -447,6 +449,16 @@ def process_age_s() -> float | None:
     return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
 
 
+def refuse_unknown_overrides(node: Node, argv: list[str]) -> None:
+    """ParameterError if a `-p` or the node's own entry in a `--params-file` names a parameter
+    the node did not declare (rclpy would ignore it); shared `/**` names stay allowed."""
+    addressed, shared = command_line_overrides(argv, node.get_name(), node.get_namespace())
+    declared = node.list_parameters([], 0).names
+    unknown = undeclared_overrides(addressed, declared, shared)
+    if unknown:
+        raise ParameterError(unknown_parameter_message(node.get_name(), unknown, declared))
+
+
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
     """`ros2 run muaori_ros <node>`: one shell on one node, Jazzy's shutdown pattern.
 
@@ -462,6 +474,7 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     status = 0
     try:
         shell(runtime)
+        refuse_unknown_overrides(node, sys.argv if args is None else args)
         executor.add_node(node)
         age = process_age_s()
         node.get_logger().info("ready" + ("" if age is None else f", {age:.1f} s after the process started"))
