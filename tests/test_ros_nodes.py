@@ -106,13 +106,15 @@ def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pum
 
 
 def test_parameters_come_by_p_and_a_wrongly_typed_or_unknown_one_is_one_line_and_exit_2(observer, tmp_path):
-    # started together, waited for together: three node start-ups in the time of one
+    # started together, waited for together: four node start-ups in the time of one
     typed = start("sequencer", "sequencer_bad", tmp_path, design="paper_2unit", flow_ml_min=10)
     design = start("estimator", "estimator_design", tmp_path, design="nonsense_design")
     # the shared stack file gives the sim names it does not declare (flow_ml_min,
     # busy_policy...): those are fine; the misspelt -p is the sim's own and is refused
     typo = start("sim", "sim_typo", tmp_path, ROOT / "config/params/stack.yaml",
                  desgin="paper_2unit")
+    # the estimator has no default design: the typo is named first, as the cause
+    no_design = start("estimator", "estimator_typo", tmp_path, desgin="paper_2unit")
     process, log = typed
     assert process.wait(timeout=60) == 2
     lines = [line for line in log.read_text().splitlines() if line.strip()]
@@ -126,6 +128,10 @@ def test_parameters_come_by_p_and_a_wrongly_typed_or_unknown_one_is_one_line_and
     errors = [line for line in text.splitlines() if "ERROR" in line]
     assert len(errors) == 1 and "Traceback" not in text and ": ready" not in text, text
     assert errors[0].endswith("node sim_typo: unknown parameter 'desgin' (did you mean 'design'?)"), errors
+    process, log = no_design
+    assert process.wait(timeout=60) == 2
+    text = log.read_text()
+    assert "unknown parameter 'desgin' (did you mean 'design'?), hence:" in text and "Traceback" not in text, text
 
 
 def test_a_params_file_sets_the_node_it_names(observer, tmp_path):

@@ -24,6 +24,7 @@ context is still valid, aborts every goal still open, and only then shuts the ex
 """
 from __future__ import annotations
 
+import difflib
 import importlib
 import os
 import select
@@ -449,14 +450,33 @@ def process_age_s() -> float | None:
     return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
 
 
+def _unknown_overrides(node: Node, argv: list[str]) -> tuple[list[str], list[str]]:
+    """(the overrides addressed to the node it did not declare, what it declared)."""
+    addressed, shared = command_line_overrides(argv, node.get_name(), node.get_namespace())
+    declared = node.list_parameters([], 0).names
+    return undeclared_overrides(addressed, declared, shared), declared
+
+
 def refuse_unknown_overrides(node: Node, argv: list[str]) -> None:
     """ParameterError if a `-p` or the node's own entry in a `--params-file` names a parameter
     the node did not declare (rclpy would ignore it); shared `/**` names stay allowed."""
-    addressed, shared = command_line_overrides(argv, node.get_name(), node.get_namespace())
-    declared = node.list_parameters([], 0).names
-    unknown = undeclared_overrides(addressed, declared, shared)
+    unknown, declared = _unknown_overrides(node, argv)
     if unknown:
         raise ParameterError(unknown_parameter_message(node.get_name(), unknown, declared))
+
+
+def _typo_first(node: Node, argv: list[str], error: MuaoriError) -> str | None:
+    """A node that failed while declaring its parameters (`-p desgin:=...` leaves the estimator
+    with no design): the misspelt override named first, as the likely cause; None if there is
+    none. Only overrides close to a name declared so far count: the node had not declared all."""
+    try:
+        unknown, declared = _unknown_overrides(node, argv)
+    except MuaoriError:
+        return None
+    unknown = [name for name in unknown if difflib.get_close_matches(name, declared, n=1)]
+    if not unknown:
+        return None
+    return f"{unknown_parameter_message(node.get_name(), unknown, declared)}, hence: {error}"
 
 
 def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str] | None = None) -> int:
@@ -472,9 +492,16 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
     runtime = RosRuntime(node)
     executor = SingleThreadedExecutor()
     status = 0
+    argv = sys.argv if args is None else args
     try:
-        shell(runtime)
-        refuse_unknown_overrides(node, sys.argv if args is None else args)
+        try:
+            shell(runtime)
+        except MuaoriError as exc:
+            hinted = _typo_first(node, argv, exc)
+            if hinted is None:
+                raise
+            raise ParameterError(hinted) from exc
+        refuse_unknown_overrides(node, argv)
         executor.add_node(node)
         age = process_age_s()
         node.get_logger().info("ready" + ("" if age is None else f", {age:.1f} s after the process started"))
