@@ -74,3 +74,22 @@ def test_any_document_gives_parameters_or_a_parameter_error(document):
     assert all(isinstance(v, dict) for v in nodes.values())
     for values in nodes.values():
         assert not any(isinstance(v, dict) for v in values.values())   # flattened
+
+
+def test_a_nodes_command_line_addresses_its_own_names_and_shares_the_wildcards(tmp_path):
+    from muaori_ros.runtime.params import (command_line_overrides, undeclared_overrides,
+                                           unknown_parameter_message)
+    shared = tmp_path / "stack.yaml"
+    shared.write_text("/**:\n  ros__parameters:\n    flow_ml_min: 10.0\n"
+                      "sim:\n  ros__parameters:\n    seeed: 3\n"
+                      "planner:\n  ros__parameters:\n    desgin: x\n")
+    argv = ["prog", "--ros-args", "-r", "__node:=sim", "--params-file", str(shared),
+            "-p", "desgin:=paper_2unit", "--", "-p", "not_ros:=1"]
+    addressed, wildcard = command_line_overrides(argv, "sim")
+    assert addressed == {"desgin", "seeed"} and wildcard == {"flow_ml_min"}   # planner's: its own
+    unknown = undeclared_overrides(addressed | {"use_sim_time"}, ["design", "seed"], wildcard)
+    assert unknown == ["desgin", "seeed"]
+    assert unknown_parameter_message("sim", unknown, ["design", "seed", "use_sim_time"]) == \
+        "node sim: unknown parameters 'desgin' (did you mean 'design'?), 'seeed' (did you mean 'seed'?)"
+    assert unknown_parameter_message("sim", ["zzz"], ["design", "seed"]) == \
+        "node sim: unknown parameter 'zzz'; it declares: design, seed"
