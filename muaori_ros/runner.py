@@ -29,7 +29,8 @@ from typing import Any, Callable
 from .errors import SceneError
 from .io import messages, topics
 from .io.bag import BagRecorder
-from .runtime.local import LocalGraph
+from . import units
+from .runtime.local import LocalGraph, SimClock
 from .scene import Scene, SceneNode
 
 log = logging.getLogger(__name__)
@@ -44,26 +45,44 @@ class Twins:
     sensor_port: Any
     clock: Any = None        # the graph's clock: the plant's time (scenes with `twin:`)
 
+    @property
+    def simulated(self) -> bool:
+        """The graph owns the clock (`twin_clock: simulated`): plant and twins read it."""
+        return self.clock is not None and not self.clock.wall
+
 
 def make_twins(scene: Scene) -> Twins:
     from .model.actuator import load_actuator
     from sim_driver.direct_port import DirectPort
     from sim_driver.plant import Plant
     from sim_driver.pump_twin import UltraPumpTwin
-    from sim_driver.realtime import RealTimePlant
+    from sim_driver.realtime import PlantClock, RealTimePlant
     from sim_driver.sensor_twin import AdcBridgeTwin
     if not scene.design:
         raise SceneError(f"scene {scene.path}: hardware: twins needs a design for the plant")
     if scene.twin is not None:      # the plant as the sim node would build it from these
         from .nodes.sim import plant_scene
-        from sim_driver.realtime import PlantClock
         sim = plant_scene(scene.twin_parameter, f"scene {scene.path}: twin")
-        plant = RealTimePlant(sim.plant(), scene.twin_time_scale)
-        sensor = AdcBridgeTwin(plant, sim.sensor, seed=sim.seed)
-        return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(sensor), PlantClock(plant))
-    actuator = load_actuator(scene.design, scene.library)
-    plant = RealTimePlant(Plant(actuator, seed=scene.seed), scene.twin_time_scale)
-    return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, seed=scene.seed)))
+        plant, sensor, seed = sim.plant(), sim.sensor, sim.seed
+    else:
+        plant, sensor, seed = Plant(load_actuator(scene.design, scene.library), seed=scene.seed), None, scene.seed
+    if scene.twin_clock == "simulated":
+        # One simulated clock the graph owns: the plant runs on it (a plant second a graph
+        # second) and the twins answer and sample on it; the drivers' read timeouts stay on
+        # the wall (DirectPort), so a loaded machine makes the run slower, never different.
+        clock = SimClock()
+        now_s = partial(_clock_seconds, clock)
+        plant = RealTimePlant(plant, 1.0, clock=now_s)
+        ports = [DirectPort(device, device_clock=now_s) for device in
+                 (UltraPumpTwin(plant), AdcBridgeTwin(plant, sensor, seed=seed))]
+        return Twins(plant, *ports, clock)
+    plant = RealTimePlant(plant, scene.twin_time_scale)
+    return Twins(plant, DirectPort(UltraPumpTwin(plant)), DirectPort(AdcBridgeTwin(plant, sensor, seed=seed)),
+                 PlantClock(plant) if scene.twin is not None else None)
+
+
+def _clock_seconds(clock) -> float:
+    return clock.now_ns / units.NS_PER_S
 
 
 @dataclass(frozen=True)
@@ -104,7 +123,9 @@ def build_graph(scene: Scene, recorder: BagRecorder | None = None,
             shell = node.kind.load()
             if node.kind.port and twins is not None:
                 shell = partial(shell, port=twins.pump_port if node.kind.port == "pump" else twins.sensor_port)
-            graph.add_node(shell, node.name)
+            instance = graph.add_node(shell, node.name)
+            if node.kind.port == "sensor" and twins is not None and twins.simulated:
+                instance.reader.clock = graph.now_s   # a sample's age in the time it arrived in
         unknown = _unknown_parameters(graph, scene.shared_parameters)
         if unknown:
             raise SceneError(f"scene {scene.path}: unknown parameter(s) " + "; ".join(

@@ -6,7 +6,10 @@ twins on the simulator's plant, in real time; `serial`: real ports), the nodes i
 and the run length. A twins scene may give its plant in `twin:`, with the sim node's
 parameters (its `library` is the modules the twins simulate, its `seed` their draw); its
 graph then runs on the plant's time (`twin_time_scale` times the wall), so its `duration_s`,
-stamps and node periods are plant seconds. Nodes it does not name are not started. Each node's parameters are, in
+stamps and node periods are plant seconds. With `twin_clock: simulated` the graph owns a
+simulated clock instead and the plant and the twins read it: the drivers still speak their
+serial protocols to the twins, but a run goes as fast as the machine allows and a loaded
+machine makes it slower, never different (only the drivers' reply timeouts stay on the wall). Nodes it does not name are not started. Each node's parameters are, in
 order of precedence: the scene's inline `parameters`, its `parameter_files` (ROS YAML form,
 relative to config/), the scene-level design/library/seed for the kinds that take them, and
 lowest, the scene's shared `parameters` and `parameter_files` (config/params/stack.yaml: what
@@ -28,8 +31,9 @@ from .runtime.params import WILDCARD, load_parameter_file, node_parameters
 from .yaml_file import read_yaml, unknown_key_message
 
 HARDWARE = ("sim", "twins", "serial")
+TWIN_CLOCKS = ("wall", "simulated")
 SCENE_KEYS = {"name", "description", "design", "library", "seed", "duration_s", "hardware",
-              "nodes", "until", "twin_time_scale", "twin", "parameters", "parameter_files"}
+              "nodes", "until", "twin_time_scale", "twin_clock", "twin", "parameters", "parameter_files"}
 NODE_KEYS = {"kind", "parameters", "parameter_files"}
 
 
@@ -59,6 +63,7 @@ class Scene:
     shared_parameters: frozenset = frozenset()
     # The twins' plant as sim node parameters (None: the scene's design, library and seed).
     twin: dict[str, Any] | None = None
+    twin_clock: str = "wall"      # "simulated": the graph's clock drives plant and twins
 
     def twin_parameter(self, name: str, default: Any, description: str = "") -> Any:
         """One parameter of the twins' plant (`twin:`, then the scene's design and seed)."""
@@ -116,6 +121,10 @@ def load_scene(spec: str | Path) -> Scene:
     scale = raw.get("twin_time_scale", 1.0)
     if not isinstance(scale, (int, float)) or not scale > 0:
         raise SceneError(f"scene {path}: twin_time_scale must be > 0, got {scale!r}")
+    twin_clock = raw.get("twin_clock", "wall")
+    if twin_clock not in TWIN_CLOCKS or (twin_clock != "wall" and hardware != "twins"):
+        raise SceneError(f"scene {path}: twin_clock must be one of {', '.join(TWIN_CLOCKS)} "
+                         f"(hardware: twins only), got {twin_clock!r}")
     nodes_raw = raw.get("nodes")
     if not isinstance(nodes_raw, dict) or not nodes_raw:
         raise SceneError(f"scene {path}: 'nodes' must map node names to their settings")
@@ -170,7 +179,7 @@ def load_scene(spec: str | Path) -> Scene:
     return Scene(str(raw.get("name", path.stem)), path, scene_values["design"],
                  scene_values["library"], seed, float(duration), hardware, tuple(nodes),
                  until, float(scale), str(raw.get("description", "")), raw, frozenset(shared_names),
-                 twin)
+                 twin, twin_clock)
 
 
 def _listed(value: Any, what: str) -> list:

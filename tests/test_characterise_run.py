@@ -137,20 +137,14 @@ def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_o
 @pytest.mark.slow
 def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     """One lean run through the Harvard and ASDX drivers: a 2 mm module (the smallest sweeps),
-    prefilled, one cycle, the twins at 5x (coarser than the shipped scene's 2x: the bounds
-    are looser, see config/scenes/characterise_twins.yaml)."""
+    prefilled, one cycle. The drivers speak their serial protocols to the twins, but on the
+    graph's simulated clock (`twin_clock: simulated`): the plant advances and the twins answer
+    and sample in graph time, so a loaded machine makes the run slower, never different (on
+    the wall clock at 5x, a loaded machine's stalls left the estimator without readings for
+    seconds of plant and an unconfirmed snap ran the sweep to the structural limit)."""
     batch = write_batch_library(tmp_path / "batch.yaml", seed=12)
     scene = yaml.safe_load(load_scene("characterise_twins").path.read_text())
-    # Not 10x: a loaded machine's stalls of the one process (the pump's polls block the sensor's
-    # reads) leave gaps of 0.5-3 s of plant and a stamp jitter of 0.15-0.2 kPa in the readings
-    # at 30 mL/min (the sensor's own noise is 0.05), one reading every 0.25 kPa; the
-    # estimator's shortest windows (32 readings) then span 8 kPa, its allowance for the curve's
-    # bend there hides the 2.4 kPa snap (z 0-4 against a bar of 4), and the run ends at a limit.
-    # At 5x the same snaps test at z = 15.
-    scene["twin_time_scale"] = 5.0
-    # a second of a loaded machine's wall is 5 s of plant: the protocol's watch on a silent
-    # estimator (10 s) would take a stall of the whole process for a dead estimator
-    scene["nodes"]["characterise"]["parameters"]["estimator_silence_s"] = 30.0
+    scene["twin_clock"] = "simulated"
     scene_path = tmp_path / "twins.yaml"
     scene_path.write_text(yaml.safe_dump(scene))
     report = muaori("characterise", "[2//1]", "--scene", scene_path, "--truth-library", batch,

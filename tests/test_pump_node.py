@@ -53,21 +53,6 @@ class Operator:
         return self.status[-1]
 
 
-class OnGraphTime:
-    """A twin device as DirectPort serves it, but living on the graph's clock: DirectPort
-    times its read timeout on the wall and hands that time to the device; the device gets
-    the graph's time instead, so it answers and samples in simulated time."""
-
-    def __init__(self, device, now_s):
-        self.device, self.now_s = device, now_s
-
-    def feed(self, data: bytes, _wall: float) -> None:
-        self.device.feed(data, self.now_s())
-
-    def tick(self, _wall: float) -> bytes:
-        return self.device.tick(self.now_s())
-
-
 class Rig:
     """Pump node, pressure sensor node and an operator on one simulated clock, with the
     Elite pump twin and the ADC bridge twin on one plant."""
@@ -82,9 +67,9 @@ class Rig:
         self.sensor_twin.faults.stream_stopped = stream_stopped
         self.pump_twin = UltraPumpTwin(self.plant)
         self.pump = self.graph.add_node(
-            partial(PumpNode, port=DirectPort(OnGraphTime(self.pump_twin, now_s))), "pump")
+            partial(PumpNode, port=DirectPort(self.pump_twin, device_clock=now_s)), "pump")
         self.sensor = self.graph.add_node(
-            partial(PressureSensorNode, port=DirectPort(OnGraphTime(self.sensor_twin, now_s))),
+            partial(PressureSensorNode, port=DirectPort(self.sensor_twin, device_clock=now_s)),
             "pressure_sensor")
         self.sensor.reader.clock = now_s    # a sample's age, in the same time as its arrival
         self.operator = self.graph.add_node(Operator, "operator")
