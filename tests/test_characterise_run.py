@@ -155,11 +155,11 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     fitted = report["types"]["2"]
     assert load_library(tmp_path / "out" / "library.yaml").provenance["rig"]["hardware"] == "twins"
     assert "rest_volume_ml" not in fitted["cavity"] and not fitted["rest_volume_measured"]
-    # at 5x the snaps' timing scatters (0.03 and 0.33 kPa off here; the bench, at the shipped
-    # scene's 2x, holds 0.2 kPa)
-    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 1.0
-    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 1.0
-    assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.1)
+    # one snap each way at the pump's top rate, ten readings a second: 0.08 and 0.31 kPa off,
+    # the same on every run (the bench, 2 x 2 snaps at 20 mL/min, holds 0.2 kPa)
+    assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 0.5
+    assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 0.5
+    assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.05)
 
 
 def test_a_module_that_does_not_snap_before_the_limit_ends_safely_without_a_library(tmp_path, capsys):
