@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 
@@ -71,6 +72,26 @@ def test_hw_check_names_the_command_set_ultra_whichever_alias_was_given(elite_si
     report = muaori("hw", "check", "--pump", elite_sim["pump"], "--protocol", protocol,
                     "--timeout", "0.5", "--json", timeout=60, check_json=True)
     assert report["pump"]["protocol"] == "ultra" and report["pump"]["model"] == "elite"
+
+
+def test_a_second_serve_sim_on_a_served_link_is_refused_and_leaves_the_first_serving(
+        tmp_path, elite_sim):
+    served = {option: Path(elite_sim[device]) for option, device in
+              (("--pump-link", "pump"), ("--sensor-link", "sensor"))}
+    targets = {option: os.readlink(link) for option, link in served.items()}
+    for taken in served:
+        links = {"--pump-link": tmp_path / "p", "--sensor-link": tmp_path / "s",
+                 taken: served[taken]}
+        result = muaori("serve-sim", "paper_2unit", *(a for item in links.items() for a in item),
+                        "--duration", "30", timeout=60)
+        assert result.returncode == 2 and "Traceback" not in result.stderr
+        assert result.stderr.count("\n") == 1, result.stderr
+        assert f"{taken} {served[taken]} is served by another server (pid " in result.stderr
+        assert {option: os.readlink(link) for option, link in served.items()} == targets
+        assert not os.path.lexists(tmp_path / "p") and not os.path.lexists(tmp_path / "s")
+    result = muaori("hw", "check", "--pump", served["--pump-link"], "--sensor",
+                    served["--sensor-link"], "--timeout", "0.5", timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_hw_check_help_says_elite_is_an_alias_of_ultra():

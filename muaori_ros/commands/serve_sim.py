@@ -176,7 +176,7 @@ def scene_plant(spec: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_driver.pty_link import PtyServer
+    from sim_driver.pty_link import LinkTaken, PtyServer
 
     if args.pump_link == args.sensor_link:
         raise MuaoriError("--pump-link and --sensor-link name the same path")
@@ -187,11 +187,14 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     servers = []
     try:
-        try:
-            servers.append(PtyServer(pump, args.pump_link).start())
-            servers.append(PtyServer(sensor, args.sensor_link).start())
-        except OSError as exc:
-            raise MuaoriError(f"cannot create the serial links: {exc}") from None
+        for option, device, link in (("--pump-link", pump, args.pump_link),
+                                     ("--sensor-link", sensor, args.sensor_link)):
+            try:
+                servers.append(PtyServer(device, link).start())
+            except LinkTaken as exc:
+                raise MuaoriError(f"{option} {exc}") from None
+            except OSError as exc:
+                raise MuaoriError(f"cannot create the serial link {option} {link}: {exc}") from None
         protocol = hp.protocol_name(args.protocol)
         ready = {"pump": servers[0].path, "sensor": servers[1].path,
                  "protocol": protocol, "design": str(plant.plant.actuator.design)}
