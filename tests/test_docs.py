@@ -84,7 +84,11 @@ QUICK_VERBS = ("states", "plan")   # in-process in milliseconds: run, not only p
 def test_the_quick_documented_commands_run_as_written(page, command, tmp_path, monkeypatch,
                                                       capsys):
     from muaori_ros.cli import main
+    from muaori_ros.paths import default_library_path
     monkeypatch.chdir(tmp_path)
-    status = main(shlex.split(command, comments=True)[1:])
+    words = shlex.split(command, comments=True)[1:]
+    if "--library" in words:   # a library the page's slower commands write: the shipped one
+        (tmp_path / words[words.index("--library") + 1]).write_text(default_library_path().read_text())
+    status = main(words)
     err = capsys.readouterr().err
     assert status in (0, 1) and "error" not in err, f"{page}: {command}: {err}"
