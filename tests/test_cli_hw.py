@@ -94,6 +94,15 @@ def test_a_second_serve_sim_on_a_served_link_is_refused_and_leaves_the_first_ser
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+def test_hw_check_of_a_pump_on_the_sensors_port_says_so_in_one_short_line(elite_sim):
+    result = muaori("hw", "check", "--pump", elite_sim["sensor"], "--timeout", "0.3", timeout=60)
+    assert result.returncode == 1 and "WARNING" not in result.stderr
+    (line,) = result.stdout.splitlines()
+    assert line.split()[:3] == ["pump", elite_sim["sensor"], "NOT"]
+    assert len(line.split("NOT OK", 1)[1]) < 120   # what it found, beside device, port, status
+    assert "no pump answered ver or VER within 0.3 s" in line and "swap --pump and --sensor" in line
+
+
 def test_hw_check_help_says_elite_is_an_alias_of_ultra():
     result = muaori("hw", "check", "--help")
     assert "'elite' is accepted as an alias of ultra" in " ".join(result.stdout.split())

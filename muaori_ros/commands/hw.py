@@ -11,13 +11,16 @@ each run, as the paper does) and stores it; `hw check --zero FILE` applies it.
 from __future__ import annotations
 
 import argparse
+import logging
+import re
 import sys
 import time
+from contextlib import contextmanager
 
-from ..drivers.errors import DriverError
-from ..drivers.harvard_protocol import PROTOCOL_CHOICES, PROTOCOL_HELP
+from ..drivers.errors import DeviceLost, DriverError
+from ..drivers.harvard_protocol import PROTOCOL_CHOICES, PROTOCOL_HELP, protocol_name
 from ..errors import MuaoriError
-from .common import format_table, print_json
+from .common import print_json
 from .help import add_verb
 from .output import DONE, FAILED, add_force_argument, check_output_file, files_read
 
@@ -81,8 +84,12 @@ def check_pump(args) -> dict:
     if args.condition == "independent":
         options.update(condition="independent", axis=args.axis)
     try:
-        pump = open_pump(args.pump, args.protocol, address=args.address, timeout_s=args.timeout,
-                         baudrate=args.baud, **options)
+        with quiet_driver_retries(args):
+            pump = open_pump(args.pump, args.protocol, address=args.address,
+                             timeout_s=args.timeout, baudrate=args.baud, **options)
+    except DeviceLost as exc:   # it opened, but nothing answered as a pump
+        return {"port": args.pump, "ok": False, "error": pump_diagnosis(args, str(exc)),
+                "detail": str(exc)}
     except DriverError as exc:
         return {"port": args.pump, "ok": False, "error": str(exc)}
     report = {"port": args.pump, "ok": True, "protocol": pump.identity.protocol,
@@ -101,6 +108,58 @@ def check_pump(args) -> dict:
     except DriverError as exc:
         report.update(ok=False, error=str(exc))
     return report
+
+
+@contextmanager
+def quiet_driver_retries(args):
+    """The pump driver logs each retried command as a warning, which a check that reports
+    its own outcome repeats for nothing; shown again with -v."""
+    driver_log = logging.getLogger("muaori_ros.drivers")
+    level = driver_log.level
+    if not getattr(args, "verbose", 0):
+        driver_log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        driver_log.setLevel(level)
+
+
+def pump_diagnosis(args, detail: str) -> str:
+    """Why no pump answered, in one line: what came back (the driver's `detail`) and what the
+    port sends unasked tell a sensor bridge (its header answers the pump's `?`-less probes
+    only by chance, its sample lines always come) or another talker from a silent line."""
+    from ..drivers.asdx_bridge import HEADER_TAG
+    from ..drivers.harvard_pump import PROTOCOL_SERIAL_DEFAULTS
+
+    asked = {"model33": "VER", "ultra": "ver"}.get(protocol_name(args.protocol), "ver or VER")
+    baud = args.baud or PROTOCOL_SERIAL_DEFAULTS["model33" if protocol_name(args.protocol)
+                                                 == "model33" else "ultra"]["baudrate"]
+    unasked = listen(args.pump, baud, LISTEN_S)
+    said = f"no pump answered {asked} within {args.timeout:g} s"
+    if HEADER_TAG in detail or HEADER_TAG.encode() in unasked or BRIDGE_SAMPLE.search(unasked):
+        return f"{said}: this port sends the sensor bridge's lines (swap --pump and --sensor?)"
+    if unasked:
+        return (f"{said}; the port sends {len(unasked)} bytes unasked "
+                f"({unasked[:24]!r}): another device, or not {baud} baud?")
+    return f"{said}: is it on, on this port, at {baud} baud and address {args.address}?"
+
+
+LISTEN_S = 0.3   # how long a failed pump check listens to what the port sends unasked
+BRIDGE_SAMPLE = re.compile(rb"^\d+,\d+(\*[0-9A-Fa-f]{2})?\r?$", re.M)   # `T,V` or `T,V*CC`
+
+
+def listen(port: str, baud: int, seconds: float) -> bytes:
+    """What `port` sends in `seconds` without being asked (b"" if it cannot be opened)."""
+    import serial
+
+    try:
+        with serial.serial_for_url(port, baudrate=baud, timeout=0.05) as line:
+            received, deadline = bytearray(), time.monotonic() + seconds
+            while time.monotonic() < deadline:
+                received += line.read(4096)
+            return bytes(received)
+    except (OSError, ValueError, serial.SerialException):
+        return b""
 
 
 def check_sensor(args) -> dict:
@@ -133,7 +192,7 @@ def check_sensor(args) -> dict:
               "zeroed": reader.calibration is not None, "pressure_kpa": reading.pressure_kpa,
               "variance_kpa2": reading.variance_kpa2}
     if not reading.valid:
-        report["error"] = sensor_diagnosis(report, args.sensor_baud)
+        report["error"] = sensor_diagnosis(report, args.sensor_baud, args.seconds)
     return report
 
 
@@ -149,18 +208,15 @@ def _bridge_text(bridge: dict) -> str:
     return f"{kind} at {bridge['rate_hz']:g} Hz"
 
 
-def sensor_diagnosis(report: dict, baud: int) -> str:
-    """Why a sensor check found no valid pressure, from what the line carried, in one line."""
-    seen = (f"{report['bytes']} bytes, {report['lines']} lines, {report['dropped_lines']} "
-            f"undecodable, {report['no_header']} without a header, {report['parse_errors']} "
-            f"unparsable")
+def sensor_diagnosis(report: dict, baud: int, seconds: float) -> str:
+    """Why a sensor check found no valid pressure, from what the line carried, in one line
+    (the counts of each kind of bad line are in the JSON report)."""
     if report["bytes"] == 0:
-        hint = "nothing arrived: is the bridge powered and on this port?"
-    elif not report["samples"]:
-        hint = f"no sample line: wrong baud rate (--sensor-baud {baud}) or not the ADC bridge"
-    else:
-        hint = "samples arrived but none was valid"
-    return f"no valid pressure ({report['status']}): {seen}; {hint}"
+        return f"nothing arrived in {seconds:g} s: is the bridge powered and on this port?"
+    seen = f"{report['bytes']} bytes in {report['lines']} lines"
+    if not report["samples"]:
+        return f"{seen}, no sample: wrong baud rate (--sensor-baud {baud}) or not the ADC bridge"
+    return f"{seen}, samples but no valid pressure ({report['status']})"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -199,8 +255,16 @@ def run(args: argparse.Namespace) -> int:
                              f"({'zeroed' if part['zeroed'] else 'not zeroed'}), "
                              f"sd {part['variance_kpa2'] ** 0.5:.3f} kPa, "
                              f"{part['parse_errors']} bad lines"))
-        print(format_table(["device", "port", "status", "found"], rows))
+        print(device_lines(rows))
     return DONE if ok else FAILED
+
+
+def device_lines(rows) -> str:
+    """One line per device: name, port and status aligned, then what was found, read from
+    the left (a right-aligned sentence under a long one is hard to read)."""
+    width = max(len(str(port)) for _, port, _, _ in rows)
+    return "\n".join(f"{name:<6}  {str(port):<{width}}  {status:<6}  {found}"
+                     for name, port, status, found in rows)
 
 
 def run_zero(args: argparse.Namespace) -> int:
