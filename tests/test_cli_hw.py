@@ -103,6 +103,14 @@ def test_hw_check_of_a_pump_on_the_sensors_port_says_so_in_one_short_line(elite_
     assert "no pump answered ver or VER within 0.3 s" in line and "swap --pump and --sensor" in line
 
 
+def test_serve_sim_names_the_model_it_serves(tmp_path):
+    result = muaori("serve-sim", "paper_2unit", "--model", "elite", "--pump-link", tmp_path / "p",
+                    "--sensor-link", tmp_path / "s", "--duration", "0.1", "--json", timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.splitlines()[0])["model"] == "elite"
+    assert f"serve-sim: pump elite (ultra) on {tmp_path / 'p'}, sensor on" in result.stderr
+
+
 def test_hw_check_help_says_elite_is_an_alias_of_ultra():
     result = muaori("hw", "check", "--help")
     assert "'elite' is accepted as an alias of ultra" in " ".join(result.stdout.split())

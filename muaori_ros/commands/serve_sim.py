@@ -196,12 +196,14 @@ def run(args: argparse.Namespace) -> int:
             except OSError as exc:
                 raise MuaoriError(f"cannot create the serial link {option} {link}: {exc}") from None
         protocol = hp.protocol_name(args.protocol)
-        ready = {"pump": servers[0].path, "sensor": servers[1].path,
-                 "protocol": protocol, "design": str(plant.plant.actuator.design)}
+        model = getattr(pump, "model", protocol)   # a Model 33 twin has one model
+        ready = {"pump": servers[0].path, "sensor": servers[1].path, "protocol": protocol,
+                 "model": model, "design": str(plant.plant.actuator.design)}
         if args.json:
             sys.stdout.write(json.dumps(ready) + "\n")
             sys.stdout.flush()
-        print(f"serve-sim: pump ({protocol}) on {ready['pump']}, sensor on "
+        named = model if model == protocol else f"{model} ({protocol})"
+        print(f"serve-sim: pump {named} on {ready['pump']}, sensor on "
               f"{ready['sensor']}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
