@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 
@@ -71,6 +72,43 @@ def test_hw_check_names_the_command_set_ultra_whichever_alias_was_given(elite_si
     report = muaori("hw", "check", "--pump", elite_sim["pump"], "--protocol", protocol,
                     "--timeout", "0.5", "--json", timeout=60, check_json=True)
     assert report["pump"]["protocol"] == "ultra" and report["pump"]["model"] == "elite"
+
+
+def test_a_second_serve_sim_on_a_served_link_is_refused_and_leaves_the_first_serving(
+        tmp_path, elite_sim):
+    served = {option: Path(elite_sim[device]) for option, device in
+              (("--pump-link", "pump"), ("--sensor-link", "sensor"))}
+    targets = {option: os.readlink(link) for option, link in served.items()}
+    for taken in served:
+        links = {"--pump-link": tmp_path / "p", "--sensor-link": tmp_path / "s",
+                 taken: served[taken]}
+        result = muaori("serve-sim", "paper_2unit", *(a for item in links.items() for a in item),
+                        "--duration", "30", timeout=60)
+        assert result.returncode == 2 and "Traceback" not in result.stderr
+        assert result.stderr.count("\n") == 1, result.stderr
+        assert f"{taken} {served[taken]} is served by another server (pid " in result.stderr
+        assert {option: os.readlink(link) for option, link in served.items()} == targets
+        assert not os.path.lexists(tmp_path / "p") and not os.path.lexists(tmp_path / "s")
+    result = muaori("hw", "check", "--pump", served["--pump-link"], "--sensor",
+                    served["--sensor-link"], "--timeout", "0.5", timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_hw_check_of_a_pump_on_the_sensors_port_says_so_in_one_short_line(elite_sim):
+    result = muaori("hw", "check", "--pump", elite_sim["sensor"], "--timeout", "0.3", timeout=60)
+    assert result.returncode == 1 and "WARNING" not in result.stderr
+    (line,) = result.stdout.splitlines()
+    assert line.split()[:3] == ["pump", elite_sim["sensor"], "NOT"]
+    assert len(line.split("NOT OK", 1)[1]) < 120   # what it found, beside device, port, status
+    assert "no pump answered ver or VER within 0.3 s" in line and "swap --pump and --sensor" in line
+
+
+def test_serve_sim_names_the_model_it_serves(tmp_path):
+    result = muaori("serve-sim", "paper_2unit", "--model", "elite", "--pump-link", tmp_path / "p",
+                    "--sensor-link", tmp_path / "s", "--duration", "0.1", "--json", timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.splitlines()[0])["model"] == "elite"
+    assert f"serve-sim: pump elite (ultra) on {tmp_path / 'p'}, sensor on" in result.stderr
 
 
 def test_hw_check_help_says_elite_is_an_alias_of_ultra():

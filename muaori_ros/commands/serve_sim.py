@@ -176,7 +176,7 @@ def scene_plant(spec: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_driver.pty_link import PtyServer
+    from sim_driver.pty_link import LinkTaken, PtyServer
 
     if args.pump_link == args.sensor_link:
         raise MuaoriError("--pump-link and --sensor-link name the same path")
@@ -187,18 +187,23 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     servers = []
     try:
-        try:
-            servers.append(PtyServer(pump, args.pump_link).start())
-            servers.append(PtyServer(sensor, args.sensor_link).start())
-        except OSError as exc:
-            raise MuaoriError(f"cannot create the serial links: {exc}") from None
+        for option, device, link in (("--pump-link", pump, args.pump_link),
+                                     ("--sensor-link", sensor, args.sensor_link)):
+            try:
+                servers.append(PtyServer(device, link).start())
+            except LinkTaken as exc:
+                raise MuaoriError(f"{option} {exc}") from None
+            except OSError as exc:
+                raise MuaoriError(f"cannot create the serial link {option} {link}: {exc}") from None
         protocol = hp.protocol_name(args.protocol)
-        ready = {"pump": servers[0].path, "sensor": servers[1].path,
-                 "protocol": protocol, "design": str(plant.plant.actuator.design)}
+        model = getattr(pump, "model", protocol)   # a Model 33 twin has one model
+        ready = {"pump": servers[0].path, "sensor": servers[1].path, "protocol": protocol,
+                 "model": model, "design": str(plant.plant.actuator.design)}
         if args.json:
             sys.stdout.write(json.dumps(ready) + "\n")
             sys.stdout.flush()
-        print(f"serve-sim: pump ({protocol}) on {ready['pump']}, sensor on "
+        named = model if model == protocol else f"{model} ({protocol})"
+        print(f"serve-sim: pump {named} on {ready['pump']}, sensor on "
               f"{ready['sensor']}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
