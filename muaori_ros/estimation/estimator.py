@@ -179,9 +179,13 @@ class Estimator:
         return miss
 
     def _unobserved(self, summary: SweepSummary, before, after) -> list[EstimatedSnap]:
-        """Events for the units the belief now holds snapped unseen on this sweep: the
-        interval is the blind span over the group's threshold, or the sweep's stretch where
-        the pressure was within TRACK_SIGMAS of it."""
+        """Events for the units the belief now holds snapped unseen on this sweep where the
+        readings did not show the group's threshold (a blind span over it: saturated, a gap),
+        with that span as the interval. Where the readings did show it and held no step, the
+        belief still moves by the detector's miss rate (a snap it missed, against a unit that
+        did not snap), but no event is reported: what the readings show is no snap, and an
+        event on that is one the data contradict -- a unit that broke would be reported as
+        snapped on a prior ratio alone (MISS_RATE_FLOOR against FAILURE_PRIOR)."""
         direction = "+" if summary.direction > 0 else "-"
         sign = summary.direction
         found = []
@@ -194,16 +198,9 @@ class Estimator:
             mean, sd = self.belief.threshold(i, direction)
             spans = [(t0, t1) for low, high, t0, t1 in summary.blind
                      if low - TRACK_SIGMAS * sd <= mean <= high + TRACK_SIGMAS * sd]
-            track = np.array(summary.track, float).reshape(-1, 4)
-            near = track[np.abs(track[:, 0] - mean) <= TRACK_SIGMAS * sd] if len(track) else track
-            if spans:
-                t0, t1 = spans[0]
-            elif len(near):
-                t0, t1 = float(near[0, 3]), float(near[-1, 3])
-            elif len(track):
-                t0, t1 = float(track[0, 3]), float(track[-1, 3])
-            else:
+            if not spans:
                 continue
+            t0, t1 = spans[0]
             snap = Snap(index=-1, t_s=t1, volume_ml=math.nan, direction=direction,
                         pressure_before_kpa=mean, pressure_after_kpa=math.nan,
                         sensor_pressure_kpa=math.nan, step_kpa=math.nan, z=math.nan,
