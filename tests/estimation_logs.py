@@ -2,6 +2,8 @@
 of CPU each): bench/sweep_generator.py ("sweep") and bench/rig_generator.py ("rig")."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from bench.estimator_cases import clipped, units_of, with_frozen_count, with_gap
@@ -16,11 +18,13 @@ GENERATORS = ("sweep", "rig")
 
 def short_log(design: str, legs, generator: str, seed: int = 0, *, hz: float = 50.0,
               noise_kpa: float = 0.05, adc_bits: int | None = 12, resistance: float = 0.1,
-              tau_s: float = 0.05):
-    """A log of `legs` on the design's units (drawn about the library from the seed)."""
+              tau_s: float = 0.05, broken_delta_mm: int | None = None):
+    """A log of `legs` on the design's units (drawn about the library from the seed); the
+    units of `broken_delta_mm` never snap (a broken panel: thresholds out of reach)."""
     actuator = load_actuator(design)
     rng = np.random.default_rng(seed)
-    units = units_of(actuator, rng, generator)
+    units = [replace(u, plus_kpa=1e9, minus_kpa=-1e9) if u.delta_mm == broken_delta_mm else u
+             for u in units_of(actuator, rng, generator)]
     if generator == "sweep":
         log = generate(units, legs, resistance_kpa_per_ml_min=resistance, tau_s=tau_s,
                        period_s=1.0 / hz, noise_kpa=noise_kpa, adc_bits=adc_bits, seed=seed)

@@ -107,6 +107,19 @@ def test_a_clipped_sensor_is_named_and_the_snap_behind_its_rail_is_unobserved(ge
     assert result.thresholds[4]["plus"].n == 0      # kept out of calibration
 
 
+@pytest.mark.parametrize("generator", GENERATORS)
+def test_a_unit_that_never_snaps_is_no_event_and_its_state_is_left_open(generator):
+    # Delta 4 broken: the sweep goes 5 kPa past its p+ (35 kPa) in readings that show it
+    # and hold no step. The belief may weigh a missed snap, but no event says it happened.
+    actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], generator,
+                              seed=5, broken_delta_mm=4)
+    assert log.snaps and all(s.delta_mm == 2 for s in log.snaps)
+    estimator = replayed(actuator, log).estimator
+    assert [e.attribution.delta_mm for e in estimator.events] == [2] * len(log.snaps)
+    assert all(e.observed for e in estimator.events)
+    assert max(estimator.belief.projected_state_probabilities()) < 0.9
+
+
 def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold():
     actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], "sweep", seed=5)
     log = with_gap(log, 10.0, np.random.default_rng(0))
