@@ -130,11 +130,15 @@ def print_report(report: dict) -> None:
     print(format_table(["topic", "messages"], sorted(report["topics"].items())))
     if report.get("targets"):
         print()
-        print(format_table(["target", "planned", "reached", "tip mm", "error mm", "seconds", "outcome"],
-                           [_target_row(t) for t in report["targets"]]))
-        print("error: the believed tip to the target point (for a state goal, to the tip the "
-              "planner predicted); outcome: reached only if the estimator believes the planned "
-              "state with at least min_success_probability and its belief carried no fault\n")
+        probabilities = {p.get("started_s"): p.get("probability") for p in report.get("paths") or []}
+        print(format_table(["target", "planned", "believed", "tip mm", "error mm", "seconds", "outcome"],
+                           [_target_row(t, probabilities.get(t.get("started_s")))
+                            for t in report["targets"]]))
+        print("believed: the estimator's most probable state at the leg's end (with its "
+              "probability), not a measurement; tip and error are of that belief: the believed tip "
+              "to the target point (for a state goal, to the tip the planner predicted); outcome: "
+              "reached only if the estimator believes the planned state with at least "
+              "min_success_probability and its belief carried no fault, else what stopped the leg\n")
     paths = report.get("paths") or []
     if len(paths) > len(report.get("targets") or []):   # targets from a viewer or from ROS too
         print(format_table(["path started (s)", "waypoints", "ended", "snaps", "fault", "outcome"],
@@ -154,16 +158,20 @@ def _path_row(path: dict) -> tuple:
             fault["kind"] if fault else "-", path.get("outcome", "-"))
 
 
-def _target_row(target: dict) -> tuple:
-    """One target of a run's tour, as planned and as reached (what the estimator believed)."""
+def _target_row(target: dict, probability: float | None = None) -> tuple:
+    """One target of a run's tour, as planned and as the estimator believed it ended (with the
+    belief's probability, when the sequencer's path gave it): a belief, so never called reached
+    here; the outcome says whether the leg reached its state."""
     goal = ("(" + ", ".join(f"{v:.2f}" for v in target["target_mm"]) + ") mm"
             if target.get("target_mm") else f"state {target.get('planned_state', '-')}")
-    reached = target.get("reached_state") or "not reached"
+    believed = target.get("reached_state") or "-"
+    if target.get("reached_state") and isinstance(probability, (int, float)) and math.isfinite(probability):
+        believed += f" (p {probability:.2f})"
     tip = target.get("reached_tip_mm")
     error = target.get("error_mm")
     if error is None and tip is not None and target.get("predicted_tip_mm") is not None:
         error = math.dist(tip, target["predicted_tip_mm"])
-    return (goal, target.get("planned_state", "-"), reached,
+    return (goal, target.get("planned_state", "-"), believed,
             "-" if tip is None else ", ".join(f"{v:.2f}" for v in tip),
             "-" if error is None else f"{error:.2f}",
             "-" if target.get("seconds") is None else f"{target['seconds']:.1f}",
