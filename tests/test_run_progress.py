@@ -116,3 +116,27 @@ def test_a_run_that_never_started_shows_no_progress_and_its_start_names_no_total
     assert stream.getvalue().startswith("muaori run demo:   0%: starting (the planner gives the "
                                         "total once it has planned)")
     assert "2000" not in stream.getvalue()
+
+
+def test_the_table_says_believed_not_reached_of_a_leg_that_ended_in_a_missing_snap(capsys):
+    """fault_no_snap's leg (its JSON as `muaori run` wrote it): the sequencer named the missing
+    snap, the belief still leans to the planned state; the table gives that as a belief with its
+    probability, and never the word reached for it."""
+    from muaori_ros.commands.run import print_report
+    target = {"target_mm": None, "planned_state": "s^{11}", "predicted_tip_mm": [-0.04, -0.83, 48.77],
+              "started_s": 1.0, "seconds": 468.1, "reached_state": "s^{11}",
+              "reached_tip_mm": [-0.04, -0.84, 48.78], "success": False,
+              "outcome": "missing_snap", "fault": "missing_snap"}
+    report = {"scene": "fault_no_snap", "hardware": "sim", "sim_seconds": 470.0, "wall_seconds": 3.0,
+              "stopped": "fault: sequencer: no snap confirmed", "topics": {"/muaori/plan": 1},
+              "targets": [target], "faults": [], "bag": "runs/x/bag",
+              "paths": [{"started_s": 1.0, "waypoints": 2, "phase": "safe", "snaps_expected": 2,
+                         "snaps_confirmed": 1, "outcome": "missing_snap", "probability": 0.659,
+                         "fault": {"kind": "missing_snap", "message": "no snap", "t_s": 252.35}}]}
+    print_report(report)
+    out = capsys.readouterr().out.splitlines()
+    header = next(line for line in out if line.startswith("target "))
+    row = next(line for line in out if line.startswith("state s^{11}"))
+    assert header.split()[:3] == ["target", "planned", "believed"] and "reached" not in header
+    assert "s^{11} (p 0.66)" in row and row.split()[-1] == "missing_snap"
+    assert "reached" not in row
