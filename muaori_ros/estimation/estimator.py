@@ -29,6 +29,9 @@ MISS_RATE_FLOOR = 2e-3
 # A step that pops less than this fraction of the design's smallest popped volume is no
 # snap (the library's volumes are estimates: a unit may pop a good deal less, not 4 times less).
 MIN_POP_FRACTION = 0.25
+# An unseen snap where the readings showed its threshold is reported as an event only when
+# the belief holds it this surely: the precision the live stream must keep.
+UNOBSERVED_EVENT_PROBABILITY = 0.98
 # A group's threshold is looked for in the track this many of its sigmas either side.
 TRACK_SIGMAS = 2.0
 
@@ -179,13 +182,15 @@ class Estimator:
         return miss
 
     def _unobserved(self, summary: SweepSummary, before, after) -> list[EstimatedSnap]:
-        """Events for the units the belief now holds snapped unseen on this sweep where the
-        readings did not show the group's threshold (a blind span over it: saturated, a gap),
-        with that span as the interval. Where the readings did show it and held no step, the
-        belief still moves by the detector's miss rate (a snap it missed, against a unit that
-        did not snap), but no event is reported: what the readings show is no snap, and an
-        event on that is one the data contradict -- a unit that broke would be reported as
-        snapped on a prior ratio alone (MISS_RATE_FLOOR against FAILURE_PRIOR)."""
+        """Events for the units the belief now holds snapped unseen on this sweep: the
+        interval is the blind span over the group's threshold (saturated, a gap, a pump
+        problem), or the sweep's stretch where the pressure was within TRACK_SIGMAS of it.
+        Where the readings did show the threshold, an event is reported only when the belief
+        holds the group's snap at UNOBSERVED_EVENT_PROBABILITY at least: its step was one the
+        noise or the ADC's counts could hide (a large miss probability). A unit the sweep went
+        far past with a step the detector could not miss is not reported as snapped on the
+        rates alone (MISS_RATE_FLOOR against FAILURE_PRIOR, about 2 : 1): the belief still
+        moves by them, but no event says a snap happened that the readings did not show."""
         direction = "+" if summary.direction > 0 else "-"
         sign = summary.direction
         found = []
@@ -198,9 +203,18 @@ class Estimator:
             mean, sd = self.belief.threshold(i, direction)
             spans = [(t0, t1) for low, high, t0, t1 in summary.blind
                      if low - TRACK_SIGMAS * sd <= mean <= high + TRACK_SIGMAS * sd]
-            if not spans:
+            track = np.array(summary.track, float).reshape(-1, 4)
+            near = track[np.abs(track[:, 0] - mean) <= TRACK_SIGMAS * sd] if len(track) else track
+            if spans:
+                t0, t1 = spans[0]
+            elif self._snapped_probability(i, after[i], sign) < UNOBSERVED_EVENT_PROBABILITY:
                 continue
-            t0, t1 = spans[0]
+            elif len(near):
+                t0, t1 = float(near[0, 3]), float(near[-1, 3])
+            elif len(track):
+                t0, t1 = float(track[0, 3]), float(track[-1, 3])
+            else:
+                continue
             snap = Snap(index=-1, t_s=t1, volume_ml=math.nan, direction=direction,
                         pressure_before_kpa=mean, pressure_after_kpa=math.nan,
                         sensor_pressure_kpa=math.nan, step_kpa=math.nan, z=math.nan,
@@ -213,6 +227,12 @@ class Estimator:
             self.events.append(event)
             found.append(event)
         return found
+
+    def _snapped_probability(self, group: int, count: int, sign: int) -> float:
+        """The belief's probability that group `group` has at least `count` units out (`sign`
+        +1) or at most `count` (-1)."""
+        counts = self.belief.counts[:, group]
+        return float(self.belief.probability[(counts - count) * sign >= 0].sum())
 
     def _attribute(self, snap: Snap) -> EstimatedSnap:
         self.evidence.append(("snap", snap))
