@@ -29,6 +29,9 @@ MISS_RATE_FLOOR = 2e-3
 # A step that pops less than this fraction of the design's smallest popped volume is no
 # snap (the library's volumes are estimates: a unit may pop a good deal less, not 4 times less).
 MIN_POP_FRACTION = 0.25
+# An unseen snap where the readings showed its threshold is reported as an event only when
+# the belief holds it this surely: the precision the live stream must keep.
+UNOBSERVED_EVENT_PROBABILITY = 0.98
 # A group's threshold is looked for in the track this many of its sigmas either side.
 TRACK_SIGMAS = 2.0
 
@@ -180,8 +183,14 @@ class Estimator:
 
     def _unobserved(self, summary: SweepSummary, before, after) -> list[EstimatedSnap]:
         """Events for the units the belief now holds snapped unseen on this sweep: the
-        interval is the blind span over the group's threshold, or the sweep's stretch where
-        the pressure was within TRACK_SIGMAS of it."""
+        interval is the blind span over the group's threshold (saturated, a gap, a pump
+        problem), or the sweep's stretch where the pressure was within TRACK_SIGMAS of it.
+        Where the readings did show the threshold, an event is reported only when the belief
+        holds the group's snap at UNOBSERVED_EVENT_PROBABILITY at least: its step was one the
+        noise or the ADC's counts could hide (a large miss probability). A unit the sweep went
+        far past with a step the detector could not miss is not reported as snapped on the
+        rates alone (MISS_RATE_FLOOR against FAILURE_PRIOR, about 2 : 1): the belief still
+        moves by them, but no event says a snap happened that the readings did not show."""
         direction = "+" if summary.direction > 0 else "-"
         sign = summary.direction
         found = []
@@ -198,6 +207,8 @@ class Estimator:
             near = track[np.abs(track[:, 0] - mean) <= TRACK_SIGMAS * sd] if len(track) else track
             if spans:
                 t0, t1 = spans[0]
+            elif self._snapped_probability(i, after[i], sign) < UNOBSERVED_EVENT_PROBABILITY:
+                continue
             elif len(near):
                 t0, t1 = float(near[0, 3]), float(near[-1, 3])
             elif len(track):
@@ -216,6 +227,12 @@ class Estimator:
             self.events.append(event)
             found.append(event)
         return found
+
+    def _snapped_probability(self, group: int, count: int, sign: int) -> float:
+        """The belief's probability that group `group` has at least `count` units out (`sign`
+        +1) or at most `count` (-1)."""
+        counts = self.belief.counts[:, group]
+        return float(self.belief.probability[(counts - count) * sign >= 0].sum())
 
     def _attribute(self, snap: Snap) -> EstimatedSnap:
         self.evidence.append(("snap", snap))
