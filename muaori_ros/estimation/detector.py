@@ -85,7 +85,6 @@ COARSE_LSB = 0.5
 QUICK_SIGMAS = 3.0
 # Samples kept for the interval likelihood's check each side of a candidate.
 INTERVAL_WINDOW = 400
-MAX_SWEEP_SAMPLES = 400_000   # a sweep's arrays are compacted past this (a node runs for days)
 
 
 @dataclass(frozen=True)
