@@ -4,12 +4,11 @@ tests/test_docs.py does so with warnings as errors."""
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent / "_ext"))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 project = "muaori_ros"
 author = "the muaori_ros authors"
-extensions = ["myst_parser", "sphinxarg.ext", "node_reference"]
+extensions = ["myst_parser", "sphinxarg.ext"]
 source_suffix = {".md": "markdown"}
 myst_heading_anchors = 3
 exclude_patterns = ["_build"]

@@ -1,7 +1,11 @@
-"""Sphinx extension: the reference of every ROS node, and the table of shipped scenes,
-generated from the code and the scene files.
+"""The reference of every ROS node (docs/nodes.md) and the table of shipped scenes
+(docs/running.md), generated from the code and the scene files into the pages themselves, so
+that a plain clone's markdown (GitHub, an editor) shows them as the built docs do.
 
-The directive `muaori-nodes` builds each node kind the way `muaori run` does (in a local
+`python docs/generate_reference.py` rewrites the text between each page's GENERATED and END
+markers; tests/test_docs.py fails when a page and the code disagree.
+
+The node reference builds each node kind the way `muaori run` does (in a local
 graph, with the parameters of a shipped scene that starts it) on a runtime that records what
 the node declares: its parameters (name, default, description), the topics it publishes and
 subscribes, its services and actions. So the reference is what the nodes declare, never a
@@ -9,12 +13,10 @@ second copy of it.
 """
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 
-from docutils import nodes
-from docutils.parsers.rst import Directive
-from docutils.statemachine import StringList
 
 
 def _recording_graph():
@@ -154,27 +156,36 @@ def scenes_markdown() -> list[str]:
     return _table(["scene", "what it runs", "design", "hardware", "ends when", "nodes"], rows)
 
 
-class SceneTable(Directive):
-    has_content = False
-
-    def run(self):
-        container = nodes.section()
-        container.document = self.state.document
-        self.state.nested_parse(StringList(scenes_markdown()), self.content_offset, container)
-        return container.children
+DOCS = Path(__file__).resolve().parent
+GENERATED = ("<!-- generated from the code by `python docs/generate_reference.py` "
+             "(edit the code, not this text) -->")
+END = "<!-- end of generated text -->"
 
 
-class NodeReference(Directive):
-    has_content = False
-
-    def run(self):
-        container = nodes.section()
-        container.document = self.state.document
-        self.state.nested_parse(StringList(reference_markdown()), self.content_offset, container)
-        return container.children
+def generated_sections() -> dict[str, list[str]]:
+    """Each page's generated text, by file name under docs/."""
+    return {"nodes.md": reference_markdown(), "running.md": scenes_markdown()}
 
 
-def setup(app):
-    app.add_directive("muaori-nodes", NodeReference)
-    app.add_directive("muaori-scenes", SceneTable)
-    return {"parallel_read_safe": True, "parallel_write_safe": True}
+def with_generated(page_text: str, lines: list[str]) -> str:
+    """The page with the text between its markers replaced by `lines`."""
+    head, found, rest = page_text.partition(GENERATED + "\n")
+    old, found_end, tail = rest.partition(END)
+    if not found or not found_end:
+        raise ValueError("the page has no GENERATED ... END markers")
+    return head + GENERATED + "\n\n" + "\n".join(lines).strip() + "\n\n" + END + tail
+
+
+def main() -> None:
+    for name, lines in generated_sections().items():
+        path = DOCS / name
+        text = path.read_text()
+        new = with_generated(text, lines)
+        if new != text:
+            path.write_text(new)
+            print(f"{path}: rewritten")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(DOCS.parent))
+    main()
