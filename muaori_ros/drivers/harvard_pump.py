@@ -195,11 +195,19 @@ class _HarvardPump:
             except LinkError as exc:
                 log.warning("pump %s: reopen failed: %s", self.link.name, exc)
                 return
+        self._bare_cr()
+
+    def _bare_cr(self) -> None:
+        """Send a bare CR and drain what comes back. It ends whatever partial line the pump
+        holds (bytes another program left on the port, such as a sensor reader's `?` LF sent
+        to the wrong port: a pump buffers them until a CR and would read `?\\nver` as one
+        unknown command), and it wakes a pump in a menu. The answer, a prompt or an error,
+        is not ours to read."""
         try:
             self.link.transact(hp.encode_command("", self.address, self.address_style),
                                lambda b: hp.reply_end(b, self.dialect), timeout_s=self.link.timeout_s / 2)
         except (DeviceTimeout, LinkError) as exc:
-            log.debug("pump %s: wake-up CR unanswered: %s", self.link.name, exc)
+            log.debug("pump %s: bare CR unanswered: %s", self.link.name, exc)
             if isinstance(exc, LinkError):
                 try:
                     self.link.reopen()
@@ -327,6 +335,7 @@ class UltraPump(_HarvardPump):
         return first
 
     def identify(self) -> hp.PumpIdentity:
+        self._bare_cr()   # a partial line left on the port would garble `ver`
         lines = self.command("ver", min_lines=1).lines
         self.identity = hp.parse_identity(lines, self.dialect)
         if self.axis and self.identity.model not in ("pump33dds", "unknown"):
@@ -460,6 +469,7 @@ class Model33Pump(_HarvardPump):
         return [self.syringe.upper()] if self.syringe else []
 
     def identify(self) -> hp.PumpIdentity:
+        self._bare_cr()   # a partial line left on the port would garble `VER`
         self.identity = hp.parse_identity(self.command("VER", min_lines=1).lines, self.dialect)
         return self.identity
 
