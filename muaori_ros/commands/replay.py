@@ -16,7 +16,6 @@ from pathlib import Path
 from ..estimation.calibration import write_calibrated_library
 from ..estimation.replay import DEFAULT_FALSE_ALARMS_PER_HOUR, ReplayResult, replay_many
 from ..errors import MuaoriError
-from ..io.bag import looks_like_bag
 from ..io.pump_log import PumpLogColumns, read_pump_bag, read_pump_log
 from .common import actuator_from_args, check_option, format_table, print_json
 from .help import add_verb
@@ -159,7 +158,11 @@ def log_paths(given: list[str]) -> list[str]:
     paths = []
     for path in given:
         folder = Path(path)
-        if not folder.is_dir() or looks_like_bag(folder):
+        if not folder.is_dir():
+            paths.append(path)
+            continue
+        from ..io.bag import looks_like_bag   # rosbags, ~0.2 s: imported for a folder only
+        if looks_like_bag(folder):
             paths.append(path)
             continue
         csvs = sorted(str(p) for p in folder.glob("*.csv"))
@@ -205,13 +208,15 @@ def _read(path: str, args: argparse.Namespace):
 def design_for(given: str | None, paths: list[str]) -> str:
     """The design to replay with: --design, checked against the design every bag records,
     or, left out, the bags' own design. A mismatch is refused with both named."""
-    from ..io.bag import recorded_design
     from ..model.actuator import load_actuator
 
     def text(spec: str) -> str:
         return str(load_actuator(spec).design)
 
-    recorded = {path: recorded_design(path) for path in paths if Path(path).is_dir()}
+    bags = [path for path in paths if Path(path).is_dir()]
+    if bags:   # rosbags, ~0.2 s to import: only when there is a bag to read
+        from ..io.bag import recorded_design
+    recorded = {path: recorded_design(path) for path in bags}
     wanted = text(given) if given is not None else None
     for path, spec in recorded.items():
         if spec is None:

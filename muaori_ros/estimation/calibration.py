@@ -32,7 +32,7 @@ from typing import Iterable
 
 import numpy as np
 import yaml
-from scipy.stats import t as student_t
+from scipy.special import stdtrit   # Student t quantile (scipy.stats.t.ppf calls it); scipy.stats costs ~1 s to import
 
 from ..errors import LibraryError
 from ..model.actuator import Actuator
@@ -63,7 +63,7 @@ class ThresholdEstimate:
     def standard_error_kpa(self) -> float | None:
         if self.std_kpa is None:
             return None
-        scale = float(student_t.ppf(0.975, self.n - 1)) / 1.959964 if self.n > 1 else math.inf
+        scale = float(stdtrit(self.n - 1, 0.975)) / 1.959964 if self.n > 1 else math.inf
         return math.hypot(scale * self.std_kpa / math.sqrt(self.n), MEASUREMENT_FLOOR_KPA)
 
     @property
