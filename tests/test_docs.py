@@ -7,7 +7,6 @@ command prints, the output is compared with it. The few commands that need hardw
 own tools or minutes of work are listed in NOT_RUN with the reason; their syntax is still
 checked (muaori's parser, the launch files and the node reference for `ros2`, `bash -n`).
 No page cites notes outside the repository."""
-import os
 import re
 import shlex
 import signal
@@ -348,10 +347,7 @@ def test_the_page_s_commands_run_as_written(page, tmp_path, monkeypatch, capsys)
             if words[1] == "serve-sim":
                 devices.start(words[1:], tmp_path)
                 continue
-            started = time.process_time(), time.monotonic()
             status = main(words[1:])
-            if os.environ.get("DOCS_TIMES"):
-                print(f"{time.process_time() - started[0]:6.2f} cpu {time.monotonic() - started[1]:6.2f} wall {command}", file=sys.__stderr__)
             out, err = capsys.readouterr()
             wanted = 1 if looked_up([(p, s, 1) for p, s in EXIT_1], page, command) else 0
             assert status == wanted, f"{page}: {command}: exit {status}\n{out[-2000:]}\n{err[-2000:]}"
