@@ -33,13 +33,23 @@ def require_ros() -> None:
         pytest.skip("no ROS 2 here: no PyPI wheels for this Python and CPU, and no sourced ROS 2")
     from muaori_ros.ros_setup import build_interfaces
     build_interfaces(say=lambda text: print(text, file=sys.stderr))
+    isolate_domain()
 
 
 def isolate_domain() -> int:
-    """A ROS domain of this test session's own, discovery on this machine only.
+    """A ROS domain of this test session's own, discovery on this machine only, over UDP.
 
     Under pytest-xdist the workers of one session share a run id and differ in their index, so
     each worker gets its own domain; a second session on the machine most likely another.
+
+    Transport: Fast DDS's shared-memory transport is left out of the test graphs (UDP on
+    loopback only; still real DDS between processes). The suite starts ten node processes at
+    once on two busy cores and SIGKILLs what a failed test leaves; under exactly that load Fast
+    DDS's shared memory is known to leave a new participant hanging before its first log line
+    (ros2/rmw_fastrtps#860, eProsima/Fast-DDS#1144). CI saw what matches it (not reproduced
+    here): a sim that printed nothing in 90 s beside a planner ready in 2.2 s, right after a
+    failed test's ten nodes were killed. A lab's graph keeps the default transports; set
+    FASTDDS_BUILTIN_TRANSPORTS=DEFAULT to run the tests on them.
     """
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
     if worker.startswith("gw"):
@@ -50,6 +60,7 @@ def isolate_domain() -> int:
         domain = 10 + os.getpid() % 80
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
     return domain
 
 

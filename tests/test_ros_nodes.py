@@ -70,6 +70,23 @@ def start(kind, name, tmp_path, params_file=None, **parameters):
     return process, log
 
 
+def not_ready(nodes) -> dict:
+    """What a start-up that timed out leaves to go on: for each (pid, log) not ready, its
+    threads' Python stacks (the node dumps them on SIGUSR1) and its log's tail."""
+    from muaori_ros.runtime.ros import STACK_DUMP_SIGNAL
+
+    def read(log):
+        return log.read_text(errors="replace") if log.exists() else ""
+    waiting = [(pid, log) for pid, log in nodes if ": ready" not in read(log)]
+    for pid, _ in waiting:
+        try:
+            os.kill(pid, STACK_DUMP_SIGNAL)
+        except OSError:
+            pass      # gone already: its log says how
+    time.sleep(2.0)   # the dump is written by the node itself
+    return {log.stem: read(log)[-3000:] for _, log in waiting}
+
+
 def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pump_stop(observer, tmp_path):
     started = {}
     for kind in NODES:
@@ -79,12 +96,15 @@ def test_every_node_exits_0_on_sigint_once_or_twice_and_on_sigterm_after_its_pum
     for kind in ("sim", "sequencer"):
         started[(kind, THREAD_STOP)] = start(kind, f"{kind}_sigterm_thread", tmp_path, design="paper_2unit")
     # up: every sim is publishing, every other node is on the graph
-    assert wait_for(lambda: len({s.t_s for s in observer.seen.pump}) >= 3, 120)
+    logs = [(process.pid, log) for process, log in started.values()]
+    assert wait_for(lambda: len({s.t_s for s in observer.seen.pump}) >= 3, 120), not_ready(logs)
     assert wait_for(lambda: observer.node.count_publishers("/muaori/pump/command") >= 4      # sequencers
                     and observer.node.count_subscribers("/muaori/target") >= 1                # planner
-                    and observer.node.count_publishers("/muaori/state") >= 1, 60)             # estimator
+                    and observer.node.count_publishers("/muaori/state") >= 1, 60), \
+        (observer.node.count_publishers("/muaori/pump/command"), observer.node.count_subscribers("/muaori/target"),
+         observer.node.count_publishers("/muaori/state"), not_ready(logs))
     assert wait_for(lambda: all(": ready" in log.read_text() for (_, how), (_, log) in started.items()
-                                if how == THREAD_STOP), 60)
+                                if how == THREAD_STOP), 60), not_ready(logs)
     stops_before = sum(1 for c in observer.seen.commands if c.mode == "stop")
     for (kind, how), (process, _) in started.items():
         if how == THREAD_STOP:
@@ -181,8 +201,8 @@ def test_the_nodes_of_a_graph_end_when_its_parent_is_killed_with_sigkill(observe
     pids = [int(p) for p in parent.stdout.readline().split()]
     assert len(pids) == 2, pids
     logs = [tmp_path / "sim.log", tmp_path / "planner.log"]
-    assert wait_for(lambda: all(": ready" in log.read_text() for log in logs if log.exists())
-                    and all(log.exists() for log in logs), 90), [log.read_text() for log in logs if log.exists()]
+    assert wait_for(lambda: all(log.exists() and ": ready" in log.read_text() for log in logs), 90), \
+        not_ready(list(zip(pids, logs)))
     parent.kill()              # SIGKILL: no finally, no atexit, nothing of the parent runs
     parent.wait(timeout=10)
     assert wait_for(lambda: not any(alive(pid) for pid in pids), 30), \

@@ -25,6 +25,7 @@ context is still valid, aborts every goal still open, and only then shuts the ex
 from __future__ import annotations
 
 import difflib
+import faulthandler
 import importlib
 import os
 import select
@@ -57,6 +58,7 @@ SERVICE_WAIT_S = 2.0              # a server not discovered this soon counts as 
 SERVICE_RESPONSE_TIMEOUT_S = 30.0  # a call unanswered this long has failed
 EXECUTOR_SHUTDOWN_TIMEOUT_S = 5.0  # in-flight callbacks get this long to return at shutdown
 RESULT_GRACE_S = 0.2              # for the results of goals aborted at shutdown to go out
+STACK_DUMP_SIGNAL = signal.SIGUSR1  # a node prints its threads' stacks on it (faulthandler)
 
 
 def interface_class(typename: str) -> Any:
@@ -484,6 +486,9 @@ def run_node(shell: Callable[[RosRuntime], Any], node_name: str, args: list[str]
 
     Returns the exit status: 0, or 2 after a MuaoriError (bad parameter, device not found),
     which is logged as one line."""
+    # `kill -USR1 <pid>` prints every thread's Python stack to the node's log: where a node
+    # that never says "ready" (or stops answering) is stuck, without a debugger
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     stop = _StopSignals()
     stop.install()        # before rclpy starts its DDS threads: a stop from now on is heard
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
