@@ -20,11 +20,14 @@ dies without stopping them (SIGKILL), they stop.
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
 from typing import Any
 
 from .errors import SceneError
 from .runtime.lifeline import PARENT_ENV
-from .scene import load_scene, scene_nodes
+from .runtime.params import dump_parameters
+from .scene import load_scene, node_parameter_document, scene_nodes
 
 PACKAGE = "muaori_ros"
 TOUR_PARAMETERS = ("targets_mm", "target_states")
@@ -34,7 +37,27 @@ TRUE, FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 def launch_node_specs(scene_spec: str, tour: bool = True,
                       time_scale: float = 0.0) -> list[tuple[str, str, dict[str, Any]]]:
     """(name, executable, parameters) of every node a launch of this scene starts."""
+    return _node_specs(load_scene(scene_spec), tour, time_scale)
+
+
+def launch_parameter_files(scene_spec: str, folder: Path, tour: bool = True,
+                           time_scale: float = 0.0) -> list[tuple[str, str, Path]]:
+    """(name, executable, parameter file) of every node a launch of this scene starts.
+
+    launch_ros writes a dict of parameters under `/**`, where a node takes what it declares
+    and ignores the rest: a misspelt parameter in a scene would pass unseen. A file of our own
+    puts the node's own names under its name (refused by the node when it does not declare
+    them) and only the scene's shared ones under `/**`, as RosGraph and `muaori run` do."""
     scene = load_scene(scene_spec)
+    files = []
+    for name, executable, parameters in _node_specs(scene, tour, time_scale):
+        path = folder / f"{name}.params.yaml"
+        path.write_text(dump_parameters(node_parameter_document(scene, name, parameters)))
+        files.append((name, executable, path))
+    return files
+
+
+def _node_specs(scene, tour: bool, time_scale: float) -> list[tuple[str, str, dict[str, Any]]]:
     if scene.hardware == "twins":
         raise SceneError(f"scene {scene.name}: the in-process serial twins exist only under "
                          "`muaori run`; launch a sim or serial scene")
@@ -78,10 +101,11 @@ def scene_launch_description(default_scene: str):
             scale = float(LaunchConfiguration("time_scale").perform(context))
         except ValueError:
             raise SceneError("launch argument time_scale must be a number") from None
+        folder = Path(tempfile.mkdtemp(prefix="muaori_launch_"))   # as launch_ros's own files
         return [Node(package=PACKAGE, executable=executable, name=name,
-                     parameters=[parameters], output="screen",
+                     parameters=[str(path)], output="screen",
                      additional_env={PARENT_ENV: str(os.getpid())})
-                for name, executable, parameters in launch_node_specs(spec, tour, scale)]
+                for name, executable, path in launch_parameter_files(spec, folder, tour, scale)]
 
     return LaunchDescription([
         DeclareLaunchArgument("scene", default_value=default_scene,

@@ -26,8 +26,8 @@ import yaml
 
 from .errors import SceneError
 from .runtime.lifeline import child_environment
-from .runtime.params import WILDCARD, dump_parameters
-from .scene import load_scene, scene_nodes
+from .runtime.params import dump_parameters
+from .scene import load_scene, node_parameter_document, scene_nodes
 
 
 @dataclass
@@ -38,9 +38,15 @@ class NodeProcess:
     log_path: Path
     process: subprocess.Popen | None = None
     exit_code: int | None = None
+    log_start: int = 0       # where this run's part of the log file begins (a restart appends)
 
     def log(self) -> str:
-        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+        """What this run of the node has logged (a restarted node's earlier runs stay in the file)."""
+        if not self.log_path.exists():
+            return ""
+        with self.log_path.open("rb") as log:
+            log.seek(self.log_start)
+            return log.read().decode(errors="replace")
 
 
 def node_command(kind: str, name: str, params_file: Path | None = None,
@@ -67,6 +73,7 @@ class RosGraph:
     extra_nodes: tuple[tuple[str, str, dict[str, Any]], ...] = ()
     env: dict[str, str] | None = None
     cwd: Path | None = None            # where the node processes start (None: here)
+    overwrite: bool = False            # replace the logs of an earlier graph in `folder`
     nodes: list[NodeProcess] = field(default_factory=list)
 
     def plan(self) -> list[NodeProcess]:
@@ -74,9 +81,11 @@ class RosGraph:
         scene = load_scene(self.scene)
         if scene.hardware == "twins":
             raise SceneError(f"scene {scene.name}: the serial twins exist only under `muaori run`")
+        chosen = [n for n in scene_nodes(scene) if self.only is None or n[0] in self.only]
+        if not self.nodes and not self.overwrite:
+            self._refuse_earlier_logs([name for name, _, _ in chosen + list(self.extra_nodes)])
         self.folder.mkdir(parents=True, exist_ok=True)
         planned = []
-        chosen = [n for n in scene_nodes(scene) if self.only is None or n[0] in self.only]
         for name, kind, parameters in chosen + list(self.extra_nodes):
             parameters = {**parameters, **self.overrides.get(name, {})}
             if self.time_scale is not None:
@@ -84,15 +93,18 @@ class RosGraph:
                     parameters.update(publish_clock=True, time_scale=float(self.time_scale))
                 else:
                     parameters["use_sim_time"] = True
-            # the scene's shared names under `/**`, as a shared file gives them: each node takes
-            # those it declares, and refuses only a name addressed to it that it does not
-            shared = {k: v for k, v in parameters.items() if k in scene.shared_parameters}
-            own = {k: v for k, v in parameters.items() if k not in shared}
             params_file = self.folder / f"{name}.params.yaml"
-            params_file.write_text(dump_parameters({WILDCARD: shared, name: own} if shared else {name: own}))
+            params_file.write_text(dump_parameters(node_parameter_document(scene, name, parameters)))
             planned.append(NodeProcess(name, kind, node_command(kind, name, params_file),
                                        self.folder / f"{name}.log"))
         return planned
+
+    def _refuse_earlier_logs(self, names: list[str]) -> None:
+        """A folder holding an earlier graph's node logs is not written over unless asked."""
+        earlier = [f"{name}.log" for name in names if (self.folder / f"{name}.log").exists()]
+        if earlier:
+            raise SceneError(f"{self.folder} holds the logs of an earlier graph ({', '.join(earlier)}): "
+                             "give the graph another folder, or overwrite=True to replace them")
 
     def start(self) -> "RosGraph":
         self.nodes = self.plan()
@@ -100,13 +112,17 @@ class RosGraph:
             self._launch(node)
         return self
 
-    def _launch(self, node: NodeProcess) -> None:
+    def _launch(self, node: NodeProcess, mode: str = "w") -> None:
         # each node ends with this process, whatever ends it (runtime.lifeline)
         env = child_environment(self.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         # rclpy prints its log lines to stderr; line-buffered so a killed node keeps them
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
-        with node.log_path.open("w") as log:
+        with node.log_path.open(mode) as log:
+            if mode == "a":
+                log.write(f"--- {node.name} restarted: {' '.join(node.command[1:])}\n")
+                log.flush()
+            node.log_start = log.tell()
             # own process group: a signal reaches a node only when it is sent to it
             node.process = subprocess.Popen(node.command, stdout=log, stderr=subprocess.STDOUT,
                                             env=env, cwd=self.cwd, start_new_session=True)
@@ -123,7 +139,7 @@ class RosGraph:
         for index, node in enumerate(self.nodes):
             if node.name in fresh:
                 self.nodes[index] = fresh[node.name]
-                self._launch(fresh[node.name])
+                self._launch(fresh[node.name], mode="a")     # the first run's log is kept
         return codes
 
     def node(self, name: str) -> NodeProcess:

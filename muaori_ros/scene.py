@@ -232,3 +232,13 @@ def scene_nodes(scene: Scene) -> list[tuple[str, str, dict[str, Any]]]:
     """(node name, executable, parameters) for every node the scene starts: what the launch
     files hand to launch_ros and what `muaori run` builds in-process."""
     return [(node.name, node.kind.name, dict(node.parameters)) for node in scene.nodes]
+
+
+def node_parameter_document(scene: Scene, name: str, parameters: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """One node's parameters as a ROS parameter file gives them: the scene's shared names under
+    `/**` (each node takes those it declares, as from config/params/stack.yaml), the rest
+    under the node's own name, so a misspelt name of its own is refused by the node."""
+    from .runtime.params import WILDCARD
+    shared = {k: v for k, v in parameters.items() if k in scene.shared_parameters}
+    own = {k: v for k, v in parameters.items() if k not in shared}
+    return {WILDCARD: shared, name: own} if shared else {name: own}

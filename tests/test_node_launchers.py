@@ -104,3 +104,30 @@ def test_every_launched_node_gets_the_shared_parameters():
     for name, _, parameters in launch_node_specs("demo"):
         assert parameters["tube_resistance_kpa_per_ml_min"] == pytest.approx(0.106917), name
         assert parameters["busy_policy"] == "preempt"
+
+
+def test_a_launched_nodes_own_parameters_are_addressed_to_it_so_a_typo_is_refused(tmp_path):
+    """launch_ros would put a dict of parameters under `/**`, where a misspelt name passes
+    unseen; the launch files hand each node a file with its own names under its name."""
+    import yaml
+    from muaori_ros.launching import launch_parameter_files
+    scene = tmp_path / "typo.yaml"
+    scene.write_text((ROOT / "config/scenes/demo.yaml").read_text().replace(
+        "      mode: quasi-static", "      mode: quasi-static\n      noise_kpaa: 0.2"))
+    files = {name: path for name, _, path in launch_parameter_files(str(scene), tmp_path)}
+    sim = yaml.safe_load(files["sim"].read_text())
+    assert sim["sim"]["ros__parameters"]["noise_kpaa"] == 0.2
+    assert "noise_kpaa" not in sim["/**"]["ros__parameters"]
+    assert sim["/**"]["ros__parameters"]["tube_resistance_kpa_per_ml_min"] == pytest.approx(0.106917)
+    planner = yaml.safe_load(files["planner"].read_text())
+    assert planner["planner"]["ros__parameters"]["target_states"] == "01"
+
+
+def test_a_graph_does_not_write_over_the_logs_of_an_earlier_one(tmp_path):
+    from muaori_ros.errors import SceneError
+    from muaori_ros.ros_graph import RosGraph
+    (tmp_path / "sim.log").write_text("an earlier run's log\n")
+    with pytest.raises(SceneError, match="holds the logs of an earlier graph \\(sim.log\\)"):
+        RosGraph("paper_2unit", tmp_path).plan()
+    assert (tmp_path / "sim.log").read_text() == "an earlier run's log\n"
+    assert {n.name for n in RosGraph("paper_2unit", tmp_path, overwrite=True).plan()} >= {"sim", "planner"}
