@@ -107,7 +107,14 @@ def test_the_twins_scene_runs_the_real_drivers_end_to_end(tmp_path):
     # The run ends on a condition, not a wall-clock budget: the sweep reverses on the
     # pressure the real sensor driver reads and finishes when it is back at 0 kPa, however
     # slowly a loaded machine serves the twins (the scene's 40 s is only a backstop).
-    report = muaori("run", "twins", "--out", tmp_path / "tw", "--json", timeout=300,
+    # With both cores busy a reading came 1.19 s after the one before and the pump's 1 s
+    # stale-pressure limit stopped the run, as it must (the limit is tested on its own,
+    # test_pump_guard): here it has the 3 s the serial-ports test gives it. (The twins on the
+    # graph's own clock, `twin_clock: simulated`, took 114 s here against 24 s.)
+    scene = yaml.safe_load((ROOT / "config" / "scenes" / "twins.yaml").read_text())
+    scene["nodes"]["pump"]["parameters"]["stale_pressure_s"] = 3.0
+    (tmp_path / "twins.yaml").write_text(yaml.safe_dump(scene))
+    report = muaori("run", tmp_path / "twins.yaml", "--out", tmp_path / "tw", "--json", timeout=300,
                     check_json=True)
     assert report["hardware"] == "twins" and report["stopped"] == "sweep finished"
     commands = [msgs.read_pump_command(m.decode()) for m in read_bag(report["bag"])
