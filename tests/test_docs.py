@@ -78,8 +78,9 @@ NOT_RUN = [
     ("ros2-install.md", "ros2 launch", ROS_TOOLS),
     ("running.md", "muaori run paper_3unit", "three legs and a rowing stroke: 14 s of CPU here, a "
      "third of this file's share of CI; its plan, `muaori plan paper_3unit ... --cycles 3`, runs"),
-    ("running.md", "muaori run twins", "tests/test_scene_run.py::test_the_twins_scene_runs_the_real_"
-     "drivers_end_to_end runs it (with --out and --json): 20 s of wall clock"),
+    ("running.md", "muaori run twins", "20 s of wall clock; tests/test_scene_run.py::test_the_twins_"
+     "scene_runs_the_real_drivers_end_to_end runs the scene (its stale-pressure limit widened to 3 s "
+     "for a loaded machine)"),
 ]
 NOT_RUN_PROGRAMS = {("ros2-install.md", "# start_graph.py"): "a ROS 2 graph of five processes "
                     "(tests/test_ros_graph.py runs RosGraph); compiled here"}
