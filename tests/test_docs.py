@@ -292,6 +292,12 @@ def shown_outputs(page: Path) -> dict[str, list[str]]:
     return found
 
 
+# serve-sim, bound to this process: if pytest dies without its finally, the kernel sends the
+# server SIGINT, its Ctrl-C (muaori_ros.runtime.lifeline).
+SERVE = ("import signal, sys; from muaori_ros.runtime.lifeline import bind_to_parent; "
+         "bind_to_parent(signal.SIGINT); from muaori_ros.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
 class SimulatedDevices:
     """serve-sim as the page starts it: in the background until the next one or the page's end."""
 
@@ -299,9 +305,11 @@ class SimulatedDevices:
         self.process = None
 
     def start(self, words, folder: Path):
+        from muaori_ros.runtime.lifeline import child_environment
         self.stop()
-        self.process = subprocess.Popen([sys.executable, "-m", "muaori_ros.cli"] + words, cwd=folder,
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.process = subprocess.Popen([sys.executable, "-c", SERVE] + words, cwd=folder,
+                                        env=child_environment(), stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)
         links = [Path(words[words.index(flag) + 1]) for flag in ("--pump-link", "--sensor-link")]
         deadline = time.monotonic() + 120
         while not all(link.exists() for link in links):
