@@ -230,6 +230,24 @@ def test_a_run_of_rate_changes_acknowledged_with_the_last_polls_volume_is_anchor
     assert [track.volume_ml(t) for t in times] == pytest.approx(true, abs=1e-12)
 
 
+def test_a_run_starts_at_the_flow_command_its_late_status_answers():
+    # A serial driver's status reports the start 0.1 s after the command (the pump ran from
+    # the command: the status's volume says so): the rate steps at the command, not the stamp.
+    from muaori_ros.io.pump_log import PumpVolumeTrack
+    rate = 20.0 / 60.0
+    statuses = [_status(0.0, "idle", 0.0, 1.0), _status(1.1, "infusing", 20.0, 1.0 + 0.1 * rate),
+                _status(1.2, "infusing", 20.0, 1.0 + 0.2 * rate)]
+    track = PumpVolumeTrack(statuses, flow_commands=[(1.0, 20.0)])
+    assert [track.volume_ml(t) for t in (0.95, 1.0, 1.05, 1.1, 1.2)] == pytest.approx(
+        [1.0, 1.0, 1.0 + 0.05 * rate, 1.0 + 0.1 * rate, 1.0 + 0.2 * rate], abs=1e-12)
+    assert track.mean_flow_ml_min(0.9, 1.0) == 0.0
+    assert track.mean_flow_ml_min(1.0, 1.1) == pytest.approx(20.0)
+    assert track.mean_flow_ml_min(0.95, 1.05) == pytest.approx(10.0)
+    # a command the status does not answer (another rate) moves nothing before the status
+    other = PumpVolumeTrack(statuses, flow_commands=[(1.0, 5.0)])
+    assert other.volume_ml(1.05) == 1.0 and other.mean_flow_ml_min(1.0, 1.09) == 0.0
+
+
 def test_bag_readings_before_the_first_pump_status_are_counted_apart_and_not_warned_about(
         tmp_path, caplog):
     import logging

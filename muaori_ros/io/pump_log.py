@@ -338,19 +338,30 @@ def settle_stale_volumes(statuses: list, stop_times_s=()) -> list:
     return settled
 
 
+# A flow command starts the run a later status reports when their rates agree this closely.
+COMMAND_RATE_TOLERANCE = 0.01
+
+
 class PumpVolumeTrack:
     """Pumped volume at any time from a recording's pump statuses and commands.
 
     Between statuses the pump runs at the last status's rate, but not past what the
     recording says ended that run: a stop command (the pump stops when told to, however slow
     its status stream), or a next status that finds the pump stopped at a volume (the run
-    ended there, whenever in between it did)."""
+    ended there, whenever in between it did). Likewise a run starts when it was commanded:
+    a status that reports a new run (a start, a reversal, a new rate) answers the flow
+    command sent since the status before it, at that command's rate, and the pump ran from
+    the command on (a driver's status arrives a poll or a reply after the pump stepped: taken
+    from its stamp, every start would come a sample late, and the tube's step R dq with it).
+    From the command to that status the volume goes straight from where the old run left it
+    to the status's own."""
 
-    def __init__(self, statuses: list, stop_times_s=()):
+    def __init__(self, statuses: list, stop_times_s=(), flow_commands=()):
         self._stops = np.sort(np.asarray(list(stop_times_s), float))
         self.statuses = settle_stale_volumes(sorted(statuses, key=lambda status: status.t_s),
                                              self._stops)
         self._t = np.array([status.t_s for status in self.statuses])
+        self._run_starts = _commanded_starts(self.statuses, sorted(flow_commands))
 
     @property
     def start_s(self) -> float:
@@ -362,8 +373,19 @@ class PumpVolumeTrack:
 
     def volume_and_flow(self, t_s: float) -> tuple[float, float]:
         """Net pumped volume (mL) at `t_s` and the pump's rate then (mL/min): the status's
-        running rate, 0 once a stop or the next status's stopped volume ended the run."""
+        running rate, 0 once a stop or the next status's stopped volume ended the run; from a
+        command that started the next status's run, the run towards that status."""
         k = int(np.searchsorted(self._t, t_s, side="right")) - 1
+        start = self._run_starts.get(k + 1)
+        if start is not None and t_s >= start:
+            begin = self._carried(k, start)[0]
+            end_t, end = self._t[k + 1], self.statuses[k + 1].pumped_volume_ml
+            fraction = (t_s - start) / (end_t - start)
+            return begin + (end - begin) * fraction, units.flow_ml_min(end - begin, end_t - start)
+        return self._carried(k, t_s)
+
+    def _carried(self, k: int, t_s: float) -> tuple[float, float]:
+        """Status k's volume and rate carried forward to `t_s` (see volume_and_flow)."""
         status = self.statuses[k]
         flow = running_flow_ml_min(status)
         if flow == 0.0:
@@ -390,14 +412,35 @@ class PumpVolumeTrack:
         for the part of the interval after it."""
         if not t1_s > t0_s:
             return self.volume_and_flow(t1_s)[1]
+        starts = np.array(list(self._run_starts.values()), float)
         inside = np.concatenate([self._t[(self._t > t0_s) & (self._t < t1_s)],
-                                 self._stops[(self._stops > t0_s) & (self._stops < t1_s)]])
+                                 self._stops[(self._stops > t0_s) & (self._stops < t1_s)],
+                                 starts[(starts > t0_s) & (starts < t1_s)]])
         edges = np.concatenate([[t0_s], np.sort(inside), [t1_s]])
         total = 0.0
         for a, b in zip(edges[:-1], edges[1:]):
             if b > a:
                 total += (b - a) * self.volume_and_flow(0.5 * (a + b))[1]
         return total / (t1_s - t0_s)
+
+
+def _commanded_starts(statuses: list, flow_commands: list) -> dict[int, float]:
+    """{index of a status that reports a new run: the time of the flow command that started
+    it} (the latest command between it and the status before it at the status's rate; a
+    status with no such command keeps its own stamp)."""
+    times = np.array([t for t, _ in flow_commands], float)
+    starts = {}
+    for i in range(1, len(statuses)):
+        before, here = statuses[i - 1], statuses[i]
+        rate = running_flow_ml_min(here)
+        if rate == 0.0 or (here.state, rate) == (before.state, running_flow_ml_min(before)):
+            continue
+        first, last = np.searchsorted(times, [before.t_s, here.t_s], side="right")
+        for t, flow in reversed(flow_commands[first:last]):
+            if t < here.t_s and abs(flow - rate) <= COMMAND_RATE_TOLERANCE * abs(rate):
+                starts[i] = float(t)
+                break
+    return starts
 
 
 def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
@@ -422,6 +465,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
     pressures: list[tuple[int, float, float]] = []    # (order, t, kPa)
     statuses: list = []                                 # messages.PumpStatus
     stop_times: list[float] = []
+    flow_commands: list[tuple[float, float]] = []
     result = PumpLog([], origin=source)
 
     def skip(number: int, kind: str, reason: str) -> None:
@@ -440,6 +484,8 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
         if logged.topic == command_topic:
             if command.mode == "stop":
                 stop_times.append(command.t_s)
+            elif command.mode == "flow":
+                flow_commands.append((command.t_s, command.flow_ml_min))
         elif logged.topic == pressure_topic:
             reading = messages.read_gauge_pressure(message)
             if not reading.valid:
@@ -456,7 +502,7 @@ def read_pump_bag(path: str | Path, pressure_topic: str | None = None,
                 statuses.append(status)
     if not statuses:
         raise LogError(f"bag {source}: no pump status on {status_topic}: the pumped volume is unknown")
-    track = PumpVolumeTrack(statuses, stop_times)
+    track = PumpVolumeTrack(statuses, stop_times, flow_commands)
     previous_t = None
     for number, t, p in sorted(pressures, key=lambda item: item[1]):
         if t < track.start_s:
