@@ -14,11 +14,16 @@
    `muaori characterise --refit ... --tip-track ...` fits the keys from it: their error
    against the truth.
 4. Closed loop: for targets the true modules can reach, the planner, estimator and
-   sequencer run on new specimens of the batch (seeds the characterisation never saw), once
-   with the shipped library and once with each characterised one (on the simulator, with
-   its keys from tracking, and on the serial twins where they ran): the true tip's error at
-   the end of each leg and the error of the planner's predicted time against the time the
-   leg took.
+   sequencer run on the specimens characterised first and on `--new-specimens` new ones of
+   the batch (seeds the characterisation never saw), once with the shipped library, once with
+   each characterised one (on the simulator, with its keys from tracking, and on the serial
+   twins where they ran) and once with the batch's own hidden library (the best any library
+   of a type's means can do: what is left is each specimen's own departure from its type):
+   the true tip's error at the end of each leg (each unit's keys at its own thresholds:
+   sim_driver.tracker) and the error of the planner's predicted time against the time the
+   leg took and against its pumping. A specimen's cavity departs from the type's by its
+   spread (3 % in compliance, one sigma), so one specimen decides nothing: the new ones are
+   summarised together.
 
 Prints the tables and writes bench/results/characterise.json.
 
@@ -124,7 +129,7 @@ def key_errors(report: dict, batch_actuator, type_name: str) -> list[dict]:
 def closed_loop(design: str, batch: Path, library: str, target_mm, seed: int, out: Path) -> dict:
     """One leg to a target on a specimen, the nodes on `library` (sim_driver.batch)."""
     report = run_scene(closed_loop_scene(design, batch, library, target_mm, seed), out)
-    return leg_outcome(report, load_actuator(design, str(batch)), target_mm, FLOW_ML_MIN)
+    return leg_outcome(report, load_actuator(design, str(batch)), target_mm, FLOW_ML_MIN, seed)
 
 
 def targets_for(design: str, batch: Path, count: int, seed: int):
@@ -157,6 +162,8 @@ def main() -> None:
                         help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
                              "fits only (they run on the wall clock: do not nice them on a busy machine)")
     parser.add_argument("--targets", type=int, default=4)
+    parser.add_argument("--new-specimens", type=int, default=8,
+                        help="closed loop: new specimens of the batch each target is driven on")
     parser.add_argument("--twins-library", default=None,
                         help="sim part: also drive the closed loop on this library characterised on the "
                              "serial twins (a --part twins run's twins/library.yaml, same --batch-seed; --part all uses its own)")
@@ -204,9 +211,10 @@ def main() -> None:
     tracks = []
     for k in range(args.specimens):
         specimen = f"S{k + 1}"
+        units = specimen_truth(batch_actuator, first_seed + k).thresholds_kpa
         tracks.append(write_tip_track(batch_actuator, work / "sim" / specimen / "bag",
                                       work / f"tip_{specimen}.csv", tube_resistance_kpa_s_per_ml=TUBE_R,
-                                      offset_s=0.37, seed=k))
+                                      unit_thresholds_kpa=units, offset_s=0.37, seed=k))
     keyed = characterise([args.design, "--refit", str(work / "sim"), "--out", str(work / "keys"),
                           *sum((["--tip-track", str(t)] for t in tracks), [])])
     key_rows = key_errors(keyed, batch_actuator, type_name)
@@ -215,7 +223,7 @@ def main() -> None:
                            ("error", "+.3f"), ("shipped error", "+.3f")])
 
     libraries = {"shipped": "", "characterised": str(work / "sim" / "library.yaml"),
-                 "characterised + keys": str(work / "keys" / "library.yaml")}
+                 "characterised + keys": str(work / "keys" / "library.yaml"), "batch truth": str(batch)}
     twins_library = Path(args.twins_library) if args.twins_library else work / "twins" / "library.yaml"
     # Each library drives the specimen it characterised first, and a new one of the batch: the
     # simulator's S1, the twins' S1 where they ran (the simulator builds the same draw from its
@@ -225,22 +233,25 @@ def main() -> None:
         libraries["characterised on twins"] = str(twins_library)
         specimens.append(("twins S1", twins_seed))
     loop_rows = []
+    new = [(f"new {j + 1}", first_seed + 900 + j) for j in range(args.new_specimens)]
     for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
-        for specimen, seed in specimens + [("new", first_seed + 900 + k)]:
+        for specimen, seed in specimens + new:
             for name, library in libraries.items():
                 folder = work / f"loop_{k}_{seed}_{name.replace(' ', '_').replace('+', 'k')}"
                 result = closed_loop(args.design, batch, library, target, seed, folder)
                 loop_rows.append({"target": k + 1, "specimen": specimen, "library": name, **result})
     print("\nclosed loop: the true tip's error at each leg's end, and the planner's predicted time "
-          "against the leg's time and against its pumping (its volume at the full rate)")
-    print_table(loop_rows, [("target", "d"), ("specimen", ""), ("library", ""), ("reached", ""),
+          "against the leg's time and against its pumping (its volume at the full rate); the "
+          "characterised specimens (the new ones are in the JSON)")
+    print_table([r for r in loop_rows if not r["specimen"].startswith("new")], [("target", "d"), ("specimen", ""), ("library", ""), ("reached", ""),
                             ("planned kPa", ".2f"), ("true kPa", ".2f"), ("tip error mm", ".3f"),
                             ("predicted s", ".1f"), ("took s", ".1f"), ("pumping s", ".1f"),
                             ("time error %", "+.1f"), ("pumping time error %", "+.1f")])
     summary = []
-    for specimen in [name for name, _ in specimens] + ["new"]:
+    for specimen in [name for name, _ in specimens] + [f"new ({len(new)})"]:
         for name in libraries:
-            rows = [r for r in loop_rows if r["library"] == name and r["specimen"] == specimen]
+            rows = [r for r in loop_rows if r["library"] == name and
+                    (r["specimen"] == specimen or specimen.startswith("new") and r["specimen"].startswith("new"))]
             summary.append({"specimen": specimen, "library": name, "legs": len(rows),
                             "mean tip error mm": float(np.mean([r["tip error mm"] for r in rows])),
                             "max tip error mm": float(np.max([r["tip error mm"] for r in rows])),

@@ -141,8 +141,9 @@ def closed_loop_scene(design: str, batch_library: str | Path, library: str, targ
     return replace(loaded, design=design, seed=seed, nodes=tuple(nodes))
 
 
-def leg_outcome(report: dict, truth: Actuator, target_mm, flow_ml_min: float) -> dict:
-    """A closed-loop run's first leg against the truth: the true tip's error at its end (mm),
+def leg_outcome(report: dict, truth: Actuator, target_mm, flow_ml_min: float, seed: int) -> dict:
+    """A closed-loop run's first leg against the truth (the batch, `truth`, and the specimen
+    the simulator built from it with `seed`): the true tip's error at its end (mm),
     and the planner's predicted seconds against the leg's own and against its pumping (the
     volume it moved at the full rate: the seconds the plan's volume stands for; the
     sequencer's slow approach to each set-point and its settling come on top, whatever the
@@ -153,6 +154,7 @@ def leg_outcome(report: dict, truth: Actuator, target_mm, flow_ml_min: float) ->
     start, end = leg["started_s"], leg["started_s"] + leg["seconds"]
     log = read_pump_bag(report["bag"])
     _, tip, cavity = true_tips(truth, report["bag"], [end], log=log,
+                               unit_thresholds_kpa=specimen_truth(truth, seed).thresholds_kpa,
                                tube_resistance_kpa_s_per_ml=PlantParameters().tube_resistance_kpa_s_per_ml)
     during = (log.t_s >= start) & (log.t_s <= end)
     pumped_s = float(np.sum(np.abs(np.diff(log.volume_ml[during])))) / flow_ml_min * 60.0

@@ -9,10 +9,16 @@ drop `R q`, R the simulator's own), through the library's forward model, with a 
 noise (`noise_mm` on each coordinate, `noise_deg` on the orientation) and its clock offset
 (`offset_s` added to its times: the tracker's clock is not the rig's). The CSV has the
 columns `muaori characterise --tip-track` reads.
+
+A key configuration is where a unit is at its snap (B just before its outward snap, C just
+after; E and F at its inward one), whatever pressure that unit snaps at: each unit's keys sit
+at its own thresholds (`unit_thresholds_kpa`, the plant's draw: `batch.specimen_truth`), not at
+its type's mean. A unit that snaps 1 kPa early has its panel out at C 1 kPa early.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +28,7 @@ from muaori_ros.io.bag import read_bag
 from muaori_ros.io.pump_log import read_pump_bag
 from muaori_ros.model.actuator import Actuator, interpolate_keys
 from muaori_ros.model.kinematics import compose_chains, face_angle_rad, module_transforms
+from muaori_ros.model.library import ModuleType
 
 
 def true_branches(bag: str | Path, n_units: int, t_s: np.ndarray) -> np.ndarray:
@@ -36,14 +43,26 @@ def true_branches(bag: str | Path, n_units: int, t_s: np.ndarray) -> np.ndarray:
     return branches
 
 
-def unit_poses(actuator: Actuator, branches: np.ndarray, pressures_kpa: np.ndarray):
-    """(rotations (m,3,3), tips (m,3)) with each unit on its own branch."""
+def unit_type(module_type: ModuleType, thresholds_kpa: tuple[float, float] | None) -> ModuleType:
+    """The module type with its keys B, C at the unit's own p+ and E, F at its own p-."""
+    if thresholds_kpa is None or not module_type.bistable:
+        return module_type
+    plus, minus = thresholds_kpa
+    pressures = {**module_type.key_pressures_kpa, "B": plus, "C": plus, "E": minus, "F": minus}
+    return replace(module_type, key_pressures_kpa=pressures)
+
+
+def unit_poses(actuator: Actuator, branches: np.ndarray, pressures_kpa: np.ndarray,
+               unit_thresholds_kpa=None):
+    """(rotations (m,3,3), tips (m,3)) with each unit on its own branch, its keys at its own
+    thresholds ((p+, p-) per unit; None: at its type's means)."""
     m, n = branches.shape
     keys = np.empty((m, n, 3))
     for k, module_type in enumerate(actuator.module_types):
+        own = unit_type(module_type, None if unit_thresholds_kpa is None else unit_thresholds_kpa[k])
         for b in np.unique(branches[:, k]):
             on = branches[:, k] == b
-            keys[on, k] = interpolate_keys(module_type, int(b), pressures_kpa[on])
+            keys[on, k] = interpolate_keys(own, int(b), pressures_kpa[on])
     chirality = np.array([mod.chirality for mod in actuator.design], dtype=float)
     faces = np.array([face_angle_rad(mod.face) if mod.face else 0.0 for mod in actuator.design])
     bent = np.array([mod.face is not None for mod in actuator.design], dtype=float)
@@ -68,25 +87,27 @@ def _quaternions(rotation: np.ndarray) -> np.ndarray:
 
 
 def true_tips(actuator: Actuator, bag: str | Path, times_s, *, tube_resistance_kpa_s_per_ml: float,
-              log=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              unit_thresholds_kpa, log=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rotations, tips mm, cavity pressures kPa) the simulated actuator had at `times_s`:
-    every unit on its true branch, at the reading less the tube's drop."""
+    every unit on its true branch, its keys at its own thresholds, at the reading less the
+    tube's drop."""
     log = read_pump_bag(bag) if log is None else log
     t = np.asarray(times_s, dtype=float)
     flow = np.interp(t, log.t_s, log.flow_ml_min if log.flow_ml_min is not None else np.zeros(len(log)))
     cavity = np.interp(t, log.t_s, log.pressure_kpa) - tube_resistance_kpa_s_per_ml * flow / 60.0
-    rotation, tip = unit_poses(actuator, true_branches(bag, len(actuator.design), t), cavity)
+    rotation, tip = unit_poses(actuator, true_branches(bag, len(actuator.design), t), cavity,
+                               unit_thresholds_kpa)
     return rotation, tip, cavity
 
 
 def write_tip_track(actuator: Actuator, bag: str | Path, path: str | Path, *,
-                    tube_resistance_kpa_s_per_ml: float, period_s: float = 0.1,
+                    tube_resistance_kpa_s_per_ml: float, unit_thresholds_kpa, period_s: float = 0.1,
                     noise_mm: float = 0.1, noise_deg: float = 0.1, offset_s: float = 0.0,
                     orientation: bool = True, seed: int = 0) -> Path:
     """The tracker's CSV for a simulated run (see the module docstring)."""
     log = read_pump_bag(bag)
     t = np.arange(math.ceil(log.t_s[0] / period_s), math.floor(log.t_s[-1] / period_s) + 1) * period_s
-    rotation, tip, _ = true_tips(actuator, bag, t, log=log,
+    rotation, tip, _ = true_tips(actuator, bag, t, log=log, unit_thresholds_kpa=unit_thresholds_kpa,
                                  tube_resistance_kpa_s_per_ml=tube_resistance_kpa_s_per_ml)
     rng = np.random.default_rng(seed)
     tip = tip + rng.normal(0.0, noise_mm, tip.shape)

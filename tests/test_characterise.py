@@ -200,3 +200,30 @@ def test_the_operator_speaks_on_the_streams_of_the_moment_it_is_made(monkeypatch
     monkeypatch.setattr("sys.stderr", now)
     Operator("sim").say("specimen S1")
     assert now.getvalue() == "muaori characterise: specimen S1\n"
+
+
+def test_a_tracked_unit_reaches_its_keys_at_its_own_thresholds(library_data):
+    """The tracker twin's truth: a unit that snaps 1.2 kPa early is at key B just before its
+    own p+ and at C just after it, not at the type's mean (sim_driver.tracker)."""
+    from sim_driver.tracker import unit_poses
+    act = actuator("[3//1]", library_data)
+    module_type = act.module_types[0]
+    own = (module_type.p_plus.mean_kpa - 1.2, module_type.p_minus.mean_kpa + 0.8)
+    branches = np.array([[0], [1], [1], [0]])
+    pressures = np.array([own[0], own[0], own[1], own[1]])
+    _, tips = unit_poses(act, branches, pressures, [own])
+    for i, key in enumerate(["B", "C", "E", "F"]):
+        at_mean = act.pose(int(branches[i, 0]), act.module_types[0].key_pressures_kpa[key]).tip_mm
+        assert tips[i] == pytest.approx(at_mean, abs=1e-9), key
+    _, at_type = unit_poses(act, branches, pressures)
+    assert np.linalg.norm(at_type[0] - tips[0]) > 0.01   # the type's keys put B 1.2 kPa later
+
+
+def test_the_key_fit_puts_each_specimens_keys_at_its_own_measured_thresholds(library_data):
+    from types import SimpleNamespace
+    from muaori_ros.characterise.key_poses import specimen_thresholds
+    act = actuator("[3//1]", library_data)
+    seen = {"plus": ThresholdEstimate(25.0, 0.1, 3), "minus": ThresholdEstimate(None, None, 0)}
+    log = SimpleNamespace(thresholds={3: seen})
+    assert specimen_thresholds(act, log, {"3": (26.5, -21.0)}) == {"3": (25.0, -21.0)}
+    assert specimen_thresholds(act, SimpleNamespace(thresholds={}), {"3": (26.5, -21.0)}) == {"3": (26.5, -21.0)}

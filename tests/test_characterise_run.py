@@ -118,7 +118,7 @@ def test_every_verb_takes_the_measured_library(characterised, capsys, tmp_path):
 def leg_errors(batch, library, target_mm, seed, out):
     """One closed-loop leg: (true tip error mm, |predicted time over the leg's pumping - 1|)."""
     report = run_scene(closed_loop_scene(DESIGN, batch, library, target_mm, seed), out)
-    outcome = leg_outcome(report, load_actuator(DESIGN, str(batch)), target_mm, FLOW_ML_MIN)
+    outcome = leg_outcome(report, load_actuator(DESIGN, str(batch)), target_mm, FLOW_ML_MIN, seed)
     return outcome["tip error mm"], abs(outcome["pumping time error %"])
 
 

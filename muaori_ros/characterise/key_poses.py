@@ -10,7 +10,9 @@ Each tracked sample is put against the log's cavity pressure and state at its ti
 (samples where a group is caught half-way, or the tube is relaxing, are left out) and the
 keys are fitted by least squares (scipy) to the library's own forward model: the key values
 interpolated linearly in pressure between the key pressures (A and D at 0, B and C at the
-measured p+, E and F at the measured p-) through the hinge kinematics. Only what the
+specimen's own measured p+, E and F at its own p-: a key is the configuration at the snap,
+so a specimen that snaps 1 kPa early reaches it 1 kPa early; the type's mean over specimens
+stands in where a specimen showed no snap) through the hinge kinematics. Only what the
 tracking can tell is fitted: a single module's twist does not move its tip, so without
 orientation its phi keys keep the prior library's values (and are said to). The residuals
 (tip position, mm; orientation, deg) are reported per key, over the samples nearest it.
@@ -168,6 +170,21 @@ class _KeyModel:
 
     def poses(self, x: np.ndarray, states: np.ndarray, pressures: np.ndarray):
         return self.actuator_for(x).poses(states, pressures)
+
+
+def specimen_thresholds(actuator: Actuator, log: SpecimenLog,
+                        type_means: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """Per bistable type, the (p+, p-) this specimen snapped at (its calibration's means over
+    its cycles), each side the type's mean in `type_means` where the specimen saw none."""
+    out = dict(type_means)
+    for group in actuator.diagram.groups:
+        own = log.thresholds.get(group.delta_mm, {})
+        name = str(group.delta_mm)
+        fallback = type_means.get(name, (group.p_plus.mean_kpa, group.p_minus.mean_kpa))
+        sides = [own[side].mean_kpa if side in own and own[side].n > 0 and own[side].mean_kpa is not None
+                 else default for side, default in zip(("plus", "minus"), fallback)]
+        out[name] = (float(sides[0]), float(sides[1]))
+    return out
 
 
 def fit_keys(actuator: Actuator, log: SpecimenLog, track: TipTrack,

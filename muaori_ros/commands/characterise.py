@@ -220,7 +220,7 @@ def _run_summary(run) -> dict:
 def _fit_and_write(args, actuator, scene, settings, runs_dir: Path, ids, operator) -> int:
     from ..characterise.fits import fit_curves, fit_types, stack_rest_volume_ml
     from ..characterise.figure import table_rows, write_figure
-    from ..characterise.key_poses import fit_keys, read_tip_track, summarise_keys
+    from ..characterise.key_poses import fit_keys, read_tip_track, specimen_thresholds, summarise_keys
     from ..characterise.measured_library import (measured_library_data, provenance_record,
                                                  write_measured_library)
     from ..characterise.session import describe_rig
@@ -239,7 +239,8 @@ def _fit_and_write(args, actuator, scene, settings, runs_dir: Path, ids, operato
     if tracks:
         thresholds = {name: (fit.thresholds["plus"].mean_kpa, fit.thresholds["minus"].mean_kpa)
                       for name, fit in fits.items() if {"plus", "minus"} <= set(fit.thresholds)}
-        key_fits = [fit_keys(actuator, log, track, thresholds) for log, track in zip(logs, tracks)]
+        key_fits = [fit_keys(actuator, log, track, specimen_thresholds(actuator, log, thresholds))
+                    for log, track in zip(logs, tracks)]
         for name, fit in fits.items():
             fit.keys = summarise_keys(key_fits, name)
             _clip_bends(fit, actuator.library.theta_max_deg)
