@@ -18,7 +18,6 @@ its type's mean. A unit that snaps 1 kPa early has its panel out at C 1 kPa earl
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,6 @@ from muaori_ros.io.bag import read_bag
 from muaori_ros.io.pump_log import read_pump_bag
 from muaori_ros.model.actuator import Actuator, interpolate_keys
 from muaori_ros.model.kinematics import compose_chains, face_angle_rad, module_transforms
-from muaori_ros.model.library import ModuleType
 
 
 def true_branches(bag: str | Path, n_units: int, t_s: np.ndarray) -> np.ndarray:
@@ -43,15 +41,6 @@ def true_branches(bag: str | Path, n_units: int, t_s: np.ndarray) -> np.ndarray:
     return branches
 
 
-def unit_type(module_type: ModuleType, thresholds_kpa: tuple[float, float] | None) -> ModuleType:
-    """The module type with its keys B, C at the unit's own p+ and E, F at its own p-."""
-    if thresholds_kpa is None or not module_type.bistable:
-        return module_type
-    plus, minus = thresholds_kpa
-    pressures = {**module_type.key_pressures_kpa, "B": plus, "C": plus, "E": minus, "F": minus}
-    return replace(module_type, key_pressures_kpa=pressures)
-
-
 def unit_poses(actuator: Actuator, branches: np.ndarray, pressures_kpa: np.ndarray,
                unit_thresholds_kpa=None):
     """(rotations (m,3,3), tips (m,3)) with each unit on its own branch, its keys at its own
@@ -59,7 +48,7 @@ def unit_poses(actuator: Actuator, branches: np.ndarray, pressures_kpa: np.ndarr
     m, n = branches.shape
     keys = np.empty((m, n, 3))
     for k, module_type in enumerate(actuator.module_types):
-        own = unit_type(module_type, None if unit_thresholds_kpa is None else unit_thresholds_kpa[k])
+        own = module_type if unit_thresholds_kpa is None else module_type.keys_at(*unit_thresholds_kpa[k])
         for b in np.unique(branches[:, k]):
             on = branches[:, k] == b
             keys[on, k] = interpolate_keys(own, int(b), pressures_kpa[on])

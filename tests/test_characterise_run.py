@@ -155,8 +155,13 @@ def test_on_the_serial_twins_the_real_drivers_characterise_a_specimen(tmp_path):
     fitted = report["types"]["2"]
     assert load_library(tmp_path / "out" / "library.yaml").provenance["rig"]["hardware"] == "twins"
     assert "rest_volume_ml" not in fitted["cavity"] and not fitted["rest_volume_measured"]
-    # one snap each way at the pump's top rate, ten readings a second: 0.08 and 0.31 kPa off,
-    # the same on every run (the bench, 2 x 2 snaps at 20 mL/min, holds 0.2 kPa)
+    # one snap each way at the pump's top rate, ten readings a second: 0.08 and 0.31 kPa off
+    # the unit's mean, the same on every run. p-: 0.18 of it is that one snap's own scatter
+    # (the plant drew -16.09 kPa about the unit's -16.28), 0.13 the estimator placing the snap
+    # early (on the simulator at this rate every inward snap came 0.16 +- 0.01 kPa early, about
+    # a sample's worth; outward 0.04; half that at 20 readings a second): a bias of the
+    # detector's, not the sampling's scatter (0.04 kPa sd). The bench, 2 x 2 snaps at 20 mL/min,
+    # holds 0.2 kPa.
     assert abs(fitted["thresholds_kpa"]["plus"]["mean"] - truth["plus"]) < 0.5
     assert abs(fitted["thresholds_kpa"]["minus"]["mean"] - truth["minus"]) < 0.5
     assert fitted["cavity"]["compliance_ml_per_kpa"]["value"] == pytest.approx(truth["compliance_ml_per_kpa"], rel=0.05)

@@ -147,11 +147,8 @@ class _KeyModel:
         for module_type in actuator.module_types:
             if module_type.name in self.types:
                 continue
-            pressures = dict(module_type.key_pressures_kpa)
-            if module_type.name in thresholds:
-                plus, minus = thresholds[module_type.name]
-                pressures.update({"B": plus, "C": plus, "E": minus, "F": minus})
-            self.types[module_type.name] = replace(module_type, key_pressures_kpa=pressures)
+            own = thresholds.get(module_type.name)
+            self.types[module_type.name] = module_type.keys_at(*own) if own else module_type
         self.slots = [(name, key, f) for name, t in self.types.items() for key in t.keys for f in FIELDS]
 
     def start(self) -> np.ndarray:

@@ -16,7 +16,7 @@ draws each unit's curve from it), a `standard_error` and `n`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -85,6 +85,15 @@ class ModuleType:
     @property
     def bistable(self) -> bool:
         return self.delta_mm is not None
+
+    def keys_at(self, p_plus_kpa: float, p_minus_kpa: float) -> "ModuleType":
+        """This type with its keys at other thresholds (B, C at p+; E, F at p-): a key is the
+        configuration at the snap, wherever a unit or a specimen snaps."""
+        if not self.bistable:
+            return self
+        pressures = {**self.key_pressures_kpa, "B": p_plus_kpa, "C": p_plus_kpa,
+                     "E": p_minus_kpa, "F": p_minus_kpa}
+        return replace(self, key_pressures_kpa=pressures)
 
     def branch_table(self, branch: int) -> tuple[np.ndarray, np.ndarray]:
         """(pressures kPa (m,), key values (m, 3) as u_z mm, theta deg, phi deg) along a branch."""
