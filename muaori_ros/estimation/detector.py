@@ -337,6 +337,14 @@ class SnapDetector:
         dt = None if self._t is None else t_s - self._t
         if flow_ml_min is None or not math.isfinite(flow_ml_min):
             flow_ml_min = 0.0 if dt is None else (volume_ml - self._v) / dt * 60.0
+        # A pump span closing: the logged volume moves again. Across the span the pump's rate
+        # is what the volume gained over it (a frozen counter's jump is the volume pumped all
+        # along, not a flow of its one interval; a stall's restart gains one sample's worth),
+        # and that is the flow the tube has seen: its offset, and the span's pressures, are
+        # compensated with it. The closing sample's own interval is in no window.
+        catching_up = self._still_open is not None and volume_ml != self._v
+        if catching_up:
+            flow_ml_min = (volume_ml - self._v) / (t_s - self._still_open) * 60.0
         gap = dt is not None and self._period is not None and dt > cfg.gap_factor * self._period
         if dt is not None and not gap:
             self._period = dt if self._period is None else self._period + 0.02 * (dt - self._period)
@@ -346,15 +354,15 @@ class SnapDetector:
             if self._gap_since is None:
                 self._gap_since = self._last_used_t if self._last_used_t is not None else self._t
         # The flow that reaches the sensor through the tube's lag, and the cavity's pressure.
-        if dt is None or cfg.tube_tau_s <= 0:
+        if dt is None or cfg.tube_tau_s <= 0 or catching_up:
             self._flow_filtered = flow_ml_min
         else:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow_ml_min - self._flow_filtered)
         compensated = pressure_kpa - cfg.tube_resistance_kpa_per_ml_min * self._flow_filtered
         direction = 0 if abs(flow_ml_min) < cfg.min_flow_ml_min else (1 if flow_ml_min > 0 else -1)
-        catching_up = self._still_open is not None   # a frozen counter showing the volume again
-        if abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min) \
-                and not catching_up:
+        if catching_up:
+            self._settle_until = max(self._settle_until, t_s)
+        elif abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min):
             jump = cfg.tube_resistance_kpa_per_ml_min * abs(flow_ml_min - self._flow)
             self._last_change = t_s
             self._settle_until = max(self._settle_until, t_s + self._settle_s(jump))
@@ -371,8 +379,8 @@ class SnapDetector:
             self._noise.restart()
         found += self._check_still(t_s, volume_ml, pressure_kpa, moved)
         if self._still_open is not None:
-            low, high = self._still_range or (compensated, compensated)
-            self._still_range = (min(low, compensated), max(high, compensated))
+            low, high = self._still_range or (pressure_kpa, pressure_kpa)
+            self._still_range = (min(low, pressure_kpa), max(high, pressure_kpa))
         saturated = self._sweep is not None and \
             self._check_saturation(t_s, volume_ml, pressure_kpa, compensated)
         if direction == 0 or t_s <= self._settle_until or self._still_open is not None or saturated:
@@ -721,9 +729,11 @@ class SnapDetector:
         return []
 
     def _blind(self, start: float, end: float) -> None:
-        """A pump span: the pressures it covered are ones the test did not see."""
+        """A pump span: the pressures it covered are ones the test did not see (the readings
+        less the tube's offset at the span's rate: see push)."""
         if self._sweep is not None and self._still_range is not None:
-            low, high = self._still_range
+            offset = self.config.tube_resistance_kpa_per_ml_min * self._flow_filtered
+            low, high = (p - offset for p in self._still_range)
             self._sweep.summary.blind.append((low, high, start, end))
         self._still_range = None
 
