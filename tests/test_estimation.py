@@ -1,13 +1,14 @@
 """The estimator on short logs from two unlike generators: snaps found where they happened,
 nothing where the readings' model explains them, log problems named with their spans."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from muaori_ros.estimation.detector import DetectorConfig, SnapDetector
 from muaori_ros.estimation.readings import NoiseScales, interval_log_likelihood_ratio
-from tests.estimation_logs import (GENERATORS, Leg, clipped, replayed, short_log, with_frozen_count,
+from tests.estimation_logs import (GENERATORS, Leg, clipped, replayed, short_log,
                                    with_gap)
 
 ONE_SNAP = [Leg(30.0, 22.0), Leg(-30.0, 10.0)]      # past Delta 2's p+ (17.5 kPa) and back
@@ -133,13 +134,22 @@ def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold():
     assert result.thresholds[4]["plus"].n == 0
 
 
-def test_a_frozen_pump_counter_is_a_pump_problem_and_the_tube_is_not_fitted_across_it():
+def test_a_frozen_pump_counter_is_a_pump_problem_and_feeds_no_fit_and_no_event():
+    # The counter freezes 20 s and shows the volume again 3 s before the snap: its catch-up
+    # jump is no flow of one interval (it fed 25,000 mL/min into the tube's offset, and that
+    # sample into the snap's before-window: a threshold 22 kPa off), and the span's readings,
+    # taken with the pump running, carry the tube's offset (read as the cavity's pressure they
+    # passed Delta 2's threshold: an unseen snap "inside" the span).
     actuator, log = short_log("paper_2unit", [Leg(10.0, 22.0), Leg(-30.0, 10.0)], "sweep", seed=6)
-    log = with_frozen_count(log, 20.0, np.random.default_rng(1))
-    start, end = log.info["frozen"]
-    result = replayed(actuator, log)
-    (pump,) = [p for p in result.estimator.problems if p.kind == "pump"]
-    assert pump.start_s <= start + 0.1 and abs(pump.end_s - end) < 0.5
-    assert not any(pump.start_s <= e.snap.t_s <= pump.end_s + 2.0 for e in result.estimator.events
-                   if e.snap.earliest_t_s is None)
+    (truth,) = log.snaps
+    frozen = (log.t_s >= truth.t_s - 23.0) & (log.t_s < truth.t_s - 3.0)
+    volume = log.volume_ml.copy()
+    volume[frozen] = volume[np.flatnonzero(frozen)[0]]
+    result = replayed(actuator, replace(log, volume_ml=volume))
+    (pump,) = result.estimator.problems
+    assert pump.kind == "pump"
+    assert pump.start_s <= log.t_s[frozen][0] + 0.1 and abs(pump.end_s - log.t_s[frozen][-1]) < 0.5
     assert result.config.tube_resistance_kpa_per_ml_min == pytest.approx(0.1, rel=0.15)
+    (event,) = result.estimator.events
+    assert event.snap.earliest_t_s is None and abs(event.snap.t_s - truth.t_s) < 0.1
+    assert event.snap.pressure_before_kpa == pytest.approx(truth.let_go_kpa, abs=0.3)
