@@ -153,3 +153,37 @@ def test_a_frozen_pump_counter_is_a_pump_problem_and_feeds_no_fit_and_no_event()
     (event,) = result.estimator.events
     assert event.snap.earliest_t_s is None and abs(event.snap.t_s - truth.t_s) < 0.1
     assert event.snap.pressure_before_kpa == pytest.approx(truth.let_go_kpa, abs=0.3)
+
+
+def test_a_long_sweep_forgets_what_no_window_reaches_and_finds_the_same_snaps(monkeypatch):
+    from dataclasses import replace as with_settings
+
+    from muaori_ros.estimation import detector
+    from muaori_ros.estimation.estimator import run_estimator
+    from muaori_ros.estimation.replay import detector_config, pump_flow
+    from tests.estimation_logs import to_pump_log
+
+    actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], "sweep", seed=3)
+    pump_log = to_pump_log(log)
+    config, _ = detector_config(pump_log)
+    config = with_settings(config, max_window=64)       # windows short against the sweep
+    sizes = []
+    grow = detector._Sweep._grow
+    monkeypatch.setattr(detector._Sweep, "_grow", lambda sweep: (grow(sweep), sizes.append(len(sweep.t))))
+
+    def run(compact_rows):
+        monkeypatch.setattr(detector, "COMPACT_ROWS", compact_rows)
+        sizes.clear()
+        estimator = run_estimator(actuator, pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
+                                  config, flow_ml_min=pump_flow(pump_log)[0])
+        return estimator, max(sizes)
+    kept, kept_size = run(1 << 30)
+    forgetting, size = run(1024)
+    assert size <= 2048 < kept_size
+    assert len(forgetting.events) == len(kept.events) == 2
+    for a, b in zip(kept.events, forgetting.events):
+        assert (a.snap.index, a.snap.direction) == (b.snap.index, b.snap.direction)
+        assert b.snap.pressure_before_kpa == pytest.approx(a.snap.pressure_before_kpa, abs=1e-6)
+        assert b.snap.z == pytest.approx(a.snap.z, rel=1e-6)
+    extremes = [s.extreme_kpa for s in forgetting.detector.finished]
+    assert extremes == pytest.approx([s.extreme_kpa for s in kept.detector.finished], abs=1e-9)

@@ -85,6 +85,9 @@ COARSE_LSB = 0.5
 QUICK_SIGMAS = 3.0
 # Samples kept for the interval likelihood's check each side of a candidate.
 INTERVAL_WINDOW = 400
+# A sweep holding this many samples forgets those no window can reach any more, rather than
+# growing (a slow sweep on a fast sensor lasts hours: a 60 mL syringe at 0.05 mL/min, 1 kHz).
+COMPACT_ROWS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -202,6 +205,9 @@ class _Sweep:
         self.ref: tuple[float, float, float] | None = None
         self.missing_before: dict[int, float] = {}   # position -> time of the last used sample
         self.summary = SweepSummary(direction)
+        self.dropped = 0                # positions forgotten (drop)
+        self.v_first = 0.0              # the volume at the sweep's first sample
+        self.extreme_dropped: float | None = None   # the forgotten part's smoothed extreme
 
     def append(self, index: int, t: float, v: float, c: float, q: float, raw: float) -> None:
         n = self.n
@@ -209,6 +215,7 @@ class _Sweep:
             self._grow()
         if self.ref is None:
             self.ref = (v, c, q)
+            self.v_first = v
         if self._summed > n:       # a span cut the sweep back: the rows from n are rewritten
             self._summed = n
         self.t[n], self.v[n], self.c[n], self.q[n], self.raw[n], self.index[n] = t, v, c, q, raw, index
@@ -226,6 +233,26 @@ class _Sweep:
             np.cumsum(rows, axis=0, out=self._sums[lo + 1:hi + 1])
         self._summed = hi
         return self._sums
+
+    def drop(self, cut: int, width: int) -> None:
+        """Forget the positions below `cut`: the arrays shift down, the prefix sums are
+        re-based (windows use their differences), the forgotten part's extreme is kept."""
+        n = self.n
+        S = self.sums
+        head = _smoothed_extreme(self.c[:min(n, cut + width - 1)], self.direction, width)
+        if self.extreme_dropped is not None:
+            head = max(head, self.extreme_dropped) if self.direction > 0 else min(head, self.extreme_dropped)
+        self.extreme_dropped = head
+        keep = n - cut
+        for name in ("t", "v", "c", "q", "raw", "index"):
+            array = getattr(self, name)
+            array[:keep] = array[cut:n]
+        S[:keep + 1] = S[cut:n + 1] - S[cut]
+        self._summed = keep
+        self.n = keep
+        self.start = max(self.start - cut, 0)
+        self.missing_before = {k - cut: t for k, t in self.missing_before.items() if k >= cut}
+        self.dropped += cut
 
     def _grow(self) -> None:
         size = 2 * len(self.t)
@@ -410,9 +437,29 @@ class SnapDetector:
         self._gap_since = None
         if self._last_used_t is not None and t - self._last_used_t > 3 * (self._period or 0.0):
             self._noise.restart()
+        if sweep.n == len(sweep.t) and sweep.n >= COMPACT_ROWS:
+            self._compact(sweep)
         sweep.append(self._index, t, v, c, self._flow_filtered, raw)
         self._noise.push(c)
         self._last_used_t = t
+
+    def _compact(self, sweep: _Sweep) -> None:
+        """Forget the sweep's samples no test can reach: those before its start, and those
+        more than four windows' longest reach (the popped volume's line) plus the interval
+        check's before the newest; not a run held at the extreme (a flat top cuts back to it)."""
+        cfg = self.config
+        n = sweep.n
+        reach = 4 * cfg.max_window + cfg.guard + 2 * cfg.window + INTERVAL_WINDOW
+        cut = min(n, max(sweep.start, n - reach))
+        if self._run is not None:
+            cut = min(cut, self._run[3])
+        if cut < n // 4:
+            return           # too little to forget: the arrays grow instead
+        sweep.drop(cut, cfg.window)
+        self._due_long -= cut
+        self._due_short -= cut
+        if self._run is not None:
+            self._run = self._run[:3] + (self._run[3] - cut,) + self._run[4:]
 
     def _test_due(self) -> list[Snap]:
         """The long test (every candidate whose windows still grow) every 1/16 of a window's
@@ -457,7 +504,8 @@ class SnapDetector:
         sweep = self._sweep
         if sigma is None or sweep is None or sweep.n < 2 or not math.isfinite(self._slope):
             return max(4 * cfg.window, min(cap, 4 * cfg.window))
-        per_sample = abs(self._slope * (sweep.v[sweep.n - 1] - sweep.v[0])) / max(sweep.n - 1, 1)
+        per_sample = abs(self._slope * (sweep.v[sweep.n - 1] - sweep.v_first)) / \
+            max(sweep.n + sweep.dropped - 1, 1)
         if per_sample <= 0:
             return cap
         n = (2.0 * math.sqrt(2.0) * sigma / (cfg.curvature_per_kpa * per_sample ** 2)) ** 0.4
@@ -650,6 +698,9 @@ class SnapDetector:
             if sweep.n:
                 summary = sweep.summary
                 extreme = _smoothed_extreme(sweep.c[:sweep.n], sweep.direction, self.config.window)
+                if sweep.extreme_dropped is not None:
+                    extreme = max(extreme, sweep.extreme_dropped) if sweep.direction > 0 else \
+                        min(extreme, sweep.extreme_dropped)
                 for low, high, _, _ in summary.blind:
                     extreme = max(extreme, high) if sweep.direction > 0 else min(extreme, low)
                 summary.extreme_kpa = extreme
