@@ -434,6 +434,14 @@ class SnapDetector:
         if self._gap_since is not None and sweep.n:
             # A step across a gap happened somewhere in it: its time and pressure are not seen.
             sweep.missing_before[sweep.n] = self._gap_since
+            # ... and the pressures the cavity went through in it are ones the test did not
+            # see: from the last reading before it to the curve carried along the volume the
+            # gap covered (or the first reading after it, if further).
+            before, v_before = float(sweep.c[sweep.n - 1]), float(sweep.v[sweep.n - 1])
+            slope = self._slope if math.isfinite(self._slope) and self._slope > 0 else 0.0
+            reach = before + sweep.direction * slope * abs(v - v_before)
+            sweep.summary.blind.append((min(before, reach, c), max(before, reach, c),
+                                        self._gap_since, t))
         self._gap_since = None
         if self._last_used_t is not None and t - self._last_used_t > 3 * (self._period or 0.0):
             self._noise.restart()
