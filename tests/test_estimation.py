@@ -121,9 +121,15 @@ def test_a_unit_that_never_snaps_is_no_event_and_its_state_is_left_open(generato
     assert max(estimator.belief.projected_state_probabilities()) < 0.9
 
 
-def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold():
-    actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], "sweep", seed=5)
-    log = with_gap(log, 10.0, np.random.default_rng(0))
+@pytest.mark.parametrize("generator, seed, gap_s, adc_bits, hz", [
+    ("sweep", 5, 10.0, 12, 50.0),      # the step across the gap is found by the test
+    ("rig", 1, 30.0, 10, 34.0),        # it is not (5 mL unseen, a 10-bit staircase): the
+])                                     # belief holds it snapped where the gap hid its threshold
+def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold(generator, seed, gap_s,
+                                                                      adc_bits, hz):
+    actuator, log = short_log("paper_2unit", [Leg(30.0 if gap_s < 30 else 10.0, 40.0), Leg(-30.0, 10.0)],
+                              generator, seed=seed, adc_bits=adc_bits, hz=hz)
+    log = with_gap(log, gap_s, np.random.default_rng(0))
     start, end = log.info["gap"]
     result = replayed(actuator, log)
     (gap,) = [p for p in result.estimator.problems if p.kind == "gap"]
