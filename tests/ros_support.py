@@ -86,6 +86,20 @@ class Seen:
     planner: list = field(default_factory=list)   # the planner's statuses (read), in order
 
 
+def action_client_on_its_own_node(executor, context, action_type, name: str, node_name: str):
+    """(an rclpy ActionClient, the node it lives on), the node joining `executor` only once the
+    client is whole. rclpy's ActionClient adds itself to its node's waitables before it has
+    made its lock (rclpy/action/client.py): an executor spinning that node in another thread in
+    between dies with "'ActionClient' object has no attribute '_lock'" and serves nothing more
+    (a loaded run here: the goal then never got its answer)."""
+    from rclpy.action import ActionClient
+    from rclpy.node import Node
+    node = Node(node_name, context=context)
+    client = ActionClient(node, action_type, name)
+    executor.add_node(node)
+    return client, node
+
+
 class Observer:
     """An rclpy node in the test process watching the graph's topics (on the graph's clock)."""
 
@@ -133,8 +147,19 @@ class Observer:
     def now_s(self) -> float:
         return self.rt.now_s()
 
+    def action_client(self, action_type, name: str):
+        """An action client beside the observer, spun by its executor (see
+        action_client_on_its_own_node)."""
+        self._clients = getattr(self, "_clients", [])
+        client, node = action_client_on_its_own_node(self.executor, self.context, action_type, name,
+                                                     f"{self.node.get_name()}_client_{len(self._clients)}")
+        self._clients.append(node)
+        return client
+
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=5.0)
+        for node in getattr(self, "_clients", []):
+            node.destroy_node()
         self.node.destroy_node()
         self.context.try_shutdown()
         self.thread.join(timeout=5.0)

@@ -154,8 +154,7 @@ class Goal:
 
     def __init__(self, observer, target_state):
         from muaori_msgs.action import ReachTarget
-        from rclpy.action import ActionClient
-        self.client = ActionClient(observer.node, ReachTarget, "/muaori/reach_target")
+        self.client = observer.action_client(ReachTarget, "/muaori/reach_target")
         assert self.client.wait_for_server(timeout_sec=30)
         self.feedback, self.times = [], []
         sent = self.client.send_goal_async(ReachTarget.Goal(target_state=target_state),

@@ -62,15 +62,16 @@ import sys  # noqa: E402
 import threading  # noqa: E402
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from muaori_ros.runtime.ros import interface_class as get_action  # noqa: E402
 
 from muaori_ros.errors import MessageError  # noqa: E402
 from muaori_ros.runtime.port import ServiceSpec  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
+from tests.ros_support import action_client_on_its_own_node  # noqa: E402
 
 ACTION_RUNTIMES: list = []
+EXECUTORS: list = []      # the fixture's, for action clients made on nodes of their own
 NOBODY = ServiceSpec("/muaori/test_nobody_serves_this", m.PLAN_PATH)
 
 
@@ -83,6 +84,7 @@ def two_nodes():
     executor.add_node(client)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
+    EXECUTORS[:] = [executor]
     yield server, client
     for runtime in ACTION_RUNTIMES:   # their companion action nodes leave the graph too
         runtime.close_actions()
@@ -124,7 +126,8 @@ def test_a_call_to_a_missing_service_fails_like_the_local_runtime(two_nodes):
 
 def send_reach_goal(client, target_state="01", name=topics.REACH_ACTION.name):
     action_type = get_action(m.REACH_TARGET)
-    action_client = ActionClient(client, action_type, name)
+    action_client, _ = action_client_on_its_own_node(EXECUTORS[0], client.context, action_type, name,
+                                                     f"{client.get_name()}_goals")
     assert action_client.wait_for_server(timeout_sec=10.0)
     sent = action_client.send_goal_async(action_type.Goal(target_state=target_state))
     assert wait_for(sent.done)
