@@ -590,12 +590,8 @@ class SnapDetector:
             if not z_k > h:
                 return None
         gaps = [q for q in sweep.missing_before if position - g - w < q <= position + g]
-        placed = gaps[0] if gaps else self._place(position)
-        # The test's after-window began at position + guard: no window after the snap starts
-        # before it (a step placed early in heavy noise would leave its own tail to be
-        # tested again as a second snap).
-        return self._snap(placed, float(step[k]), float(slope[k]), z_k, int(b0[k]),
-                          restart=position + g)
+        position = gaps[0] if gaps else self._place(position)
+        return self._snap(position, float(step[k]), float(slope[k]), z_k, int(b0[k]))
 
     def _place(self, position: int) -> int:
         """Where the step lies, to the sample: the windows' statistic is flat over the guard
@@ -607,7 +603,7 @@ class SnapDetector:
         g, w = cfg.guard, cfg.window
         lo = max(sweep.start, position - max(4 * w, 2 * g))
         hi = min(sweep.n, position + g + max(4 * w, 2 * g))
-        first, last = max(lo + w // 2, position), min(hi - w // 2, position + g)
+        first, last = max(lo + w // 2, position - g), min(hi - w // 2, position + g)
         if last <= first or hi - lo < 3 * w:
             return position
         v = sweep.v[lo:hi] - sweep.v[position]
@@ -659,8 +655,7 @@ class SnapDetector:
             summary.track.append((p, float(math.sqrt(variance[k])), float(slope[k]),
                                   float(sweep.t[sweep.n - 1])))
 
-    def _snap(self, position: int, step: float, slope: float, z: float, b0: int,
-              restart: int = 0) -> Snap:
+    def _snap(self, position: int, step: float, slope: float, z: float, b0: int) -> Snap:
         cfg = self.config
         sweep = self._sweep
         S = sweep.sums
@@ -692,7 +687,7 @@ class SnapDetector:
                     flow_ml_min=float(sweep.q[position - 1]), earliest_t_s=earliest,
                     pressure_observed=earliest is None)
         settle = max(self._settle_s(abs(step)), cfg.snap_settle_s) / (self._period or 1.0)
-        sweep.start = max(restart, position + max(cfg.guard, int(math.ceil(settle))))
+        sweep.start = position + max(cfg.guard, int(math.ceil(settle)))
         self._noise.restart(forget_samples=sweep.n - position + cfg.window)
         return snap
 
