@@ -27,9 +27,20 @@
 
 Prints the tables and writes bench/results/characterise.json.
 
+One batch decides nothing: a batch whose true mean sits near the shipped library leaves a
+characterisation nothing to gain and its specimens' draw something to lose. `--batch-seeds
+23,31,43` runs the simulator's part on each batch (each one's JSON in
+bench/results/characterise_batch<seed>.json; `--reuse` reads a batch already run with the same
+settings) and prints them pooled: per batch, its distance from the shipped library and each
+library's figures on the new specimens; over batches, each library's mean with its standard
+error, how many batches the characterised libraries beat the shipped one on (with a sign
+test), and the rank correlation of the gain with the batch's distance
+(bench/results/characterise_pooled.json).
+
     python bench/characterise.py                       # [3//1], 4 specimens, 3 cycles
     nice -n 10 python bench/characterise.py --part sim --specimens 6
     python bench/characterise.py --part twins --twins-specimens 2
+    nice -n 10 python bench/characterise.py --part sim --specimens 6 --targets 3 --batch-seeds 23,31,43
     nice -n 10 python bench/characterise.py --part sim --twins-library /tmp/bench-.../twins/library.yaml
 """
 from __future__ import annotations
@@ -44,11 +55,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest, spearmanr
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import print_table, write_results  # noqa: E402
+from bench.common import RESULTS, print_table, write_results  # noqa: E402
 from muaori_ros.model.actuator import load_actuator  # noqa: E402
 from muaori_ros.runner import run_scene  # noqa: E402
 from sim_driver.batch import (closed_loop_scene, leg_outcome, specimen_truth, type_truth,  # noqa: E402
@@ -60,6 +72,7 @@ NUMBERS = ("rest_volume_ml", "compliance_ml_per_kpa", "stiffening_plus_kpa", "st
            "pop_volume_ml")
 TUBE_R = PlantParameters().tube_resistance_kpa_s_per_ml      # the simulator's default tube
 FLOW_ML_MIN = 20.0        # the demo scene's planner and sequencer
+KEY_SHIFT = (0.5, 1.5, 1.0)  # the batch's keys: u_z mm, theta deg, phi deg (sim_driver.batch)
 
 
 def characterise(args: list[str]) -> dict:
@@ -147,32 +160,12 @@ def targets_for(design: str, batch: Path, count: int, seed: int):
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--design", default="[3//1]")
-    parser.add_argument("--specimens", type=int, default=4)
-    parser.add_argument("--cycles", type=int, default=3)
-    parser.add_argument("--rate", type=float, default=10.0)
-    parser.add_argument("--batch-seed", type=int, default=3)
-    parser.add_argument("--twins-specimens", type=int, default=2)
-    parser.add_argument("--twins-cycles", type=int, default=2)
-    parser.add_argument("--twins-rate", type=float, default=20.0,
-                        help="the twins run in real time at 2x: a faster rate keeps the bench short")
-    parser.add_argument("--part", choices=("all", "sim", "twins"), default="all",
-                        help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
-                             "fits only (they run on the wall clock: do not nice them on a busy machine)")
-    parser.add_argument("--targets", type=int, default=4)
-    parser.add_argument("--new-specimens", type=int, default=8,
-                        help="closed loop: new specimens of the batch each target is driven on")
-    parser.add_argument("--twins-library", default=None,
-                        help="sim part: also drive the closed loop on this library characterised on the "
-                             "serial twins (a --part twins run's twins/library.yaml, same --batch-seed; --part all uses its own)")
-    args = parser.parse_args()
-    work = Path(tempfile.mkdtemp(prefix="bench-characterise-"))
-    batch = write_batch_library(work / "batch.yaml", args.batch_seed, key_shift=(0.5, 1.5, 1.0))
+def run_batch(args, batch_seed: int, work: Path) -> dict:
+    """One batch: its fits, keys and closed loop (what `--part` asks for); the results document."""
+    batch = write_batch_library(work / "batch.yaml", batch_seed, key_shift=KEY_SHIFT)
     batch_actuator = load_actuator(args.design, str(batch))
     type_name = batch_actuator.module_types[0].name
-    first_seed = 100 * args.batch_seed
+    first_seed = 100 * batch_seed
     twins_seed = first_seed + 50      # the twins' first specimen (the simulator builds the same)
     common = [args.design, "--truth-library", str(batch), "--cycles", str(args.cycles),
               "--rate", str(args.rate)]
@@ -187,7 +180,7 @@ def main() -> None:
         estimated = characterise([args.design, "--refit", str(work / "sim"), "--tube-resistance",
                                   "estimate", "--out", str(work / "sim_r_estimated")])
         fit_rows.append(score_fits("simulator, R from log", estimated, args.design, batch, seeds))
-        print_fits(fit_rows, args.design, args.batch_seed)
+        print_fits(fit_rows, args.design, batch_seed)
     if args.part in ("all", "twins"):
         start = time.monotonic()
         twins = characterise([args.design, "--truth-library", str(batch), "--cycles", str(args.twins_cycles),
@@ -201,12 +194,10 @@ def main() -> None:
             estimated = characterise([args.design, "--refit", str(work / "twins"), "--tube-resistance",
                                       "estimate", "--out", str(work / "twins_r_estimated")])
             fit_rows.append(score_fits("twins, R from log", estimated, args.design, batch, seeds))
-        print_fits(fit_rows[-2:], args.design, args.batch_seed)
+        print_fits(fit_rows[-2:], args.design, batch_seed)
+    document = {"fits": fit_rows, "wall_seconds": timings, "work": str(work), "batch_seed": batch_seed}
     if args.part == "twins":
-        path = write_results("characterise_twins", fit_rows, {"wall_seconds": timings, "work": str(work),
-                                                              "arguments": vars(args)})
-        print(f"\nwrote {path} (runs kept in {work})")
-        return
+        return document
 
     tracks = []
     for k in range(args.specimens):
@@ -225,16 +216,16 @@ def main() -> None:
     libraries = {"shipped": "", "characterised": str(work / "sim" / "library.yaml"),
                  "characterised + keys": str(work / "keys" / "library.yaml"), "batch truth": str(batch)}
     twins_library = Path(args.twins_library) if args.twins_library else work / "twins" / "library.yaml"
-    # Each library drives the specimen it characterised first, and a new one of the batch: the
+    # Each library drives the specimen it characterised first, and new ones of the batch: the
     # simulator's S1, the twins' S1 where they ran (the simulator builds the same draw from its
-    # seed), and one no characterisation saw.
+    # seed), and ones no characterisation saw.
     specimens = [("sim S1", first_seed)]
     if twins_library.is_file():
         libraries["characterised on twins"] = str(twins_library)
         specimens.append(("twins S1", twins_seed))
     loop_rows = []
     new = [(f"new {j + 1}", first_seed + 900 + j) for j in range(args.new_specimens)]
-    for k, target in enumerate(targets_for(args.design, batch, args.targets, args.batch_seed)):
+    for k, target in enumerate(targets_for(args.design, batch, args.targets, batch_seed)):
         for specimen, seed in specimens + new:
             for name, library in libraries.items():
                 folder = work / f"loop_{k}_{seed}_{name.replace(' ', '_').replace('+', 'k')}"
@@ -262,11 +253,194 @@ def main() -> None:
     print_table(summary, [("specimen", ""), ("library", ""), ("legs", "d"), ("mean tip error mm", ".3f"),
                           ("max tip error mm", ".3f"), ("mean |time error| %", ".1f"),
                           ("mean |pumping time error| %", ".1f")])
-    path = write_results("characterise", fit_rows, {"keys": key_rows, "closed_loop": loop_rows,
-                                                     "closed_loop_summary": summary,
-                                                     "wall_seconds": timings, "work": str(work),
-                                                     "arguments": vars(args)})
-    print(f"\nwrote {path} (runs kept in {work})")
+    return {**document, "keys": key_rows, "closed_loop": loop_rows, "closed_loop_summary": summary}
+
+
+# What a library of a type's means can gain depends on how far the batch sits from the library
+# it replaces: the pooled comparison puts each batch's distance beside its figures.
+POOLED_LIBRARIES = ("shipped", "characterised", "characterised + keys", "batch truth")
+COMPARED_ARGUMENTS = ("design", "specimens", "cycles", "rate", "targets", "new_specimens")
+
+
+def batch_distance(design: str, batch_seed: int, specimens: int) -> dict:
+    """How far the batch's true mean sits from the shipped library (its type's thresholds, kPa;
+    compliance and rest volume, %; its keys' largest shift), and how far the mean of the
+    specimens characterised sits from the batch's (their draw's luck: what a library of their
+    means carries)."""
+    shipped = load_actuator(design).module_types[0]
+    with tempfile.TemporaryDirectory() as folder:
+        batch_path = write_batch_library(Path(folder) / "batch.yaml", batch_seed, key_shift=KEY_SHIFT)
+        batch_actuator = load_actuator(design, str(batch_path))
+        batch = batch_actuator.module_types[0]
+        seeds = [100 * batch_seed + k for k in range(specimens)]
+        drawn = type_truth([specimen_truth(batch_actuator, s) for s in seeds], batch_actuator, batch.name)
+    return {"batch": batch_seed,
+            "p+ vs shipped kPa": batch.p_plus.mean_kpa - shipped.p_plus.mean_kpa,
+            "p- vs shipped kPa": batch.p_minus.mean_kpa - shipped.p_minus.mean_kpa,
+            "compliance vs shipped %": 100.0 * (batch.cavity.compliance_ml_per_kpa / shipped.cavity.compliance_ml_per_kpa - 1.0),
+            "rest volume vs shipped %": 100.0 * (batch.cavity.rest_volume_ml / shipped.cavity.rest_volume_ml - 1.0),
+            "keys max |theta| shift deg": max(abs(batch.keys[k].theta_deg - shipped.keys[k].theta_deg) for k in batch.keys),
+            "specimens' compliance vs batch %": 100.0 * (drawn["compliance_ml_per_kpa"] / batch.cavity.compliance_ml_per_kpa - 1.0)}
+
+
+def new_specimen_means(document: dict) -> dict[str, tuple[float, float]]:
+    """Per library: (mean tip error mm, mean |pumping time error| %) over the new specimens' legs."""
+    out = {}
+    for name in POOLED_LIBRARIES:
+        rows = [r for r in document["closed_loop"] if r["library"] == name and r["specimen"].startswith("new")]
+        out[name] = (float(np.mean([r["tip error mm"] for r in rows])),
+                     float(np.mean([abs(r["pumping time error %"]) for r in rows])))
+    return out
+
+
+def sign_test(wins: int, n: int) -> float:
+    """Two-sided sign test: the chance of a split at least this uneven if either library were as
+    likely to win a batch."""
+    return float(binomtest(wins, n, 0.5).pvalue) if n else math.nan
+
+
+def pool(design: str, documents: list[dict], specimens: int) -> dict:
+    """Per batch and pooled over batches: the new specimens' figures for every library, the
+    batch's distance from the shipped library, and how often characterising beat shipping.
+    A batch is the unit (its legs share one library): pooled means and their standard errors
+    are over batches."""
+    per_batch = []
+    for document in documents:
+        row = batch_distance(design, document["batch_seed"], specimens)
+        for name, (tip, pumping) in new_specimen_means(document).items():
+            row[f"{name} tip mm"], row[f"{name} |pump| %"] = tip, pumping
+        for name in ("characterised", "characterised + keys"):
+            row[f"{name} tip gain mm"] = row["shipped tip mm"] - row[f"{name} tip mm"]
+            row[f"{name} |pump| gain %"] = row["shipped |pump| %"] - row[f"{name} |pump| %"]
+        per_batch.append(row)
+    pooled = []
+    for name in POOLED_LIBRARIES:
+        tips = np.array([r[f"{name} tip mm"] for r in per_batch])
+        pumping = np.array([r[f"{name} |pump| %"] for r in per_batch])
+        line = {"library": name, "batches": len(per_batch),
+                "tip mm": float(tips.mean()), "tip SE": float(tips.std(ddof=1) / math.sqrt(len(tips))) if len(tips) > 1 else math.nan,
+                "|pump| %": float(pumping.mean()),
+                "|pump| SE": float(pumping.std(ddof=1) / math.sqrt(len(pumping))) if len(pumping) > 1 else math.nan}
+        if name != "shipped":
+            for column, key in (("tip", "tip mm"), ("pump", "|pump| %")):
+                gains = np.array([r[f"shipped {key}"] - r[f"{name} {key}"] for r in per_batch])
+                wins = int(np.sum(gains > 0))
+                line[f"beats shipped on {column}"] = f"{wins}/{len(gains)}"
+                line[f"{column} sign-test p"] = sign_test(wins, len(gains))
+                line[f"{column} gain"] = float(gains.mean())
+                line[f"{column} gain SE"] = float(gains.std(ddof=1) / math.sqrt(len(gains))) if len(gains) > 1 else math.nan
+        pooled.append(line)
+    # Does the gain grow with the distance? Rank correlation over batches.
+    distance = {"pump": np.abs([r["compliance vs shipped %"] for r in per_batch]),
+                "tip": np.array([r["keys max |theta| shift deg"] for r in per_batch])}
+    trend = {}
+    if len(per_batch) > 2:
+        for name in ("characterised", "characterised + keys"):
+            for column, key in (("tip", "tip gain mm"), ("pump", "|pump| gain %")):
+                rho, p = spearmanr(distance[column], [r[f"{name} {key}"] for r in per_batch])
+                trend[f"{name}: {column} gain vs distance"] = {"spearman rho": float(rho), "p": float(p)}
+    return {"per_batch": per_batch, "pooled": pooled, "gain_vs_distance": trend}
+
+
+def print_pooled(result: dict, design: str) -> None:
+    per_batch = sorted(result["per_batch"], key=lambda r: abs(r["compliance vs shipped %"]))
+    print(f"\nper batch ({design}; the new specimens' legs), by the batch's compliance off the shipped one:")
+    print_table(per_batch, [("batch", "d"), ("compliance vs shipped %", "+.1f"), ("specimens' compliance vs batch %", "+.1f"),
+                            ("p+ vs shipped kPa", "+.2f"), ("p- vs shipped kPa", "+.2f"),
+                            ("keys max |theta| shift deg", ".2f")])
+    print("\nthe mean true tip error (mm) and |pumping time error| (%) over the new specimens' legs:")
+    print_table([{"batch": r["batch"], **{n: f"{r[f'{n} tip mm']:.3f} mm, {r[f'{n} |pump| %']:.1f} %"
+                                          for n in POOLED_LIBRARIES}} for r in per_batch],
+                [("batch", "d")] + [(n, "") for n in POOLED_LIBRARIES])
+    print("\npooled over batches (mean of the batches' means, standard error over batches; gain = "
+          "shipped's error less this library's; sign test over batches):")
+    print_table(result["pooled"], [("library", ""), ("batches", "d"), ("tip mm", ".3f"), ("tip SE", ".3f"),
+                                   ("|pump| %", ".2f"), ("|pump| SE", ".2f")])
+    compared = [r for r in result["pooled"] if r["library"] != "shipped"]
+    print()
+    print_table(compared, [("library", ""), ("beats shipped on tip", ""), ("tip gain", "+.3f"), ("tip gain SE", ".3f"),
+                           ("tip sign-test p", ".3f"), ("beats shipped on pump", ""), ("pump gain", "+.2f"),
+                           ("pump gain SE", ".2f"), ("pump sign-test p", ".3f")])
+    for name, figures in result["gain_vs_distance"].items():
+        print(f"{name} (distance: |compliance| off shipped for pump, keys' theta shift for tip): "
+              f"Spearman rho {figures['spearman rho']:+.2f}, p {figures['p']:.2f}")
+
+
+def reusable(path: Path, args) -> dict | None:
+    """A batch's results from an earlier run with the same settings (to pool without rerunning)."""
+    if not path.is_file():
+        return None
+    document = json.loads(path.read_text())
+    earlier = document.get("arguments", {})
+    if any(earlier.get(k) != getattr(args, k) for k in COMPARED_ARGUMENTS) or "closed_loop" not in document:
+        return None
+    document.setdefault("batch_seed", earlier.get("batch_seed"))
+    return document
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--design", default="[3//1]")
+    parser.add_argument("--specimens", type=int, default=4)
+    parser.add_argument("--cycles", type=int, default=3)
+    parser.add_argument("--rate", type=float, default=10.0)
+    parser.add_argument("--batch-seed", type=int, default=3)
+    parser.add_argument("--batch-seeds", default=None,
+                        help="comma-separated: run each batch (--part sim), write each one's JSON "
+                             "(characterise_batch<seed>.json) and print the table pooled over them "
+                             "(characterise_pooled.json)")
+    parser.add_argument("--reuse", action="store_true",
+                        help="with --batch-seeds: a batch whose JSON holds a run with the same settings is "
+                             "read, not rerun")
+    parser.add_argument("--twins-specimens", type=int, default=2)
+    parser.add_argument("--twins-cycles", type=int, default=2)
+    parser.add_argument("--twins-rate", type=float, default=20.0,
+                        help="the twins run in real time at 2x: a faster rate keeps the bench short")
+    parser.add_argument("--part", choices=("all", "sim", "twins"), default="all",
+                        help="sim: the simulator's fits, keys and closed loop; twins: the serial twins' "
+                             "fits only (they run on the wall clock: do not nice them on a busy machine)")
+    parser.add_argument("--targets", type=int, default=4)
+    parser.add_argument("--new-specimens", type=int, default=8,
+                        help="closed loop: new specimens of the batch each target is driven on")
+    parser.add_argument("--twins-library", default=None,
+                        help="sim part: also drive the closed loop on this library characterised on the "
+                             "serial twins (a --part twins run's twins/library.yaml, same --batch-seed; --part all uses its own)")
+    args = parser.parse_args()
+    if args.batch_seeds is None:
+        work = Path(tempfile.mkdtemp(prefix="bench-characterise-"))
+        document = run_batch(args, args.batch_seed, work)
+        name = "characterise_twins" if args.part == "twins" else "characterise"
+        path = write_results(name, document.pop("fits"), {**document, "arguments": vars(args)})
+        print(f"\nwrote {path} (runs kept in {work})")
+        return
+    try:
+        seeds = [int(s) for s in args.batch_seeds.split(",") if s.strip()]
+    except ValueError:
+        parser.error(f"--batch-seeds {args.batch_seeds!r}: expected comma-separated integers")
+    if args.part != "sim" or args.twins_library or not seeds:
+        parser.error("--batch-seeds pools the simulator's closed loop: give --part sim, no "
+                     "--twins-library, and at least one seed")
+    documents = []
+    for seed in seeds:
+        path = RESULTS / f"characterise_batch{seed}.json"
+        document = reusable(path, args) if args.reuse else None
+        if document is None:
+            print(f"\n=== batch {seed} ===", flush=True)
+            work = Path(tempfile.mkdtemp(prefix=f"bench-characterise-{seed}-"))
+            document = run_batch(args, seed, work)
+            arguments = {**vars(args), "batch_seed": seed}
+            write_results(path.stem, document["fits"], {**{k: v for k, v in document.items() if k != "fits"},
+                                                        "arguments": arguments})
+            document["arguments"] = arguments
+        else:
+            print(f"\nbatch {seed}: read from {path}")
+        documents.append(document)
+    result = pool(args.design, documents, args.specimens)
+    print_pooled(result, args.design)
+    path = write_results("characterise_pooled", result["pooled"],
+                         {"per_batch": result["per_batch"], "gain_vs_distance": result["gain_vs_distance"],
+                          "batches": {d["batch_seed"]: d["work"] for d in documents}, "arguments": vars(args)})
+    print(f"\nwrote {path}")
 
 
 if __name__ == "__main__":
