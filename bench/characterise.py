@@ -145,9 +145,9 @@ def closed_loop(design: str, batch: Path, library: str, target_mm, seed: int, ou
     return leg_outcome(report, load_actuator(design, str(batch)), target_mm, FLOW_ML_MIN, seed)
 
 
-def targets_for(design: str, batch: Path, count: int, seed: int):
-    """Tips the true modules reach: random states and pressures inside their thresholds."""
-    truth = load_actuator(design, str(batch))
+def target_configurations(truth, count: int, seed: int) -> list[tuple[int, float]]:
+    """(state, pressure) pairs the true modules reach: random states, pressures inside their
+    thresholds."""
     rng = np.random.default_rng(seed)
     group = truth.diagram.groups[0]
     out = []
@@ -155,9 +155,15 @@ def targets_for(design: str, batch: Path, count: int, seed: int):
         state = k % 2
         low = group.p_minus.mean_kpa + 3.0 if state else 0.5 * group.p_minus.mean_kpa
         high = 0.8 * group.p_plus.mean_kpa if not state else group.p_plus.mean_kpa
-        pressure = float(rng.uniform(low * 0.9, -2.0) if state else rng.uniform(2.0, high))
-        out.append(truth.pose(state, pressure).tip_mm.tolist())
+        out.append((state, float(rng.uniform(low * 0.9, -2.0) if state else rng.uniform(2.0, high))))
     return out
+
+
+def targets_for(design: str, batch: Path, count: int, seed: int):
+    """Tips the true modules reach (target_configurations)."""
+    truth = load_actuator(design, str(batch))
+    return [truth.pose(state, pressure).tip_mm.tolist()
+            for state, pressure in target_configurations(truth, count, seed)]
 
 
 def run_batch(args, batch_seed: int, work: Path) -> dict:
@@ -262,9 +268,10 @@ POOLED_LIBRARIES = ("shipped", "characterised", "characterised + keys", "batch t
 COMPARED_ARGUMENTS = ("design", "specimens", "cycles", "rate", "targets", "new_specimens")
 
 
-def batch_distance(design: str, batch_seed: int, specimens: int) -> dict:
+def batch_distance(design: str, batch_seed: int, specimens: int, targets: int) -> dict:
     """How far the batch's true mean sits from the shipped library (its type's thresholds, kPa;
-    compliance and rest volume, %; its keys' largest shift), and how far the mean of the
+    compliance and rest volume, %; its keys' largest shift; and the shipped library's tip at the
+    targets' true states and pressures off the batch's, mm), and how far the mean of the
     specimens characterised sits from the batch's (their draw's luck: what a library of their
     means carries)."""
     shipped = load_actuator(design).module_types[0]
@@ -274,12 +281,16 @@ def batch_distance(design: str, batch_seed: int, specimens: int) -> dict:
         batch = batch_actuator.module_types[0]
         seeds = [100 * batch_seed + k for k in range(specimens)]
         drawn = type_truth([specimen_truth(batch_actuator, s) for s in seeds], batch_actuator, batch.name)
+        shipped_actuator = load_actuator(design)
+        tip_offsets = [np.linalg.norm(shipped_actuator.pose(state, pressure).tip_mm - batch_actuator.pose(state, pressure).tip_mm)
+                       for state, pressure in target_configurations(batch_actuator, targets, batch_seed)]
     return {"batch": batch_seed,
             "p+ vs shipped kPa": batch.p_plus.mean_kpa - shipped.p_plus.mean_kpa,
             "p- vs shipped kPa": batch.p_minus.mean_kpa - shipped.p_minus.mean_kpa,
             "compliance vs shipped %": 100.0 * (batch.cavity.compliance_ml_per_kpa / shipped.cavity.compliance_ml_per_kpa - 1.0),
             "rest volume vs shipped %": 100.0 * (batch.cavity.rest_volume_ml / shipped.cavity.rest_volume_ml - 1.0),
             "keys max |theta| shift deg": max(abs(batch.keys[k].theta_deg - shipped.keys[k].theta_deg) for k in batch.keys),
+            "shipped tip offset mm": float(np.mean(tip_offsets)),
             "specimens' compliance vs batch %": 100.0 * (drawn["compliance_ml_per_kpa"] / batch.cavity.compliance_ml_per_kpa - 1.0)}
 
 
@@ -299,14 +310,14 @@ def sign_test(wins: int, n: int) -> float:
     return float(binomtest(wins, n, 0.5).pvalue) if n else math.nan
 
 
-def pool(design: str, documents: list[dict], specimens: int) -> dict:
+def pool(design: str, documents: list[dict], specimens: int, targets: int) -> dict:
     """Per batch and pooled over batches: the new specimens' figures for every library, the
     batch's distance from the shipped library, and how often characterising beat shipping.
     A batch is the unit (its legs share one library): pooled means and their standard errors
     are over batches."""
     per_batch = []
     for document in documents:
-        row = batch_distance(design, document["batch_seed"], specimens)
+        row = batch_distance(design, document["batch_seed"], specimens, targets)
         for name, (tip, pumping) in new_specimen_means(document).items():
             row[f"{name} tip mm"], row[f"{name} |pump| %"] = tip, pumping
         for name in ("characterised", "characterised + keys"):
@@ -332,7 +343,7 @@ def pool(design: str, documents: list[dict], specimens: int) -> dict:
         pooled.append(line)
     # Does the gain grow with the distance? Rank correlation over batches.
     distance = {"pump": np.abs([r["compliance vs shipped %"] for r in per_batch]),
-                "tip": np.array([r["keys max |theta| shift deg"] for r in per_batch])}
+                "tip": np.array([r["shipped tip offset mm"] for r in per_batch])}
     trend = {}
     if len(per_batch) > 2:
         for name in ("characterised", "characterised + keys"):
@@ -347,7 +358,7 @@ def print_pooled(result: dict, design: str) -> None:
     print(f"\nper batch ({design}; the new specimens' legs), by the batch's compliance off the shipped one:")
     print_table(per_batch, [("batch", "d"), ("compliance vs shipped %", "+.1f"), ("specimens' compliance vs batch %", "+.1f"),
                             ("p+ vs shipped kPa", "+.2f"), ("p- vs shipped kPa", "+.2f"),
-                            ("keys max |theta| shift deg", ".2f")])
+                            ("keys max |theta| shift deg", ".2f"), ("shipped tip offset mm", ".3f")])
     print("\nthe mean true tip error (mm) and |pumping time error| (%) over the new specimens' legs:")
     print_table([{"batch": r["batch"], **{n: f"{r[f'{n} tip mm']:.3f} mm, {r[f'{n} |pump| %']:.1f} %"
                                           for n in POOLED_LIBRARIES}} for r in per_batch],
@@ -362,7 +373,7 @@ def print_pooled(result: dict, design: str) -> None:
                            ("tip sign-test p", ".3f"), ("beats shipped on pump", ""), ("pump gain", "+.2f"),
                            ("pump gain SE", ".2f"), ("pump sign-test p", ".3f")])
     for name, figures in result["gain_vs_distance"].items():
-        print(f"{name} (distance: |compliance| off shipped for pump, keys' theta shift for tip): "
+        print(f"{name} (distance: |compliance| off shipped for pump, the shipped tip offset for tip): "
               f"Spearman rho {figures['spearman rho']:+.2f}, p {figures['p']:.2f}")
 
 
@@ -435,7 +446,7 @@ def main() -> None:
         else:
             print(f"\nbatch {seed}: read from {path}")
         documents.append(document)
-    result = pool(args.design, documents, args.specimens)
+    result = pool(args.design, documents, args.specimens, args.targets)
     print_pooled(result, args.design)
     path = write_results("characterise_pooled", result["pooled"],
                          {"per_batch": result["per_batch"], "gain_vs_distance": result["gain_vs_distance"],
