@@ -124,7 +124,16 @@ def leg_errors(batch, library, target_mm, seed, out):
 
 def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_on_time(characterised, tmp_path):
     """The first specimen characterised, driven to a bent configuration under vacuum (where the
-    keys' pressures matter most) by the stack on either library."""
+    keys' pressures matter most) by the stack on either library.
+
+    The batch is drawn at the bounds (`at_bounds`: both thresholds 1.5 kPa low, compliance 20 %
+    and volumes 10 % low, keys as shipped), where what a characterisation corrects is far larger
+    than what two specimens' draw can add, and the leg is driven on a specimen the library was
+    fitted on. So it proves that the measured library reaches the planner, estimator and
+    sequencer and moves the loop the right way on one leg; it does not prove that characterising
+    pays on a typical batch or on specimens it never saw (a batch near the shipped library
+    leaves nothing to gain and the specimens' draw something to lose): that is the bench's
+    claim, pooled over batches (`bench/characterise.py --batch-seeds`, docs/characterise.md)."""
     _, batch, out, _ = characterised
     truth = load_actuator(DESIGN, str(batch))
     target = truth.pose(1, 0.6 * truth.diagram.groups[0].p_minus.mean_kpa).tip_mm
