@@ -127,7 +127,7 @@ def test_the_closed_loop_on_the_characterised_library_meets_targets_closer_and_o
     keys' pressures matter most) by the stack on either library.
 
     The batch is drawn at the bounds (`at_bounds`: both thresholds 1.5 kPa low, compliance 20 %
-    and volumes 10 % low, keys as shipped), where what a characterisation corrects is far larger
+    and rest volume 10 % low, keys as shipped), where what a characterisation corrects is far larger
     than what two specimens' draw can add, and the leg is driven on a specimen the library was
     fitted on. So it proves that the measured library reaches the planner, estimator and
     sequencer and moves the loop the right way on one leg; it does not prove that characterising
