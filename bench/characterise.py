@@ -266,6 +266,7 @@ def run_batch(args, batch_seed: int, work: Path) -> dict:
 # it replaces: the pooled comparison puts each batch's distance beside its figures.
 POOLED_LIBRARIES = ("shipped", "characterised", "characterised + keys", "batch truth")
 COMPARED_ARGUMENTS = ("design", "specimens", "cycles", "rate", "targets", "new_specimens")
+FIT_KEYS = ("p+ err kPa", "p- err kPa", "rest_volume_ml err %", "compliance_ml_per_kpa err %", "pop_volume_ml err %")
 
 
 def batch_distance(design: str, batch_seed: int, specimens: int, targets: int) -> dict:
@@ -318,6 +319,8 @@ def pool(design: str, documents: list[dict], specimens: int, targets: int) -> di
     per_batch = []
     for document in documents:
         row = batch_distance(design, document["batch_seed"], specimens, targets)
+        fits = next(r for r in document["rows" if "rows" in document else "fits"] if r["rig"] == "simulator")
+        row.update({f"fit {k}": fits[k] for k in FIT_KEYS if k in fits})
         for name, (tip, pumping) in new_specimen_means(document).items():
             row[f"{name} tip mm"], row[f"{name} |pump| %"] = tip, pumping
         for name in ("characterised", "characterised + keys"):
@@ -359,6 +362,9 @@ def print_pooled(result: dict, design: str) -> None:
     print_table(per_batch, [("batch", "d"), ("compliance vs shipped %", "+.1f"), ("specimens' compliance vs batch %", "+.1f"),
                             ("p+ vs shipped kPa", "+.2f"), ("p- vs shipped kPa", "+.2f"),
                             ("keys max |theta| shift deg", ".2f"), ("shipped tip offset mm", ".3f")])
+    print("\nthe simulator's fits against the characterised specimens' true mean (bounds: 0.2 kPa, "
+          "compliance 5 %, rest volume 2 %):")
+    print_table(per_batch, [("batch", "d")] + [(f"fit {k}", "+.3f" if "kPa" in k else "+.2f") for k in FIT_KEYS])
     print("\nthe mean true tip error (mm) and |pumping time error| (%) over the new specimens' legs:")
     print_table([{"batch": r["batch"], **{n: f"{r[f'{n} tip mm']:.3f} mm, {r[f'{n} |pump| %']:.1f} %"
                                           for n in POOLED_LIBRARIES}} for r in per_batch],
