@@ -227,3 +227,19 @@ def test_the_key_fit_puts_each_specimens_keys_at_its_own_measured_thresholds(lib
     log = SimpleNamespace(thresholds={3: seen})
     assert specimen_thresholds(act, log, {"3": (26.5, -21.0)}) == {"3": (25.0, -21.0)}
     assert specimen_thresholds(act, SimpleNamespace(thresholds={}), {"3": (26.5, -21.0)}) == {"3": (26.5, -21.0)}
+
+
+def test_the_tracker_clock_is_aligned_on_the_lag_most_snaps_share():
+    """A 3 mm module's tip jumps 9 mm at its outward snaps and barely moves at its inward
+    ones: half the snaps lag their nearest jump by half a cycle. The lag is the one the
+    jumping snaps share (the median over every snap's nearest jump put it 90 s off)."""
+    from muaori_ros.characterise.key_poses import TipTrack, clock_offset
+    t = np.arange(0.0, 1300.0, 0.1)
+    rng = np.random.default_rng(0)
+    tip = rng.normal(0.0, 0.1, (len(t), 3))
+    outward = np.array([496.5, 871.7, 1246.3])          # the tracker's clock: 0.37 s behind the log's
+    for jump in outward:
+        tip[t >= jump] += (0.0, 0.0, 9.0)
+    snaps = list(outward + 0.37) + [316.0, 690.0, 1064.0]       # the inward ones: no jump
+    offset, matched = clock_offset(TipTrack("t.csv", t, tip, None), sorted(snaps))
+    assert offset == pytest.approx(0.37, abs=0.1) and matched == 3

@@ -3,8 +3,9 @@
 The tracker (a camera, motion capture) writes `t_s,x_mm,y_mm,z_mm` per sample, the tip's
 position in the actuator's base frame, and optionally its orientation as a unit quaternion
 `qw,qx,qy,qz`. Its clock is aligned to the log's: the times are taken as given and then
-shifted by the median lag between the tracker's jumps (where the tip moves most from one
-sample to the next) and the snaps the estimator found, the tip jumping at every snap.
+shifted by the lag between the tracker's jumps (where the tip moves most from one sample to
+the next) and the snaps the estimator found that the most snaps share (the tip jumps at a
+snap; at some, one way, it barely moves).
 
 Each tracked sample is put against the log's cavity pressure and state at its time
 (samples where a group is caught half-way, or the tube is relaxing, are left out) and the
@@ -105,8 +106,14 @@ def read_tip_track(path: str | Path) -> TipTrack:
 
 
 def clock_offset(track: TipTrack, snap_times: list[float]) -> tuple[float, int]:
-    """Seconds to add to the tracker's times: the median lag of the snaps behind the
-    tracker's jumps nearest them (0, 0 where no jump matches a snap)."""
+    """Seconds to add to the tracker's times, and how many snaps agree on it (0, 0 where no
+    jump matches a snap): the lag of a snap behind a tracker's jump that the most snaps
+    share (to within three samples and half a second), the median of those snaps' lags.
+
+    Not the median of every snap's lag to its nearest jump: a snap the tip does not jump at
+    (a small move one way, the estimator's false snap at the end of a fill) lags its nearest
+    jump by half a cycle, and with half the snaps such the median fell between the two (90 s
+    off on a 3 mm module whose inward snaps barely move its tip)."""
     if len(track.t_s) < 3 or not snap_times:
         return 0.0, 0
     steps = np.linalg.norm(np.diff(track.tip_mm, axis=0), axis=1)
@@ -114,15 +121,18 @@ def clock_offset(track: TipTrack, snap_times: list[float]) -> tuple[float, int]:
     jumps = track.t_s[1:][steps > JUMP_FACTOR * typical]
     if not len(jumps):
         return 0.0, 0
-    lags = []
-    for t in snap_times:
-        nearest = jumps[np.argmin(np.abs(jumps - t))]
-        lags.append(t - nearest)
+    snaps = np.asarray(snap_times, dtype=float)
     spread = float(np.median(np.abs(np.diff(track.t_s)))) * 3 + 0.5
-    lags = np.array(lags)
-    median = float(np.median(lags))
-    matched = int(np.sum(np.abs(lags - median) <= spread))
-    return median, matched
+    # every snap-jump pair's lag is a candidate; a snap agrees with one if some jump lies
+    # within `spread` of it once shifted (the smallest |lag| wins a tie)
+    candidates = sorted((snaps[:, None] - jumps[None, :]).ravel(), key=abs)
+    best, best_lags = 0.0, np.array([])
+    for lag in candidates:
+        nearest = snaps - jumps[np.argmin(np.abs(snaps[:, None] - lag - jumps[None, :]), axis=1)]
+        agreeing = nearest[np.abs(nearest - lag) <= spread]
+        if len(agreeing) > len(best_lags):
+            best, best_lags = lag, agreeing
+    return float(np.median(best_lags)) if len(best_lags) else best, int(len(best_lags))
 
 
 def _rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
