@@ -1,13 +1,14 @@
 """The estimator on short logs from two unlike generators: snaps found where they happened,
 nothing where the readings' model explains them, log problems named with their spans."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from muaori_ros.estimation.detector import DetectorConfig, SnapDetector
 from muaori_ros.estimation.readings import NoiseScales, interval_log_likelihood_ratio
-from tests.estimation_logs import (GENERATORS, Leg, clipped, replayed, short_log, with_frozen_count,
+from tests.estimation_logs import (GENERATORS, Leg, clipped, replayed, short_log,
                                    with_gap)
 
 ONE_SNAP = [Leg(30.0, 22.0), Leg(-30.0, 10.0)]      # past Delta 2's p+ (17.5 kPa) and back
@@ -120,9 +121,15 @@ def test_a_unit_that_never_snaps_is_no_event_and_its_state_is_left_open(generato
     assert max(estimator.belief.projected_state_probabilities()) < 0.9
 
 
-def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold():
-    actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], "sweep", seed=5)
-    log = with_gap(log, 10.0, np.random.default_rng(0))
+@pytest.mark.parametrize("generator, seed, gap_s, adc_bits, hz", [
+    ("sweep", 5, 10.0, 12, 50.0),      # the step across the gap is found by the test
+    ("rig", 1, 30.0, 10, 34.0),        # it is not (5 mL unseen, a 10-bit staircase): the
+])                                     # belief holds it snapped where the gap hid its threshold
+def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold(generator, seed, gap_s,
+                                                                      adc_bits, hz):
+    actuator, log = short_log("paper_2unit", [Leg(30.0 if gap_s < 30 else 10.0, 40.0), Leg(-30.0, 10.0)],
+                              generator, seed=seed, adc_bits=adc_bits, hz=hz)
+    log = with_gap(log, gap_s, np.random.default_rng(0))
     start, end = log.info["gap"]
     result = replayed(actuator, log)
     (gap,) = [p for p in result.estimator.problems if p.kind == "gap"]
@@ -133,13 +140,56 @@ def test_a_snap_in_a_gap_has_the_gap_as_its_interval_and_no_threshold():
     assert result.thresholds[4]["plus"].n == 0
 
 
-def test_a_frozen_pump_counter_is_a_pump_problem_and_the_tube_is_not_fitted_across_it():
+def test_a_frozen_pump_counter_is_a_pump_problem_and_feeds_no_fit_and_no_event():
+    # The counter freezes 20 s and shows the volume again 3 s before the snap: its catch-up
+    # jump is no flow of one interval (it fed 25,000 mL/min into the tube's offset, and that
+    # sample into the snap's before-window: a threshold 22 kPa off), and the span's readings,
+    # taken with the pump running, carry the tube's offset (read as the cavity's pressure they
+    # passed Delta 2's threshold: an unseen snap "inside" the span).
     actuator, log = short_log("paper_2unit", [Leg(10.0, 22.0), Leg(-30.0, 10.0)], "sweep", seed=6)
-    log = with_frozen_count(log, 20.0, np.random.default_rng(1))
-    start, end = log.info["frozen"]
-    result = replayed(actuator, log)
-    (pump,) = [p for p in result.estimator.problems if p.kind == "pump"]
-    assert pump.start_s <= start + 0.1 and abs(pump.end_s - end) < 0.5
-    assert not any(pump.start_s <= e.snap.t_s <= pump.end_s + 2.0 for e in result.estimator.events
-                   if e.snap.earliest_t_s is None)
+    (truth,) = log.snaps
+    frozen = (log.t_s >= truth.t_s - 23.0) & (log.t_s < truth.t_s - 3.0)
+    volume = log.volume_ml.copy()
+    volume[frozen] = volume[np.flatnonzero(frozen)[0]]
+    result = replayed(actuator, replace(log, volume_ml=volume))
+    (pump,) = result.estimator.problems
+    assert pump.kind == "pump"
+    assert pump.start_s <= log.t_s[frozen][0] + 0.1 and abs(pump.end_s - log.t_s[frozen][-1]) < 0.5
     assert result.config.tube_resistance_kpa_per_ml_min == pytest.approx(0.1, rel=0.15)
+    (event,) = result.estimator.events
+    assert event.snap.earliest_t_s is None and abs(event.snap.t_s - truth.t_s) < 0.1
+    assert event.snap.pressure_before_kpa == pytest.approx(truth.let_go_kpa, abs=0.3)
+
+
+def test_a_long_sweep_forgets_what_no_window_reaches_and_finds_the_same_snaps(monkeypatch):
+    from dataclasses import replace as with_settings
+
+    from muaori_ros.estimation import detector
+    from muaori_ros.estimation.estimator import run_estimator
+    from muaori_ros.estimation.replay import detector_config, pump_flow
+    from tests.estimation_logs import to_pump_log
+
+    actuator, log = short_log("paper_2unit", [Leg(30.0, 40.0), Leg(-30.0, 10.0)], "sweep", seed=3)
+    pump_log = to_pump_log(log)
+    config, _ = detector_config(pump_log)
+    config = with_settings(config, max_window=64)       # windows short against the sweep
+    sizes = []
+    grow = detector._Sweep._grow
+    monkeypatch.setattr(detector._Sweep, "_grow", lambda sweep: (grow(sweep), sizes.append(len(sweep.t))))
+
+    def run(compact_rows):
+        monkeypatch.setattr(detector, "COMPACT_ROWS", compact_rows)
+        sizes.clear()
+        estimator = run_estimator(actuator, pump_log.t_s, pump_log.volume_ml, pump_log.pressure_kpa,
+                                  config, flow_ml_min=pump_flow(pump_log)[0])
+        return estimator, max(sizes)
+    kept, kept_size = run(1 << 30)
+    forgetting, size = run(1024)
+    assert size <= 2048 < kept_size
+    assert len(forgetting.events) == len(kept.events) == 2
+    for a, b in zip(kept.events, forgetting.events):
+        assert (a.snap.index, a.snap.direction) == (b.snap.index, b.snap.direction)
+        assert b.snap.pressure_before_kpa == pytest.approx(a.snap.pressure_before_kpa, abs=1e-6)
+        assert b.snap.z == pytest.approx(a.snap.z, rel=1e-6)
+    extremes = [s.extreme_kpa for s in forgetting.detector.finished]
+    assert extremes == pytest.approx([s.extreme_kpa for s in kept.detector.finished], abs=1e-9)

@@ -85,6 +85,9 @@ COARSE_LSB = 0.5
 QUICK_SIGMAS = 3.0
 # Samples kept for the interval likelihood's check each side of a candidate.
 INTERVAL_WINDOW = 400
+# A sweep holding this many samples forgets those no window can reach any more, rather than
+# growing (a slow sweep on a fast sensor lasts hours: a 60 mL syringe at 0.05 mL/min, 1 kHz).
+COMPACT_ROWS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -202,6 +205,9 @@ class _Sweep:
         self.ref: tuple[float, float, float] | None = None
         self.missing_before: dict[int, float] = {}   # position -> time of the last used sample
         self.summary = SweepSummary(direction)
+        self.dropped = 0                # positions forgotten (drop)
+        self.v_first = 0.0              # the volume at the sweep's first sample
+        self.extreme_dropped: float | None = None   # the forgotten part's smoothed extreme
 
     def append(self, index: int, t: float, v: float, c: float, q: float, raw: float) -> None:
         n = self.n
@@ -209,6 +215,7 @@ class _Sweep:
             self._grow()
         if self.ref is None:
             self.ref = (v, c, q)
+            self.v_first = v
         if self._summed > n:       # a span cut the sweep back: the rows from n are rewritten
             self._summed = n
         self.t[n], self.v[n], self.c[n], self.q[n], self.raw[n], self.index[n] = t, v, c, q, raw, index
@@ -226,6 +233,26 @@ class _Sweep:
             np.cumsum(rows, axis=0, out=self._sums[lo + 1:hi + 1])
         self._summed = hi
         return self._sums
+
+    def drop(self, cut: int, width: int) -> None:
+        """Forget the positions below `cut`: the arrays shift down, the prefix sums are
+        re-based (windows use their differences), the forgotten part's extreme is kept."""
+        n = self.n
+        S = self.sums
+        head = _smoothed_extreme(self.c[:min(n, cut + width - 1)], self.direction, width)
+        if self.extreme_dropped is not None:
+            head = max(head, self.extreme_dropped) if self.direction > 0 else min(head, self.extreme_dropped)
+        self.extreme_dropped = head
+        keep = n - cut
+        for name in ("t", "v", "c", "q", "raw", "index"):
+            array = getattr(self, name)
+            array[:keep] = array[cut:n]
+        S[:keep + 1] = S[cut:n + 1] - S[cut]
+        self._summed = keep
+        self.n = keep
+        self.start = max(self.start - cut, 0)
+        self.missing_before = {k - cut: t for k, t in self.missing_before.items() if k >= cut}
+        self.dropped += cut
 
     def _grow(self) -> None:
         size = 2 * len(self.t)
@@ -337,6 +364,14 @@ class SnapDetector:
         dt = None if self._t is None else t_s - self._t
         if flow_ml_min is None or not math.isfinite(flow_ml_min):
             flow_ml_min = 0.0 if dt is None else (volume_ml - self._v) / dt * 60.0
+        # A pump span closing: the logged volume moves again. Across the span the pump's rate
+        # is what the volume gained over it (a frozen counter's jump is the volume pumped all
+        # along, not a flow of its one interval; a stall's restart gains one sample's worth),
+        # and that is the flow the tube has seen: its offset, and the span's pressures, are
+        # compensated with it. The closing sample's own interval is in no window.
+        catching_up = self._still_open is not None and volume_ml != self._v
+        if catching_up:
+            flow_ml_min = (volume_ml - self._v) / (t_s - self._still_open) * 60.0
         gap = dt is not None and self._period is not None and dt > cfg.gap_factor * self._period
         if dt is not None and not gap:
             self._period = dt if self._period is None else self._period + 0.02 * (dt - self._period)
@@ -346,15 +381,15 @@ class SnapDetector:
             if self._gap_since is None:
                 self._gap_since = self._last_used_t if self._last_used_t is not None else self._t
         # The flow that reaches the sensor through the tube's lag, and the cavity's pressure.
-        if dt is None or cfg.tube_tau_s <= 0:
+        if dt is None or cfg.tube_tau_s <= 0 or catching_up:
             self._flow_filtered = flow_ml_min
         else:
             self._flow_filtered += -math.expm1(-dt / cfg.tube_tau_s) * (flow_ml_min - self._flow_filtered)
         compensated = pressure_kpa - cfg.tube_resistance_kpa_per_ml_min * self._flow_filtered
         direction = 0 if abs(flow_ml_min) < cfg.min_flow_ml_min else (1 if flow_ml_min > 0 else -1)
-        catching_up = self._still_open is not None   # a frozen counter showing the volume again
-        if abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min) \
-                and not catching_up:
+        if catching_up:
+            self._settle_until = max(self._settle_until, t_s)
+        elif abs(flow_ml_min - self._flow) > max(0.05 * abs(self._flow), cfg.min_flow_ml_min):
             jump = cfg.tube_resistance_kpa_per_ml_min * abs(flow_ml_min - self._flow)
             self._last_change = t_s
             self._settle_until = max(self._settle_until, t_s + self._settle_s(jump))
@@ -371,8 +406,8 @@ class SnapDetector:
             self._noise.restart()
         found += self._check_still(t_s, volume_ml, pressure_kpa, moved)
         if self._still_open is not None:
-            low, high = self._still_range or (compensated, compensated)
-            self._still_range = (min(low, compensated), max(high, compensated))
+            low, high = self._still_range or (pressure_kpa, pressure_kpa)
+            self._still_range = (min(low, pressure_kpa), max(high, pressure_kpa))
         saturated = self._sweep is not None and \
             self._check_saturation(t_s, volume_ml, pressure_kpa, compensated)
         if direction == 0 or t_s <= self._settle_until or self._still_open is not None or saturated:
@@ -399,12 +434,40 @@ class SnapDetector:
         if self._gap_since is not None and sweep.n:
             # A step across a gap happened somewhere in it: its time and pressure are not seen.
             sweep.missing_before[sweep.n] = self._gap_since
+            # ... and the pressures the cavity went through in it are ones the test did not
+            # see: from the last reading before it to the curve carried along the volume the
+            # gap covered (or the first reading after it, if further).
+            before, v_before = float(sweep.c[sweep.n - 1]), float(sweep.v[sweep.n - 1])
+            slope = self._slope if math.isfinite(self._slope) and self._slope > 0 else 0.0
+            reach = before + sweep.direction * slope * abs(v - v_before)
+            sweep.summary.blind.append((min(before, reach, c), max(before, reach, c),
+                                        self._gap_since, t))
         self._gap_since = None
         if self._last_used_t is not None and t - self._last_used_t > 3 * (self._period or 0.0):
             self._noise.restart()
+        if sweep.n == len(sweep.t) and sweep.n >= COMPACT_ROWS:
+            self._compact(sweep)
         sweep.append(self._index, t, v, c, self._flow_filtered, raw)
         self._noise.push(c)
         self._last_used_t = t
+
+    def _compact(self, sweep: _Sweep) -> None:
+        """Forget the sweep's samples no test can reach: those before its start, and those
+        more than four windows' longest reach (the popped volume's line) plus the interval
+        check's before the newest; not a run held at the extreme (a flat top cuts back to it)."""
+        cfg = self.config
+        n = sweep.n
+        reach = 4 * cfg.max_window + cfg.guard + 2 * cfg.window + INTERVAL_WINDOW
+        cut = min(n, max(sweep.start, n - reach))
+        if self._run is not None:
+            cut = min(cut, self._run[3])
+        if cut < n // 4:
+            return           # too little to forget: the arrays grow instead
+        sweep.drop(cut, cfg.window)
+        self._due_long -= cut
+        self._due_short -= cut
+        if self._run is not None:
+            self._run = self._run[:3] + (self._run[3] - cut,) + self._run[4:]
 
     def _test_due(self) -> list[Snap]:
         """The long test (every candidate whose windows still grow) every 1/16 of a window's
@@ -449,7 +512,8 @@ class SnapDetector:
         sweep = self._sweep
         if sigma is None or sweep is None or sweep.n < 2 or not math.isfinite(self._slope):
             return max(4 * cfg.window, min(cap, 4 * cfg.window))
-        per_sample = abs(self._slope * (sweep.v[sweep.n - 1] - sweep.v[0])) / max(sweep.n - 1, 1)
+        per_sample = abs(self._slope * (sweep.v[sweep.n - 1] - sweep.v_first)) / \
+            max(sweep.n + sweep.dropped - 1, 1)
         if per_sample <= 0:
             return cap
         n = (2.0 * math.sqrt(2.0) * sigma / (cfg.curvature_per_kpa * per_sample ** 2)) ** 0.4
@@ -526,8 +590,12 @@ class SnapDetector:
             if not z_k > h:
                 return None
         gaps = [q for q in sweep.missing_before if position - g - w < q <= position + g]
-        position = gaps[0] if gaps else self._place(position)
-        return self._snap(position, float(step[k]), float(slope[k]), z_k, int(b0[k]))
+        placed = gaps[0] if gaps else self._place(position)
+        # The test's after-window began at position + guard: no window after the snap starts
+        # before it (a step placed early in heavy noise would leave its own tail to be
+        # tested again as a second snap).
+        return self._snap(placed, float(step[k]), float(slope[k]), z_k, int(b0[k]),
+                          restart=position + g)
 
     def _place(self, position: int) -> int:
         """Where the step lies, to the sample: the windows' statistic is flat over the guard
@@ -539,7 +607,7 @@ class SnapDetector:
         g, w = cfg.guard, cfg.window
         lo = max(sweep.start, position - max(4 * w, 2 * g))
         hi = min(sweep.n, position + g + max(4 * w, 2 * g))
-        first, last = max(lo + w // 2, position - g), min(hi - w // 2, position + g)
+        first, last = max(lo + w // 2, position), min(hi - w // 2, position + g)
         if last <= first or hi - lo < 3 * w:
             return position
         v = sweep.v[lo:hi] - sweep.v[position]
@@ -591,7 +659,8 @@ class SnapDetector:
             summary.track.append((p, float(math.sqrt(variance[k])), float(slope[k]),
                                   float(sweep.t[sweep.n - 1])))
 
-    def _snap(self, position: int, step: float, slope: float, z: float, b0: int) -> Snap:
+    def _snap(self, position: int, step: float, slope: float, z: float, b0: int,
+              restart: int = 0) -> Snap:
         cfg = self.config
         sweep = self._sweep
         S = sweep.sums
@@ -623,7 +692,7 @@ class SnapDetector:
                     flow_ml_min=float(sweep.q[position - 1]), earliest_t_s=earliest,
                     pressure_observed=earliest is None)
         settle = max(self._settle_s(abs(step)), cfg.snap_settle_s) / (self._period or 1.0)
-        sweep.start = position + max(cfg.guard, int(math.ceil(settle)))
+        sweep.start = max(restart, position + max(cfg.guard, int(math.ceil(settle))))
         self._noise.restart(forget_samples=sweep.n - position + cfg.window)
         return snap
 
@@ -637,6 +706,9 @@ class SnapDetector:
             if sweep.n:
                 summary = sweep.summary
                 extreme = _smoothed_extreme(sweep.c[:sweep.n], sweep.direction, self.config.window)
+                if sweep.extreme_dropped is not None:
+                    extreme = max(extreme, sweep.extreme_dropped) if sweep.direction > 0 else \
+                        min(extreme, sweep.extreme_dropped)
                 for low, high, _, _ in summary.blind:
                     extreme = max(extreme, high) if sweep.direction > 0 else min(extreme, low)
                 summary.extreme_kpa = extreme
@@ -674,8 +746,6 @@ class SnapDetector:
                       2.0 * min(abs(self._flow), abs(self._flow_before)) / 60.0 * (self._period or 0.0) + 0.002)
         self._run = self._run[:2] + (self._run[2] + step_ml, self._run[3], self._run[4] + 1)
         held_ml = self._run[2]
-        # (noise_kpa is asked for here even where the flat test does not need it: asking
-        # refreshes the noise estimate's cache, and asking later changes the estimate)
         count = max(self.config.lsb_kpa, 4.0 * (self.noise_kpa or 0.0), 0.05)
         flat = math.isfinite(self._slope) and self._slope > 0 and self._run[4] >= FLAT_SAMPLES and \
             held_ml * self._slope > FLAT_COUNTS * count
@@ -721,9 +791,11 @@ class SnapDetector:
         return []
 
     def _blind(self, start: float, end: float) -> None:
-        """A pump span: the pressures it covered are ones the test did not see."""
+        """A pump span: the pressures it covered are ones the test did not see (the readings
+        less the tube's offset at the span's rate: see push)."""
         if self._sweep is not None and self._still_range is not None:
-            low, high = self._still_range
+            offset = self.config.tube_resistance_kpa_per_ml_min * self._flow_filtered
+            low, high = (p - offset for p in self._still_range)
             self._sweep.summary.blind.append((low, high, start, end))
         self._still_range = None
 
