@@ -44,6 +44,8 @@ NOT_RUN = [
     ("characterise.md", "muaori characterise '[3//1]' --scene characterise_twins",
      "minutes on the serial twins' wall clock"),
     ("characterise.md", "muaori characterise '[3//1]' --scene hardware", "needs the rig on serial ports"),
+    ("characterise.md", "python bench/characterise.py", "a benchmark (about 7.5 min of closed loops a "
+     "batch; it writes bench/results)"),
     ("hardware.md", "muaori hw check --pump /dev/ttyUSB0", "needs the pump and sensor on serial ports"),
     ("hardware.md", "muaori hw zero --sensor /dev/ttyACM0", "needs the sensor on a serial port"),
     ("hardware.md", "muaori hw check --sensor /dev/ttyACM0", "needs the sensor on a serial port"),

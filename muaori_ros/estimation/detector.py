@@ -741,6 +741,8 @@ class SnapDetector:
                       2.0 * min(abs(self._flow), abs(self._flow_before)) / 60.0 * (self._period or 0.0) + 0.002)
         self._run = self._run[:2] + (self._run[2] + step_ml, self._run[3], self._run[4] + 1)
         held_ml = self._run[2]
+        # (noise_kpa is asked for here even where the flat test does not need it: asking
+        # refreshes the noise estimate's cache, and asking later changes the estimate)
         count = max(self.config.lsb_kpa, 4.0 * (self.noise_kpa or 0.0), 0.05)
         flat = math.isfinite(self._slope) and self._slope > 0 and self._run[4] >= FLAT_SAMPLES and \
             held_ml * self._slope > FLAT_COUNTS * count

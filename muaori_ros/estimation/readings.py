@@ -66,8 +66,6 @@ class NoiseScales:
             self._since = 0
             self._cache = None
         self._add(0, value)
-        if self._cache is None:
-            self._cache = self._estimate()
 
     def _add(self, i: int, mean: float) -> None:
         means = self._means[i]
@@ -94,16 +92,13 @@ class NoiseScales:
                 for _ in range(min(len(self._d2[i]), forget_samples // m + 2)):
                     self._d2[i].pop()
         if forget_samples:
-            self._cache = self._estimate()
+            self._cache = None
 
     def sigmas(self) -> np.ndarray | None:
         """Per scale, the noise per sample of a mean over that many samples (kPa); None until
-        the finest scale has enough. A scale without enough blocks yet takes the finer one's.
-        The estimate is made when the samples come (every REFRESH of them, and after a
-        restart that forgets some), so it depends on the stream alone, not on when it is read."""
-        return self._cache
-
-    def _estimate(self) -> np.ndarray | None:
+        the finest scale has enough. A scale without enough blocks yet takes the finer one's."""
+        if self._cache is not None:
+            return self._cache
         if len(self._d2[0]) < MIN_KEPT:
             return None
         out = np.empty(len(SCALES))
@@ -122,6 +117,7 @@ class NoiseScales:
                 ratio = min(max(estimate / previous, 1.0), MAX_SCALE_RATIO) if previous > 0 else 1.0
                 previous = estimate
             out[i] = previous
+        self._cache = out
         return out
 
 
