@@ -119,6 +119,7 @@ class Observer:
         self.rt = RosRuntime(self.node)
         self.seen = Seen()
         self.lock = threading.Lock()
+        self._clients: list = []       # nodes of action_client's clients
 
         def keep(attribute, read, append=False):
             def on_message(message):
@@ -150,7 +151,6 @@ class Observer:
     def action_client(self, action_type, name: str):
         """An action client beside the observer, spun by its executor (see
         action_client_on_its_own_node)."""
-        self._clients = getattr(self, "_clients", [])
         client, node = action_client_on_its_own_node(self.executor, self.context, action_type, name,
                                                      f"{self.node.get_name()}_client_{len(self._clients)}")
         self._clients.append(node)
@@ -158,7 +158,7 @@ class Observer:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=5.0)
-        for node in getattr(self, "_clients", []):
+        for node in self._clients:
             node.destroy_node()
         self.node.destroy_node()
         self.context.try_shutdown()
